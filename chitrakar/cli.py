@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import os
 import sys
 import time
@@ -11,13 +12,13 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from . import __version__
+from .curve import DEFAULT_EFFORT
 from .errors import ChitrakarError
 
 if TYPE_CHECKING:
     from .pipeline import PortraitParams
 
 EXIT_USAGE = 2
-DEFAULT_EFFORT = 0.6  # kicks per point; the same value as chitrakar.tour.DEFAULT_EFFORT
 
 
 class _StageProgress:
@@ -887,7 +888,21 @@ def timing_study(outdir: Path, config_path: Path | None) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Entry point: runs the CLI, turning every user error into one line and exit status 2."""
+    """Entry point: runs the CLI, turning every user error into one line and exit status 2.
+
+    ``argv=None`` means this is the process's command (the console script): then the
+    interpreter's final garbage collection is skipped (:func:`gc.freeze`). It would walk the
+    millions of objects numba and scipy made at import (0.15-0.2 s of a 1.5 s portrait run),
+    only to free memory the operating system takes back anyway; files are all closed by then.
+    """
+    try:
+        _run(argv)
+    finally:
+        if argv is None:
+            gc.freeze()
+
+
+def _run(argv: list[str] | None) -> None:
     debug = bool(os.environ.get("CHITRAKAR_DEBUG"))
     try:
         cli.main(args=argv, prog_name="chitrakar", standalone_mode=False)

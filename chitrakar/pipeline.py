@@ -7,14 +7,23 @@ the photo (writing is :mod:`chitrakar.export`).
 from __future__ import annotations
 
 import dataclasses
-import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import capture, geometry, segment, stipple, tone, tour, uncross
+from . import capture, segment, stipple, tone
+from .curve import (
+    DEFAULT_EFFORT,
+    SOLVERS,
+    UNCROSS_METHODS,
+    CurveParams,
+    RasterReport,
+    TourInfo,
+    UncrossResult,
+    draw_curve,
+    timed,
+)
 from .errors import ParameterError
 from .score import Likeness
 
@@ -22,7 +31,6 @@ from .score import Likeness
 STAGES = ("load", "segment", "tone", "stipple", "tour", "uncross", "verify", "score")
 #: Stages that run only for some options (not counted by progress displays).
 OPTIONAL_STAGES = ("features",)
-UNCROSS_METHODS = ("exact", "raster")
 
 
 @dataclass(frozen=True)
@@ -52,7 +60,7 @@ class PortraitParams:
     white_cutoff: float = 1.0
     features: float = 0.0
     solver: str = "ils"
-    effort: float = tour.DEFAULT_EFFORT
+    effort: float = DEFAULT_EFFORT
     time_budget: float | None = None
     uncross: str = "exact"
     raster_connectivity: int = 8
@@ -94,7 +102,7 @@ class PortraitParams:
             raise ParameterError(f"--white-cutoff must be in (0, 1], got {self.white_cutoff}")
         if self.stippler not in stipple.STIPPLERS:
             raise ParameterError(f"unknown stippler {self.stippler!r}")
-        if self.solver not in tour.SOLVERS:
+        if self.solver not in SOLVERS:
             raise ParameterError(f"unknown tour solver {self.solver!r}")
         if self.effort < 0:
             raise ParameterError(f"--effort must not be negative, got {self.effort}")
@@ -104,6 +112,20 @@ class PortraitParams:
             raise ParameterError(f"--uncross must be one of {UNCROSS_METHODS}")
         if self.raster_connectivity not in (4, 8):
             raise ParameterError("raster connectivity must be 4 or 8")
+
+    def curve_params(self) -> CurveParams:
+        """The options of the curve stages (:func:`chitrakar.curve.draw_curve`)."""
+        assert self.seed is not None
+        return CurveParams(
+            points=self.points,
+            seed=self.seed,
+            stippler=self.stippler,
+            solver=self.solver,
+            effort=self.effort,
+            time_budget=self.time_budget,
+            uncross=self.uncross,
+            raster_connectivity=self.raster_connectivity,
+        )
 
     def with_seed(self) -> PortraitParams:
         """The same parameters with a concrete seed (drawn fresh if none was given)."""
@@ -125,9 +147,9 @@ class Portrait:
     vertices: np.ndarray
     length_px: float
     tour_length_px: float
-    uncross_report: uncross.UncrossResult
-    tour_info: tour.TourInfo
-    raster_report: uncross.RasterReport | None = None
+    uncross_report: UncrossResult
+    tour_info: TourInfo
+    raster_report: RasterReport | None = None
     score: Likeness | None = None
     face_score: Likeness | None = None
     face_box: tuple[float, float, float, float] | None = None
@@ -137,17 +159,6 @@ class Portrait:
     def seed(self) -> int:
         assert self.params.seed is not None
         return self.params.seed
-
-
-@contextmanager
-def _timed(
-    timings: dict[str, float], name: str, on_stage: Callable[[str], None] | None
-) -> Iterator[None]:
-    if on_stage is not None:
-        on_stage(name)
-    start = time.perf_counter()
-    yield
-    timings[name] = round(time.perf_counter() - start, 4)
 
 
 @dataclass(frozen=True)
@@ -175,13 +186,13 @@ def prepare_portrait(
     """Load, segment, tone and build the stipple density (deterministic, no seed needed)."""
     params.validate()
     timings: dict[str, float] = {}
-    with _timed(timings, "load", on_stage):
+    with timed(timings, "load", on_stage):
         photo = (
             source
             if isinstance(source, capture.Photo)
             else capture.load_image(source, max_size=params.max_size)
         )
-    with _timed(timings, "segment", on_stage):
+    with timed(timings, "segment", on_stage):
         faces = (
             _faces(photo.rgb) if params.segmenter != "none" or params.frame == "portrait" else []
         )
@@ -205,7 +216,7 @@ def prepare_portrait(
                 feather_px=params.feather_px,
                 faces=[face_in_crop],
             )
-    with _timed(timings, "tone", on_stage):
+    with timed(timings, "tone", on_stage):
         toned = tone.tone_image(
             photo.rgb,
             None if params.segmenter == "none" else seg.alpha,
@@ -227,7 +238,7 @@ def prepare_portrait(
         toned = dataclasses.replace(toned, tone=levels)
     face_box, features = None, None
     if params.features > 0:
-        with _timed(timings, "features", on_stage):
+        with timed(timings, "features", on_stage):
             from . import face
 
             found = face.detect_faces(photo.rgb)
@@ -338,51 +349,24 @@ def finish_portrait(
     *,
     on_stage: Callable[[str], None] | None = None,
 ) -> Portrait:
-    """Stipple, tour, uncross and verify with ``params.seed`` (drawn if None)."""
+    """Stipple, tour, uncross, verify (:func:`chitrakar.curve.draw_curve`) and score with
+    ``params.seed`` (drawn if None)."""
     params = params.with_seed()
     params.validate()
-    seeds = np.random.SeedSequence(params.seed).spawn(3)
-    stipple_rng, uncross_rng, tour_rng = (np.random.default_rng(s) for s in seeds)
-    timings = dict(prepared.timings_s)
-    with _timed(timings, "stipple", on_stage):
-        points = stipple.stipple(
-            prepared.tone.tone,
-            params.points,
-            method=params.stippler,
-            rng=stipple_rng,
-            weights=prepared.density,
-        )
-        points = geometry.prepare_points(points)
-    with _timed(timings, "tour", on_stage):
-        order, tour_info = tour.solve_tour_info(
-            points,
-            solver=params.solver,
-            effort=params.effort,
-            time_budget=params.time_budget,
-            rng=tour_rng,
-        )
-        tour_length = geometry.tour_length(points, order)
-    raster_report = None
-    with _timed(timings, "uncross", on_stage):
-        if params.uncross == "raster":
-            result, raster_report = uncross.uncross_raster(
-                points, order, connectivity=params.raster_connectivity, rng=uncross_rng
-            )
-        else:
-            result = uncross.uncross(points, order, rng=uncross_rng, verify=False)
-        vertices = result.points[result.tour]
-    with _timed(timings, "verify", on_stage):
-        if not geometry.is_simple_closed(vertices):
-            raise RuntimeError("internal error: the curve failed the shapely simplicity check")
-    with _timed(timings, "score", on_stage):
+    curve = draw_curve(prepared.tone.tone, prepared.density, params.curve_params(), on_stage)
+    timings = {**prepared.timings_s, **curve.timings_s}
+    with timed(timings, "score", on_stage):
         from .score import likeness
 
-        score = likeness(vertices, prepared.tone.tone, prepared.segmentation.alpha)
+        score = likeness(curve.vertices, prepared.tone.tone, prepared.segmentation.alpha)
         face_score = (
             None
             if prepared.face_box is None
             else likeness(
-                vertices, prepared.tone.tone, prepared.segmentation.alpha, box=prepared.face_box
+                curve.vertices,
+                prepared.tone.tone,
+                prepared.segmentation.alpha,
+                box=prepared.face_box,
             )
         )
     return Portrait(
@@ -390,13 +374,13 @@ def finish_portrait(
         photo=prepared.photo,
         segmentation=prepared.segmentation,
         tone=prepared.tone,
-        stipples=points,
-        vertices=vertices,
-        length_px=geometry.tour_length(vertices),
-        tour_length_px=tour_length,
-        uncross_report=result,
-        tour_info=tour_info,
-        raster_report=raster_report,
+        stipples=curve.stipples,
+        vertices=curve.vertices,
+        length_px=curve.length_px,
+        tour_length_px=curve.tour_length_px,
+        uncross_report=curve.uncross_report,
+        tour_info=curve.tour_info,
+        raster_report=curve.raster_report,
         score=score,
         face_score=face_score,
         face_box=prepared.face_box,

@@ -19,7 +19,6 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from numba import njit
 
 from .errors import ParameterError
 
@@ -111,30 +110,6 @@ def probabilistic_stipple(
     return np.column_stack([cols + jitter[:, 0], rows + jitter[:, 1]]).astype(np.float64)
 
 
-@njit(cache=True)
-def _assign(px, py, sites, owner, neighbours):
-    """Nearest site of each pixel among its current owner and the owner's neighbours."""
-    changed = 0
-    for i in range(px.shape[0]):
-        o = owner[i]
-        best = o
-        dx = px[i] - sites[o, 0]
-        dy = py[i] - sites[o, 1]
-        best_d = dx * dx + dy * dy
-        for k in range(neighbours.shape[1]):
-            c = neighbours[o, k]
-            dx = px[i] - sites[c, 0]
-            dy = py[i] - sites[c, 1]
-            d = dx * dx + dy * dy
-            if d < best_d:
-                best_d = d
-                best = c
-        if best != o:
-            owner[i] = best
-            changed += 1
-    return changed
-
-
 def voronoi_stipple(
     weights: np.ndarray,
     n_points: int,
@@ -175,6 +150,8 @@ def voronoi_stipple(
     """
     from scipy.spatial import cKDTree
 
+    from ._kernels import assign_nearest
+
     rng = np.random.default_rng(rng)
     points = (
         probabilistic_stipple(1.0 - np.clip(weights, 0, 1), n_points, rng=rng, weights=weights)
@@ -198,7 +175,7 @@ def voronoi_stipple(
                 tree = cKDTree(points)
                 neighbours = np.asarray(tree.query(points, k=k + 1, workers=-1)[1][:, 1:])
                 neighbours = np.ascontiguousarray(neighbours, np.int64)
-            _assign(px, py, points, owner, neighbours)
+            assign_nearest(px, py, points, owner, neighbours)
         mass = np.bincount(owner, weights=w, minlength=n_points)
         cx = np.bincount(owner, weights=wx, minlength=n_points)
         cy = np.bincount(owner, weights=wy, minlength=n_points)

@@ -10,18 +10,16 @@ lengths (as some TSP-art tools do) is wrong and leaves crossings.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 from scipy.spatial import cKDTree
 
+from .curve import DEFAULT_EFFORT, SOLVERS, TourInfo
 from .errors import GeometryError
 
 #: Candidate neighbours per point for the local search.
 DEFAULT_NEIGHBOURS = 10
-#: Default kicks per point of the iterated local search.
-DEFAULT_EFFORT = 0.6
 #: Flips in a Lin-Kernighan chain of the ``lk`` solver.
 LK_DEPTH = 25
 #: Longest segment a perturbation kick moves.
@@ -826,16 +824,6 @@ def perturb(
     return t, done, kept
 
 
-@dataclass(frozen=True)
-class TourInfo:
-    """How a tour was made (recorded in ``curve.json``)."""
-
-    solver: str
-    kicks: int
-    kicks_kept: int
-    seconds: dict[str, float]
-
-
 def _solve(
     points: np.ndarray,
     rng: np.random.Generator,
@@ -878,14 +866,6 @@ def _solve(
         timings["perturbation"] = time.perf_counter() - start
     info = TourInfo(solver, done, kept, {k: round(v, 4) for k, v in timings.items()})
     return first[local], info
-
-
-#: Tour heuristics by name, with a one-line description.
-SOLVERS: dict[str, str] = {
-    "ils": "greedy edge; 2-opt, Or-opt and 3-opt; then double-bridge kicks (effort x n)",
-    "lk": "as ils, plus Lin-Kernighan flip chains (depth 25): slower, shorter (quality mode)",
-    "greedy-2opt": "greedy edge, then 2-opt + Or-opt only; no kicks (fastest)",
-}
 
 
 def solve_tour(

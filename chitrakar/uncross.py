@@ -11,11 +11,10 @@ loop continues. Finally shapely checks the result; a curve that fails is an erro
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numba import njit
 
+from .curve import RasterReport, UncrossResult
 from .errors import GeometryError
 from .geometry import (
     find_crossings,
@@ -29,37 +28,6 @@ from .tour import move_2opt
 #: Nudge size, in grid steps, for degenerate collinear contacts.
 _NUDGE = 64
 _MAX_ROUNDS = 10_000
-
-
-@dataclass(frozen=True)
-class UncrossResult:
-    """Outcome of :func:`uncross`.
-
-    Attributes
-    ----------
-    points : (N, 2) float64 ndarray
-        The points, snapped to the exact grid; equal to the input unless some were nudged.
-    tour : (N,) int64 ndarray
-        The crossing-free tour.
-    crossings_found : int
-        Intersecting edge pairs in the input tour.
-    fixes : int
-        2-opt exchanges applied.
-    rounds : int
-        Detection passes run.
-    nudged : int
-        Vertices moved (by at most ``max_nudge_px``) to break collinear degeneracies.
-    max_nudge_px : float
-        Largest distance any point moved.
-    """
-
-    points: np.ndarray
-    tour: np.ndarray
-    crossings_found: int
-    fixes: int
-    rounds: int
-    nudged: int
-    max_nudge_px: float
 
 
 @njit(cache=True)
@@ -292,16 +260,6 @@ def _raster_pass(cells, xy, tour, pos, owner, stamp_of, stamp, width, four, buf)
                 owner[cell, 0] = a
                 owner[cell, 1] = b
     return fixes
-
-
-@dataclass(frozen=True)
-class RasterReport:
-    """What the raster method (the paper's Algorithm 2) did before the exact pass finished."""
-
-    passes: int
-    fixes: int
-    missed: int
-    connectivity: int
 
 
 def uncross_raster(

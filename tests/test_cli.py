@@ -146,10 +146,15 @@ def test_real_entry_point_has_no_traceback(tmp_path: Path) -> None:
     assert proc.stderr.strip() == f"chitrakar: error: {tmp_path / 'missing.png'}: no such file"
 
 
-def test_cli_defaults_match_the_library() -> None:
-    from chitrakar import cli, tour
-
-    assert cli.DEFAULT_EFFORT == tour.DEFAULT_EFFORT
+def test_cli_and_pipeline_load_without_numba() -> None:
+    # the parent process of a portrait run never loads the compilers (chitrakar.worker)
+    code = (
+        "import sys, chitrakar.cli, chitrakar.pipeline, chitrakar.export; "
+        "print(sorted(m for m in ('numba', 'llvmlite', 'chitrakar.tour') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,191 @@
+"""Stages 4 to 6 behind one front door: tone image to stipples to a verified Jordan curve.
+
+:func:`draw_curve` runs stipple → tour → uncross → verify, the seeded and compiled (numba)
+part of the pipeline. This module itself is light: it holds the choices and defaults of those
+stages and the plain records they return, and imports the compiled modules only when
+:func:`draw_curve` runs, so options can be validated and finished curves held (the CLI, the
+web app, ``chitrakar plan``) without loading numba.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
+
+#: Default kicks per point of the iterated local search.
+DEFAULT_EFFORT = 0.6
+
+#: Tour heuristics by name, with a one-line description.
+SOLVERS: dict[str, str] = {
+    "ils": "greedy edge; 2-opt, Or-opt and 3-opt; then double-bridge kicks (effort x n)",
+    "lk": "as ils, plus Lin-Kernighan flip chains (depth 25): slower, shorter (quality mode)",
+    "greedy-2opt": "greedy edge, then 2-opt + Or-opt only; no kicks (fastest)",
+}
+
+#: Crossing removal methods: the exact grid search, or the paper's raster method.
+UNCROSS_METHODS = ("exact", "raster")
+
+
+@dataclass(frozen=True)
+class TourInfo:
+    """How a tour was made (recorded in ``curve.json``)."""
+
+    solver: str
+    kicks: int
+    kicks_kept: int
+    seconds: dict[str, float]
+
+
+@dataclass(frozen=True)
+class UncrossResult:
+    """Outcome of :func:`chitrakar.uncross.uncross`.
+
+    Attributes
+    ----------
+    points : (N, 2) float64 ndarray
+        The points, snapped to the exact grid; equal to the input unless some were nudged.
+    tour : (N,) int64 ndarray
+        The crossing-free tour.
+    crossings_found : int
+        Intersecting edge pairs in the input tour.
+    fixes : int
+        2-opt exchanges applied.
+    rounds : int
+        Detection passes run.
+    nudged : int
+        Vertices moved (by at most ``max_nudge_px``) to break collinear degeneracies.
+    max_nudge_px : float
+        Largest distance any point moved.
+    """
+
+    points: np.ndarray
+    tour: np.ndarray
+    crossings_found: int
+    fixes: int
+    rounds: int
+    nudged: int
+    max_nudge_px: float
+
+
+@dataclass(frozen=True)
+class RasterReport:
+    """What the raster method (the paper's Algorithm 2) did before the exact pass finished."""
+
+    passes: int
+    fixes: int
+    missed: int
+    connectivity: int
+
+
+@dataclass(frozen=True)
+class CurveParams:
+    """The options of the curve stages (a part of :class:`chitrakar.pipeline.PortraitParams`)."""
+
+    points: int
+    seed: int
+    stippler: str = "voronoi"
+    solver: str = "ils"
+    effort: float = DEFAULT_EFFORT
+    time_budget: float | None = None
+    uncross: str = "exact"
+    raster_connectivity: int = 8
+
+
+@dataclass
+class Curve:
+    """What the curve stages made of a tone image: the stipples and the verified Jordan curve."""
+
+    stipples: np.ndarray
+    vertices: np.ndarray
+    length_px: float
+    tour_length_px: float
+    uncross_report: UncrossResult
+    tour_info: TourInfo
+    raster_report: RasterReport | None
+    timings_s: dict[str, float]
+
+
+@contextmanager
+def timed(
+    timings: dict[str, float], name: str, on_stage: Callable[[str], None] | None
+) -> Iterator[None]:
+    """Record the wall time of a stage in ``timings[name]``, announcing it to ``on_stage``."""
+    if on_stage is not None:
+        on_stage(name)
+    start = time.perf_counter()
+    yield
+    timings[name] = round(time.perf_counter() - start, 4)
+
+
+def draw_curve(
+    tone_image: np.ndarray,
+    density: np.ndarray,
+    params: CurveParams,
+    on_stage: Callable[[str], None] | None = None,
+) -> Curve:
+    """Stipple, tour, uncross and verify.
+
+    Parameters
+    ----------
+    tone_image : (H, W) float64 ndarray
+        The tone the stipples are placed on (0 black, 1 white).
+    density : (H, W) float64 ndarray
+        Stipple weights (:func:`chitrakar.stipple.darkness` and the tone options).
+    params : CurveParams
+    on_stage : callable, optional
+        Called with each stage name as it starts.
+
+    Returns
+    -------
+    Curve
+        Verified simple (shapely) and closed; an internal error is raised otherwise.
+    """
+    import numpy as np
+
+    from . import geometry, stipple, tour, uncross
+
+    seeds = np.random.SeedSequence(params.seed).spawn(3)
+    stipple_rng, uncross_rng, tour_rng = (np.random.default_rng(s) for s in seeds)
+    timings: dict[str, float] = {}
+    with timed(timings, "stipple", on_stage):
+        points = stipple.stipple(
+            tone_image, params.points, method=params.stippler, rng=stipple_rng, weights=density
+        )
+        points = geometry.prepare_points(points)
+    with timed(timings, "tour", on_stage):
+        order, tour_info = tour.solve_tour_info(
+            points,
+            solver=params.solver,
+            effort=params.effort,
+            time_budget=params.time_budget,
+            rng=tour_rng,
+        )
+        tour_length = geometry.tour_length(points, order)
+    raster_report = None
+    with timed(timings, "uncross", on_stage):
+        if params.uncross == "raster":
+            result, raster_report = uncross.uncross_raster(
+                points, order, connectivity=params.raster_connectivity, rng=uncross_rng
+            )
+        else:
+            result = uncross.uncross(points, order, rng=uncross_rng, verify=False)
+        vertices = result.points[result.tour]
+    with timed(timings, "verify", on_stage):
+        if not geometry.is_simple_closed(vertices):
+            raise RuntimeError("internal error: the curve failed the shapely simplicity check")
+    return Curve(
+        stipples=points,
+        vertices=vertices,
+        length_px=geometry.tour_length(vertices),
+        tour_length_px=tour_length,
+        uncross_report=result,
+        tour_info=tour_info,
+        raster_report=raster_report,
+        timings_s=timings,
+    )
