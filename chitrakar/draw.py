@@ -75,7 +75,11 @@ def plan_drawing(
     placement = place(vertices_px, width_px, height_px, config)
     m = config.motion
     plan = plan_motion(
-        placement.sheet_xy, speed=m.speed, acceleration=m.acceleration, cornering=m.cornering
+        placement.sheet_xy,
+        speed=m.speed,
+        acceleration=m.acceleration,
+        cornering=m.cornering,
+        blend=m.blend,
     )
     base_path = sheet_to_base(plan.path, config.sheet)
     lift = config.sheet.axes[2] * m.pen_up

@@ -7,6 +7,12 @@ what the acceleration allows over the neighbouring segments, with speed 0 at bot
 segment is then an exact trapezoid (or triangle) from its entry to its exit speed, so the
 planned time is a closed-form sum. The stop-and-go time is what one blocking move per point
 costs (speed 0 at every vertex), the paper's way of drawing.
+
+GRBL's rule alone assumes the deviation arc fits between the neighbouring corners; on TSP-art
+strokes (about 1 mm, turning 60 degrees on median) it often does not. With ``blend`` (the
+largest blend radius the program may command, also at most ``BLEND_FRACTION`` x the shorter
+neighbouring segment) each corner speed is also capped by the arc that blend actually drives,
+of radius ``r / tan(turn / 2)``: the plan then times the motion the program commands.
 """
 
 from __future__ import annotations
@@ -77,8 +83,27 @@ def peak_speeds(
     return np.minimum(vmax, np.sqrt(np.maximum(acc * lengths + (v0**2 + v1**2) / 2, 0.0)))
 
 
-def junction_limits(path: np.ndarray, vmax: float, acc: float, deviation: float) -> np.ndarray:
-    """Corner speed limits by junction deviation (GRBL): 0 at both ends, ``vmax`` on straights."""
+#: Blend radii are at most this share of the shorter neighbouring segment (never overlap).
+BLEND_FRACTION = 0.45
+
+
+def blend_radii(path: np.ndarray, limit: float) -> np.ndarray:
+    """Blend radius at each vertex: ``min(limit, BLEND_FRACTION x shorter segment)``, 0 at ends."""
+    lengths = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    r = np.zeros(len(path))
+    if len(path) > 2:
+        r[1:-1] = np.minimum(limit, BLEND_FRACTION * np.minimum(lengths[:-1], lengths[1:]))
+    return r
+
+
+def junction_limits(
+    path: np.ndarray, vmax: float, acc: float, deviation: float, blend: float | None = None
+) -> np.ndarray:
+    """Corner speed limits by junction deviation (GRBL): 0 at both ends, ``vmax`` on straights.
+
+    With ``blend``, also at most ``sqrt(acc * R)`` for the arc of the commanded blend
+    (:func:`blend_radii`), ``R = r / tan(turn / 2)``.
+    """
     d = np.diff(path, axis=0)
     lengths = np.linalg.norm(d, axis=1)
     u = d / np.where(lengths > 0, lengths, 1.0)[:, None]
@@ -90,6 +115,12 @@ def junction_limits(path: np.ndarray, vmax: float, acc: float, deviation: float)
         with np.errstate(divide="ignore", invalid="ignore"):
             v2 = acc * deviation * sin_half / (1.0 - sin_half)
         v = np.where(sin_half >= 1.0 - 1e-12, vmax, np.sqrt(np.maximum(v2, 0.0)))
+        if blend is not None:
+            # turn = pi - theta; tan(turn / 2) = cos(theta / 2) / sin(theta / 2)
+            cos_half = np.sqrt(np.clip(0.5 * (1.0 + cos_theta), 0.0, 1.0))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                arc = blend_radii(path, blend)[1:-1] * sin_half / cos_half
+            v = np.minimum(v, np.where(cos_half > 1e-12, np.sqrt(acc * arc), vmax))
         limit[1:-1] = np.minimum(v, vmax)
     return limit
 
@@ -100,6 +131,7 @@ def plan_motion(
     speed: float,
     acceleration: float,
     cornering: float,
+    blend: float | None = None,
     closed: bool = True,
 ) -> MotionPlan:
     """Plan the fastest motion along ``path`` within the limits.
@@ -112,6 +144,9 @@ def plan_motion(
         Tool speed and acceleration limits (m/s, m/s^2).
     cornering : float
         Junction deviation (m): 0 stops at every corner.
+    blend : float, optional
+        Largest blend radius the program commands (m): corners are also capped by the arcs
+        of those blends (see the module docstring). None: junction deviation only (GRBL).
     closed : bool
         Append the first vertex at the end (a closed curve returns to its start).
 
@@ -127,7 +162,7 @@ def plan_motion(
     if closed:
         pts = np.vstack([pts, pts[:1]])
     lengths = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-    v = junction_limits(pts, speed, acceleration, cornering)
+    v = junction_limits(pts, speed, acceleration, cornering, blend)
     v = np.minimum(v, _passes(lengths, v, acceleration))
     peak = peak_speeds(lengths, v[:-1], v[1:], speed, acceleration)
     times = segment_times(lengths, v[:-1], v[1:], speed, acceleration)

@@ -79,7 +79,12 @@ class StudyResult:
 def _time(path: np.ndarray, closed: bool, config: DrawingConfig) -> tuple[float, float]:
     m = config.motion
     plan = plan_motion(
-        path, speed=m.speed, acceleration=m.acceleration, cornering=m.cornering, closed=closed
+        path,
+        speed=m.speed,
+        acceleration=m.acceleration,
+        cornering=m.cornering,
+        blend=m.blend,
+        closed=closed,
     )
     return plan.total_time, plan.stop_and_go_time
 

@@ -21,10 +21,8 @@ import numpy as np
 
 from . import __version__
 from .config import DrawingConfig
-from .plan import MotionPlan
+from .plan import BLEND_FRACTION, MotionPlan, blend_radii
 
-#: Blend radius as a fraction of the shorter neighbouring segment.
-BLEND_FRACTION = 0.45
 #: Limits the checker enforces on what we emit (a UR5 can do more; we never ask for it).
 MAX_TOOL_SPEED = 1.0  # m/s
 MAX_TOOL_ACCELERATION = 5.0  # m/s^2
@@ -39,15 +37,6 @@ class Program:
     text: str
     moves: int
     planned_s: float
-
-
-def blend_radii(path: np.ndarray, limit: float) -> np.ndarray:
-    """Blend radius at each vertex of ``path`` (0 at both ends)."""
-    lengths = np.linalg.norm(np.diff(path, axis=0), axis=1)
-    r = np.zeros(len(path))
-    if len(path) > 2:
-        r[1:-1] = np.minimum(limit, BLEND_FRACTION * np.minimum(lengths[:-1], lengths[1:]))
-    return r
 
 
 def _pose(p: np.ndarray, rot: tuple[float, float, float]) -> str:

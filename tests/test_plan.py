@@ -55,3 +55,35 @@ def test_plan_beats_stop_and_go_and_matches_numerical_integration() -> None:
         else plan.segment_times(p.lengths, zero, zero, 0.25, 1.2).sum()
     )
     assert plan.integrated_time(p, dt=1e-4) == pytest.approx(p.total_time, rel=0.01)
+
+
+def test_blend_arcs_cap_corner_speeds() -> None:
+    # a right-angle corner between 1 mm strokes: the blend is 0.45 mm, and the arc it drives
+    # has radius r / tan(45 deg) = 0.45 mm, so the corner is taken at sqrt(a * 0.45 mm)
+    corner = np.array([[0.0, 0.0], [1e-3, 0.0], [1e-3, 1e-3]])
+    grbl = plan.junction_limits(corner, 0.25, 1.2, 2e-3)
+    capped = plan.junction_limits(corner, 0.25, 1.2, 2e-3, blend=1e-3)
+    assert capped[1] == pytest.approx(np.sqrt(1.2 * 0.45e-3))
+    assert capped[1] < grbl[1]  # 2 mm of deviation alone would allow more
+    # a right angle on long strokes: the 1 mm blend drives a 1 mm arc, wider than the 0.2 mm
+    # deviation's 0.48 mm one, so the deviation is the tighter limit and the cap changes nothing
+    long = np.array([[0.0, 0.0], [0.1, 0.0], [0.1, 0.1]])
+    assert plan.junction_limits(long, 0.25, 1.2, 2e-4, blend=1e-3)[1] == pytest.approx(
+        plan.junction_limits(long, 0.25, 1.2, 2e-4)[1]
+    )
+    # a gentle bend (5.7 deg) with a 1 mm blend: an arc of 1 mm / tan(2.86 deg) = 20 mm
+    bend = np.array([[0.0, 0.0], [0.1, 0.0], [0.2, 0.01]])
+    turn = np.arctan2(0.01, 0.1)
+    assert plan.junction_limits(bend, 0.25, 1.2, 2e-4, blend=1e-3)[1] == pytest.approx(
+        np.sqrt(1.2 * 1e-3 / np.tan(turn / 2))
+    )
+    # straight on: no limit from either rule
+    line = np.array([[0.0, 0.0], [1e-3, 0.0], [2e-3, 0.0]])
+    assert plan.junction_limits(line, 0.25, 1.2, 2e-4, blend=1e-3)[1] == 0.25
+    path = np.cumsum(np.random.default_rng(2).normal(0, 1e-3, (400, 2)), axis=0)
+    with_arcs = plan.plan_motion(path, speed=0.25, acceleration=1.2, cornering=2e-4, blend=1e-3)
+    assert plan.integrated_time(with_arcs, dt=1e-4) == pytest.approx(with_arcs.total_time, rel=0.01)
+    assert (
+        with_arcs.total_time
+        >= plan.plan_motion(path, speed=0.25, acceleration=1.2, cornering=2e-4).total_time
+    )

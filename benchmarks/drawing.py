@@ -1,0 +1,104 @@
+"""Benchmark: drawing time of a portrait against stop-and-go, and what bounds it.
+
+Baseline in the same run: *stop-and-go*, one blocking move per point (a triangle or trapezoid
+from rest to rest on every segment), which is what the paper's 27 minutes for 10,000 points
+amount to. Rows:
+
+* the look-ahead planner (junction deviation, GRBL's method) at several cornering deviations;
+* *fillet bound*: every corner rounded by the largest circular arc that still fits in half of
+  each neighbouring segment, taken at the speed where its centripetal acceleration is the
+  acceleration limit. A pen that follows the line through the stipples cannot corner faster
+  (wider arcs cut across the neighbouring corners), so this bounds any planner;
+* *straight-line bound*: no corner limit at all, only speed and acceleration along the path.
+
+Usage: ``python benchmarks/drawing.py [CURVE.json] [--config robot.toml]``
+(default: the `make demo` portrait, 10,000 points of Grace Hopper, seed 2026).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from chitrakar.config import load_config
+from chitrakar.place import place
+from chitrakar.plan import _passes, plan_motion, segment_times
+
+CORNERING_MM = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0)
+
+
+def fillet_bound_time(path: np.ndarray, speed: float, acc: float) -> tuple[float, float]:
+    """Time with corners at ``sqrt(acc * R)``, R the largest arc inside the half-segments.
+
+    Returns (seconds, median corner deviation of those arcs in metres).
+    """
+    pts = np.vstack([path, path[:1]])
+    d = np.diff(pts, axis=0)
+    lengths = np.linalg.norm(d, axis=1)
+    u = d / lengths[:, None]
+    turn = np.arccos(np.clip(np.einsum("ij,ij->i", u[:-1], u[1:]), -1.0, 1.0))
+    half = np.minimum(lengths[:-1], lengths[1:]) / 2
+    radius = half / np.tan(np.maximum(turn, 1e-12) / 2)
+    deviation = radius * (1 / np.cos(turn / 2) - 1)
+    limit = np.full(len(pts), speed)
+    limit[0] = limit[-1] = 0.0
+    limit[1:-1] = np.minimum(np.sqrt(acc * radius), speed)
+    v = np.minimum(limit, _passes(lengths, limit, acc))
+    return float(segment_times(lengths, v[:-1], v[1:], speed, acc).sum()), float(
+        np.median(deviation)
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("curve", nargs="?", type=Path, help="a curve.json [default: the demo]")
+    parser.add_argument("--config", type=Path, default=None)
+    args = parser.parse_args()
+    if args.curve is None:
+        from chitrakar.pipeline import PortraitParams, make_portrait
+
+        portrait = make_portrait("sample:grace_hopper", PortraitParams(seed=2026))
+        vertices, width, height = portrait.vertices, portrait.photo.width, portrait.photo.height
+        name = "make demo portrait (Grace Hopper, 10,000 points, seed 2026)"
+    else:
+        doc = json.loads(args.curve.read_text())
+        vertices = np.asarray(doc["vertices"], float)
+        width, height, name = doc["width"], doc["height"], str(args.curve)
+    config = load_config(args.config)
+    m = config.motion
+    xy = place(vertices, width, height, config).sheet_xy
+    lengths = np.linalg.norm(np.diff(np.vstack([xy, xy[:1]]), axis=0), axis=1)
+    stop_go = float(segment_times(lengths, 0 * lengths, 0 * lengths, m.speed, m.acceleration).sum())
+
+    rows: list[tuple[str, float, str]] = [("stop-and-go (baseline)", stop_go, "")]
+    for mm in CORNERING_MM:
+        for blend in (None, m.blend):
+            plan = plan_motion(
+                xy, speed=m.speed, acceleration=m.acceleration, cornering=mm / 1000, blend=blend
+            )
+            default = " **(default)**" if blend and abs(mm / 1000 - m.cornering) < 1e-12 else ""
+            kind = "GRBL junction deviation" if blend is None else "+ blend arcs"
+            rows.append((f"planner, cornering {mm:g} mm, {kind}{default}", plan.total_time, ""))
+    bound, dev = fillet_bound_time(xy, m.speed, m.acceleration)
+    rows.append(("fillet bound (line followed)", bound, f"median rounding {dev * 1000:.2f} mm"))
+    free = plan_motion(xy, speed=m.speed, acceleration=m.acceleration, cornering=1e9)
+    rows.append(("straight-line bound (no corners)", free.total_time, ""))
+
+    print(f"# {name}: {len(xy):,} moves, {lengths.sum():.2f} m, {config.drawing.size * 1000:g} mm")
+    print(
+        f"# {m.speed:g} m/s, {m.acceleration:g} m/s^2; {time.strftime('%Y-%m-%d')}, "
+        f"{platform.python_version()}"
+    )
+    print("| run | minutes | vs stop-and-go | note |")
+    print("|---|---:|---:|---|")
+    for label, seconds, note in rows:
+        print(f"| {label} | {seconds / 60:.2f} | {100 * seconds / stop_go:.0f} % | {note} |")
+
+
+if __name__ == "__main__":
+    main()
