@@ -833,11 +833,15 @@ def send(
 
 
 def _planned_seconds(program: str) -> float:
-    """Planned time of a program, from our emitter's per-move speeds (a rough upper bound)."""
+    """Planned time of a program: the emitter's ``# planned N s`` line, else a rough upper
+    bound from the per-move speeds (scripts from elsewhere or older versions)."""
     import re
 
     import numpy as np
 
+    stated = re.search(r"^\s*# planned ([0-9.]+) s$", program, re.MULTILINE)
+    if stated:
+        return float(stated.group(1))
     moves = re.findall(r"move[pl]\(p\[([^\]]+)\][^v]*v=([0-9.eE+-]+)", program)
     if len(moves) < 2:
         return 0.0

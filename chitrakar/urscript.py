@@ -116,8 +116,10 @@ def emit_programs(
                 f"  movel({_pose(draw[-1] + lift, rot)}, a=0.5, v={m.approach_speed:.4f})  # lift"
             )
             extra += m.pen_up / m.approach_speed
-        lines.append("end")
         planned = float(plan.times[first - 1 : last].sum()) + extra
+        # read back by `chitrakar send` for its time-left estimate
+        lines.insert(2, f"  # planned {planned:.3f} s")
+        lines.append("end")
         programs.append(
             Program(f"{name}_{k + 1:03d}", "\n".join(lines) + "\n", last - first + 1, planned)
         )

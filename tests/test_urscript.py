@@ -36,11 +36,19 @@ def test_chunks_structure_and_moves(setup) -> None:  # type: ignore[no-untyped-d
     for a, b in itertools.pairwise(programs):
         last_move = [ln for ln in a.text.splitlines() if ln.strip().startswith("movep")][-1]
         assert last_move.rstrip().endswith("r=0.000000)")
-        first = b.text.splitlines()[3]
+        first = b.text.splitlines()[4]
         assert first.strip().startswith("movel(") and last_move.split("p[")[1][:40] in first
     assert sum(q.planned_s for q in programs) == pytest.approx(
         p.total_time + 2 * cfg.motion.pen_up / cfg.motion.approach_speed
     )
+    # each program states its planned time; the sender's time-left estimate reads it back
+    from chitrakar.cli import _planned_seconds
+
+    for q in programs:
+        assert f"  # planned {q.planned_s:.3f} s\n" in q.text
+        assert _planned_seconds(q.text) == pytest.approx(q.planned_s, abs=1e-3)
+        unstated = q.text.replace(f"  # planned {q.planned_s:.3f} s\n", "")
+        assert _planned_seconds(unstated) > 0  # older scripts: estimated from the moves
     assert urscript.check_script(text, cfg) == []
 
 
