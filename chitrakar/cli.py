@@ -442,6 +442,7 @@ def serve(
     """
     from .web import serve as serve_studio
 
+    gc.enable()  # a long-running server (see main)
     serve_studio(
         host,
         port,
@@ -894,11 +895,17 @@ def timing_study(outdir: Path, config_path: Path | None) -> None:
 def main(argv: list[str] | None = None) -> None:
     """Entry point: runs the CLI, turning every user error into one line and exit status 2.
 
-    ``argv=None`` means this is the process's command (the console script): then the
-    interpreter's final garbage collection is skipped (:func:`gc.freeze`). It would walk the
-    millions of objects numba and scipy made at import (0.15-0.2 s of a 1.5 s portrait run),
-    only to free memory the operating system takes back anyway; files are all closed by then.
+    ``argv=None`` means this is the process's command (the console script). A command is
+    short-lived and makes little cyclic garbage (a portrait run: about a thousand objects),
+    while numba and scipy create some 120,000 long-lived objects at import that every pass
+    of the cyclic garbage collector walks again: 0.1 s of a 1.5 s portrait run in automatic
+    passes, and 0.15-0.2 s more for the interpreter's final one. So the collector is off for
+    the command (``serve``, which runs for long, turns it back on) and frozen at exit;
+    reference counting still frees everything else as usual. The cost: about 100 MB more
+    peak memory on the first run after an install, while numba compiles.
     """
+    if argv is None:
+        gc.disable()
     try:
         _run(argv)
     finally:
