@@ -208,9 +208,10 @@ def write_outputs(
     ]
     if stages:
         files.append(("stages.png", lambda f: f.write(stages_figure(portrait))))
-    # Pillow and zlib release the GIL while they draw and compress: write the files side by side
+    # Pillow and zlib release the GIL while they draw and compress: write the files side by
+    # side, the slowest (the pictures, stages.png first) started first
     with ThreadPoolExecutor(max_workers=3) as pool:
-        done = [pool.submit(atomic_write, outdir / name, write) for name, write in files]
+        done = [pool.submit(atomic_write, outdir / name, write) for name, write in files[::-1]]
         for future in done:
             future.result()  # re-raise the first failure
     return [outdir / name for name, _ in files]
