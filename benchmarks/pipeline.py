@@ -83,16 +83,24 @@ def main() -> None:
         cold, cold_mem = run(cmd, env=cold_env)
         rows.append(("portrait (cold numba cache)", f"{n:,}", cold, cold_mem, ""))
         run(cmd)  # untimed: fills the normal numba and bytecode caches
-        warm = [run(cmd) for _ in range(args.repeat)]
+        # each portrait run is paired with an import-floor run just before it: on a shared
+        # host both slow down together, and the pair shows whether a slow run was the host
+        warm, floors = [], []
+        for _ in range(args.repeat):
+            floors.append(run([sys.executable, "-c", IMPORTS])[0])
+            warm.append(run(cmd))
         doc = json.loads((out / "curve.json").read_text())
         stages = " ".join(f"{k}={v:.2f}" for k, v in doc["timings_s"].items())
+        times = [t for t, _ in warm]
+        above_floor = statistics.median(t - f for t, f in zip(times, floors, strict=True))
+        spread = f"range {min(times):.2f}-{max(times):.2f}, minus paired floor {above_floor:.2f}; "
         rows.append(
             (
                 "portrait (warm)",
                 f"{n:,}",
-                statistics.median(t for t, _ in warm),
+                statistics.median(times),
                 max(m for _, m in warm),
-                stages,
+                spread + stages,
             )
         )
 
@@ -101,9 +109,8 @@ def main() -> None:
         f"median of {args.repeat}"
     )
     print(f"# {time.strftime('%Y-%m-%d')}, {os.cpu_count()} cores, Python {sys.version.split()[0]}")
-    print(
-        f"| {'run':<28} | {'points':>8} | {'seconds':>8} | {'peak MiB':>8} | stages (s, last run) |"
-    )
+    header = f"| {'run':<28} | {'points':>8} | {'seconds':>8} | {'peak MiB':>8} |"
+    print(header + " spread; stages (s, last run) |")
     print(f"|{'-' * 30}|{'-' * 10}|{'-' * 10}|{'-' * 10}|{'-' * 22}|")
     for name, n, secs, mem, stages in rows:
         mem_text = f"{mem:8.0f}" if mem else f"{'':>8}"

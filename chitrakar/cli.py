@@ -247,13 +247,44 @@ def portrait(
     directory; with --variants K, one variant-NN/ directory per curve, variants.json and
     contact-sheet.png (then `chitrakar pick OUTDIR N` marks the one to draw).
     """
-    from . import export
-    from .pipeline import STAGES, PortraitParams, make_portrait
+    from .pipeline import PortraitParams
 
     params = PortraitParams(uncross=uncross_method, **options).with_seed()
     params.validate()
     if camera is None and photo is None:
         raise ChitrakarError("give a PHOTO file (or sample:NAME), or --camera CAMERA")
+    helper = None
+    if variants == 1:
+        # numpy and scipy are imported now, once for both processes (the helper forks them)
+        import scipy.spatial  # noqa: F401 - the helper's cKDTree; face finding's ConvexHull
+
+        from . import worker
+
+        helper = worker.start(
+            stippler=params.stippler, solver=params.solver, uncross=params.uncross
+        )
+    try:
+        _portrait_run(photo, params, outdir, variants, workers, no_stages, quiet, camera, helper)
+    finally:
+        if helper is not None:
+            helper.close()
+
+
+def _portrait_run(
+    photo: str | None,
+    params: PortraitParams,
+    outdir: Path | None,
+    variants: int,
+    workers: int | None,
+    no_stages: bool,
+    quiet: bool,
+    camera: str | None,
+    helper: Any,
+) -> None:
+    from . import export
+    from .curve import draw_curve
+    from .pipeline import STAGES, make_portrait
+
     if camera is not None:
         from .camera import save_frame
 
@@ -273,7 +304,7 @@ def portrait(
         return
     progress = _StageProgress(not quiet, len(STAGES) + 1)
     try:
-        result = make_portrait(photo, params, on_stage=progress)
+        result = make_portrait(photo, params, on_stage=progress, drawer=helper or draw_curve)
         progress("write")
         command = replay_command(photo, result.params, outdir, result.tour_info.kicks)
         written = export.write_outputs(result, outdir, command=command, stages=not no_stages)

@@ -111,6 +111,13 @@ class Curve:
     timings_s: dict[str, float]
 
 
+#: ``(tone, density, params, on_stage) -> Curve``: where the curve stages run (this process:
+#: :func:`draw_curve`; a helper process: :class:`chitrakar.worker.CurveWorker`).
+CurveDrawer = Callable[
+    ["np.ndarray", "np.ndarray", CurveParams, "Callable[[str], None] | None"], Curve
+]
+
+
 @contextmanager
 def timed(
     timings: dict[str, float], name: str, on_stage: Callable[[str], None] | None

@@ -17,6 +17,7 @@ from .curve import (
     DEFAULT_EFFORT,
     SOLVERS,
     UNCROSS_METHODS,
+    CurveDrawer,
     CurveParams,
     RasterReport,
     TourInfo,
@@ -348,12 +349,16 @@ def finish_portrait(
     params: PortraitParams,
     *,
     on_stage: Callable[[str], None] | None = None,
+    drawer: CurveDrawer = draw_curve,
 ) -> Portrait:
-    """Stipple, tour, uncross, verify (:func:`chitrakar.curve.draw_curve`) and score with
-    ``params.seed`` (drawn if None)."""
+    """Stipple, tour, uncross, verify and score with ``params.seed`` (drawn if None).
+
+    ``drawer`` runs the curve stages: :func:`chitrakar.curve.draw_curve` here, or a
+    :class:`chitrakar.worker.CurveWorker` that loaded them in a helper process meanwhile.
+    """
     params = params.with_seed()
     params.validate()
-    curve = draw_curve(prepared.tone.tone, prepared.density, params.curve_params(), on_stage)
+    curve = drawer(prepared.tone.tone, prepared.density, params.curve_params(), on_stage)
     timings = {**prepared.timings_s, **curve.timings_s}
     with timed(timings, "score", on_stage):
         from .score import likeness
@@ -393,6 +398,7 @@ def make_portrait(
     params: PortraitParams | None = None,
     *,
     on_stage: Callable[[str], None] | None = None,
+    drawer: CurveDrawer = draw_curve,
 ) -> Portrait:
     """Run every stage from a photo to a verified Jordan curve.
 
@@ -404,6 +410,8 @@ def make_portrait(
         Defaults to ``PortraitParams()``; a missing seed is drawn and recorded.
     on_stage : callable, optional
         Called with each stage name as it starts (for progress displays).
+    drawer : callable, optional
+        Where the curve stages run (see :func:`finish_portrait`).
 
     Returns
     -------
@@ -411,4 +419,4 @@ def make_portrait(
     """
     params = (params or PortraitParams()).with_seed()
     prepared = prepare_portrait(source, params, on_stage=on_stage)
-    return finish_portrait(prepared, params, on_stage=on_stage)
+    return finish_portrait(prepared, params, on_stage=on_stage, drawer=drawer)
