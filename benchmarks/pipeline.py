@@ -1,7 +1,7 @@
 """Benchmark: the whole `chitrakar portrait` process, as a user runs it, stage by stage.
 
-Each row is a separate process (start-up and imports included), timed from outside, with its
-peak resident memory from ``wait4``. Baselines in the same run:
+Each row is a separate process (start-up and imports included), timed from outside, with the
+peak resident memory of it and its helper process (:mod:`chitrakar.worker`) added up. Baselines in the same run:
 
 * ``import floor``: a bare interpreter importing the libraries the pipeline uses. No portrait
   run can be faster than that on this machine.
@@ -30,18 +30,51 @@ IMPORTS = "import numpy, scipy.spatial, scipy.ndimage, skimage, PIL.Image, shape
 BASE_ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
 
 
+def _descendants(pid: int) -> list[int]:
+    try:
+        kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except OSError:
+        return []
+    out = [int(k) for k in kids]
+    for k in list(out):
+        out.extend(_descendants(k))
+    return out
+
+
+def _peak_kib(pid: int) -> int:
+    """Peak resident set (VmHWM) of a live process, in KiB; 0 if it is gone."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
+
+
 def run(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, float]:
-    """Wall seconds and peak RSS (MiB) of one child process."""
+    """Wall seconds, and peak memory (MiB) of the process plus its helper processes.
+
+    The peak is the sum of each process's own peak resident set (the helper is forked, so
+    pages they share count twice: an upper bound), sampled every 20 ms while they run.
+    """
     start = time.perf_counter()
     proc = subprocess.Popen(
         cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env or BASE_ENV
     )
-    _, status, usage = os.wait4(proc.pid, 0)
+    helpers: dict[int, int] = {}
+    while True:
+        pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+        if pid:
+            break
+        for child in _descendants(proc.pid):
+            helpers[child] = max(helpers.get(child, 0), _peak_kib(child))
+        time.sleep(0.02)
     elapsed = time.perf_counter() - start
     if os.waitstatus_to_exitcode(status) != 0:
         err = proc.stderr.read().decode() if proc.stderr else ""
         raise SystemExit(f"benchmark command failed: {' '.join(cmd)}\n{err}")
-    return elapsed, usage.ru_maxrss / 1024.0
+    return elapsed, (usage.ru_maxrss + sum(helpers.values())) / 1024.0
 
 
 def main() -> None:
