@@ -1,7 +1,8 @@
 """Benchmark: the whole `chitrakar portrait` process, as a user runs it, stage by stage.
 
 Each row is a separate process (start-up and imports included), timed from outside, with the
-peak resident memory of it and its helper process (:mod:`chitrakar.worker`) added up. Baselines in the same run:
+peak resident memory of it and its helper process (:mod:`chitrakar.worker`) added up.
+Baselines in the same run:
 
 * ``import floor``: a bare interpreter importing the libraries the pipeline uses. No portrait
   run can be faster than that on this machine.
