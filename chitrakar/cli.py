@@ -247,23 +247,24 @@ def portrait(
     directory; with --variants K, one variant-NN/ directory per curve, variants.json and
     contact-sheet.png (then `chitrakar pick OUTDIR N` marks the one to draw).
     """
-    from .pipeline import PortraitParams
-
-    params = PortraitParams(uncross=uncross_method, **options).with_seed()
-    params.validate()
     if camera is None and photo is None:
         raise ChitrakarError("give a PHOTO file (or sample:NAME), or --camera CAMERA")
     helper = None
     if variants == 1:
-        # numpy and scipy are imported now, once for both processes (the helper forks them)
-        import scipy.spatial  # noqa: F401 - the helper's cKDTree; face finding's ConvexHull
+        # first numpy and scipy.spatial (the helper's cKDTree), imported once for both
+        # processes, then the helper starts numba while this process goes on (chitrakar.worker)
+        import scipy.spatial  # noqa: F401
 
         from . import worker
 
         helper = worker.start(
-            stippler=params.stippler, solver=params.solver, uncross=params.uncross
+            stippler=options["stippler"], solver=options["solver"], uncross=uncross_method
         )
     try:
+        from .pipeline import PortraitParams
+
+        params = PortraitParams(uncross=uncross_method, **options).with_seed()
+        params.validate()
         _portrait_run(photo, params, outdir, variants, workers, no_stages, quiet, camera, helper)
     finally:
         if helper is not None:
