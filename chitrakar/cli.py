@@ -282,9 +282,11 @@ def _portrait_run(
     camera: str | None,
     helper: Any,
 ) -> None:
+    from concurrent.futures import ThreadPoolExecutor
+
     from . import export
     from .curve import draw_curve
-    from .pipeline import STAGES, make_portrait
+    from .pipeline import STAGES, make_portrait, score_portrait
 
     if camera is not None:
         from .camera import save_frame
@@ -305,10 +307,19 @@ def _portrait_run(
         return
     progress = _StageProgress(not quiet, len(STAGES) + 1)
     try:
-        result = make_portrait(photo, params, on_stage=progress, drawer=helper or draw_curve)
+        result = make_portrait(
+            photo, params, on_stage=progress, drawer=helper or draw_curve, score=False
+        )
+        # the pictures do not show the score: write them while it is computed
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            pictures = pool.submit(export.write_pictures, result, outdir, stages=not no_stages)
+            try:
+                result = score_portrait(result, on_stage=progress)
+            finally:
+                pictures.exception()  # wait for the pictures, also after a failure
         progress("write")
         command = replay_command(photo, result.params, outdir, result.tour_info.kicks)
-        written = export.write_outputs(result, outdir, command=command, stages=not no_stages)
+        written = [export.write_curve_json(result, outdir, command), *pictures.result()]
     finally:
         progress.close()
     elapsed = time.perf_counter() - start

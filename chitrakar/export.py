@@ -187,11 +187,27 @@ def write_outputs(
     portrait: Portrait, outdir: Path, *, command: list[str] | None = None, stages: bool = True
 ) -> list[Path]:
     """Write all output files of ``portrait`` into ``outdir``; return their paths."""
+    pictures = write_pictures(portrait, outdir, stages=stages)
+    return [write_curve_json(portrait, outdir, command), *pictures]
+
+
+def write_curve_json(portrait: Portrait, outdir: Path, command: list[str] | None = None) -> Path:
+    """Write ``curve.json`` (the curve and everything about how it was made)."""
+    text = json.dumps(curve_document(portrait, command), separators=(",", ":"))
+    path = Path(outdir) / "curve.json"
+    atomic_write(path, lambda f: f.write(text.encode()))
+    return path
+
+
+def write_pictures(portrait: Portrait, outdir: Path, *, stages: bool = True) -> list[Path]:
+    """Write ``curve.svg``, ``curve.png``, ``tone.png`` (and ``stages.png``).
+
+    None of them shows the likeness score, so they can be written while it is computed.
+    """
     from concurrent.futures import ThreadPoolExecutor
 
     outdir = Path(outdir)
     w, h = portrait.photo.width, portrait.photo.height
-    doc = curve_document(portrait, command)
     scale = max(1.0, PNG_LONG_SIDE / max(w, h))
 
     def curve_png(f: BinaryIO) -> None:
@@ -201,7 +217,6 @@ def write_outputs(
         _png_bytes(tone_png(portrait.tone.tone, portrait.segmentation.alpha))(f)
 
     files: list[tuple[str, Callable[[BinaryIO], object]]] = [
-        ("curve.json", lambda f: f.write(json.dumps(doc, separators=(",", ":")).encode())),
         ("curve.svg", lambda f: f.write(svg_text(portrait.vertices, w, h).encode())),
         ("curve.png", curve_png),
         ("tone.png", tone_file),
@@ -209,7 +224,7 @@ def write_outputs(
     if stages:
         files.append(("stages.png", lambda f: f.write(stages_figure(portrait))))
     # Pillow and zlib release the GIL while they draw and compress: write the files side by
-    # side, the slowest (the pictures, stages.png first) started first
+    # side, the slowest (stages.png) first
     with ThreadPoolExecutor(max_workers=3) as pool:
         done = [pool.submit(atomic_write, outdir / name, write) for name, write in files[::-1]]
         for future in done:

@@ -350,31 +350,19 @@ def finish_portrait(
     *,
     on_stage: Callable[[str], None] | None = None,
     drawer: CurveDrawer = draw_curve,
+    score: bool = True,
 ) -> Portrait:
     """Stipple, tour, uncross, verify and score with ``params.seed`` (drawn if None).
 
     ``drawer`` runs the curve stages: :func:`chitrakar.curve.draw_curve` here, or a
     :class:`chitrakar.worker.CurveWorker` that loaded them in a helper process meanwhile.
+    ``score=False`` leaves the likeness score to :func:`score_portrait` (the CLI runs it
+    while the pictures are written).
     """
     params = params.with_seed()
     params.validate()
     curve = drawer(prepared.tone.tone, prepared.density, params.curve_params(), on_stage)
-    timings = {**prepared.timings_s, **curve.timings_s}
-    with timed(timings, "score", on_stage):
-        from .score import likeness
-
-        score = likeness(curve.vertices, prepared.tone.tone, prepared.segmentation.alpha)
-        face_score = (
-            None
-            if prepared.face_box is None
-            else likeness(
-                curve.vertices,
-                prepared.tone.tone,
-                prepared.segmentation.alpha,
-                box=prepared.face_box,
-            )
-        )
-    return Portrait(
+    portrait = Portrait(
         params=params,
         photo=prepared.photo,
         segmentation=prepared.segmentation,
@@ -386,11 +374,28 @@ def finish_portrait(
         uncross_report=curve.uncross_report,
         tour_info=curve.tour_info,
         raster_report=curve.raster_report,
-        score=score,
-        face_score=face_score,
         face_box=prepared.face_box,
-        timings_s=timings,
+        timings_s={**prepared.timings_s, **curve.timings_s},
     )
+    return score_portrait(portrait, on_stage=on_stage) if score else portrait
+
+
+def score_portrait(
+    portrait: Portrait, *, on_stage: Callable[[str], None] | None = None
+) -> Portrait:
+    """``portrait`` with its likeness score (and the face's, when a face box is known)."""
+    from .score import likeness
+
+    timings = dict(portrait.timings_s)
+    tone_image, alpha = portrait.tone.tone, portrait.segmentation.alpha
+    with timed(timings, "score", on_stage):
+        whole = likeness(portrait.vertices, tone_image, alpha)
+        face = (
+            None
+            if portrait.face_box is None
+            else likeness(portrait.vertices, tone_image, alpha, box=portrait.face_box)
+        )
+    return dataclasses.replace(portrait, score=whole, face_score=face, timings_s=timings)
 
 
 def make_portrait(
@@ -399,6 +404,7 @@ def make_portrait(
     *,
     on_stage: Callable[[str], None] | None = None,
     drawer: CurveDrawer = draw_curve,
+    score: bool = True,
 ) -> Portrait:
     """Run every stage from a photo to a verified Jordan curve.
 
@@ -412,6 +418,8 @@ def make_portrait(
         Called with each stage name as it starts (for progress displays).
     drawer : callable, optional
         Where the curve stages run (see :func:`finish_portrait`).
+    score : bool
+        Score the likeness (else see :func:`score_portrait`).
 
     Returns
     -------
@@ -419,4 +427,4 @@ def make_portrait(
     """
     params = (params or PortraitParams()).with_seed()
     prepared = prepare_portrait(source, params, on_stage=on_stage)
-    return finish_portrait(prepared, params, on_stage=on_stage, drawer=drawer)
+    return finish_portrait(prepared, params, on_stage=on_stage, drawer=drawer, score=score)

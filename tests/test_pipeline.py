@@ -162,3 +162,16 @@ def test_person_choice_on_two_people() -> None:
     assert first.vertices[:, 0].max() < 600 < second.vertices[:, 0].min()
     with pytest.raises(SegmentationError, match="has 2 person"):
         make_portrait(photo, PortraitParams(points=800, seed=1, person=3))
+
+
+def test_scoring_later_gives_the_same_portrait() -> None:
+    from chitrakar.pipeline import score_portrait
+
+    params = PortraitParams(points=1200, seed=8, max_size=300)
+    scored = make_portrait("sample:astronaut", params)
+    later = make_portrait("sample:astronaut", params, score=False)
+    assert later.score is None and "score" not in later.timings_s
+    later = score_portrait(later)
+    assert later.score == scored.score and later.face_score == scored.face_score
+    assert np.array_equal(later.vertices, scored.vertices)
+    assert list(later.timings_s) == list(scored.timings_s)
