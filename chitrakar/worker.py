@@ -11,8 +11,9 @@ second core, while the parent loads, segments and tones the photo. Then the pare
 :class:`~chitrakar.curve.Curve` back: the same function, same inputs and seed, so the curve is
 identical to an in-process run.
 
-Only where ``fork`` exists (not Windows) and not with ``CHITRAKAR_WORKER=0``: then
-:func:`start` returns None and the caller runs the stages itself.
+Only on Linux (``fork`` is missing on Windows and unsafe after system frameworks have started
+threads on macOS), and not with ``CHITRAKAR_WORKER=0``: elsewhere :func:`start` returns None
+and the caller runs the stages itself.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import multiprocessing
 import os
 import pickle
 import signal
+import sys
 from collections.abc import Callable
 from multiprocessing.connection import Connection
 from typing import TYPE_CHECKING
@@ -44,9 +46,7 @@ def start(**warm: str) -> CurveWorker | None:
     ``warm`` names the stage choices the run will use (``stippler=``, ``solver=``,
     ``uncross=``): the child loads the kernels of those.
     """
-    if os.environ.get(ENV_SWITCH, "1") == "0":
-        return None
-    if "fork" not in multiprocessing.get_all_start_methods():
+    if os.environ.get(ENV_SWITCH, "1") == "0" or not sys.platform.startswith("linux"):
         return None
     return CurveWorker(**warm)
 
