@@ -1,8 +1,8 @@
 from __future__ import annotations
 
-import multiprocessing
 import os
 import signal
+import sys
 
 import numpy as np
 import pytest
@@ -13,7 +13,7 @@ from chitrakar.errors import ParameterError
 from chitrakar.pipeline import PortraitParams, make_portrait
 
 pytestmark = pytest.mark.skipif(
-    "fork" not in multiprocessing.get_all_start_methods(), reason="the helper process needs fork"
+    not sys.platform.startswith("linux"), reason="the helper process runs on Linux only"
 )
 
 
@@ -71,7 +71,6 @@ def test_close_stops_an_idle_helper_and_the_switch_turns_it_off(
 def test_the_cli_run_with_and_without_the_helper_is_the_same(tmp_path) -> None:  # type: ignore[no-untyped-def]
     import json
     import subprocess
-    import sys
 
     docs = []
     for switch in ("1", "0"):
