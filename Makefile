@@ -53,6 +53,7 @@ bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[dev,bench]'
 	$(BIN)/python benchmarks/pipeline.py
 	$(BIN)/python benchmarks/tour.py
+	$(BIN)/python benchmarks/drawing.py
 
 clean:
 	rm -rf $(VENV) $(FULL_VENV) out .pytest_cache .mypy_cache .ruff_cache
