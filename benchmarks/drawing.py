@@ -27,31 +27,9 @@ import numpy as np
 
 from chitrakar.config import load_config
 from chitrakar.place import place
-from chitrakar.plan import _passes, plan_motion, segment_times
+from chitrakar.plan import line_bound_limits, plan_motion, segment_times
 
 CORNERING_MM = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0)
-
-
-def fillet_bound_time(path: np.ndarray, speed: float, acc: float) -> tuple[float, float]:
-    """Time with corners at ``sqrt(acc * R)``, R the largest arc inside the half-segments.
-
-    Returns (seconds, median corner deviation of those arcs in metres).
-    """
-    pts = np.vstack([path, path[:1]])
-    d = np.diff(pts, axis=0)
-    lengths = np.linalg.norm(d, axis=1)
-    u = d / lengths[:, None]
-    turn = np.arccos(np.clip(np.einsum("ij,ij->i", u[:-1], u[1:]), -1.0, 1.0))
-    half = np.minimum(lengths[:-1], lengths[1:]) / 2
-    radius = half / np.tan(np.maximum(turn, 1e-12) / 2)
-    deviation = radius * (1 / np.cos(turn / 2) - 1)
-    limit = np.full(len(pts), speed)
-    limit[0] = limit[-1] = 0.0
-    limit[1:-1] = np.minimum(np.sqrt(acc * radius), speed)
-    v = np.minimum(limit, _passes(lengths, limit, acc))
-    return float(segment_times(lengths, v[:-1], v[1:], speed, acc).sum()), float(
-        np.median(deviation)
-    )
 
 
 def main() -> None:
@@ -84,8 +62,15 @@ def main() -> None:
             default = " **(default)**" if blend and abs(mm / 1000 - m.cornering) < 1e-12 else ""
             kind = "GRBL junction deviation" if blend is None else "+ blend arcs"
             rows.append((f"planner, cornering {mm:g} mm, {kind}{default}", plan.total_time, ""))
-    bound, dev = fillet_bound_time(xy, m.speed, m.acceleration)
-    rows.append(("fillet bound (line followed)", bound, f"median rounding {dev * 1000:.2f} mm"))
+    bound = plan_motion(xy, speed=m.speed, acceleration=m.acceleration, cornering=0)
+    corners = line_bound_limits(bound.path, m.speed, m.acceleration)[1:-1]
+    rows.append(
+        (
+            "fillet bound (line followed)",
+            bound.line_bound_time,
+            f"median corner speed {np.median(corners) * 1000:.0f} mm/s",
+        )
+    )
     free = plan_motion(xy, speed=m.speed, acceleration=m.acceleration, cornering=1e9)
     rows.append(("straight-line bound (no corners)", free.total_time, ""))
 

@@ -47,6 +47,7 @@ class DrawingJob:
             "planned_s": self.total_time,
             "drawing_s": self.plan.total_time,
             "stop_and_go_s": self.plan.stop_and_go_time,
+            "line_bound_s": self.plan.line_bound_time,
             "scale_mm_per_px": self.placement.scale * 1000,
             "merged_vertices": self.placement.merged,
             "simplified_vertices": self.placement.simplified,

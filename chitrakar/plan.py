@@ -64,6 +64,39 @@ class MotionPlan:
         zero = np.zeros_like(self.lengths)
         return float(segment_times(self.lengths, zero, zero, self.speed, self.acceleration).sum())
 
+    @property
+    def line_bound_time(self) -> float:
+        """Least time of any motion that keeps to the line, at the same limits.
+
+        Every corner rounded by the widest circular arc that fits in half of each neighbouring
+        segment (a wider one would cut across the neighbouring corners), taken at the speed
+        where its centripetal acceleration is the limit; no planner that follows the path can
+        be faster. See :func:`line_bound_limits`.
+        """
+        limit = line_bound_limits(self.path, self.speed, self.acceleration)
+        v = np.minimum(limit, _passes(self.lengths, limit, self.acceleration))
+        return float(
+            segment_times(self.lengths, v[:-1], v[1:], self.speed, self.acceleration).sum()
+        )
+
+
+def line_bound_limits(path: np.ndarray, vmax: float, acc: float) -> np.ndarray:
+    """Corner speeds of :attr:`MotionPlan.line_bound_time`: ``sqrt(acc * R)``, with ``R`` the
+    widest arc inside the half-segments, ``R = (shorter / 2) / tan(turn / 2)``."""
+    d = np.diff(path, axis=0)
+    lengths = np.linalg.norm(d, axis=1)
+    limit = np.full(len(path), vmax)
+    limit[0] = limit[-1] = 0.0
+    if len(path) > 2:
+        u = d / np.where(lengths > 0, lengths, 1.0)[:, None]
+        cos_turn = np.clip(np.einsum("ij,ij->i", u[:-1], u[1:]), -1.0, 1.0)
+        # tan(turn / 2) = sqrt((1 - cos) / (1 + cos))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tan_half = np.sqrt((1.0 - cos_turn) / (1.0 + cos_turn))
+            radius = np.minimum(lengths[:-1], lengths[1:]) / 2 / tan_half
+        limit[1:-1] = np.minimum(vmax, np.sqrt(acc * np.nan_to_num(radius, nan=0.0, posinf=1e300)))
+    return limit
+
 
 def segment_times(
     lengths: np.ndarray, v0: np.ndarray, v1: np.ndarray, vmax: float, acc: float

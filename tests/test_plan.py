@@ -87,3 +87,20 @@ def test_blend_arcs_cap_corner_speeds() -> None:
         with_arcs.total_time
         >= plan.plan_motion(path, speed=0.25, acceleration=1.2, cornering=2e-4).total_time
     )
+
+
+def test_line_bound_is_below_every_plan_that_follows_the_line() -> None:
+    corner = np.array([[0.0, 0.0], [1e-3, 0.0], [1e-3, 1e-3]])
+    # half of a 1 mm stroke, a right angle: an arc of 0.5 mm / tan(45 deg)
+    limits = plan.line_bound_limits(corner, 0.25, 1.2)
+    assert limits[1] == pytest.approx(np.sqrt(1.2 * 0.5e-3))
+    assert limits[0] == limits[-1] == 0.0
+    line = np.array([[0.0, 0.0], [1e-3, 0.0], [2e-3, 0.0]])
+    assert plan.line_bound_limits(line, 0.25, 1.2)[1] == 0.25
+    rng = np.random.default_rng(5)
+    angle = np.cumsum(rng.normal(0, 1.0, 2000))
+    path = np.cumsum(np.column_stack([np.cos(angle), np.sin(angle)]) * 1e-3, axis=0)
+    for cornering in (1e-4, 2e-4, 1e-3, 5e-3):
+        p = plan.plan_motion(path, speed=0.25, acceleration=1.2, cornering=cornering, blend=1e-3)
+        assert p.line_bound_time <= p.total_time
+    assert p.line_bound_time < p.stop_and_go_time
