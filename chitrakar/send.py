@@ -246,6 +246,36 @@ def _connect(host: str, port: int, timeout: float, what: str) -> socket.socket:
     return sock
 
 
+def _recv_until(
+    sock: socket.socket,
+    buf: bytearray,
+    complete: Callable[[], bool],
+    timeout: float,
+    chunk_size: int,
+    *,
+    timed_out: Callable[[], RobotError],
+    closed: Callable[[], RobotError],
+    lost: Callable[[OSError], RobotError],
+) -> None:
+    """Receive into ``buf`` until ``complete()`` (which may raise on bad data), within
+    ``timeout`` seconds in all; the three callables make the error for each way it fails."""
+    deadline = time.monotonic() + timeout
+    while not complete():
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            raise timed_out()
+        sock.settimeout(remaining)
+        try:
+            chunk = sock.recv(chunk_size)
+        except TimeoutError:
+            continue
+        except OSError as exc:
+            raise lost(exc) from exc
+        if not chunk:
+            raise closed()
+        buf += chunk
+
+
 class _Dashboard:
     """A connection to the dashboard server: greeting read, then one answer line per command."""
 
@@ -291,35 +321,35 @@ class _Dashboard:
 
     def _readline(self, command: str | None = None) -> str:
         asked = "greeting" if command is None else f"answer to {command!r}"
-        deadline = time.monotonic() + self._timeout
-        while b"\n" not in self._buf:
+
+        def complete() -> bool:
+            if b"\n" in self._buf:
+                return True
             if len(self._buf) > _MAX_LINE:
                 raise RobotError(
                     f"{self.where} sent a line of more than {_MAX_LINE} bytes: is this the "
                     "dashboard server port?"
                 )
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                raise RobotError(
-                    f"no {asked} from the dashboard server at {self.where} within "
-                    f"{self._timeout:g} s"
-                )
-            self._sock.settimeout(remaining)
-            try:
-                chunk = self._sock.recv(4096)
-            except TimeoutError:
-                continue
-            except OSError as exc:
-                raise RobotError(
-                    f"lost the connection to the dashboard server at {self.where}: "
-                    f"{exc.strerror or exc}"
-                ) from exc
-            if not chunk:
-                raise RobotError(
-                    f"the dashboard server at {self.where} closed the connection instead of "
-                    f"sending its {asked}"
-                )
-            self._buf += chunk
+            return False
+
+        _recv_until(
+            self._sock,
+            self._buf,
+            complete,
+            self._timeout,
+            4096,
+            timed_out=lambda: RobotError(
+                f"no {asked} from the dashboard server at {self.where} within {self._timeout:g} s"
+            ),
+            closed=lambda: RobotError(
+                f"the dashboard server at {self.where} closed the connection instead of "
+                f"sending its {asked}"
+            ),
+            lost=lambda exc: RobotError(
+                f"lost the connection to the dashboard server at {self.where}: "
+                f"{exc.strerror or exc}"
+            ),
+        )
         line, _, rest = bytes(self._buf).partition(b"\n")
         self._buf = bytearray(rest)
         return line.decode("ascii", errors="replace").strip()
@@ -354,39 +384,34 @@ class _Secondary:
             raise
 
     def _read_greeting(self) -> None:
-        deadline = time.monotonic() + self._timeout
-        while True:
-            if len(self._buf) >= 5:
-                (size,) = struct.unpack_from(">i", self._buf)
-                if not 5 <= size <= _MAX_PACKAGE:
-                    raise RobotError(
-                        f"{self.where} does not speak the UR secondary-interface protocol (its "
-                        f"first package claims {size} bytes): check the port"
-                    )
-                if len(self._buf) >= size:
-                    break
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
+        def complete() -> bool:
+            if len(self._buf) < 5:
+                return False
+            (size,) = struct.unpack_from(">i", self._buf)
+            if not 5 <= size <= _MAX_PACKAGE:
                 raise RobotError(
-                    f"the secondary interface at {self.where} sent no greeting within "
-                    f"{self._timeout:g} s; the program was not sent"
+                    f"{self.where} does not speak the UR secondary-interface protocol (its "
+                    f"first package claims {size} bytes): check the port"
                 )
-            self._sock.settimeout(remaining)
-            try:
-                chunk = self._sock.recv(65536)
-            except TimeoutError:
-                continue
-            except OSError as exc:
-                raise RobotError(
-                    f"lost the connection to {self.where} before its greeting: "
-                    f"{exc.strerror or exc}"
-                ) from exc
-            if not chunk:
-                raise RobotError(
-                    f"{self.where} closed the connection before its greeting; the program was "
-                    "not sent"
-                )
-            self._buf += chunk
+            return len(self._buf) >= size
+
+        _recv_until(
+            self._sock,
+            self._buf,
+            complete,
+            self._timeout,
+            65536,
+            timed_out=lambda: RobotError(
+                f"the secondary interface at {self.where} sent no greeting within "
+                f"{self._timeout:g} s; the program was not sent"
+            ),
+            closed=lambda: RobotError(
+                f"{self.where} closed the connection before its greeting; the program was not sent"
+            ),
+            lost=lambda exc: RobotError(
+                f"lost the connection to {self.where} before its greeting: {exc.strerror or exc}"
+            ),
+        )
         self._parse()
 
     def send(self, data: bytes) -> None:
