@@ -74,28 +74,37 @@ class MotionPlan:
         be faster. See :func:`line_bound_limits`.
         """
         limit = line_bound_limits(self.path, self.speed, self.acceleration)
-        v = np.minimum(limit, _passes(self.lengths, limit, self.acceleration))
-        return float(
-            segment_times(self.lengths, v[:-1], v[1:], self.speed, self.acceleration).sum()
-        )
+        _, _, times = _profile(self.lengths, limit, self.speed, self.acceleration)
+        return float(times.sum())
 
 
 def line_bound_limits(path: np.ndarray, vmax: float, acc: float) -> np.ndarray:
-    """Corner speeds of :attr:`MotionPlan.line_bound_time`: ``sqrt(acc * R)``, with ``R`` the
-    widest arc inside the half-segments, ``R = (shorter / 2) / tan(turn / 2)``."""
-    d = np.diff(path, axis=0)
-    lengths = np.linalg.norm(d, axis=1)
+    """Corner speeds of :attr:`MotionPlan.line_bound_time`: the widest arc inside the
+    half-segments (tangent at half the shorter segment) at the acceleration limit."""
+    lengths, cos_turn = _corners(path)
     limit = np.full(len(path), vmax)
     limit[0] = limit[-1] = 0.0
     if len(path) > 2:
-        u = d / np.where(lengths > 0, lengths, 1.0)[:, None]
-        cos_turn = np.clip(np.einsum("ij,ij->i", u[:-1], u[1:]), -1.0, 1.0)
-        # tan(turn / 2) = sqrt((1 - cos) / (1 + cos))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tan_half = np.sqrt((1.0 - cos_turn) / (1.0 + cos_turn))
-            radius = np.minimum(lengths[:-1], lengths[1:]) / 2 / tan_half
-        limit[1:-1] = np.minimum(vmax, np.sqrt(acc * np.nan_to_num(radius, nan=0.0, posinf=1e300)))
+        half = np.minimum(lengths[:-1], lengths[1:]) / 2
+        limit[1:-1] = _arc_speeds(half, cos_turn, vmax, acc)
     return limit
+
+
+def _corners(path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Segment lengths, and the cosine of the turn at each inner vertex (1: straight on)."""
+    d = np.diff(path, axis=0)
+    lengths = np.linalg.norm(d, axis=1)
+    u = d / np.where(lengths > 0, lengths, 1.0)[:, None]
+    return lengths, np.clip(np.einsum("ij,ij->i", u[:-1], u[1:]), -1.0, 1.0)
+
+
+def _arc_speeds(tangent: np.ndarray, cos_turn: np.ndarray, vmax: float, acc: float) -> np.ndarray:
+    """Speed through the circular arc tangent to both segments ``tangent`` from the corner,
+    radius ``tangent / tan(turn / 2)``, at the acceleration limit; ``vmax`` straight on."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # 1 / tan(turn / 2) = sqrt((1 + cos) / (1 - cos))
+        radius = tangent * np.sqrt((1.0 + cos_turn) / (1.0 - cos_turn))
+        return np.where(cos_turn < 1.0, np.minimum(vmax, np.sqrt(acc * radius)), vmax)
 
 
 def segment_times(
@@ -137,23 +146,17 @@ def junction_limits(
     With ``blend``, also at most ``sqrt(acc * R)`` for the arc of the commanded blend
     (:func:`blend_radii`), ``R = r / tan(turn / 2)``.
     """
-    d = np.diff(path, axis=0)
-    lengths = np.linalg.norm(d, axis=1)
-    u = d / np.where(lengths > 0, lengths, 1.0)[:, None]
+    _, cos_turn = _corners(path)
     limit = np.full(len(path), vmax)
     limit[0] = limit[-1] = 0.0
     if len(path) > 2:
-        cos_theta = -np.einsum("ij,ij->i", u[:-1], u[1:])  # -1: straight on, +1: reversal
+        cos_theta = -cos_turn  # the angle between the segments: -1 straight on, +1 reversal
         sin_half = np.sqrt(np.clip(0.5 * (1.0 - cos_theta), 0.0, 1.0))
         with np.errstate(divide="ignore", invalid="ignore"):
             v2 = acc * deviation * sin_half / (1.0 - sin_half)
         v = np.where(sin_half >= 1.0 - 1e-12, vmax, np.sqrt(np.maximum(v2, 0.0)))
         if blend is not None:
-            # turn = pi - theta; tan(turn / 2) = cos(theta / 2) / sin(theta / 2)
-            cos_half = np.sqrt(np.clip(0.5 * (1.0 + cos_theta), 0.0, 1.0))
-            with np.errstate(divide="ignore", invalid="ignore"):
-                arc = blend_radii(path, blend)[1:-1] * sin_half / cos_half
-            v = np.minimum(v, np.where(cos_half > 1e-12, np.sqrt(acc * arc), vmax))
+            v = np.minimum(v, _arc_speeds(blend_radii(path, blend)[1:-1], cos_turn, vmax, acc))
         limit[1:-1] = np.minimum(v, vmax)
     return limit
 
@@ -195,11 +198,19 @@ def plan_motion(
     if closed:
         pts = np.vstack([pts, pts[:1]])
     lengths = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-    v = junction_limits(pts, speed, acceleration, cornering, blend)
-    v = np.minimum(v, _passes(lengths, v, acceleration))
-    peak = peak_speeds(lengths, v[:-1], v[1:], speed, acceleration)
-    times = segment_times(lengths, v[:-1], v[1:], speed, acceleration)
+    limit = junction_limits(pts, speed, acceleration, cornering, blend)
+    v, peak, times = _profile(lengths, limit, speed, acceleration)
     return MotionPlan(pts, lengths, v, peak, times, speed, acceleration)
+
+
+def _profile(
+    lengths: np.ndarray, limit: np.ndarray, vmax: float, acc: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Junction speeds within ``limit`` that the acceleration reaches, and each segment's
+    peak speed and exact time."""
+    v = np.minimum(limit, _passes(lengths, limit, acc))
+    peak = peak_speeds(lengths, v[:-1], v[1:], vmax, acc)
+    return v, peak, segment_times(lengths, v[:-1], v[1:], vmax, acc)
 
 
 def _passes(lengths: np.ndarray, limit: np.ndarray, acc: float) -> np.ndarray:
