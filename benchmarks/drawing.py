@@ -27,7 +27,7 @@ import numpy as np
 
 from chitrakar.config import load_config
 from chitrakar.place import place
-from chitrakar.plan import line_bound_limits, plan_motion, segment_times
+from chitrakar.plan import line_bound_limits, plan_motion
 
 CORNERING_MM = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0)
 
@@ -50,8 +50,8 @@ def main() -> None:
     config = load_config(args.config)
     m = config.motion
     xy = place(vertices, width, height, config).sheet_xy
-    lengths = np.linalg.norm(np.diff(np.vstack([xy, xy[:1]]), axis=0), axis=1)
-    stop_go = float(segment_times(lengths, 0 * lengths, 0 * lengths, m.speed, m.acceleration).sum())
+    bound = plan_motion(xy, speed=m.speed, acceleration=m.acceleration, cornering=0)
+    stop_go = bound.stop_and_go_time
 
     rows: list[tuple[str, float, str]] = [("stop-and-go (baseline)", stop_go, "")]
     for mm in CORNERING_MM:
@@ -62,7 +62,6 @@ def main() -> None:
             default = " **(default)**" if blend and abs(mm / 1000 - m.cornering) < 1e-12 else ""
             kind = "GRBL junction deviation" if blend is None else "+ blend arcs"
             rows.append((f"planner, cornering {mm:g} mm, {kind}{default}", plan.total_time, ""))
-    bound = plan_motion(xy, speed=m.speed, acceleration=m.acceleration, cornering=0)
     corners = line_bound_limits(bound.path, m.speed, m.acceleration)[1:-1]
     rows.append(
         (
@@ -74,7 +73,7 @@ def main() -> None:
     free = plan_motion(xy, speed=m.speed, acceleration=m.acceleration, cornering=1e9)
     rows.append(("straight-line bound (no corners)", free.total_time, ""))
 
-    print(f"# {name}: {len(xy):,} moves, {lengths.sum():.2f} m, {config.drawing.size * 1000:g} mm")
+    print(f"# {name}: {len(xy):,} moves, {bound.length:.2f} m, {config.drawing.size * 1000:g} mm")
     print(
         f"# {m.speed:g} m/s, {m.acceleration:g} m/s^2; {time.strftime('%Y-%m-%d')}, "
         f"{platform.python_version()}"
