@@ -20,6 +20,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -57,21 +58,27 @@ def run(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, float
     """Wall seconds, and peak memory (MiB) of the process plus its helper processes.
 
     The peak is the sum of each process's own peak resident set (the helper is forked, so
-    pages they share count twice: an upper bound), sampled every 20 ms while they run.
+    pages they share count twice: an upper bound); a thread samples the helpers every 20 ms
+    while the call itself waits for the process, so the wall time is not rounded to a poll.
     """
     start = time.perf_counter()
     proc = subprocess.Popen(
         cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env or BASE_ENV
     )
     helpers: dict[int, int] = {}
-    while True:
-        pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
-        if pid:
-            break
-        for child in _descendants(proc.pid):
-            helpers[child] = max(helpers.get(child, 0), _peak_kib(child))
-        time.sleep(0.02)
+    done = threading.Event()
+
+    def sample() -> None:
+        while not done.wait(0.02):
+            for child in _descendants(proc.pid):
+                helpers[child] = max(helpers.get(child, 0), _peak_kib(child))
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    _, status, usage = os.wait4(proc.pid, 0)
     elapsed = time.perf_counter() - start
+    done.set()
+    sampler.join()
     if os.waitstatus_to_exitcode(status) != 0:
         err = proc.stderr.read().decode() if proc.stderr else ""
         raise SystemExit(f"benchmark command failed: {' '.join(cmd)}\n{err}")
