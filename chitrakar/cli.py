@@ -17,6 +17,7 @@ from .errors import ChitrakarError
 
 if TYPE_CHECKING:
     from .pipeline import PortraitParams
+    from .worker import CurveWorker
 
 EXIT_USAGE = 2
 
@@ -280,7 +281,7 @@ def _portrait_run(
     no_stages: bool,
     quiet: bool,
     camera: str | None,
-    helper: Any,
+    helper: CurveWorker | None,
 ) -> None:
     from concurrent.futures import ThreadPoolExecutor
 
