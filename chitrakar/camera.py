@@ -44,7 +44,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import IO, Any, Literal
 
-from PIL import Image, UnidentifiedImageError
+from PIL import Image
 
 from . import __version__, capture
 from .errors import ChitrakarError, InputImageError, ParameterError
@@ -297,20 +297,7 @@ def photo_from_bytes(
     InputImageError
         Not an image, truncated, or too small.
     """
-    try:
-        with warnings.catch_warnings(), Image.open(io.BytesIO(data)) as image:
-            warnings.simplefilter("error", Image.DecompressionBombWarning)
-            size = image.size
-            if image.format == "JPEG" and max(size) > 2 * max_size:
-                image.draft("RGB", (max_size, max_size))
-            image.load()
-            return capture._to_photo(image, label, max_size, original_size=size)
-    except (Image.DecompressionBombError, Image.DecompressionBombWarning) as exc:
-        raise InputImageError(f"{label}: image is too large to decode safely ({exc})") from None
-    except UnidentifiedImageError:
-        raise InputImageError(f"{label}: not an image (format not recognised)") from None
-    except (OSError, SyntaxError, ValueError) as exc:
-        raise InputImageError(f"{label}: cannot read image ({exc})") from None
+    return capture.decode_image(io.BytesIO(data), label, max_size)
 
 
 def save_frame(

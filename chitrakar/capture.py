@@ -14,6 +14,7 @@ import os
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 from PIL import Image, ImageOps, UnidentifiedImageError
@@ -132,8 +133,24 @@ def _load_file(
         raise InputImageError(f"{path}: is a directory, not an image file")
     if path.stat().st_size == 0:
         raise InputImageError(f"{path}: file is empty (0 bytes)")
+    return decode_image(path, label, max_size, crop=crop, shown=str(path), what="image file")
+
+
+def decode_image(
+    source: Path | BinaryIO,
+    label: str,
+    max_size: int,
+    *,
+    crop: tuple[float, float, float, float] | None = None,
+    shown: str | None = None,
+    what: str = "image",
+) -> Photo:
+    """Decode an image file or stream into a :class:`Photo` (EXIF orientation, modes, draft
+    decoding of large JPEGs, shrinking); ``label`` names the photo, ``shown`` (default
+    ``label``) begins each error message, ``what`` says what was expected there."""
+    shown = label if shown is None else shown
     try:
-        with warnings.catch_warnings(), Image.open(path) as image:
+        with warnings.catch_warnings(), Image.open(source) as image:
             warnings.simplefilter("error", Image.DecompressionBombWarning)
             size = image.size
             # JPEG can decode at 1/2, 1/4, 1/8 scale directly: far faster for large photos
@@ -144,11 +161,11 @@ def _load_file(
             image.load()
             return _to_photo(image, label, max_size, original_size=size, crop=crop)
     except (Image.DecompressionBombError, Image.DecompressionBombWarning) as exc:
-        raise InputImageError(f"{path}: image is too large to decode safely ({exc})") from None
+        raise InputImageError(f"{shown}: image is too large to decode safely ({exc})") from None
     except UnidentifiedImageError:
-        raise InputImageError(f"{path}: not an image file (format not recognised)") from None
+        raise InputImageError(f"{shown}: not an {what} (format not recognised)") from None
     except (OSError, SyntaxError, ValueError) as exc:
-        raise InputImageError(f"{path}: cannot read image ({exc})") from None
+        raise InputImageError(f"{shown}: cannot read image ({exc})") from None
 
 
 def _span(box: tuple[float, float, float, float]) -> float:
