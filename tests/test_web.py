@@ -77,6 +77,12 @@ def wait_robot(client: TestClient, states: set[str], timeout: float = 10.0) -> d
         time.sleep(0.02)
 
 
+def wait_first_program(fake: FakeUR, timeout: float = 5.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not fake.programs and time.monotonic() < deadline:
+        time.sleep(0.01)
+
+
 @pytest.fixture(scope="module")
 def data_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tmp_path_factory.mktemp("studio")
@@ -395,9 +401,7 @@ def test_stop_stops_the_robot(data_dir: Path, chosen_job: str, tmp_path: Path) -
         app = create_app(data_dir, config_path=config, robot_poll_interval=0.01)
         with TestClient(app, base_url=LOCAL) as robot:
             robot.post("/api/robot/send", json={"job": chosen_job, "confirm": True})
-            deadline = time.monotonic() + 5
-            while not fake.programs and time.monotonic() < deadline:
-                time.sleep(0.01)
+            wait_first_program(fake)
             busy = robot.post("/api/robot/send", json={"job": chosen_job, "confirm": True})
             assert busy.status_code == 409 and "already drawing" in busy.json()["detail"]
             assert robot.post("/api/robot/stop").json()["state"] in ("stopping", "stopped")
@@ -415,9 +419,7 @@ def test_shutdown_stops_a_drawing(data_dir: Path, chosen_job: str, tmp_path: Pat
         app = create_app(data_dir, config_path=config, robot_poll_interval=0.01)
         with TestClient(app, base_url=LOCAL) as robot:
             robot.post("/api/robot/send", json={"job": chosen_job, "confirm": True})
-            deadline = time.monotonic() + 5
-            while not fake.programs and time.monotonic() < deadline:
-                time.sleep(0.01)
+            wait_first_program(fake)
         assert "stop" in fake.commands  # the server went away: the robot must not draw on
     finally:
         fake.close()
