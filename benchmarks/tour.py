@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -36,8 +37,8 @@ LKH_PARAMS = (
 )
 
 
-def lkh_cheap(points: np.ndarray) -> tuple[np.ndarray, float]:
-    """LKH-3 through elkai's problem-file entry point, with our cheap parameters."""
+def lkh_solve(points: np.ndarray, params: str = LKH_PARAMS) -> tuple[np.ndarray, float, str]:
+    """LKH-3 through elkai's problem-file entry point; returns (tour, seconds, LKH's output)."""
     import elkai._elkai as lkh  # the public API only takes its heavy default parameters
 
     xy = np.rint(points * 1000).astype(np.int64)
@@ -46,20 +47,29 @@ def lkh_cheap(points: np.ndarray) -> tuple[np.ndarray, float]:
         f"TYPE : TSP\nDIMENSION : {len(xy)}\nEDGE_WEIGHT_TYPE : EUC_2D\n"
         f"NODE_COORD_SECTION\n{nodes}\nEOF\n"
     )
-    start = time.perf_counter()
-    # LKH prints its progress on stdout: silence it (fd level, it is C code)
-    saved = os.dup(1)
-    with open(os.devnull, "wb") as devnull:
-        os.dup2(devnull.fileno(), 1)
+    # LKH prints on stdout (fd level, it is C code): keep it out of the table, but keep it
+    with tempfile.TemporaryFile() as captured:
+        sys.stdout.flush()
+        saved = os.dup(1)
+        os.dup2(captured.fileno(), 1)
         try:
-            result = lkh.solve_problem(LKH_PARAMS, problem)
+            start = time.perf_counter()
+            result = lkh.solve_problem(params, problem)
+            elapsed = time.perf_counter() - start
         finally:
             os.dup2(saved, 1)
             os.close(saved)
-    elapsed = time.perf_counter() - start
+        captured.seek(0)
+        output = captured.read().decode(errors="replace")
     order = np.array(result, dtype=np.int64) - 1
     if len(order) == len(xy) + 1:
         order = order[:-1]
+    return order, elapsed, output
+
+
+def lkh_cheap(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """LKH-3 with our cheap parameters (the baseline)."""
+    order, elapsed, _ = lkh_solve(points)
     return order, elapsed
 
 
