@@ -24,7 +24,10 @@ DEFAULT_EFFORT = 0.6
 #: Tour heuristics by name, with a one-line description.
 SOLVERS: dict[str, str] = {
     "ils": "greedy edge; 2-opt, Or-opt and 3-opt; then double-bridge kicks (effort x n)",
-    "lk": "as ils, plus Lin-Kernighan flip chains (depth 25): slower, shorter (quality mode)",
+    "lk": (
+        "alpha-nearness candidates (LKH's), a chained sequential 4-opt descent, then kicks "
+        "repaired with Lin-Kernighan flip chains: slower, shorter (quality mode)"
+    ),
     "greedy-2opt": "greedy edge, then 2-opt + Or-opt only; no kicks (fastest)",
 }
 

@@ -5,6 +5,11 @@ neighbour candidate edges, then 2-opt and Or-opt local search with neighbour lis
 queue of "don't-look" bits, on an array tour with a position index where every reversal takes
 the shorter side of the cycle. Moves are judged on true Euclidean lengths; comparing squared
 lengths (as some TSP-art tools do) is wrong and leaves crossings.
+
+The quality solver ``lk`` follows Helsgaun's LKH where it counts: candidates by alpha-nearness
+after a short Held-Karp ascent (:func:`alpha_neighbour_lists`), a first descent by chained
+sequential 4-opt moves (:mod:`chitrakar._kopt`), then kicks repaired with Lin-Kernighan flip
+chains.
 """
 
 from __future__ import annotations
@@ -13,7 +18,7 @@ import time
 
 import numpy as np
 from numba import njit
-from scipy.spatial import cKDTree
+from scipy.spatial import Delaunay, QhullError, cKDTree
 
 from .curve import DEFAULT_EFFORT, SOLVERS, TourInfo
 from .errors import GeometryError
@@ -22,10 +27,22 @@ from .errors import GeometryError
 DEFAULT_NEIGHBOURS = 10
 #: Quadrant candidates are chosen among this many nearest points.
 QUADRANT_POOL = 24
-#: Quadrant candidates per quadrant for the ``lk`` solver (2: measured best).
-LK_PER_QUADRANT = 2
-#: Flips in a Lin-Kernighan chain of the ``lk`` solver.
+#: Flips in a Lin-Kernighan chain of the ``lk`` solver's kicks.
 LK_DEPTH = 25
+#: Alpha-nearness candidates per point for the ``lk`` solver (LKH's default is 5 as well) ...
+LK_CANDIDATES = 5
+#: ... chosen among this many nearest points ...
+ALPHA_POOL = 16
+#: ... after this many Held-Karp subgradient steps (60 measured as good as 300 here).
+ASCENT_STEPS = 60
+#: The ascent aims at this share of a greedy tour's length (greedy tours are 14-20 % longer
+#: than optimal ones).
+TARGET_SHARE = 0.88
+#: Edges in each move of the ``lk`` solver's first descent (sequential 4-opt; 5 is shorter
+#: still but takes three times as long).
+LK_MOVE = 4
+#: Longest chain of non-improving moves that first descent follows.
+LK_CHAIN = 50
 #: Longest segment a perturbation kick moves.
 KICK_MAX_SEGMENT = 50
 #: Longest reversal the repair after a kick may make.
@@ -72,6 +89,54 @@ def neighbour_lists(
     rest = ~chosen
     chosen |= rest & (np.cumsum(rest, axis=1) <= (k - chosen.sum(axis=1))[:, None])
     return np.ascontiguousarray(cand[chosen].reshape(n, k))  # row order: still nearest first
+
+
+def alpha_neighbour_lists(
+    points: np.ndarray,
+    k: int = LK_CANDIDATES,
+    *,
+    pool: int = ALPHA_POOL,
+    ascent_steps: int = ASCENT_STEPS,
+    tour_length: float | None = None,
+) -> np.ndarray:
+    """Alpha-nearness candidates (Helsgaun's, as in LKH), nearest first, ``(N, k)`` int64.
+
+    alpha(i, j) is how much longer the cheapest spanning tree that must contain the edge
+    (i, j) is than the cheapest spanning tree; with node penalties pi from a short Held-Karp
+    subgradient ascent (costs d(i, j) + pi_i + pi_j), edges of optimal tours have small alpha
+    far more often than short edges do. The graph is the Delaunay triangulation (it holds a
+    minimum spanning tree); the ``k`` of smallest alpha are taken among the ``pool`` nearest
+    points and returned nearest first, as :func:`neighbour_lists` are. Falls back to
+    :func:`neighbour_lists` for fewer than 8 points or points on one line.
+    """
+    from . import _kopt
+
+    xy = np.ascontiguousarray(points, dtype=np.float64)
+    n = len(xy)
+    k = max(1, min(k, n - 1))
+    if n < 8:
+        return neighbour_lists(xy, k)
+    try:
+        triangles = Delaunay(xy)
+    except QhullError:  # all points on a line
+        return neighbour_lists(xy, k)
+    s = triangles.simplices
+    pairs = [s[:, [0, 1]], s[:, [1, 2]], s[:, [0, 2]]]
+    near = neighbour_lists(xy, max(k, min(pool, n - 1)))
+    if len(triangles.coplanar):  # points Qhull left out: join them to their 3 nearest
+        left = triangles.coplanar[:, 0]
+        pairs.append(np.column_stack([left.repeat(3), near[left, :3].ravel()]))
+    edges = np.unique(np.sort(np.concatenate(pairs), axis=1), axis=0).astype(np.int64)
+    ea, eb = np.ascontiguousarray(edges[:, 0]), np.ascontiguousarray(edges[:, 1])
+    target = 0.0 if tour_length is None else TARGET_SHARE * tour_length
+    pi = _kopt.held_karp_ascent(xy, ea, eb, max(1, ascent_steps), target)
+    if len(pi) == 0:
+        return neighbour_lists(xy, k)
+    alpha = _kopt.alpha_values(xy, pi, ea, eb, near)
+    # smallest alpha first (distance breaks ties: near is nearest first and the sort stable)
+    chosen = np.take_along_axis(near, np.argsort(alpha, axis=1, kind="stable")[:, :k], axis=1)
+    dist = np.hypot(*(xy[chosen] - xy[:, None, :]).transpose(2, 0, 1))
+    return np.ascontiguousarray(np.take_along_axis(chosen, np.argsort(dist, axis=1), axis=1))
 
 
 # --------------------------------------------------------------------------------------------
@@ -859,8 +924,12 @@ def _solve(
 ) -> tuple[np.ndarray, TourInfo]:
     timings: dict[str, float] = {}
     start = began = time.perf_counter()
-    nb_points = neighbour_lists(points, per_quadrant=LK_PER_QUADRANT if solver == "lk" else 0)
+    nb_points = neighbour_lists(points)
     first = greedy_tour(points, neighbours=nb_points)
+    if solver == "lk":
+        closed = points[np.append(first, first[0])]
+        greedy_length = float(np.hypot(*np.diff(closed, axis=0).T).sum())
+        nb_points = alpha_neighbour_lists(points, tour_length=greedy_length)
     # renumber cities along the first tour: neighbours in the tour become neighbours in
     # memory, which makes the local search about 30 % faster at 100k points
     xy = np.ascontiguousarray(points[first])
@@ -872,7 +941,12 @@ def _solve(
     three_opt = solver != "greedy-2opt"
     lk_depth = LK_DEPTH if solver == "lk" else 0
     start = time.perf_counter()
-    local = local_search(xy, local, neighbours=nb, three_opt=three_opt, lk_depth=lk_depth)
+    if solver == "lk":
+        from ._kopt import kopt_descent
+
+        kopt_descent(xy, nb, local, LK_MOVE, np.full(LK_MOVE, nb.shape[1]), LK_CHAIN)
+    else:
+        local = local_search(xy, local, neighbours=nb, three_opt=three_opt)
     timings["local_search"] = time.perf_counter() - start
     done = kept = 0
     if kicks > 0 or time_budget is not None:
