@@ -29,6 +29,7 @@ _TGT, _TGT_FWD, _CUR, _HEAD, _TAIL, _FWD = range(11, 17)
 _ROWS = 17
 
 
+@njit(cache=True)
 def work_arrays(k: int, chain: int) -> tuple[np.ndarray, ...]:
     """Work arrays for moves of up to ``k`` edges chained up to ``chain`` times."""
     return (
@@ -343,13 +344,7 @@ def kopt_descent(xy, neigh, tour, K, breadth, chain):
     state = np.zeros(3, np.int64)
     for i in range(n):
         _push(queue, inq, state, tour[i])
-    work = (
-        np.zeros((_ROWS, 2 * K), np.int64),
-        np.zeros(K, np.float64),
-        np.zeros((chain * K, 2), np.int64),
-        np.zeros((chain * K, 2), np.int64),
-        np.zeros((chain * 2 * K + 1, 2), np.int64),
-    )
+    work = work_arrays(K, chain)
     changed = np.empty(2 * K * chain, np.int64)
     log = _no_log()
     moves = 0
