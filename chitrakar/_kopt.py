@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .tour import _EPS, _d, _mod, _move_2opt, _no_log, _pred, _push, _reverse, _succ
+from .tour import _EPS, _d, _find, _mod, _move_2opt, _no_log, _pred, _push, _reverse, _succ
 
 # rows of the integer work array (each 2K wide)
 _T, _BEST, _CI, _SI, _EARLY, _LATE, _ORDER, _OTHER, _SEQ, _SEQ_FWD, _SEGLEN = range(11)
@@ -369,14 +369,6 @@ def kopt_descent(xy, neigh, tour, K, breadth, chain):
 # alpha-nearness candidates (Helsgaun 2000): how much longer the cheapest 1-tree that must
 # contain an edge is than the cheapest one, under the costs d(i, j) + pi_i + pi_j of a short
 # Held-Karp subgradient ascent
-
-
-@njit(cache=True)
-def _find(parent: np.ndarray, i: int) -> int:
-    while parent[i] != i:
-        parent[i] = parent[parent[i]]
-        i = parent[i]
-    return i
 
 
 @njit(cache=True)

@@ -102,12 +102,31 @@ def alpha_neighbour_lists(
     """Alpha-nearness candidates (Helsgaun's, as in LKH), nearest first, ``(N, k)`` int64.
 
     alpha(i, j) is how much longer the cheapest spanning tree that must contain the edge
-    (i, j) is than the cheapest spanning tree; with node penalties pi from a short Held-Karp
-    subgradient ascent (costs d(i, j) + pi_i + pi_j), edges of optimal tours have small alpha
-    far more often than short edges do. The graph is the Delaunay triangulation (it holds a
-    minimum spanning tree); the ``k`` of smallest alpha are taken among the ``pool`` nearest
-    points and returned nearest first, as :func:`neighbour_lists` are. Falls back to
-    :func:`neighbour_lists` for fewer than 8 points or points on one line.
+    (i, j) is than the cheapest spanning tree, under the costs d(i, j) + pi_i + pi_j with node
+    penalties pi from a short Held-Karp subgradient ascent. The edges of good tours are far
+    more often among a point's few smallest-alpha edges than among its few nearest ones (LKH-3
+    itself ends 2 % longer with 5 nearest neighbours instead). The graph is the Delaunay
+    triangulation, which holds a minimum spanning tree.
+
+    Parameters
+    ----------
+    points : (N, 2) float array
+    k : int
+        Candidates per point.
+    pool : int
+        They are the ``k`` of smallest alpha among this many nearest points, returned nearest
+        first as :func:`neighbour_lists` are (the searches stop at the first one too far).
+    ascent_steps : int
+        Subgradient steps.
+    tour_length : float, optional
+        Length of a tour through the points (a greedy one): the ascent aims at
+        ``TARGET_SHARE`` of it. Default: 1.1 x the minimum spanning tree.
+
+    Returns
+    -------
+    (N, k) int64 ndarray
+        :func:`neighbour_lists` instead for fewer than 8 points, points on one line, or a
+        graph that is not connected.
     """
     from . import _kopt
 
