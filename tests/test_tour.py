@@ -149,3 +149,22 @@ def test_perturbation_is_reproducible_and_budget_replays() -> None:
     timed, done, _ = tour.perturb(pts, start, time_budget=0.05, rng=6)
     replay, _, _ = tour.perturb(pts, start, kicks=done, rng=6)
     assert np.array_equal(timed, replay)
+
+
+@pytest.mark.parametrize("solver", ["lk", "ils"])
+def test_small_and_degenerate_inputs(solver: str) -> None:
+    """Tiny sets, near-collinear points, grids and two far clusters all give permutations."""
+    rng = np.random.default_rng(0)
+    for n in (3, 4, 5, 7, 8, 9, 12, 30):
+        sets = [
+            rng.random((n, 2)),
+            np.column_stack([np.arange(n), 2.0 * np.arange(n)]) + rng.random((n, 1)) * 1e-9,
+            np.unique(np.round(rng.random((n, 2)) * 3), axis=0),
+            np.vstack([rng.random((n // 2, 2)) * 0.01, rng.random((n - n // 2, 2)) * 100]),
+        ]
+        for pts in sets:
+            if len(pts) < 3:
+                continue
+            for options in ({"effort": 2.0}, {"time_budget": 0.01}):
+                t = tour.solve_tour(pts, solver=solver, rng=1, **options)  # type: ignore[arg-type]
+                assert is_permutation(t, len(pts))
