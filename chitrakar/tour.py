@@ -917,19 +917,34 @@ def perturb(
     neighbours = np.ascontiguousarray(neighbours)
     limit = kicks if kicks is not None else 2**62
     deadline = None if time_budget is None else time.perf_counter() + time_budget
-    chunk = max(1000, n // 10)
+    # kicks are drawn in blocks of a fixed size, so that the random stream (and so the tour)
+    # does not depend on where a time budget ran out; with a budget, a block runs in pieces
+    # with a look at the clock in between (a block takes up to 0.5 s at 100,000 points)
+    block = max(1000, n // 10)
+    piece = block if deadline is None else max(50, block // 20)
     done = kept = 0
-    while done < limit:
-        size = min(chunk, limit - done)
-        lengths = rng.integers(1, seg + 1, (size, 3))
-        plan = np.column_stack([rng.integers(0, n, size), lengths])
-        k, _ = _perturb(
-            xy, neighbours, t, or_opt, plan, _LOG_SIZE, max_reversal, three_opt, lk_depth
-        )
-        done += size
-        kept += int(k)
-        if deadline is not None and time.perf_counter() >= deadline:
-            break
+    out_of_time = deadline is not None and time_budget <= 0
+    while done < limit and not out_of_time:
+        lengths = rng.integers(1, seg + 1, (block, 3))
+        plan = np.column_stack([rng.integers(0, n, block), lengths])
+        for first in range(0, min(block, limit - done), piece):
+            size = min(piece, block - first, limit - done)
+            k, _ = _perturb(
+                xy,
+                neighbours,
+                t,
+                or_opt,
+                plan[first : first + size],
+                _LOG_SIZE,
+                max_reversal,
+                three_opt,
+                lk_depth,
+            )
+            done += size
+            kept += int(k)
+            if deadline is not None and time.perf_counter() >= deadline:
+                out_of_time = True
+                break
     return t, done, kept
 
 

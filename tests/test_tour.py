@@ -149,6 +149,23 @@ def test_perturbation_is_reproducible_and_budget_replays() -> None:
     timed, done, _ = tour.perturb(pts, start, time_budget=0.05, rng=6)
     replay, _, _ = tour.perturb(pts, start, kicks=done, rng=6)
     assert np.array_equal(timed, replay)
+    spent, none, _ = tour.perturb(pts, start, time_budget=0.0, rng=6)
+    assert none == 0 and np.array_equal(spent, start)
+
+
+def test_kicks_run_in_pieces_give_the_same_tour() -> None:
+    """A budget stops between pieces of a block of kicks: running a plan in pieces is the same."""
+    pts = uniform(2000, seed=4)
+    start = tour.local_search(pts, tour.greedy_tour(pts))
+    rng = np.random.default_rng(3)
+    plan = np.column_stack([rng.integers(0, 2000, 600), rng.integers(1, 51, (600, 3))])
+    nb = tour.neighbour_lists(pts)
+    whole, pieces = start.copy(), start.copy()
+    args = (tour._LOG_SIZE, tour.KICK_MAX_REVERSAL, True, 0)
+    tour._perturb(pts, nb, whole, 3, plan, *args)
+    for first in range(0, 600, 50):
+        tour._perturb(pts, nb, pieces, 3, plan[first : first + 50], *args)
+    assert np.array_equal(whole, pieces)
 
 
 @pytest.mark.parametrize("solver", ["lk", "ils"])
