@@ -923,7 +923,7 @@ def perturb(
     block = max(1000, n // 10)
     piece = block if deadline is None else max(50, block // 20)
     done = kept = 0
-    out_of_time = deadline is not None and time_budget <= 0
+    out_of_time = time_budget is not None and time_budget <= 0
     while done < limit and not out_of_time:
         lengths = rng.integers(1, seg + 1, (block, 3))
         plan = np.column_stack([rng.integers(0, n, block), lengths])
