@@ -21,7 +21,21 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .tour import _EPS, _d, _find, _mod, _move_2opt, _no_log, _pred, _push, _reverse, _succ
+from .tour import (
+    _EPS,
+    _d,
+    _find,
+    _mod,
+    _move_2opt,
+    _new_queue,
+    _no_log,
+    _pop,
+    _positions,
+    _pred,
+    _push,
+    _reverse,
+    _succ,
+)
 
 # rows of the integer work array (each 2K wide)
 _T, _BEST, _CI, _SI, _EARLY, _LATE, _ORDER, _OTHER, _SEQ, _SEQ_FWD, _SEGLEN = range(11)
@@ -336,26 +350,15 @@ def kopt_descent(xy, neigh, tour, K, breadth, chain):
     Modifies ``tour`` in place; returns (moves made, total length change).
     """
     n = tour.shape[0]
-    pos = np.empty(n, np.int64)
-    for i in range(n):
-        pos[tour[i]] = i
-    queue = np.empty(n, np.int64)
-    inq = np.zeros(n, np.bool_)
-    state = np.zeros(3, np.int64)
-    for i in range(n):
-        _push(queue, inq, state, tour[i])
+    pos = _positions(tour)
+    queue, inq, state = _new_queue(tour, True)
     work = work_arrays(K, chain)
     changed = np.empty(2 * K * chain, np.int64)
     log = _no_log()
     moves = 0
     total = 0.0
     while state[2] > 0:
-        a = queue[state[0]]
-        state[0] += 1
-        if state[0] == n:
-            state[0] = 0
-        state[2] -= 1
-        inq[a] = False
+        a = _pop(queue, inq, state)
         count, delta = try_kopt(xy, neigh, tour, pos, a, log, changed, n, K, breadth, work)
         if count > 0:
             moves += 1

@@ -373,6 +373,32 @@ def _push(queue: np.ndarray, inq: np.ndarray, state: np.ndarray, c: int) -> None
 
 
 @njit(cache=True)
+def _pop(queue: np.ndarray, inq: np.ndarray, state: np.ndarray) -> int:
+    """Take the oldest city off the work queue (which must not be empty)."""
+    c = queue[state[0]]
+    state[0] += 1
+    if state[0] == queue.shape[0]:
+        state[0] = 0
+    state[2] -= 1
+    inq[c] = False
+    return c
+
+
+@njit(cache=True)
+def _new_queue(tour: np.ndarray, fill: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An empty work queue (queue, in-queue flags, state), or one holding every city in
+    tour order when ``fill`` (every don't-look bit off)."""
+    n = tour.shape[0]
+    queue = np.empty(n, np.int64)
+    inq = np.zeros(n, np.bool_)
+    state = np.zeros(3, np.int64)
+    if fill:
+        for i in range(n):
+            _push(queue, inq, state, tour[i])
+    return queue, inq, state
+
+
+@njit(cache=True)
 def _try_2opt(xy, neigh, tour, pos, a, log, changed, max_rev):
     """First improving 2-opt move for city a (both tour directions).
 
@@ -678,18 +704,12 @@ def _drain(
 
     Returns (moves, length change).
     """
-    n = tour.shape[0]
     changed = np.empty(2 * lk_depth + 8, np.int64)
     lk_log = np.zeros((lk_depth + 1, 2), np.int64)
     moves = 0
     total = 0.0
     while state[2] > 0 and moves < max_moves:
-        a = queue[state[0]]
-        state[0] += 1
-        if state[0] == n:
-            state[0] = 0
-        state[2] -= 1
-        inq[a] = False
+        a = _pop(queue, inq, state)
         count, delta = _try_2opt(xy, neigh, tour, pos, a, log, changed, max_rev)
         if count == 0 and or_len > 0:
             count, delta = _try_oropt(xy, neigh, tour, pos, a, or_len, log, changed, max_rev)
@@ -719,11 +739,7 @@ def _positions(tour: np.ndarray) -> np.ndarray:
 def _local_search(xy, neigh, tour, or_len, max_moves, use3, lk_depth):
     n = tour.shape[0]
     pos = _positions(tour)
-    queue = np.empty(n, np.int64)
-    inq = np.zeros(n, np.bool_)
-    state = np.zeros(3, np.int64)
-    for i in range(n):
-        _push(queue, inq, state, tour[i])
+    queue, inq, state = _new_queue(tour, True)
     moves, _ = _drain(
         xy, neigh, tour, pos, queue, inq, state, or_len, max_moves, _no_log(), n, use3, lk_depth
     )
@@ -743,9 +759,7 @@ def _perturb(xy, neigh, tour, or_len, kicks, log_size, max_rev, use3, lk_depth):
     """
     n = tour.shape[0]
     pos = _positions(tour)
-    queue = np.empty(n, np.int64)
-    inq = np.zeros(n, np.bool_)
-    state = np.zeros(3, np.int64)
+    queue, inq, state = _new_queue(tour, False)
     log = np.zeros((log_size, 2), np.int64)
     kept = 0
     total = 0.0
