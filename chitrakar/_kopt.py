@@ -369,7 +369,7 @@ def kopt_descent(xy, neigh, tour, K, breadth, chain):
 
 
 # --------------------------------------------------------------------------------------------
-# alpha-nearness candidates (Helsgaun 2000): how much longer the cheapest 1-tree that must
+# alpha-nearness candidates (Helsgaun 2000): how much longer the cheapest spanning tree that must
 # contain an edge is than the cheapest one, under the costs d(i, j) + pi_i + pi_j of a short
 # Held-Karp subgradient ascent
 
