@@ -41,7 +41,11 @@ def main() -> None:
         from chitrakar.pipeline import PortraitParams, make_portrait
 
         portrait = make_portrait("sample:grace_hopper", PortraitParams(seed=2026))
-        vertices, width, height = portrait.vertices, portrait.photo.width, portrait.photo.height
+        vertices, width, height = (
+            portrait.curve.vertices,
+            portrait.photo.width,
+            portrait.photo.height,
+        )
         name = "make demo portrait (Grace Hopper, 10,000 points, seed 2026)"
     else:
         doc = json.loads(args.curve.read_text())

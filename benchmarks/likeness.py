@@ -41,7 +41,7 @@ def main() -> None:
                     tone, alpha = p.tone.tone, p.segmentation.alpha
                     glob.append((p.score.ssim, p.score.correlation))  # type: ignore[union-attr]
                     if box is not None:
-                        s = likeness(p.vertices, tone, alpha, box=box)
+                        s = likeness(p.curve.vertices, tone, alpha, box=box)
                         local.append((s.ssim, s.correlation))
                 g = np.mean(glob, axis=0)
                 f = np.mean(local, axis=0) if local else (float("nan"),) * 2

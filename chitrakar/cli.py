@@ -319,7 +319,7 @@ def _portrait_run(
             finally:
                 pictures.exception()  # wait for the pictures, also after a failure
         progress("write")
-        command = replay_command(photo, result.params, outdir, result.tour_info.kicks)
+        command = replay_command(photo, result.params, outdir, result.curve.tour_info.kicks)
         written = [export.write_curve_json(result, outdir, command), *pictures.result()]
     finally:
         progress.close()
@@ -327,7 +327,7 @@ def _portrait_run(
     names = ", ".join(p.name for p in written)
     score = result.score.ssim if result.score else float("nan")
     click.echo(
-        f"{len(result.vertices):,} vertices, length {result.length_px:,.0f} px, "
+        f"{len(result.curve.vertices):,} vertices, length {result.curve.length_px:,.0f} px, "
         f"simple: yes, likeness {score:.3f}, seed {result.seed}, {elapsed:.1f} s "
         f"-> {outdir}/ ({names})"
     )

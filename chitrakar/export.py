@@ -53,38 +53,38 @@ def _umask() -> int:
 def curve_document(portrait: Portrait, command: list[str] | None = None) -> dict[str, Any]:
     """The ``curve.json`` document (see the README for the format)."""
     params = dataclasses.asdict(portrait.params)
-    report = portrait.uncross_report
+    report = portrait.curve.uncross_report
     return {
         "format": CURVE_FORMAT,
         "version": CURVE_VERSION,
         "generator": f"chitrakar {__version__}",
         "width": portrait.photo.width,
         "height": portrait.photo.height,
-        "vertices": portrait.vertices.tolist(),
+        "vertices": portrait.curve.vertices.tolist(),
         "source": portrait.photo.source,
         "source_size": list(portrait.photo.source_size),
         "source_box": list(portrait.photo.source_box),
         "seed": portrait.seed,
-        "points": len(portrait.vertices),
-        "length_px": portrait.length_px,
+        "points": len(portrait.curve.vertices),
+        "length_px": portrait.curve.length_px,
         "params": params,
         "tour": {
-            "solver": portrait.tour_info.solver,
-            "kicks": portrait.tour_info.kicks,
-            "kicks_kept": portrait.tour_info.kicks_kept,
-            "seconds": portrait.tour_info.seconds,
+            "solver": portrait.curve.tour_info.solver,
+            "kicks": portrait.curve.tour_info.kicks,
+            "kicks_kept": portrait.curve.tour_info.kicks_kept,
+            "seconds": portrait.curve.tour_info.seconds,
         },
         "uncross": {
             "method": portrait.params.uncross,
             "raster": None
-            if portrait.raster_report is None
-            else dataclasses.asdict(portrait.raster_report),
+            if portrait.curve.raster_report is None
+            else dataclasses.asdict(portrait.curve.raster_report),
             "crossings_found": report.crossings_found,
             "fixes": report.fixes,
             "rounds": report.rounds,
             "nudged_points": report.nudged,
             "max_nudge_px": report.max_nudge_px,
-            "tour_length_px": portrait.tour_length_px,
+            "tour_length_px": portrait.curve.tour_length_px,
         },
         "verified_simple": True,
         "score": None if portrait.score is None else portrait.score.as_dict(),
@@ -142,17 +142,17 @@ def stages_figure(portrait: Portrait, *, panel_height: int = 400) -> bytes:
     lim = float(np.percentile(np.abs(log), 99.5)) or 1.0
     stipples = _grey_panel(0.65 + 0.35 * portrait.tone.tone).resize((pw, ph))
     dots = ImageDraw.Draw(stipples)
-    dots.point([tuple(p) for p in (portrait.stipples * scale).tolist()], fill=(0, 0, 0))
+    dots.point([tuple(p) for p in (portrait.curve.stipples * scale).tolist()], fill=(0, 0, 0))
     p = portrait.params
     panels = [
         ("1. photo", Image.fromarray(np.round(portrait.photo.rgb * 255).astype(np.uint8))),
         (f"2. person mask ({p.segmenter})", _grey_panel(portrait.segmentation.alpha)),
         (f"3. {p.cat} greyscale", _grey_panel(portrait.tone.grey)),
         (f"4. -LoG (sigma {p.sigma:g})", _grey_panel(-log, -lim, lim)),
-        (f"5. tone ({p.enhance}), {len(portrait.stipples):,} stipples", stipples),
+        (f"5. tone ({p.enhance}), {len(portrait.curve.stipples):,} stipples", stipples),
         (
-            f"6. Jordan curve, {portrait.length_px:,.0f} px",
-            render_curve(portrait.vertices, w, h, scale=scale, line_px=0.8).convert("RGB"),
+            f"6. Jordan curve, {portrait.curve.length_px:,.0f} px",
+            render_curve(portrait.curve.vertices, w, h, scale=scale, line_px=0.8).convert("RGB"),
         ),
     ]
     title_h, gap = 30, 10
@@ -211,13 +211,13 @@ def write_pictures(portrait: Portrait, outdir: Path, *, stages: bool = True) -> 
     scale = max(1.0, PNG_LONG_SIDE / max(w, h))
 
     def curve_png(f: BinaryIO) -> None:
-        _png_bytes(render_curve(portrait.vertices, w, h, scale=scale, line_px=1.2))(f)
+        _png_bytes(render_curve(portrait.curve.vertices, w, h, scale=scale, line_px=1.2))(f)
 
     def tone_file(f: BinaryIO) -> None:
         _png_bytes(tone_png(portrait.tone.tone, portrait.segmentation.alpha))(f)
 
     files: list[tuple[str, Callable[[BinaryIO], object]]] = [
-        ("curve.svg", lambda f: f.write(svg_text(portrait.vertices, w, h).encode())),
+        ("curve.svg", lambda f: f.write(svg_text(portrait.curve.vertices, w, h).encode())),
         ("curve.png", curve_png),
         ("tone.png", tone_file),
     ]

@@ -17,11 +17,9 @@ from .curve import (
     DEFAULT_EFFORT,
     SOLVERS,
     UNCROSS_METHODS,
+    Curve,
     CurveDrawer,
     CurveParams,
-    RasterReport,
-    TourInfo,
-    UncrossResult,
     draw_curve,
     timed,
 )
@@ -138,19 +136,17 @@ class PortraitParams:
 
 @dataclass
 class Portrait:
-    """Everything a run produced, for the exporters and previews."""
+    """Everything a run produced, for the exporters and previews.
+
+    ``curve`` holds the stipples, the verified Jordan curve and the reports of the curve
+    stages; ``timings_s`` has every stage's seconds (the curve stages' too).
+    """
 
     params: PortraitParams
     photo: capture.Photo
     segmentation: segment.Segmentation
     tone: tone.Tone
-    stipples: np.ndarray
-    vertices: np.ndarray
-    length_px: float
-    tour_length_px: float
-    uncross_report: UncrossResult
-    tour_info: TourInfo
-    raster_report: RasterReport | None = None
+    curve: Curve
     score: Likeness | None = None
     face_score: Likeness | None = None
     face_box: tuple[float, float, float, float] | None = None
@@ -367,13 +363,7 @@ def finish_portrait(
         photo=prepared.photo,
         segmentation=prepared.segmentation,
         tone=prepared.tone,
-        stipples=curve.stipples,
-        vertices=curve.vertices,
-        length_px=curve.length_px,
-        tour_length_px=curve.tour_length_px,
-        uncross_report=curve.uncross_report,
-        tour_info=curve.tour_info,
-        raster_report=curve.raster_report,
+        curve=curve,
         face_box=prepared.face_box,
         timings_s={**prepared.timings_s, **curve.timings_s},
     )
@@ -389,11 +379,11 @@ def score_portrait(
     timings = dict(portrait.timings_s)
     tone_image, alpha = portrait.tone.tone, portrait.segmentation.alpha
     with timed(timings, "score", on_stage):
-        whole = likeness(portrait.vertices, tone_image, alpha)
+        whole = likeness(portrait.curve.vertices, tone_image, alpha)
         face = (
             None
             if portrait.face_box is None
-            else likeness(portrait.vertices, tone_image, alpha, box=portrait.face_box)
+            else likeness(portrait.curve.vertices, tone_image, alpha, box=portrait.face_box)
         )
     return dataclasses.replace(portrait, score=whole, face_score=face, timings_s=timings)
 

@@ -94,7 +94,7 @@ def portrait_path(points: int, seed: int = 0) -> np.ndarray:
     from .pipeline import PortraitParams, make_portrait
 
     params = PortraitParams(points=points, seed=seed, max_size=600)
-    return make_portrait("sample:grace_hopper", params).vertices
+    return make_portrait("sample:grace_hopper", params).curve.vertices
 
 
 def run_study(config: DrawingConfig, *, seed: int = 0, on_step: Any = None) -> StudyResult:

@@ -49,12 +49,12 @@ def _run_variant(
         "index": index,
         "seed": portrait.seed,
         "score": None if portrait.score is None else portrait.score.as_dict(),
-        "length_px": portrait.length_px,
-        "points": len(portrait.vertices),
+        "length_px": portrait.curve.length_px,
+        "points": len(portrait.curve.vertices),
         "dir": folder.name,
         "files": [str(p.relative_to(outdir)) for p in written],
         "timings_s": portrait.timings_s,
-        "vertices": portrait.vertices,
+        "vertices": portrait.curve.vertices,
     }
 
 

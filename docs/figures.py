@@ -31,7 +31,7 @@ def jpeg(png: bytes | Image.Image, name: str, width: int = 1200) -> None:
 
 def main() -> None:
     demo = make_portrait("sample:grace_hopper", PortraitParams(seed=2026))
-    curve = export.render_curve(demo.vertices, demo.photo.width, demo.photo.height, scale=1.6)
+    curve = export.render_curve(demo.curve.vertices, demo.photo.width, demo.photo.height, scale=1.6)
     curve.thumbnail((800, 800))
     curve.save(DOCS / "curve.png", optimize=True)
     jpeg(export.stages_figure(demo), "stages.jpg")
@@ -51,7 +51,9 @@ def main() -> None:
             p = make_portrait(
                 "sample:astronaut", PortraitParams(points=4000, seed=1, stippler=stippler)
             )
-            tiles.append(export.render_curve(p.vertices, p.photo.width, p.photo.height, scale=1.2))
+            tiles.append(
+                export.render_curve(p.curve.vertices, p.photo.width, p.photo.height, scale=1.2)
+            )
         sheet = Image.new(
             "L", (sum(t.width for t in tiles) + 20, max(t.height for t in tiles)), 255
         )

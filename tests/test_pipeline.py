@@ -17,36 +17,36 @@ def small_portrait():  # type: ignore[no-untyped-def]
 
 def test_portrait_is_a_verified_jordan_curve(small_portrait) -> None:  # type: ignore[no-untyped-def]
     p = small_portrait
-    assert p.vertices.shape == (2000, 2)
-    assert geometry.is_simple_closed(p.vertices)
+    assert p.curve.vertices.shape == (2000, 2)
+    assert geometry.is_simple_closed(p.curve.vertices)
     assert max(p.photo.rgb.shape[:2]) <= 400
-    assert p.length_px == pytest.approx(geometry.tour_length(p.vertices))
-    assert p.length_px <= p.tour_length_px  # uncrossing only shortens
+    assert p.curve.length_px == pytest.approx(geometry.tour_length(p.curve.vertices))
+    assert p.curve.length_px <= p.curve.tour_length_px  # uncrossing only shortens
     assert list(p.timings_s) == list(STAGES)
     # every vertex is inside the person mask
-    cols, rows = np.floor(p.vertices).astype(int).T
+    cols, rows = np.floor(p.curve.vertices).astype(int).T
     assert p.segmentation.mask[rows, cols].all()
 
 
 def test_same_seed_same_curve(small_portrait) -> None:  # type: ignore[no-untyped-def]
     again = make_portrait("sample:astronaut", PortraitParams(points=2000, seed=11, max_size=400))
-    assert np.array_equal(again.vertices, small_portrait.vertices)
+    assert np.array_equal(again.curve.vertices, small_portrait.curve.vertices)
     other = make_portrait("sample:astronaut", PortraitParams(points=2000, seed=12, max_size=400))
-    assert not np.array_equal(other.vertices, small_portrait.vertices)
+    assert not np.array_equal(other.curve.vertices, small_portrait.curve.vertices)
 
 
 def test_fresh_seed_is_recorded() -> None:
     p = make_portrait("sample:camera", PortraitParams(points=300, max_size=128, segmenter="none"))
     assert isinstance(p.params.seed, int)
     again = make_portrait("sample:camera", p.params)
-    assert np.array_equal(again.vertices, p.vertices)
+    assert np.array_equal(again.curve.vertices, p.curve.vertices)
 
 
 @pytest.mark.parametrize("source", ["sample:grace_hopper", "sample:astronaut", "sample:camera"])
 def test_every_sample_photo_gives_a_verified_curve(source: str) -> None:
     p = make_portrait(source, PortraitParams(points=3000, seed=1, max_size=500))
-    assert len(p.vertices) == 3000
-    assert geometry.is_simple_closed(p.vertices)
+    assert len(p.curve.vertices) == 3000
+    assert geometry.is_simple_closed(p.curve.vertices)
 
 
 def test_loaded_photo_can_be_passed_in() -> None:
@@ -65,7 +65,9 @@ def test_errors() -> None:
     rocket = capture.Photo(skimage.data.rocket() / 255.0, "rocket", (640, 427), (0, 0, 640, 427))
     with pytest.raises(SegmentationError, match="no person"):
         make_portrait(rocket, PortraitParams(points=100, seed=1))
-    assert make_portrait(rocket, PortraitParams(points=100, seed=1, segmenter="none")).vertices.size
+    assert make_portrait(
+        rocket, PortraitParams(points=100, seed=1, segmenter="none")
+    ).curve.vertices.size
 
 
 @pytest.mark.parametrize(
@@ -73,20 +75,20 @@ def test_errors() -> None:
 )
 def test_solver_and_uncross_choices(options: dict) -> None:
     p = make_portrait("sample:camera", PortraitParams(points=1500, seed=3, max_size=300, **options))
-    assert geometry.is_simple_closed(p.vertices)
-    assert p.tour_info.solver == p.params.solver
-    assert (p.raster_report is not None) == (p.params.uncross == "raster")
+    assert geometry.is_simple_closed(p.curve.vertices)
+    assert p.curve.tour_info.solver == p.params.solver
+    assert (p.curve.raster_report is not None) == (p.params.uncross == "raster")
 
 
 def test_time_budget_run_replays_from_its_kicks() -> None:
     params = PortraitParams(points=1500, seed=4, max_size=300, time_budget=0.3)
     timed = make_portrait("sample:camera", params)
-    assert timed.tour_info.kicks > 0
-    effort = timed.tour_info.kicks / timed.params.points
+    assert timed.curve.tour_info.kicks > 0
+    effort = timed.curve.tour_info.kicks / timed.params.points
     replay = make_portrait(
         "sample:camera", PortraitParams(points=1500, seed=4, max_size=300, effort=effort)
     )
-    assert np.array_equal(replay.vertices, timed.vertices)
+    assert np.array_equal(replay.curve.vertices, timed.curve.vertices)
 
 
 def test_feature_aware_density_puts_more_points_on_the_face_features() -> None:
@@ -102,11 +104,11 @@ def test_feature_aware_density_puts_more_points_on_the_face_features() -> None:
     mask = face.feature_mask(plain.photo.rgb.shape[:2], marks) > 0.5
 
     def on_features(p) -> int:  # type: ignore[no-untyped-def]
-        cols, rows = np.floor(p.vertices).astype(int).T
+        cols, rows = np.floor(p.curve.vertices).astype(int).T
         return int(mask[rows, cols].sum())
 
     assert on_features(boosted) > 1.5 * on_features(plain)
-    assert geometry.is_simple_closed(boosted.vertices)
+    assert geometry.is_simple_closed(boosted.curve.vertices)
     assert boosted.face_score is not None and np.isfinite(boosted.face_score.ssim)
 
 
@@ -135,8 +137,8 @@ def test_small_face_in_a_large_photo_gets_the_points(tmp_path) -> None:  # type:
     x0, y0, x1, y1 = p.photo.source_box
     assert x0 < 1100 + 178 and 1100 + 273 < x1 and y0 < 500 + 83 and 500 + 179 < y1
     assert (x1 - x0) < 600  # cropped to the sitter, read from the full-resolution file
-    _cols, _rows = np.floor(p.vertices).astype(int).T
-    assert geometry.is_simple_closed(p.vertices)
+    _cols, _rows = np.floor(p.curve.vertices).astype(int).T
+    assert geometry.is_simple_closed(p.curve.vertices)
     assert 370 < max(p.photo.rgb.shape[:2]) <= 500  # the crop at full resolution, not enlarged
 
 
@@ -159,7 +161,7 @@ def test_person_choice_on_two_people() -> None:
     photo = capture.Photo(both, "two", (1200, 600), (0.0, 0.0, 1200.0, 600.0))
     first = make_portrait(photo, PortraitParams(points=800, seed=1, person=1, frame="full"))
     second = make_portrait(photo, PortraitParams(points=800, seed=1, person=2, frame="full"))
-    assert first.vertices[:, 0].max() < 600 < second.vertices[:, 0].min()
+    assert first.curve.vertices[:, 0].max() < 600 < second.curve.vertices[:, 0].min()
     with pytest.raises(SegmentationError, match="has 2 person"):
         make_portrait(photo, PortraitParams(points=800, seed=1, person=3))
 
@@ -173,5 +175,5 @@ def test_scoring_later_gives_the_same_portrait() -> None:
     assert later.score is None and "score" not in later.timings_s
     later = score_portrait(later)
     assert later.score == scored.score and later.face_score == scored.face_score
-    assert np.array_equal(later.vertices, scored.vertices)
+    assert np.array_equal(later.curve.vertices, scored.curve.vertices)
     assert list(later.timings_s) == list(scored.timings_s)

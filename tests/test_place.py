@@ -37,12 +37,12 @@ def test_merge_and_simplify_keep_the_curve_simple(cfg: config.DrawingConfig) -> 
     params = PortraitParams(points=4000, seed=2, max_size=400, stippler="probabilistic")
     p = make_portrait("sample:camera", params)
     coarse = config.load_config(drawing={"tolerance": "0.3mm", "min_step": "0.2mm"})
-    placed = place.place(p.vertices, p.photo.width, p.photo.height, coarse)
+    placed = place.place(p.curve.vertices, p.photo.width, p.photo.height, coarse)
     assert placed.merged > 0 and placed.simplified > 0
     assert len(placed.sheet_xy) < 4000
     assert geometry.is_simple_closed(placed.sheet_xy)
     # every kept vertex is one of the input vertices (only dropping, never moving)
-    full, _, _ = place.to_sheet(p.vertices, p.photo.width, p.photo.height, coarse)
+    full, _, _ = place.to_sheet(p.curve.vertices, p.photo.width, p.photo.height, coarse)
     d = np.abs(placed.sheet_xy[:, None, :] - full[None, :, :]).sum(axis=2).min(axis=1)
     assert d.max() < 1e-12
 

@@ -20,13 +20,15 @@ def test_score_is_recorded_and_stated(portrait) -> None:  # type: ignore[no-unty
 
 def test_score_prefers_the_real_curve(portrait) -> None:  # type: ignore[no-untyped-def]
     tone, alpha = portrait.tone.tone, portrait.segmentation.alpha
-    real = score.likeness(portrait.vertices, tone, alpha)
+    real = score.likeness(portrait.curve.vertices, tone, alpha)
     # the same vertices in a random order: same ink budget, no likeness left
-    shuffled = portrait.vertices[np.random.default_rng(0).permutation(len(portrait.vertices))]
+    shuffled = portrait.curve.vertices[
+        np.random.default_rng(0).permutation(len(portrait.curve.vertices))
+    ]
     bad = score.likeness(shuffled, tone, alpha)
     # the curve of another photo drawn against this tone
     other = make_portrait("sample:camera", PortraitParams(points=3000, seed=1, max_size=300))
-    wrong = score.likeness(other.vertices * 300 / max(other.photo.rgb.shape), tone, alpha)
+    wrong = score.likeness(other.curve.vertices * 300 / max(other.photo.rgb.shape), tone, alpha)
     assert real.ssim > bad.ssim + 0.1 and real.ssim > wrong.ssim + 0.1
     assert real.correlation > bad.correlation + 0.3 and real.correlation > wrong.correlation + 0.3
 

@@ -23,9 +23,9 @@ def test_helper_draws_the_same_curve_as_this_process() -> None:
     stages: list[str] = []
     with worker.CurveWorker(stippler="voronoi", solver="ils", uncross="exact") as helper:
         there = make_portrait("sample:astronaut", params, on_stage=stages.append, drawer=helper)
-    assert np.array_equal(here.vertices, there.vertices)
-    assert np.array_equal(here.stipples, there.stipples)
-    assert here.tour_info.kicks == there.tour_info.kicks
+    assert np.array_equal(here.curve.vertices, there.curve.vertices)
+    assert np.array_equal(here.curve.stipples, there.curve.stipples)
+    assert here.curve.tour_info.kicks == there.curve.tour_info.kicks
     # the helper's stages are announced in order, between the parent's own
     assert stages == ["load", "segment", "tone", "stipple", "tour", "uncross", "verify", "score"]
     assert set(there.timings_s) == set(stages)
