@@ -9,11 +9,16 @@ made by at most 2(k - 1) reversals, the longest segment staying in place (:func:
 
 When no improving move of up to K edges exists from (t1, t2), the best non-improving
 K-opt move that still has a positive partial gain is made and the search goes on from the new
-edge at t1 (LKH's chained moves; an edge added in the chain is not removed again as its last
-edge, nor a removed one re-added as such); if the chain ends without a gain it is rolled back.
+edge at t1, as LKH chains its moves: the last edge such a move removes must not have been
+added or removed earlier in the chain, and its end must have a candidate edge short enough to
+gain on; if the chain ends without a gain it is rolled back.
 
-All work arrays are allocated once by the caller (:func:`work_arrays`): a move is tried from
-every queued city, and allocation would cost more than the search.
+All work arrays are allocated once per descent or kick loop (:func:`work_arrays`): a move is
+tried from every queued city, and allocating per try cost more than the search.
+
+The second half holds the kernels of alpha-nearness candidates
+(:func:`chitrakar.tour.alpha_neighbour_lists`): Kruskal spanning trees, a Held-Karp
+subgradient ascent and tree-path maxima by binary lifting.
 """
 
 from __future__ import annotations
