@@ -13,7 +13,7 @@ edge at t1, as LKH chains its moves: the last edge such a move removes must not 
 added or removed earlier in the chain, and its end must have a candidate edge short enough to
 gain on; if the chain ends without a gain it is rolled back.
 
-All work arrays are allocated once per descent or kick loop (:func:`work_arrays`): a move is
+All work arrays are allocated once per descent (:func:`work_arrays`): a move is
 tried from every queued city, and allocating per try cost more than the search.
 
 The second half holds the kernels of alpha-nearness candidates
