@@ -30,6 +30,7 @@ from .tour import (
     _EPS,
     _d,
     _find,
+    _hand_over,
     _mod,
     _move_2opt,
     _new_queue,
@@ -38,7 +39,7 @@ from .tour import (
     _positions,
     _pred,
     _push,
-    _reverse,
+    _rollback,
     _succ,
 )
 
@@ -314,15 +315,7 @@ def try_kopt(xy, neigh, tour, pos, t1, log, changed, max_rev, K, breadth, work):
                 for j in range(2 * size):
                     changed[touched] = t[j]
                     touched += 1
-                if log[0, 0] >= 0:
-                    for q in range(1, chain_log[0, 0] + 1):
-                        m = log[0, 0] + 1
-                        if m < log.shape[0]:
-                            log[m, 0] = chain_log[q, 0]
-                            log[m, 1] = chain_log[q, 1]
-                            log[0, 0] = m
-                        else:
-                            log[0, 1] = 1  # overflow: the caller cannot undo this
+                _hand_over(log, chain_log, chain_log[0, 0])
                 return touched, -value
             if size == 0 or step == steps - 1 or chain_log[0, 1] == 1:
                 break
@@ -342,9 +335,7 @@ def try_kopt(xy, neigh, tour, pos, t1, log, changed, max_rev, K, breadth, work):
                 touched += 1
             t2 = best[2 * K - 1]
             G0 = value
-        for q in range(chain_log[0, 0], 0, -1):
-            _reverse(tour, pos, chain_log[q, 0], chain_log[q, 1], _no_log())
-        chain_log[0, 0] = 0
+        _rollback(tour, pos, chain_log, 0)
     return 0, 0.0
 
 

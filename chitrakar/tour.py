@@ -590,6 +590,25 @@ def _rollback(tour: np.ndarray, pos: np.ndarray, log: np.ndarray, mark: int) -> 
 
 
 @njit(cache=True)
+def _hand_over(log: np.ndarray, own: np.ndarray, count: int) -> None:
+    """Append the first ``count`` reversals of a move's own log to the caller's undo log.
+
+    A move that logs its trial reversals separately (to roll back to its best point) hands
+    the ones it keeps on; when ``log`` is full it is marked as overflowed (row 0, column 1).
+    """
+    if log[0, 0] < 0:  # the caller does not log
+        return
+    for k in range(1, count + 1):
+        m = log[0, 0] + 1
+        if m < log.shape[0]:
+            log[m, 0] = own[k, 0]
+            log[m, 1] = own[k, 1]
+            log[0, 0] = m
+        else:
+            log[0, 1] = 1
+
+
+@njit(cache=True)
 def _try_lk(xy, neigh, tour, pos, t1, log, changed, max_rev, lk_log, max_depth, breadth):
     """A Lin-Kernighan chain of flips from t1, kept at its best prefix if that shortens the tour.
 
@@ -682,15 +701,7 @@ def _try_lk(xy, neigh, tour, pos, t1, log, changed, max_rev, lk_log, max_depth, 
             orient = _succ(tour, pos, t1) == cur
         if best_mark > 0:
             _rollback(tour, pos, lk_log, best_mark)
-            if log[0, 0] >= 0:  # hand the kept flips to the caller's undo log
-                for k in range(1, best_mark + 1):
-                    m = log[0, 0] + 1
-                    if m < log.shape[0]:
-                        log[m, 0] = lk_log[k, 0]
-                        log[m, 1] = lk_log[k, 1]
-                        log[0, 0] = m
-                    else:
-                        log[0, 1] = 1
+            _hand_over(log, lk_log, best_mark)
             return best_touched, -best
         _rollback(tour, pos, lk_log, 0)
     return 0, 0.0
