@@ -20,6 +20,7 @@ import numpy as np
 from numba import njit
 from scipy.spatial import Delaunay, QhullError, cKDTree
 
+from . import geometry
 from .curve import DEFAULT_EFFORT, SOLVERS, TourInfo
 from .errors import GeometryError
 
@@ -91,6 +92,23 @@ def neighbour_lists(
     return np.ascontiguousarray(cand[chosen].reshape(n, k))  # row order: still nearest first
 
 
+def delaunay_edges(points: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The edges (ea[i], eb[i]), ea < eb, of the Delaunay triangulation of ``points``.
+
+    Points Qhull leaves out of the triangulation are joined to their 3 first ``near``
+    neighbours (from :func:`neighbour_lists`), so the graph stays connected. Raises
+    ``QhullError`` when there is no triangulation (all points on a line).
+    """
+    triangles = Delaunay(points)
+    s = triangles.simplices
+    pairs = [s[:, [0, 1]], s[:, [1, 2]], s[:, [0, 2]]]
+    if len(triangles.coplanar):
+        left = triangles.coplanar[:, 0]
+        pairs.append(np.column_stack([left.repeat(3), near[left, :3].ravel()]))
+    edges = np.unique(np.sort(np.concatenate(pairs), axis=1), axis=0).astype(np.int64)
+    return np.ascontiguousarray(edges[:, 0]), np.ascontiguousarray(edges[:, 1])
+
+
 def alpha_neighbour_lists(
     points: np.ndarray,
     k: int = LK_CANDIDATES,
@@ -135,18 +153,11 @@ def alpha_neighbour_lists(
     k = max(1, min(k, n - 1))
     if n < 8:
         return neighbour_lists(xy, k)
+    near = neighbour_lists(xy, max(k, min(pool, n - 1)))
     try:
-        triangles = Delaunay(xy)
+        ea, eb = delaunay_edges(xy, near)
     except QhullError:  # all points on a line
         return neighbour_lists(xy, k)
-    s = triangles.simplices
-    pairs = [s[:, [0, 1]], s[:, [1, 2]], s[:, [0, 2]]]
-    near = neighbour_lists(xy, max(k, min(pool, n - 1)))
-    if len(triangles.coplanar):  # points Qhull left out: join them to their 3 nearest
-        left = triangles.coplanar[:, 0]
-        pairs.append(np.column_stack([left.repeat(3), near[left, :3].ravel()]))
-    edges = np.unique(np.sort(np.concatenate(pairs), axis=1), axis=0).astype(np.int64)
-    ea, eb = np.ascontiguousarray(edges[:, 0]), np.ascontiguousarray(edges[:, 1])
     target = 0.0 if tour_length is None else TARGET_SHARE * tour_length
     pi = _kopt.held_karp_ascent(xy, ea, eb, max(1, ascent_steps), target)
     if len(pi) == 0:
@@ -986,8 +997,7 @@ def _solve(
     nb_points = neighbour_lists(points)
     first = greedy_tour(points, neighbours=nb_points)
     if solver == "lk":
-        closed = points[np.append(first, first[0])]
-        greedy_length = float(np.hypot(*np.diff(closed, axis=0).T).sum())
+        greedy_length = geometry.tour_length(points, first)
         nb_points = alpha_neighbour_lists(points, tour_length=greedy_length)
     # renumber cities along the first tour: neighbours in the tour become neighbours in
     # memory, which makes the local search about 30 % faster at 100k points

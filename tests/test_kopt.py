@@ -122,11 +122,7 @@ def test_alpha_candidates_fall_back_on_degenerate_input() -> None:
 def test_ascent_raises_the_bound() -> None:
     """The subgradient steps find penalties whose spanning-tree bound beats the plain tree's."""
     pts = geometry.prepare_points(np.random.default_rng(4).random((2000, 2)) * 1000)
-    from scipy.spatial import Delaunay
-
-    s = Delaunay(pts).simplices
-    e = np.unique(np.sort(np.concatenate([s[:, [0, 1]], s[:, [1, 2]], s[:, [0, 2]]]), 1), axis=0)
-    ea, eb = np.ascontiguousarray(e[:, 0]), np.ascontiguousarray(e[:, 1])
+    ea, eb = tour.delaunay_edges(pts, tour.neighbour_lists(pts, 3))
 
     def bound(pi: np.ndarray) -> float:
         w = np.hypot(*(pts[ea] - pts[eb]).T) + pi[ea] + pi[eb]
