@@ -26,8 +26,6 @@ from .errors import GeometryError
 
 #: Candidate neighbours per point for the local search.
 DEFAULT_NEIGHBOURS = 10
-#: Quadrant candidates are chosen among this many nearest points.
-QUADRANT_POOL = 24
 #: Flips in a Lin-Kernighan chain of the ``lk`` solver's kicks.
 LK_DEPTH = 25
 #: Alpha-nearness candidates per point for the ``lk`` solver (LKH's default is 5 as well) ...
@@ -55,41 +53,20 @@ _LK_BREADTH = 1
 _EPS = 1e-10
 
 
-def neighbour_lists(
-    points: np.ndarray, k: int = DEFAULT_NEIGHBOURS, *, per_quadrant: int = 0
-) -> np.ndarray:
-    """Candidate neighbours of each point, nearest first, as an ``(N, k)`` int64 array.
-
-    The ``k`` nearest other points; with ``per_quadrant`` > 0, first the nearest
-    ``per_quadrant`` in each of the four quadrants around the point (among its
-    ``QUADRANT_POOL`` nearest), then the nearest others up to ``k``. Quadrant candidates
-    reach across density edges, where the nearest points all lie on one side (LKH and
-    Concorde offer them for clustered instances).
-    """
+def neighbour_lists(points: np.ndarray, k: int = DEFAULT_NEIGHBOURS) -> np.ndarray:
+    """The ``k`` nearest other points of each point, nearest first, as an ``(N, k)`` int64 array."""
     n = len(points)
     k = max(1, min(k, n - 1))
-    pool = k if per_quadrant <= 0 else max(k, min(QUADRANT_POOL, n - 1))
-    _, idx = cKDTree(points).query(points, k=pool + 1)
-    idx = np.asarray(idx, dtype=np.int64).reshape(n, pool + 1)
+    _, idx = cKDTree(points).query(points, k=k + 1)
+    idx = np.asarray(idx, dtype=np.int64).reshape(n, k + 1)
     # the point itself is usually column 0, but not always when points coincide in distance
-    cand = np.empty((n, pool), np.int64)
+    cand = np.empty((n, k), np.int64)
     self_first = idx[:, 0] == np.arange(n)
     cand[self_first] = idx[self_first, 1:]
     for i in np.flatnonzero(~self_first):
         row = idx[i][idx[i] != i]
-        cand[i] = row[:pool]
-    if per_quadrant <= 0:
-        return cand
-    d = points[cand] - points[:, None, :]
-    quadrant = (d[..., 0] >= 0).astype(np.int8) * 2 + (d[..., 1] >= 0)
-    chosen = np.zeros(cand.shape, bool)
-    for q in range(4):
-        inside = quadrant == q
-        chosen |= inside & (np.cumsum(inside, axis=1) <= per_quadrant)
-    chosen &= np.cumsum(chosen, axis=1) <= k
-    rest = ~chosen
-    chosen |= rest & (np.cumsum(rest, axis=1) <= (k - chosen.sum(axis=1))[:, None])
-    return np.ascontiguousarray(cand[chosen].reshape(n, k))  # row order: still nearest first
+        cand[i] = row[:k]
+    return cand
 
 
 def delaunay_edges(points: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

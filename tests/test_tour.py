@@ -27,36 +27,6 @@ def test_neighbour_lists_exclude_self_and_are_sorted() -> None:
     assert (np.diff(d, axis=1) >= 0).all()
 
 
-def test_quadrant_neighbours_reach_every_side() -> None:
-    # a small dense cluster just below a sparse line: the nearest ten of the line's middle
-    # point are all in the cluster; quadrant candidates also hold its neighbours on the line
-    rng = np.random.default_rng(3)
-    angle, radius = rng.uniform(0, 2 * np.pi, 15), 0.5 * np.sqrt(rng.uniform(0, 1, 15))
-    cluster = np.column_stack([radius * np.cos(angle), radius * np.sin(angle) - 1.0])
-    line = np.column_stack([np.arange(-10.0, 11.0, 2.0), np.zeros(11)])
-    pts = np.vstack([cluster, line])
-    plain = tour.neighbour_lists(pts, 10)
-    quad = tour.neighbour_lists(pts, 10, per_quadrant=2)
-    assert quad.shape == plain.shape
-    assert not (quad == np.arange(len(pts))[:, None]).any()
-    assert all(len(set(row)) == 10 for row in quad)
-    d = np.hypot(*(pts[quad] - pts[:, None, :]).transpose(2, 0, 1))
-    assert (np.diff(d, axis=1) >= 0).all()  # still nearest first
-    # every quadrant that has a point among the 24 nearest gets up to two of them
-    pool = tour.neighbour_lists(pts, tour.QUADRANT_POOL)
-
-    def quadrants(i: int, cols: np.ndarray) -> np.ndarray:
-        v = pts[cols] - pts[i]
-        return (v[:, 0] >= 0) * 2 + (v[:, 1] >= 0)
-
-    for i in range(len(pts)):
-        available = np.bincount(quadrants(i, pool[i]), minlength=4)
-        got = np.bincount(quadrants(i, quad[i]), minlength=4)
-        assert (got >= np.minimum(available, 2)).all()
-    middle = 15 + 5  # the line point at the origin; its line neighbours are 19 and 21
-    assert {middle - 1, middle + 1} <= set(quad[middle]) - set(plain[middle])
-
-
 def test_greedy_is_a_single_cycle() -> None:
     pts = uniform(3000, seed=1)
     t = tour.greedy_tour(pts)
