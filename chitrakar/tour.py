@@ -19,7 +19,6 @@ import time
 import numpy as np
 from scipy.spatial import Delaunay, QhullError, cKDTree
 
-from . import geometry
 from ._jit import njit
 from .curve import DEFAULT_EFFORT, SOLVERS, TourInfo
 from .errors import GeometryError
@@ -132,7 +131,7 @@ def alpha_neighbour_lists(
         return neighbour_lists(xy, k)
     near = neighbour_lists(xy, max(k, min(pool, n - 1)))
     try:
-        ea, eb = delaunay_edges(xy, near)
+        ea, eb = delaunay_edges(xy[:, :2], near)  # of the plane (a lifted tour's too)
     except QhullError:  # all points on a line
         return neighbour_lists(xy, k)
     target = 0.0 if tour_length is None else TARGET_SHARE * tour_length
@@ -142,7 +141,7 @@ def alpha_neighbour_lists(
     alpha = _kopt.alpha_values(xy, pi, ea, eb, near)
     # smallest alpha first (distance breaks ties: near is nearest first and the sort stable)
     chosen = np.take_along_axis(near, np.argsort(alpha, axis=1, kind="stable")[:, :k], axis=1)
-    dist = np.hypot(*(xy[chosen] - xy[:, None, :]).transpose(2, 0, 1))
+    dist = np.sqrt(((xy[chosen] - xy[:, None, :]) ** 2).sum(axis=2))
     return np.ascontiguousarray(np.take_along_axis(chosen, np.argsort(dist, axis=1), axis=1))
 
 
@@ -227,7 +226,7 @@ def greedy_tour(
     ej = nb.ravel()
     keep = ei < ej
     ei, ej = ei[keep], ej[keep]
-    d = np.hypot(*(points[ei] - points[ej]).T)
+    d = np.sqrt(((points[ei] - points[ej]) ** 2).sum(axis=1))
     order = np.argsort(d, kind="stable")
     _greedy_add(ei[order], ej[order], adj, deg, parent)
     search = 8
@@ -259,7 +258,11 @@ def greedy_tour(
 def _d(xy: np.ndarray, i: int, j: int) -> float:
     dx = xy[i, 0] - xy[j, 0]
     dy = xy[i, 1] - xy[j, 1]
-    return np.sqrt(dx * dx + dy * dy)
+    s = dx * dx + dy * dy
+    for k in range(2, xy.shape[1]):  # a lifted tour (solve_tour's ``lift``): a third axis
+        dz = xy[i, k] - xy[j, k]
+        s += dz * dz
+    return np.sqrt(s)
 
 
 @njit(cache=True)
@@ -977,7 +980,8 @@ def _solve(
     nb_points = neighbour_lists(points)
     first = greedy_tour(points, neighbours=nb_points)
     if solver == "lk":
-        greedy_length = geometry.tour_length(points, first)
+        closed = points[np.append(first, first[0])]  # in all the points' axes (a lifted tour)
+        greedy_length = float(np.sqrt((np.diff(closed, axis=0) ** 2).sum(axis=1)).sum())
         nb_points = alpha_neighbour_lists(points, tour_length=greedy_length)
     # renumber cities along the first tour: neighbours in the tour become neighbours in
     # memory, which makes the local search about 30 % faster at 100k points
@@ -1023,6 +1027,7 @@ def solve_tour(
     effort: float = DEFAULT_EFFORT,
     time_budget: float | None = None,
     rng: np.random.Generator | int | None = None,
+    lift: np.ndarray | None = None,
 ) -> np.ndarray:
     """A short closed tour through ``points``.
 
@@ -1039,6 +1044,11 @@ def solve_tour(
         mode; not reproducible by itself, but the kicks done replay it through ``effort``).
     rng : numpy.random.Generator | int | None
         Randomness of the kicks.
+    lift : (N,) array_like, optional
+        A third coordinate of each point (pixels): the tour is made short in
+        ``(x, y, lift)``, so it runs along the level lines of the lift rather than across
+        them (:func:`chitrakar.curve.draw_curve` lifts the points by the tone). The tour is
+        still a tour of the points in the plane, where it may cross itself.
 
     Returns
     -------
@@ -1052,9 +1062,9 @@ def solve_tour(
     >>> sorted(solve_tour(pts, rng=0)) == list(range(200))
     True
     """
-    return solve_tour_info(points, solver=solver, effort=effort, time_budget=time_budget, rng=rng)[
-        0
-    ]
+    return solve_tour_info(
+        points, solver=solver, effort=effort, time_budget=time_budget, rng=rng, lift=lift
+    )[0]
 
 
 def solve_tour_info(
@@ -1064,11 +1074,17 @@ def solve_tour_info(
     effort: float = DEFAULT_EFFORT,
     time_budget: float | None = None,
     rng: np.random.Generator | int | None = None,
+    lift: np.ndarray | None = None,
 ) -> tuple[np.ndarray, TourInfo]:
     """:func:`solve_tour`, also returning a :class:`TourInfo` (kicks done, stage times)."""
     xy = np.ascontiguousarray(points, dtype=np.float64)
     if xy.ndim != 2 or xy.shape[1] != 2:
         raise GeometryError(f"points must have shape (N, 2), got {xy.shape}")
+    if lift is not None:
+        z = np.asarray(lift, dtype=np.float64)
+        if z.shape != (len(xy),) or not np.isfinite(z).all():
+            raise GeometryError(f"lift must be {len(xy)} finite numbers, got shape {z.shape}")
+        xy = np.ascontiguousarray(np.column_stack([xy, z]))
     if len(xy) < 3:
         raise GeometryError(f"a tour needs at least 3 points, got {len(xy)}")
     if solver not in SOLVERS:

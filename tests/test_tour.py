@@ -155,3 +155,32 @@ def test_small_and_degenerate_inputs(solver: str) -> None:
             for options in ({"effort": 2.0}, {"time_budget": 0.01}):
                 t = tour.solve_tour(pts, solver=solver, rng=1, **options)  # type: ignore[arg-type]
                 assert is_permutation(t, len(pts))
+
+
+def test_lifted_tour_runs_along_the_lift_levels() -> None:
+    # two interleaved bands of points, lifted to two heights: the plain tour zigzags between
+    # the bands, the lifted one stays within a band and crosses over only a few times
+    rng = np.random.default_rng(5)
+    pts = geometry.prepare_points(rng.random((600, 2)) * [300.0, 60.0])
+    band = (pts[:, 1] // 10).astype(int) % 2
+    lift = 200.0 * band
+    plain = tour.solve_tour(pts, rng=1)
+    lifted = tour.solve_tour(pts, rng=1, lift=lift)
+    assert is_permutation(lifted, len(pts))
+
+    def changes(t: np.ndarray) -> int:
+        return int(np.count_nonzero(band[t] != band[np.roll(t, 1)]))
+
+    assert changes(lifted) <= 4 < changes(plain)
+    # a flat lift is no lift
+    assert np.array_equal(tour.solve_tour(pts, rng=1, lift=np.zeros(len(pts))), plain)
+    with pytest.raises(GeometryError, match="lift"):
+        tour.solve_tour(pts, lift=np.zeros(3))
+    with pytest.raises(GeometryError, match="lift"):
+        tour.solve_tour(pts, lift=np.full(len(pts), np.nan))
+
+
+def test_lifted_tour_with_the_lk_solver() -> None:
+    pts = uniform(400)
+    lifted = tour.solve_tour(pts, solver="lk", rng=1, lift=pts[:, 0] * 0.5)
+    assert is_permutation(lifted, len(pts))
