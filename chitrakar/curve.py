@@ -101,6 +101,11 @@ class CurveParams:
     time_budget: float | None = None
     uncross: str = "exact"
     raster_connectivity: int = 8
+    #: The tour runs along the tone's level lines: each point is lifted by the (smoothed) tone
+    #: times this many image long sides, and the tour made short in 3-d (0: a plain tour).
+    lift: float = 0.0
+    #: Rounds of vertex moves after the tour (:func:`chitrakar.refine.refine_vertices`).
+    refine: int = 0
     #: Repair edges that run over the background (:mod:`chitrakar.scratch`); off only to
     #: measure what it does (``benchmarks/scratch.py``).
     repair_scratches: bool = True
@@ -173,6 +178,22 @@ def timed(
     timings[name] = round(time.perf_counter() - start, 4)
 
 
+#: The tone is smoothed over this many pixels before it lifts the points (``CurveParams.lift``).
+LIFT_SIGMA = 2.0
+
+
+def tone_lift(tone_image: np.ndarray, points: np.ndarray, lift: float) -> np.ndarray:
+    """Each point's third coordinate for a tour along the tone: ``lift`` x long side x tone."""
+    import numpy as np
+    from scipy import ndimage
+
+    smooth = ndimage.gaussian_filter(np.asarray(tone_image, np.float64), LIFT_SIGMA)
+    at = ndimage.map_coordinates(
+        smooth, [points[:, 1] - 0.5, points[:, 0] - 0.5], order=1, mode="nearest"
+    )
+    return np.asarray(lift * max(smooth.shape) * at, np.float64)
+
+
 def draw_curve(
     tone_image: np.ndarray,
     density: np.ndarray,
@@ -215,18 +236,33 @@ def draw_curve(
         points = geometry.prepare_points(points)
     moves, polished = 0, True
     with timed(timings, "tour", on_stage):
+        lift = None if params.lift <= 0 else tone_lift(tone_image, points, params.lift)
         order, tour_info = tour.solve_tour_info(
             points,
             solver=params.solver,
             effort=params.effort,
             time_budget=params.time_budget,
             rng=tour_rng,
+            lift=lift,
         )
         if person is not None and params.repair_scratches:
             # part of the tour stage: how the points are joined, no edge over the background
             start = time.perf_counter()
             order, moves, polished = scratch.clear_scratches(points, order, person)
             seconds = {**tour_info.seconds, "repair": round(time.perf_counter() - start, 4)}
+            tour_info = dataclasses.replace(tour_info, seconds=seconds)
+        if params.refine > 0:
+            # part of the tour stage too: the vertices nudged so the line's ink follows the
+            # density (refine.py); the points become the moved vertices, in tour order
+            from . import refine
+
+            start = time.perf_counter()
+            moved = refine.refine_vertices(
+                points[order], density, rounds=params.refine, person=person
+            )
+            points = refine.snap_distinct(moved, points[order])
+            order = np.arange(len(points), dtype=np.int64)
+            seconds = {**tour_info.seconds, "refine": round(time.perf_counter() - start, 4)}
             tour_info = dataclasses.replace(tour_info, seconds=seconds)
         tour_length = geometry.tour_length(points, order)
     raster_report = None

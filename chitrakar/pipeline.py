@@ -63,6 +63,7 @@ _FLOAT_OPTIONS = {
     "pen_mm": "--pen",
     "effort": None,
     "time_budget": None,
+    "lift": None,
 }
 
 
@@ -102,6 +103,10 @@ class PortraitParams:
     time_budget: float | None = None
     uncross: str = "exact"
     raster_connectivity: int = 8
+    #: The tour runs along the tone's level lines (:attr:`chitrakar.curve.CurveParams.lift`).
+    lift: float = 0.0
+    #: Rounds of vertex moves after the tour (:func:`chitrakar.refine.refine_vertices`).
+    refine: int = 0
 
     def validate(self) -> None:
         """Raise :class:`ParameterError` for any impossible value (NaN and infinity too)."""
@@ -173,6 +178,10 @@ class PortraitParams:
             raise ParameterError(f"--time-budget must be in (0, 3600] s, got {self.time_budget}")
         if self.uncross not in UNCROSS_METHODS:
             raise ParameterError(f"--uncross must be one of {UNCROSS_METHODS}")
+        if not 0.0 <= self.lift <= 10.0:
+            raise ParameterError(f"--lift must be in [0, 10], got {self.lift}")
+        if not 0 <= self.refine <= 100:
+            raise ParameterError(f"--refine must be between 0 and 100 rounds, got {self.refine}")
         if self.raster_connectivity not in (4, 8):
             raise ParameterError("raster connectivity must be 4 or 8")
 
@@ -188,6 +197,8 @@ class PortraitParams:
             time_budget=self.time_budget,
             uncross=self.uncross,
             raster_connectivity=self.raster_connectivity,
+            lift=self.lift,
+            refine=self.refine,
         )
 
     def pen_px(self, width: int, height: int) -> float:

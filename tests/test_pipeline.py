@@ -78,13 +78,30 @@ def test_errors() -> None:
 
 
 @pytest.mark.parametrize(
-    "options", [{"solver": "lk"}, {"uncross": "raster"}, {"solver": "greedy-2opt", "effort": 0}]
+    "options",
+    [
+        {"solver": "lk"},
+        {"uncross": "raster"},
+        {"solver": "greedy-2opt", "effort": 0},
+        {"lift": 0.3, "refine": 4},
+    ],
 )
 def test_solver_and_uncross_choices(options: dict) -> None:
     p = make_portrait("sample:camera", PortraitParams(points=1500, seed=3, max_size=300, **options))
     assert geometry.is_simple_closed(p.curve.vertices)
     assert p.curve.tour_info.solver == p.params.solver
     assert (p.curve.raster_report is not None) == (p.params.uncross == "raster")
+
+
+def test_lift_and_refine_are_checked() -> None:
+    with pytest.raises(ParameterError, match="--lift"):
+        PortraitParams(lift=-0.1).validate()
+    with pytest.raises(ParameterError, match="--lift"):
+        PortraitParams(lift=float("nan")).validate()
+    with pytest.raises(ParameterError, match="--refine"):
+        PortraitParams(refine=-1).validate()
+    curve = PortraitParams(seed=1, lift=0.2, refine=3).curve_params()
+    assert (curve.lift, curve.refine) == (0.2, 3)
 
 
 def test_time_budget_run_replays_from_its_kicks() -> None:
