@@ -45,10 +45,12 @@ from chitrakar.score import FACE_SIDE, face_likeness
 #: The configurations compared: name -> (PortraitParams overrides, framing constants or None).
 CONFIGS: dict[str, tuple[dict[str, object], tuple[float, float, float, float] | None]] = {
     "default": ({}, None),
+    # the defaults before the tour's lift and refinement (issue 12)
+    "plain-tour": ({"features": 2.0, "lift": 0.0, "refine": 0}, None),
     "probabilistic": ({"stippler": "probabilistic"}, None),
     "no-face-map": ({"importance": "none", "features": 0.0}, None),
     "paper": (
-        {"tone_map": "linear", "importance": "none", "features": 0.0},
+        {"tone_map": "linear", "importance": "none", "features": 0.0, "lift": 0.0, "refine": 0},
         (3.2, 4.0, 0.9, 0.7),
     ),
 }

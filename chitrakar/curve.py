@@ -180,6 +180,8 @@ def timed(
 
 #: The tone is smoothed over this many pixels before it lifts the points (``CurveParams.lift``).
 LIFT_SIGMA = 2.0
+#: ``PortraitParams``' default lift (chosen by ``benchmarks/likeness.py``; 0.3 and more were worse).
+DEFAULT_LIFT = 0.1
 
 
 def tone_lift(tone_image: np.ndarray, points: np.ndarray, lift: float) -> np.ndarray:

@@ -12,7 +12,8 @@ than the jacket. :func:`portrait_darkness` turns tone into the darkness the draw
 * **large dark areas** (hair, a hat): capped at :data:`DARK_CAP`, so they keep their outline
   but do not take the budget from the face;
 * **features** (eyes, brows, nose and lips from :func:`chitrakar.face.feature_mask`): their
-  darkness raised up to ``1 + features`` times, so that they stay crisp;
+  darkness raised up to ``1 + features`` times (``features`` 0.75 by default), so that
+  they stay crisp;
 * **body** (the rest of the person: clothes, shoulders): darkness times ``body``, fading
   smoothly from the head, so a dark jacket is drawn as a light grey and does not eat the
   points.
@@ -52,7 +53,9 @@ FACE_GAMMA = 1.5
 DARK_CAP = 0.6
 #: Defaults of :func:`portrait_darkness` (chosen by ``benchmarks/likeness.py``).
 DEFAULT_BODY = 0.35
-DEFAULT_FEATURES = 2.0
+#: (features: 2 until the tour's lift and refinement, benchmarks/likeness.py at 10,000 points on
+#: all 30 photos, 2 seeds: 0.75 with them 0.626 mean distance against 0.631 at 0.5, 0.658 at 2)
+DEFAULT_FEATURES = 0.75
 
 
 def face_oval_mask(shape: tuple[int, ...], landmarks: np.ndarray) -> np.ndarray:

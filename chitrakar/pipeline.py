@@ -16,6 +16,7 @@ import numpy as np
 from . import capture, face, segment, stipple, tone
 from .curve import (
     DEFAULT_EFFORT,
+    DEFAULT_LIFT,
     SOLVERS,
     UNCROSS_METHODS,
     Curve,
@@ -26,6 +27,7 @@ from .curve import (
 )
 from .errors import ParameterError
 from .importance import DEFAULT_BODY, DEFAULT_FEATURES, portrait_darkness
+from .refine import DEFAULT_REFINE
 from .score import FaceLikeness, Likeness
 
 #: Stage names in pipeline order (progress displays count these).
@@ -103,10 +105,12 @@ class PortraitParams:
     time_budget: float | None = None
     uncross: str = "exact"
     raster_connectivity: int = 8
-    #: The tour runs along the tone's level lines (:attr:`chitrakar.curve.CurveParams.lift`).
-    lift: float = 0.0
-    #: Rounds of vertex moves after the tour (:func:`chitrakar.refine.refine_vertices`).
-    refine: int = 0
+    #: The tour runs along the tone's level lines (:attr:`chitrakar.curve.CurveParams.lift`;
+    #: 0: a plain tour).
+    lift: float = DEFAULT_LIFT
+    #: Rounds of vertex moves after the tour, so the line's ink follows the density
+    #: (:func:`chitrakar.refine.refine_vertices`; 0: none).
+    refine: int = DEFAULT_REFINE
 
     def validate(self) -> None:
         """Raise :class:`ParameterError` for any impossible value (NaN and infinity too)."""

@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Rounds of moves; each moves a vertex by at most :data:`REFINE_STEP` pixels.
-DEFAULT_REFINE = 0
+#: ``PortraitParams``' rounds of moves (chosen by ``benchmarks/likeness.py``: 3 and 4 were worse);
+#: each moves a vertex by at most :data:`REFINE_STEP` pixels.
+DEFAULT_REFINE = 2
 REFINE_STEP = 0.5
 #: The ink is compared at this scale (pixels of the working image).
 REFINE_SIGMA = 2.0
