@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from chitrakar.config import load_config
-from chitrakar.place import place
-from chitrakar.plan import line_bound_limits, plan_motion
+from chitrakar.drawing.config import load_config
+from chitrakar.drawing.place import place
+from chitrakar.drawing.plan import line_bound_limits, plan_motion
 
 CORNERING_MM = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0)
 
@@ -38,7 +38,8 @@ def main() -> None:
     parser.add_argument("--config", type=Path, default=None)
     args = parser.parse_args()
     if args.curve is None:
-        from chitrakar.pipeline import PortraitParams, make_portrait
+        from chitrakar.params import PortraitParams
+        from chitrakar.pipeline import make_portrait
 
         portrait = make_portrait("sample:grace_hopper", PortraitParams(seed=2026))
         vertices, width, height = (

@@ -39,8 +39,8 @@ from pathlib import Path
 import numpy as np
 
 from chitrakar import pipeline
-from chitrakar.export import render_drawing
-from chitrakar.score import FACE_SIDE, face_likeness
+from chitrakar.output.render import render_drawing
+from chitrakar.output.score import FACE_SIDE, face_likeness
 
 #: The configurations compared: name -> (PortraitParams overrides, framing constants or None).
 CONFIGS: dict[str, tuple[dict[str, object], tuple[float, float, float, float] | None]] = {

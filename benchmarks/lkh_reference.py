@@ -27,7 +27,7 @@ import time
 import numpy as np
 from tour import LKH_PARAMS, lkh_solve, point_set, warm_up
 
-from chitrakar import geometry, tour
+from chitrakar.curve import geometry, tour
 
 _BOUND = re.compile(r"Lower bound = ([\d.]+), Ascent time = ([\d.]+) sec")
 _PRE = re.compile(r"Preprocessing time = ([\d.]+) sec")

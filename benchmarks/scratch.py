@@ -37,9 +37,11 @@ from typing import Any
 
 import numpy as np
 
-from chitrakar import capture, pipeline, segment
+from chitrakar import pipeline
 from chitrakar.curve import draw_curve
-from chitrakar.score import likeness
+from chitrakar.output.score import likeness
+from chitrakar.person import segment
+from chitrakar.photo import capture
 
 
 def _uint8(name: str) -> np.ndarray:

@@ -29,7 +29,10 @@ import time
 
 import numpy as np
 
-from chitrakar import capture, geometry, segment, stipple, tone, tour, uncross
+from chitrakar import tone
+from chitrakar.curve import geometry, stipple, tour, uncross
+from chitrakar.person import segment
+from chitrakar.photo import capture
 
 LKH_PARAMS = (
     "RUNS = 1\nMAX_TRIALS = 1\nCANDIDATE_SET_TYPE = DELAUNAY\nMAX_CANDIDATES = 5\n"

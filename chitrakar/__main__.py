@@ -1,3 +1,3 @@
-from chitrakar.cli import main
+from .cli import main
 
 main()

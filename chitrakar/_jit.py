@@ -1,6 +1,6 @@
 """The ``njit`` every kernel module uses: numba's, once its cache is pointed at the user's.
 
-Importing this module configures the on-disk kernel cache (:func:`chitrakar.warm.configure`:
+Importing this module configures the on-disk kernel cache (:func:`chitrakar._cache.configure`:
 ``$XDG_CACHE_HOME/chitrakar/numba`` unless ``NUMBA_CACHE_DIR`` is set) before numba is
 imported, or at least before any kernel is decorated, which is when numba picks a kernel's
 cache directory.
@@ -8,7 +8,7 @@ cache directory.
 
 from __future__ import annotations
 
-from .warm import configure
+from ._cache import configure
 
 CACHE_DIR = configure()
 

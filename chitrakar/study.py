@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from .config import DrawingConfig
-from .plan import plan_motion
+from .drawing.config import DrawingConfig
+from .drawing.plan import plan_motion
 
 #: The paper's fitted parameters (Eq. 3 and the line of its Fig. 10b).
 PAPER_STROKE_FITS = {
@@ -103,7 +103,8 @@ def _time(path: np.ndarray, closed: bool, config: DrawingConfig) -> tuple[float,
 
 def portrait_path(points: int, seed: int = 0) -> np.ndarray:
     """A real portrait curve of ``points`` vertices (sample photo), in pixels."""
-    from .pipeline import PortraitParams, make_portrait
+    from .params import PortraitParams
+    from .pipeline import make_portrait
 
     params = PortraitParams(points=points, seed=seed, max_size=600)
     return make_portrait("sample:grace_hopper", params).curve.vertices

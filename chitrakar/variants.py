@@ -22,14 +22,17 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from . import __version__
+from ._fileio import atomic_write
+from ._version import __version__
 from .errors import ParameterError
-from .export import atomic_write, render_curve, write_outputs
-from .pipeline import PortraitParams, Prepared, finish_portrait, prepare_portrait
+from .output.export import write_outputs
+from .output.render import render_curve
+from .params import PortraitParams
+from .pipeline import Prepared, finish_portrait, prepare_portrait
 from .worker import die_with_parent, prepare_die_with_parent
 
 if TYPE_CHECKING:
-    from .capture import Photo
+    from .photo.capture import Photo
 
 VARIANTS_FORMAT = "chitrakar-variants"
 MAX_VARIANTS = 64
@@ -257,7 +260,7 @@ def pick_variant(outdir: Path, index: int) -> Path:
         No such variant, or a damaged ``variants.json``; or a file it names is missing or is
         not a regular file inside ``OUTDIR`` (a link pointing elsewhere).
     """
-    from .outdir import folder_lock, staged_folder
+    from .output.outdir import folder_lock, staged_folder
 
     outdir = Path(outdir)
     with folder_lock(outdir):

@@ -29,7 +29,6 @@ import hashlib
 import json
 import os
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -37,12 +36,20 @@ from importlib import metadata
 from pathlib import Path
 from typing import BinaryIO
 
-from . import __version__
+from ._cache import configure
+from ._version import __version__
 
-#: The environment variable numba reads its cache directory from.
-CACHE_ENV = "NUMBA_CACHE_DIR"
 #: The modules that hold numba kernels (their source is part of every stamp's key).
-KERNEL_MODULES = ("_kernels", "_kopt", "_repair", "geometry", "tour", "uncross")
+KERNEL_MODULES = (
+    "curve._arraytour",
+    "curve._search",
+    "curve._voronoi",
+    "curve._kopt",
+    "curve._repair",
+    "curve.geometry",
+    "curve.tour",
+    "curve.uncross",
+)
 #: Seconds of compiling per stage choice measured on a 2-core machine (the estimate shown
 #: before the first compile; later estimates use the times the stamps record).
 DEFAULT_SECONDS = {
@@ -55,46 +62,6 @@ DEFAULT_SECONDS = {
 #: Longest wait for another process's compile before compiling anyway.
 LOCK_WAIT_S = 600.0
 _STAMPS = "chitrakar-stamps"
-
-
-def user_cache_dir() -> Path:
-    """``$XDG_CACHE_HOME/chitrakar/numba``, by default ``~/.cache/chitrakar/numba``."""
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "chitrakar" / "numba"
-
-
-def _writable(path: Path) -> bool:
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        tempfile.TemporaryFile(dir=path).close()
-    except OSError:
-        return False
-    return True
-
-
-def configure() -> Path | None:
-    """Point numba's cache at :func:`user_cache_dir` unless ``NUMBA_CACHE_DIR`` is set.
-
-    Sets the environment variable (processes started from this one share the cache) and,
-    if numba is already imported, has it read its configuration again. Returns the cache
-    directory, or None when there is no writable one (numba then uses its own fallbacks:
-    ``__pycache__`` beside the source, else a user-wide directory of its own).
-    """
-    chosen = os.environ.get(CACHE_ENV)
-    if chosen:
-        return Path(chosen) if _writable(Path(chosen)) else None
-    try:
-        candidate = user_cache_dir()
-    except RuntimeError:  # no home directory
-        return None
-    if not _writable(candidate):
-        return None
-    os.environ[CACHE_ENV] = str(candidate)
-    if "numba" in sys.modules:
-        from numba.core import config
-
-        config.reload_config()
-    return candidate
 
 
 @dataclass(frozen=True)
@@ -156,7 +123,7 @@ def _key() -> str:
     here = Path(__file__).parent
     for name in KERNEL_MODULES:
         try:
-            digest.update((here / f"{name}.py").read_bytes())
+            digest.update((here / (name.replace(".", "/") + ".py")).read_bytes())
         except OSError:  # not installed as files: the versions decide alone
             digest.update(name.encode())
     return digest.hexdigest()[:16]
@@ -324,7 +291,7 @@ class _SideCompile:
 def _compile_uncross(method: str) -> None:
     import numpy as np
 
-    from . import geometry, uncross
+    from .curve import geometry, uncross
 
     points = geometry.prepare_points(np.random.default_rng(0).random((200, 2)) * 50.0)
     order = np.arange(len(points))  # a random polygon: crossings everywhere
@@ -342,8 +309,8 @@ def _run_tiny(
     """
     import numpy as np
 
-    from . import uncross
-    from .curve import CurveParams, draw_curve
+    from .curve import draw_curve, uncross
+    from .curve.records import CurveParams
 
     def stage(name: str) -> None:
         if name == "uncross" and side is not None:
@@ -372,7 +339,7 @@ def _run_tiny(
 
 
 def _write_stamps(directory: Path, components: tuple[str, ...], timings: dict[str, float]) -> None:
-    from .export import atomic_write
+    from ._fileio import atomic_write
 
     for component in components:
         stage = component.split("-", 1)[0]

@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     import numpy as np
 
-    from .curve import Curve, CurveParams
+    from .curve.records import Curve, CurveParams
 
 #: Set to 0 to run every stage in the calling process (debugging, profiling).
 ENV_SWITCH = "CHITRAKAR_WORKER"

@@ -45,7 +45,7 @@ def compose_hard_photos(folder: Path, astronaut: np.ndarray) -> dict[str, Path]:
     """
     from PIL import ImageDraw
 
-    from chitrakar import capture
+    from chitrakar.photo import capture
 
     ast = Image.fromarray(astronaut)
     head = ast.crop((120, 30, 330, 240))

@@ -25,9 +25,9 @@ import pytest
 import skimage.data
 from PIL import Image
 
-from chitrakar import camera
-from chitrakar.camera import CameraError, CameraSource
 from chitrakar.errors import InputImageError, ParameterError
+from chitrakar.photo import camera
+from chitrakar.photo.camera import CameraError, CameraSource
 
 USER = "robot"
 PASSWORD = "S3cret-Pa55"  # distinctive, so that finding it anywhere in a message is a leak

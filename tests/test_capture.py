@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from chitrakar import capture
 from chitrakar.errors import InputImageError
+from chitrakar.photo import capture
 
 
 @pytest.mark.parametrize("ext", ["png", "jpg", "tiff", "webp", "ppm", "bmp"])
@@ -190,7 +190,7 @@ def test_a_large_jpeg_is_decoded_small(tmp_path: Path, astronaut: np.ndarray) ->
     path = tmp_path / "big.jpg"
     Image.fromarray(astronaut).resize((6000, 4000)).save(path, quality=85)  # 24 Mpx
     code, peak, err = _peak_mib(
-        f"from chitrakar import capture; p = capture.load_image({str(path)!r}); "
+        f"from chitrakar.photo import capture; p = capture.load_image({str(path)!r}); "
         "assert p.rgb.shape == (667, 1000, 3), p.rgb.shape",
         tmp_path,
     )

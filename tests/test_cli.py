@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from chitrakar import __version__
+from chitrakar._version import __version__
 from chitrakar.cli import main
 
 
@@ -164,8 +164,9 @@ def test_real_entry_point_has_no_traceback(tmp_path: Path) -> None:
 def test_cli_and_pipeline_load_without_numba() -> None:
     # the parent process of a portrait run never loads the compilers (chitrakar.worker)
     code = (
-        "import sys, chitrakar.cli, chitrakar.pipeline, chitrakar.export; "
-        "print(sorted(m for m in ('numba', 'llvmlite', 'chitrakar.tour') if m in sys.modules))"
+        "import sys, chitrakar.cli, chitrakar.pipeline, chitrakar.output.export; "
+        "heavy = ('numba', 'llvmlite', 'chitrakar.curve.tour'); "
+        "print(sorted(m for m in heavy if m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
@@ -485,7 +486,7 @@ def test_people_lists_and_marks_two_sitters(
 ) -> None:
     import skimage.data
 
-    from chitrakar.capture import load_image
+    from chitrakar.photo.capture import load_image
 
     gh = np.round(load_image("sample:grace_hopper").rgb * 255).astype(np.uint8)
     both = np.full((600, 1200, 3), 255, np.uint8)
@@ -537,7 +538,7 @@ def test_people_lists_faces_no_region_holds(
 def test_summary_and_curve_json_say_when_the_region_is_grown_from_the_face(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from chitrakar import segment
+    from chitrakar.person import segment
 
     # a segmentation model that sees no one: the portrait is drawn in the face-grown region
     monkeypatch.setitem(
@@ -559,7 +560,7 @@ def test_plot_streams_gcode_to_a_grbl_on_a_pty(
 ) -> None:
     from fake_grbl import FakeGrbl
 
-    from chitrakar.grbl import gcode_lines
+    from chitrakar.robot.grbl import gcode_lines
 
     target = tmp_path / "draw.gcode"
     code, _, err = run(

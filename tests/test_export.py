@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from chitrakar import export, geometry
-from chitrakar.pipeline import PortraitParams, make_portrait
+from chitrakar.curve import geometry
+from chitrakar.output import export
+from chitrakar.params import PortraitParams
+from chitrakar.pipeline import make_portrait
 
 
 @pytest.fixture(scope="module")
@@ -91,8 +93,9 @@ def test_stages_show_the_whole_photo_with_faces_and_crop(tmp_path: Path) -> None
 
     from PIL import Image
 
-    from chitrakar import export
-    from chitrakar.pipeline import PortraitParams, make_portrait
+    from chitrakar.output import export
+    from chitrakar.params import PortraitParams
+    from chitrakar.pipeline import make_portrait
 
     p = make_portrait("sample:astronaut", PortraitParams(points=800, seed=1, max_size=300))
     assert p.framing is not None and p.framing.crop is not None

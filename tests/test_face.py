@@ -13,8 +13,8 @@ import skimage.data
 import skimage.transform
 from PIL import Image
 
-from chitrakar import face
 from chitrakar.errors import SegmentationError
+from chitrakar.person import face
 
 # What MediaPipe 0.10.21's own graphs (mp.solutions.face_detection / face_mesh with
 # static_image_mode, run once outside this suite) return on skimage's astronaut, moved by half
@@ -251,7 +251,7 @@ def test_model_errors(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_head_and_shoulders_mask_grown_from_the_face(
     rgb: np.ndarray, landmarker: face.FaceLandmarker
 ) -> None:
-    from chitrakar import segment
+    from chitrakar.person import segment
 
     found = face.detect_faces(rgb)[0]
     person = segment.segment_person(rgb).mask
@@ -269,7 +269,7 @@ def test_head_and_shoulders_mask_grown_from_the_face(
 
 
 def test_tiles_find_the_faces_in_a_hall(hard_photos: dict[str, Path]) -> None:
-    from chitrakar import capture
+    from chitrakar.photo import capture
 
     hall = capture.load_image(hard_photos["lectern"]).rgb
     assert face.detect_faces(hall, model="short") == []  # too small for either model

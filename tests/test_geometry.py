@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from chitrakar import geometry
+from chitrakar.curve import geometry
 from chitrakar.errors import GeometryError
 
 

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 from fake_grbl import FakeGrbl
 
-from chitrakar import grbl, plotter
-from chitrakar.plan import plan_motion
+from chitrakar.drawing import plotter
+from chitrakar.drawing.plan import plan_motion
+from chitrakar.robot import grbl
 
 
 def _gcode(n: int = 300) -> list[str]:

@@ -25,11 +25,11 @@ import numpy as np
 import pytest
 from fake_ur import FakeUR
 
-from chitrakar import config as config_module
 from chitrakar.cli import main, split_programs
+from chitrakar.drawing import config as config_module
+from chitrakar.drawing.urscript import inspect_script
 from chitrakar.errors import ConfigError, GeometryError, ParameterError, RobotError
-from chitrakar.send import send_programs
-from chitrakar.urscript import inspect_script
+from chitrakar.robot.send import send_programs
 
 FAST = {"timeout": 1.0, "poll_interval": 0.01, "start_timeout": 0.5}
 # commands a watcher may send; anything else (play, unlock protective stop, ...) acts on the robot
@@ -493,7 +493,7 @@ def test_plan_refuses_a_curve_that_is_not_a_simple_ring(
 
 
 def test_plan_drawing_verifies_its_input() -> None:
-    from chitrakar.draw import plan_drawing
+    from chitrakar.drawing.job import plan_drawing
 
     cfg = config_module.load_config()
     with pytest.raises(GeometryError, match=r"Self-intersection"):
@@ -537,7 +537,7 @@ def test_library_ports_are_range_checked(port: object) -> None:
 
 
 def test_camera_url_port_out_of_range() -> None:
-    from chitrakar.camera import CameraError, grab_frame
+    from chitrakar.photo.camera import CameraError, grab_frame
 
     for url in ("http://127.0.0.1:70000/snap.jpg", "http://127.0.0.1:0/snap.jpg"):
         with pytest.raises(CameraError, match="port") as info:

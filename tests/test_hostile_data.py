@@ -182,7 +182,7 @@ def test_a_full_disk_fails_cleanly_and_keeps_the_previous_run(
 def test_a_second_run_into_a_busy_folder_is_refused_at_once(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from chitrakar.outdir import folder_lock
+    from chitrakar.output.outdir import folder_lock
 
     out = tmp_path / "me"
     with folder_lock(out):
@@ -479,7 +479,7 @@ def test_pick_copies_nothing_from_outside_the_folder(
 def test_pick_is_refused_during_a_run_into_the_folder(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from chitrakar.outdir import folder_lock
+    from chitrakar.output.outdir import folder_lock
 
     out = tmp_path / "me"
     make_variant_folder(out, ["variant-01/curve.json"])
@@ -851,7 +851,7 @@ def test_a_closed_connection_is_not_blamed_on_the_arms_power() -> None:
     from fake_ur import FakeUR
 
     from chitrakar.errors import RobotError
-    from chitrakar.send import send_programs
+    from chitrakar.robot.send import send_programs
 
     class DroppingUR(FakeUR):
         """Takes the program, then drops the connection; the dashboard stays up."""

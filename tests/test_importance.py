@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 import skimage.data
 
-from chitrakar import face, importance, stipple
+from chitrakar.curve import stipple
 from chitrakar.errors import ParameterError
+from chitrakar.person import face, importance
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ from hypothesis import strategies as st
 from scipy.sparse.csgraph import minimum_spanning_tree
 from scipy.spatial.distance import cdist
 
-from chitrakar import _kopt, geometry, tour
+from chitrakar.curve import _kopt, candidates, geometry, tour
 
 
 def edge_set(t: np.ndarray) -> set[frozenset[int]]:
@@ -69,7 +69,7 @@ def test_descent_only_shortens_and_its_gain_is_exact() -> None:
         pts = geometry.prepare_points(np.random.default_rng(seed).random((400, 2)) * 1000)
         start = np.random.default_rng(seed).permutation(400).astype(np.int64)
         t = start.copy()
-        nb = tour.neighbour_lists(pts, 8)
+        nb = candidates.neighbour_lists(pts, 8)
         moves, change = _kopt.kopt_descent(pts, nb, t, 4, np.full(4, 5), 20)
         assert np.array_equal(np.sort(t), np.arange(400))
         before, after = geometry.tour_length(pts, start), geometry.tour_length(pts, t)
@@ -79,7 +79,7 @@ def test_descent_only_shortens_and_its_gain_is_exact() -> None:
 
 def test_deeper_moves_give_shorter_tours() -> None:
     pts = geometry.prepare_points(np.random.default_rng(7).random((3000, 2)) * 1000)
-    nb = tour.alpha_neighbour_lists(pts)
+    nb = candidates.alpha_neighbour_lists(pts)
     start = tour.greedy_tour(pts)
     lengths = []
     for k in (2, 3, 5):
@@ -92,13 +92,13 @@ def test_deeper_moves_give_shorter_tours() -> None:
 def test_alpha_candidates_hold_the_spanning_tree() -> None:
     """With pi = 0 (one ascent step) alpha is 0 exactly on minimum spanning tree edges."""
     pts = geometry.prepare_points(np.random.default_rng(2).random((300, 2)) * 1000)
-    nb = tour.alpha_neighbour_lists(pts, 5, ascent_steps=1)
+    nb = candidates.alpha_neighbour_lists(pts, 5, ascent_steps=1)
     assert nb.shape == (300, 5)
     assert not (nb == np.arange(300)[:, None]).any()
     d = np.hypot(*(pts[nb] - pts[:, None, :]).transpose(2, 0, 1))
     assert (np.diff(d, axis=1) >= 0).all()  # nearest first, as the searches need
     mst = minimum_spanning_tree(cdist(pts, pts)).tocoo()
-    pool = tour.neighbour_lists(pts, tour.ALPHA_POOL)
+    pool = candidates.neighbour_lists(pts, candidates.ALPHA_POOL)
     neighbours: dict[int, set[int]] = {i: set() for i in range(300)}
     for a, b in zip(mst.row.tolist(), mst.col.tolist(), strict=True):
         neighbours[a].add(b)
@@ -114,15 +114,19 @@ def test_alpha_candidates_hold_the_spanning_tree() -> None:
 
 def test_alpha_candidates_fall_back_on_degenerate_input() -> None:
     line = np.column_stack([np.arange(20.0), 2 * np.arange(20.0)])
-    assert np.array_equal(tour.alpha_neighbour_lists(line, 5), tour.neighbour_lists(line, 5))
+    assert np.array_equal(
+        candidates.alpha_neighbour_lists(line, 5), candidates.neighbour_lists(line, 5)
+    )
     few = np.random.default_rng(0).random((6, 2))
-    assert np.array_equal(tour.alpha_neighbour_lists(few, 5), tour.neighbour_lists(few, 5))
+    assert np.array_equal(
+        candidates.alpha_neighbour_lists(few, 5), candidates.neighbour_lists(few, 5)
+    )
 
 
 def test_ascent_raises_the_bound() -> None:
     """The subgradient steps find penalties whose spanning-tree bound beats the plain tree's."""
     pts = geometry.prepare_points(np.random.default_rng(4).random((2000, 2)) * 1000)
-    ea, eb = tour.delaunay_edges(pts, tour.neighbour_lists(pts, 3))
+    ea, eb = candidates.delaunay_edges(pts, candidates.neighbour_lists(pts, 3))
 
     def bound(pi: np.ndarray) -> float:
         w = np.hypot(*(pts[ea] - pts[eb]).T) + pi[ea] + pi[eb]

@@ -13,9 +13,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from chitrakar import maskrcnn, segment
 from chitrakar.errors import ParameterError, SegmentationError
-from chitrakar.face import Face
+from chitrakar.person import maskrcnn, segment
+from chitrakar.person.face import Face
 
 DOG = 18  # a COCO label that is not a person
 
@@ -244,7 +244,7 @@ def test_needs_torch_only_when_used(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_module_imports_without_torch() -> None:
     code = (
         "import sys; sys.modules['torch'] = sys.modules['torchvision'] = None; "
-        "import chitrakar.maskrcnn, chitrakar.segment; print('ok')"
+        "import chitrakar.person.maskrcnn, chitrakar.person.segment; print('ok')"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
@@ -319,7 +319,7 @@ def test_the_model_output_runs_through_the_pipeline(
     chosen = people[seg.last_choice]
     np.testing.assert_array_equal(prob, maskrcnn.keep_hair(chosen.mask))
     assert prob.shape == (512, 512) and ((prob >= 0) & (prob <= 1)).all()
-    from chitrakar.face import detect_faces
+    from chitrakar.person.face import detect_faces
 
     faces = detect_faces(rgb)
     assert faces

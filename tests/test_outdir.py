@@ -4,8 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from chitrakar import outdir
 from chitrakar.errors import OutputError
+from chitrakar.output import outdir
 
 
 def fill(folder: Path, **files: str) -> Path:

@@ -5,9 +5,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from chitrakar import capture, geometry
+from chitrakar.curve import geometry
 from chitrakar.errors import ParameterError, SegmentationError
-from chitrakar.pipeline import STAGES, PortraitParams, make_portrait
+from chitrakar.params import PortraitParams
+from chitrakar.photo import capture
+from chitrakar.pipeline import STAGES, make_portrait
 
 
 @pytest.fixture(scope="module")
@@ -99,7 +101,7 @@ def test_time_budget_run_replays_from_its_kicks() -> None:
 
 
 def test_feature_aware_density_puts_more_points_on_the_face_features() -> None:
-    from chitrakar import face
+    from chitrakar.person import face
 
     # the paper's mapping, with and without the feature density (--importance none)
     paper = {"tone_map": "linear", "importance": "none", "max_size": 400}
@@ -159,14 +161,14 @@ def test_small_face_in_a_large_photo_gets_the_points(tmp_path) -> None:  # type:
 def test_person_choice_on_two_people() -> None:
     import skimage.data
 
-    from chitrakar import segment
+    from chitrakar.person import segment
 
     gh = capture.load_image("sample:grace_hopper").rgb
     both = np.full((600, 1200, 3), 1.0)
     both[:, :512] = gh[:, :512]
     both[44:556, 640:1152] = skimage.data.astronaut() / 255.0
     model = segment.get_segmenter("mediapipe")
-    from chitrakar.face import find_all_faces
+    from chitrakar.person.face import find_all_faces
 
     faces = [f.box for f in find_all_faces(both)]
     people, _ = segment.find_people(model(both), faces=faces)
@@ -222,7 +224,7 @@ def test_thumbnail_and_small_face_in_a_scene(hard_photos, name: str, points: int
 
 
 def test_greyscale_speaker_the_model_misses_on_the_whole_photo(hard_photos) -> None:  # type: ignore[no-untyped-def]
-    from chitrakar import face, segment
+    from chitrakar.person import face, segment
 
     whole = capture.load_image(hard_photos["lectern"])
     faces = [f.box for f in face.find_all_faces(whole.rgb)]
@@ -247,7 +249,8 @@ def _blind(rgb: np.ndarray) -> np.ndarray:
 
 
 def test_face_grown_region_when_the_model_finds_no_person(monkeypatch: pytest.MonkeyPatch) -> None:
-    from chitrakar import export, segment
+    from chitrakar.output import export
+    from chitrakar.person import segment
 
     monkeypatch.setitem(segment.SEGMENTERS, "blind", lambda: _blind)
     p = make_portrait("sample:astronaut", PortraitParams(points=3000, seed=4, segmenter="blind"))
@@ -265,3 +268,22 @@ def test_face_grown_region_when_the_model_finds_no_person(monkeypatch: pytest.Mo
     rocket = capture.Photo(skimage.data.rocket() / 255.0, "rocket", (640, 427), (0, 0, 640, 427))
     with pytest.raises(SegmentationError, match="no person"):
         make_portrait(rocket, PortraitParams(points=100, seed=1, segmenter="blind"))
+
+
+#: SHA-256 of the vertices ``make demo`` writes to curve.json (``chitrakar portrait
+#: sample:grace_hopper --seed 2026``, default options). A change of this number is a change of
+#: every user's curve for the same seed: make it only on purpose (new defaults), never as a
+#: side effect of moving code.
+DEMO_VERTICES_SHA256 = "dae576fb5d10b22ca9438898d6a512b863208c133ce118b62e2550537ea1da3f"
+
+
+def test_the_demo_curve_is_the_same_vertex_for_vertex() -> None:
+    import hashlib
+    import json
+
+    from chitrakar.output.export import curve_document
+
+    portrait = make_portrait("sample:grace_hopper", PortraitParams(seed=2026))
+    vertices = curve_document(portrait)["vertices"]
+    assert len(vertices) == 10_000
+    assert hashlib.sha256(json.dumps(vertices).encode()).hexdigest() == DEMO_VERTICES_SHA256

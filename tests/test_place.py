@@ -3,7 +3,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from chitrakar import config, geometry, place
+from chitrakar.curve import geometry
+from chitrakar.drawing import config, place
 from chitrakar.errors import ReachabilityError
 
 
@@ -31,7 +32,8 @@ def test_drawing_outside_the_sheet_is_refused() -> None:
 
 
 def test_merge_and_simplify_keep_the_curve_simple(cfg: config.DrawingConfig) -> None:
-    from chitrakar.pipeline import PortraitParams, make_portrait
+    from chitrakar.params import PortraitParams
+    from chitrakar.pipeline import make_portrait
 
     # probabilistic stipples come in clumps: some neighbours closer than min_step to merge
     params = PortraitParams(points=4000, seed=2, max_size=400, stippler="probabilistic")

@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from chitrakar import config, plotter
+from chitrakar.drawing import config, plotter
+from chitrakar.drawing.plan import plan_motion
 from chitrakar.errors import ConfigError, ReachabilityError
-from chitrakar.plan import plan_motion
 
 
 @pytest.fixture(scope="module")

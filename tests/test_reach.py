@@ -8,7 +8,7 @@ import pytest
 import ur_analytic_ik
 from scipy.spatial.transform import Rotation
 
-from chitrakar import reach
+from chitrakar.drawing import reach
 from chitrakar.errors import ParameterError, ReachabilityError
 
 PEN_DOWN = np.array([0.0, math.pi, 0.0])

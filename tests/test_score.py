@@ -3,8 +3,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from chitrakar import score
-from chitrakar.pipeline import PortraitParams, make_portrait
+from chitrakar.output import score
+from chitrakar.params import PortraitParams
+from chitrakar.pipeline import make_portrait
 
 
 @pytest.fixture(scope="module")

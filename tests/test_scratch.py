@@ -8,8 +8,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy import ndimage
 
-from chitrakar import _repair, geometry, scratch, segment, tour
-from chitrakar.curve import CurveParams, draw_curve
+from chitrakar.curve import _repair, draw_curve, geometry, scratch, tour
+from chitrakar.curve.records import CurveParams
+from chitrakar.person import segment
 
 
 def _gap_mask(h: int = 40, w: int = 60, gap: tuple[int, int] = (25, 35)) -> np.ndarray:

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import skimage.data
 
-from chitrakar import segment
 from chitrakar.errors import SegmentationError
+from chitrakar.person import segment
 
 
 @pytest.fixture(scope="module")

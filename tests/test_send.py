@@ -12,7 +12,7 @@ import pytest
 from fake_ur import FakeUR
 
 from chitrakar.errors import ParameterError, RobotError
-from chitrakar.send import SendReport, dashboard_query, send_programs
+from chitrakar.robot.send import SendReport, dashboard_query, send_programs
 
 PROGRAMS = [
     'def chitrakar_001():\n  textmsg("one")\nend\n',

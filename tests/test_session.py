@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from fake_ur import FakeUR
 
-from chitrakar import config, place, plan, session, urscript
+from chitrakar.drawing import config, place, plan, urscript
+from chitrakar.robot import session
 
 _POSE = re.compile(r"movep\(p\[([^\]]+)\]")
 

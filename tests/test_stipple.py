@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from chitrakar import stipple
+from chitrakar.curve import stipple
 from chitrakar.errors import ParameterError
 
 
@@ -90,8 +90,9 @@ def test_voronoi_density_mask_count_and_determinism() -> None:
 
 def _band_coverage(mode: str) -> tuple[np.ndarray, float | None]:
     """Six bands of darkness, drawn with a 2 px pen: the ink each band gets, per darkness."""
-    from chitrakar.curve import CurveParams, draw_curve
-    from chitrakar.export import render_curve
+    from chitrakar.curve import draw_curve
+    from chitrakar.curve.records import CurveParams
+    from chitrakar.output.render import render_curve
 
     height, width, pen = 240, 480, 2.0
     bands = np.array([0.1, 0.2, 0.35, 0.5, 0.65, 0.8])

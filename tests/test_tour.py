@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from chitrakar import geometry, tour
+from chitrakar.curve import _arraytour, _search, candidates, geometry, tour
 from chitrakar.errors import GeometryError
 
 #: Beardwood-Halton-Hammersley: optimal tour of n uniform points in area A ~ 0.7124 sqrt(n A).
@@ -20,7 +20,7 @@ def is_permutation(t: np.ndarray, n: int) -> bool:
 
 def test_neighbour_lists_exclude_self_and_are_sorted() -> None:
     pts = uniform(500)
-    nb = tour.neighbour_lists(pts, 8)
+    nb = candidates.neighbour_lists(pts, 8)
     assert nb.shape == (500, 8)
     assert not (nb == np.arange(500)[:, None]).any()
     d = np.hypot(*(pts[nb] - pts[:, None, :]).transpose(2, 0, 1))
@@ -73,9 +73,9 @@ def test_square_grid_tour_is_optimal() -> None:
 def test_move_2opt_any_orientation() -> None:
     t = np.arange(8)
     pos = np.arange(8)
-    tour.move_2opt(t, pos, 1, 2, 5, 6)  # forward edges
+    _arraytour.move_2opt(t, pos, 1, 2, 5, 6)  # forward edges
     assert t.tolist() == [0, 1, 5, 4, 3, 2, 6, 7]
-    tour.move_2opt(t, pos, 5, 1, 6, 2)  # same exchange named backwards undoes it
+    _arraytour.move_2opt(t, pos, 5, 1, 6, 2)  # same exchange named backwards undoes it
     edges = {frozenset((int(t[i]), int(t[(i + 1) % 8]))) for i in range(8)}
     assert edges == {frozenset((i, (i + 1) % 8)) for i in range(8)}
     assert all(t[pos[c]] == c for c in range(8))
@@ -129,12 +129,12 @@ def test_kicks_run_in_pieces_give_the_same_tour() -> None:
     start = tour.local_search(pts, tour.greedy_tour(pts))
     rng = np.random.default_rng(3)
     plan = np.column_stack([rng.integers(0, 2000, 600), rng.integers(1, 51, (600, 3))])
-    nb = tour.neighbour_lists(pts)
+    nb = candidates.neighbour_lists(pts)
     whole, pieces = start.copy(), start.copy()
     args = (tour._LOG_SIZE, tour.KICK_MAX_REVERSAL, True, None)
-    tour._perturb(pts, nb, whole, 3, plan, *args)
+    _search._perturb(pts, nb, whole, 3, plan, *args)
     for first in range(0, 600, 50):
-        tour._perturb(pts, nb, pieces, 3, plan[first : first + 50], *args)
+        _search._perturb(pts, nb, pieces, 3, plan[first : first + 50], *args)
     assert np.array_equal(whole, pieces)
 
 

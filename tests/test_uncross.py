@@ -5,7 +5,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from chitrakar import geometry, tour, uncross
+from chitrakar.curve import geometry, tour, uncross
 from chitrakar.errors import GeometryError
 
 

@@ -6,7 +6,7 @@ import re
 import numpy as np
 import pytest
 
-from chitrakar import config, place, plan, urscript
+from chitrakar.drawing import config, place, plan, urscript
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from chitrakar import warm
+from chitrakar import _cache, warm
 from chitrakar.cli import main
 
 
@@ -26,20 +26,20 @@ def kernels_loaded() -> None:
 def cache(kernels_loaded: None, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     """An empty kernel cache directory of this test's own (stamps and all)."""
     path = tmp_path / "numba"
-    monkeypatch.setenv(warm.CACHE_ENV, str(path))
+    monkeypatch.setenv(_cache.CACHE_ENV, str(path))
     return path
 
 
 def test_the_cache_goes_to_the_user_cache_dir(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setenv(warm.CACHE_ENV, "")  # unset for configure, restored after the test
+    monkeypatch.setenv(_cache.CACHE_ENV, "")  # unset for configure, restored after the test
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
-    assert warm.configure() == tmp_path / "xdg" / "chitrakar" / "numba"
-    assert os.environ[warm.CACHE_ENV] == str(tmp_path / "xdg" / "chitrakar" / "numba")
+    assert _cache.configure() == tmp_path / "xdg" / "chitrakar" / "numba"
+    assert os.environ[_cache.CACHE_ENV] == str(tmp_path / "xdg" / "chitrakar" / "numba")
     # the user's own choice is kept
-    monkeypatch.setenv(warm.CACHE_ENV, str(tmp_path / "mine"))
-    assert warm.configure() == tmp_path / "mine"
+    monkeypatch.setenv(_cache.CACHE_ENV, str(tmp_path / "mine"))
+    assert _cache.configure() == tmp_path / "mine"
 
 
 def test_no_writable_cache_dir_leaves_numba_its_fallbacks(
@@ -47,10 +47,10 @@ def test_no_writable_cache_dir_leaves_numba_its_fallbacks(
 ) -> None:
     blocker = tmp_path / "a-file"
     blocker.write_text("not a directory")
-    monkeypatch.setenv(warm.CACHE_ENV, "")  # unset for configure, restored after the test
+    monkeypatch.setenv(_cache.CACHE_ENV, "")  # unset for configure, restored after the test
     monkeypatch.setenv("XDG_CACHE_HOME", str(blocker))
-    assert warm.configure() is None
-    assert os.environ[warm.CACHE_ENV] == ""
+    assert _cache.configure() is None
+    assert os.environ[_cache.CACHE_ENV] == ""
     assert warm.cold_components(warm.Choices()) is None  # cannot tell: no announcement
 
 
@@ -117,8 +117,11 @@ def test_warm_up_loads_every_kernel_a_real_run_calls(tmp_path: Path) -> None:
     script = textwrap.dedent(
         """
         from numba.core.registry import CPUDispatcher
-        from chitrakar import _kernels, _kopt, _repair, geometry, tour, uncross, warm
-        from chitrakar.pipeline import PortraitParams, make_portrait
+        from chitrakar import warm
+        from chitrakar.curve import _arraytour, _kopt, _repair, _search, _voronoi
+        from chitrakar.curve import geometry, tour, uncross
+        from chitrakar.params import PortraitParams
+        from chitrakar.pipeline import make_portrait
 
         # the scratch repair's search compiles on the rare run that needs it (by design), with
         # its own specialisation of run_px (the measure's, curve_runs, is checked)
@@ -127,7 +130,9 @@ def test_warm_up_loads_every_kernel_a_real_run_calls(tmp_path: Path) -> None:
         def kernels():
             return {
                 (module.__name__, name, str(sig))
-                for module in (_kernels, _kopt, _repair, geometry, tour, uncross)
+                for module in (
+                    _arraytour, _search, _voronoi, _kopt, _repair, geometry, tour, uncross
+                )
                 for name, obj in vars(module).items()
                 if isinstance(obj, CPUDispatcher) and name not in RARE
                 for sig in obj.overloads

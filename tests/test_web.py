@@ -608,10 +608,10 @@ def test_open_server_binds_a_free_port_and_says_where(tmp_path: Path) -> None:
 def test_serve_compiles_in_the_background_only_when_the_cache_is_cold(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from chitrakar import warm
+    from chitrakar import _cache, warm
     from chitrakar.web.server import start_warming
 
-    monkeypatch.setenv(warm.CACHE_ENV, str(tmp_path / "numba"))
+    monkeypatch.setenv(_cache.CACHE_ENV, str(tmp_path / "numba"))
     said: list[str] = []
     process = start_warming(said.append)
     assert process is not None and process.name == "chitrakar-warm"

@@ -8,9 +8,11 @@ import numpy as np
 import pytest
 
 from chitrakar import worker
-from chitrakar.curve import CurveParams, draw_curve
+from chitrakar.curve import draw_curve
+from chitrakar.curve.records import CurveParams
 from chitrakar.errors import ParameterError
-from chitrakar.pipeline import PortraitParams, make_portrait
+from chitrakar.params import PortraitParams
+from chitrakar.pipeline import make_portrait
 
 pytestmark = pytest.mark.skipif(
     not sys.platform.startswith("linux"), reason="the helper process runs on Linux only"

@@ -35,9 +35,8 @@ from pydantic import BaseModel
 from starlette.datastructures import Headers, MutableHeaders
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from .. import __version__, capture
-from ..camera import CameraError, grab_frame, parse_camera
-from ..config import device_presets, load_config
+from .._version import __version__
+from ..drawing.config import device_presets, load_config
 from ..errors import (
     ChitrakarError,
     ConfigError,
@@ -47,6 +46,8 @@ from ..errors import (
     ReachabilityError,
     RobotError,
 )
+from ..photo import capture
+from ..photo.camera import CameraError, grab_frame, parse_camera
 from . import jobs
 from .jobs import Busy, Conflict, JobParams, JobStore, NotFound, check_photo, safe_name
 from .robot import FORMATS, NO_ROBOT, PlanCache, RobotSender

@@ -51,11 +51,13 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
-from .. import capture, stipple
-from ..camera import photo_from_bytes
+from .._fileio import atomic_write
+from ..curve import stipple
 from ..errors import ChitrakarError, InputImageError, MissingDependencyError, ParameterError
-from ..export import atomic_write, read_curve
-from ..pipeline import PortraitParams
+from ..output.export import read_curve
+from ..params import PortraitParams
+from ..photo import capture
+from ..photo.camera import photo_from_bytes
 from ..variants import read_variants, variant_likeness
 
 JOB_FORMAT = "chitrakar-job"
@@ -283,7 +285,7 @@ def run_job(
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         from .. import warm
-        from ..cli import replay_command
+        from ..params import replay_command
         from ..variants import make_variants
 
         outdir = Path(folder)
@@ -349,7 +351,7 @@ class JobStore:
     """
 
     def __init__(self, data_dir: Path, *, max_jobs: int | None = None) -> None:
-        from ..outdir import hold_lock
+        from ..output.outdir import hold_lock
 
         self.root = Path(data_dir).expanduser() / "jobs"
         # photos of people: readable by their owner only (an existing folder keeps its mode)

@@ -22,11 +22,11 @@ from typing import Any
 
 import numpy as np
 
-from ..config import DrawingConfig
-from ..draw import DrawingJob, plan_drawing
+from ..drawing.config import DrawingConfig
+from ..drawing.job import DrawingJob, plan_drawing
 from ..errors import ChitrakarError, ReachabilityError
-from ..export import curve_geometry, read_curve
-from ..session import MoveProgress, SessionControl
+from ..output.export import curve_geometry, read_curve
+from ..robot.session import MoveProgress, SessionControl
 from .jobs import Conflict
 
 #: Download formats: name -> (file suffix, media type).
@@ -97,7 +97,7 @@ class PlannedDrawing:
 
     def file_text(self, fmt: str) -> str:
         """The drawing as a ``svg`` (mm), ``urscript``, ``gcode`` or ``hpgl`` file."""
-        from .. import plotter
+        from ..drawing import plotter
 
         if fmt == "urscript":
             if self.config.device.is_plotter:
@@ -258,7 +258,7 @@ class RobotSender:
         state_file: Path,
         resume: bool,
     ) -> None:
-        from ..session import draw_session
+        from ..robot.session import draw_session
 
         started = time.monotonic()
         try:

@@ -1,0 +1,3 @@
+"""Stage 8 on paper: placement, motion planning, reachability, URScript, plotter files and
+drawing jobs.
+"""

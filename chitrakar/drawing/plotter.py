@@ -1,0 +1,239 @@
+"""Pen-plotter outputs through vpype: SVG in millimetres, G-code (GRBL dialects), HPGL.
+
+The curve is given in sheet coordinates (metres, origin at the sheet's lower-left corner,
+y up); vpype documents are y-down CSS pixels, so the page is the sheet and y is flipped. The
+G-code dialects are kept as data in ``chitrakar/data/plotters.toml`` (vpype-gcode's profile
+format, written by our own formatter so that every segment carries its planned feed).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import re
+import tomllib
+from collections.abc import Iterator
+from importlib import resources
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..errors import ConfigError, ReachabilityError
+from .config import Paper, Sheet
+from .plan import MotionPlan
+
+if TYPE_CHECKING:
+    from .config import DrawingConfig
+    from .job import DrawingJob
+
+FORMATS = ("svg", "gcode", "hpgl")
+GCODE_PROFILES = ("grbl_servo", "grbl_z")
+
+
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        yield
+
+
+def _document(sheet_xy: np.ndarray, sheet: Sheet) -> Any:
+    import vpype as vp
+
+    mm = vp.convert_length("1mm")
+    closed = np.vstack([sheet_xy, sheet_xy[:1]]) * 1000.0  # metres -> mm
+    line = closed[:, 0] * mm + 1j * (sheet.height * 1000.0 - closed[:, 1]) * mm
+    doc = vp.Document()
+    doc.add(vp.LineCollection([line]), 1)
+    doc.layers[1].set_property(vp.METADATA_FIELD_COLOR, vp.Color("black"))  # not vpype's blue
+    doc.page_size = (sheet.width * 1000.0 * mm, sheet.height * 1000.0 * mm)
+    return doc
+
+
+def svg_text(sheet_xy: np.ndarray, sheet: Sheet) -> str:
+    """SVG of the sheet in millimetres (width/height with units, viewBox in CSS px)."""
+    import vpype as vp
+
+    doc = _document(sheet_xy, sheet)
+    out = io.StringIO()
+    vp.write_svg(out, doc, page_size=doc.page_size, source_string="chitrakar", set_date=False)
+    text = out.getvalue()
+    # vpype states the page size in its own choice of unit (cm here); say millimetres
+    head, rest = text.split("<metadata", 1) if "<metadata" in text else (text, "")
+    head = re.sub(r'width="[^"]*"', f'width="{sheet.width * 1000:g}mm"', head, count=1)
+    head = re.sub(r'height="[^"]*"', f'height="{sheet.height * 1000:g}mm"', head, count=1)
+    return head + ("<metadata" + rest if rest else "")
+
+
+def hpgl_text(sheet_xy: np.ndarray, paper: Paper, *, device: str = "hp7475a") -> str:
+    """HPGL for a vpype-known plotter (default the HP 7475A), placed as on the paper.
+
+    The paper must be one the device's vpype profile knows (a4, a3, letter, tabloid for the
+    HP 7475A). vpype crops lines to the plotter's range: a line that does not fit would come
+    out in pieces, so the result is checked to be one pen-down stroke and otherwise refused.
+
+    Raises
+    ------
+    ConfigError
+        The device or its paper is unknown to vpype.
+    ReachabilityError
+        The drawing is outside the plotter's range on that paper (it would be cut).
+    """
+    import vpype as vp
+
+    try:
+        plotter = vp.config_manager.get_plotter_config(device)
+    except (ValueError, KeyError):
+        plotter = None
+    if plotter is None:
+        raise ConfigError(f"vpype knows no HPGL device {device!r}")
+    names = {p.name: p for p in plotter.paper_configs}
+    for p in plotter.paper_configs:
+        names.update({alias: p for alias in p.aka_names or []})
+    config = names.get(paper.name)
+    if config is None:
+        known = ", ".join(sorted(n for n in names if n.islower()))
+        raise ConfigError(f"the {device} takes the papers {known}, not {paper.name!r}")
+    doc = _document(sheet_xy, Sheet((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), paper.width, paper.height))
+    out = io.StringIO()
+    with _quiet():  # vpype prints the device's notes
+        vp.write_hpgl(
+            out,
+            doc,
+            page_size=config.name,
+            landscape=paper.orientation == "landscape",
+            center=False,
+            device=device,
+            velocity=None,
+        )
+    text = out.getvalue()
+    strokes = len(re.findall(r"PD", text))
+    if strokes != 1:
+        unit = plotter.plotter_unit_length / vp.convert_length("1mm")
+        x0, x1 = config.x_range
+        y0, y1 = config.y_range
+        w, h = (sheet_xy.max(axis=0) - sheet_xy.min(axis=0)) * 1000
+        raise ReachabilityError(
+            f"a {w:.0f} x {h:.0f} mm drawing does not fit the {device}'s "
+            f"{(x1 - x0) * unit:.1f} x {(y1 - y0) * unit:.1f} mm range on {paper.label} paper "
+            f"(vpype would cut the line into {strokes} pieces): choose a smaller --size or "
+            "a larger --paper"
+        )
+    return text
+
+
+def gcode_profile_table(profile: str, profiles: Path | None) -> dict[str, Any]:
+    """The ``[gwrite.NAME]`` table of G-code dialect ``profile``: the packaged ones, and
+    those of the file ``profiles``; an unknown name or an unreadable file is a ConfigError."""
+    config = resources.files("chitrakar.data").joinpath("plotters.toml")
+    known: dict[str, Any] = tomllib.loads(config.read_text()).get("gwrite", {})
+    if profiles is not None:
+        try:
+            extra = tomllib.loads(Path(profiles).read_text())
+        except FileNotFoundError:
+            raise ConfigError(f"{profiles}: no such G-code profile file") from None
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+            raise ConfigError(f"{profiles}: not a readable TOML file ({exc})") from None
+        tables = extra.get("gwrite", {})
+        if not isinstance(tables, dict):
+            raise ConfigError(f"{profiles}: holds no [gwrite.NAME] profile tables")
+        known = {**known, **tables}
+    if profile not in known:
+        raise ConfigError(f"unknown G-code profile {profile!r}; known: {sorted(known)}")
+    table = known[profile]
+    if not isinstance(table, dict):
+        raise ConfigError(f"G-code profile {profile!r}: [gwrite.{profile}] is not a table")
+    if table.get("unit", "mm") != "mm":
+        raise ConfigError(f"G-code profile {profile!r}: only unit = 'mm' is supported")
+    return dict(table)
+
+
+def pen_up_lines(profile: str = "grbl_servo", profiles: Path | None = None) -> list[str]:
+    """The profile's pen-up commands (its ``line_end``), sent after a stop."""
+    return str(gcode_profile_table(profile, profiles).get("line_end", "")).splitlines()
+
+
+def gcode_text(
+    plan: MotionPlan,
+    *,
+    profile: str = "grbl_servo",
+    profiles: Path | None = None,
+    header: str = "",
+) -> str:
+    """G-code of a planned closed line, with the plan's peak speed as each segment's feed.
+
+    The dialect is a profile of ``chitrakar/data/plotters.toml`` (or of ``profiles``, the
+    same format: vpype-gcode's ``[gwrite.NAME]`` tables): ``document_start``,
+    ``segment_first`` (the move to the start and the pen down), ``segment`` (each drawn
+    move), ``line_end`` (pen up) and ``document_end``, with the placeholders ``{x}``,
+    ``{y}`` (mm on the paper, y up), ``{f}`` (feed, mm/min) and ``{index}``. ``header``
+    lines go first, as ``;`` comments.
+
+    With a machine set to the same acceleration and junction deviation as the plan (GRBL's
+    ``$120``/``$121`` and ``$11``), each segment's feed is the speed the plan reaches in it,
+    so the machine's own look-ahead drives the planned motion.
+    """
+    p = gcode_profile_table(profile, profiles)
+    mm = np.asarray(plan.path, float) * 1000.0
+    feeds = np.asarray(plan.peak, float) * 60_000.0  # m/s -> mm/min
+
+    def fill(key: str, **values: float) -> str:
+        template = str(p.get(key, ""))
+        try:
+            return template.format(**values)
+        except (KeyError, IndexError) as exc:
+            raise ConfigError(
+                f"G-code profile {profile!r}: {key} uses {exc}, which is not one of "
+                "{x}, {y}, {f}, {index}"
+            ) from None
+        except (ValueError, TypeError, AttributeError) as exc:
+            raise ConfigError(f"G-code profile {profile!r}: {key} is malformed ({exc})") from None
+
+    parts = ["".join(f"; {line}\n" for line in header.splitlines())]
+    parts.append(fill("document_start"))
+    parts.append(fill("segment_first", x=mm[0, 0], y=mm[0, 1], f=feeds[0], index=0))
+    parts.extend(
+        fill("segment", x=mm[i, 0], y=mm[i, 1], f=feeds[i - 1], index=i) for i in range(1, len(mm))
+    )
+    parts.append(fill("line_end"))
+    parts.append(fill("document_end"))
+    return "".join(parts)
+
+
+def drawing_file(
+    job: DrawingJob,
+    config: DrawingConfig,
+    fmt: str,
+    *,
+    gcode_profile: str | None = None,
+    gcode_config: Path | None = None,
+) -> str:
+    """The file of a planned drawing: ``urscript`` (the robot's programs), ``svg`` (the
+    paper in mm), ``hpgl`` or ``gcode`` (with the device's profile, the plan's feeds and a
+    header stating the plan)."""
+    from .._version import __version__
+
+    if fmt == "urscript":
+        return job.script
+    xy = job.placement.sheet_xy
+    if fmt == "svg":
+        return svg_text(xy, config.sheet)
+    if fmt == "hpgl":
+        return hpgl_text(xy, config.paper, device=config.device.hpgl_device)
+    if fmt != "gcode":
+        raise ConfigError(f"unknown format {fmt!r}; choose from urscript, svg, gcode, hpgl")
+    d = config.device
+    limits = d if d.is_plotter else None
+    speed = limits.speed if limits else config.motion.speed
+    acc = limits.acceleration if limits else config.motion.acceleration
+    corner = limits.cornering if limits else config.motion.cornering
+    header = (
+        f"chitrakar {__version__}: {d.label}, {config.paper.label}\n"
+        f"planned {job.total_time:.1f} s: look-ahead trapezoidal plan at "
+        f"{speed * 1000:g} mm/s, {acc * 1000:g} mm/s^2, junction deviation "
+        f"{corner * 1000:g} mm; each F is the segment's planned peak speed\n"
+        f"set the machine to the same: $120=$121={acc * 1000:g} $11={corner * 1000:g}"
+    )
+    return gcode_text(
+        job.plan, profile=gcode_profile or d.gcode_profile, profiles=gcode_config, header=header
+    )

@@ -1,0 +1,261 @@
+"""A measure of likeness: how well the drawn line reproduces the tone it was made from.
+
+The curve is rendered as a 1-pixel line at the working resolution and both it and the target
+darkness (``1 - tone`` inside the person) are blurred with the same Gaussian, the way an eye
+sees a line drawing from a distance. The blur scale is stated with every score:
+``sigma = 1 %`` of the image's long side (6 px on a 600 px image). Inside the person's
+bounding box, the rendering's ink is scaled to the target's (least squares: more points only
+mean more ink), then compared by SSIM (structural similarity, scikit-image's default 7 x 7
+window) and by Pearson correlation. Higher is better; 1 is a perfect match.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy import ndimage
+
+#: Gaussian blur of the comparison, as a fraction of the image's long side.
+BLUR_FRACTION = 0.01
+
+
+@dataclass(frozen=True)
+class Likeness:
+    ssim: float
+    correlation: float
+    sigma_px: float
+
+    def as_dict(self) -> dict[str, float]:
+        return {
+            "ssim": round(self.ssim, 4),
+            "correlation": round(self.correlation, 4),
+            "sigma_px": round(self.sigma_px, 2),
+        }
+
+
+def line_darkness(vertices: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Ink coverage in [0, 1] of the closed curve drawn 1 px wide (anti-aliased)."""
+    from .render import render_curve
+
+    image = np.asarray(render_curve(vertices, width, height, line_px=1.0), np.float32)
+    return 1.0 - image / np.float32(255.0)
+
+
+def likeness(
+    vertices: np.ndarray,
+    tone: np.ndarray,
+    alpha: np.ndarray | None = None,
+    *,
+    sigma_px: float | None = None,
+    box: tuple[float, float, float, float] | None = None,
+) -> Likeness:
+    """Score a curve against its tone image (see the module docstring).
+
+    ``box`` (x0, y0, x1, y1 pixels) scores only that region, e.g. the face.
+    """
+    from skimage.metrics import structural_similarity
+
+    height, width = tone.shape
+    sigma = sigma_px if sigma_px is not None else BLUR_FRACTION * max(height, width)
+    # float32 halves the work of the filters and SSIM; scores change by < 1e-5
+    target = np.clip(1.0 - tone, 0.0, 1.0).astype(np.float32)
+    if alpha is not None:
+        target = target * alpha.astype(np.float32)
+    drawn = ndimage.gaussian_filter(line_darkness(vertices, width, height), sigma)
+    target = ndimage.gaussian_filter(target, sigma)
+    region = alpha > 0 if alpha is not None else np.ones_like(tone, bool)
+    if box is not None:
+        x0, y0, x1, y1 = (round(v) for v in box)
+        limit = np.zeros_like(region)
+        limit[max(0, y0) : max(0, y1), max(0, x0) : max(0, x1)] = True
+        region = region & limit
+    rows, cols = np.nonzero(region)
+    if len(rows) < 49:  # smaller than one SSIM window
+        return Likeness(ssim=float("nan"), correlation=float("nan"), sigma_px=sigma)
+    window = (slice(rows.min(), rows.max() + 1), slice(cols.min(), cols.max() + 1))
+    d, t = drawn[window], target[window]
+    scale = float((d * t).sum() / max((d * d).sum(), 1e-12))
+    d = np.clip(d * scale, 0.0, 1.0)
+    ssim = float(structural_similarity(d, t, data_range=1.0))
+    inside = region[window]
+    corr = float(np.corrcoef(d[inside], t[inside])[0, 1]) if inside.sum() > 2 else 0.0
+    return Likeness(ssim=ssim, correlation=corr, sigma_px=sigma)
+
+
+#: The face comparison is made with the face this wide (px): FaceMesh's own input is 192 px.
+FACE_SIDE = 256
+#: Landmark error at which :attr:`FaceLikeness.value` halves (in inter-ocular distances).
+LANDMARK_HALF = 0.08
+
+
+@dataclass(frozen=True)
+class FaceLikeness:
+    """How well the face survives as drawn: the line at the pen's width, seen whole.
+
+    Attributes
+    ----------
+    landmark_error : float
+        FaceMesh run on the drawing: mean distance of its 468 landmarks from the photo's, in
+        inter-ocular distances (0.05: features in place; > 0.15: the face is not found again).
+    presence : float
+        FaceMesh's own face-presence score on the drawing, in [0, 1].
+    identity : float or None
+        dlib's ResNet face-descriptor distance between the drawing and the photo (< 0.6: the
+        same person), when ``dlib`` is installed (``pip install 'chitrakar[likeness]'``).
+    pen_px : float
+        The pen's width the drawing was rendered with (working-image pixels).
+    """
+
+    landmark_error: float
+    presence: float
+    identity: float | None
+    pen_px: float
+
+    @property
+    def value(self) -> float:
+        """One number to rank drawings of one photo by, in (0, 1] (higher: more alike).
+
+        It halves for every :data:`LANDMARK_HALF` of landmark error. Over 30 photos and two
+        mappings (``benchmarks/likeness.py``) the landmark error followed dlib's identity
+        distance (correlation 0.38); an SSIM of the blurred face did not (it rose with the
+        distance, and rated a curve through the same points in random order highest: a
+        blurred-tone score cannot see a face), so it was dropped.
+        """
+        return float(0.5 ** (self.landmark_error / LANDMARK_HALF))
+
+    def as_dict(self) -> dict[str, float | bool | None]:
+        return {
+            "value": round(self.value, 4),
+            "landmark_error": round(self.landmark_error, 4),
+            "presence": round(self.presence, 4),
+            "identity": None if self.identity is None else round(self.identity, 4),
+            "pen_px": round(self.pen_px, 3),
+        }
+
+
+def face_likeness(
+    vertices: np.ndarray,
+    photo_rgb: np.ndarray,
+    landmarks: np.ndarray,
+    *,
+    pen_px: float,
+    identity: bool = True,
+    faces: list[Any] | None = None,
+) -> FaceLikeness:
+    """Score a curve's face against the photo's, as the pen draws it.
+
+    Parameters
+    ----------
+    vertices : (N, 2) float ndarray
+        The curve, in the photo's pixels.
+    photo_rgb : (H, W, 3) float ndarray in [0, 1]
+        The (working) photo the curve was made from.
+    landmarks : (468, 2) float ndarray
+        The sitter's FaceMesh landmarks on the photo.
+    pen_px : float
+        The pen's width in the photo's pixels.
+    identity : bool
+        Also compute dlib's identity distance when dlib is installed.
+    faces : list of chitrakar.face.Face, optional
+        BlazeFace's detections on ``photo_rgb``, when the caller has them (else found here).
+
+    Returns
+    -------
+    FaceLikeness
+    """
+    from ..person import face
+    from .render import render_drawing
+
+    height, width = photo_rgb.shape[:2]
+    xy = np.asarray(landmarks, np.float64)[:, :2]
+    x0 = xy[:, 0].min()
+    x1 = xy[:, 0].max()
+    # render large enough that the face is FACE_SIDE px wide (a small working image is
+    # upscaled; the pen keeps its width relative to the drawing)
+    k = max(1.0, FACE_SIDE / max(x1 - x0, 1.0))
+    out_w, out_h = round(width * k), round(height * k)
+    drawn = render_drawing(vertices, width, height, pen_px=pen_px, scale=k)
+    drawing_rgb = np.repeat((np.asarray(drawn, np.float64) / 255.0)[..., None], 3, axis=2)
+    marks = xy * k
+    eyes = face.eye_distance(marks)
+    # FaceMesh on the drawing, started (as MediaPipe starts it) from the face BlazeFace finds
+    # on the photo: a crop made from the photo's own landmarks would align the drawing so well
+    # that FaceMesh returns an average face on any texture (measured: a curve through the
+    # same points in random order then scored 0.07 instead of 0.20)
+    found = face.detect_faces(photo_rgb) if faces is None else faces
+    if not found:
+        return FaceLikeness(10.0, 0.0, None, pen_px)
+    nearest = min(found, key=lambda f: float(np.linalg.norm(np.subtract(f.center, xy.mean(0)))))
+    seed = dataclasses.replace(
+        nearest,
+        box=(nearest.box[0] * k, nearest.box[1] * k, nearest.box[2] * k, nearest.box[3] * k),
+        keypoints=nearest.keypoints * k,
+    )
+    again = face._shared_landmarker().run(drawing_rgb, seed)
+    error = float(np.linalg.norm(again.points[:, :2] - marks, axis=1).mean() / max(eyes, 1e-9))
+    distance = _identity(drawing_rgb, _resize(photo_rgb, out_h, out_w)) if identity else None
+    return FaceLikeness(min(error, 10.0), float(again.presence), distance, pen_px)
+
+
+def photo_face_likeness(
+    vertices: np.ndarray, photo_rgb: np.ndarray, *, pen_px: float, identity: bool = True
+) -> FaceLikeness | None:
+    """:func:`face_likeness` with the sitter's landmarks found on ``photo_rgb``; None if no face."""
+    from ..person import face
+
+    found = face.detect_faces(photo_rgb)
+    marks = face.face_landmarks(photo_rgb, found[0]) if found else None
+    if marks is None:
+        return None
+    return face_likeness(vertices, photo_rgb, marks, pen_px=pen_px, identity=identity, faces=found)
+
+
+def _resize(rgb: np.ndarray, height: int, width: int) -> np.ndarray:
+    from PIL import Image
+
+    image = Image.fromarray(np.round(np.clip(rgb, 0, 1) * 255).astype(np.uint8))
+    return np.asarray(image.resize((width, height), Image.Resampling.BICUBIC), np.float64) / 255
+
+
+def identity_available() -> bool:
+    """Whether dlib's face recogniser is installed (the ``likeness`` extra)."""
+    import importlib.util
+
+    return all(importlib.util.find_spec(m) for m in ("dlib", "face_recognition_models"))
+
+
+def _identity(drawing_rgb: np.ndarray, photo_rgb: np.ndarray) -> float | None:
+    """dlib's descriptor distance, landmarks (68 points) found on the photo; None without dlib."""
+    if not identity_available():
+        return None
+    models = _dlib_models()
+    detector, predictor, recogniser = models
+    photo = np.ascontiguousarray(np.round(np.clip(photo_rgb, 0, 1) * 255).astype(np.uint8))
+    drawing = np.ascontiguousarray(np.round(np.clip(drawing_rgb, 0, 1) * 255).astype(np.uint8))
+    faces = detector(photo, 1)
+    if not faces:
+        return None
+    shape = predictor(photo, max(faces, key=lambda r: r.width() * r.height()))
+    a = np.asarray(recogniser.compute_face_descriptor(photo, shape, 1))
+    b = np.asarray(recogniser.compute_face_descriptor(drawing, shape, 1))
+    return float(np.linalg.norm(a - b))
+
+
+def _dlib_models() -> tuple[Any, Any, Any]:
+    global _DLIB
+    if _DLIB is None:
+        import dlib
+        import face_recognition_models as frm
+
+        _DLIB = (
+            dlib.get_frontal_face_detector(),
+            dlib.shape_predictor(frm.pose_predictor_model_location()),
+            dlib.face_recognition_model_v1(frm.face_recognition_model_location()),
+        )
+    return _DLIB
+
+
+_DLIB: tuple[Any, Any, Any] | None = None

@@ -1,0 +1,162 @@
+"""Where a likeness lives: the target darkness a portrait's line is drawn to.
+
+The tone image says how dark each pixel of the person is; a line with a fixed point budget
+cannot draw all of it at once, and a viewer (or a face recogniser) needs the face far more
+than the jacket. :func:`portrait_darkness` turns tone into the darkness the drawing aims for:
+
+* **head** (the FaceMesh face oval, grown to take in the hair outline, ears and jaw line):
+  its darkness as it is (fading sooner below the chin, :data:`CHIN_FADE`), with the face's own
+  tones stretched to the full range (the 2nd to
+  98th percentile inside the oval become 0 and 1, gain at most :data:`MAX_FACE_GAIN`) and
+  raised to :data:`FACE_GAMMA`, so the eyes, brows, glasses and mouth stand out from the skin;
+* **large dark areas** (hair, a hat): capped at :data:`DARK_CAP`, so they keep their outline
+  but do not take the budget from the face;
+* **features** (eyes, brows, nose and lips from :func:`chitrakar.face.feature_mask`): their
+  darkness raised up to ``1 + features`` times, so that they stay crisp;
+* **body** (the rest of the person: clothes, shoulders): darkness times ``body``, fading
+  smoothly from the head, so a dark jacket is drawn as a light grey and does not eat the
+  points.
+
+With no face found, the darkness is the tone's, everywhere. The result goes to
+:func:`chitrakar.stipple.line_density`, which chooses the stipple density that inks it.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from ..errors import ParameterError
+
+if TYPE_CHECKING:  # numpy and scipy load when a map is made: the CLI reads the defaults here
+    import numpy as np
+
+#: MediaPipe FaceMesh's face oval (FACEMESH_FACE_OVAL, walked as a closed loop from the top).
+FACE_OVAL = (
+    10, 338, 297, 332, 284, 251, 389, 356, 454, 323, 361, 288, 397, 365, 379, 378, 400, 377,
+    152, 148, 176, 149, 150, 136, 172, 58, 132, 93, 234, 127, 162, 21, 54, 103, 67, 109,
+)  # fmt: skip
+#: The head reaches this many face widths beyond the oval at full weight (hair, ears, jaw)...
+HEAD_GROW = 0.30
+#: ... and fades to the body's weight over this many more.
+HEAD_FADE = 0.35
+#: Below the chin the head weight fades over this many face widths (None: no chin fade): the
+#: neck's wrinkles and shadow were drawn as the darkest patch of many portraits.
+CHIN_FADE: float | None = 0.35
+#: The face's tones between these percentiles (inside the oval) are stretched to 0..1 ...
+FACE_PERCENTILES = (2.0, 98.0)
+#: ... by at most this gain.
+MAX_FACE_GAIN = 2.5
+#: The stretched face darkness is raised to this power: skin lighter, eyes and brows kept.
+FACE_GAMMA = 1.5
+#: Large dark areas (hair, a hat, a dark collar) are drawn no darker than this (features excepted).
+DARK_CAP = 0.6
+#: Defaults of :func:`portrait_darkness` (chosen by ``benchmarks/likeness.py``).
+DEFAULT_BODY = 0.35
+DEFAULT_FEATURES = 2.0
+
+
+def face_oval_mask(shape: tuple[int, ...], landmarks: np.ndarray) -> np.ndarray:
+    """Boolean (H, W) mask of the pixels inside FaceMesh's face oval."""
+    import numpy as np
+    from skimage.draw import polygon
+
+    xy = np.asarray(landmarks, np.float64)[list(FACE_OVAL), :2]
+    mask = np.zeros(shape[:2], bool)
+    rows, cols = polygon(xy[:, 1] - 0.5, xy[:, 0] - 0.5, mask.shape)  # centres at + 0.5
+    mask[rows, cols] = True
+    return mask
+
+
+def head_weight(shape: tuple[int, ...], landmarks: np.ndarray) -> np.ndarray:
+    """(H, W) weight in [0, 1]: 1 on the head (the grown face oval), 0 far from it."""
+    import numpy as np
+    from scipy import ndimage
+
+    oval = face_oval_mask(shape, landmarks)
+    xy = np.asarray(landmarks, np.float64)[list(FACE_OVAL), :2]
+    width = float(np.ptp(xy[:, 0])) or 1.0
+    if not oval.any():
+        return np.zeros(shape[:2])
+    distance = ndimage.distance_transform_edt(~oval)
+    t = np.clip((distance - HEAD_GROW * width) / (HEAD_FADE * width), 0.0, 1.0)
+    weight = 1.0 - t * t * (3.0 - 2.0 * t)
+    if CHIN_FADE is not None:  # below the chin the head ends sooner: the neck is not the face
+        chin = float(np.asarray(landmarks)[152, 1])
+        rows = np.arange(shape[0], dtype=np.float64)[:, None] + 0.5
+        u = np.clip((rows - chin) / (CHIN_FADE * width), 0.0, 1.0)
+        weight = np.minimum(weight, 1.0 - u * u * (3.0 - 2.0 * u))
+    return weight
+
+
+def portrait_darkness(
+    darkness: np.ndarray,
+    landmarks: np.ndarray | None = None,
+    *,
+    body: float = DEFAULT_BODY,
+    features: float = DEFAULT_FEATURES,
+    stretch: bool = True,
+    face_gamma: float = FACE_GAMMA,
+    cap: float = DARK_CAP,
+) -> np.ndarray:
+    """The darkness the line should draw: face-aware (see the module docstring).
+
+    Parameters
+    ----------
+    darkness : (H, W) float ndarray in [0, 1]
+        The tone's darkness inside the person (:func:`chitrakar.stipple.darkness`), 0 outside.
+    landmarks : (468, 2) float ndarray, optional
+        FaceMesh landmarks of the sitter; None draws the tone as it is.
+    body : float
+        Weight of the darkness away from the head, in [0, 1] (1: no compression).
+    features : float
+        How much eyes, brows, nose and lips are darkened, >= 0.
+    stretch : bool
+        Stretch the face's tones to the full range.
+    face_gamma : float
+        Power applied to the stretched face darkness (> 1: lighter skin).
+    cap : float
+        Largest darkness drawn outside the features, in (0, 1].
+
+    Returns
+    -------
+    (H, W) float64 ndarray in [0, 1]
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> dark = np.full((50, 50), 0.75)
+    >>> bool(np.allclose(portrait_darkness(dark), 0.75))   # no face: the darkness as it is
+    True
+    """
+    import numpy as np
+    from scipy import ndimage
+
+    if not (np.isfinite(body) and 0.0 <= body <= 1.0):
+        raise ParameterError(f"body weight must be in [0, 1], got {body}")
+    if not (np.isfinite(features) and features >= 0.0):
+        raise ParameterError(f"feature weight must be >= 0, got {features}")
+    dark = np.clip(np.asarray(darkness, np.float64), 0.0, 1.0)
+    inside = dark > 0
+    if landmarks is None:
+        return dark
+    oval = face_oval_mask(dark.shape, landmarks)
+    head = head_weight(dark.shape, landmarks)
+    if stretch and oval.sum() > 16:
+        lo, hi = np.percentile(dark[oval], FACE_PERCENTILES)
+        gain = min(MAX_FACE_GAIN, 1.0 / max(float(hi - lo), 1e-6))
+        lo = min(float(lo), max(0.0, float(hi) - 1.0 / gain))
+        stretched = np.clip((dark - lo) * gain, 0.0, 1.0) ** face_gamma
+        # the stretch holds on the face and fades out at its edge
+        inner = np.clip(ndimage.gaussian_filter(oval.astype(np.float64), 2.0), 0.0, 1.0)
+        dark = inner * stretched + (1.0 - inner) * dark
+    mask = np.zeros_like(dark)
+    if features > 0:
+        from .face import feature_mask
+
+        mask = feature_mask(dark.shape, landmarks)
+        dark = np.clip(dark * (1.0 + features * mask), 0.0, 1.0)
+    if cap < 1.0:  # large dark areas (hair, a hat) are drawn no darker than cap, features excepted
+        keep = mask if features > 0 else 0.0
+        dark = np.minimum(dark, cap + (1.0 - cap) * keep)
+    weight = body + (1.0 - body) * head
+    return dark * weight * inside  # nothing where the person is not

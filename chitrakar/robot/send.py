@@ -1,0 +1,862 @@
+"""Stage 9: sending URScript programs to a UR controller and watching each run to its end.
+
+Two of the controller's TCP interfaces are used, as Universal Robots documents them:
+
+* The **secondary client interface** (port 30002) takes a program as plain ASCII text ending in
+  a newline. On connect the controller starts streaming binary packages (a 4-byte big-endian
+  length that counts the 5-byte header, then a 1-byte type: usually a version message, type 20,
+  then robot state, type 16, ten times a second). A client should read what the controller
+  sends, or the script may be ignored, so we read the first complete package (the greeting)
+  before sending and keep draining the stream until the program has ended. The stream is also
+  a second opinion: its robot mode data says whether a program runs (so a program the dashboard
+  misses, or one shorter than a poll, is still seen) and whether the arm is protectively or
+  emergency stopped, and a runtime-exception message means the controller aborted the program.
+* The **dashboard server** (port 29999), a line protocol: one greeting line on connect, then one
+  answer line per command. ``programState`` (``PLAYING``, ``PAUSED`` or ``STOPPED`` and the
+  program's name, ``<unnamed>`` for a script), ``safetystatus`` (``safetymode`` on firmware
+  without it) and ``stop``.
+
+Programs run strictly one after another, each sent only when the previous one has ended (a
+program sent while another runs replaces it). A safety stop ends the run with a
+:class:`~chitrakar.errors.RobotError` and leaves the robot as it is: nothing is ever resumed,
+unpaused or sent again automatically. An answer we cannot read (a safety status or program
+state we do not know) counts as unsafe. Any other failure once a program was sent (a lost
+connection, a timeout) sends ``stop`` on a fresh dashboard connection, retried for
+``stop_timeout`` seconds, and the error says whether the robot was stopped or may still be
+moving.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import socket
+import struct
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from types import TracebackType
+
+from ..errors import ParameterError, RobotError
+
+SECONDARY_PORT = 30002
+DASHBOARD_PORT = 29999
+#: Secondary-interface package types (the byte after the length).
+ROBOT_STATE = 16
+ROBOT_MESSAGE = 20
+#: Robot-message subtype of a runtime exception (the controller aborted the program).
+RUNTIME_EXCEPTION = 10
+#: Robot-state sub-package with the program-running and stop flags.
+ROBOT_MODE_DATA = 0
+#: Robot-state sub-package with the tool pose (x, y, z, rx, ry, rz; the active TCP, base frame).
+CARTESIAN_INFO = 4
+#: Safety states in which a program runs on; REDUCED only means tighter speed limits.
+SAFE_STATES = frozenset({"NORMAL", "REDUCED"})
+#: programState answers meaning a program is under way (a paused one has not ended).
+ACTIVE_STATES = frozenset({"PLAYING", "PAUSED"})
+#: Every programState answer we understand; anything else is an error.
+PROGRAM_STATES = ACTIVE_STATES | {"STOPPED"}
+
+_MAX_PACKAGE = 1 << 20  # real packages are a few kB; more means this is not a UR controller
+_MAX_LINE = 1 << 16
+_SLICE = 0.05  # s; waits are cut into slices so stop_event and Ctrl-C are noticed promptly
+_STOP_RETRY = 0.25  # s between attempts to reconnect and stop
+MAY_BE_MOVING = (
+    "THE ARM MAY STILL BE MOVING: stop it on the teach pendant (or with its emergency stop)"
+)
+# Robot mode data, from the start of its sub-package: size (4), type (1), timestamp (8), then
+# one byte each: real robot connected, enabled, power on, emergency stopped, protective
+# stopped, program running, program paused (the same offsets on CB2 1.8, CB3 and e-Series).
+_EMERGENCY, _PROTECTIVE, _RUNNING, _PAUSED = 16, 17, 18, 19
+
+
+@dataclass(frozen=True)
+class SendReport:
+    """What :func:`send_programs` did."""
+
+    programs: int  # programs sent
+    completed: int  # programs that ran to the end
+    stopped: bool  # True if we stopped it (stop_event)
+    seconds: float  # wall time
+
+
+def send_programs(
+    programs: Sequence[str],
+    host: str,
+    *,
+    port: int = SECONDARY_PORT,
+    dashboard_port: int = DASHBOARD_PORT,
+    timeout: float = 5.0,
+    poll_interval: float = 0.2,
+    start_timeout: float = 10.0,
+    expected_seconds: Sequence[float] | None = None,
+    on_progress: Callable[[int, int, float, float], None] | None = None,
+    stop_event: threading.Event | None = None,
+    stop_timeout: float = 10.0,
+    on_pose: Callable[[int, tuple[float, float, float]], None] | None = None,
+) -> SendReport:
+    """Run ``programs`` on the controller at ``host``, one after another, each to its end.
+
+    Before the first program the robot must be in a normal safety state with no program under
+    way. Then, for each program: connect to the secondary interface, read its greeting, send
+    the text, wait until the program runs (dashboard ``PLAYING``/``PAUSED``, or running in the
+    secondary stream), poll every ``poll_interval`` until it no longer runs, then the next. A
+    program paused on the teach pendant is waited for: only the pendant resumes it.
+
+    Parameters
+    ----------
+    programs : sequence of str
+        URScript programs (``def name(): ... end``), ASCII. A final newline is added if missing
+        (the controller runs a program only once it has seen it).
+    host : str
+        Controller address.
+    port, dashboard_port : int
+        Secondary client interface and dashboard server ports.
+    timeout : float
+        Seconds allowed for every connect, greeting, send and dashboard answer.
+    poll_interval : float
+        Seconds between polls of the program and safety state.
+    start_timeout : float
+        Seconds a sent program may take to start running.
+    expected_seconds : sequence of float, optional
+        Planned duration of each program, for the estimate of the time left.
+    on_progress : callable, optional
+        ``on_progress(index, total, elapsed, left)`` after each poll: the 0-based index of the
+        program under way, the number of programs, seconds since the call began, and estimated
+        seconds left. The estimate assumes the planned speed (speed slider at 100 %); without
+        ``expected_seconds`` it extrapolates the time per character of the programs completed
+        so far, and is NaN until the first one completes.
+    stop_event : threading.Event, optional
+        Set it (from another thread, from ``on_progress`` or from a signal handler) to stop:
+        the dashboard ``stop`` command is sent and a report with ``stopped=True`` is returned.
+    stop_timeout : float
+        Seconds to keep trying to reconnect to the dashboard server and stop the robot, when
+        a run ends early (stop requested, Ctrl-C, a lost connection...).
+    on_pose : callable, optional
+        ``on_pose(index, (x, y, z))`` after each poll at which the secondary stream has
+        reported the tool position (its cartesian info, metres in the base frame).
+
+    Returns
+    -------
+    SendReport
+
+    Raises
+    ------
+    RobotError
+        The controller cannot be reached or does not answer within ``timeout`` (the message
+        names ``host:port``); a program is already running; a program did not start within
+        ``start_timeout``; the controller reported a runtime error; or the robot left the
+        normal safety state (protective stop, emergency stop...). On a safety stop the robot is
+        left as it is, to be cleared on the teach pendant; on the other errors, once a program
+        has been sent, ``stop`` is sent as a precaution (a late start must not move the arm
+        unattended) and the message ends by saying whether the robot was stopped, or that the
+        stop failed too and the arm may still be moving. An answer that cannot be read is an
+        error too (the robot's state is unknown).
+    KeyboardInterrupt
+        Re-raised after ``stop`` was sent, so the caller can exit with status 130. If the stop
+        itself fails, a RobotError saying so is raised instead: the arm may still be moving.
+    ParameterError
+        A program is empty or not ASCII, or an argument is out of range (ports: 1..65535).
+    """
+    if isinstance(programs, str):
+        raise ParameterError("programs must be a sequence of program texts, not one string")
+    data = [_encode_program(text, k) for k, text in enumerate(programs)]
+    _check_seconds(
+        timeout=timeout,
+        poll_interval=poll_interval,
+        start_timeout=start_timeout,
+        stop_timeout=stop_timeout,
+    )
+    check_port(port, "port")
+    check_port(dashboard_port, "dashboard_port")
+    expected: list[float] | None = None
+    if expected_seconds is not None:
+        expected = [float(s) for s in expected_seconds]
+        if len(expected) != len(data):
+            raise ParameterError(
+                f"expected_seconds has {len(expected)} values for {len(data)} programs"
+            )
+        if not all(math.isfinite(s) and s >= 0 for s in expected):
+            raise ParameterError("expected_seconds must be finite and non-negative")
+    if not data:
+        return SendReport(programs=0, completed=0, stopped=False, seconds=0.0)
+    run = _Run(
+        data,
+        host,
+        port=port,
+        dashboard_port=dashboard_port,
+        timeout=timeout,
+        poll_interval=poll_interval,
+        start_timeout=start_timeout,
+        expected=expected,
+        on_progress=on_progress,
+        stop_event=stop_event,
+        stop_timeout=stop_timeout,
+        on_pose=on_pose,
+    )
+    try:
+        run.execute()
+    except _StopRequested:
+        if run.sent:
+            run.stop_robot()
+        return run.report(stopped=True)
+    except KeyboardInterrupt:
+        if run.sent:
+            run.stop_robot()
+        raise
+    except RobotError as exc:
+        if run.sent and not run.safety_stopped:
+            raise run.stopped_after(exc) from exc
+        raise
+    except Exception as exc:
+        # e.g. on_progress failed (a terminal gone after SIGHUP): the arm must not draw on
+        if run.sent:
+            try:
+                run.stop_robot()
+            except RobotError as stop_exc:
+                raise RobotError(
+                    f"the drawing was interrupted ({type(exc).__name__}: {exc}) and {stop_exc}"
+                ) from exc
+        raise
+    except BaseException:
+        if run.sent:
+            run.stop_quietly()
+        raise
+    finally:
+        run.close()
+    return run.report(stopped=False)
+
+
+def check_port(port: object, name: str = "port") -> int:
+    """``port`` if it is a TCP port number (1..65535), else a ParameterError naming ``name``.
+
+    A larger number would silently wrap around (70000 connects to 4464); 0 is no port.
+    """
+    if isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535:
+        raise ParameterError(f"{name} must be a port number from 1 to 65535, got {port!r}")
+    return port
+
+
+def dashboard_query(
+    host: str, command: str, *, port: int = DASHBOARD_PORT, timeout: float = 5.0
+) -> str:
+    """Send one ``command`` to the dashboard server and return its answer line, stripped.
+
+    Examples
+    --------
+    >>> dashboard_query("192.168.0.10", "robotmode")  # doctest: +SKIP
+    'Robotmode: RUNNING'
+    """
+    _check_seconds(timeout=timeout)
+    check_port(port, "port")
+    with _Dashboard(host, port, timeout) as dashboard:
+        return dashboard.query(command)
+
+
+def _check_seconds(**durations: float) -> None:
+    # a zero timeout would make the sockets non-blocking, an infinite one could hang forever
+    for name, value in durations.items():
+        if not (math.isfinite(value) and value > 0):
+            raise ParameterError(f"{name} must be a positive number of seconds, got {value}")
+
+
+class _StopRequested(Exception):
+    """stop_event was set; unwinds the polling loops to the stop in :func:`send_programs`."""
+
+
+def _encode_program(text: str, k: int) -> bytes:
+    if not isinstance(text, str):
+        raise ParameterError(f"program {k + 1} is a {type(text).__name__}, not program text")
+    if not text.strip():
+        raise ParameterError(f"program {k + 1} is empty")
+    try:
+        data = text.encode("ascii")
+    except UnicodeEncodeError as exc:
+        raise ParameterError(
+            f"program {k + 1} has a non-ASCII character at position {exc.start}; "
+            "the controller reads URScript as ASCII"
+        ) from None
+    return data if data.endswith(b"\n") else data + b"\n"
+
+
+def _connect(host: str, port: int, timeout: float, what: str) -> socket.socket:
+    where = f"{host}:{port}"
+    try:
+        sock = socket.create_connection((host, port), timeout=timeout)
+    except socket.gaierror as exc:
+        raise RobotError(f"cannot resolve the robot's address {host!r}: {exc.strerror}") from exc
+    except ConnectionRefusedError as exc:
+        raise RobotError(
+            f"{where} refused the connection to the {what}: is the controller on, and is this "
+            "its address and port?"
+        ) from exc
+    except TimeoutError as exc:
+        raise RobotError(
+            f"no answer from {where} ({what}) within {timeout:g} s: check the address and the "
+            "network"
+        ) from exc
+    except OSError as exc:
+        raise RobotError(f"cannot reach {where} ({what}): {exc.strerror or exc}") from exc
+    sock.settimeout(timeout)
+    return sock
+
+
+def _recv_until(
+    sock: socket.socket,
+    buf: bytearray,
+    complete: Callable[[], bool],
+    timeout: float,
+    chunk_size: int,
+    *,
+    timed_out: Callable[[], RobotError],
+    closed: Callable[[], RobotError],
+    lost: Callable[[OSError], RobotError],
+) -> None:
+    """Receive into ``buf`` until ``complete()`` (which may raise on bad data), within
+    ``timeout`` seconds in all; the three callables make the error for each way it fails."""
+    deadline = time.monotonic() + timeout
+    while not complete():
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            raise timed_out()
+        sock.settimeout(remaining)
+        try:
+            chunk = sock.recv(chunk_size)
+        except TimeoutError:
+            continue
+        except OSError as exc:
+            raise lost(exc) from exc
+        if not chunk:
+            raise closed()
+        buf += chunk
+
+
+class _Dashboard:
+    """A connection to the dashboard server: greeting read, then one answer line per command."""
+
+    def __init__(self, host: str, port: int, timeout: float) -> None:
+        self.where = f"{host}:{port}"
+        self._timeout = timeout
+        self._buf = bytearray()
+        self._sock = _connect(host, port, timeout, "dashboard server")
+        try:
+            self.greeting = self._readline()
+        except BaseException:
+            self.close()
+            raise
+
+    def __enter__(self) -> _Dashboard:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def query(self, command: str) -> str:
+        if "\n" in command:
+            raise ParameterError(f"a dashboard command is one line, got {command!r}")
+        self._sock.settimeout(self._timeout)
+        try:
+            self._sock.sendall(command.encode("ascii") + b"\n")
+        except TimeoutError as exc:
+            raise RobotError(
+                f"could not send {command!r} to the dashboard server at {self.where} within "
+                f"{self._timeout:g} s"
+            ) from exc
+        except OSError as exc:
+            raise RobotError(
+                f"lost the connection to the dashboard server at {self.where}: "
+                f"{exc.strerror or exc}"
+            ) from exc
+        return self._readline(command)
+
+    def _readline(self, command: str | None = None) -> str:
+        asked = "greeting" if command is None else f"answer to {command!r}"
+
+        def complete() -> bool:
+            if b"\n" in self._buf:
+                return True
+            if len(self._buf) > _MAX_LINE:
+                raise RobotError(
+                    f"{self.where} sent a line of more than {_MAX_LINE} bytes: is this the "
+                    "dashboard server port?"
+                )
+            return False
+
+        _recv_until(
+            self._sock,
+            self._buf,
+            complete,
+            self._timeout,
+            4096,
+            timed_out=lambda: RobotError(
+                f"no {asked} from the dashboard server at {self.where} within {self._timeout:g} s"
+            ),
+            closed=lambda: RobotError(
+                f"the dashboard server at {self.where} closed the connection instead of "
+                f"sending its {asked}"
+            ),
+            lost=lambda exc: RobotError(
+                f"lost the connection to the dashboard server at {self.where}: "
+                f"{exc.strerror or exc}"
+            ),
+        )
+        line, _, rest = bytes(self._buf).partition(b"\n")
+        self._buf = bytearray(rest)
+        return line.decode("ascii", errors="replace").strip()
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+class _Secondary:
+    """One connection to the secondary interface: the greeting, one program, then the stream.
+
+    ``running`` is the program flag of the latest robot mode data (None before any arrives),
+    ``seen_running`` whether any since the program was sent said running, ``safety`` names a
+    protective or emergency stop the stream reports, ``exception`` a runtime exception.
+    """
+
+    def __init__(self, host: str, port: int, timeout: float) -> None:
+        self.where = f"{host}:{port}"
+        self._timeout = timeout
+        self._buf = bytearray()
+        self._open = True
+        self._parsing = True
+        self.running: bool | None = None
+        self.seen_running = False
+        self.mode_seen = False  # any robot mode data at all (the stream's safety flags)
+        self.safety: str | None = None
+        self.exception: str | None = None
+        self.tcp: tuple[float, float, float] | None = None  # the latest tool position
+        self._sock = _connect(host, port, timeout, "secondary interface")
+        try:
+            self._read_greeting()
+        except BaseException:
+            self.close()
+            raise
+
+    def _read_greeting(self) -> None:
+        def complete() -> bool:
+            if len(self._buf) < 5:
+                return False
+            (size,) = struct.unpack_from(">i", self._buf)
+            if not 5 <= size <= _MAX_PACKAGE:
+                raise RobotError(
+                    f"{self.where} does not speak the UR secondary-interface protocol (its "
+                    f"first package claims {size} bytes): check the port"
+                )
+            return len(self._buf) >= size
+
+        _recv_until(
+            self._sock,
+            self._buf,
+            complete,
+            self._timeout,
+            65536,
+            timed_out=lambda: RobotError(
+                f"the secondary interface at {self.where} sent no greeting within "
+                f"{self._timeout:g} s; the program was not sent"
+            ),
+            closed=lambda: RobotError(
+                f"{self.where} closed the connection before its greeting; the program was not sent"
+            ),
+            lost=lambda exc: RobotError(
+                f"lost the connection to {self.where} before its greeting: {exc.strerror or exc}"
+            ),
+        )
+        self._parse()
+
+    def send(self, data: bytes) -> None:
+        # take in what has already arrived, so the flags below describe this program only
+        self.pump(0.0)
+        self.running, self.seen_running, self.exception = None, False, None
+        self._sock.settimeout(self._timeout)
+        try:
+            self._sock.sendall(data)
+        except TimeoutError as exc:
+            raise RobotError(
+                f"could not send the program to {self.where} within {self._timeout:g} s"
+            ) from exc
+        except OSError as exc:
+            raise RobotError(
+                f"lost the connection to {self.where} while sending the program: "
+                f"{exc.strerror or exc}"
+            ) from exc
+
+    @property
+    def closed(self) -> bool:
+        """True once the controller has closed (or dropped) this connection."""
+        return not self._open
+
+    def pump(self, wait: float) -> None:
+        """Wait up to ``wait`` seconds for data from the controller; take in all that came."""
+        deadline = time.monotonic() + wait
+        while True:
+            remaining = max(0.0, deadline - time.monotonic())
+            if not self._open:
+                time.sleep(remaining)
+                return
+            try:
+                readable, _, _ = select.select([self._sock], [], [], remaining)
+                chunk = self._sock.recv(65536) if readable else None
+            except OSError:
+                chunk = b""
+            if chunk is None:
+                return
+            if not chunk:
+                # the controller closed the stream; the dashboard still tells us the state
+                self._open, self.running = False, None
+                continue
+            if self._parsing:
+                self._buf += chunk
+                self._parse()
+            if time.monotonic() >= deadline:
+                return
+
+    def _parse(self) -> None:
+        while self._parsing and len(self._buf) >= 5:
+            size, kind = struct.unpack_from(">iB", self._buf)
+            if not 5 <= size <= _MAX_PACKAGE:
+                # lost the framing (should not happen): stop trusting the stream's opinion
+                self._parsing, self.running = False, None
+                self._buf.clear()
+                return
+            if len(self._buf) < size:
+                return
+            body = bytes(self._buf[5:size])
+            del self._buf[:size]
+            if kind == ROBOT_STATE:
+                self._robot_state(body)
+            elif kind == ROBOT_MESSAGE:
+                self._robot_message(body)
+
+    def _robot_state(self, body: bytes) -> None:
+        offset = 0
+        while offset + 5 <= len(body):
+            size, kind = struct.unpack_from(">IB", body, offset)
+            if size < 5 or offset + size > len(body):
+                return
+            if kind == CARTESIAN_INFO and size >= 5 + 24:
+                x, y, z = struct.unpack_from(">3d", body, offset + 5)
+                self.tcp = (x, y, z)
+            if kind == ROBOT_MODE_DATA and size > _PAUSED:
+                sub = body[offset : offset + size]
+                self.mode_seen = True
+                self.running = bool(sub[_RUNNING] or sub[_PAUSED])
+                self.seen_running = self.seen_running or self.running
+                self.safety = (
+                    "emergency stop"
+                    if sub[_EMERGENCY]
+                    else "protective stop"
+                    if sub[_PROTECTIVE]
+                    else None
+                )
+            offset += size
+
+    def _robot_message(self, body: bytes) -> None:
+        # timestamp (8), source (1), message type (1); a runtime exception then has the line
+        # and column (4 + 4) and the text
+        if len(body) >= 18 and body[9] == RUNTIME_EXCEPTION:
+            line, column = struct.unpack_from(">ii", body, 10)
+            text = body[18:].decode("utf-8", errors="replace").strip()
+            self.exception = f"line {line}, column {column}: {text}"
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+class _Run:
+    """The state of one :func:`send_programs` call."""
+
+    def __init__(
+        self,
+        data: list[bytes],
+        host: str,
+        *,
+        port: int,
+        dashboard_port: int,
+        timeout: float,
+        poll_interval: float,
+        start_timeout: float,
+        expected: list[float] | None,
+        on_progress: Callable[[int, int, float, float], None] | None,
+        stop_event: threading.Event | None,
+        stop_timeout: float,
+        on_pose: Callable[[int, tuple[float, float, float]], None] | None = None,
+    ) -> None:
+        self.data = data
+        self.stop_timeout = stop_timeout
+        self.host = host
+        self.port = port
+        self.dashboard_port = dashboard_port
+        self.timeout = timeout
+        self.poll_interval = poll_interval
+        self.start_timeout = start_timeout
+        self.expected = expected
+        self.on_progress = on_progress
+        self.on_pose = on_pose
+        self.stop_event = stop_event
+        self.started_at = time.monotonic()
+        self.sent = 0
+        self.sent_at = time.monotonic()  # when the latest program was sent
+        self.completed = 0
+        self.durations: list[float] = []
+        self.last_pose: tuple[int, tuple[float, float, float]] | None = None
+        self.safety_stopped = False
+        self.dashboard: _Dashboard | None = None
+        # firmware without safetystatus answers "Could not understand"; then safetymode, then
+        # (very old firmware) only the secondary stream's flags
+        self.safety_command: str | None = "safetystatus"
+
+    def report(self, *, stopped: bool) -> SendReport:
+        return SendReport(
+            programs=self.sent,
+            completed=self.completed,
+            stopped=stopped,
+            seconds=time.monotonic() - self.started_at,
+        )
+
+    def execute(self) -> None:
+        self.dashboard = _Dashboard(self.host, self.dashboard_port, self.timeout)
+        self.check_safety(0, None, before=True)
+        answer, state = self.program_state()
+        if state in ACTIVE_STATES:
+            raise RobotError(
+                f"a program is already under way on the robot at {self.host} ({answer}); "
+                "stop it on the teach pendant, then send again"
+            )
+        for k, data in enumerate(self.data):
+            self.check_stop()
+            self.run_one(k, data)
+            self.completed += 1
+
+    def run_one(self, k: int, data: bytes) -> None:
+        secondary = _Secondary(self.host, self.port, self.timeout)
+        try:
+            self.sent += 1  # counted before sendall: a half-sent program may still run
+            secondary.send(data)
+            sent_at = self.sent_at = time.monotonic()
+            started = False
+            while True:
+                self.check_safety(k, secondary)
+                self.check_exception(k, secondary)
+                answer, state = self.program_state()
+                if state in ACTIVE_STATES or secondary.running:
+                    started = True
+                elif started or secondary.seen_running:
+                    # ended; a runtime exception may trail the state change by a package
+                    secondary.pump(min(self.poll_interval, 0.1))
+                    self.check_exception(k, secondary)
+                    break
+                elif time.monotonic() - sent_at > self.start_timeout:
+                    raise RobotError(self.not_started(k, answer, secondary))
+                self.progress(k, time.monotonic() - sent_at)
+                self.report_pose(k, secondary)
+                self.wait(secondary, self.poll_interval)
+            self.durations.append(time.monotonic() - sent_at)
+        finally:
+            secondary.close()
+
+    def query(self, command: str) -> str:
+        assert self.dashboard is not None
+        return self.dashboard.query(command)
+
+    def program_state(self) -> tuple[str, str]:
+        answer = self.query("programState")
+        return answer, _program_state(answer, self.host, self.dashboard_port)
+
+    def check_safety(self, k: int, secondary: _Secondary | None, *, before: bool = False) -> None:
+        if self.safety_command is not None:
+            answer = self.query(self.safety_command)
+            if answer.lower().startswith("could not understand"):
+                self.safety_command = (
+                    "safetymode" if self.safety_command == "safetystatus" else None
+                )
+                self.check_safety(k, secondary, before=before)
+                return
+            label, colon, status = answer.partition(":")
+            status = status.strip().upper()
+            if not (colon and label.strip().lower() in ("safetystatus", "safetymode") and status):
+                # not an answer we know: the robot's safety state is unknown, so it is unsafe
+                where = "nothing was sent" if before else f"at program {k + 1}/{len(self.data)}"
+                raise RobotError(
+                    f"unrecognised answer {answer!r} to {self.safety_command!r} from the "
+                    f"dashboard server at {self.host}:{self.dashboard_port}: the robot's safety "
+                    f"state is unknown, so it counts as unsafe ({where})"
+                )
+            if status not in SAFE_STATES:
+                raise self.safety_error(k, _describe_safety(status), answer, before)
+        if secondary is not None and secondary.safety is not None:
+            raise self.safety_error(k, secondary.safety, "robot mode data", before)
+        if (
+            self.safety_command is None
+            and secondary is not None
+            and not secondary.mode_seen
+            and time.monotonic() - self.sent_at > self.start_timeout
+        ):
+            # neither dashboard command is understood and the stream says nothing either
+            raise RobotError(
+                f"no safety status from {self.host}: its dashboard server understands neither "
+                "safetystatus nor safetymode and its secondary interface sent no robot mode "
+                f"data within {self.start_timeout:g} s, so the robot counts as unsafe (at "
+                f"program {k + 1}/{len(self.data)})"
+            )
+
+    def safety_error(self, k: int, what: str, answer: str, before: bool) -> RobotError:
+        self.safety_stopped = True
+        n = len(self.data)
+        if before:
+            return RobotError(
+                f"the robot is not ready to draw: {what} ({answer}); clear it on the teach "
+                "pendant, then send again"
+            )
+        return RobotError(
+            f"{what} at program {k + 1}/{n} ({answer}): the robot will not resume by itself; "
+            f"clear it on the teach pendant and send again ({self.completed} of {n} programs "
+            "completed)"
+        )
+
+    def check_exception(self, k: int, secondary: _Secondary) -> None:
+        if secondary.exception is not None:
+            raise RobotError(
+                f"the controller aborted program {k + 1}/{len(self.data)} with a runtime error "
+                f"at {secondary.exception}"
+            )
+
+    def not_started(self, k: int, answer: str, secondary: _Secondary | None = None) -> str:
+        try:
+            mode = self.query("robotmode")
+        except RobotError:
+            mode = "robot mode unknown"
+        if secondary is not None and secondary.closed:
+            # not the arm's power: the connection the program went over is gone
+            return (
+                f"the connection to {secondary.where} was closed after program "
+                f"{k + 1}/{len(self.data)} was sent, and the program did not start within "
+                f"{self.start_timeout:g} s ({answer}; {mode}): check the network and the "
+                "controller's log on the teach pendant"
+            )
+        return (
+            f"the controller did not start program {k + 1}/{len(self.data)} within "
+            f"{self.start_timeout:g} s ({answer}; {mode}): check that the arm is powered on "
+            "with its brakes released and, on e-Series, in Remote Control, and read the log "
+            "on the teach pendant"
+        )
+
+    def report_pose(self, k: int, secondary: _Secondary) -> None:
+        if secondary.tcp is not None:
+            self.last_pose = (k, secondary.tcp)
+            if self.on_pose is not None:
+                self.on_pose(k, secondary.tcp)
+
+    def progress(self, k: int, in_current: float) -> None:
+        if self.on_progress is None:
+            return
+        elapsed = time.monotonic() - self.started_at
+        self.on_progress(k, len(self.data), elapsed, self.estimate_left(k, in_current))
+
+    def estimate_left(self, k: int, in_current: float) -> float:
+        if self.expected is not None:
+            return max(0.0, self.expected[k] - in_current) + math.fsum(self.expected[k + 1 :])
+        if not self.durations:
+            return math.nan
+        done_chars = sum(len(d) for d in self.data[: len(self.durations)])
+        per_char = math.fsum(self.durations) / done_chars
+        rest_chars = sum(len(d) for d in self.data[k + 1 :])
+        return max(0.0, per_char * len(self.data[k]) - in_current) + per_char * rest_chars
+
+    def wait(self, secondary: _Secondary, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while True:
+            self.check_stop()
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return
+            secondary.pump(min(remaining, _SLICE))
+
+    def check_stop(self) -> None:
+        if self.stop_event is not None and self.stop_event.is_set():
+            raise _StopRequested
+
+    def stop_robot(self) -> str:
+        """Send ``stop`` on a fresh dashboard connection, retried for ``stop_timeout`` s.
+
+        Returns how it ended (``"the robot was stopped"``, or no program was running any
+        more); raises RobotError, saying that the arm may still be moving, if it could not.
+        """
+        # a fresh connection: Ctrl-C may have come between a query and its answer, or the
+        # connection may be what failed
+        self.close()
+        deadline = time.monotonic() + self.stop_timeout
+        attempts = 0
+        while True:
+            attempts += 1
+            timeout = max(0.05, min(self.timeout, deadline - time.monotonic()))
+            try:
+                return self._stop_once(timeout)
+            except RobotError as exc:
+                failure = exc
+            if time.monotonic() + _STOP_RETRY >= deadline:
+                break
+            time.sleep(_STOP_RETRY)
+        raise RobotError(
+            f"could not stop the robot ({failure}; {attempts} attempt(s) in "
+            f"{self.stop_timeout:g} s): {MAY_BE_MOVING}"
+        ) from failure
+
+    def _stop_once(self, timeout: float) -> str:
+        with _Dashboard(self.host, self.dashboard_port, timeout) as dashboard:
+            answer = dashboard.query("stop")
+            if answer.lower().startswith("stopped"):
+                return "the robot was stopped"
+            # "Failed to execute: stop" also comes when nothing runs any more
+            state = dashboard.query("programState")
+        if _program_state(state, self.host, self.dashboard_port) in ACTIVE_STATES:
+            raise RobotError(f"the controller did not stop the program ({answer}; {state})")
+        return "no program was running any more"
+
+    def stopped_after(self, exc: RobotError) -> RobotError:
+        """``exc`` with what the stop it calls for did, for a run that failed mid-drawing."""
+        try:
+            outcome = self.stop_robot()
+        except RobotError as stop_exc:
+            return RobotError(f"{exc}; then {stop_exc}")
+        return RobotError(f"{exc}; {outcome} (stop sent)")
+
+    def stop_quietly(self) -> None:
+        try:
+            self.stop_robot()
+        except RobotError:
+            pass  # only a precaution: the error being raised says what went wrong
+
+    def close(self) -> None:
+        if self.dashboard is not None:
+            self.dashboard.close()
+            self.dashboard = None
+
+
+def _program_state(answer: str, host: str, port: int) -> str:
+    """The state word of a ``programState`` answer; an answer we do not know is an error."""
+    state = answer.split(" ", 1)[0].upper()
+    if state not in PROGRAM_STATES:
+        raise RobotError(
+            f"unrecognised answer {answer!r} to 'programState' from the dashboard server at "
+            f"{host}:{port}: cannot tell whether a program runs"
+        )
+    return state
+
+
+def _describe_safety(status: str) -> str:
+    if status == "PROTECTIVE_STOP":
+        return "protective stop"
+    if "EMERGENCY" in status:
+        return "emergency stop"
+    if "SAFEGUARD" in status:
+        return "safeguard stop"
+    return f"safety status {status}"
