@@ -31,6 +31,7 @@ lint: $(STAMP)
 	$(BIN)/ruff check $(SRC)
 	$(BIN)/ruff format --check $(SRC)
 	$(BIN)/mypy
+	$(BIN)/lint-imports --no-logo
 
 format: $(STAMP)
 	$(BIN)/ruff check --fix $(SRC)
@@ -62,4 +63,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/scratch.py
 
 clean:
-	rm -rf $(VENV) $(FULL_VENV) out .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(FULL_VENV) out .pytest_cache .mypy_cache .ruff_cache .import_linter_cache
