@@ -12,7 +12,8 @@ import pytest
 from fake_ur import FakeUR
 
 from chitrakar.errors import ParameterError, RobotError
-from chitrakar.robot.send import SendReport, dashboard_query, send_programs
+from chitrakar.robot.send import SendReport, send_programs
+from chitrakar.robot.ur import dashboard_query
 
 PROGRAMS = [
     'def chitrakar_001():\n  textmsg("one")\nend\n',

@@ -1,20 +1,8 @@
 """Stage 9: sending URScript programs to a UR controller and watching each run to its end.
 
-Two of the controller's TCP interfaces are used, as Universal Robots documents them:
-
-* The **secondary client interface** (port 30002) takes a program as plain ASCII text ending in
-  a newline. On connect the controller starts streaming binary packages (a 4-byte big-endian
-  length that counts the 5-byte header, then a 1-byte type: usually a version message, type 20,
-  then robot state, type 16, ten times a second). A client should read what the controller
-  sends, or the script may be ignored, so we read the first complete package (the greeting)
-  before sending and keep draining the stream until the program has ended. The stream is also
-  a second opinion: its robot mode data says whether a program runs (so a program the dashboard
-  misses, or one shorter than a poll, is still seen) and whether the arm is protectively or
-  emergency stopped, and a runtime-exception message means the controller aborted the program.
-* The **dashboard server** (port 29999), a line protocol: one greeting line on connect, then one
-  answer line per command. ``programState`` (``PLAYING``, ``PAUSED`` or ``STOPPED`` and the
-  program's name, ``<unnamed>`` for a script), ``safetystatus`` (``safetymode`` on firmware
-  without it) and ``stop``.
+The controller is spoken to over its secondary client interface (the program goes there, and
+its stream of robot state is read) and its dashboard server (program state, safety status,
+``stop``): the wire protocol is :mod:`chitrakar.robot.ur`; this module is the policy.
 
 Programs run strictly one after another, each sent only when the previous one has ended (a
 program sent while another runs replaces it). A safety stop ends the run with a
@@ -29,46 +17,30 @@ moving.
 from __future__ import annotations
 
 import math
-import select
-import socket
-import struct
 import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from types import TracebackType
 
 from ..errors import ParameterError, RobotError
+from .ur import (
+    ACTIVE_STATES,
+    DASHBOARD_PORT,
+    SAFE_STATES,
+    SECONDARY_PORT,
+    Dashboard,
+    Secondary,
+    check_port,
+    check_seconds,
+    describe_safety,
+    parse_program_state,
+)
 
-SECONDARY_PORT = 30002
-DASHBOARD_PORT = 29999
-#: Secondary-interface package types (the byte after the length).
-ROBOT_STATE = 16
-ROBOT_MESSAGE = 20
-#: Robot-message subtype of a runtime exception (the controller aborted the program).
-RUNTIME_EXCEPTION = 10
-#: Robot-state sub-package with the program-running and stop flags.
-ROBOT_MODE_DATA = 0
-#: Robot-state sub-package with the tool pose (x, y, z, rx, ry, rz; the active TCP, base frame).
-CARTESIAN_INFO = 4
-#: Safety states in which a program runs on; REDUCED only means tighter speed limits.
-SAFE_STATES = frozenset({"NORMAL", "REDUCED"})
-#: programState answers meaning a program is under way (a paused one has not ended).
-ACTIVE_STATES = frozenset({"PLAYING", "PAUSED"})
-#: Every programState answer we understand; anything else is an error.
-PROGRAM_STATES = ACTIVE_STATES | {"STOPPED"}
-
-_MAX_PACKAGE = 1 << 20  # real packages are a few kB; more means this is not a UR controller
-_MAX_LINE = 1 << 16
 _SLICE = 0.05  # s; waits are cut into slices so stop_event and Ctrl-C are noticed promptly
 _STOP_RETRY = 0.25  # s between attempts to reconnect and stop
 MAY_BE_MOVING = (
     "THE ARM MAY STILL BE MOVING: stop it on the teach pendant (or with its emergency stop)"
 )
-# Robot mode data, from the start of its sub-package: size (4), type (1), timestamp (8), then
-# one byte each: real robot connected, enabled, power on, emergency stopped, protective
-# stopped, program running, program paused (the same offsets on CB2 1.8, CB3 and e-Series).
-_EMERGENCY, _PROTECTIVE, _RUNNING, _PAUSED = 16, 17, 18, 19
 
 
 @dataclass(frozen=True)
@@ -162,7 +134,7 @@ def send_programs(
     if isinstance(programs, str):
         raise ParameterError("programs must be a sequence of program texts, not one string")
     data = [_encode_program(text, k) for k, text in enumerate(programs)]
-    _check_seconds(
+    check_seconds(
         timeout=timeout,
         poll_interval=poll_interval,
         start_timeout=start_timeout,
@@ -228,39 +200,6 @@ def send_programs(
     return run.report(stopped=False)
 
 
-def check_port(port: object, name: str = "port") -> int:
-    """``port`` if it is a TCP port number (1..65535), else a ParameterError naming ``name``.
-
-    A larger number would silently wrap around (70000 connects to 4464); 0 is no port.
-    """
-    if isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535:
-        raise ParameterError(f"{name} must be a port number from 1 to 65535, got {port!r}")
-    return port
-
-
-def dashboard_query(
-    host: str, command: str, *, port: int = DASHBOARD_PORT, timeout: float = 5.0
-) -> str:
-    """Send one ``command`` to the dashboard server and return its answer line, stripped.
-
-    Examples
-    --------
-    >>> dashboard_query("192.168.0.10", "robotmode")  # doctest: +SKIP
-    'Robotmode: RUNNING'
-    """
-    _check_seconds(timeout=timeout)
-    check_port(port, "port")
-    with _Dashboard(host, port, timeout) as dashboard:
-        return dashboard.query(command)
-
-
-def _check_seconds(**durations: float) -> None:
-    # a zero timeout would make the sockets non-blocking, an infinite one could hang forever
-    for name, value in durations.items():
-        if not (math.isfinite(value) and value > 0):
-            raise ParameterError(f"{name} must be a positive number of seconds, got {value}")
-
-
 class _StopRequested(Exception):
     """stop_event was set; unwinds the polling loops to the stop in :func:`send_programs`."""
 
@@ -278,297 +217,6 @@ def _encode_program(text: str, k: int) -> bytes:
             "the controller reads URScript as ASCII"
         ) from None
     return data if data.endswith(b"\n") else data + b"\n"
-
-
-def _connect(host: str, port: int, timeout: float, what: str) -> socket.socket:
-    where = f"{host}:{port}"
-    try:
-        sock = socket.create_connection((host, port), timeout=timeout)
-    except socket.gaierror as exc:
-        raise RobotError(f"cannot resolve the robot's address {host!r}: {exc.strerror}") from exc
-    except ConnectionRefusedError as exc:
-        raise RobotError(
-            f"{where} refused the connection to the {what}: is the controller on, and is this "
-            "its address and port?"
-        ) from exc
-    except TimeoutError as exc:
-        raise RobotError(
-            f"no answer from {where} ({what}) within {timeout:g} s: check the address and the "
-            "network"
-        ) from exc
-    except OSError as exc:
-        raise RobotError(f"cannot reach {where} ({what}): {exc.strerror or exc}") from exc
-    sock.settimeout(timeout)
-    return sock
-
-
-def _recv_until(
-    sock: socket.socket,
-    buf: bytearray,
-    complete: Callable[[], bool],
-    timeout: float,
-    chunk_size: int,
-    *,
-    timed_out: Callable[[], RobotError],
-    closed: Callable[[], RobotError],
-    lost: Callable[[OSError], RobotError],
-) -> None:
-    """Receive into ``buf`` until ``complete()`` (which may raise on bad data), within
-    ``timeout`` seconds in all; the three callables make the error for each way it fails."""
-    deadline = time.monotonic() + timeout
-    while not complete():
-        remaining = deadline - time.monotonic()
-        if remaining <= 0:
-            raise timed_out()
-        sock.settimeout(remaining)
-        try:
-            chunk = sock.recv(chunk_size)
-        except TimeoutError:
-            continue
-        except OSError as exc:
-            raise lost(exc) from exc
-        if not chunk:
-            raise closed()
-        buf += chunk
-
-
-class _Dashboard:
-    """A connection to the dashboard server: greeting read, then one answer line per command."""
-
-    def __init__(self, host: str, port: int, timeout: float) -> None:
-        self.where = f"{host}:{port}"
-        self._timeout = timeout
-        self._buf = bytearray()
-        self._sock = _connect(host, port, timeout, "dashboard server")
-        try:
-            self.greeting = self._readline()
-        except BaseException:
-            self.close()
-            raise
-
-    def __enter__(self) -> _Dashboard:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
-    def query(self, command: str) -> str:
-        if "\n" in command:
-            raise ParameterError(f"a dashboard command is one line, got {command!r}")
-        self._sock.settimeout(self._timeout)
-        try:
-            self._sock.sendall(command.encode("ascii") + b"\n")
-        except TimeoutError as exc:
-            raise RobotError(
-                f"could not send {command!r} to the dashboard server at {self.where} within "
-                f"{self._timeout:g} s"
-            ) from exc
-        except OSError as exc:
-            raise RobotError(
-                f"lost the connection to the dashboard server at {self.where}: "
-                f"{exc.strerror or exc}"
-            ) from exc
-        return self._readline(command)
-
-    def _readline(self, command: str | None = None) -> str:
-        asked = "greeting" if command is None else f"answer to {command!r}"
-
-        def complete() -> bool:
-            if b"\n" in self._buf:
-                return True
-            if len(self._buf) > _MAX_LINE:
-                raise RobotError(
-                    f"{self.where} sent a line of more than {_MAX_LINE} bytes: is this the "
-                    "dashboard server port?"
-                )
-            return False
-
-        _recv_until(
-            self._sock,
-            self._buf,
-            complete,
-            self._timeout,
-            4096,
-            timed_out=lambda: RobotError(
-                f"no {asked} from the dashboard server at {self.where} within {self._timeout:g} s"
-            ),
-            closed=lambda: RobotError(
-                f"the dashboard server at {self.where} closed the connection instead of "
-                f"sending its {asked}"
-            ),
-            lost=lambda exc: RobotError(
-                f"lost the connection to the dashboard server at {self.where}: "
-                f"{exc.strerror or exc}"
-            ),
-        )
-        line, _, rest = bytes(self._buf).partition(b"\n")
-        self._buf = bytearray(rest)
-        return line.decode("ascii", errors="replace").strip()
-
-    def close(self) -> None:
-        self._sock.close()
-
-
-class _Secondary:
-    """One connection to the secondary interface: the greeting, one program, then the stream.
-
-    ``running`` is the program flag of the latest robot mode data (None before any arrives),
-    ``seen_running`` whether any since the program was sent said running, ``safety`` names a
-    protective or emergency stop the stream reports, ``exception`` a runtime exception.
-    """
-
-    def __init__(self, host: str, port: int, timeout: float) -> None:
-        self.where = f"{host}:{port}"
-        self._timeout = timeout
-        self._buf = bytearray()
-        self._open = True
-        self._parsing = True
-        self.running: bool | None = None
-        self.seen_running = False
-        self.mode_seen = False  # any robot mode data at all (the stream's safety flags)
-        self.safety: str | None = None
-        self.exception: str | None = None
-        self.tcp: tuple[float, float, float] | None = None  # the latest tool position
-        self._sock = _connect(host, port, timeout, "secondary interface")
-        try:
-            self._read_greeting()
-        except BaseException:
-            self.close()
-            raise
-
-    def _read_greeting(self) -> None:
-        def complete() -> bool:
-            if len(self._buf) < 5:
-                return False
-            (size,) = struct.unpack_from(">i", self._buf)
-            if not 5 <= size <= _MAX_PACKAGE:
-                raise RobotError(
-                    f"{self.where} does not speak the UR secondary-interface protocol (its "
-                    f"first package claims {size} bytes): check the port"
-                )
-            return len(self._buf) >= size
-
-        _recv_until(
-            self._sock,
-            self._buf,
-            complete,
-            self._timeout,
-            65536,
-            timed_out=lambda: RobotError(
-                f"the secondary interface at {self.where} sent no greeting within "
-                f"{self._timeout:g} s; the program was not sent"
-            ),
-            closed=lambda: RobotError(
-                f"{self.where} closed the connection before its greeting; the program was not sent"
-            ),
-            lost=lambda exc: RobotError(
-                f"lost the connection to {self.where} before its greeting: {exc.strerror or exc}"
-            ),
-        )
-        self._parse()
-
-    def send(self, data: bytes) -> None:
-        # take in what has already arrived, so the flags below describe this program only
-        self.pump(0.0)
-        self.running, self.seen_running, self.exception = None, False, None
-        self._sock.settimeout(self._timeout)
-        try:
-            self._sock.sendall(data)
-        except TimeoutError as exc:
-            raise RobotError(
-                f"could not send the program to {self.where} within {self._timeout:g} s"
-            ) from exc
-        except OSError as exc:
-            raise RobotError(
-                f"lost the connection to {self.where} while sending the program: "
-                f"{exc.strerror or exc}"
-            ) from exc
-
-    @property
-    def closed(self) -> bool:
-        """True once the controller has closed (or dropped) this connection."""
-        return not self._open
-
-    def pump(self, wait: float) -> None:
-        """Wait up to ``wait`` seconds for data from the controller; take in all that came."""
-        deadline = time.monotonic() + wait
-        while True:
-            remaining = max(0.0, deadline - time.monotonic())
-            if not self._open:
-                time.sleep(remaining)
-                return
-            try:
-                readable, _, _ = select.select([self._sock], [], [], remaining)
-                chunk = self._sock.recv(65536) if readable else None
-            except OSError:
-                chunk = b""
-            if chunk is None:
-                return
-            if not chunk:
-                # the controller closed the stream; the dashboard still tells us the state
-                self._open, self.running = False, None
-                continue
-            if self._parsing:
-                self._buf += chunk
-                self._parse()
-            if time.monotonic() >= deadline:
-                return
-
-    def _parse(self) -> None:
-        while self._parsing and len(self._buf) >= 5:
-            size, kind = struct.unpack_from(">iB", self._buf)
-            if not 5 <= size <= _MAX_PACKAGE:
-                # lost the framing (should not happen): stop trusting the stream's opinion
-                self._parsing, self.running = False, None
-                self._buf.clear()
-                return
-            if len(self._buf) < size:
-                return
-            body = bytes(self._buf[5:size])
-            del self._buf[:size]
-            if kind == ROBOT_STATE:
-                self._robot_state(body)
-            elif kind == ROBOT_MESSAGE:
-                self._robot_message(body)
-
-    def _robot_state(self, body: bytes) -> None:
-        offset = 0
-        while offset + 5 <= len(body):
-            size, kind = struct.unpack_from(">IB", body, offset)
-            if size < 5 or offset + size > len(body):
-                return
-            if kind == CARTESIAN_INFO and size >= 5 + 24:
-                x, y, z = struct.unpack_from(">3d", body, offset + 5)
-                self.tcp = (x, y, z)
-            if kind == ROBOT_MODE_DATA and size > _PAUSED:
-                sub = body[offset : offset + size]
-                self.mode_seen = True
-                self.running = bool(sub[_RUNNING] or sub[_PAUSED])
-                self.seen_running = self.seen_running or self.running
-                self.safety = (
-                    "emergency stop"
-                    if sub[_EMERGENCY]
-                    else "protective stop"
-                    if sub[_PROTECTIVE]
-                    else None
-                )
-            offset += size
-
-    def _robot_message(self, body: bytes) -> None:
-        # timestamp (8), source (1), message type (1); a runtime exception then has the line
-        # and column (4 + 4) and the text
-        if len(body) >= 18 and body[9] == RUNTIME_EXCEPTION:
-            line, column = struct.unpack_from(">ii", body, 10)
-            text = body[18:].decode("utf-8", errors="replace").strip()
-            self.exception = f"line {line}, column {column}: {text}"
-
-    def close(self) -> None:
-        self._sock.close()
 
 
 class _Run:
@@ -609,7 +257,7 @@ class _Run:
         self.durations: list[float] = []
         self.last_pose: tuple[int, tuple[float, float, float]] | None = None
         self.safety_stopped = False
-        self.dashboard: _Dashboard | None = None
+        self.dashboard: Dashboard | None = None
         # firmware without safetystatus answers "Could not understand"; then safetymode, then
         # (very old firmware) only the secondary stream's flags
         self.safety_command: str | None = "safetystatus"
@@ -623,7 +271,7 @@ class _Run:
         )
 
     def execute(self) -> None:
-        self.dashboard = _Dashboard(self.host, self.dashboard_port, self.timeout)
+        self.dashboard = Dashboard(self.host, self.dashboard_port, self.timeout)
         self.check_safety(0, None, before=True)
         answer, state = self.program_state()
         if state in ACTIVE_STATES:
@@ -637,7 +285,7 @@ class _Run:
             self.completed += 1
 
     def run_one(self, k: int, data: bytes) -> None:
-        secondary = _Secondary(self.host, self.port, self.timeout)
+        secondary = Secondary(self.host, self.port, self.timeout)
         try:
             self.sent += 1  # counted before sendall: a half-sent program may still run
             secondary.send(data)
@@ -669,9 +317,9 @@ class _Run:
 
     def program_state(self) -> tuple[str, str]:
         answer = self.query("programState")
-        return answer, _program_state(answer, self.host, self.dashboard_port)
+        return answer, parse_program_state(answer, self.host, self.dashboard_port)
 
-    def check_safety(self, k: int, secondary: _Secondary | None, *, before: bool = False) -> None:
+    def check_safety(self, k: int, secondary: Secondary | None, *, before: bool = False) -> None:
         if self.safety_command is not None:
             answer = self.query(self.safety_command)
             if answer.lower().startswith("could not understand"):
@@ -691,7 +339,7 @@ class _Run:
                     f"state is unknown, so it counts as unsafe ({where})"
                 )
             if status not in SAFE_STATES:
-                raise self.safety_error(k, _describe_safety(status), answer, before)
+                raise self.safety_error(k, describe_safety(status), answer, before)
         if secondary is not None and secondary.safety is not None:
             raise self.safety_error(k, secondary.safety, "robot mode data", before)
         if (
@@ -722,14 +370,14 @@ class _Run:
             "completed)"
         )
 
-    def check_exception(self, k: int, secondary: _Secondary) -> None:
+    def check_exception(self, k: int, secondary: Secondary) -> None:
         if secondary.exception is not None:
             raise RobotError(
                 f"the controller aborted program {k + 1}/{len(self.data)} with a runtime error "
                 f"at {secondary.exception}"
             )
 
-    def not_started(self, k: int, answer: str, secondary: _Secondary | None = None) -> str:
+    def not_started(self, k: int, answer: str, secondary: Secondary | None = None) -> str:
         try:
             mode = self.query("robotmode")
         except RobotError:
@@ -749,7 +397,7 @@ class _Run:
             "on the teach pendant"
         )
 
-    def report_pose(self, k: int, secondary: _Secondary) -> None:
+    def report_pose(self, k: int, secondary: Secondary) -> None:
         if secondary.tcp is not None:
             self.last_pose = (k, secondary.tcp)
             if self.on_pose is not None:
@@ -771,7 +419,7 @@ class _Run:
         rest_chars = sum(len(d) for d in self.data[k + 1 :])
         return max(0.0, per_char * len(self.data[k]) - in_current) + per_char * rest_chars
 
-    def wait(self, secondary: _Secondary, seconds: float) -> None:
+    def wait(self, secondary: Secondary, seconds: float) -> None:
         deadline = time.monotonic() + seconds
         while True:
             self.check_stop()
@@ -811,13 +459,13 @@ class _Run:
         ) from failure
 
     def _stop_once(self, timeout: float) -> str:
-        with _Dashboard(self.host, self.dashboard_port, timeout) as dashboard:
+        with Dashboard(self.host, self.dashboard_port, timeout) as dashboard:
             answer = dashboard.query("stop")
             if answer.lower().startswith("stopped"):
                 return "the robot was stopped"
             # "Failed to execute: stop" also comes when nothing runs any more
             state = dashboard.query("programState")
-        if _program_state(state, self.host, self.dashboard_port) in ACTIVE_STATES:
+        if parse_program_state(state, self.host, self.dashboard_port) in ACTIVE_STATES:
             raise RobotError(f"the controller did not stop the program ({answer}; {state})")
         return "no program was running any more"
 
@@ -839,24 +487,3 @@ class _Run:
         if self.dashboard is not None:
             self.dashboard.close()
             self.dashboard = None
-
-
-def _program_state(answer: str, host: str, port: int) -> str:
-    """The state word of a ``programState`` answer; an answer we do not know is an error."""
-    state = answer.split(" ", 1)[0].upper()
-    if state not in PROGRAM_STATES:
-        raise RobotError(
-            f"unrecognised answer {answer!r} to 'programState' from the dashboard server at "
-            f"{host}:{port}: cannot tell whether a program runs"
-        )
-    return state
-
-
-def _describe_safety(status: str) -> str:
-    if status == "PROTECTIVE_STOP":
-        return "protective stop"
-    if "EMERGENCY" in status:
-        return "emergency stop"
-    if "SAFEGUARD" in status:
-        return "safeguard stop"
-    return f"safety status {status}"

@@ -1,6 +1,6 @@
 """A robot drawing as a session: a state file, pause / resume / stop, and resuming at a vertex.
 
-One drawing is one job, sent with :func:`chitrakar.send.send_programs` (the protocol) under
+One drawing is one job, sent with :func:`chitrakar.robot.send.send_programs` (the protocol) under
 this module's policy:
 
 * **State file** (``draw.script.session.json`` beside the script): the script's SHA-256, the
@@ -47,7 +47,8 @@ import numpy as np
 from ..drawing.config import DrawingConfig
 from ..drawing.urscript import check_script, touch_acceleration
 from ..errors import ChitrakarError, RobotError
-from .send import SendReport, dashboard_query, send_programs
+from .send import SendReport, send_programs
+from .ur import dashboard_query
 
 STATE_FORMAT = "chitrakar-session"
 _RANGE = re.compile(r"program (\d+) of (\d+), vertices (\d+)\.\.(\d+) of (\d+)")
@@ -328,7 +329,7 @@ def draw_session(
         ``resume`` without a state file for this script, or it is already done, or the
         programs that would resume it fail :func:`chitrakar.urscript.check_script`.
     RobotError
-        As :func:`chitrakar.send.send_programs`; the state file is written first.
+        As :func:`chitrakar.robot.send.send_programs`; the state file is written first.
     """
     ranges = program_ranges(programs)
     total = ranges[-1].last
