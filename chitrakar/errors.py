@@ -79,3 +79,13 @@ class OutputError(ChitrakarError):
 
 class MissingDependencyError(ChitrakarError):
     """An optional part is not installed here: an extra (PyTorch), or model weights."""
+
+
+class CameraError(DeviceError):
+    """The camera cannot be reached, refused us, or sent something that is not a photo."""
+
+
+class CameraSpecError(CameraError):
+    """The camera given is not one we can open: malformed, or its support is not installed."""
+
+    exit_code = EXIT_USAGE

@@ -25,9 +25,9 @@ import pytest
 import skimage.data
 from PIL import Image
 
-from chitrakar.errors import InputImageError, ParameterError
-from chitrakar.photo import camera
-from chitrakar.photo.camera import CameraError, CameraSource
+from chitrakar.errors import CameraError, InputImageError, ParameterError
+from chitrakar.photo import _http, camera
+from chitrakar.photo.camera import CameraSource
 
 USER = "robot"
 PASSWORD = "S3cret-Pa55"  # distinctive, so that finding it anywhere in a message is a leak
@@ -278,7 +278,7 @@ def server() -> Iterator[CameraServer]:
 def _quiet_environment(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv(camera.USER_ENV, raising=False)
     monkeypatch.delenv(camera.PASSWORD_ENV, raising=False)
-    monkeypatch.setattr(camera, "_BACKOFF_S", 0.01)
+    monkeypatch.setattr(_http, "_BACKOFF_S", 0.01)
 
 
 def closed_port() -> int:
@@ -481,7 +481,7 @@ def test_mjpeg_stream_that_ends_too_soon(server: CameraServer) -> None:
 
 
 def test_mjpeg_reads_are_capped(server: CameraServer, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(camera, "MAX_FRAME_BYTES", 1 << 18)
+    monkeypatch.setattr(_http, "MAX_FRAME_BYTES", 1 << 18)
     error = fails(server.url("/endless.mjpg"))
     assert f"sent {1 << 18} bytes without a complete frame" in str(error)
     assert server.hits["/endless.mjpg"] == 1

@@ -537,7 +537,8 @@ def test_library_ports_are_range_checked(port: object) -> None:
 
 
 def test_camera_url_port_out_of_range() -> None:
-    from chitrakar.photo.camera import CameraError, grab_frame
+    from chitrakar.errors import CameraError
+    from chitrakar.photo.camera import grab_frame
 
     for url in ("http://127.0.0.1:70000/snap.jpg", "http://127.0.0.1:0/snap.jpg"):
         with pytest.raises(CameraError, match="port") as info:

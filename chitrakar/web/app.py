@@ -38,6 +38,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from .._version import __version__
 from ..drawing.config import device_presets, load_config
 from ..errors import (
+    CameraError,
     ChitrakarError,
     ConfigError,
     InputImageError,
@@ -47,7 +48,7 @@ from ..errors import (
     RobotError,
 )
 from ..photo import capture
-from ..photo.camera import CameraError, grab_frame, parse_camera
+from ..photo.camera import grab_frame, parse_camera
 from . import jobs
 from .jobs import Busy, Conflict, JobParams, JobStore, NotFound, check_photo, safe_name
 from .robot import FORMATS, NO_ROBOT, PlanCache, RobotSender
