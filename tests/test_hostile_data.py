@@ -511,7 +511,7 @@ def test_pick_with_a_bad_variants_json_is_one_line(
 
 
 def test_one_server_per_data_folder(tmp_path: Path) -> None:
-    from chitrakar.web.jobs import JobStore
+    from chitrakar.web.store import JobStore
 
     running = write_job(tmp_path, 1, job_doc(f"{1:032x}", state="running", error=None))
     first = JobStore(tmp_path)

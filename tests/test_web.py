@@ -630,7 +630,7 @@ def test_serve_compiles_in_the_background_only_when_the_cache_is_cold(
 
 
 def test_gallery_flags_a_variant_with_a_scratch() -> None:
-    from chitrakar.web import jobs
+    from chitrakar.web import store
 
     def variant(index: int, scratches: int, run: float) -> dict[str, Any]:
         scratch = {"longest_background_px": run, "longest_background_share": run / 600}
@@ -643,13 +643,13 @@ def test_gallery_flags_a_variant_with_a_scratch() -> None:
             "scratch": {**scratch, "scratches": scratches},
         }
 
-    record = jobs._Record(
+    record = store._Record(
         doc={"id": "x", "state": "done"},
         variants={"variants": [variant(1, 0, 0.0), variant(2, 1, 122.0)], "base_seed": 1},
     )
-    shown = jobs._public(record)["variants"]
+    shown = store._public(record)["variants"]
     assert [v["scratch"] for v in shown] == [False, True]
     assert shown[1]["background_px"] == 122.0
     # variants made before the scratch record existed show no flag
     record.variants["variants"][0].pop("scratch")  # type: ignore[index]
-    assert jobs._public(record)["variants"][0]["scratch"] is False
+    assert store._public(record)["variants"][0]["scratch"] is False

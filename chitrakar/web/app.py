@@ -11,7 +11,7 @@ rebinding; with a token every ``/api`` request must carry it (``Authorization: B
 ``?token=`` for EventSource and links); requests that change something must come from the
 page's own origin when a browser sends them; bodies are limited (photos to 25 MiB, refused
 with 413 before they are read when the length is announced, and as soon as they pass it when
-not). Job ids are server-made and checked against :data:`~chitrakar.web.jobs.JOB_ID` on
+not). Job ids are server-made and checked against :data:`~chitrakar.web.store.JOB_ID` on
 every route; no route takes a path from the request.
 """
 
@@ -50,8 +50,9 @@ from ..errors import (
 from ..photo import capture
 from ..photo.camera import grab_frame, parse_camera
 from . import jobs
-from .jobs import Busy, Conflict, JobParams, JobStore, NotFound, check_photo, safe_name
+from .jobs import Busy, Conflict, JobParams, NotFound, check_photo, safe_name
 from .robot import FORMATS, NO_ROBOT, PlanCache, RobotSender
+from .store import FINAL_STATES, JobStore, own_file
 
 STATIC = Path(__file__).parent / "static"
 #: Points offered on the page (any count in range goes through the API).
@@ -269,7 +270,7 @@ def create_app(
                 elif quiet >= SSE_KEEPALIVE_S:
                     quiet = 0.0
                     yield ": still here\n\n"  # keeps proxies from closing an idle stream
-                if job["state"] in jobs.FINAL_STATES:
+                if job["state"] in FINAL_STATES:
                     return
                 await asyncio.sleep(SSE_INTERVAL_S)
                 quiet += SSE_INTERVAL_S
@@ -295,7 +296,7 @@ def create_app(
         path = store.folder(job_id) / "contact-sheet.png"
         if not path.is_file():
             raise NotFound("this job has no contact sheet yet")
-        return FileResponse(jobs.own_file(path), media_type="image/png")
+        return FileResponse(own_file(path), media_type="image/png")
 
     @app.get("/api/jobs/{job_id}/variants/{index}/curve.svg")
     def variant_svg(job_id: str, index: int) -> FileResponse:

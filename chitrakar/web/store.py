@@ -1,0 +1,598 @@
+"""The Studio's job store: one folder per job under the data directory, each run in its own process.
+
+Layout of ``DATA/jobs/<id>/`` (``id`` is a server-made uuid4 hex, never a user's name)::
+
+    photo.<ext>     the uploaded photo as it came (its type checked by content, not by name)
+    job.json        parameters, state, progress, times and error (format "chitrakar-job")
+    variant-NN/     what :func:`chitrakar.variants.make_variants` writes, with variants.json
+    contact-sheet.png
+    chosen/         the chosen variant's files (:func:`chitrakar.variants.pick_variant`);
+                    variants.json "chosen" records the choice
+    framed.jpg      the photo cropped as the curves frame it, made when first shown
+
+Each job runs in a process of its own (``spawn``: the server has threads, and forking a
+threaded process can deadlock the child) that calls ``make_variants`` with one worker and
+reports over a pipe; a thread of the server waits for it and is the only writer of
+``job.json``. At most ``max_jobs`` processes run at once (default: as many as fit in
+:data:`~chitrakar.web.jobs.MEMORY_BOUND_MB`, at most one per core); the others wait in state
+``queued`` ("Busy, queued"). Upload checks decode at most
+:data:`~chitrakar.web.jobs.DECODE_SLOTS` photos at once. A process of its own per job, rather
+than a shared pool, so that one job that crashes (a numba segfault, the OOM killer) fails only
+itself, and so that a job can be ended at shutdown. A restarted store reads every ``job.json``
+back; a job that was still queued or running when the server stopped is marked as an error
+("interrupted"), unless its variants had all been written. One server per data directory: a
+second one would take the first one's running jobs for interrupted.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import multiprocessing
+import os
+import re
+import signal
+import threading
+import time
+import traceback
+import uuid
+import weakref
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from multiprocessing.process import BaseProcess
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PIL import Image
+
+from .._fileio import atomic_write
+from ..errors import ChitrakarError, InputImageError, ParameterError
+from ..output.export import read_curve
+from ..params import PortraitParams
+from ..photo import capture
+from ..variants import read_variants, variant_likeness
+from .jobs import (
+    HINTS,
+    MAX_VARIANTS,
+    MEDIA_TYPES,
+    Busy,
+    Conflict,
+    JobParams,
+    NotFound,
+    _describe,  # beside the _CLI_ADVICE it applies
+    default_max_jobs,
+    run_job,
+)
+
+JOB_FORMAT = "chitrakar-job"
+#: A job id: what :func:`uuid.uuid4` ``.hex`` makes. Every route checks ids against it.
+JOB_ID = re.compile(r"[0-9a-f]{32}")
+FINAL_STATES = frozenset({"done", "error"})
+#: Long side of the framed photo shown beside the curves, px.
+FRAMED_SIZE = 1200
+#: Jobs that may wait for a free worker; beyond them a new job is refused (HTTP 503).
+MAX_QUEUED = 32
+#: The photo a job stores, as :meth:`JobStore.create` names it.
+PHOTO_NAME = re.compile(r"photo\.(" + "|".join(MEDIA_TYPES) + ")")
+STATES = frozenset({"queued", "running", "done", "error"})
+log = logging.getLogger("chitrakar.web")
+
+
+def _now() -> str:
+    return datetime.now(UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+@dataclass
+class _Record:
+    doc: dict[str, Any]
+    version: int = 0
+    variants: dict[str, Any] | None = None
+    started_at: float | None = field(default=None, repr=False)
+
+
+class JobStore:
+    """The jobs under ``DATA/jobs``: create, run, watch, list, choose.
+
+    Parameters
+    ----------
+    data_dir : Path
+        The Studio's data directory (created if missing).
+    max_jobs : int, optional
+        Jobs that may run at once (default: :func:`default_max_jobs`, what fits in
+        :data:`~chitrakar.web.jobs.MEMORY_BOUND_MB`, at most one per core).
+    """
+
+    def __init__(self, data_dir: Path, *, max_jobs: int | None = None) -> None:
+        from ..output.outdir import hold_lock
+
+        self.root = Path(data_dir).expanduser() / "jobs"
+        # photos of people: readable by their owner only (an existing folder keeps its mode)
+        self.root.mkdir(mode=0o700, parents=True, exist_ok=True)
+        # one server per data folder: a second one would take the first one's running jobs
+        # for interrupted ones, and both would write their job.json files
+        fd = hold_lock(
+            self.root.parent / "studio.lock",
+            f"{self.root.parent} is in use by another Chitrakar Studio{{who}}; stop it first, "
+            "or give this one another --data folder",
+        )
+        self._unlock = weakref.finalize(self, os.close, fd)
+        self._lock = threading.Lock()  # guards the records, briefly; never held during I/O
+        self._write_lock = threading.Lock()  # one job.json write at a time
+        self._choose_lock = threading.Lock()  # pick_variant reads, then rewrites variants.json
+        self._jobs: dict[str, _Record] = {}
+        self._processes: dict[str, BaseProcess] = {}
+        self._closing = False
+        if max_jobs is not None and max_jobs < 1:
+            raise ParameterError(f"max_jobs must be at least 1, got {max_jobs}")
+        self.max_jobs = max_jobs or default_max_jobs()
+        self.max_queued = MAX_QUEUED
+        self._runners = ThreadPoolExecutor(self.max_jobs, thread_name_prefix="chitrakar-job")
+        self._load()
+
+    # -- reading --------------------------------------------------------------------------------
+
+    def _load(self) -> None:
+        for folder in sorted(self.root.iterdir()):
+            if not (JOB_ID.fullmatch(folder.name) and (folder / "job.json").is_file()):
+                continue
+            path = folder / "job.json"
+            try:
+                doc = json.loads(path.read_text())
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+                # damaged by hand or by a disk: leave it alone, do not list it, say so
+                log.warning("skipping job %s: %s is not readable JSON (%s)", folder.name, path, exc)
+                continue
+            problem = job_problem(doc, folder.name)
+            if problem is not None:
+                log.warning("skipping job %s: %s: %s", folder.name, path, problem)
+                continue
+            record = _Record(doc)
+            record.variants = self._read_variants(folder)
+            self._jobs[folder.name] = record
+            if doc.get("state") not in FINAL_STATES:
+                self._recover(folder.name, record)
+
+    def _recover(self, job_id: str, record: _Record) -> None:
+        # the server stopped while this job was queued or running
+        total = record.doc.get("total")
+        if record.variants is not None and len(record.variants.get("variants", [])) == total:
+            # its process finished writing after the server went away
+            record.doc.update(state="done", stage="done", done=total)
+        else:
+            record.doc.update(
+                state="error",
+                error="interrupted: the server stopped before this job finished",
+                error_type="interrupted",
+            )
+        self._save(job_id)
+
+    @staticmethod
+    def _read_variants(folder: Path) -> dict[str, Any] | None:
+        if not (folder / "variants.json").exists():
+            return None  # not finished (yet)
+        try:
+            return read_variants(folder)
+        except ChitrakarError as exc:
+            log.warning("job %s: its variants are not shown: %s", folder.name, exc)
+            return None
+
+    def _record(self, job_id: str) -> _Record:
+        record = self._jobs.get(job_id) if JOB_ID.fullmatch(job_id or "") else None
+        if record is None:
+            raise NotFound(f"no job {job_id[:40]!r}")
+        return record
+
+    def folder(self, job_id: str) -> Path:
+        """The job's folder; raises :class:`NotFound` for an unknown or malformed id."""
+        with self._lock:
+            self._record(job_id)
+        return self.root / job_id
+
+    def get(self, job_id: str) -> dict[str, Any]:
+        """The job as the API shows it."""
+        return self.snapshot(job_id)[0]
+
+    def snapshot(self, job_id: str) -> tuple[dict[str, Any], int]:
+        """The job as the API shows it, and a number that changes whenever the job does."""
+        with self._lock:
+            record = self._record(job_id)
+            return _public(record), record.version
+
+    def list(self) -> list[dict[str, Any]]:
+        """Every job, newest first."""
+        with self._lock:
+            jobs = [_public(r) for r in self._jobs.values()]
+        return sorted(jobs, key=lambda j: (j["created"], j["id"]), reverse=True)
+
+    def photo(self, job_id: str) -> tuple[Path, str]:
+        """The stored photo and its media type."""
+        with self._lock:
+            name = str(self._record(job_id).doc["photo"])
+        path = self.root / job_id / name
+        # the name was checked when the job was read; the file must still be the job's own
+        if not PHOTO_NAME.fullmatch(name) or path.is_symlink() or not path.is_file():
+            raise NotFound("this job's photo is missing")
+        return path, MEDIA_TYPES[name.rpartition(".")[2]]
+
+    def framed_photo(self, job_id: str) -> Path:
+        """The photo as the curves frame it (their ``source_box``), to show beside them.
+
+        Made once with :func:`chitrakar.capture.load_image` (EXIF, transparency and all) and
+        kept as ``framed.jpg`` in the job's folder.
+        """
+        target = self.root / job_id / "framed.jpg"
+        if target.is_file():
+            return target
+        variants = self._finished(job_id)
+        first = self.variant_dir(job_id, int(variants["variants"][0]["index"]))
+        box = read_curve(first / "curve.json")["source_box"]
+        source, _ = self.photo(job_id)
+        photo = capture.load_image(
+            str(source), max_size=FRAMED_SIZE, crop=(box[0], box[1], box[2], box[3])
+        )
+        image = Image.fromarray(np.round(photo.rgb * 255).astype(np.uint8))
+        atomic_write(target, lambda f: image.save(f, format="JPEG", quality=88))
+        return target
+
+    def _finished(self, job_id: str) -> dict[str, Any]:
+        with self._lock:
+            variants = self._record(job_id).variants
+        if variants is None:
+            raise Conflict("this job has no variants yet")
+        return variants
+
+    def variant_dir(self, job_id: str, index: int) -> Path:
+        """The folder of variant ``index`` (1-based) of a finished job."""
+        variants = self._finished(job_id)
+        for v in variants["variants"]:
+            if v["index"] == index:
+                folder = self.root / job_id / str(v["dir"])  # a variant-NN name (checked)
+                if folder.is_symlink() or not folder.is_dir():
+                    raise NotFound(f"variant {index} has no files")
+                return folder
+        raise NotFound(f"no variant {index}; this job has 1..{len(variants['variants'])}")
+
+    def variant_file(self, job_id: str, index: int, name: str) -> Path:
+        """A file of variant ``index``, which must be a regular file of its own (no link)."""
+        return own_file(self.variant_dir(job_id, index) / name)
+
+    def chosen(self, job_id: str) -> int | None:
+        with self._lock:
+            variants = self._record(job_id).variants
+        return None if variants is None else variants.get("chosen")
+
+    # -- changing -------------------------------------------------------------------------------
+
+    def create(
+        self, photo: bytes, suffix: str, name: str, size: tuple[int, int], params: JobParams
+    ) -> dict[str, Any]:
+        """Store a checked photo as a new job and queue it; returns the job."""
+        params.validate()
+        if suffix not in MEDIA_TYPES:
+            raise InputImageError(f"{name}: unsupported photo type {suffix!r}")
+        with self._lock:  # checked before anything is written (so, give or take a race, bound)
+            waiting = sum(r.doc["state"] == "queued" for r in self._jobs.values())
+        if waiting >= self.max_queued:
+            raise Busy(f"{waiting} jobs are waiting already; try again when some have finished")
+        job_id = uuid.uuid4().hex
+        folder = self.root / job_id
+        folder.mkdir()
+        photo_file = f"photo.{suffix}"
+        atomic_write(folder / photo_file, lambda f: f.write(photo))
+        doc = {
+            "format": JOB_FORMAT,
+            "version": 1,
+            "id": job_id,
+            "created": _now(),
+            "photo": photo_file,
+            "photo_name": name,
+            "photo_size": list(size),
+            "params": params.as_dict(),
+            "state": "queued",
+            "stage": "queued",
+            "done": 0,
+            "total": params.variants,
+            "error": None,
+            "error_type": None,
+            "started": None,
+            "finished": None,
+            "seconds": None,
+        }
+        with self._lock:
+            if self._closing:
+                raise Conflict("the server is shutting down")
+            self._jobs[job_id] = _Record(doc)
+        self._save(job_id)
+        self._runners.submit(self._run, job_id, params.portrait_params())
+        return self.get(job_id)
+
+    def choose(self, job_id: str, index: int) -> dict[str, Any]:
+        """Mark variant ``index`` as the chosen one (:func:`pick_variant`); returns the job."""
+        from ..variants import pick_variant
+
+        folder = self.folder(job_id)
+        with self._choose_lock:
+            self.variant_dir(job_id, index)  # NotFound / Conflict before anything is copied
+            pick_variant(folder, index)
+            variants = self._read_variants(folder)
+            with self._lock:
+                record = self._record(job_id)
+                record.variants = variants
+                record.version += 1
+        return self.get(job_id)
+
+    def _update(self, job_id: str, **fields: Any) -> None:
+        with self._lock:
+            record = self._jobs[job_id]
+            record.doc.update(fields)
+            record.version += 1
+        self._save(job_id)
+
+    def _save(self, job_id: str) -> None:
+        with self._write_lock:
+            # the latest state, whoever changed it last: the file never goes backwards
+            with self._lock:
+                text = json.dumps(self._jobs[job_id].doc, indent=1)
+            atomic_write(self.root / job_id / "job.json", lambda f: f.write(text.encode()))
+
+    # -- running --------------------------------------------------------------------------------
+
+    def _run(self, job_id: str, params: PortraitParams) -> None:
+        try:
+            self._execute(job_id, params)
+        except Exception as exc:
+            # never leave a job "running" with nobody watching it (disk full, no processes)
+            traceback.print_exc()
+            try:
+                self._update(
+                    job_id,
+                    state="error",
+                    error=f"internal error: {type(exc).__name__}: {exc}",
+                    error_type="internal",
+                    finished=_now(),
+                )
+            except Exception:
+                traceback.print_exc()
+
+    def _execute(self, job_id: str, params: PortraitParams) -> None:
+        ctx = multiprocessing.get_context("spawn")
+        with self._lock:
+            if self._closing:
+                return
+            doc = self._jobs[job_id].doc
+            photo, count = str(doc["photo"]), int(doc["total"])
+        reader, writer = ctx.Pipe(duplex=False)
+        process = ctx.Process(
+            target=run_job,
+            args=(str(self.root / job_id), photo, params, count, writer, os.getpid()),
+            name=f"chitrakar-job-{job_id[:8]}",
+            daemon=True,  # ended with the server if it exits without closing the store
+        )
+        started = time.monotonic()
+        self._update(job_id, state="running", stage="starting", started=_now())
+        try:
+            with self._lock:
+                if not self._closing:
+                    process.start()
+                    self._processes[job_id] = process
+        except BaseException:
+            reader.close()
+            raise
+        finally:
+            writer.close()  # the child has its own end; EOF on ours means it has exited
+        if process.pid is None:  # the store closed meanwhile
+            reader.close()
+            process.close()
+            self._update(
+                job_id,
+                state="error",
+                error="interrupted: the server shut down before this job started",
+                error_type="interrupted",
+            )
+            return
+        outcome: tuple[Any, ...] | None = None
+        try:
+            while True:
+                try:
+                    message = reader.recv()
+                except EOFError:
+                    break
+                if message[0] in ("done", "error"):
+                    outcome = message
+                else:
+                    self._progress(job_id, message)
+        finally:
+            reader.close()
+            process.join()
+            with self._lock:
+                self._processes.pop(job_id, None)
+                closing = self._closing
+            code = process.exitcode
+            process.close()
+        seconds = round(time.monotonic() - started, 2)
+        if outcome is not None and outcome[0] == "done":
+            variants = self._read_variants(self.root / job_id)
+            with self._lock:
+                self._jobs[job_id].variants = variants
+            self._update(
+                job_id, state="done", stage="done", done=count, finished=_now(), seconds=seconds
+            )
+        elif outcome is not None:
+            self._update(
+                job_id,
+                state="error",
+                error=str(outcome[2]),
+                error_type=str(outcome[1]),
+                finished=_now(),
+                seconds=seconds,
+            )
+        else:
+            if closing:
+                why, kind = (
+                    "interrupted: the server shut down while this job was running",
+                    "interrupted",
+                )
+            elif code is not None and code < 0:
+                # a signal from outside: the OOM killer, a kill, a segfault
+                name = signal.Signals(-code).name if -code in signal.valid_signals() else -code
+                why, kind = (
+                    f"the job's process was ended by signal {name} (exit code {code})",
+                    "killed",
+                )
+            else:
+                why, kind = f"the job's process stopped unexpectedly (exit code {code})", "internal"
+            self._update(
+                job_id,
+                state="error",
+                error=why,
+                error_type=kind,
+                finished=_now(),
+                seconds=seconds,
+            )
+
+    def _progress(self, job_id: str, message: tuple[Any, ...]) -> None:
+        if message[0] == "stage":
+            self._update(job_id, stage=str(message[1]))
+        elif message[0] == "variant":
+            done, total = int(message[1]), int(message[2])
+            self._update(job_id, stage="finishing" if done >= total else "variants", done=done)
+
+    def running(self) -> int:
+        """How many job processes are running now."""
+        with self._lock:
+            return len(self._processes)
+
+    def close(self) -> None:
+        """End every job process and runner; jobs not finished are marked interrupted."""
+        with self._lock:
+            self._closing = True
+            processes = list(self._processes.values())
+        self._runners.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            try:
+                process.terminate()
+            except ValueError:
+                pass  # already closed by its runner
+        self._runners.shutdown(wait=True)
+        with self._lock:
+            waiting = [i for i, r in self._jobs.items() if r.doc["state"] == "queued"]
+        for job_id in waiting:
+            self._update(
+                job_id,
+                state="error",
+                error="interrupted: the server shut down before this job started",
+                error_type="interrupted",
+            )
+        self._unlock()  # another server may use the data folder now
+
+
+def own_file(path: Path) -> Path:
+    """``path`` if it is a regular file and not a link (a tampered folder could hold a link
+    to any file of the machine); raises :class:`NotFound` otherwise."""
+    if path.is_symlink() or not path.is_file():
+        raise NotFound(f"{path.name}: no such file for this job")
+    return path
+
+
+def _ended(code: int | None, closing: bool) -> tuple[str, str]:
+    """Why a job's process ended without a word, and the kind of error that is."""
+    if closing:
+        return "interrupted: the server shut down while this job was running", "interrupted"
+    if code is not None and code < 0:
+        # a signal from outside (the OOM killer, a kill) or a crash (SIGSEGV): not the input
+        name = signal.Signals(-code).name if -code in signal.valid_signals() else str(-code)
+        return f"the job's process was ended by signal {name} (exit code {code})", "killed"
+    return f"the job's process stopped unexpectedly (exit code {code})", "internal"
+
+
+def job_problem(doc: Any, job_id: str) -> str | None:
+    """What is wrong with a ``job.json`` document read back from disk, or None.
+
+    Every field the store and the API use is checked with its type, and the photo's name
+    against :data:`PHOTO_NAME`, so that a damaged or tampered file fails only its own job
+    and cannot point the server at a file outside its folder.
+    """
+    if not isinstance(doc, dict) or doc.get("format") != JOB_FORMAT:
+        return "not a chitrakar job file"
+    if doc.get("id") != job_id:
+        return f"'id' {str(doc.get('id'))[:40]!r} is not its folder's name"
+    if not isinstance(doc.get("photo"), str) or not PHOTO_NAME.fullmatch(doc["photo"]):
+        return f"'photo' {str(doc.get('photo'))[:40]!r} is not a photo.<type> name"
+    if doc.get("state") not in STATES:
+        return f"'state' {str(doc.get('state'))[:20]!r} is not one of {sorted(STATES)}"
+    kinds: dict[str, tuple[type, ...]] = {
+        "created": (str,),
+        "photo_name": (str,),
+        "params": (dict,),
+        "total": (int,),
+        "done": (int,),
+        "stage": (str, type(None)),
+        "error": (str, type(None)),
+        "error_type": (str, type(None)),
+        "started": (str, type(None)),
+        "finished": (str, type(None)),
+        "seconds": (int, float, type(None)),
+    }
+    for key, types in kinds.items():
+        value = doc.get(key)
+        if not isinstance(value, types) or isinstance(value, bool):
+            return (
+                f"{key!r} is {type(value).__name__}, not {' or '.join(t.__name__ for t in types)}"
+            )
+    if isinstance(doc["seconds"], float) and not math.isfinite(doc["seconds"]):
+        return "'seconds' is not a finite number"
+    if not 1 <= doc["total"] <= MAX_VARIANTS or not 0 <= doc["done"] <= doc["total"]:
+        return f"'done' {doc['done']} of 'total' {doc['total']} is out of range"
+    size = doc.get("photo_size")
+    if not (isinstance(size, list) and len(size) == 2 and all(type(x) is int for x in size)):
+        return "'photo_size' is not [width, height]"
+    return None
+
+
+def _public(record: _Record) -> dict[str, Any]:
+    """The job as the API shows it (called with the store's lock held)."""
+    doc = record.doc
+    out = {
+        key: doc.get(key)
+        for key in (
+            "id",
+            "created",
+            "state",
+            "stage",
+            "done",
+            "total",
+            "error",
+            "error_type",
+            "params",
+            "photo_name",
+            "photo_size",
+            "started",
+            "finished",
+            "seconds",
+        )
+    }
+    out["message"] = _describe(doc)
+    out["hint"] = HINTS.get(str(doc.get("error_type"))) if doc.get("state") == "error" else None
+    variants = record.variants
+    out["chosen"] = None if variants is None else variants.get("chosen")
+    out["base_seed"] = None if variants is None else variants.get("base_seed")
+    out["variants"] = [
+        {
+            "index": v["index"],
+            "seed": v["seed"],
+            "likeness": variant_likeness(v),
+            "correlation": None if v.get("score") is None else v["score"].get("correlation"),
+            "length_px": v["length_px"],
+            "points": v["points"],
+            # the longest stretch of an edge over the background; "scratch" flags one longer
+            # than chitrakar.scratch.SCRATCH_SHARE of the long side (the gallery marks it)
+            "background_px": (v.get("scratch") or {}).get("longest_background_px"),
+            "background_share": (v.get("scratch") or {}).get("longest_background_share"),
+            "scratch": bool((v.get("scratch") or {}).get("scratches", 0)),
+        }
+        for v in (variants or {}).get("variants", [])
+    ]
+    return out
