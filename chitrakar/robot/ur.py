@@ -76,8 +76,17 @@ def dashboard_query(
 
     Examples
     --------
+    With a controller at 192.168.0.10 (so not run as a test):
+
     >>> dashboard_query("192.168.0.10", "robotmode")  # doctest: +SKIP
     'Robotmode: RUNNING'
+
+    The arguments are checked before anything is sent:
+
+    >>> dashboard_query("192.168.0.10", "robotmode", port=70000)
+    Traceback (most recent call last):
+    ...
+    chitrakar.errors.ParameterError: port must be a port number from 1 to 65535, got 70000
     """
     check_seconds(timeout=timeout)
     check_port(port, "port")
