@@ -9,7 +9,7 @@ so the face is at least 256 px wide) and judged by stock face models that no one
   sitter is ranked first among all the gallery's people;
 * **detection**: does a face detector find the face on the drawing: dlib's HOG detector and
   OpenCV's Haar cascade (neither is the BlazeFace the pipeline uses);
-* our own :func:`chitrakar.score.face_likeness` (FaceMesh's landmarks found again on the
+* our own :func:`chitrakar.output.score.face_likeness` (FaceMesh's landmarks found again on the
   drawing: their error in inter-ocular distances).
 
 Baseline in the same run: ``paper``, the paper's mapping (density = darkness, no face

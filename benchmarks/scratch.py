@@ -4,7 +4,7 @@ For each portrait, 16 variants (seeds S, S+1, ..., the default S = 379562078 is 
 issue 18's scratch) are drawn twice with the default options:
 
 * ``baseline``: the code path before the fix, in the same run: no
-  :func:`chitrakar.segment.drop_detached` (replaced by the identity) and
+  :func:`chitrakar.person.segment.drop_detached` (replaced by the identity) and
   ``CurveParams(repair_scratches=False)``;
 * ``fixed``: the default pipeline (detached parts dropped, scratches repaired in the tour).
 

@@ -2,7 +2,8 @@
 
 1. Grey through a Chromatic Adaptation Transform (the paper's "CAT" greyscale): the scene
    illuminant is estimated by grey world over the person, the linear-light colours are adapted
-   from it to D65 with CAT16 (or CAT02) from ``colour-science``, and the adapted luminance Y
+   from it to D65 with CAT16 (or CAT02), computed here in numpy (the tests check every step
+   against ``colour-science``, which is not imported at run time), and the adapted luminance Y
    is expressed as CIE lightness L*/100, which is perceptually uniform, so equal steps of
    grey get equal steps of stipple density.
 2. The paper's enhancement: a Laplacian of Gaussian (Gaussian sigma = 1, then the radius-1,

@@ -251,7 +251,7 @@ def _inside(rel: str, folder: str) -> bool:
 def pick_variant(outdir: Path, index: int) -> Path:
     """Mark variant ``index`` (1-based) as chosen: copy its files to ``OUTDIR/chosen/``.
 
-    ``chosen/`` is replaced as a whole (:func:`chitrakar.outdir.staged_folder`), and under
+    ``chosen/`` is replaced as a whole (:func:`chitrakar.output.outdir.staged_folder`), and under
     ``OUTDIR``'s lock, so a pick during a run into the same folder is refused.
 
     Raises

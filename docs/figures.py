@@ -16,8 +16,8 @@ import numpy as np
 import skimage.data
 from PIL import Image
 
-from chitrakar import export
-from chitrakar.capture import load_image
+from chitrakar.output import export
+from chitrakar.photo.capture import load_image
 from chitrakar.pipeline import PortraitParams, make_portrait
 from chitrakar.variants import make_variants
 
@@ -55,8 +55,7 @@ def tone_curve() -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from chitrakar import stipple
-    from chitrakar.curve import CurveParams, draw_curve
+    from chitrakar.curve import CurveParams, draw_curve, stipple
 
     height, width, pen, n = 240, 960, 2.0, 12_000
     bands = np.linspace(0.05, 0.9, 12)

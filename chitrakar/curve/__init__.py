@@ -35,13 +35,13 @@ def draw_curve(
     tone_image : (H, W) float64 ndarray
         The tone the stipples are placed on (0 black, 1 white).
     density : (H, W) float64 ndarray
-        Stipple weights (:func:`chitrakar.stipple.darkness` and the tone options).
+        Stipple weights (:func:`chitrakar.curve.stipple.darkness` and the tone options).
     params : CurveParams
     on_stage : callable, optional
         Called with each stage name as it starts.
     person : (H, W) bool ndarray, optional
         The person mask: edges that run over the background (outside it) are repaired in
-        the tour (:func:`chitrakar.scratch.clear_scratches`, unless
+        the tour (:func:`chitrakar.curve.scratch.clear_scratches`, unless
         ``params.repair_scratches`` is off) and measured in ``Curve.scratch``.
 
     Returns

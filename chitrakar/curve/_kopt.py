@@ -17,7 +17,7 @@ All work arrays are allocated once per descent (:func:`work_arrays`): a move is
 tried from every queued city, and allocating per try cost more than the search.
 
 The second half holds the kernels of alpha-nearness candidates
-(:func:`chitrakar.tour.alpha_neighbour_lists`): Kruskal spanning trees, a Held-Karp
+(:func:`chitrakar.curve.candidates.alpha_neighbour_lists`): Kruskal spanning trees, a Held-Karp
 subgradient ascent and tree-path maxima by binary lifting.
 """
 
@@ -292,7 +292,7 @@ def try_kopt(xy, neigh, tour, pos, t1, log, changed, max_rev, K, breadth, work):
 
     Writes the cities whose edges changed into ``changed`` (room for 2K per chained move) and
     returns (count, length change); (0, 0.0) with the tour unchanged if none was found. The
-    reversals made are appended to ``log`` (see :func:`chitrakar.tour._reverse`).
+    reversals made are appended to ``log`` (see :func:`chitrakar.curve._arraytour._reverse`).
     """
     iw, _, added, removed, chain_log = work
     t, best = iw[_T], iw[_BEST]

@@ -1,4 +1,4 @@
-"""Numba kernels of :func:`chitrakar.scratch.repair_scratches` (imported only by it).
+"""Numba kernels of :func:`chitrakar.curve.scratch.repair_scratches` (imported only by it).
 
 The tour is handled as a Hamiltonian path ``path[0] = t2 ... path[n-1] = t1`` once the scratch
 ``(t1, t2)`` is deleted. A move gives ``t2`` a new partner ``u`` and ``t1`` a new partner ``v``,
@@ -38,8 +38,9 @@ def run_px(
     step: float,
     limit: float = np.inf,
 ) -> float:
-    """Longest stretch of the segment outside ``person`` (as :func:`scratch.background_runs`);
-    ``inf`` as soon as a stretch is found longer than ``limit``."""
+    """Longest stretch of the segment outside ``person`` (as
+    :func:`~chitrakar.curve.scratch.background_runs`); ``inf`` as soon as a stretch is found
+    longer than ``limit``."""
     h, w = person.shape
     length = math.hypot(x1 - x0, y1 - y0)
     count = max(math.ceil(length / step), 1) + 1

@@ -1,6 +1,6 @@
 """Compiled (numba) kernels of the light stage modules, imported only when they run.
 
-Keeping them here lets :mod:`chitrakar.stipple` be imported (its options, :func:`darkness`)
+Keeping them here lets :mod:`chitrakar.curve.stipple` be imported (its options, :func:`darkness`)
 without loading numba.
 """
 

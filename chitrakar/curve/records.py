@@ -102,7 +102,7 @@ class TourInfo:
 
 @dataclass(frozen=True)
 class UncrossResult:
-    """Outcome of :func:`chitrakar.uncross.uncross`.
+    """Outcome of :func:`chitrakar.curve.uncross.uncross`.
 
     Attributes
     ----------
@@ -153,7 +153,7 @@ class CurveParams:
     time_budget: float | None = None
     uncross: str = "exact"
     raster_connectivity: int = 8
-    #: Repair edges that run over the background (:mod:`chitrakar.scratch`); off only to
+    #: Repair edges that run over the background (:mod:`chitrakar.curve.scratch`); off only to
     #: measure what it does (``benchmarks/scratch.py``).
     repair_scratches: bool = True
 

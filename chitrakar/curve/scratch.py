@@ -274,7 +274,7 @@ def clear_scratches(
     """:func:`repair_scratches`, then shorten the repaired tour by local search.
 
     The moves of the repair leave a few long edges on the person; the ordinary local search
-    (:func:`chitrakar.tour.local_search`) shortens them, but it measures plain length and may
+    (:func:`chitrakar.curve.tour.local_search`) shortens them, but it measures plain length and may
     find its way back to an edge over the background. Then the repair runs again, at most
     :data:`ROUNDS` times; if the scratch keeps coming back, the best repaired tour (fewest
     scratches, then the shortest longest run, then the shortest) is kept without that

@@ -1,12 +1,15 @@
 """Stage 6: remove every self-intersection so the closed tour is a Jordan curve, and prove it.
 
 Method ("exact", the default): find every pair of intersecting edges with a uniform grid and
-exact integer orientation predicates (:mod:`chitrakar.geometry`), undo each crossing with the
-2-opt exchange, and repeat until none is left. A 2-opt exchange of two edges that cross or
+exact integer orientation predicates (:mod:`chitrakar.curve.geometry`), undo each crossing with
+the 2-opt exchange, and repeat until none is left. A 2-opt exchange of two edges that cross or
 touch, unless all four endpoints are collinear, strictly shortens the tour, so the loop ends.
 The rare all-collinear overlaps (and spikes, where the path turns straight back) are broken
-by nudging the vertices involved by a few grid steps (about 1e-5 px, seeded), after which the
-loop continues. Finally shapely checks the result; a curve that fails is an error.
+by moving each vertex involved by a random offset (seeded) of up to :data:`_NUDGE` = 64 grid
+steps on each axis, after which the loop continues. The grid step grows with the image
+(:func:`~chitrakar.curve.geometry.grid_step`: ``2**-19`` px for coordinates of 512 to 1023 px),
+so a nudge is at most about 1.2e-4 px per axis there; the largest one made is reported as
+``max_nudge_px``. Finally shapely checks the result; a curve that fails is an error.
 """
 
 from __future__ import annotations
@@ -86,7 +89,7 @@ def uncross(
     ----------
     points : (N, 2) array_like
         Distinct points ``(x, y)``; they are snapped to the exact grid of
-        :func:`chitrakar.geometry.snap_to_grid` (a no-op for points already on it).
+        :func:`chitrakar.curve.geometry.snap_to_grid` (a no-op for points already on it).
     tour : (N,) array_like of int
         A permutation of ``range(N)``.
     rng : numpy.random.Generator | int | None

@@ -67,7 +67,7 @@ def curve_document(portrait: Portrait, command: list[str] | None = None) -> dict
         },
         "verified_simple": True,
         # the longest edge, and the longest stretch of any edge over the background (outside
-        # the person), after the repair of chitrakar.scratch; null without a person mask
+        # the person), after the repair of chitrakar.curve.scratch; null without a person mask
         "scratch": None
         if portrait.curve.scratch is None
         else {
@@ -121,7 +121,7 @@ def svg_text(
 
 def _svg_length(size: str | float) -> tuple[float, str]:
     """A length as a number and a unit SVG knows: a ``"150mm"`` (cm, in, pt, pc) is kept as
-    written; anything else is read by :func:`chitrakar.config.parse_length` (vpype) into mm.
+    written; anything else is read by :func:`chitrakar.drawing.config.parse_length` (vpype) into mm.
     Keeping the unit spares a portrait run the import of vpype."""
     if isinstance(size, str):
         match = re.fullmatch(r"\s*(\d+(?:\.\d*)?|\.\d+)\s*(mm|cm|in|pt|pc)\s*", size)

@@ -2,7 +2,7 @@
 
 ``chitrakar portrait`` writes several files that belong together (``curve.json`` beside the
 pictures of that curve; ``variants.json`` beside the ``variant-NN/`` folders it names). Each
-file is written atomically (:func:`chitrakar.export.atomic_write`), but a run interrupted
+file is written atomically (:func:`chitrakar._fileio.atomic_write`), but a run interrupted
 between two of them, or one that fails half-way (a full disk), would leave a mix of two runs.
 So :func:`staged_folder` gives the run a fresh sibling folder (``.NAME.XXXX.staging``) and,
 only when everything is written, exchanges it with ``NAME`` in one ``renameat2`` call

@@ -30,8 +30,9 @@ class Framing:
         The head-and-shoulders crop read from the source (source pixels); None: whole photo.
     region : str
         ``"model"`` (the segmenter's person region), ``"face"`` (no region held the face: a
-        head-and-shoulders region grown from it, :func:`chitrakar.face.head_and_shoulders_mask`)
-        or ``"whole"`` (``--segmenter none``).
+        head-and-shoulders region grown from it,
+        :func:`chitrakar.person.face.head_and_shoulders_mask`) or ``"whole"``
+        (``--segmenter none``).
     people : int
         Person regions and faces outside any region on the whole photo.
     pixels_per_point : float
@@ -93,9 +94,11 @@ class Portrait:
     timings_s: dict[str, float] = field(default_factory=dict)
     #: The sitter's FaceMesh landmarks on the working photo (None: no face found).
     landmarks: np.ndarray | None = None
-    #: The face as drawn (:func:`chitrakar.score.face_likeness`): what "most alike" ranks by.
+    #: The face as drawn (:func:`chitrakar.output.score.face_likeness`): what "most alike"
+    #: ranks by.
     likeness: FaceLikeness | None = None
-    #: Drawn coverage per unit of target darkness (see :func:`chitrakar.stipple.line_density`).
+    #: Drawn coverage per unit of target darkness
+    #: (see :func:`chitrakar.curve.stipple.line_density`).
     ink: float | None = None
     framing: Framing | None = None
 

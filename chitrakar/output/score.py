@@ -159,7 +159,7 @@ def face_likeness(
         The pen's width in the photo's pixels.
     identity : bool
         Also compute dlib's identity distance when dlib is installed.
-    faces : list of chitrakar.face.Face, optional
+    faces : list of chitrakar.person.face.Face, optional
         BlazeFace's detections on ``photo_rgb``, when the caller has them (else found here).
 
     Returns

@@ -11,14 +11,14 @@ than the jacket. :func:`portrait_darkness` turns tone into the darkness the draw
   raised to :data:`FACE_GAMMA`, so the eyes, brows, glasses and mouth stand out from the skin;
 * **large dark areas** (hair, a hat): capped at :data:`DARK_CAP`, so they keep their outline
   but do not take the budget from the face;
-* **features** (eyes, brows, nose and lips from :func:`chitrakar.face.feature_mask`): their
+* **features** (eyes, brows, nose and lips from :func:`chitrakar.person.face.feature_mask`): their
   darkness raised up to ``1 + features`` times, so that they stay crisp;
 * **body** (the rest of the person: clothes, shoulders): darkness times ``body``, fading
   smoothly from the head, so a dark jacket is drawn as a light grey and does not eat the
   points.
 
 With no face found, the darkness is the tone's, everywhere. The result goes to
-:func:`chitrakar.stipple.line_density`, which chooses the stipple density that inks it.
+:func:`chitrakar.curve.stipple.line_density`, which chooses the stipple density that inks it.
 """
 
 from __future__ import annotations
@@ -103,7 +103,7 @@ def portrait_darkness(
     Parameters
     ----------
     darkness : (H, W) float ndarray in [0, 1]
-        The tone's darkness inside the person (:func:`chitrakar.stipple.darkness`), 0 outside.
+        The tone's darkness inside the person (:func:`chitrakar.curve.stipple.darkness`), 0 outside.
     landmarks : (468, 2) float ndarray, optional
         FaceMesh landmarks of the sitter; None draws the tone as it is.
     body : float

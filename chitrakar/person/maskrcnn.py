@@ -2,10 +2,10 @@
 
 The paper segments the sitter with Mask R-CNN. This module runs torchvision's
 ``maskrcnn_resnet50_fpn`` (ResNet-50-FPN, COCO's 91 labels, person = label 1) as a
-:class:`~chitrakar.segment.Segmenter`: :class:`MaskRCNNSegmenter` finds every person instance,
-chooses one (the person whose mask holds the largest face, or person K from the left), and returns
-that person's soft probability map for the shared post-processing in
-:func:`chitrakar.segment.person_mask`.
+:class:`~chitrakar.person.segment.Segmenter`: :class:`MaskRCNNSegmenter` finds every person
+instance, chooses one (the person whose mask holds the largest face, or person K from the left),
+and returns that person's soft probability map for the shared post-processing in
+:func:`chitrakar.person.segment.person_mask`.
 
 PyTorch and torchvision are imported only when a model is loaded or run, so importing this module
 costs nothing and works without them (``pip install 'chitrakar[maskrcnn]'`` adds them). The COCO
@@ -32,8 +32,8 @@ from scipy import ndimage
 from ..errors import MissingDependencyError, ParameterError, SegmentationError
 from ..photo.capture import as_rgb, resize_float
 
-# for annotations only: torch is optional, and chitrakar.face imports chitrakar.segment, whose
-# registry names this module (importing face here at run time would close that circle)
+# for annotations only: torch is optional (imported when a model is loaded), and Face is only
+# named in annotations here
 if TYPE_CHECKING:
     import torch
 
@@ -222,7 +222,7 @@ def select_person(
     people : sequence of Person
         Left to right, as :func:`postprocess` returns them.
     faces : sequence of Face or (x0, y0, x1, y1)
-        Faces in the photo (:func:`chitrakar.face.detect_faces`), or their boxes.
+        Faces in the photo (:func:`chitrakar.person.face.detect_faces`), or their boxes.
     image_shape : tuple
         ``(H, W, ...)`` of the photo.
     index : int, optional
@@ -284,7 +284,7 @@ def keep_hair(probability: np.ndarray, keep_threshold: float | None = KEEP_THRES
     probability above ``keep_threshold`` that is connected (8-neighbourhood) to the confident
     part (>= 0.5) is kept: the map is stretched piecewise linearly, ``keep_threshold -> 0.5`` and
     ``1 -> 1``, so it stays soft and monotone and the shared 0.5 threshold of
-    :func:`chitrakar.segment.person_mask` cuts it at ``keep_threshold``. Unsure pixels not
+    :func:`chitrakar.person.segment.person_mask` cuts it at ``keep_threshold``. Unsure pixels not
     connected to the person stay below 0.5.
 
     Parameters
@@ -443,7 +443,7 @@ class MaskRCNNSegmenter:
         kept (:func:`keep_hair`); None returns the instance mask as it is.
     face_detector : callable, optional
         ``rgb -> faces`` used to choose among several people; default
-        :func:`chitrakar.face.detect_faces`.
+        :func:`chitrakar.person.face.detect_faces`.
     download : bool
         Let torchvision download the COCO weights when they are not cached.
 

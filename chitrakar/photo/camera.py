@@ -41,6 +41,7 @@ from typing import Any, Literal
 
 from PIL import Image
 
+from .._fileio import atomic_write
 from ..errors import (
     CameraError,
     CameraSpecError,
@@ -220,7 +221,8 @@ def capture_photo(
     password: str | None = None,
     warmup_frames: int = 0,
 ) -> capture.Photo:
-    """Take one frame and bring it to working size, as :func:`chitrakar.capture.load_image` does.
+    """Take one frame and bring it to working size, as :func:`~chitrakar.photo.capture.load_image`
+    does.
 
     Parameters
     ----------
@@ -241,7 +243,7 @@ def capture_photo(
     CameraError
         As for :func:`grab_frame`.
     InputImageError
-        The frame is smaller than :data:`chitrakar.capture.MIN_SIDE`.
+        The frame is smaller than :data:`chitrakar.photo.capture.MIN_SIDE`.
     """
     if max_size < capture.MIN_SIDE:
         raise InputImageError(f"--max-size must be at least {capture.MIN_SIDE} px, got {max_size}")
@@ -259,7 +261,7 @@ def capture_photo(
 def photo_from_bytes(
     data: bytes, label: str, *, max_size: int = capture.DEFAULT_MAX_SIZE
 ) -> capture.Photo:
-    """Decode an encoded image held in memory exactly as :func:`~chitrakar.capture.load_image`
+    """Decode an encoded image held in memory exactly as :func:`~chitrakar.photo.capture.load_image`
     decodes a file (EXIF orientation, modes, draft decoding of large JPEGs, shrinking).
 
     Parameters
@@ -334,8 +336,6 @@ def save_frame(
             data = reencode(data, wanted)
         except (OSError, ValueError, KeyError) as exc:
             raise ParameterError(f"{path}: cannot write the frame as {wanted} ({exc})") from None
-    from .._fileio import atomic_write  # export pulls in the whole pipeline: only when saving
-
     try:
         atomic_write(path, lambda handle: handle.write(data))
     except OutputError as exc:

@@ -22,7 +22,7 @@ this module's policy:
   segment or two when the position is streamed, is drawn again on the same line). A dry run
   is not resumed.
 * **Checked**: the programs a resume sends, and the lift program, pass
-  :func:`chitrakar.urscript.check_script` (the resume and lift-only shapes it accepts, under
+  :func:`chitrakar.drawing.urscript.check_script` (the resume and lift-only shapes it accepts, under
   the same TCP, speed, height and reach rules) before they are sent; the resumed poses are
   checked on the IK branch of the original script's joint move.
 * **Progress per move**: the move the arm was last seen at (or, before the stream has said,
@@ -327,7 +327,7 @@ def draw_session(
     ------
     SessionError
         ``resume`` without a state file for this script, or it is already done, or the
-        programs that would resume it fail :func:`chitrakar.urscript.check_script`.
+        programs that would resume it fail :func:`chitrakar.drawing.urscript.check_script`.
     RobotError
         As :func:`chitrakar.robot.send.send_programs`; the state file is written first.
     """

@@ -2,8 +2,10 @@
 
 ``create_app`` builds the FastAPI application over a data directory; ``serve`` binds a socket,
 says where the page is, and runs it with uvicorn. The page itself is plain HTML, JavaScript and
-CSS in ``static/`` (no build step). Using this package needs the ``web`` extra (FastAPI,
-uvicorn, python-multipart); the rest of chitrakar never imports it.
+CSS in ``static/`` (no build step). FastAPI, uvicorn and python-multipart are ordinary
+dependencies of chitrakar (there is no extra to install); this package imports them only in
+``app`` and ``server``, on first use of the names below, and the rest of chitrakar never imports
+this package (only the command line's ``serve`` does).
 """
 
 from __future__ import annotations

@@ -119,13 +119,13 @@ def create_app(
         Where jobs live (``DATA/jobs/<id>/``); created if missing. Jobs already there are
         listed again, with their choices.
     config_path : Path, optional
-        Drawing configuration overriding the packaged one (:func:`chitrakar.config.load_config`);
-        ``[robot] host`` enables "Send to robot".
+        Drawing configuration overriding the packaged one
+        (:func:`chitrakar.drawing.config.load_config`); ``[robot] host`` enables "Send to robot".
     token : str, optional
         Required on every ``/api`` request when given. Without one the app answers only
         requests addressed to a loopback name.
     camera : str, optional
-        A camera (:func:`chitrakar.camera.parse_camera`); enables "Take photo".
+        A camera (:func:`chitrakar.photo.camera.parse_camera`); enables "Take photo".
     max_jobs : int, optional
         Jobs that may run at once (default: one per core).
     robot_poll_interval : float

@@ -3,7 +3,7 @@
 A variant is planned with :func:`chitrakar.draw.plan_drawing` once and kept (a 10,000-point
 curve takes about half a second); the plan gives the time estimate, the preview's timing, the
 URScript, and the sheet coordinates for the plotter files. Only one drawing is sent at a time:
-:class:`RobotSender` runs :func:`chitrakar.session.draw_session` in a thread (a state file per
+:class:`RobotSender` runs :func:`chitrakar.robot.session.draw_session` in a thread (a state file per
 variant, so a stopped drawing can be resumed), keeps its progress for the page, pauses and
 plays it, and stops it when asked (or when the server shuts down: a drawing must not go on
 unattended by the server that started it), lifting the pen where it stands.

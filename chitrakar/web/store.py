@@ -220,7 +220,7 @@ class JobStore:
     def framed_photo(self, job_id: str) -> Path:
         """The photo as the curves frame it (their ``source_box``), to show beside them.
 
-        Made once with :func:`chitrakar.capture.load_image` (EXIF, transparency and all) and
+        Made once with :func:`chitrakar.photo.capture.load_image` (EXIF, transparency and all) and
         kept as ``framed.jpg`` in the job's folder.
         """
         target = self.root / job_id / "framed.jpg"
@@ -588,7 +588,7 @@ def _public(record: _Record) -> dict[str, Any]:
             "length_px": v["length_px"],
             "points": v["points"],
             # the longest stretch of an edge over the background; "scratch" flags one longer
-            # than chitrakar.scratch.SCRATCH_SHARE of the long side (the gallery marks it)
+            # than chitrakar.curve.scratch.SCRATCH_SHARE of the long side (the gallery marks it)
             "background_px": (v.get("scratch") or {}).get("longest_background_px"),
             "background_share": (v.get("scratch") or {}).get("longest_background_share"),
             "scratch": bool((v.get("scratch") or {}).get("scratches", 0)),
