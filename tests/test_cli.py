@@ -314,7 +314,7 @@ def test_send_to_a_loopback_controller(
 ) -> None:
     from fake_ur import FakeUR
 
-    from chitrakar.cli import split_programs
+    from chitrakar.drawing.urscript import split_programs
 
     script = tmp_path / "dry.script"
     code, _, err = run(["plan", str(curve_json), "--dry-run", "-o", str(script)], capsys)
@@ -358,7 +358,7 @@ def test_send_is_a_session_that_resumes_after_a_protective_stop(
 
     from fake_ur import FakeUR
 
-    from chitrakar.cli import split_programs
+    from chitrakar.drawing.urscript import split_programs
 
     script = tmp_path / "draw.script"
     code, _, err = run(["plan", str(curve_json), "-o", str(script)], capsys)

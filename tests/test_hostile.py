@@ -25,9 +25,9 @@ import numpy as np
 import pytest
 from fake_ur import FakeUR
 
-from chitrakar.cli import main, split_programs
+from chitrakar.cli import main
 from chitrakar.drawing import config as config_module
-from chitrakar.drawing.urscript import inspect_script
+from chitrakar.drawing.urscript import inspect_script, split_programs
 from chitrakar.errors import ConfigError, GeometryError, ParameterError, RobotError
 from chitrakar.robot.send import send_programs
 

@@ -56,13 +56,13 @@ def test_chunks_structure_and_moves(setup) -> None:  # type: ignore[no-untyped-d
         p.total_time + 2 * touch_s * len(programs)
     )
     # each program states its planned time; the sender's time-left estimate reads it back
-    from chitrakar.cli import _planned_seconds
+    from chitrakar.drawing.urscript import planned_seconds
 
     for q in programs:
         assert f"  # planned {q.planned_s:.3f} s\n" in q.text
-        assert _planned_seconds(q.text) == pytest.approx(q.planned_s, abs=1e-3)
+        assert planned_seconds(q.text) == pytest.approx(q.planned_s, abs=1e-3)
         unstated = q.text.replace(f"  # planned {q.planned_s:.3f} s\n", "")
-        assert _planned_seconds(unstated) > 0  # older scripts: estimated from the moves
+        assert planned_seconds(unstated) > 0  # older scripts: estimated from the moves
     # (the joint configuration here is made up: the kinematic check is in test_hostile.py)
     assert urscript.check_script(text, cfg, kinematics=False) == []
 

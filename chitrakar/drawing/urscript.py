@@ -692,3 +692,36 @@ def _check_blends(poses: list[tuple[int, np.ndarray, float, str]]) -> list[Probl
         if r + r_next > after + 1e-9:
             out.append(Problem(number, "blend overlaps the next one"))
     return out
+
+
+def split_programs(text: str) -> list[str]:
+    """The ``def ... end`` programs of a script file, in order."""
+    programs: list[str] = []
+    current: list[str] = []
+    for line in text.splitlines():
+        if line.startswith("def "):
+            current = [line]
+        elif current:
+            current.append(line)
+            if line.strip() == "end":
+                programs.append("\n".join(current) + "\n")
+                current = []
+    return programs
+
+
+def planned_seconds(program: str) -> float:
+    """Planned time of a program: the emitter's ``# planned N s`` line, else a rough upper
+    bound from the per-move speeds (scripts from elsewhere or older versions)."""
+    import re
+
+    import numpy as np
+
+    stated = re.search(r"^\s*# planned ([0-9.]+) s$", program, re.MULTILINE)
+    if stated:
+        return float(stated.group(1))
+    moves = re.findall(r"move[pl]\(p\[([^\]]+)\][^v]*v=([0-9.eE+-]+)", program)
+    if len(moves) < 2:
+        return 0.0
+    pts = np.array([[float(x) for x in m[0].split(",")[:3]] for m in moves])
+    speeds = np.array([float(m[1]) for m in moves[1:]])
+    return float((np.linalg.norm(np.diff(pts, axis=0), axis=1) / np.maximum(speeds, 1e-3)).sum())

@@ -1,0 +1,295 @@
+"""What every command shares: option types, progress, verbosity, signals, small file helpers."""
+
+from __future__ import annotations
+
+import os
+import sys
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import click
+
+from ..errors import ChitrakarError
+
+if TYPE_CHECKING:
+    from ..warm import Choices
+
+
+class _Seconds(click.ParamType):
+    """A positive, finite number (click's FLOAT lets NaN and infinity through any range)."""
+
+    name = "float"
+
+    def convert(
+        self, value: Any, param: click.Parameter | None, ctx: click.Context | None
+    ) -> float:
+        import math
+
+        number = float(click.FLOAT.convert(value, param, ctx))
+        if not (math.isfinite(number) and number > 0):
+            self.fail(f"must be a positive finite number, got {value!r}", param, ctx)
+        return number
+
+
+SECONDS = _Seconds()
+
+
+class _Path(click.Path):
+    """``click.Path`` that refuses an empty value (``Path("")`` would be the current folder)."""
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        if isinstance(value, str) and not value.strip():
+            self.fail("must not be empty", param, ctx)
+        return super().convert(value, param, ctx)
+
+
+def _not_empty(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
+    if value is not None and not value.strip():
+        raise click.BadParameter("must not be empty", ctx=ctx, param=param)
+    return value
+
+
+class _StageProgress:
+    """A tqdm bar over the pipeline stages, shown only on a terminal.
+
+    While kernels compile (:meth:`note`, or a ``compiling ...`` stage) the bar is redrawn
+    every second, so its clock shows that the long step is alive.
+    """
+
+    def __init__(self, enabled: bool, total: int) -> None:
+        self._bar = None
+        if enabled:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=total, unit="stage", leave=False, file=sys.stderr, disable=None)
+        self._started = False
+        self._closed = threading.Event()
+        self._ticker: threading.Thread | None = None
+
+    def _tick(self) -> None:
+        while not self._closed.wait(1.0):
+            if self._bar is not None:
+                self._bar.refresh()
+
+    def _keep_ticking(self) -> None:
+        if self._bar is not None and self._ticker is None:
+            self._ticker = threading.Thread(target=self._tick, name="progress", daemon=True)
+            self._ticker.start()
+
+    def __call__(self, name: str) -> None:
+        if self._bar is None:
+            return
+        if self._started:
+            self._bar.update(1)
+        self._started = True
+        self._bar.set_description(name)
+        if name.startswith("compiling"):
+            self._keep_ticking()
+
+    def note(self, text: str) -> None:
+        """Show ``text`` as the description without counting a stage."""
+        if self._bar is not None:
+            self._bar.set_description(text)
+            self._keep_ticking()
+
+    def close(self) -> None:
+        self._closed.set()
+        if self._ticker is not None:
+            self._ticker.join()
+        if self._bar is not None:
+            self._bar.close()
+
+
+#: How much the commands say: 0 with -q (only errors and the requested output), 1 by
+#: default, 2 and more with -v.
+_VERBOSITY = {"level": 1}
+
+
+def _say(message: str, *, err: bool = False, level: int = 1) -> None:
+    """Print ``message`` if the verbosity is at least ``level``."""
+    if _VERBOSITY["level"] >= level:
+        click.echo(message, err=err)
+
+
+def _set_quiet(ctx: click.Context, param: click.Parameter, value: bool) -> None:
+    if value:
+        _VERBOSITY["level"] = 0
+
+
+def _set_verbose(ctx: click.Context, param: click.Parameter, value: int) -> None:
+    if value and _VERBOSITY["level"] > 0:
+        _VERBOSITY["level"] = 1 + value
+
+
+def _verbosity(command: Any) -> Any:
+    """Add ``-q/--quiet`` and ``-v/--verbose`` to a command."""
+    command = click.option(
+        "-v",
+        "--verbose",
+        count=True,
+        expose_value=False,
+        callback=_set_verbose,
+        help="Say more (details of what was done).",
+    )(command)
+    return click.option(
+        "-q",
+        "--quiet",
+        is_flag=True,
+        expose_value=False,
+        is_eager=True,
+        callback=_set_quiet,
+        help="Print only errors (and the requested output).",
+    )(command)
+
+
+_TERMINATION = ("SIGTERM", "SIGHUP")
+
+
+def _raise_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def _ours() -> set[int]:
+    """The termination signals that :func:`_interrupt_on_termination` handles now."""
+    import signal
+
+    return {
+        getattr(signal, name)
+        for name in _TERMINATION
+        if hasattr(signal, name) and signal.getsignal(getattr(signal, name)) is _raise_interrupt
+    }
+
+
+def _block_before_fork() -> None:
+    # a child forked with the handler would swallow a SIGTERM that arrives before it can
+    # reset it (the handler only sets a flag): block them across the fork instead
+    import signal
+
+    if ours := _ours():
+        signal.pthread_sigmask(signal.SIG_BLOCK, ours)
+
+
+def _unblock_in_parent() -> None:
+    import signal
+
+    if ours := _ours():
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, ours)
+
+
+def _default_termination_in_child() -> None:
+    """After a fork: a child (the curve helper, a variant worker) told to stop just stops, at
+    once, even inside C code, as it did before the parent turned the signals into Ctrl-C."""
+    import signal
+
+    if ours := _ours():
+        for signum in ours:
+            signal.signal(signum, signal.SIG_DFL)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, ours)  # one that came meanwhile: now
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(
+        before=_block_before_fork,
+        after_in_parent=_unblock_in_parent,
+        after_in_child=_default_termination_in_child,
+    )
+
+
+@contextmanager
+def _interrupt_on_termination() -> Iterator[None]:
+    """SIGTERM and SIGHUP (``kill``, a closed terminal) end the block as Ctrl-C does, so that
+    a run's staging folder and helpers are cleaned up and its output folder keeps what it
+    had; the previous handlers are back afterwards."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signals reach the main thread only
+        return
+    names = [name for name in _TERMINATION if hasattr(signal, name)]
+    previous = {name: signal.signal(getattr(signal, name), _raise_interrupt) for name in names}
+    try:
+        yield
+    finally:
+        for name, handler in previous.items():
+            signal.signal(getattr(signal, name), handler)
+
+
+def _length_mm(value: str, flag: str) -> float:
+    """A length option with a unit (``150mm``, ``6in``) in millimetres."""
+    from ..drawing.config import ConfigError, parse_length
+
+    text = str(value).strip()
+    if text and (text[-1].isdigit() or text[-1] == "."):
+        raise ChitrakarError(f"{flag} needs a unit, e.g. {text}mm")
+    try:
+        return parse_length(text, name=flag) * 1000.0
+    except ConfigError as error:
+        raise ChitrakarError(str(error)) from None
+
+
+def _warm_kernels(choices: Choices, quiet: bool) -> float:
+    """Compile (or load) the kernels of ``choices`` here, with a progress line; seconds taken."""
+    from .. import warm
+
+    progress = _StageProgress(not quiet, 4)
+    try:
+        report = warm.warm(choices, on_stage=lambda name: progress(f"compiling kernels: {name}"))
+    finally:
+        progress.close()
+    return report.seconds
+
+
+def _load_curve(path: Path) -> dict[str, Any]:
+    import json
+
+    from ..errors import InputImageError
+
+    label = _curve_label(path)
+    try:
+        text = sys.stdin.read() if str(path) == "-" else Path(path).read_text()
+        doc = json.loads(text)
+    except FileNotFoundError:
+        raise InputImageError(f"{label}: no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputImageError(f"{label}: not a readable curve.json ({exc})") from None
+    if not isinstance(doc, dict) or doc.get("format") != "chitrakar-curve":
+        raise InputImageError(f"{label}: not a chitrakar curve file (format chitrakar-curve)")
+    return doc
+
+
+def _curve_label(path: Path) -> str:
+    """How messages name a curve file (``-``: standard input)."""
+    return "standard input" if str(path) == "-" else str(path)
+
+
+def _check_writable(target: Path) -> None:
+    """Before the work: ``target`` (a file) can be written, or a one-line error."""
+    from .._fileio import check_writable_dir
+
+    if target.is_dir():
+        raise ChitrakarError(f"{target}: is a folder; give a file name")
+    check_writable_dir(target.parent)
+
+
+def _write_text(path: Path, text: str) -> None:
+    from .._fileio import atomic_write
+
+    atomic_write(path, lambda f: f.write(text.encode("ascii", errors="strict")))
+
+
+def _minutes(seconds: float) -> str:
+    return f"{seconds / 60:.1f} min" if seconds >= 60 else f"{seconds:.1f} s"
+
+
+def _regular_file(path: Path) -> None:
+    """Refuse what is not a regular file (reading a FIFO would wait for a writer)."""
+    from ..errors import InputImageError
+
+    if not path.exists():
+        raise InputImageError(f"{path}: no such file")
+    if not path.is_file():
+        raise InputImageError(f"{path}: not a regular file (a folder, pipe or device)")

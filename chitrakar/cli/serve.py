@@ -1,0 +1,126 @@
+"""``chitrakar serve`` (Chitrakar Studio) and ``warm`` (compile the kernels once)."""
+
+from __future__ import annotations
+
+import gc
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import click
+
+from ._common import _not_empty, _Path, _verbosity, _warm_kernels
+
+if TYPE_CHECKING:
+    pass
+
+
+@click.command()
+@click.option(
+    "--host",
+    default="127.0.0.1",
+    show_default=True,
+    callback=_not_empty,
+    help="Address to listen on; any other than loopback needs the access token.",
+)
+@click.option(
+    "--port",
+    type=click.IntRange(0, 65535),
+    default=8000,
+    show_default=True,
+    help="Port; 0: a free one (the address printed names it).",
+)
+@click.option(
+    "--data",
+    "data_dir",
+    type=_Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Where jobs are kept [default: ~/.local/share/chitrakar].",
+)
+@click.option(
+    "-c",
+    "--config",
+    "config_path",
+    type=_Path(dir_okay=False, path_type=Path),
+    help="Drawing configuration; its [robot] host enables 'Send to robot'.",
+)
+@click.option(
+    "--token",
+    envvar="CHITRAKAR_TOKEN",
+    default=None,
+    help="Access token for /api [default: made up and printed for a non-local --host].",
+)
+@click.option(
+    "--camera",
+    default=None,
+    metavar="CAMERA",
+    help="Camera for 'Take photo': snapshot/MJPEG/RTSP URL or device index.",
+)
+@click.option(
+    "--max-jobs",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Portraits made at once [default: one per core].",
+)
+@_verbosity
+def serve(
+    host: str,
+    port: int,
+    data_dir: Path | None,
+    config_path: Path | None,
+    token: str | None,
+    camera: str | None,
+    max_jobs: int | None,
+) -> None:
+    """Run Chitrakar Studio, the web app: photo in, choose a curve, preview, download or draw.
+
+    Prints the address to open (with the access token in it for a non-local --host) and
+    serves until Ctrl-C, which also stops any drawing under way.
+    """
+    from ..web import serve as serve_studio
+
+    gc.enable()  # a long-running server (see main)
+    serve_studio(
+        host,
+        port,
+        data_dir,
+        config_path=config_path,
+        token=token,
+        camera=camera,
+        max_jobs=max_jobs,
+        echo=click.echo,
+    )
+
+
+@click.command("warm")
+@click.option(
+    "-a",
+    "--all",
+    "every",
+    is_flag=True,
+    help="Also the kernels of --solver lk and --uncross raster (about 20 s more).",
+)
+@click.option("-q", "--quiet", is_flag=True, help="Print nothing unless something fails.")
+def warm_command(every: bool, quiet: bool) -> None:
+    """Compile the curve stages' kernels now, so that the first portrait starts at once.
+
+    Once per install (make install runs it; an upgrade of chitrakar, numba or Python
+    compiles again); later runs load the kernels from the cache,
+    $XDG_CACHE_HOME/chitrakar/numba (~/.cache/chitrakar/numba) unless NUMBA_CACHE_DIR is set.
+    """
+    from .. import warm
+
+    kinds = warm.ALL_CHOICES if every else (warm.Choices(),)
+    stamps = warm.stamp_dir()
+    cache = f"cache: {stamps.parent}" if stamps is not None else "no writable cache directory"
+    # without a stamp directory nothing can be told: all of it may compile
+    missing = {k: warm.cold_components(k) for k in kinds}
+    cold = sorted({c for k, m in missing.items() for c in (k.components() if m is None else m)})
+    if not cold:
+        if not quiet:
+            click.echo(f"kernels already compiled ({cache})")
+        return
+    if not quiet:
+        click.echo(warm.announcement(tuple(cold)), err=True)
+    seconds = sum(_warm_kernels(k, quiet) for k in kinds)
+    if not quiet:
+        click.echo(f"kernels compiled in {seconds:.1f} s ({cache})")
