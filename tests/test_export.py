@@ -8,6 +8,7 @@ import pytest
 from PIL import Image
 
 from chitrakar.curve import geometry
+from chitrakar.errors import InputImageError
 from chitrakar.output import export
 from chitrakar.params import PortraitParams
 from chitrakar.pipeline import make_portrait
@@ -37,7 +38,7 @@ def test_files_and_no_temp_leftovers(written: tuple[Path, list[Path]]) -> None:
 
 def test_curve_json_contract(written: tuple[Path, list[Path]]) -> None:
     out, _ = written
-    doc = export.read_curve(out / "curve.json")
+    doc = export.read_curve(out / "curve.json").doc
     assert doc["format"] == "chitrakar-curve" and doc["version"] == 1
     v = np.array(doc["vertices"])
     assert v.shape == (1500, 2) and doc["points"] == 1500
@@ -84,8 +85,13 @@ def test_atomic_write_keeps_old_file_on_failure(tmp_path: Path) -> None:
 
 def test_read_curve_rejects_other_json(tmp_path: Path) -> None:
     (tmp_path / "x.json").write_text(json.dumps({"format": "geojson"}))
-    with pytest.raises(ValueError, match="not a chitrakar curve"):
+    with pytest.raises(InputImageError, match=r"x\.json: not a chitrakar curve file"):
         export.read_curve(tmp_path / "x.json")
+    with pytest.raises(InputImageError, match="no such file"):
+        export.read_curve(tmp_path / "missing.json")
+    (tmp_path / "bad.json").write_text('{"format": "chitrakar-curve", "width": 10}')
+    with pytest.raises(InputImageError, match="'height' must be a whole number"):
+        export.read_curve(tmp_path / "bad.json")
 
 
 def test_stages_show_the_whole_photo_with_faces_and_crop(tmp_path: Path) -> None:
@@ -117,7 +123,7 @@ def test_curve_svg_is_plot_ready(written: tuple[Path, list[Path]]) -> None:
     out, _ = written
     svg = (out / "curve.svg").read_text()
     assert "<rect" not in svg  # no background shape for a plotter to draw as a frame
-    doc = export.read_curve(out / "curve.json")
+    doc = export.read_curve(out / "curve.json").doc
     w_px, h_px, size = doc["width"], doc["height"], doc["params"]["size_mm"]
     assert size == 150.0  # the default --size
     lines, width, height = vp.read_svg(str(out / "curve.svg"), quantization=0.01)

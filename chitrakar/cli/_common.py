@@ -15,6 +15,7 @@ import click
 from ..errors import ChitrakarError
 
 if TYPE_CHECKING:
+    from ..output.export import CurveFile
     from ..warm import Choices
 
 
@@ -243,22 +244,12 @@ def _warm_kernels(choices: Choices, quiet: bool) -> float:
     return report.seconds
 
 
-def _load_curve(path: Path) -> dict[str, Any]:
-    import json
+def _load_curve(path: Path) -> CurveFile:
+    """Read a curve.json given on the command line (``-``: standard input)."""
+    from ..output.export import read_curve
 
-    from ..errors import InputImageError
-
-    label = _curve_label(path)
-    try:
-        text = sys.stdin.read() if str(path) == "-" else Path(path).read_text()
-        doc = json.loads(text)
-    except FileNotFoundError:
-        raise InputImageError(f"{label}: no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputImageError(f"{label}: not a readable curve.json ({exc})") from None
-    if not isinstance(doc, dict) or doc.get("format") != "chitrakar-curve":
-        raise InputImageError(f"{label}: not a chitrakar curve file (format chitrakar-curve)")
-    return doc
+    text = sys.stdin.read() if str(path) == "-" else None
+    return read_curve(path, text=text, label=_curve_label(path))
 
 
 def _curve_label(path: Path) -> str:

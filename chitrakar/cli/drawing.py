@@ -15,7 +15,6 @@ from ._common import (
     _VERBOSITY,
     SECONDS,
     _check_writable,
-    _curve_label,
     _load_curve,
     _minutes,
     _Path,
@@ -123,10 +122,9 @@ def plan(
 
     from ..drawing.config import load_config
     from ..drawing.job import plan_drawing
-    from ..output.export import curve_geometry
 
-    doc = _load_curve(curve)
-    vertices, width, height = curve_geometry(doc, _curve_label(curve))
+    read = _load_curve(curve)
+    vertices, width, height = read.vertices, read.width, read.height
     overrides: dict[str, dict[str, str]] = {
         "drawing": {k: v for k, v in (("size", size), ("margin", margin)) if v},
         "paper": {k: v for k, v in (("size", paper), ("orientation", orientation)) if v},

@@ -531,12 +531,11 @@ def score(curve_dir: Path, sigma: float | None) -> None:
     """
 
     from ..errors import InputImageError, ParameterError
-    from ..output.export import curve_geometry
     from ..output.render import read_tone_png
     from ..output.score import likeness
 
-    doc = _load_curve(curve_dir / "curve.json")
-    vertices, width, height = curve_geometry(doc, str(curve_dir / "curve.json"))
+    read = _load_curve(curve_dir / "curve.json")
+    doc, vertices, width, height = read.doc, read.vertices, read.width, read.height
     tone_path = curve_dir / "tone.png"
     if not tone_path.exists():
         raise InputImageError(f"{tone_path}: no such file (made by chitrakar portrait)")

@@ -12,6 +12,7 @@ import json
 import re
 import sys
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -307,22 +308,64 @@ def write_pictures(portrait: Portrait, outdir: Path, *, stages: bool = True) -> 
 MAX_FRAME_PX = 100_000
 
 
-def curve_geometry(doc: dict[str, Any], label: str) -> tuple[np.ndarray, int, int]:
-    """The vertices and the frame of a ``curve.json`` document, checked.
+@dataclass(frozen=True)
+class CurveFile:
+    """A ``curve.json`` read back and checked: the curve's geometry and the whole record.
 
-    Returns
-    -------
+    Attributes
+    ----------
     vertices : (N, 2) float64 ndarray
-        At least 3, all finite.
+        At least 3, all finite (not yet checked simple: the drawing planner does that).
     width, height : int
-        The frame, 1 to :data:`MAX_FRAME_PX` px a side.
+        The working image's frame the vertices are in, 1 to :data:`MAX_FRAME_PX` px a side.
+    doc : dict
+        Everything the file records (seed, params, framing, likeness, timings, ...).
+    label : str
+        How messages name the file.
+    """
+
+    vertices: np.ndarray
+    width: int
+    height: int
+    doc: dict[str, Any]
+    label: str
+
+
+def read_curve(path: Path | str, *, text: str | None = None, label: str | None = None) -> CurveFile:
+    """Read a ``curve.json`` (the only reader of the format): parsed, format and geometry checked.
+
+    Parameters
+    ----------
+    path : path
+        The file; with ``text`` given, only its name for messages.
+    text : str, optional
+        The file's content, already read (standard input).
+    label : str, optional
+        How messages name the file (default: ``path``).
 
     Raises
     ------
     InputImageError
-        A missing or malformed ``width``, ``height`` or ``vertices``
-        (:func:`chitrakar.curve.as_vertices`).
+        No such file, not readable JSON, not a chitrakar curve, or a missing or malformed
+        ``width``, ``height`` or ``vertices``: one line naming the file.
     """
+    from ..errors import InputImageError
+
+    label = str(path) if label is None else label
+    try:
+        doc = json.loads(Path(path).read_text() if text is None else text)
+    except FileNotFoundError:
+        raise InputImageError(f"{label}: no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputImageError(f"{label}: not a readable curve.json ({exc})") from None
+    if not isinstance(doc, dict) or doc.get("format") != CURVE_FORMAT:
+        raise InputImageError(f"{label}: not a chitrakar curve file (format {CURVE_FORMAT})")
+    vertices, width, height = _curve_geometry(doc, label)
+    return CurveFile(vertices, width, height, doc, label)
+
+
+def _curve_geometry(doc: dict[str, Any], label: str) -> tuple[np.ndarray, int, int]:
+    """The checked vertices and frame of a curve.json document (see :func:`read_curve`)."""
     from ..curve.records import as_vertices
     from ..errors import GeometryError, InputImageError
 
@@ -343,11 +386,3 @@ def curve_geometry(doc: dict[str, Any], label: str) -> tuple[np.ndarray, int, in
     except GeometryError as exc:
         raise InputImageError(f"{label}: {exc}") from None
     return vertices, frame[0], frame[1]
-
-
-def read_curve(path: Path) -> dict[str, Any]:
-    """Load and sanity-check a ``curve.json``."""
-    doc = json.loads(Path(path).read_text())
-    if doc.get("format") != CURVE_FORMAT:
-        raise ValueError(f"{path}: not a chitrakar curve file")
-    return doc

@@ -473,7 +473,7 @@ class JobStore:
             return target
         variants = self._finished(job_id)
         first = self.variant_dir(job_id, int(variants["variants"][0]["index"]))
-        box = read_curve(first / "curve.json")["source_box"]
+        box = read_curve(first / "curve.json").doc["source_box"]
         source, _ = self.photo(job_id)
         photo = capture.load_image(
             str(source), max_size=FRAMED_SIZE, crop=(box[0], box[1], box[2], box[3])

@@ -25,7 +25,7 @@ import numpy as np
 from ..drawing.config import DrawingConfig
 from ..drawing.job import DrawingJob, plan_drawing
 from ..errors import ChitrakarError, ReachabilityError
-from ..output.export import curve_geometry, read_curve
+from ..output.export import read_curve
 from ..robot.session import MoveProgress, SessionControl
 from .jobs import Conflict
 
@@ -147,8 +147,8 @@ class PlanCache:
             return planned
 
     def _plan(self, curve_json: Path) -> PlannedDrawing:
-        doc = read_curve(curve_json)
-        vertices, width, height = curve_geometry(doc, curve_json.name)
+        read = read_curve(curve_json, label=curve_json.name)
+        vertices, width, height = read.vertices, read.width, read.height
         reach_error = None
         try:
             job = plan_drawing(vertices, width, height, self.config)
