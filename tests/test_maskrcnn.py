@@ -37,11 +37,13 @@ def _output(
     }
 
 
-def _person(box: tuple[int, int, int, int], shape: tuple[int, int] = (100, 200)) -> maskrcnn.Person:
+def _person(
+    box: tuple[int, int, int, int], shape: tuple[int, int] = (100, 200)
+) -> maskrcnn.PersonInstance:
     mask = np.zeros(shape)
     x0, y0, x1, y1 = box
     mask[y0:y1, x0:x1] = 0.9
-    return maskrcnn.Person(mask, (float(x0), float(y0), float(x1), float(y1)), 0.9)
+    return maskrcnn.PersonInstance(mask, (float(x0), float(y0), float(x1), float(y1)), 0.9)
 
 
 def _face(box: tuple[float, float, float, float]) -> Face:

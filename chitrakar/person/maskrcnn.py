@@ -87,7 +87,7 @@ def _torch() -> tuple[Any, Any]:
 
 
 @dataclass(frozen=True, eq=False)  # eq=False: comparing the mask arrays with == is ambiguous
-class Person:
+class PersonInstance:
     """One person instance found by Mask R-CNN.
 
     Attributes
@@ -133,7 +133,7 @@ def postprocess(
     *,
     score_threshold: float = 0.5,
     label: int = PERSON_LABEL,
-) -> list[Person]:
+) -> list[PersonInstance]:
     """The person instances of one torchvision detection result, at the image's size.
 
     Parameters
@@ -153,7 +153,7 @@ def postprocess(
 
     Returns
     -------
-    list of Person
+    list of PersonInstance
         Sorted left to right by the x of their mask's centroid. Instances whose mask nowhere
         reaches 0.5 are left out: no person region can be made of them.
     """
@@ -182,7 +182,9 @@ def postprocess(
             continue  # nowhere sure: no region can come of it (a degenerate box, say)
         x0, y0, x1, y1 = boxes[i]
         people.append(
-            Person(np.clip(mask, 0.0, 1.0), (x0 * sx, y0 * sy, x1 * sx, y1 * sy), float(scores[i]))
+            PersonInstance(
+                np.clip(mask, 0.0, 1.0), (x0 * sx, y0 * sy, x1 * sx, y1 * sy), float(scores[i])
+            )
         )
     return sorted(people, key=lambda p: p.center_x)
 
@@ -209,7 +211,7 @@ def _holding(mask: np.ndarray, box: tuple[float, float, float, float]) -> float:
 
 
 def select_person(
-    people: Sequence[Person],
+    people: Sequence[PersonInstance],
     faces: Sequence[Face | Sequence[float]],
     image_shape: tuple[int, ...],
     *,
@@ -219,7 +221,7 @@ def select_person(
 
     Parameters
     ----------
-    people : sequence of Person
+    people : sequence of PersonInstance
         Left to right, as :func:`postprocess` returns them.
     faces : sequence of Face or (x0, y0, x1, y1)
         Faces in the photo (:func:`chitrakar.face.detect_faces`), or their boxes.
@@ -450,7 +452,7 @@ class MaskRCNNSegmenter:
     Attributes
     ----------
     model : torch.nn.Module
-    last_people : list of Person
+    last_people : list of PersonInstance
         Every person instance of the last call, left to right.
     last_choice : int or None
         Position in :attr:`last_people` of the person the last call returned.
@@ -518,7 +520,7 @@ class MaskRCNNSegmenter:
         self.max_size = int(max_size)
         self.person_index = person_index
         self.keep_threshold = keep_threshold
-        self.last_people: list[Person] = []
+        self.last_people: list[PersonInstance] = []
         self.last_choice: int | None = None
 
     def _attach(self, model: Any) -> None:
@@ -552,12 +554,12 @@ class MaskRCNNSegmenter:
             keep = (out["labels"] == PERSON_LABEL) & (out["scores"] >= self.score_threshold)
             return {k: _array(out[k][keep]) for k in ("boxes", "labels", "scores", "masks")}
 
-    def people(self, rgb: np.ndarray) -> list[Person]:
+    def people(self, rgb: np.ndarray) -> list[PersonInstance]:
         """Every person instance in ``rgb`` (H, W, 3) float in [0, 1], left to right."""
         image = as_rgb(rgb)
         return postprocess(self._raw(image), image.shape, score_threshold=self.score_threshold)
 
-    def choose(self, rgb: np.ndarray, people: Sequence[Person]) -> np.ndarray:
+    def choose(self, rgb: np.ndarray, people: Sequence[PersonInstance]) -> np.ndarray:
         """The map :meth:`__call__` returns, for ``people`` already found in ``rgb``."""
         faces: Sequence[Face | Sequence[float]] = []
         if self.person_index is None and len(people) > 1:

@@ -114,7 +114,7 @@ def get_segmenter(name: str) -> Segmenter:
 
 
 @dataclass(frozen=True)
-class Person:
+class PersonRegion:
     """One person region of a probability map (numbered left to right from 1)."""
 
     index: int
@@ -134,14 +134,14 @@ def find_people(
     *,
     threshold: float = 0.5,
     faces: Sequence[tuple[float, float, float, float]] = (),
-) -> tuple[list[Person], np.ndarray]:
+) -> tuple[list[PersonRegion], np.ndarray]:
     """Person regions (connected components large enough to be a person), left to right.
 
     Each face box (x0, y0, x1, y1) is given to the region that holds its centre.
 
     Returns
     -------
-    people : list of Person
+    people : list of PersonRegion
     labels : (H, W) int ndarray of component labels (0 = background)
     """
     labels, count = ndimage.label(probability > threshold)
@@ -162,13 +162,15 @@ def find_people(
         found.append((float(cols.mean()), int(label), box, float(sizes[label - 1]), face))
     found.sort()
     people = [
-        Person(k + 1, box, area / probability.size, face, label)
+        PersonRegion(k + 1, box, area / probability.size, face, label)
         for k, (_, label, box, area, face) in enumerate(found)
     ]
     return people, labels
 
 
-def choose_person(people: Sequence[Person], shape: tuple[int, int], index: int | None) -> Person:
+def choose_person(
+    people: Sequence[PersonRegion], shape: tuple[int, int], index: int | None
+) -> PersonRegion:
     """``index`` (1-based, left to right) if given; else the one with the largest face
     (ties: nearest the centre); else the largest region."""
     if not people:
@@ -184,7 +186,7 @@ def choose_person(people: Sequence[Person], shape: tuple[int, int], index: int |
     if with_face:
         h, w = shape
 
-        def key(p: Person) -> tuple[float, float]:
+        def key(p: PersonRegion) -> tuple[float, float]:
             f = p.face
             assert f is not None
             off = np.hypot((f[0] + f[2]) / 2 - w / 2, (f[1] + f[3]) / 2 - h / 2)
@@ -199,7 +201,7 @@ def find_sitters(
     *,
     threshold: float = 0.5,
     faces: Sequence[tuple[float, float, float, float]] = (),
-) -> tuple[list[Person], np.ndarray]:
+) -> tuple[list[PersonRegion], np.ndarray]:
     """Everyone who could be drawn: the person regions and the faces outside any region.
 
     Like :func:`find_people`, plus one entry (``label == 0``, ``area == 0``, ``box`` the face
@@ -215,7 +217,7 @@ def find_sitters(
         cy = min(max(int((f[1] + f[3]) / 2), 0), h - 1)
         if labels[cy, cx] == 0 or all(p.label != labels[cy, cx] for p in people):
             box = (int(f[0]), int(f[1]), int(np.ceil(f[2])), int(np.ceil(f[3])))
-            entries.append(((f[0] + f[2]) / 2, Person(0, box, 0.0, f, 0)))
+            entries.append(((f[0] + f[2]) / 2, PersonRegion(0, box, 0.0, f, 0)))
     entries.sort(key=lambda e: e[0])
     return [dataclasses.replace(p, index=k + 1) for k, (_, p) in enumerate(entries)], labels
 
@@ -223,8 +225,8 @@ def find_sitters(
 def region_mask(
     probability: np.ndarray,
     labels: np.ndarray,
-    people: Sequence[Person],
-    chosen: Person,
+    people: Sequence[PersonRegion],
+    chosen: PersonRegion,
     *,
     threshold: float = 0.5,
     keep_threshold: float = 0.25,
