@@ -16,9 +16,10 @@ import numpy as np
 import skimage.data
 from PIL import Image
 
-from chitrakar import export
-from chitrakar.capture import load_image
-from chitrakar.pipeline import PortraitParams, make_portrait
+from chitrakar.output import export, render
+from chitrakar.params import PortraitParams
+from chitrakar.photo.capture import load_image
+from chitrakar.pipeline import make_portrait
 from chitrakar.variants import make_variants
 
 DOCS = Path(__file__).parent
@@ -38,7 +39,7 @@ def drawn(portrait: object, scale: float) -> Image.Image:
     """The curve as the pen draws it (0.5 mm on 150 mm), labelled."""
     p = portrait  # a chitrakar.pipeline.Portrait
     w, h = p.photo.width, p.photo.height  # type: ignore[attr-defined]
-    return export.render_drawing(
+    return render.render_drawing(
         p.curve.vertices,  # type: ignore[attr-defined]
         w,
         h,
@@ -55,8 +56,8 @@ def tone_curve() -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from chitrakar import stipple
-    from chitrakar.curve import CurveParams, draw_curve
+    from chitrakar.curve import draw_curve, stipple
+    from chitrakar.curve.records import CurveParams
 
     height, width, pen, n = 240, 960, 2.0, 12_000
     bands = np.linspace(0.05, 0.9, 12)
@@ -67,7 +68,7 @@ def tone_curve() -> None:
         density = stipple.line_density(dark, n, pen)[0] if mode == "line" else dark
         curve = draw_curve(1.0 - dark, density, CurveParams(points=n, seed=1))
         ink = (
-            1.0 - np.asarray(export.render_curve(curve.vertices, width, height, line_px=pen)) / 255
+            1.0 - np.asarray(render.render_curve(curve.vertices, width, height, line_px=pen)) / 255
         )
         coverage = [
             ink[20:-20, k * step + 8 : (k + 1) * step - 8].mean() for k in range(len(bands))
@@ -113,7 +114,7 @@ def main() -> None:
                 "sample:astronaut", PortraitParams(points=4000, seed=1, stippler=stippler)
             )
             tiles.append(
-                export.render_curve(p.curve.vertices, p.photo.width, p.photo.height, scale=1.2)
+                render.render_curve(p.curve.vertices, p.photo.width, p.photo.height, scale=1.2)
             )
         sheet = Image.new(
             "L", (sum(t.width for t in tiles) + 20, max(t.height for t in tiles)), 255
