@@ -173,6 +173,18 @@ def test_cli_and_pipeline_load_without_numba() -> None:
     assert out.stdout.strip() == "[]"
 
 
+def test_the_command_line_starts_without_numpy() -> None:
+    # `chitrakar --help`, a typo, `chitrakar check` answer in a tenth of a second: each command
+    # imports what it needs when it runs
+    code = (
+        "import sys, chitrakar.cli; "
+        "print(sorted(m for m in ('numpy', 'scipy', 'PIL') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
+
+
 @pytest.fixture(scope="module")
 def curve_json(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("curve")

@@ -9,7 +9,6 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from ..drawing.urscript import planned_seconds, split_programs
 from ..errors import ChitrakarError
 from ._common import (
     _VERBOSITY,
@@ -373,6 +372,8 @@ def send(
             f"{checked.lowest * 1000:.1f} mm above the paper (a dry run stays "
             f"{config.motion.pen_up * 1000:g} mm above it); plan it with --dry-run"
         )
+    from ..drawing.urscript import planned_seconds, split_programs
+
     programs = split_programs(text)
     host = host or config.robot.host
     if not host:

@@ -11,7 +11,6 @@ import click
 
 from ..curve.records import DEFAULT_EFFORT
 from ..errors import ChitrakarError
-from ..params import replay_command
 from ..person.importance import DEFAULT_BODY, DEFAULT_FEATURES
 from ._common import (
     _VERBOSITY,
@@ -417,6 +416,8 @@ def _portrait_single(
             finally:
                 pictures.exception()  # wait for the pictures, also after a failure
         progress("write")
+        from ..params import replay_command
+
         command = replay_command(photo, result.params, outdir, result.curve.tour_info.kicks)
         written = [export.write_curve_json(result, staging, command), *pictures.result()]
     finally:
@@ -469,7 +470,7 @@ def _portrait_variants(
             stages=stages,
             on_done=done,
             # each variant's command names the folder it will be in once the run is done
-            command_for=lambda p, folder: replay_command(photo, p, outdir / folder.name, 0),
+            command_for=lambda p, folder: _replay(photo, p, outdir / folder.name),
         )
     finally:
         if bar is not None:
@@ -590,3 +591,9 @@ def _face_score_text(doc: dict[str, Any], vertices: Any) -> str:
         f"face likeness {face.value:.4f} (landmark error {face.landmark_error:.4f} eye "
         f"distances{identity}) with a {pen_mm:g} mm pen on {size_mm:g} mm"
     )
+
+
+def _replay(photo: str, params: PortraitParams, outdir: Path) -> list[str]:
+    from ..params import replay_command
+
+    return replay_command(photo, params, outdir, 0)
