@@ -173,6 +173,18 @@ def test_cli_and_pipeline_load_without_numba() -> None:
     assert out.stdout.strip() == "[]"
 
 
+def test_the_command_line_starts_without_numpy() -> None:
+    # `chitrakar --help`, a typo, `chitrakar check` answer in a tenth of a second: each command
+    # imports what it needs when it runs
+    code = (
+        "import sys, chitrakar.cli; "
+        "print(sorted(m for m in ('numpy', 'scipy', 'PIL') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
+
+
 @pytest.fixture(scope="module")
 def curve_json(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("curve")
@@ -314,7 +326,7 @@ def test_send_to_a_loopback_controller(
 ) -> None:
     from fake_ur import FakeUR
 
-    from chitrakar.cli import split_programs
+    from chitrakar.drawing.urscript import split_programs
 
     script = tmp_path / "dry.script"
     code, _, err = run(["plan", str(curve_json), "--dry-run", "-o", str(script)], capsys)
@@ -358,7 +370,7 @@ def test_send_is_a_session_that_resumes_after_a_protective_stop(
 
     from fake_ur import FakeUR
 
-    from chitrakar.cli import split_programs
+    from chitrakar.drawing.urscript import split_programs
 
     script = tmp_path / "draw.script"
     code, _, err = run(["plan", str(curve_json), "-o", str(script)], capsys)
