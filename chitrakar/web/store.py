@@ -430,20 +430,7 @@ class JobStore:
                 seconds=seconds,
             )
         else:
-            if closing:
-                why, kind = (
-                    "interrupted: the server shut down while this job was running",
-                    "interrupted",
-                )
-            elif code is not None and code < 0:
-                # a signal from outside: the OOM killer, a kill, a segfault
-                name = signal.Signals(-code).name if -code in signal.valid_signals() else -code
-                why, kind = (
-                    f"the job's process was ended by signal {name} (exit code {code})",
-                    "killed",
-                )
-            else:
-                why, kind = f"the job's process stopped unexpectedly (exit code {code})", "internal"
+            why, kind = _ended(code, closing)
             self._update(
                 job_id,
                 state="error",
