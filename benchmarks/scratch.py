@@ -4,7 +4,7 @@ For each portrait, 16 variants (seeds S, S+1, ..., the default S = 379562078 is 
 issue 18's scratch) are drawn twice with the default options:
 
 * ``baseline``: the code path before the fix, in the same run: no
-  :func:`chitrakar.segment.drop_detached` (replaced by the identity) and
+  :func:`chitrakar.person.segment.drop_detached` (replaced by the identity) and
   ``CurveParams(repair_scratches=False)``;
 * ``fixed``: the default pipeline (detached parts dropped, scratches repaired in the tour).
 
@@ -37,9 +37,11 @@ from typing import Any
 
 import numpy as np
 
-from chitrakar import capture, pipeline, segment
+from chitrakar import pipeline
 from chitrakar.curve import draw_curve
-from chitrakar.score import likeness
+from chitrakar.output.score import likeness
+from chitrakar.person import segment
+from chitrakar.photo import capture
 
 
 def _uint8(name: str) -> np.ndarray:

@@ -3,8 +3,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from chitrakar import geometry, refine
-from chitrakar.curve import CurveParams, draw_curve
+from chitrakar.curve import CurveParams, draw_curve, geometry, refine
 
 
 def _ring(n: int, centre: tuple[float, float], radius: float) -> np.ndarray:

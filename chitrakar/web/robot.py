@@ -3,7 +3,7 @@
 A variant is planned with :func:`chitrakar.draw.plan_drawing` once and kept (a 10,000-point
 curve takes about half a second); the plan gives the time estimate, the preview's timing, the
 URScript, and the sheet coordinates for the plotter files. Only one drawing is sent at a time:
-:class:`RobotSender` runs :func:`chitrakar.session.draw_session` in a thread (a state file per
+:class:`RobotSender` runs :func:`chitrakar.robot.session.draw_session` in a thread (a state file per
 variant, so a stopped drawing can be resumed), keeps its progress for the page, pauses and
 plays it, and stops it when asked (or when the server shuts down: a drawing must not go on
 unattended by the server that started it), lifting the pen where it stands.
@@ -22,11 +22,11 @@ from typing import Any
 
 import numpy as np
 
-from ..config import DrawingConfig
-from ..draw import DrawingJob, plan_drawing
+from ..drawing.config import DrawingConfig
+from ..drawing.job import DrawingJob, plan_drawing
 from ..errors import ChitrakarError, ReachabilityError
-from ..export import curve_geometry, read_curve
-from ..session import MoveProgress, SessionControl
+from ..output.export import read_curve
+from ..robot.session import MoveProgress, SessionControl
 from .jobs import Conflict
 
 #: Download formats: name -> (file suffix, media type).
@@ -97,7 +97,7 @@ class PlannedDrawing:
 
     def file_text(self, fmt: str) -> str:
         """The drawing as a ``svg`` (mm), ``urscript``, ``gcode`` or ``hpgl`` file."""
-        from .. import plotter
+        from ..drawing import plotter
 
         if fmt == "urscript":
             if self.config.device.is_plotter:
@@ -147,8 +147,8 @@ class PlanCache:
             return planned
 
     def _plan(self, curve_json: Path) -> PlannedDrawing:
-        doc = read_curve(curve_json)
-        vertices, width, height = curve_geometry(doc, curve_json.name)
+        read = read_curve(curve_json, label=curve_json.name)
+        vertices, width, height = read.vertices, read.width, read.height
         reach_error = None
         try:
             job = plan_drawing(vertices, width, height, self.config)
@@ -258,7 +258,7 @@ class RobotSender:
         state_file: Path,
         resume: bool,
     ) -> None:
-        from ..session import draw_session
+        from ..robot.session import draw_session
 
         started = time.monotonic()
         try:
