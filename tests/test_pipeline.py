@@ -291,7 +291,9 @@ def test_face_grown_region_when_the_model_finds_no_person(monkeypatch: pytest.Mo
 #: sample:grace_hopper --seed 2026``, default options). A change of this number is a change of
 #: every user's curve for the same seed: make it only on purpose (new defaults), never as a
 #: side effect of moving code.
-DEMO_VERTICES_SHA256 = "dae576fb5d10b22ca9438898d6a512b863208c133ce118b62e2550537ea1da3f"
+#: (Changed on purpose by issue 12's defaults, lift 0.1, refine 2, features 0.75; with
+#: ``features=2.0, lift=0.0, refine=0`` the curve is still dae576fb..., the one before.)
+DEMO_VERTICES_SHA256 = "1043c461c01de1a7d157b4fb026020261903330b75ac6c552fce0f06115aab34"
 
 
 def test_the_demo_curve_is_the_same_vertex_for_vertex() -> None:

@@ -62,8 +62,15 @@ def test_face_likeness_prefers_the_drawing_known_to_be_better() -> None:
     better = make_portrait("sample:grace_hopper", base)
     paper = make_portrait(
         "sample:grace_hopper",
-        PortraitParams(
-            points=3000, seed=1, max_size=400, tone_map="linear", importance="none", features=0.0
+        PortraitParams(  # the paper's: its mapping and its plain tour (no lift, no refinement)
+            points=3000,
+            seed=1,
+            max_size=400,
+            tone_map="linear",
+            importance="none",
+            features=0.0,
+            lift=0.0,
+            refine=0,
         ),
     )
     assert better.likeness is not None and paper.likeness is not None

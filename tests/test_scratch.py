@@ -260,12 +260,18 @@ def test_issue_seed_has_no_scratch(monkeypatch: pytest.MonkeyPatch) -> None:
     assert again.longest_background_px == pytest.approx(report.longest_background_px)
     edges = np.hypot(*(np.roll(p.curve.vertices, -1, 0) - p.curve.vertices).T)
     assert report.longest_edge_px == pytest.approx(edges.max())
-    # the issue's own stipples (the density and frame of its day: linear tone, no importance
-    # map, the whole 512 x 600 photo; the mask as it was, nothing dropped): the tour has the
-    # scratch, and the repair takes it away
+    # the issue's own stipples (the density, frame and tour of its day: linear tone, no
+    # importance map, the whole 512 x 600 photo, a plain tour; the mask as it was, nothing
+    # dropped): the tour has the scratch, and the repair takes it away
     monkeypatch.setattr(segment, "drop_detached", lambda mask, **_: (mask, 0))
     params = dataclasses.replace(
-        params, tone_map="linear", importance="none", features=0.0, frame="full"
+        params,
+        tone_map="linear",
+        importance="none",
+        features=0.0,
+        frame="full",
+        lift=0.0,
+        refine=0,
     )
     prepared = pipeline.prepare_portrait("sample:grace_hopper", params)
     mask = prepared.segmentation.mask
