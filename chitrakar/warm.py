@@ -8,8 +8,10 @@ compiling is done where a user expects to wait: ``make install`` runs ``chitraka
 "compiling kernels once (~N s)" when it is about to.
 
 * **Where** (:func:`configure`, applied by :mod:`chitrakar._jit` before numba is imported):
-  ``$XDG_CACHE_HOME/chitrakar/numba`` (``~/.cache/chitrakar/numba``), so that a read-only
-  install keeps its kernels; a ``NUMBA_CACHE_DIR`` the user set is kept.
+  ``$XDG_CACHE_HOME/chitrakar/numba/<key>`` (``~/.cache/chitrakar/numba/<key>``, the key a
+  digest of the kernels' sources and versions: :func:`chitrakar._cache.kernel_key`), so that a
+  read-only install keeps its kernels and no kernel runs a stale callee from another file; a
+  ``NUMBA_CACHE_DIR`` the user set is kept.
 * **Whether** (:func:`cold_components`, without importing numba): a stamp file per stage
   choice, written after a warm-up, names the chitrakar, numba, llvmlite and Python versions and
   the kernels' source; an upgrade or edited kernels make the stamps stale, and numba (whose
@@ -36,20 +38,9 @@ from importlib import metadata
 from pathlib import Path
 from typing import BinaryIO
 
-from ._cache import configure
+from ._cache import configure, kernel_key
 from ._version import __version__
 
-#: The modules that hold numba kernels (their source is part of every stamp's key).
-KERNEL_MODULES = (
-    "curve._arraytour",
-    "curve._search",
-    "curve._voronoi",
-    "curve._kopt",
-    "curve._repair",
-    "curve.geometry",
-    "curve.tour",
-    "curve.uncross",
-)
 #: Seconds of compiling per stage choice measured on a 2-core machine (the estimate shown
 #: before the first compile; later estimates use the times the stamps record).
 DEFAULT_SECONDS = {
@@ -116,17 +107,9 @@ def _version(name: str) -> str:
 
 @functools.cache
 def _key() -> str:
-    """Digest of everything that makes compiled kernels stale."""
-    digest = hashlib.sha256()
-    for part in (__version__, _version("numba"), _version("llvmlite"), sys.version):
-        digest.update(part.encode() + b"\0")
-    here = Path(__file__).parent
-    for name in KERNEL_MODULES:
-        try:
-            digest.update((here / (name.replace(".", "/") + ".py")).read_bytes())
-        except OSError:  # not installed as files: the versions decide alone
-            digest.update(name.encode())
-    return digest.hexdigest()[:16]
+    """Digest of everything that makes compiled kernels stale (:func:`~chitrakar._cache.kernel_key`
+    and this package's version)."""
+    return hashlib.sha256(f"{__version__}\0{kernel_key()}".encode()).hexdigest()[:16]
 
 
 def _stamp(directory: Path, component: str) -> Path:

@@ -35,11 +35,52 @@ def test_the_cache_goes_to_the_user_cache_dir(
 ) -> None:
     monkeypatch.setenv(_cache.CACHE_ENV, "")  # unset for configure, restored after the test
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
-    assert _cache.configure() == tmp_path / "xdg" / "chitrakar" / "numba"
-    assert os.environ[_cache.CACHE_ENV] == str(tmp_path / "xdg" / "chitrakar" / "numba")
+    ours = tmp_path / "xdg" / "chitrakar" / "numba" / _cache.kernel_key()
+    assert _cache.configure() == ours
+    assert os.environ[_cache.CACHE_ENV] == str(ours)
+    assert _cache.configure() == ours  # the variable it set is still its own, not the user's
     # the user's own choice is kept
     monkeypatch.setenv(_cache.CACHE_ENV, str(tmp_path / "mine"))
     assert _cache.configure() == tmp_path / "mine"
+
+
+def test_the_kernel_folder_changes_with_any_kernel_source(tmp_path: Path) -> None:
+    # numba keys a function's machine code by its own file only: a kernel that calls one of
+    # another file must not keep the old callee, so any kernel source changes the folder
+    package = tmp_path / "chitrakar"
+    (package / _cache.KERNEL_PACKAGE).mkdir(parents=True)
+    (package / "_jit.py").write_text("njit = None\n")
+    caller = package / _cache.KERNEL_PACKAGE / "caller.py"
+    callee = package / _cache.KERNEL_PACKAGE / "callee.py"
+    caller.write_text("from .callee import f\n")
+    callee.write_text("def f(): return 1\n")
+    first = _cache.package_key(package)
+    assert _cache.package_key(package) == first
+    callee.write_text("def f(): return 2\n")  # only the callee's file changes
+    second = _cache.package_key(package)
+    assert second != first
+    (package / _cache.KERNEL_PACKAGE / "new.py").write_text("")
+    assert _cache.package_key(package) not in (first, second)
+    assert len(first) == 16 and _cache.kernel_key() == _cache.package_key(
+        Path(_cache.__file__).parent
+    )
+
+
+def test_old_kernel_folders_are_removed_after_a_month(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    base = tmp_path / "xdg" / "chitrakar" / "numba"
+    old, recent = base / "0123456789abcdef", base / "fedcba9876543210"
+    before_keys = base / "tour_0123"  # numba's per-module folder of the layout before keys
+    for folder in (old, recent, before_keys):
+        folder.mkdir(parents=True)
+    month = time.time() - 31 * 86400
+    os.utime(old, (month, month))
+    os.utime(before_keys, (month, month))
+    monkeypatch.setenv(_cache.CACHE_ENV, "")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert _cache.configure() == base / _cache.kernel_key()
+    assert not old.exists() and not before_keys.exists() and recent.exists()
 
 
 def test_no_writable_cache_dir_leaves_numba_its_fallbacks(

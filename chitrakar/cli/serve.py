@@ -105,7 +105,8 @@ def warm_command(every: bool, quiet: bool) -> None:
 
     Once per install (make install runs it; an upgrade of chitrakar, numba or Python
     compiles again); later runs load the kernels from the cache,
-    $XDG_CACHE_HOME/chitrakar/numba (~/.cache/chitrakar/numba) unless NUMBA_CACHE_DIR is set.
+    $XDG_CACHE_HOME/chitrakar/numba/KEY (~/.cache/chitrakar/numba/KEY, one folder per version of
+    the kernels) unless NUMBA_CACHE_DIR is set.
     """
     from .. import warm
 
