@@ -102,7 +102,10 @@ def prepare_portrait(
                 features = face.feature_mask(dark.shape, marks) * (seg.alpha > 0)
                 dark = dark * (1.0 + params.features * features)
         if marks is not None and params.importance == "face":
-            dark = portrait_darkness(dark, marks, body=params.body, features=params.features)
+            pen_px = params.pen_px(photo.width, photo.height)
+            dark = portrait_darkness(
+                dark, marks, body=params.body, features=params.features, pen_px=pen_px
+            )
     ink = None
     if params.tone_map == "line":
         pen = params.pen_px(photo.width, photo.height)

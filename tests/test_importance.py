@@ -87,3 +87,66 @@ def test_the_head_ends_sooner_below_the_chin(
     # beside the face at cheek height the grown head (hair, ears) is unchanged by it
     side = int(oval_x.min() - 0.1 * width)
     assert head[int(marks[234, 1]), side] == pytest.approx(1.0)
+
+
+def test_the_eye_and_lip_outlines_are_drawn_as_strokes_one_pen_wide(
+    astronaut_marks: tuple[np.ndarray, np.ndarray],
+) -> None:
+    rgb, marks = astronaut_marks
+    pen = 2.0
+    strokes = importance.contour_strokes(rgb.shape, marks, pen)
+    assert strokes.max() == pytest.approx(importance.CONTOUR_DARKNESS, abs=0.05)
+    # on every outline landmark, nothing far from them
+    for name in importance.CONTOURS:
+        cols, rows = np.floor(marks[face.FEATURES[name]]).astype(int).T
+        assert strokes[rows, cols].min() > 0.5
+    used = np.concatenate([marks[face.FEATURES[n]] for n in importance.CONTOURS])
+    x0, y0 = np.floor(used.min(axis=0) - pen).astype(int)
+    x1, y1 = np.ceil(used.max(axis=0) + pen).astype(int)
+    assert strokes[:y0].max() == 0.0 and strokes[y1:].max() == 0.0  # hair, chin, suit
+    assert strokes[:, :x0].max() == 0.0 and strokes[:, x1:].max() == 0.0
+    # ink of a stroke pen wide: the area is the outlines' length times the pen
+    length = sum(
+        float(np.hypot(*np.diff(np.vstack([loop, loop[:1]]), axis=0).T).sum())
+        for name in importance.CONTOURS
+        for loop in (marks[list(lp)] for lp in face._OUTLINES[name])
+    )
+    assert strokes.sum() == pytest.approx(length * pen, rel=0.25)
+
+
+def test_outline_strokes_join_the_target_only_with_the_pen_and_the_features(
+    astronaut_marks: tuple[np.ndarray, np.ndarray],
+) -> None:
+    rgb, marks = astronaut_marks
+    dark = np.full(rgb.shape[:2], 0.1)  # light skin everywhere: the lids would fade into it
+    plain = importance.portrait_darkness(dark, marks, stretch=False)
+    drawn = importance.portrait_darkness(dark, marks, stretch=False, pen_px=2.0)
+    strokes = importance.contour_strokes(rgb.shape, marks, 2.0) > 0.99
+    assert plain[strokes].max() < 0.3 and drawn[strokes].min() == pytest.approx(1.0)
+    off = importance.contour_strokes(rgb.shape, marks, 2.0) == 0
+    assert np.array_equal(drawn[off], plain[off])  # the rest of the target as it was
+    no_features = importance.portrait_darkness(dark, marks, stretch=False, features=0.0, pen_px=2.0)
+    assert np.array_equal(
+        no_features, importance.portrait_darkness(dark, marks, stretch=False, features=0.0)
+    )
+
+
+def test_the_stipples_line_up_along_the_outlines(
+    astronaut_marks: tuple[np.ndarray, np.ndarray],
+) -> None:
+    from scipy import ndimage
+
+    rgb, marks = astronaut_marks
+    dark = 0.6 * (1.0 - rgb.mean(axis=2))
+    near = (
+        ndimage.distance_transform_edt(~(importance.contour_strokes(rgb.shape, marks, 1.0) > 0.5))
+        <= 1.0
+    )  # within a pixel of an outline's centre
+    counts = []
+    for pen in (None, 2.0):
+        target = importance.portrait_darkness(dark, marks, pen_px=pen)
+        density, _ = stipple.line_density(target, 10_000, 2.0)
+        points = stipple.voronoi_stipple(density, 10_000, rng=3)
+        cols, rows = np.floor(points).astype(int).T
+        counts.append(int(near[rows, cols].sum()))
+    assert counts[1] > 1.5 * counts[0]  # measured 447 against 217

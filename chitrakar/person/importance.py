@@ -13,7 +13,9 @@ than the jacket. :func:`portrait_darkness` turns tone into the darkness the draw
   but do not take the budget from the face;
 * **features** (eyes, brows, nose and lips from :func:`chitrakar.person.face.feature_mask`): their
   darkness raised up to ``1 + features`` times (``features`` 0.75 by default), so that
-  they stay crisp;
+  they stay crisp; and the outlines of the eyes and lips (the FaceMesh contours, lids and the
+  line between the lips) drawn into it as strokes one pen width wide at full darkness
+  (:data:`CONTOURS`), so that the stipples line up along them and the tour draws them as lines;
 * **body** (the rest of the person: clothes, shoulders): darkness times ``body``, fading
   smoothly from the head, so a dark jacket is drawn as a light grey and does not eat the
   points.
@@ -56,6 +58,71 @@ DEFAULT_BODY = 0.35
 #: (features: 2 until the tour's lift and refinement, benchmarks/likeness.py at 10,000 points on
 #: all 30 photos, 2 seeds: 0.75 with them 0.626 mean distance against 0.631 at 0.5, 0.658 at 2)
 DEFAULT_FEATURES = 0.75
+#: Feature outlines drawn as strokes into the darkness (when ``features`` > 0 and the pen's
+#: width is known): names from :data:`chitrakar.person.face.FEATURES`, each outline loop of
+#: :func:`chitrakar.person.face.feature_outlines` a closed stroke. Eyes and lips only: with the
+#: brows and nose too the identity distance was worse (benchmarks/likeness.py, 12 photos, 2
+#: seeds: 10,000 points 0.580 against 0.586 without, 0.593-0.595 with brows or nose; 3,000
+#: points 0.658 against 0.690).
+CONTOURS = ("right_eye", "left_eye", "lips")
+#: Darkness of the outline strokes ...
+CONTOUR_DARKNESS = 1.0
+#: ... and their width, in pen widths.
+CONTOUR_WIDTH = 1.0
+#: The strokes are drawn this many times finer, then averaged (anti-aliasing).
+_CONTOUR_SUPERSAMPLE = 4
+
+
+def contour_strokes(
+    shape: tuple[int, ...],
+    landmarks: np.ndarray,
+    width_px: float,
+    *,
+    darkness: float = CONTOUR_DARKNESS,
+    features: tuple[str, ...] = CONTOURS,
+) -> np.ndarray:
+    """(H, W) float64: the features' FaceMesh outlines as anti-aliased closed strokes.
+
+    Each outline loop (the eyes' lid line, the lips' outer and inner edges) is drawn
+    ``width_px`` wide with value ``darkness``, 0 elsewhere.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> marks = np.zeros((468, 2)); marks[:, 0] = np.linspace(10, 40, 468); marks[:, 1] = 20
+    >>> strokes = contour_strokes((50, 60), marks, 2.0)
+    >>> bool(strokes[20, 25] > 0.9), float(strokes[5, 5])
+    (True, 0.0)
+    """
+    import numpy as np
+    from PIL import Image, ImageDraw
+
+    from .face import _OUTLINES
+
+    height, width = int(shape[0]), int(shape[1])
+    out = np.zeros((height, width))
+    xy = np.asarray(landmarks, np.float64)[:, :2]
+    loops = [xy[list(loop)] for name in features for loop in _OUTLINES[name]]
+    if not loops or width_px <= 0 or darkness <= 0:
+        return out
+    k = _CONTOUR_SUPERSAMPLE
+    every = np.concatenate(loops)
+    reach = width_px + 2.0  # a window around the outlines, not the whole image
+    x0 = int(np.clip(np.floor(every[:, 0].min() - reach), 0, width))
+    y0 = int(np.clip(np.floor(every[:, 1].min() - reach), 0, height))
+    x1 = int(np.clip(np.ceil(every[:, 0].max() + reach), 0, width))
+    y1 = int(np.clip(np.ceil(every[:, 1].max() + reach), 0, height))
+    if x1 <= x0 or y1 <= y0:
+        return out
+    canvas = Image.new("F", ((x1 - x0) * k, (y1 - y0) * k), 0.0)
+    draw = ImageDraw.Draw(canvas)
+    line = max(1, round(width_px * k))
+    for loop in loops:
+        pts = (np.vstack([loop, loop[:1]]) - (x0, y0)) * k
+        draw.line(pts.ravel().tolist(), fill=float(darkness), width=line, joint="curve")
+    fine = np.asarray(canvas, np.float64)
+    out[y0:y1, x0:x1] = fine.reshape(y1 - y0, k, x1 - x0, k).mean(axis=(1, 3))
+    return out
 
 
 def face_oval_mask(shape: tuple[int, ...], landmarks: np.ndarray) -> np.ndarray:
@@ -100,6 +167,7 @@ def portrait_darkness(
     stretch: bool = True,
     face_gamma: float = FACE_GAMMA,
     cap: float = DARK_CAP,
+    pen_px: float | None = None,
 ) -> np.ndarray:
     """The darkness the line should draw: face-aware (see the module docstring).
 
@@ -119,6 +187,9 @@ def portrait_darkness(
         Power applied to the stretched face darkness (> 1: lighter skin).
     cap : float
         Largest darkness drawn outside the features, in (0, 1].
+    pen_px : float, optional
+        The pen's width in pixels: the eyes' and lips' outlines are drawn as strokes this
+        wide (:data:`CONTOURS`, :func:`contour_strokes`) when ``features`` > 0; None: not drawn.
 
     Returns
     -------
@@ -162,4 +233,8 @@ def portrait_darkness(
         keep = mask if features > 0 else 0.0
         dark = np.minimum(dark, cap + (1.0 - cap) * keep)
     weight = body + (1.0 - body) * head
-    return dark * weight * inside  # nothing where the person is not
+    dark = dark * weight
+    if features > 0 and pen_px is not None and CONTOURS and CONTOUR_DARKNESS > 0:
+        strokes = contour_strokes(dark.shape, landmarks, CONTOUR_WIDTH * float(pen_px))
+        dark = np.maximum(dark, strokes)
+    return dark * inside  # nothing where the person is not
