@@ -293,7 +293,9 @@ def test_face_grown_region_when_the_model_finds_no_person(monkeypatch: pytest.Mo
 #: side effect of moving code.
 #: (Changed on purpose by issue 12's defaults, lift 0.1, refine 2, features 0.75; with
 #: ``features=2.0, lift=0.0, refine=0`` the curve is still dae576fb..., the one before.)
-DEMO_VERTICES_SHA256 = "1043c461c01de1a7d157b4fb026020261903330b75ac6c552fce0f06115aab34"
+#: (Changed again on purpose by the eyes' and lips' outline strokes, importance.CONTOURS; with
+#: ``importance.CONTOUR_DARKNESS = 0`` the curve is still 1043c461..., the one before.)
+DEMO_VERTICES_SHA256 = "43d08737f86776badd8b27f47fc07dd2fabdd3471c5de3208410cda027afa4f9"
 
 
 def test_the_demo_curve_is_the_same_vertex_for_vertex() -> None:
