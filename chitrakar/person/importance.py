@@ -59,11 +59,11 @@ DEFAULT_BODY = 0.35
 #: all 30 photos, 2 seeds: 0.75 with them 0.626 mean distance against 0.631 at 0.5, 0.658 at 2)
 DEFAULT_FEATURES = 0.75
 #: Feature outlines drawn as strokes into the darkness (when ``features`` > 0 and the pen's
-#: width is known): names from :data:`chitrakar.person.face.FEATURES`, each outline loop of
-#: :func:`chitrakar.person.face.feature_outlines` a closed stroke. Eyes and lips only: with the
-#: brows and nose too the identity distance was worse (benchmarks/likeness.py, 12 photos, 2
-#: seeds: 10,000 points 0.580 against 0.586 without, 0.593-0.595 with brows or nose; 3,000
-#: points 0.658 against 0.690).
+#: width is known): names from :data:`chitrakar.person.face.FEATURES`, each of
+#: its FaceMesh outline loops a closed stroke. benchmarks/likeness.py, 30 photos x 2 seeds,
+#: without / with them: 10,000 points 0.626 / 0.625 mean distance, 36 / 38 of 60 ranked first,
+#: Haar 32 / 34; 3,000 points 0.690 / 0.674, 13 / 16, Haar 13 / 17. Eyes and lips: the eyes
+#: alone 0.629 and 0.685; with the brows and nose too worse (12 photos: 0.593-0.595 / 0.580).
 CONTOURS = ("right_eye", "left_eye", "lips")
 #: Darkness of the outline strokes ...
 CONTOUR_DARKNESS = 1.0
@@ -78,13 +78,14 @@ def contour_strokes(
     landmarks: np.ndarray,
     width_px: float,
     *,
-    darkness: float = CONTOUR_DARKNESS,
-    features: tuple[str, ...] = CONTOURS,
+    darkness: float | None = None,
+    features: tuple[str, ...] | None = None,
 ) -> np.ndarray:
     """(H, W) float64: the features' FaceMesh outlines as anti-aliased closed strokes.
 
     Each outline loop (the eyes' lid line, the lips' outer and inner edges) is drawn
-    ``width_px`` wide with value ``darkness``, 0 elsewhere.
+    ``width_px`` wide with value ``darkness`` (default :data:`CONTOUR_DARKNESS`), 0 elsewhere;
+    ``features`` defaults to :data:`CONTOURS`.
 
     Examples
     --------
@@ -99,6 +100,8 @@ def contour_strokes(
 
     from .face import _OUTLINES
 
+    darkness = CONTOUR_DARKNESS if darkness is None else float(darkness)
+    features = CONTOURS if features is None else tuple(features)
     height, width = int(shape[0]), int(shape[1])
     out = np.zeros((height, width))
     xy = np.asarray(landmarks, np.float64)[:, :2]
