@@ -170,9 +170,10 @@ def main() -> None:
         gallery.append((person, judges.descriptor(rgb, shape)))
         kept.append((photo, person))
     people = sorted({p for p, _ in gallery})
+    defaults = pipeline.PortraitParams()
     print(
         f"# {time.strftime('%Y-%m-%d')}, {len(kept)} photos of {len(people)} people; "
-        f"{args.seeds} seed(s); pen {pipeline.DEFAULT_PEN_MM} mm on {pipeline.DEFAULT_SIZE_MM:g} mm"
+        f"{args.seeds} seed(s); pen {defaults.pen_mm} mm on {defaults.size_mm:g} mm"
     )
     header = (
         "| config | points | identity distance (mean) | ranked first | HOG finds | Haar finds "
