@@ -7,6 +7,8 @@ drawing that was interrupted (Ctrl-C, SIGTERM, SIGHUP) and stopped.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 #: Exit status of a usage or input error.
 EXIT_USAGE = 2
 #: Exit status of a robot, camera or network failure.
@@ -15,11 +17,66 @@ EXIT_DEVICE = 3
 EXIT_INTERRUPTED = 4
 
 
+def param_word(param: str) -> str:
+    """How library messages name a parameter: ``size_mm`` is ``size``, ``max_size`` ``max size``.
+
+    >>> param_word("size_mm"), param_word("max_size"), param_word("person")
+    ('size', 'max size', 'person')
+    """
+    return param.removesuffix("_mm").replace("_", " ")
+
+
+class _Names:
+    """The ``{param}`` fields of an advice (``str.format_map``), each named by ``name``."""
+
+    def __init__(self, name: Callable[[str], str]) -> None:
+        self._name = name
+
+    def __getitem__(self, key: str) -> str:
+        return self._name(key)
+
+
 class ChitrakarError(Exception):
-    """Base class for problems with the user's input (bad photo, impossible parameters)."""
+    """Base class for problems with the user's input (bad photo, impossible parameters).
+
+    An error about one parameter says which in ``param`` (a field of
+    :class:`chitrakar.params.PortraitParams` such as ``"size_mm"``, or a command's own option
+    such as ``"variants"``); its message then starts with the parameter's plain name
+    (:func:`param_word`: ``"size must be between 10 mm and 5 m, got 3.0 mm"``), which each
+    front end replaces with its own (:meth:`render`: the command line's flag, the Studio's
+    label). ``advice`` is what to do next, for the command line, its ``{param}`` fields named
+    the same way (``"use {segmenter} none to keep all"``); the Studio shows its own hints
+    instead. No library message names a command-line flag.
+    """
 
     #: The command line's exit status for this error.
     exit_code: int = EXIT_USAGE
+    #: The parameter the message is about, if one is.
+    param: str | None = None
+    #: What to do about it, with ``{param}`` fields (``str.format`` syntax), if anything.
+    advice: str | None = None
+
+    def __init__(self, *args: object, param: str | None = None, advice: str | None = None) -> None:
+        super().__init__(*args)
+        if param is not None:
+            self.param = param
+        if advice is not None:
+            self.advice = advice
+
+    def __str__(self) -> str:
+        return self.render()
+
+    def render(self, name: Callable[[str], str] = param_word, *, advice: bool = True) -> str:
+        """The message with every parameter called ``name(param)`` (a flag, a label), and the
+        advice unless ``advice`` is false (pickled and unpickled errors keep both)."""
+        text = super().__str__()
+        if self.param is not None:
+            word = param_word(self.param)
+            if text.startswith(word) and text[len(word) : len(word) + 1] in ("", " ", ":"):
+                text = name(self.param) + text[len(word) :]
+        if advice and self.advice:
+            text += "; " + self.advice.format_map(_Names(name))
+        return text
 
 
 class InputImageError(ChitrakarError):
@@ -31,7 +88,7 @@ class SegmentationError(ChitrakarError):
 
 
 class ParameterError(ChitrakarError):
-    """A parameter is out of range or impossible for this image."""
+    """A parameter is out of range or impossible for this image (``param`` says which)."""
 
 
 class GeometryError(ChitrakarError):
