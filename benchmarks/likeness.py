@@ -41,6 +41,7 @@ import numpy as np
 from chitrakar import pipeline
 from chitrakar.output.render import render_drawing
 from chitrakar.output.score import FACE_SIDE, face_likeness
+from chitrakar.params import DEFAULT_PEN_MM, DEFAULT_SIZE_MM
 
 #: The configurations compared: name -> (PortraitParams overrides, framing constants or None).
 CONFIGS: dict[str, tuple[dict[str, object], tuple[float, float, float, float] | None]] = {
@@ -170,7 +171,7 @@ def main() -> None:
     people = sorted({p for p, _ in gallery})
     print(
         f"# {time.strftime('%Y-%m-%d')}, {len(kept)} photos of {len(people)} people; "
-        f"{args.seeds} seed(s); pen {pipeline.DEFAULT_PEN_MM} mm on {pipeline.DEFAULT_SIZE_MM:g} mm"
+        f"{args.seeds} seed(s); pen {DEFAULT_PEN_MM} mm on {DEFAULT_SIZE_MM:g} mm"
     )
     header = (
         "| config | points | identity distance (mean) | ranked first | HOG finds | Haar finds "

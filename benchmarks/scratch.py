@@ -39,6 +39,7 @@ import numpy as np
 
 from chitrakar import pipeline
 from chitrakar.curve import draw_curve
+from chitrakar.curve.records import CurveParams
 from chitrakar.output.score import likeness
 from chitrakar.person import segment
 from chitrakar.photo import capture
@@ -115,7 +116,7 @@ def _run(
     dropped = prepared.segmentation.dropped_px
     assert params.seed is not None
     for k in range(variants):
-        curve_params = dataclasses.replace(params, seed=params.seed + k).curve_params()
+        curve_params = CurveParams.of(dataclasses.replace(params, seed=params.seed + k))
         curve_params = dataclasses.replace(curve_params, repair_scratches=fixed)
         start = time.perf_counter()
         curve = draw_curve(prepared.tone.tone, prepared.density, curve_params, None, mask)

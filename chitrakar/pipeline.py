@@ -16,10 +16,11 @@ from . import tone
 from .curve import draw_curve, stipple
 from .curve.records import (
     CurveDrawer,
+    CurveParams,
     timed,
 )
 from .output.portrait import Box, Framing, Portrait
-from .params import PortraitParams
+from .params import DEFAULT_MAX_SIZE, PortraitParams
 from .person import face, segment
 from .person.importance import portrait_darkness
 from .photo import capture
@@ -280,7 +281,7 @@ def _read_region(
         return dataclasses.replace(
             capture.load_image(
                 whole.path,
-                max_size=max_size or capture.DEFAULT_MAX_SIZE,
+                max_size=max_size or DEFAULT_MAX_SIZE,
                 crop=source_box,
                 size=long_side,
             ),
@@ -367,7 +368,7 @@ def finish_portrait(
     params = params.with_seed()
     params.validate()
     person = None if params.segmenter == "none" else prepared.segmentation.mask
-    curve = drawer(prepared.tone.tone, prepared.density, params.curve_params(), on_stage, person)
+    curve = drawer(prepared.tone.tone, prepared.density, CurveParams.of(params), on_stage, person)
     portrait = Portrait(
         params=params,
         photo=prepared.photo,

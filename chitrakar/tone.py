@@ -26,8 +26,7 @@ import numpy as np
 from scipy import ndimage
 
 from .errors import ParameterError
-
-ENHANCE_MODES = ("add", "multiply")
+from .params import ENHANCE_MODES
 
 
 @dataclass(frozen=True)

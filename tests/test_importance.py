@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import skimage.data
 
+from chitrakar import params
 from chitrakar.curve import stipple
 from chitrakar.errors import ParameterError
 from chitrakar.person import face, importance
@@ -33,7 +34,7 @@ def test_the_face_gets_more_points_per_area_than_clothes_of_the_same_darkness(
     per_area_clothes = clothes[rows, cols].sum() / clothes.sum()
     assert per_area_face > 4 * per_area_clothes
     # the clothes are drawn at the body weight of their darkness, the face at its own
-    assert target[450, 256] == pytest.approx(0.5 * importance.DEFAULT_BODY)
+    assert target[450, 256] == pytest.approx(0.5 * params.DEFAULT_BODY)
     assert target[oval].min() == pytest.approx(0.5)  # under the dark cap: as it is
 
 

@@ -153,12 +153,12 @@ def test_index_overrides_and_is_checked() -> None:
     assert maskrcnn.select_person(people, [face], (100, 200)) == 0
     assert maskrcnn.select_person(people, [face], (100, 200), index=3) == 2
     for bad in (0, 4):
-        with pytest.raises(SegmentationError, match=r"--person .*has 3 person\(s\), numbered 1..3"):
+        with pytest.raises(SegmentationError, match=r"person .*has 3 person\(s\), numbered 1..3"):
             maskrcnn.select_person(people, [face], (100, 200), index=bad)
 
 
 def test_no_person_suggests_segmenter_none() -> None:
-    with pytest.raises(SegmentationError, match=r"no person found.*--segmenter none"):
+    with pytest.raises(SegmentationError, match=r"no person found.*segmenter none"):
         maskrcnn.select_person([], [_face((10, 10, 40, 40))], (100, 200))
 
 
@@ -222,7 +222,7 @@ def test_segmenter_chooses_by_face_or_index_and_configures_the_model() -> None:
     [("score_threshold", 1.5), ("max_size", 16), ("person_index", 0), ("keep_threshold", 0.0)],
 )
 def test_segmenter_checks_its_options(option: str, value: Any) -> None:
-    with pytest.raises(ParameterError, match=option.replace("person_index", "--person")):
+    with pytest.raises(ParameterError, match=option.replace("person_index", "person counts")):
         maskrcnn.MaskRCNNSegmenter.from_model(_StubModel(), **{option: value})
 
 
@@ -294,7 +294,7 @@ def saved_weights(random_model: Any, tmp_path_factory: pytest.TempPathFactory) -
 
 def test_random_weights_find_no_person(random_model: Any, astronaut: np.ndarray) -> None:
     seg = maskrcnn.MaskRCNNSegmenter.from_model(random_model, max_size=256)
-    with pytest.raises(SegmentationError, match=r"no person found.*--segmenter none"):
+    with pytest.raises(SegmentationError, match=r"no person found.*segmenter none"):
         seg(astronaut / 255.0)
     assert seg.last_people == []
 

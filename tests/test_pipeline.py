@@ -7,7 +7,7 @@ import pytest
 
 from chitrakar.curve import geometry
 from chitrakar.errors import ParameterError, SegmentationError
-from chitrakar.params import PortraitParams
+from chitrakar.params import OPTIONS, SEGMENTERS, PortraitParams
 from chitrakar.photo import capture
 from chitrakar.pipeline import STAGES, make_portrait
 
@@ -252,7 +252,10 @@ def test_face_grown_region_when_the_model_finds_no_person(monkeypatch: pytest.Mo
     from chitrakar.output import export
     from chitrakar.person import segment
 
+    # a segmenter of its own: registered, and a name the parameters take
     monkeypatch.setitem(segment.SEGMENTERS, "blind", lambda: _blind)
+    names = dataclasses.replace(OPTIONS["segmenter"], choices=(*SEGMENTERS, "blind"))
+    monkeypatch.setitem(OPTIONS, "segmenter", names)
     p = make_portrait("sample:astronaut", PortraitParams(points=3000, seed=4, segmenter="blind"))
     assert geometry.is_simple_closed(p.curve.vertices)
     assert p.framing is not None and p.framing.region == "face" and p.framing.note

@@ -269,9 +269,9 @@ def test_issue_seed_has_no_scratch(monkeypatch: pytest.MonkeyPatch) -> None:
     )
     prepared = pipeline.prepare_portrait("sample:grace_hopper", params)
     mask = prepared.segmentation.mask
-    off = dataclasses.replace(params.curve_params(), repair_scratches=False)
+    off = dataclasses.replace(CurveParams.of(params), repair_scratches=False)
     raw = draw_curve(prepared.tone.tone, prepared.density, off, None, mask)
-    fixed = draw_curve(prepared.tone.tone, prepared.density, params.curve_params(), None, mask)
+    fixed = draw_curve(prepared.tone.tone, prepared.density, CurveParams.of(params), None, mask)
     assert raw.scratch is not None and fixed.scratch is not None
     assert raw.scratch.longest_background_share > 0.15
     assert fixed.scratch.repaired >= 1

@@ -340,12 +340,13 @@ def test_uploads_wait_for_a_decoding_slot_then_say_busy(
 
 def test_bad_parameters_are_refused(client: TestClient, astronaut_bytes: bytes) -> None:
     cases = {
-        "points": ("2", "points must be between 3"),
-        "variants": ("0", "variants must be between 1"),
-        "max_size": ("10", "max_size must be between 32"),
-        "segmenter": ("sam", "unknown segmenter"),
-        "frame": ("square", "--frame must be portrait or full"),
-        "person": ("0", "--person counts from 1"),
+        # each named by the page's label (the table's), never by a command-line flag
+        "points": ("2", "Points must be between 3"),
+        "variants": ("0", "Variants must be between 1"),
+        "max_size": ("10", "Working size (px) must be between 32"),
+        "segmenter": ("sam", "Segmenter must be one of mediapipe, maskrcnn, none, got 'sam'"),
+        "frame": ("square", "Framing must be one of portrait, full, got 'square'"),
+        "person": ("0", "Person counts from 1"),
     }
     for field, (value, message) in cases.items():
         response = upload(client, astronaut_bytes, **{field: value})

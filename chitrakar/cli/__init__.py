@@ -15,6 +15,7 @@ import click
 
 from .._version import __version__
 from ..errors import EXIT_USAGE, ChitrakarError
+from ..params import flag
 from . import drawing, photo, portrait, serve
 from ._common import _VERBOSITY
 
@@ -87,7 +88,8 @@ def _run(argv: list[str] | None) -> None:
     except ChitrakarError as exc:
         if debug:
             raise
-        _error_line(f"chitrakar: error: {exc}")
+        # the library names parameters as fields (size_mm): here they are flags (--size)
+        _error_line(f"chitrakar: error: {exc.render(flag)}")
         sys.exit(exc.exit_code)
     except KeyboardInterrupt:
         _error_line("chitrakar: interrupted")

@@ -9,10 +9,8 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from ..curve.records import DEFAULT_EFFORT
 from ..errors import ChitrakarError
-from ..params import replay_command
-from ..person.importance import DEFAULT_BODY, DEFAULT_FEATURES
+from ..params import OPTIONS, Option, flag, replay_command
 from ._common import (
     _VERBOSITY,
     SECONDS,
@@ -34,6 +32,58 @@ if TYPE_CHECKING:
     from ..worker import CurveWorker
 
 
+def portrait_options(command: Any) -> Any:
+    """Add a click option for every parameter of :data:`chitrakar.params.OPTIONS` that has a
+    flag, in the table's order, with its flag, type, default, choices and help; each one's
+    value comes under the field's name (:func:`portrait_params` reads them back)."""
+    for row in reversed([r for r in OPTIONS.values() if r.flag is not None]):
+        command = click.option(*_declarations(row), **_settings(row))(command)
+    return command
+
+
+def _declarations(row: Option) -> list[str]:
+    assert row.flag is not None
+    return [*([row.short] if row.short else []), row.flag, row.name]
+
+
+def _settings(row: Option) -> dict[str, Any]:
+    settings: dict[str, Any] = {"help": row.help}
+    if row.type is bool:
+        return {**settings, "is_flag": True}
+    if row.choices is not None:
+        settings["type"] = click.Choice(list(row.choices))
+    elif row.length:
+        settings["type"] = _Length()
+    else:
+        settings["type"] = row.type
+    settings["default"] = row.cli_default()
+    settings["show_default"] = row.default is not None
+    if row.metavar:
+        settings["metavar"] = row.metavar
+    return settings
+
+
+class _Length(click.ParamType):
+    """A length with its unit (``150mm``, ``6in``), in millimetres (:func:`_length_mm`)."""
+
+    name = "text"
+
+    def convert(
+        self, value: Any, param: click.Parameter | None, ctx: click.Context | None
+    ) -> float:
+        if isinstance(value, float):
+            return value
+        return _length_mm(value, param.opts[-1] if param is not None else "length")
+
+
+def portrait_params(values: dict[str, Any]) -> PortraitParams:
+    """The :class:`PortraitParams` of parsed command-line ``values``, taken out of them (the
+    parameters the command line does not set keep their defaults); not yet validated."""
+    from ..params import PortraitParams
+
+    return PortraitParams(**{name: values.pop(name) for name in OPTIONS if name in values})
+
+
 @click.command()
 @click.argument("photo", metavar="PHOTO", required=False)
 @click.option(
@@ -44,200 +94,19 @@ if TYPE_CHECKING:
     help="Output directory [default: out/<photo stem>].",
 )
 @click.option(
-    "-n",
-    "--points",
-    type=int,
-    default=10_000,
-    show_default=True,
-    help="Number of stipple points (vertices of the curve), 3 to 1,000,000.",
-)
-@click.option(
-    "-s",
-    "--seed",
-    type=int,
-    default=None,
-    help="Random seed; the same seed and options give the same curve. [default: fresh]",
-)
-@click.option(
-    "--variants",
-    type=int,
-    default=1,
-    show_default=True,
-    help="Make K curves from seeds S, S+1, ... (in parallel) to choose from.",
-)
-@click.option(
-    "--segmenter",
-    type=click.Choice(["mediapipe", "maskrcnn", "none"]),
-    default="mediapipe",
-    show_default=True,
-    help="Person segmentation: mediapipe; maskrcnn (the paper's; needs the maskrcnn extra and "
-    "COCO weights); none keeps the whole photo.",
-)
-@click.option(
-    "--weights",
-    default=None,
-    metavar="FILE",
-    help="Mask R-CNN weights (.pth state dict) [default: torchvision's cache].",
-)
-@click.option(
-    "--stippler",
-    type=click.Choice(["voronoi", "probabilistic"]),
-    default="voronoi",
-    show_default=True,
-    help="Weighted Voronoi (even, the best likeness) or the paper's probabilistic stippling.",
-)
-@click.option(
-    "--enhance",
-    type=click.Choice(["add", "multiply"]),
-    default="add",
-    show_default=True,
-    help="How the Laplacian of Gaussian is combined with the grey image.",
-)
-@click.option(
-    "--enhance-weight",
-    type=float,
-    default=1.0,
-    show_default=True,
-    help="Strength of the LoG (edge-emphasis) term (0: no enhancement).",
-)
-@click.option(
-    "--gamma",
-    type=float,
-    default=1.0,
-    show_default=True,
-    help="Darkness exponent for stippling (>1: more points in the darkest areas).",
-)
-@click.option(
-    "--black",
-    type=float,
-    default=0.0,
-    show_default=True,
-    help="Tone level that becomes full black (0..1).",
-)
-@click.option(
-    "--white",
-    type=float,
-    default=1.0,
-    show_default=True,
-    help="Tone level that becomes full white (0..1).",
-)
-@click.option(
-    "--contrast",
-    type=float,
-    default=1.0,
-    show_default=True,
-    help="Contrast around mid grey (1: unchanged).",
-)
-@click.option(
-    "--white-cutoff",
-    type=float,
-    default=1.0,
-    show_default=True,
-    help="No points where the tone is at least this light (e.g. 0.95).",
-)
-@click.option("--invert", is_flag=True, help="Swap dark and light (for light ink on dark paper).")
-@click.option(
-    "--frame",
-    type=click.Choice(["portrait", "full"]),
-    default="portrait",
-    show_default=True,
-    help="portrait: crop to head and shoulders around the chosen face; full: whole photo.",
-)
-@click.option(
-    "--person",
-    type=int,
-    default=None,
-    help="Draw person K (numbered from the left; see chitrakar people PHOTO).",
-)
-@click.option(
     "--camera",
     default=None,
     metavar="CAMERA",
     help="Take the photo from a camera (snapshot/MJPEG/RTSP URL or device index) "
     "instead of PHOTO; PHOTO is then the name of the output.",
 )
+@portrait_options
 @click.option(
-    "--features",
-    type=float,
-    default=DEFAULT_FEATURES,
-    show_default=True,
-    help="Eyes, brows, nose and lips drawn up to 1+W times darker, so they stay crisp "
-    "(MediaPipe face landmarks; 0 = off).",
-)
-@click.option(
-    "--importance",
-    type=click.Choice(["face", "none"]),
-    default="face",
-    show_default=True,
-    help="face: spend the points on the head (face tones stretched, dark hair capped, "
-    "clothes drawn lighter); none: follow the tone alone.",
-)
-@click.option(
-    "--body",
-    type=float,
-    default=DEFAULT_BODY,
-    show_default=True,
-    help="With --importance face: how dark the clothes are drawn (0..1 of their tone).",
-)
-@click.option(
-    "--tone-map",
-    type=click.Choice(["line", "linear"]),
-    default="line",
-    show_default=True,
-    help="line: the drawn ink follows the tone at the pen's width; linear: the paper's "
-    "density = darkness.",
-)
-@click.option(
-    "--size",
-    "size",
-    default="150mm",
-    show_default=True,
-    help="Long side of the drawing on paper (e.g. 150mm, 6in).",
-)
-@click.option(
-    "--pen",
-    "pen",
-    default="0.5mm",
-    show_default=True,
-    help="Width of the pen's line on paper (e.g. 0.5mm); the pictures draw it to scale.",
-)
-@click.option(
-    "--max-size",
+    "--variants",
     type=int,
-    default=1000,
+    default=1,
     show_default=True,
-    help="Long side of the working image in pixels (larger photos are shrunk).",
-)
-@click.option(
-    "--solver",
-    type=click.Choice(["ils", "lk", "greedy-2opt"]),
-    default="ils",
-    show_default=True,
-    help="Tour heuristic: ils (default), lk (shorter, slower), greedy-2opt (fastest).",
-)
-@click.option(
-    "--effort",
-    type=float,
-    default=DEFAULT_EFFORT,
-    show_default=True,
-    help="Perturbation kicks per point for ils / lk (more: shorter tour, slower).",
-)
-@click.option(
-    "--time-budget",
-    type=float,
-    default=None,
-    metavar="SECONDS",
-    help="Quality mode: improve the tour for this long instead of --effort. The kicks "
-    "done are recorded, so the run replays exactly.",
-)
-@click.option(
-    "--uncross",
-    "uncross_method",
-    type=click.Choice(["exact", "raster"]),
-    default="exact",
-    show_default=True,
-    help="Crossing removal: exact grid search, or the paper's raster method (Bresenham "
-    "+ 2-opt) finished by the exact pass.",
+    help="Make K curves from seeds S, S+1, ... (in parallel) to choose from.",
 )
 @click.option(
     "--workers",
@@ -253,7 +122,6 @@ def portrait(
     variants: int,
     workers: int | None,
     no_stages: bool,
-    uncross_method: str,
     camera: str | None,
     **options: Any,
 ) -> None:
@@ -271,7 +139,7 @@ def portrait(
     quiet = _VERBOSITY["level"] == 0  # no progress display, no summary
     from .. import warm
 
-    choices = warm.Choices(options["stippler"], options["solver"], uncross_method)
+    choices = warm.Choices(options["stippler"], options["solver"], options["uncross"])
     missing = warm.cold_components(choices)
     cold = bool(missing)
     if missing and not quiet:
@@ -286,16 +154,10 @@ def portrait(
             from .. import worker
 
             helper = worker.start(
-                stippler=options["stippler"], solver=options["solver"], uncross=uncross_method
+                stippler=options["stippler"], solver=options["solver"], uncross=options["uncross"]
             )
         try:
-            from ..params import PortraitParams
-
-            size_mm = _length_mm(options.pop("size"), "--size")
-            pen_mm = _length_mm(options.pop("pen"), "--pen")
-            params = PortraitParams(
-                uncross=uncross_method, size_mm=size_mm, pen_mm=pen_mm, **options
-            ).with_seed()
+            params = portrait_params(options).with_seed()
             params.validate()
             if cold and variants != 1:
                 # compiled here once, before the variant workers fork (they inherit the kernels)
@@ -580,7 +442,7 @@ def _face_score_text(doc: dict[str, Any], vertices: Any) -> str:
             doc["source"], size=max(width, height), crop=None if box is None else tuple(box)
         )
     except ChitrakarError as error:
-        return f"face likeness: not scored ({error})"
+        return f"face likeness: not scored ({error.render(flag)})"
     if (photo.width, photo.height) != (width, height):
         return "face likeness: not scored (the photo is not the one this curve was made from)"
     face = photo_face_likeness(vertices, photo.rgb, pen_px=drawn.pen_px(width, height))

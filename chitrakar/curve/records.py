@@ -1,36 +1,25 @@
-"""The curve stages' choices, defaults and plain records (no numba, no numpy at import).
+"""The curve stages' plain records (no numba, no numpy at import).
 
 Stages 4 to 6 (stipple, tour, uncross) return these records; :func:`chitrakar.curve.draw_curve`
-bundles them into a :class:`Curve`. Kept apart from the compiled modules so options can be
-validated and finished curves held without loading numba.
+bundles them into a :class:`Curve`. Kept apart from the compiled modules so finished curves can be
+held without loading numba; the stages' choices and defaults are in :mod:`chitrakar.params`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from ..params import OPTIONS
+
 if TYPE_CHECKING:
     import numpy as np
 
-#: Default kicks per point of the iterated local search.
-DEFAULT_EFFORT = 0.6
-
-#: Tour heuristics by name, with a one-line description.
-SOLVERS: dict[str, str] = {
-    "ils": "greedy edge; 2-opt, Or-opt and 3-opt; then double-bridge kicks (effort x n)",
-    "lk": (
-        "alpha-nearness candidates (LKH's), a chained sequential 4-opt descent, then kicks "
-        "repaired with Lin-Kernighan flip chains: slower, shorter (quality mode)"
-    ),
-    "greedy-2opt": "greedy edge, then 2-opt + Or-opt only; no kicks (fastest)",
-}
-
-#: Crossing removal methods: the exact grid search, or the paper's raster method.
-UNCROSS_METHODS = ("exact", "raster")
+    from ..params import PortraitParams
 
 
 @dataclass(frozen=True)
@@ -143,19 +132,28 @@ class RasterReport:
 
 @dataclass(frozen=True)
 class CurveParams:
-    """The options of the curve stages (a part of :class:`chitrakar.pipeline.PortraitParams`)."""
+    """The options of the curve stages: a part of :class:`chitrakar.params.PortraitParams`,
+    with its names and defaults (:meth:`of`)."""
 
     points: int
     seed: int
-    stippler: str = "voronoi"
-    solver: str = "ils"
-    effort: float = DEFAULT_EFFORT
+    stippler: str = OPTIONS["stippler"].default
+    solver: str = OPTIONS["solver"].default
+    effort: float = OPTIONS["effort"].default
     time_budget: float | None = None
-    uncross: str = "exact"
-    raster_connectivity: int = 8
+    uncross: str = OPTIONS["uncross"].default
+    raster_connectivity: int = OPTIONS["raster_connectivity"].default
     #: Repair edges that run over the background (:mod:`chitrakar.scratch`); off only to
     #: measure what it does (``benchmarks/scratch.py``).
     repair_scratches: bool = True
+
+    @classmethod
+    def of(cls, params: PortraitParams) -> CurveParams:
+        """The curve stages' part of ``params``, whose seed must be drawn
+        (:meth:`~chitrakar.params.PortraitParams.with_seed`)."""
+        assert params.seed is not None
+        names = [f.name for f in dataclasses.fields(cls) if f.name != "repair_scratches"]
+        return cls(**{name: getattr(params, name) for name in names})
 
 
 @dataclass

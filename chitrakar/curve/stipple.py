@@ -21,11 +21,11 @@ from collections.abc import Callable
 import numpy as np
 
 from ..errors import ParameterError
+from ..params import MAX_POINTS, MIN_POINTS
+from ..params import STIPPLERS as NAMES
 
 #: Sub-pixel lattice of the jitter (points are multiples of 1/JITTER_STEPS px, plus half a step).
 JITTER_STEPS = 1024
-MIN_POINTS = 3
-MAX_POINTS = 1_000_000
 
 
 def darkness(
@@ -142,7 +142,9 @@ def _check_count(n_points: int, weights: np.ndarray) -> None:
     if n_points > available:
         raise ParameterError(
             f"{n_points:,} points is more than the {available:,} pixels with any darkness "
-            "in this image; use fewer points or a larger --max-size"
+            "in this image",
+            param="points",
+            advice="use fewer points or a larger {max_size}",
         )
 
 
@@ -311,11 +313,11 @@ def _voronoi(
     return voronoi_stipple(weights, n_points, rng=rng)
 
 
-#: Stipplers by name: ``f(tone, n_points, *, alpha, gamma, rng, weights) -> points``.
-STIPPLERS: dict[str, Callable[..., np.ndarray]] = {
-    "probabilistic": probabilistic_stipple,
-    "voronoi": _voronoi,
-}
+#: Stipplers by name (:data:`chitrakar.params.STIPPLERS`, in that order):
+#: ``f(tone, n_points, *, alpha, gamma, rng, weights) -> points``.
+STIPPLERS: dict[str, Callable[..., np.ndarray]] = dict(
+    zip(NAMES, (_voronoi, probabilistic_stipple), strict=True)
+)
 
 
 def stipple(

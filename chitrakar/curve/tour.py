@@ -21,13 +21,14 @@ from scipy.spatial import cKDTree
 
 from .._jit import njit
 from ..errors import GeometryError
+from ..params import DEFAULT_EFFORT, SOLVERS
 from . import geometry
 from ._arraytour import (
     _find,
 )
 from ._search import _local_search, _perturb
 from .candidates import DEFAULT_NEIGHBOURS, alpha_neighbour_lists, neighbour_lists
-from .records import DEFAULT_EFFORT, SOLVERS, TourInfo
+from .records import TourInfo
 
 #: Flips in a Lin-Kernighan chain of the ``lk`` solver's kicks.
 LK_DEPTH = 25

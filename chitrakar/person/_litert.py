@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import SegmentationError
 
 
-def load_interpreter(file: str, num_threads: int, *, what: str, advice: str = "install it") -> Any:
+def load_interpreter(file: str, num_threads: int, *, what: str, advice: str | None = None) -> Any:
     """A ready LiteRT interpreter for ``chitrakar/models/<file>``.
 
     Parameters
@@ -28,8 +28,9 @@ def load_interpreter(file: str, num_threads: int, *, what: str, advice: str = "i
         Interpreter threads.
     what : str
         What needs it, for the messages ("the face models").
-    advice : str
-        What to do when the runtime is missing.
+    advice : str, optional
+        What else to do when the runtime is missing, besides installing it (the error's
+        ``advice``, with ``{param}`` fields).
 
     Raises
     ------
@@ -40,7 +41,7 @@ def load_interpreter(file: str, num_threads: int, *, what: str, advice: str = "i
         from ai_edge_litert.interpreter import Interpreter
     except ImportError as exc:  # pragma: no cover - depends on the platform's wheels
         raise SegmentationError(
-            f"{what} need the ai-edge-litert package ({exc}); {advice}"
+            f"{what} need the ai-edge-litert package ({exc}): install it", advice=advice
         ) from None
     model = resources.files("chitrakar.models").joinpath(file)
     try:

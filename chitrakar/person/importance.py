@@ -26,8 +26,9 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from ..errors import ParameterError
+from ..params import DEFAULT_BODY, DEFAULT_FEATURES
 
-if TYPE_CHECKING:  # numpy and scipy load when a map is made: the CLI reads the defaults here
+if TYPE_CHECKING:  # numpy and scipy load when a map is made
     import numpy as np
 
 #: MediaPipe FaceMesh's face oval (FACEMESH_FACE_OVAL, walked as a closed loop from the top).
@@ -50,9 +51,6 @@ MAX_FACE_GAIN = 2.5
 FACE_GAMMA = 1.5
 #: Large dark areas (hair, a hat, a dark collar) are drawn no darker than this (features excepted).
 DARK_CAP = 0.6
-#: Defaults of :func:`portrait_darkness` (chosen by ``benchmarks/likeness.py``).
-DEFAULT_BODY = 0.35
-DEFAULT_FEATURES = 2.0
 
 
 def face_oval_mask(shape: tuple[int, ...], landmarks: np.ndarray) -> np.ndarray:

@@ -31,6 +31,7 @@ from scipy import ndimage
 
 from ..errors import MissingDependencyError, ParameterError, SegmentationError
 from ..photo.capture import as_rgb, resize_float
+from .segment import KEEP_ALL, SEE_PEOPLE
 
 # for annotations only: torch is optional, and chitrakar.face imports chitrakar.segment, whose
 # registry names this module (importing face here at run time would close that circle)
@@ -60,15 +61,17 @@ WEIGHTS_NOT_FOUND = (
     "Mask R-CNN weights not found (looked for {path}): run `python -c 'import torchvision; "
     'torchvision.models.detection.maskrcnn_resnet50_fpn(weights="DEFAULT")\'` '
     "on a machine with internet and copy the file it saves in ~/.cache/torch/hub/checkpoints "
-    "to that path, or pass --weights FILE"
+    "to that path"
 )
+#: ... and the advice that goes with it.
+WEIGHTS_ADVICE = "or give the file with {weights} FILE"
 
 
 class MaskRCNNUnavailable(MissingDependencyError, SegmentationError):
     """PyTorch or the COCO weights are not installed: not the photo's fault."""
 
 
-NO_PERSON = "no person found in the photo by Mask R-CNN; use --segmenter none to keep all"
+NO_PERSON = "no person found in the photo by Mask R-CNN"
 
 #: The state-dict entry whose first dimension is the number of labels the model predicts.
 _CLASS_KEY = "roi_heads.box_predictor.cls_score.weight"
@@ -243,13 +246,15 @@ def select_person(
         If ``people`` is empty, or ``index`` is not one of them.
     """
     if not people:
-        raise SegmentationError(NO_PERSON)
+        raise SegmentationError(NO_PERSON, advice=KEEP_ALL)
     count = len(people)
     if index is not None:
         if not 1 <= index <= count:
             raise SegmentationError(
-                f"--person {index}: the photo has {count} person(s), numbered 1..{count} "
-                "from the left (see chitrakar people PHOTO)"
+                f"person {index}: the photo has {count} person(s), numbered 1..{count} "
+                "from the left",
+                param="person",
+                advice=SEE_PEOPLE,
             )
         return index - 1
     height, width = int(image_shape[0]), int(image_shape[1])
@@ -383,7 +388,9 @@ def load_model(
         if path.is_file():
             state = _read_state_dict(path)
         elif not download:
-            raise MaskRCNNUnavailable(WEIGHTS_NOT_FOUND.format(path=path))
+            raise MaskRCNNUnavailable(
+                WEIGHTS_NOT_FOUND.format(path=path), param="weights", advice=WEIGHTS_ADVICE
+            )
         else:
             url = torchvision.models.detection.MaskRCNN_ResNet50_FPN_Weights.DEFAULT.url
             try:
@@ -392,7 +399,9 @@ def load_model(
                 )
             except (OSError, RuntimeError, ValueError) as exc:  # URLError is an OSError
                 raise MaskRCNNUnavailable(
-                    f"{WEIGHTS_NOT_FOUND.format(path=path)} (download failed: {exc})"
+                    f"{WEIGHTS_NOT_FOUND.format(path=path)} (download failed: {exc})",
+                    param="weights",
+                    advice=WEIGHTS_ADVICE,
                 ) from None
     head = state.get(_CLASS_KEY)
     num_classes = int(head.shape[0]) if head is not None else COCO_NUM_CLASSES
@@ -510,7 +519,7 @@ class MaskRCNNSegmenter:
         if max_size < 32:
             raise ParameterError(f"max_size must be at least 32 px, got {max_size}")
         if person_index is not None and person_index < 1:
-            raise ParameterError(f"--person counts from 1, got {person_index}")
+            raise ParameterError(f"person counts from 1, got {person_index}", param="person")
         if keep_threshold is not None and not 0.0 < keep_threshold <= 1.0:
             raise ParameterError(f"keep_threshold must be in (0, 1], got {keep_threshold}")
         self.device = device

@@ -19,6 +19,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..errors import SegmentationError
+from ..params import SEGMENTERS as NAMES
 from ..photo.capture import resize_float
 from ._litert import invoke, load_interpreter
 
@@ -27,6 +28,12 @@ MIN_PERSON_FRACTION = 0.005
 #: Parts of the person mask joined to its main body only through a neck narrower than about
 #: twice this share of the long side are dropped (:func:`drop_detached`).
 BRIDGE_SHARE = 0.01
+
+
+#: The advice of an error for a photo without a person (:attr:`ChitrakarError.advice`).
+KEEP_ALL = "use {segmenter} none to keep all"
+#: The advice of an error for a person that is not in the photo.
+SEE_PEOPLE = "see chitrakar people PHOTO"
 
 
 class Segmenter(Protocol):
@@ -74,7 +81,7 @@ class MediaPipeSelfieSegmenter:
             self.MODEL,
             num_threads,
             what="the mediapipe segmenter",
-            advice="install it, or use --segmenter none",
+            advice="or use {segmenter} none",
         )
         self._input = self._interpreter.get_input_details()[0]["index"]
         self._output = self._interpreter.get_output_details()[0]["index"]
@@ -98,12 +105,10 @@ def _maskrcnn() -> Segmenter:
     return MaskRCNNSegmenter()
 
 
-#: Segmenter factories by name.
-SEGMENTERS: dict[str, Callable[[], Segmenter]] = {
-    "mediapipe": MediaPipeSelfieSegmenter,
-    "maskrcnn": _maskrcnn,
-    "none": lambda: _whole_image,
-}
+#: Segmenter factories by name (:data:`chitrakar.params.SEGMENTERS`, in that order).
+SEGMENTERS: dict[str, Callable[[], Segmenter]] = dict(
+    zip(NAMES, (MediaPipeSelfieSegmenter, _maskrcnn, lambda: _whole_image), strict=True)
+)
 
 
 def get_segmenter(name: str) -> Segmenter:
@@ -172,12 +177,14 @@ def choose_person(people: Sequence[Person], shape: tuple[int, int], index: int |
     """``index`` (1-based, left to right) if given; else the one with the largest face
     (ties: nearest the centre); else the largest region."""
     if not people:
-        raise SegmentationError("no person found in the photo; use --segmenter none to keep all")
+        raise SegmentationError("no person found in the photo", advice=KEEP_ALL)
     if index is not None:
         if not 1 <= index <= len(people):
             raise SegmentationError(
-                f"--person {index}: the photo has {len(people)} person(s), numbered 1.."
-                f"{len(people)} from the left (see chitrakar people PHOTO)"
+                f"person {index}: the photo has {len(people)} person(s), numbered 1.."
+                f"{len(people)} from the left",
+                param="person",
+                advice=SEE_PEOPLE,
             )
         return people[index - 1]
     with_face = [p for p in people if p.face is not None]
@@ -296,8 +303,7 @@ def no_person_error(labels: np.ndarray) -> SegmentationError:
     largest = labels.max()
     share = 0.0 if largest == 0 else np.bincount(labels.ravel())[1:].max() / labels.size
     return SegmentationError(
-        f"no person found in the photo (largest region covers {share:.1%}); "
-        "use --segmenter none to keep all"
+        f"no person found in the photo (largest region covers {share:.1%})", advice=KEEP_ALL
     )
 
 

@@ -24,10 +24,8 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from ..errors import InputImageError
+from ..params import DEFAULT_MAX_SIZE, MIN_SIDE
 
-#: The smallest photo side we accept, in pixels.
-MIN_SIDE = 32
-DEFAULT_MAX_SIZE = 1000
 #: Photos declaring more pixels than this are refused before decoding: 80 Mpx (a 61 Mpx
 #: camera's full frame passes; decoding one costs at most 4 bytes a pixel, 320 MB, in uint8).
 MAX_PIXELS = 80_000_000
@@ -124,7 +122,9 @@ def load_image(
         Missing, unreadable, truncated, too small or too large.
     """
     if max_size < MIN_SIDE:
-        raise InputImageError(f"--max-size must be at least {MIN_SIDE} px, got {max_size}")
+        raise InputImageError(
+            f"max size must be at least {MIN_SIDE} px, got {max_size}", param="max_size"
+        )
     text = os.fspath(source)
     if text.startswith("sample:"):
         name = text.removeprefix("sample:")

@@ -18,9 +18,12 @@ every route; no route takes a path from the request.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
+import inspect
 import ipaddress
 import json
 import secrets
+import typing
 import urllib.parse
 from collections.abc import AsyncIterator, Awaitable, Callable
 from contextlib import asynccontextmanager
@@ -46,7 +49,7 @@ from ..errors import (
     ReachabilityError,
     RobotError,
 )
-from ..photo import capture
+from ..params import MIN_SIDE
 from ..photo.camera import CameraError, grab_frame, parse_camera
 from . import jobs
 from .jobs import Busy, Conflict, JobParams, JobStore, NotFound, check_photo, safe_name
@@ -168,7 +171,7 @@ def create_app(
     @app.exception_handler(ChitrakarError)
     async def library_error(request: Request, exc: ChitrakarError) -> JSONResponse:
         status = next(code for kind, code in _STATUS if isinstance(exc, kind))
-        return JSONResponse({"detail": str(exc)}, status_code=status)
+        return JSONResponse({"detail": jobs.message(exc)}, status_code=status)
 
     @app.exception_handler(RequestValidationError)
     async def bad_request(request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -192,6 +195,7 @@ def create_app(
     @app.get("/api/info")
     def info() -> dict[str, Any]:
         """What this server offers: camera, robot, choices and limits."""
+        fields = jobs.form_fields()
         return {
             "name": "Chitrakar Studio",
             "version": __version__,
@@ -207,16 +211,12 @@ def create_app(
                 "size_mm": round(config.drawing.size * 1000, 1),
                 "sheet_mm": [round(config.sheet.width * 1000), round(config.sheet.height * 1000)],
             },
-            "defaults": {
-                "points": jobs.DEFAULT_POINTS,
-                "variants": jobs.DEFAULT_VARIANTS,
-                "max_size": capture.DEFAULT_MAX_SIZE,
-            },
+            # the form: every field's label, default, and choices or limits (from the table)
+            "fields": fields,
+            "defaults": {name: field["default"] for name, field in fields.items()},
             "choices": {"points": list(POINT_CHOICES), "variants": list(VARIANT_CHOICES)},
             "limits": {
-                "points": [3, jobs.MAX_POINTS],
-                "variants": [1, jobs.MAX_VARIANTS],
-                "max_size": [capture.MIN_SIDE, jobs.MAX_WORKING_SIZE],
+                **{name: [f["min"], f["max"]] for name, f in fields.items() if "min" in f},
                 "upload_bytes": jobs.MAX_UPLOAD_BYTES,
             },
             "max_jobs": store.max_jobs,
@@ -227,26 +227,20 @@ def create_app(
         """Every job, newest first."""
         return {"jobs": store.list()}
 
-    @app.post("/api/jobs", status_code=201)
-    def create_job(
-        photo: Annotated[UploadFile, File(description="the photo (JPEG, PNG, WebP, ...)")],
-        points: Annotated[int, Form()] = jobs.DEFAULT_POINTS,
-        variants: Annotated[int, Form()] = jobs.DEFAULT_VARIANTS,
-        max_size: Annotated[int, Form()] = capture.DEFAULT_MAX_SIZE,
-        seed: Annotated[int | None, Form()] = None,
-        segmenter: Annotated[str, Form()] = "mediapipe",
-        frame: Annotated[str, Form()] = "portrait",
-        person: Annotated[int | None, Form()] = None,
-    ) -> dict[str, Any]:
+    def create_job(photo: UploadFile, **form: Any) -> dict[str, Any]:
         """Upload a photo and start making its variants; returns the job (state queued)."""
-        params = JobParams(points, variants, max_size, seed, segmenter, frame, person)
+        params = JobParams(**form)
         params.validate()  # before the photo is decoded: cheap mistakes first
         data = photo.file.read(jobs.MAX_UPLOAD_BYTES + 1)
         if len(data) > jobs.MAX_UPLOAD_BYTES:
             raise _too_large()
         name = safe_name(photo.filename)
-        suffix, size = check_photo(data, name, max_size=max_size)
+        suffix, size = check_photo(data, name, max_size=params.max_size)
         return store.create(data, suffix, name, size, params)
+
+    # the photo, then one form field for each of JobParams' fields (FastAPI reads the signature)
+    create_job.__signature__ = _form_signature()  # type: ignore[attr-defined]
+    app.post("/api/jobs", status_code=201)(create_job)
 
     @app.get("/api/jobs/{job_id}")
     def get_job(job_id: str) -> dict[str, Any]:
@@ -420,12 +414,33 @@ def create_app(
         if camera is None:
             raise NotFound("no camera is configured (start the server with --camera)")
         data = grab_frame(camera, timeout=5.0, retries=1)
-        suffix, _ = check_photo(data, camera_label or "camera", max_size=capture.MIN_SIDE)
+        suffix, _ = check_photo(data, camera_label or "camera", max_size=MIN_SIDE)
         return Response(
             data, media_type=jobs.MEDIA_TYPES[suffix], headers={"Cache-Control": "no-store"}
         )
 
     return app
+
+
+def _form_signature() -> inspect.Signature:
+    """``create_job``'s parameters: the photo, then every field of :class:`JobParams` as a
+    form field with its type and default."""
+    photo = inspect.Parameter(
+        "photo",
+        inspect.Parameter.POSITIONAL_OR_KEYWORD,
+        annotation=Annotated[UploadFile, File(description="the photo (JPEG, PNG, WebP, ...)")],
+    )
+    hints = typing.get_type_hints(JobParams)
+    fields = [
+        inspect.Parameter(
+            spec.name,
+            inspect.Parameter.KEYWORD_ONLY,
+            default=spec.default,
+            annotation=Annotated[hints[spec.name], Form(title=jobs.label(spec.name))],
+        )
+        for spec in dataclasses.fields(JobParams)
+    ]
+    return inspect.Signature([photo, *fields], return_annotation=dict[str, Any])
 
 
 # Variant files and photos never change once written.

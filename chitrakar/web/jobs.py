@@ -52,10 +52,10 @@ import numpy as np
 from PIL import Image
 
 from .._fileio import atomic_write
-from ..curve import stipple
 from ..errors import ChitrakarError, InputImageError, MissingDependencyError, ParameterError
 from ..output.export import read_curve
-from ..params import PortraitParams
+from ..params import MIN_POINTS, MIN_SIDE, OPTIONS, Option, PortraitParams
+from ..params import label as table_label
 from ..photo import capture
 from ..photo.camera import photo_from_bytes
 from ..variants import read_variants, variant_likeness
@@ -91,8 +91,23 @@ MEDIA_TYPES = {
 MAX_POINTS = 100_000
 MAX_VARIANTS = 24
 MAX_WORKING_SIZE = 4000
-DEFAULT_POINTS = 10_000
 DEFAULT_VARIANTS = 6
+#: The portrait parameters a job takes: those of the table with a label (the page offers
+#: them), each with the web's tighter limits where it has them.
+FORM_OPTIONS: dict[str, Option] = {
+    name: row for name, row in OPTIONS.items() if row.label is not None
+} | {
+    "points": dataclasses.replace(
+        OPTIONS["points"], high=MAX_POINTS, rule=f"must be between {MIN_POINTS} and {MAX_POINTS:,}"
+    ),
+    "max_size": dataclasses.replace(
+        OPTIONS["max_size"],
+        high=MAX_WORKING_SIZE,
+        rule=f"must be between {MIN_SIDE} and {MAX_WORKING_SIZE} px",
+    ),
+}
+#: The Studio's own fields' labels (the portrait parameters' are in the table).
+LABELS = {"variants": "Variants"}
 #: Memory the Studio stays within (server, upload checks and job processes), MB, and what
 #: each part takes at most, the worst photo under the limits counted (a flat 79 Mpx RGBA PNG:
 #: 480 MB to decode). benchmarks/memory.py, 4 uploads of a 60 Mpx PNG at once: 1,326 MB in
@@ -136,7 +151,6 @@ PHOTO_NAME = re.compile(r"photo\.(" + "|".join(MEDIA_TYPES) + ")")
 STATES = frozenset({"queued", "running", "done", "error"})
 log = logging.getLogger("chitrakar.web")
 _SAFE_NAME = re.compile(r"[^A-Za-z0-9._ -]+")
-_CLI_ADVICE = re.compile(r"[;,]\s*(?:use|give|try) --\S+.*$")
 
 
 class NotFound(ChitrakarError):
@@ -160,46 +174,69 @@ def default_max_jobs() -> int:
 
 @dataclass(frozen=True)
 class JobParams:
-    """What a person chooses for a job; the rest of :class:`PortraitParams` keeps its default."""
+    """What a person chooses for a job: how many variants, and the portrait parameters of
+    :data:`FORM_OPTIONS` (with their defaults); the rest of :class:`PortraitParams` keeps its
+    default. The API's form fields are these (:func:`chitrakar.web.app.create_app`)."""
 
-    points: int = DEFAULT_POINTS
+    points: int = OPTIONS["points"].default
     variants: int = DEFAULT_VARIANTS
-    max_size: int = capture.DEFAULT_MAX_SIZE
-    seed: int | None = None
-    segmenter: str = "mediapipe"
-    frame: str = "portrait"
-    person: int | None = None
+    max_size: int = OPTIONS["max_size"].default
+    seed: int | None = OPTIONS["seed"].default
+    segmenter: str = OPTIONS["segmenter"].default
+    frame: str = OPTIONS["frame"].default
+    person: int | None = OPTIONS["person"].default
 
     def portrait_params(self) -> PortraitParams:
-        return PortraitParams(
-            points=self.points,
-            seed=self.seed,
-            max_size=self.max_size,
-            segmenter=self.segmenter,
-            frame=self.frame,
-            person=self.person,
-        )
+        return PortraitParams(**{name: getattr(self, name) for name in FORM_OPTIONS})
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
     def validate(self) -> None:
         """Raise :class:`ParameterError` for values outside the web's or the library's range."""
-        if not stipple.MIN_POINTS <= self.points <= MAX_POINTS:
-            raise ParameterError(
-                f"points must be between {stipple.MIN_POINTS} and {MAX_POINTS:,}, "
-                f"got {self.points:,}"
-            )
+        for name, row in FORM_OPTIONS.items():
+            row.check(getattr(self, name))
         if not 1 <= self.variants <= MAX_VARIANTS:
             raise ParameterError(
-                f"variants must be between 1 and {MAX_VARIANTS}, got {self.variants}"
-            )
-        if not capture.MIN_SIDE <= self.max_size <= MAX_WORKING_SIZE:
-            raise ParameterError(
-                f"max_size must be between {capture.MIN_SIDE} and {MAX_WORKING_SIZE} px, "
-                f"got {self.max_size}"
+                f"variants must be between 1 and {MAX_VARIANTS}, got {self.variants}",
+                param="variants",
             )
         self.portrait_params().validate()
+
+
+def label(name: str) -> str:
+    """How the Studio names parameter ``name`` (a job's field, or any of the table's)."""
+    return LABELS.get(name) or table_label(name)
+
+
+def message(error: ChitrakarError) -> str:
+    """``error`` as the Studio says it: parameters by their labels, no command-line advice
+    (the page shows its own hint, :data:`HINTS`)."""
+    return error.render(label, advice=False)
+
+
+def form_fields() -> dict[str, dict[str, Any]]:
+    """The form's fields for the page: label, default, and choices (with their labels) or
+    limits, from the table (and the web's own limits and fields)."""
+    fields: dict[str, dict[str, Any]] = {}
+    defaults = JobParams()
+    for spec in dataclasses.fields(JobParams):
+        row = FORM_OPTIONS.get(spec.name)
+        field_: dict[str, Any] = {
+            "label": label(spec.name),
+            "default": getattr(defaults, spec.name),
+        }
+        if row is None:  # variants
+            field_["min"], field_["max"] = 1, MAX_VARIANTS
+        elif row.choices is not None:
+            field_["choices"] = list(row.choices)
+            field_["choice_labels"] = list(row.choice_labels or row.choices)
+        else:  # the form's fields are whole numbers: an open bound is the next one in
+            low = None if row.low is None else int(row.low) + row.low_open
+            high = None if row.high is None else int(row.high) - row.high_open
+            field_["min"], field_["max"] = low, high
+        fields[spec.name] = field_
+    return fields
 
 
 def safe_name(filename: str | None) -> str:
@@ -316,9 +353,10 @@ def run_job(
         )
         conn.send(("done",))
     except MissingDependencyError as exc:
-        conn.send(("error", "MissingDependency", str(exc)))  # whatever stage it was needed in
+        # whatever stage it was needed in
+        conn.send(("error", "MissingDependency", message(exc)))
     except ChitrakarError as exc:
-        conn.send(("error", type(exc).__name__, str(exc)))
+        conn.send(("error", type(exc).__name__, message(exc)))
     except Exception as exc:
         traceback.print_exc()
         conn.send(("error", "internal", f"internal error: {type(exc).__name__}: {exc}"))
@@ -848,8 +886,8 @@ def _describe(doc: dict[str, Any]) -> str:
     state, stage = doc.get("state"), doc.get("stage")
     done, total = int(doc.get("done") or 0), int(doc.get("total") or 0)
     if state == "error":
-        # the library advises command-line options; the page has its own hint
-        text = _CLI_ADVICE.sub("", str(doc.get("error")))
+        # in the Studio's words already (message): no command-line advice; the hint is apart
+        text = str(doc.get("error"))
         return text[:1].upper() + text[1:] + ("" if text.endswith(".") else ".")
     if state == "done":
         return f"{total} variant{'s' if total != 1 else ''} ready"

@@ -125,6 +125,23 @@ function fillSelect(select, values, chosen, label) {
   }
 }
 
+// The form's labels, choices, defaults and limits, as the server's table has them (/api/info).
+function setupForm(fields) {
+  for (const span of document.querySelectorAll("[data-field]")) {
+    const field = fields[span.dataset.field];
+    if (field) span.textContent = field.label;
+  }
+  const frame = fields.frame;
+  fillSelect($("frame"), frame.choices, frame.default,
+    (value) => frame.choice_labels[frame.choices.indexOf(value)]);
+  for (const [id, name] of [["max-size", "max_size"], ["seed", "seed"], ["person", "person"]]) {
+    const field = fields[name];
+    if (field.min !== null) $(id).min = String(field.min);
+    if (field.max !== null && field.max <= Number.MAX_SAFE_INTEGER) $(id).max = String(field.max);
+    if (field.default !== null) $(id).value = String(field.default);
+  }
+}
+
 // ---- the photo ---------------------------------------------------------------------------
 
 function setPhoto(blob, name) {
@@ -803,7 +820,7 @@ async function start() {
   state.info = info;
   fillSelect($("points"), info.choices.points, info.defaults.points, (n) => n.toLocaleString());
   fillSelect($("variants"), info.choices.variants, info.defaults.variants, String);
-  $("max-size").value = String(info.defaults.max_size);
+  setupForm(info.fields);
   $("max-mb").textContent = String(Math.round(info.limits.upload_bytes / 2 ** 20));
   $("take-photo").hidden = !info.camera;
   if (info.camera) $("take-photo").title = `from ${info.camera}`;
