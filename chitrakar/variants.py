@@ -169,7 +169,9 @@ def read_variants(outdir: Path) -> dict[str, Any]:
     try:
         doc = json.loads(path.read_text())
     except FileNotFoundError:
-        raise ParameterError(f"{path}: no such file (make variants with --variants K)") from None
+        raise ParameterError(
+            f"{path}: no such file", param="variants", advice="make variants with {variants} K"
+        ) from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ParameterError(f"{path}: cannot read ({exc})") from None
     check_variants(doc, str(path))

@@ -346,7 +346,8 @@ def test_the_library_names_no_flag() -> None:
     # by field; the front ends put in their flags or labels
     root = Path(params.__file__).parent
     stages = ["params.py", "curve/stipple.py", "person/segment.py", "person/maskrcnn.py"]
-    for name in [*stages, "photo/capture.py", "person/_litert.py", "tone.py"]:
+    others = ["photo/capture.py", "person/_litert.py", "tone.py", "variants.py"]
+    for name in [*stages, *others, "drawing/job.py", "drawing/plotter.py"]:
         tree = ast.parse((root / name).read_text())
         messages: list[ast.AST] = [n for n in ast.walk(tree) if isinstance(n, ast.Raise)]
         messages += [

@@ -180,8 +180,8 @@ def check_fits_device(sheet_xy: np.ndarray, config: DrawingConfig) -> None:
         raise ReachabilityError(
             f"a {w:.0f} x {h:.0f} mm drawing on the {paper.label} page reaches "
             f"x {lo[0] * 1000:.0f}..{hi[0] * 1000:.0f} mm, y {lo[1] * 1000:.0f}..{hi[1] * 1000:.0f}"
-            f" mm, outside the {device.label}'s {aw * 1000:g} x {ah * 1000:g} mm work area: "
-            "choose a smaller --size or --paper"
+            f" mm, outside the {device.label}'s {aw * 1000:g} x {ah * 1000:g} mm work area",
+            advice="choose a smaller {size} or {paper}",
         )
 
 

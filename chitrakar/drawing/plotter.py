@@ -116,8 +116,8 @@ def hpgl_text(sheet_xy: np.ndarray, paper: Paper, *, device: str = "hp7475a") ->
         raise ReachabilityError(
             f"a {w:.0f} x {h:.0f} mm drawing does not fit the {device}'s "
             f"{(x1 - x0) * unit:.1f} x {(y1 - y0) * unit:.1f} mm range on {paper.label} paper "
-            f"(vpype would cut the line into {strokes} pieces): choose a smaller --size or "
-            "a larger --paper"
+            f"(vpype would cut the line into {strokes} pieces)",
+            advice="choose a smaller {size} or a larger {paper}",
         )
     return text
 
