@@ -93,9 +93,11 @@ def make_variants(
         Worker processes (default: the number of cores).
     """
     if not 1 <= count <= MAX_VARIANTS:
-        raise ParameterError(f"--variants must be between 1 and {MAX_VARIANTS}, got {count}")
+        raise ParameterError(
+            f"variants must be between 1 and {MAX_VARIANTS}, got {count}", param="variants"
+        )
     if workers is not None and workers < 1:
-        raise ParameterError(f"--workers must be at least 1, got {workers}")
+        raise ParameterError(f"workers must be at least 1, got {workers}", param="workers")
     params = params.with_seed()
     assert params.seed is not None
     prepared = prepare_portrait(source, params)

@@ -170,8 +170,8 @@ def check_fits_device(sheet_xy: np.ndarray, config: DrawingConfig) -> None:
         if not ((pw <= aw + 1e-9 and ph <= ah + 1e-9) or (ph <= aw + 1e-9 and pw <= ah + 1e-9)):
             raise ReachabilityError(
                 f"the {paper.label} page does not fit the {device.label}'s "
-                f"{aw * 1000:g} x {ah * 1000:g} mm travel either way round: choose a smaller "
-                "--paper"
+                f"{aw * 1000:g} x {ah * 1000:g} mm travel either way round",
+                advice="choose a smaller {paper}",
             )
         return
     lo, hi = sheet_xy.min(axis=0), sheet_xy.max(axis=0)
