@@ -187,8 +187,10 @@ def test_params_is_a_leaf() -> None:
             imported.update(alias.name for alias in node.names)
     ours = {name for name in imported if name.startswith(".") or name.startswith("chitrakar")}
     assert ours == {".errors"}, ours
+    # what importing it loads beyond the package root: errors, and no numpy
     code = (
-        "import sys, chitrakar.params; print(sorted(m for m in sys.modules if 'chitrakar.' in m))"
+        "import sys, chitrakar; before = set(sys.modules); import chitrakar.params; "
+        "print(sorted(m for m in set(sys.modules) - before if 'chitrakar' in m or 'numpy' in m))"
     )
     loaded = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True

@@ -9,13 +9,11 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from ..drawing.urscript import planned_seconds, split_programs
 from ..errors import ChitrakarError
 from ._common import (
     _VERBOSITY,
     SECONDS,
     _check_writable,
-    _curve_label,
     _load_curve,
     _minutes,
     _Path,
@@ -123,10 +121,9 @@ def plan(
 
     from ..drawing.config import load_config
     from ..drawing.job import plan_drawing
-    from ..output.export import curve_geometry
 
-    doc = _load_curve(curve)
-    vertices, width, height = curve_geometry(doc, _curve_label(curve))
+    read = _load_curve(curve)
+    vertices, width, height = read.vertices, read.width, read.height
     overrides: dict[str, dict[str, str]] = {
         "drawing": {k: v for k, v in (("size", size), ("margin", margin)) if v},
         "paper": {k: v for k, v in (("size", paper), ("orientation", orientation)) if v},
@@ -375,6 +372,8 @@ def send(
             f"{checked.lowest * 1000:.1f} mm above the paper (a dry run stays "
             f"{config.motion.pen_up * 1000:g} mm above it); plan it with --dry-run"
         )
+    from ..drawing.urscript import planned_seconds, split_programs
+
     programs = split_programs(text)
     host = host or config.robot.host
     if not host:

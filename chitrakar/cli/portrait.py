@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from ..errors import ChitrakarError
-from ..params import OPTIONS, Option, flag, replay_command
+from ..params import OPTIONS, Option, PortraitParams, flag, replay_command
 from ._common import (
     _VERBOSITY,
     SECONDS,
@@ -27,7 +27,6 @@ from ._common import (
 if TYPE_CHECKING:
     from ..curve.records import ScratchReport
     from ..output.portrait import Portrait
-    from ..params import PortraitParams
     from ..photo.capture import Photo
     from ..worker import CurveWorker
 
@@ -79,8 +78,6 @@ class _Length(click.ParamType):
 def portrait_params(values: dict[str, Any]) -> PortraitParams:
     """The :class:`PortraitParams` of parsed command-line ``values``, taken out of them (the
     parameters the command line does not set keep their defaults); not yet validated."""
-    from ..params import PortraitParams
-
     return PortraitParams(**{name: values.pop(name) for name in OPTIONS if name in values})
 
 
@@ -331,7 +328,7 @@ def _portrait_variants(
             stages=stages,
             on_done=done,
             # each variant's command names the folder it will be in once the run is done
-            command_for=lambda p, folder: replay_command(photo, p, outdir / folder.name, 0),
+            command_for=lambda p, folder: _replay(photo, p, outdir / folder.name),
         )
     finally:
         if bar is not None:
@@ -393,12 +390,11 @@ def score(curve_dir: Path, sigma: float | None) -> None:
     """
 
     from ..errors import InputImageError, ParameterError
-    from ..output.export import curve_geometry
     from ..output.render import read_tone_png
     from ..output.score import likeness
 
-    doc = _load_curve(curve_dir / "curve.json")
-    vertices, width, height = curve_geometry(doc, str(curve_dir / "curve.json"))
+    read = _load_curve(curve_dir / "curve.json")
+    doc, vertices, width, height = read.doc, read.vertices, read.width, read.height
     tone_path = curve_dir / "tone.png"
     if not tone_path.exists():
         raise InputImageError(f"{tone_path}: no such file (made by chitrakar portrait)")
@@ -425,7 +421,6 @@ def _face_score_text(doc: dict[str, Any], vertices: Any) -> str:
     """The face as drawn, scored again from the photo the curve was made from."""
     from ..errors import ChitrakarError
     from ..output.score import photo_face_likeness
-    from ..params import PortraitParams
     from ..photo import capture
 
     width, height = int(doc["width"]), int(doc["height"])
@@ -453,3 +448,7 @@ def _face_score_text(doc: dict[str, Any], vertices: Any) -> str:
         f"face likeness {face.value:.4f} (landmark error {face.landmark_error:.4f} eye "
         f"distances{identity}) with a {pen_mm:g} mm pen on {size_mm:g} mm"
     )
+
+
+def _replay(photo: str, params: PortraitParams, outdir: Path) -> list[str]:
+    return replay_command(photo, params, outdir, 0)

@@ -91,7 +91,7 @@ class TourInfo:
 
 @dataclass(frozen=True)
 class UncrossResult:
-    """Outcome of :func:`chitrakar.uncross.uncross`.
+    """Outcome of :func:`chitrakar.curve.uncross.uncross`.
 
     Attributes
     ----------
@@ -143,7 +143,7 @@ class CurveParams:
     time_budget: float | None = None
     uncross: str = OPTIONS["uncross"].default
     raster_connectivity: int = OPTIONS["raster_connectivity"].default
-    #: Repair edges that run over the background (:mod:`chitrakar.scratch`); off only to
+    #: Repair edges that run over the background (:mod:`chitrakar.curve.scratch`); off only to
     #: measure what it does (``benchmarks/scratch.py``).
     repair_scratches: bool = True
 

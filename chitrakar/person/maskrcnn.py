@@ -2,10 +2,10 @@
 
 The paper segments the sitter with Mask R-CNN. This module runs torchvision's
 ``maskrcnn_resnet50_fpn`` (ResNet-50-FPN, COCO's 91 labels, person = label 1) as a
-:class:`~chitrakar.segment.Segmenter`: :class:`MaskRCNNSegmenter` finds every person instance,
-chooses one (the person whose mask holds the largest face, or person K from the left), and returns
-that person's soft probability map for the shared post-processing in
-:func:`chitrakar.segment.person_mask`.
+:class:`~chitrakar.person.segment.Segmenter`: :class:`MaskRCNNSegmenter` finds every person
+instance, chooses one (the person whose mask holds the largest face, or person K from the left),
+and returns that person's soft probability map for the shared post-processing in
+:func:`chitrakar.person.segment.person_mask`.
 
 PyTorch and torchvision are imported only when a model is loaded or run, so importing this module
 costs nothing and works without them (``pip install 'chitrakar[maskrcnn]'`` adds them). The COCO
@@ -31,10 +31,10 @@ from scipy import ndimage
 
 from ..errors import MissingDependencyError, ParameterError, SegmentationError
 from ..photo.capture import as_rgb, resize_float
-from .segment import KEEP_ALL, SEE_PEOPLE
+from ._advice import KEEP_ALL, SEE_PEOPLE
 
-# for annotations only: torch is optional, and chitrakar.face imports chitrakar.segment, whose
-# registry names this module (importing face here at run time would close that circle)
+# for annotations only: torch is optional (imported when a model is loaded), and Face is only
+# named in annotations here
 if TYPE_CHECKING:
     import torch
 
@@ -90,7 +90,7 @@ def _torch() -> tuple[Any, Any]:
 
 
 @dataclass(frozen=True, eq=False)  # eq=False: comparing the mask arrays with == is ambiguous
-class Person:
+class PersonInstance:
     """One person instance found by Mask R-CNN.
 
     Attributes
@@ -136,7 +136,7 @@ def postprocess(
     *,
     score_threshold: float = 0.5,
     label: int = PERSON_LABEL,
-) -> list[Person]:
+) -> list[PersonInstance]:
     """The person instances of one torchvision detection result, at the image's size.
 
     Parameters
@@ -156,7 +156,7 @@ def postprocess(
 
     Returns
     -------
-    list of Person
+    list of PersonInstance
         Sorted left to right by the x of their mask's centroid. Instances whose mask nowhere
         reaches 0.5 are left out: no person region can be made of them.
     """
@@ -185,7 +185,9 @@ def postprocess(
             continue  # nowhere sure: no region can come of it (a degenerate box, say)
         x0, y0, x1, y1 = boxes[i]
         people.append(
-            Person(np.clip(mask, 0.0, 1.0), (x0 * sx, y0 * sy, x1 * sx, y1 * sy), float(scores[i]))
+            PersonInstance(
+                np.clip(mask, 0.0, 1.0), (x0 * sx, y0 * sy, x1 * sx, y1 * sy), float(scores[i])
+            )
         )
     return sorted(people, key=lambda p: p.center_x)
 
@@ -212,7 +214,7 @@ def _holding(mask: np.ndarray, box: tuple[float, float, float, float]) -> float:
 
 
 def select_person(
-    people: Sequence[Person],
+    people: Sequence[PersonInstance],
     faces: Sequence[Face | Sequence[float]],
     image_shape: tuple[int, ...],
     *,
@@ -222,10 +224,10 @@ def select_person(
 
     Parameters
     ----------
-    people : sequence of Person
+    people : sequence of PersonInstance
         Left to right, as :func:`postprocess` returns them.
     faces : sequence of Face or (x0, y0, x1, y1)
-        Faces in the photo (:func:`chitrakar.face.detect_faces`), or their boxes.
+        Faces in the photo (:func:`chitrakar.person.face.detect_faces`), or their boxes.
     image_shape : tuple
         ``(H, W, ...)`` of the photo.
     index : int, optional
@@ -289,7 +291,7 @@ def keep_hair(probability: np.ndarray, keep_threshold: float | None = KEEP_THRES
     probability above ``keep_threshold`` that is connected (8-neighbourhood) to the confident
     part (>= 0.5) is kept: the map is stretched piecewise linearly, ``keep_threshold -> 0.5`` and
     ``1 -> 1``, so it stays soft and monotone and the shared 0.5 threshold of
-    :func:`chitrakar.segment.person_mask` cuts it at ``keep_threshold``. Unsure pixels not
+    :func:`chitrakar.person.segment.person_mask` cuts it at ``keep_threshold``. Unsure pixels not
     connected to the person stay below 0.5.
 
     Parameters
@@ -452,14 +454,14 @@ class MaskRCNNSegmenter:
         kept (:func:`keep_hair`); None returns the instance mask as it is.
     face_detector : callable, optional
         ``rgb -> faces`` used to choose among several people; default
-        :func:`chitrakar.face.detect_faces`.
+        :func:`chitrakar.person.face.detect_faces`.
     download : bool
         Let torchvision download the COCO weights when they are not cached.
 
     Attributes
     ----------
     model : torch.nn.Module
-    last_people : list of Person
+    last_people : list of PersonInstance
         Every person instance of the last call, left to right.
     last_choice : int or None
         Position in :attr:`last_people` of the person the last call returned.
@@ -527,7 +529,7 @@ class MaskRCNNSegmenter:
         self.max_size = int(max_size)
         self.person_index = person_index
         self.keep_threshold = keep_threshold
-        self.last_people: list[Person] = []
+        self.last_people: list[PersonInstance] = []
         self.last_choice: int | None = None
 
     def _attach(self, model: Any) -> None:
@@ -561,12 +563,12 @@ class MaskRCNNSegmenter:
             keep = (out["labels"] == PERSON_LABEL) & (out["scores"] >= self.score_threshold)
             return {k: _array(out[k][keep]) for k in ("boxes", "labels", "scores", "masks")}
 
-    def people(self, rgb: np.ndarray) -> list[Person]:
+    def people(self, rgb: np.ndarray) -> list[PersonInstance]:
         """Every person instance in ``rgb`` (H, W, 3) float in [0, 1], left to right."""
         image = as_rgb(rgb)
         return postprocess(self._raw(image), image.shape, score_threshold=self.score_threshold)
 
-    def choose(self, rgb: np.ndarray, people: Sequence[Person]) -> np.ndarray:
+    def choose(self, rgb: np.ndarray, people: Sequence[PersonInstance]) -> np.ndarray:
         """The map :meth:`__call__` returns, for ``people`` already found in ``rgb``."""
         faces: Sequence[Face | Sequence[float]] = []
         if self.person_index is None and len(people) > 1:

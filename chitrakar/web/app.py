@@ -11,7 +11,7 @@ rebinding; with a token every ``/api`` request must carry it (``Authorization: B
 ``?token=`` for EventSource and links); requests that change something must come from the
 page's own origin when a browser sends them; bodies are limited (photos to 25 MiB, refused
 with 413 before they are read when the length is announced, and as soon as they pass it when
-not). Job ids are server-made and checked against :data:`~chitrakar.web.jobs.JOB_ID` on
+not). Job ids are server-made and checked against :data:`~chitrakar.web.store.JOB_ID` on
 every route; no route takes a path from the request.
 """
 
@@ -41,6 +41,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from .._version import __version__
 from ..drawing.config import device_presets, load_config
 from ..errors import (
+    CameraError,
     ChitrakarError,
     ConfigError,
     InputImageError,
@@ -50,10 +51,11 @@ from ..errors import (
     RobotError,
 )
 from ..params import MIN_SIDE
-from ..photo.camera import CameraError, grab_frame, parse_camera
+from ..photo.camera import grab_frame, parse_camera
 from . import jobs
-from .jobs import Busy, Conflict, JobParams, JobStore, NotFound, check_photo, safe_name
+from .jobs import Busy, Conflict, JobParams, NotFound, check_photo, safe_name
 from .robot import FORMATS, NO_ROBOT, PlanCache, RobotSender
+from .store import FINAL_STATES, JobStore, own_file
 
 STATIC = Path(__file__).parent / "static"
 #: Points offered on the page (any count in range goes through the API).
@@ -120,13 +122,13 @@ def create_app(
         Where jobs live (``DATA/jobs/<id>/``); created if missing. Jobs already there are
         listed again, with their choices.
     config_path : Path, optional
-        Drawing configuration overriding the packaged one (:func:`chitrakar.config.load_config`);
-        ``[robot] host`` enables "Send to robot".
+        Drawing configuration overriding the packaged one
+        (:func:`chitrakar.drawing.config.load_config`); ``[robot] host`` enables "Send to robot".
     token : str, optional
         Required on every ``/api`` request when given. Without one the app answers only
         requests addressed to a loopback name.
     camera : str, optional
-        A camera (:func:`chitrakar.camera.parse_camera`); enables "Take photo".
+        A camera (:func:`chitrakar.photo.camera.parse_camera`); enables "Take photo".
     max_jobs : int, optional
         Jobs that may run at once (default: one per core).
     robot_poll_interval : float
@@ -262,7 +264,7 @@ def create_app(
                 elif quiet >= SSE_KEEPALIVE_S:
                     quiet = 0.0
                     yield ": still here\n\n"  # keeps proxies from closing an idle stream
-                if job["state"] in jobs.FINAL_STATES:
+                if job["state"] in FINAL_STATES:
                     return
                 await asyncio.sleep(SSE_INTERVAL_S)
                 quiet += SSE_INTERVAL_S
@@ -288,7 +290,7 @@ def create_app(
         path = store.folder(job_id) / "contact-sheet.png"
         if not path.is_file():
             raise NotFound("this job has no contact sheet yet")
-        return FileResponse(jobs.own_file(path), media_type="image/png")
+        return FileResponse(own_file(path), media_type="image/png")
 
     @app.get("/api/jobs/{job_id}/variants/{index}/curve.svg")
     def variant_svg(job_id: str, index: int) -> FileResponse:

@@ -1,0 +1,7 @@
+"""What the person stage's errors advise (:attr:`chitrakar.errors.ChitrakarError.advice`:
+``{param}`` fields, which each front end names its way)."""
+
+#: For a photo in which no person is found.
+KEEP_ALL = "use {segmenter} none to keep all"
+#: For a person (``person``) that is not in the photo.
+SEE_PEOPLE = "see chitrakar people PHOTO"
