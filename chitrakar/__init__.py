@@ -15,9 +15,9 @@ drawn with ``drawing.job.plan_drawing`` (placement, motion, URScript) and sent b
 The subpackages are layered, each importing only from the layers below it (``make lint``
 checks this, and that no import cycle comes back): ``cli`` > ``web`` > the orchestration
 (``study``, ``variants``, ``pipeline``, ``worker``, ``warm``) > ``output`` > ``robot`` >
-``drawing`` (and, until it is made a leaf, ``params``) > ``curve``, ``tone``, ``person`` >
-``photo`` > the leaves (``errors``, ``_version``, ``_fileio``, ``_cache``, ``_jit``, ``data``);
-the layers are ``[tool.importlinter]`` in ``pyproject.toml``.
+``drawing`` > ``curve``, ``tone``, ``person`` > ``photo`` > the leaves (``params``, the option
+table and the stages' vocabularies, ``_fileio``, ``_jit``; below them ``errors``,
+``_version``, ``_cache``, ``data``); the layers are ``[tool.importlinter]`` in ``pyproject.toml``.
 
 The front doors are also names of this package (``chitrakar.make_portrait``, ...): each is
 imported on first use, so ``import chitrakar`` alone loads neither numpy nor numba.

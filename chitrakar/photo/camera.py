@@ -246,7 +246,9 @@ def capture_photo(
         The frame is smaller than :data:`chitrakar.photo.capture.MIN_SIDE`.
     """
     if max_size < capture.MIN_SIDE:
-        raise InputImageError(f"--max-size must be at least {capture.MIN_SIDE} px, got {max_size}")
+        raise InputImageError(
+            f"max size must be at least {capture.MIN_SIDE} px, got {max_size}", param="max_size"
+        )
     data = grab_frame(
         spec,
         timeout=timeout,
