@@ -323,6 +323,21 @@ def test_an_error_is_named_by_flag_on_the_command_line_and_by_label_in_the_studi
     assert err == "chitrakar: error: --size must be between 10 mm and 5 m, got 3.0 mm\n"
 
 
+def test_the_command_line_keeps_its_error_lines(capsys: pytest.CaptureFixture[str]) -> None:
+    cases = {
+        ("--points", "2"): "--points must be between 3 and 1,000,000, got 2",
+        ("--person", "0"): "--person counts from 1, got 0",
+        ("--max-size", "10"): "--max-size must be at least 32, got 10",
+        ("--pen", "40mm"): "--pen must be between 0.05 mm and a tenth of the size, got 40.0 mm",
+        ("--size", "150"): "--size needs a unit, e.g. 150mm",
+        ("--black", "0.6", "--white", "0.5"): "--black must be below white, got 0.6 and 0.5",
+    }
+    for extra, line in cases.items():
+        with pytest.raises(SystemExit):
+            main(["portrait", "x.png", "-q", *extra])
+        assert capsys.readouterr().err == f"chitrakar: error: {line}\n", extra
+
+
 def test_advice_is_for_the_command_line_only() -> None:
     from chitrakar.web import jobs
 
@@ -348,7 +363,7 @@ def test_the_library_names_no_flag() -> None:
     # by field; the front ends put in their flags or labels
     root = Path(params.__file__).parent
     stages = ["params.py", "curve/stipple.py", "person/segment.py", "person/maskrcnn.py"]
-    others = ["photo/capture.py", "person/_litert.py", "tone.py", "variants.py"]
+    others = ["photo/capture.py", "photo/camera.py", "person/_litert.py", "tone.py", "variants.py"]
     for name in [*stages, *others, "drawing/job.py", "drawing/plotter.py"]:
         tree = ast.parse((root / name).read_text())
         messages: list[ast.AST] = [n for n in ast.walk(tree) if isinstance(n, ast.Raise)]
