@@ -51,7 +51,9 @@ IMPORTANCE_MAPS = ("face", "none")
 #: Defaults of :func:`chitrakar.person.importance.portrait_darkness` (chosen by
 #: ``benchmarks/likeness.py``): how dark the clothes are drawn, how much darker the features.
 DEFAULT_BODY = 0.35
-DEFAULT_FEATURES = 2.0
+#: (features: 2 until the tour's lift and refinement, benchmarks/likeness.py at 10,000 points on
+#: all 30 photos, 2 seeds: 0.75 with them 0.626 mean distance against 0.631 at 0.5, 0.658 at 2)
+DEFAULT_FEATURES = 0.75
 #: The drawing's long side and the pen's width on paper, in mm (as ``[drawing] size`` and
 #: ``[pen] width`` of the drawing configuration).
 DEFAULT_SIZE_MM = 150.0
@@ -72,6 +74,13 @@ DEFAULT_EFFORT = 0.6
 MAX_EFFORT = 100.0
 #: Crossing removal methods: the exact grid search, or the paper's raster method.
 UNCROSS_METHODS = ("exact", "raster")
+#: The default lift of the tour (:attr:`chitrakar.curve.records.CurveParams.lift`; chosen by
+#: ``benchmarks/likeness.py``: 0.3 and more were worse).
+DEFAULT_LIFT = 0.1
+#: The default rounds of vertex moves after the tour
+#: (:attr:`chitrakar.curve.records.CurveParams.refine`; chosen by ``benchmarks/likeness.py``:
+#: 3 and 4 were worse).
+DEFAULT_REFINE = 2
 
 
 # -- the table ----------------------------------------------------------------------------------
@@ -406,6 +415,12 @@ class PortraitParams:
         "+ 2-opt) finished by the exact pass.",
     )
     raster_connectivity: int = option(8, choices=(4, 8), rule="must be 4 or 8")
+    #: The tour runs along the tone's level lines (:attr:`chitrakar.curve.CurveParams.lift`;
+    #: 0: a plain tour).
+    lift: float = option(DEFAULT_LIFT, low=0.0, high=10.0, rule="must be in [0, 10]")
+    #: Rounds of vertex moves after the tour, so the line's ink follows the density
+    #: (:func:`chitrakar.curve.refine.refine_vertices`; 0: none).
+    refine: int = option(DEFAULT_REFINE, low=0, high=100, rule="must be between 0 and 100 rounds")
 
     def validate(self) -> None:
         """Raise :class:`ParameterError` for any impossible value (NaN and infinity too);

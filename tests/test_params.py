@@ -52,6 +52,8 @@ BAD = {
     "time_budget": (0.0, "time budget must be in (0, 3600] s"),
     "uncross": ("none", "uncross must be one of exact, raster"),
     "raster_connectivity": (6, "raster connectivity must be 4 or 8"),
+    "lift": (-0.1, "lift must be in [0, 10], got -0.1"),
+    "refine": (101, "refine must be between 0 and 100 rounds, got 101"),
 }
 
 #: Every parameter the command line sets away from its default.
@@ -117,10 +119,10 @@ def test_the_record_in_curve_json_keeps_its_fields_and_defaults() -> None:
         "frame": "portrait", "person": None, "weights": None, "mask_threshold": 0.5,
         "feather_px": 4.0, "cat": "CAT16", "sigma": 1.0, "laplace_radius": 1, "enhance": "add",
         "enhance_weight": 1.0, "stippler": "voronoi", "gamma": 1.0, "black": 0.0, "white": 1.0,
-        "contrast": 1.0, "invert": False, "white_cutoff": 1.0, "features": 2.0,
+        "contrast": 1.0, "invert": False, "white_cutoff": 1.0, "features": 0.75,
         "tone_map": "line", "importance": "face", "body": 0.35, "size_mm": 150.0,
         "pen_mm": 0.5, "solver": "ils", "effort": 0.6, "time_budget": None,
-        "uncross": "exact", "raster_connectivity": 8,
+        "uncross": "exact", "raster_connectivity": 8, "lift": 0.1, "refine": 2,
     }  # fmt: skip
     assert list(dataclasses.asdict(PortraitParams())) == list(OPTIONS)
 
@@ -172,8 +174,13 @@ def test_the_stages_take_their_vocabularies_from_the_table() -> None:
             assert getattr(stage, name, None) in (None, getattr(params, name))
     curve = records.CurveParams.of(ODD)
     assert (curve.points, curve.solver, curve.uncross) == (1234, "lk", "raster")
-    assert records.CurveParams(points=3, seed=1) == records.CurveParams.of(
-        PortraitParams(points=3, seed=1)
+    # a portrait's curve takes the table's defaults (a bare CurveParams has no lift, no refine)
+    made = records.CurveParams.of(PortraitParams(seed=1))
+    for spec in dataclasses.fields(records.CurveParams):
+        if spec.name not in ("seed", "repair_scratches"):
+            assert getattr(made, spec.name) == OPTIONS[spec.name].default, spec.name
+    assert records.CurveParams(points=3, seed=1) == dataclasses.replace(
+        records.CurveParams.of(PortraitParams(points=3, seed=1)), lift=0.0, refine=0
     )
 
 
@@ -265,7 +272,7 @@ def test_the_replay_command_gives_what_it_gave_before_the_table() -> None:
     before = (
         "--points 10000 --seed 5 --segmenter mediapipe --frame portrait --stippler voronoi "
         "--enhance add --enhance-weight 1.0 --gamma 1.0 --black 0.0 --white 1.0 --contrast 1.0 "
-        "--white-cutoff 1.0 --features 2.0 --importance face --body 0.35 --tone-map line "
+        "--white-cutoff 1.0 --features 0.75 --importance face --body 0.35 --tone-map line "
         "--size 200mm --pen 0.3mm --max-size 1000 --solver ils --effort 0.6 --uncross exact "
         "--person 2 --weights w.pth --invert"
     ).split()

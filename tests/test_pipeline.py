@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from chitrakar.curve import geometry
+from chitrakar.curve.records import CurveParams
 from chitrakar.errors import ParameterError, SegmentationError
 from chitrakar.params import OPTIONS, SEGMENTERS, PortraitParams
 from chitrakar.photo import capture
@@ -80,13 +81,30 @@ def test_errors() -> None:
 
 
 @pytest.mark.parametrize(
-    "options", [{"solver": "lk"}, {"uncross": "raster"}, {"solver": "greedy-2opt", "effort": 0}]
+    "options",
+    [
+        {"solver": "lk"},
+        {"uncross": "raster"},
+        {"solver": "greedy-2opt", "effort": 0},
+        {"lift": 0.3, "refine": 4},
+    ],
 )
 def test_solver_and_uncross_choices(options: dict) -> None:
     p = make_portrait("sample:camera", PortraitParams(points=1500, seed=3, max_size=300, **options))
     assert geometry.is_simple_closed(p.curve.vertices)
     assert p.curve.tour_info.solver == p.params.solver
     assert (p.curve.raster_report is not None) == (p.params.uncross == "raster")
+
+
+def test_lift_and_refine_are_checked() -> None:
+    with pytest.raises(ParameterError, match="lift"):
+        PortraitParams(lift=-0.1).validate()
+    with pytest.raises(ParameterError, match="lift"):
+        PortraitParams(lift=float("nan")).validate()
+    with pytest.raises(ParameterError, match="refine"):
+        PortraitParams(refine=-1).validate()
+    curve = CurveParams.of(PortraitParams(seed=1, lift=0.2, refine=3))
+    assert (curve.lift, curve.refine) == (0.2, 3)
 
 
 def test_time_budget_run_replays_from_its_kicks() -> None:
@@ -277,7 +295,9 @@ def test_face_grown_region_when_the_model_finds_no_person(monkeypatch: pytest.Mo
 #: sample:grace_hopper --seed 2026``, default options). A change of this number is a change of
 #: every user's curve for the same seed: make it only on purpose (new defaults), never as a
 #: side effect of moving code.
-DEMO_VERTICES_SHA256 = "dae576fb5d10b22ca9438898d6a512b863208c133ce118b62e2550537ea1da3f"
+#: (Changed on purpose by issue 12's defaults, lift 0.1, refine 2, features 0.75; with
+#: ``features=2.0, lift=0.0, refine=0`` the curve is still dae576fb..., the one before.)
+DEMO_VERTICES_SHA256 = "1043c461c01de1a7d157b4fb026020261903330b75ac6c552fce0f06115aab34"
 
 
 def test_the_demo_curve_is_the_same_vertex_for_vertex() -> None:

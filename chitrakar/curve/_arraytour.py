@@ -32,7 +32,11 @@ def _find(parent: np.ndarray, i: int) -> int:
 def _d(xy: np.ndarray, i: int, j: int) -> float:
     dx = xy[i, 0] - xy[j, 0]
     dy = xy[i, 1] - xy[j, 1]
-    return np.sqrt(dx * dx + dy * dy)
+    s = dx * dx + dy * dy
+    for k in range(2, xy.shape[1]):  # a lifted tour (solve_tour's ``lift``): a third axis
+        dz = xy[i, k] - xy[j, k]
+        s += dz * dz
+    return np.sqrt(s)
 
 
 @njit(cache=True)

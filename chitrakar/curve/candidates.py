@@ -98,7 +98,7 @@ def alpha_neighbour_lists(
         return neighbour_lists(xy, k)
     near = neighbour_lists(xy, max(k, min(pool, n - 1)))
     try:
-        ea, eb = delaunay_edges(xy, near)
+        ea, eb = delaunay_edges(xy[:, :2], near)  # of the plane (a lifted tour's too)
     except QhullError:  # all points on a line
         return neighbour_lists(xy, k)
     target = 0.0 if tour_length is None else TARGET_SHARE * tour_length
@@ -108,5 +108,5 @@ def alpha_neighbour_lists(
     alpha = _kopt.alpha_values(xy, pi, ea, eb, near)
     # smallest alpha first (distance breaks ties: near is nearest first and the sort stable)
     chosen = np.take_along_axis(near, np.argsort(alpha, axis=1, kind="stable")[:, :k], axis=1)
-    dist = np.hypot(*(xy[chosen] - xy[:, None, :]).transpose(2, 0, 1))
+    dist = np.sqrt(((xy[chosen] - xy[:, None, :]) ** 2).sum(axis=2))
     return np.ascontiguousarray(np.take_along_axis(chosen, np.argsort(dist, axis=1), axis=1))

@@ -143,6 +143,13 @@ class CurveParams:
     time_budget: float | None = None
     uncross: str = OPTIONS["uncross"].default
     raster_connectivity: int = OPTIONS["raster_connectivity"].default
+    #: The tour runs along the tone's level lines: each point is lifted by the (smoothed) tone
+    #: times this many image long sides, and the tour made short in 3-d (0: a plain tour;
+    #: a portrait's default is :data:`chitrakar.params.DEFAULT_LIFT`).
+    lift: float = 0.0
+    #: Rounds of vertex moves after the tour (:func:`chitrakar.curve.refine.refine_vertices`;
+    #: a portrait's default is :data:`chitrakar.params.DEFAULT_REFINE`).
+    refine: int = 0
     #: Repair edges that run over the background (:mod:`chitrakar.curve.scratch`); off only to
     #: measure what it does (``benchmarks/scratch.py``).
     repair_scratches: bool = True

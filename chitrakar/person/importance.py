@@ -12,7 +12,8 @@ than the jacket. :func:`portrait_darkness` turns tone into the darkness the draw
 * **large dark areas** (hair, a hat): capped at :data:`DARK_CAP`, so they keep their outline
   but do not take the budget from the face;
 * **features** (eyes, brows, nose and lips from :func:`chitrakar.person.face.feature_mask`): their
-  darkness raised up to ``1 + features`` times, so that they stay crisp;
+  darkness raised up to ``1 + features`` times (``features`` 0.75 by default), so that
+  they stay crisp;
 * **body** (the rest of the person: clothes, shoulders): darkness times ``body``, fading
   smoothly from the head, so a dark jacket is drawn as a light grey and does not eat the
   points.
