@@ -417,10 +417,27 @@ class PortraitParams:
     raster_connectivity: int = option(8, choices=(4, 8), rule="must be 4 or 8")
     #: The tour runs along the tone's level lines (:attr:`chitrakar.curve.CurveParams.lift`;
     #: 0: a plain tour).
-    lift: float = option(DEFAULT_LIFT, low=0.0, high=10.0, rule="must be in [0, 10]")
+    lift: float = option(
+        DEFAULT_LIFT,
+        low=0.0,
+        high=10.0,
+        rule="must be in [0, 10]",
+        flag="--lift",
+        help="How strongly the tour follows the tone's level lines, so strokes run along the "
+        "face's shapes (0: the plain shortest tour).",
+    )
     #: Rounds of vertex moves after the tour, so the line's ink follows the density
     #: (:func:`chitrakar.curve.refine.refine_vertices`; 0: none).
-    refine: int = option(DEFAULT_REFINE, low=0, high=100, rule="must be between 0 and 100 rounds")
+    refine: int = option(
+        DEFAULT_REFINE,
+        low=0,
+        high=100,
+        rule="must be between 0 and 100 rounds",
+        flag="--refine",
+        metavar="ROUNDS",
+        help="Rounds of small vertex moves after the tour, so the line's ink follows the tone "
+        "(0: none).",
+    )
 
     def validate(self) -> None:
         """Raise :class:`ParameterError` for any impossible value (NaN and infinity too);

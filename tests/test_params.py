@@ -257,7 +257,8 @@ def test_a_time_budget_replays_as_the_kicks_it_did() -> None:
 
 
 def test_the_replay_command_gives_what_it_gave_before_the_table() -> None:
-    # the same flags and values as the hand-written command had (the order is the table's)
+    # the same flags and values as the hand-written command had (the order is the table's),
+    # and --lift and --refine, which it lacked (its curves came out different when replayed)
     def pairs(argv: list[str]) -> set[tuple[str, ...]]:
         out, k = set(), 5
         while k < len(argv):
@@ -274,7 +275,7 @@ def test_the_replay_command_gives_what_it_gave_before_the_table() -> None:
         "--enhance add --enhance-weight 1.0 --gamma 1.0 --black 0.0 --white 1.0 --contrast 1.0 "
         "--white-cutoff 1.0 --features 0.75 --importance face --body 0.35 --tone-map line "
         "--size 200mm --pen 0.3mm --max-size 1000 --solver ils --effort 0.6 --uncross exact "
-        "--person 2 --weights w.pth --invert"
+        "--person 2 --weights w.pth --invert --lift 0.1 --refine 2"
     ).split()
     odd = PortraitParams(seed=5, person=2, weights="w.pth", invert=True, size_mm=200, pen_mm=0.3)
     argv = replay_command("x.png", odd, Path("out/x"), 0)
