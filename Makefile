@@ -37,7 +37,10 @@ format: $(STAMP)
 	$(BIN)/ruff check --fix $(SRC)
 	$(BIN)/ruff format $(SRC)
 
+# warm first: a pull that changed a kernel's source leaves the cache cold, and the tests that pin
+# a command's exact output would see the "compiling kernels once" line (a no-op when warm)
 test: lint
+	$(BIN)/chitrakar warm --all --quiet
 	$(BIN)/python -m pytest -q
 
 $(FULL_STAMP): pyproject.toml
@@ -48,6 +51,7 @@ $(FULL_STAMP): pyproject.toml
 
 # lint + every test, the PyTorch ones too (Mask R-CNN wiring; a 6 GB venv, ~2 min to create)
 test-full: lint $(FULL_STAMP)
+	$(FULL_BIN)/chitrakar warm --all --quiet
 	$(FULL_BIN)/python -m pytest -q
 
 serve: $(STAMP)
