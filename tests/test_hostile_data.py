@@ -115,14 +115,17 @@ def fresh_copy(first: tuple[Path, dict[str, bytes]], tmp_path: Path) -> Path:
 def rerun_after_pictures(
     first: tuple[Path, dict[str, bytes]], tmp_path: Path
 ) -> tuple[Path, dict[str, bytes], subprocess.Popen[bytes]]:
-    """A rerun (seed 2) into a copy of the first run's folder, once its curve.png is written
-    (while the score and stages.png are still being made): the folder, its files, the run."""
+    """A rerun (seed 2) into a copy of the first run's folder, stopped (SIGSTOP) as soon as its
+    curve.png is written, while tone.png and stages.png are still to come: the folder, its
+    files, the run. (Stopped, because on a loaded machine the few tens of milliseconds before
+    the folder swap could pass before the test's signal arrives.)"""
     out = fresh_copy(first, tmp_path)
     before = snapshot(out)
     mark = time.time_ns()
     proc = chitrakar("portrait", *SMALL, "-o", str(out), "-s", "2")
     try:
         wait_for(newer_file(tmp_path, "curve.png", mark), 60, "the new curve.png", proc)
+        os.kill(proc.pid, signal.SIGSTOP)
     except BaseException:
         proc.kill()
         proc.communicate()
@@ -151,7 +154,8 @@ def test_sigterm_or_sighup_cleans_up_like_ctrl_c(
     out, before, proc = rerun_after_pictures(first_run, tmp_path)
     try:
         helpers = children(proc.pid)
-        proc.send_signal(signum)
+        proc.send_signal(signum)  # pending until the run continues
+        os.kill(proc.pid, signal.SIGCONT)
         _, err = proc.communicate(timeout=30)
     finally:
         proc.kill()
