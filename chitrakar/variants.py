@@ -93,9 +93,11 @@ def make_variants(
         Worker processes (default: the number of cores).
     """
     if not 1 <= count <= MAX_VARIANTS:
-        raise ParameterError(f"--variants must be between 1 and {MAX_VARIANTS}, got {count}")
+        raise ParameterError(
+            f"variants must be between 1 and {MAX_VARIANTS}, got {count}", param="variants"
+        )
     if workers is not None and workers < 1:
-        raise ParameterError(f"--workers must be at least 1, got {workers}")
+        raise ParameterError(f"workers must be at least 1, got {workers}", param="workers")
     params = params.with_seed()
     assert params.seed is not None
     prepared = prepare_portrait(source, params)
@@ -169,7 +171,9 @@ def read_variants(outdir: Path) -> dict[str, Any]:
     try:
         doc = json.loads(path.read_text())
     except FileNotFoundError:
-        raise ParameterError(f"{path}: no such file (make variants with --variants K)") from None
+        raise ParameterError(
+            f"{path}: no such file", param="variants", advice="make variants with {variants} K"
+        ) from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ParameterError(f"{path}: cannot read ({exc})") from None
     check_variants(doc, str(path))

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from chitrakar.curve import geometry
+from chitrakar.curve.records import CurveParams
 from chitrakar.errors import ParameterError, SegmentationError
-from chitrakar.params import PortraitParams
+from chitrakar.params import OPTIONS, SEGMENTERS, PortraitParams
 from chitrakar.photo import capture
 from chitrakar.pipeline import STAGES, make_portrait
 
@@ -96,13 +97,13 @@ def test_solver_and_uncross_choices(options: dict) -> None:
 
 
 def test_lift_and_refine_are_checked() -> None:
-    with pytest.raises(ParameterError, match="--lift"):
+    with pytest.raises(ParameterError, match="lift"):
         PortraitParams(lift=-0.1).validate()
-    with pytest.raises(ParameterError, match="--lift"):
+    with pytest.raises(ParameterError, match="lift"):
         PortraitParams(lift=float("nan")).validate()
-    with pytest.raises(ParameterError, match="--refine"):
+    with pytest.raises(ParameterError, match="refine"):
         PortraitParams(refine=-1).validate()
-    curve = PortraitParams(seed=1, lift=0.2, refine=3).curve_params()
+    curve = CurveParams.of(PortraitParams(seed=1, lift=0.2, refine=3))
     assert (curve.lift, curve.refine) == (0.2, 3)
 
 
@@ -269,7 +270,10 @@ def test_face_grown_region_when_the_model_finds_no_person(monkeypatch: pytest.Mo
     from chitrakar.output import export
     from chitrakar.person import segment
 
+    # a segmenter of its own: registered, and a name the parameters take
     monkeypatch.setitem(segment.SEGMENTERS, "blind", lambda: _blind)
+    names = dataclasses.replace(OPTIONS["segmenter"], choices=(*SEGMENTERS, "blind"))
+    monkeypatch.setitem(OPTIONS, "segmenter", names)
     p = make_portrait("sample:astronaut", PortraitParams(points=3000, seed=4, segmenter="blind"))
     assert geometry.is_simple_closed(p.curve.vertices)
     assert p.framing is not None and p.framing.region == "face" and p.framing.note

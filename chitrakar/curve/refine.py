@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 #: Each round moves a vertex by at most this many pixels (the rounds:
-#: :data:`chitrakar.curve.records.DEFAULT_REFINE`).
+#: :data:`chitrakar.params.DEFAULT_REFINE`).
 REFINE_STEP = 0.5
 #: The ink is compared at this scale (pixels of the working image).
 REFINE_SIGMA = 2.0

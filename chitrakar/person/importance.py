@@ -29,8 +29,9 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from ..errors import ParameterError
+from ..params import DEFAULT_BODY, DEFAULT_FEATURES
 
-if TYPE_CHECKING:  # numpy and scipy load when a map is made: the CLI reads the defaults here
+if TYPE_CHECKING:  # numpy and scipy load when a map is made
     import numpy as np
 
 #: MediaPipe FaceMesh's face oval (FACEMESH_FACE_OVAL, walked as a closed loop from the top).
@@ -53,11 +54,6 @@ MAX_FACE_GAIN = 2.5
 FACE_GAMMA = 1.5
 #: Large dark areas (hair, a hat, a dark collar) are drawn no darker than this (features excepted).
 DARK_CAP = 0.6
-#: Defaults of :func:`portrait_darkness` (chosen by ``benchmarks/likeness.py``).
-DEFAULT_BODY = 0.35
-#: (features: 2 until the tour's lift and refinement, benchmarks/likeness.py at 10,000 points on
-#: all 30 photos, 2 seeds: 0.75 with them 0.626 mean distance against 0.631 at 0.5, 0.658 at 2)
-DEFAULT_FEATURES = 0.75
 #: Feature outlines drawn as strokes into the darkness (when ``features`` > 0 and the pen's
 #: width is known): names from :data:`chitrakar.person.face.FEATURES`, each of
 #: its FaceMesh outline loops a closed stroke. benchmarks/likeness.py, 30 photos x 2 seeds,

@@ -62,7 +62,7 @@ from .jobs import (
     Conflict,
     JobParams,
     NotFound,
-    _describe,  # beside the _CLI_ADVICE it applies
+    _describe,
     default_max_jobs,
     run_job,
 )
