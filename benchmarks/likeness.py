@@ -46,8 +46,9 @@ from chitrakar.params import DEFAULT_PEN_MM, DEFAULT_SIZE_MM
 #: The configurations compared: name -> (PortraitParams overrides, framing constants or None).
 CONFIGS: dict[str, tuple[dict[str, object], tuple[float, float, float, float] | None]] = {
     "default": ({}, None),
-    # the defaults before the tour's lift and refinement (issue 12)
-    "plain-tour": ({"features": 2.0, "lift": 0.0, "refine": 0}, None),
+    # the defaults before the tour's lift and refinement and the outline strokes (issue 12)
+    "plain-tour": ({"features": 2.0, "lift": 0.0, "refine": 0, "outlines": 0.0}, None),
+    "no-outlines": ({"outlines": 0.0}, None),
     "probabilistic": ({"stippler": "probabilistic"}, None),
     "no-face-map": ({"importance": "none", "features": 0.0}, None),
     "paper": (

@@ -74,6 +74,11 @@ DEFAULT_EFFORT = 0.6
 MAX_EFFORT = 100.0
 #: Crossing removal methods: the exact grid search, or the paper's raster method.
 UNCROSS_METHODS = ("exact", "raster")
+#: The darkness of the eyes' and lips' outline strokes (:func:`chitrakar.person.importance.
+#: contour_strokes`; chosen by ``benchmarks/likeness.py``: 30 photos x 2 seeds, 10,000 points,
+#: 0.626 -> 0.625 mean identity distance, 36 -> 38 of 60 first, landmark error 0.084 -> 0.075;
+#: 3,000 points 0.690 -> 0.674).
+DEFAULT_OUTLINES = 1.0
 #: The default lift of the tour (:attr:`chitrakar.curve.records.CurveParams.lift`; chosen by
 #: ``benchmarks/likeness.py``: 0.3 and more were worse).
 DEFAULT_LIFT = 0.1
@@ -339,6 +344,15 @@ class PortraitParams:
         flag="--features",
         help="Eyes, brows, nose and lips drawn up to 1+W times darker, so they stay crisp "
         "(MediaPipe face landmarks; 0 = off).",
+    )
+    outlines: float = option(
+        DEFAULT_OUTLINES,
+        low=0.0,
+        high=1.0,
+        rule="must be in [0, 1]",
+        flag="--outlines",
+        help="Darkness of the eyes' and lips' outlines, drawn as strokes one pen wide so the "
+        "line traces the lids and the mouth (0: none; needs --features > 0).",
     )
     tone_map: str = option(
         "line",

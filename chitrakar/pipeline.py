@@ -105,7 +105,12 @@ def prepare_portrait(
         if marks is not None and params.importance == "face":
             pen_px = params.pen_px(photo.width, photo.height)
             dark = portrait_darkness(
-                dark, marks, body=params.body, features=params.features, pen_px=pen_px
+                dark,
+                marks,
+                body=params.body,
+                features=params.features,
+                pen_px=pen_px,
+                outlines=params.outlines,
             )
     ink = None
     if params.tone_map == "line":

@@ -298,7 +298,7 @@ def test_face_grown_region_when_the_model_finds_no_person(monkeypatch: pytest.Mo
 #: (Changed on purpose by issue 12's defaults, lift 0.1, refine 2, features 0.75; with
 #: ``features=2.0, lift=0.0, refine=0`` the curve is still dae576fb..., the one before.)
 #: (Changed again on purpose by the eyes' and lips' outline strokes, importance.CONTOURS; with
-#: ``importance.CONTOUR_DARKNESS = 0`` the curve is still 1043c461..., the one before.)
+#: ``outlines=0.0`` (``--outlines 0``) the curve is still 1043c461..., the one before.)
 DEMO_VERTICES_SHA256 = "43d08737f86776badd8b27f47fc07dd2fabdd3471c5de3208410cda027afa4f9"
 
 

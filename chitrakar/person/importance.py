@@ -29,7 +29,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from ..errors import ParameterError
-from ..params import DEFAULT_BODY, DEFAULT_FEATURES
+from ..params import DEFAULT_BODY, DEFAULT_FEATURES, DEFAULT_OUTLINES
 
 if TYPE_CHECKING:  # numpy and scipy load when a map is made
     import numpy as np
@@ -61,8 +61,8 @@ DARK_CAP = 0.6
 #: Haar 32 / 34; 3,000 points 0.690 / 0.674, 13 / 16, Haar 13 / 17. Eyes and lips: the eyes
 #: alone 0.629 and 0.685; with the brows and nose too worse (12 photos: 0.593-0.595 / 0.580).
 CONTOURS = ("right_eye", "left_eye", "lips")
-#: Darkness of the outline strokes ...
-CONTOUR_DARKNESS = 1.0
+#: Darkness of the outline strokes ... (``--outlines``, :data:`chitrakar.params.DEFAULT_OUTLINES`)
+CONTOUR_DARKNESS = DEFAULT_OUTLINES
 #: ... and their width, in pen widths.
 CONTOUR_WIDTH = 1.0
 #: The strokes are drawn this many times finer, then averaged (anti-aliasing).
@@ -167,6 +167,7 @@ def portrait_darkness(
     face_gamma: float = FACE_GAMMA,
     cap: float = DARK_CAP,
     pen_px: float | None = None,
+    outlines: float = CONTOUR_DARKNESS,
 ) -> np.ndarray:
     """The darkness the line should draw: face-aware (see the module docstring).
 
@@ -189,6 +190,8 @@ def portrait_darkness(
     pen_px : float, optional
         The pen's width in pixels: the eyes' and lips' outlines are drawn as strokes this
         wide (:data:`CONTOURS`, :func:`contour_strokes`) when ``features`` > 0; None: not drawn.
+    outlines : float
+        The outline strokes' darkness, in [0, 1] (0: no strokes).
 
     Returns
     -------
@@ -233,7 +236,8 @@ def portrait_darkness(
         dark = np.minimum(dark, cap + (1.0 - cap) * keep)
     weight = body + (1.0 - body) * head
     dark = dark * weight
-    if features > 0 and pen_px is not None and CONTOURS and CONTOUR_DARKNESS > 0:
-        strokes = contour_strokes(dark.shape, landmarks, CONTOUR_WIDTH * float(pen_px))
+    if features > 0 and pen_px is not None and CONTOURS and outlines > 0:
+        width = CONTOUR_WIDTH * float(pen_px)
+        strokes = contour_strokes(dark.shape, landmarks, width, darkness=outlines)
         dark = np.maximum(dark, strokes)
     return dark * inside  # nothing where the person is not
