@@ -54,6 +54,7 @@ BAD = {
     "raster_connectivity": (6, "raster connectivity must be 4 or 8"),
     "lift": (-0.1, "lift must be in [0, 10], got -0.1"),
     "refine": (101, "refine must be between 0 and 100 rounds, got 101"),
+    "outlines": (1.5, "outlines must be in [0, 1], got 1.5"),
 }
 
 #: Every parameter the command line sets away from its default.
@@ -120,7 +121,7 @@ def test_the_record_in_curve_json_keeps_its_fields_and_defaults() -> None:
         "feather_px": 4.0, "cat": "CAT16", "sigma": 1.0, "laplace_radius": 1, "enhance": "add",
         "enhance_weight": 1.0, "stippler": "voronoi", "gamma": 1.0, "black": 0.0, "white": 1.0,
         "contrast": 1.0, "invert": False, "white_cutoff": 1.0, "features": 0.75,
-        "tone_map": "line", "importance": "face", "body": 0.35, "size_mm": 150.0,
+        "outlines": 1.0, "tone_map": "line", "importance": "face", "body": 0.35, "size_mm": 150.0,
         "pen_mm": 0.5, "solver": "ils", "effort": 0.6, "time_budget": None,
         "uncross": "exact", "raster_connectivity": 8, "lift": 0.1, "refine": 2,
     }  # fmt: skip
@@ -258,7 +259,7 @@ def test_a_time_budget_replays_as_the_kicks_it_did() -> None:
 
 def test_the_replay_command_gives_what_it_gave_before_the_table() -> None:
     # the same flags and values as the hand-written command had (the order is the table's),
-    # and --lift and --refine, which it lacked (its curves came out different when replayed)
+    # and --lift, --refine and --outlines, which came later
     def pairs(argv: list[str]) -> set[tuple[str, ...]]:
         out, k = set(), 5
         while k < len(argv):
@@ -275,7 +276,7 @@ def test_the_replay_command_gives_what_it_gave_before_the_table() -> None:
         "--enhance add --enhance-weight 1.0 --gamma 1.0 --black 0.0 --white 1.0 --contrast 1.0 "
         "--white-cutoff 1.0 --features 0.75 --importance face --body 0.35 --tone-map line "
         "--size 200mm --pen 0.3mm --max-size 1000 --solver ils --effort 0.6 --uncross exact "
-        "--person 2 --weights w.pth --invert --lift 0.1 --refine 2"
+        "--person 2 --weights w.pth --invert --lift 0.1 --refine 2 --outlines 1.0"
     ).split()
     odd = PortraitParams(seed=5, person=2, weights="w.pth", invert=True, size_mm=200, pen_mm=0.3)
     argv = replay_command("x.png", odd, Path("out/x"), 0)
