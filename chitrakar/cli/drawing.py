@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 import threading
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import click
 
@@ -22,10 +22,6 @@ from ._common import (
     _verbosity,
     _write_text,
 )
-
-if TYPE_CHECKING:
-    pass
-
 
 #: The device a plotter format is drawn with when no --device is given (the packaged UR5
 #: draws URScript): A4 portrait on the machine people use that format with.

@@ -3,15 +3,12 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import click
 
 from ..errors import ChitrakarError
 from ._common import SECONDS, _Path, _say, _verbosity
-
-if TYPE_CHECKING:
-    pass
 
 
 @click.command()

@@ -4,14 +4,10 @@ from __future__ import annotations
 
 import gc
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import click
 
 from ._common import _not_empty, _Path, _verbosity, _warm_kernels
-
-if TYPE_CHECKING:
-    pass
 
 
 @click.command()
