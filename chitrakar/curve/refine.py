@@ -24,7 +24,9 @@ REFINE_SMOOTH = 2
 
 def line_ink(vertices: np.ndarray, width: int, height: int) -> np.ndarray:
     """(H, W) line length per pixel of the closed curve (drawn 1 px wide, anti-aliased by 2 x 2
-    supersampling, as :func:`chitrakar.output.score.line_darkness` draws it)."""
+    supersampling): the one 1 px measure of a line, which
+    :func:`chitrakar.output.score.line_darkness` scores too (a line at the pen's width is
+    :func:`chitrakar.output.render.render_drawing`)."""
     from PIL import Image, ImageDraw
 
     canvas = Image.new("L", (width * 2, height * 2), 255)

@@ -37,11 +37,11 @@ class Likeness:
 
 
 def line_darkness(vertices: np.ndarray, width: int, height: int) -> np.ndarray:
-    """Ink coverage in [0, 1] of the closed curve drawn 1 px wide (anti-aliased)."""
-    from .render import render_curve
+    """Ink coverage in [0, 1] of the closed curve drawn 1 px wide (anti-aliased), float32:
+    the refinement's own measure of the line (:func:`chitrakar.curve.refine.line_ink`)."""
+    from ..curve.refine import line_ink
 
-    image = np.asarray(render_curve(vertices, width, height, line_px=1.0), np.float32)
-    return 1.0 - image / np.float32(255.0)
+    return line_ink(vertices, width, height).astype(np.float32)
 
 
 def likeness(
