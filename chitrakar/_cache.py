@@ -38,6 +38,14 @@ STALE_DAYS = 30
 KERNEL_PACKAGE = "curve"
 
 
+def dist_version(name: str) -> str:
+    """The installed version of distribution ``name``, or ``"none"``."""
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return "none"
+
+
 @functools.cache
 def kernel_key() -> str:
     """Digest of everything compiled kernels depend on: every source of the kernel package and
@@ -49,10 +57,7 @@ def package_key(here: Path) -> str:
     """:func:`kernel_key` of the package in folder ``here``."""
     digest = hashlib.sha256()
     for name in ("numba", "llvmlite"):
-        try:
-            digest.update(metadata.version(name).encode() + b"\0")
-        except metadata.PackageNotFoundError:
-            digest.update(b"none\0")
+        digest.update(dist_version(name).encode() + b"\0")
     digest.update(sys.version.encode() + b"\0")
     try:
         sources = [here / "_jit.py", *sorted((here / KERNEL_PACKAGE).glob("*.py"))]

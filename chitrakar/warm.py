@@ -34,11 +34,10 @@ import sys
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
 from typing import BinaryIO
 
-from ._cache import configure, kernel_key
+from ._cache import configure, dist_version, kernel_key
 from ._version import __version__
 
 #: Seconds of compiling per stage choice measured on a 2-core machine (the estimate shown
@@ -96,13 +95,6 @@ def stamp_dir() -> Path | None:
     """Where the stamps live (inside numba's cache directory), or None without one."""
     cache = configure()
     return None if cache is None else cache / _STAMPS
-
-
-def _version(name: str) -> str:
-    try:
-        return metadata.version(name)
-    except metadata.PackageNotFoundError:
-        return "none"
 
 
 @functools.cache
@@ -330,7 +322,7 @@ def _write_stamps(directory: Path, components: tuple[str, ...], timings: dict[st
             "component": component,
             "seconds": round(timings.get(stage, 0.0), 2),
             "chitrakar": __version__,
-            "numba": _version("numba"),
+            "numba": dist_version("numba"),
             "python": sys.version.split()[0],
             "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         }
