@@ -328,7 +328,7 @@ def _portrait_variants(
             stages=stages,
             on_done=done,
             # each variant's command names the folder it will be in once the run is done
-            command_for=lambda p, folder: _replay(photo, p, outdir / folder.name),
+            command_for=lambda p, folder: replay_command(photo, p, outdir / folder.name, 0),
         )
     finally:
         if bar is not None:
@@ -448,7 +448,3 @@ def _face_score_text(doc: dict[str, Any], vertices: Any) -> str:
         f"face likeness {face.value:.4f} (landmark error {face.landmark_error:.4f} eye "
         f"distances{identity}) with a {pen_mm:g} mm pen on {size_mm:g} mm"
     )
-
-
-def _replay(photo: str, params: PortraitParams, outdir: Path) -> list[str]:
-    return replay_command(photo, params, outdir, 0)
