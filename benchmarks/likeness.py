@@ -46,6 +46,8 @@ from chitrakar.params import DEFAULT_PEN_MM, DEFAULT_SIZE_MM
 #: The configurations compared: name -> (PortraitParams overrides, framing constants or None).
 CONFIGS: dict[str, tuple[dict[str, object], tuple[float, float, float, float] | None]] = {
     "default": ({}, None),
+    # issue 12's defaults before the head framing: head and shoulders, features 0.75
+    "shoulders": ({"frame": "shoulders", "features": 0.75}, None),
     # the defaults before the tour's lift and refinement and the outline strokes (issue 12)
     "plain-tour": ({"features": 2.0, "lift": 0.0, "refine": 0, "outlines": 0.0}, None),
     "no-outlines": ({"outlines": 0.0}, None),
@@ -60,17 +62,16 @@ CONFIGS: dict[str, tuple[dict[str, object], tuple[float, float, float, float] | 
 
 @contextlib.contextmanager
 def framing(frame: tuple[float, float, float, float] | None) -> Iterator[None]:
-    """Temporarily use other head-and-shoulders framing constants (the baseline's)."""
-    names = ("FRAME_WIDTH", "FRAME_HEIGHT", "FRAME_ABOVE", "FRAME_MAX_SHARE")
-    saved = tuple(getattr(pipeline, n) for n in names)
+    """Temporarily crop every face this way: (width, height, above, max share), at every N."""
+    saved, share = dict(pipeline.FRAMINGS), pipeline.FRAME_MAX_SHARE
     if frame is not None:
-        for name, value in zip(names, frame, strict=True):
-            setattr(pipeline, name, value)
+        pipeline.FRAMINGS.update(portrait=frame[:3], shoulders=frame[:3])
+        pipeline.FRAME_MAX_SHARE = frame[3]
     try:
         yield
     finally:
-        for name, value in zip(names, saved, strict=True):
-            setattr(pipeline, name, value)
+        pipeline.FRAMINGS.update(saved)
+        pipeline.FRAME_MAX_SHARE = share
 
 
 @dataclasses.dataclass

@@ -36,8 +36,9 @@ MIN_SIDE = 32
 DEFAULT_MAX_SIZE = 1000
 #: Person segmenters by name (:data:`chitrakar.person.segment.SEGMENTERS` builds them).
 SEGMENTERS = ("mediapipe", "maskrcnn", "none")
-#: How the portrait is framed: head and shoulders around the chosen face, or the whole photo.
-FRAMES = ("portrait", "full")
+#: How the portrait is framed: the head around the chosen face, its head and shoulders, or the
+#: whole photo (:data:`chitrakar.pipeline.FRAMINGS` holds the crops' sizes).
+FRAMES = ("portrait", "shoulders", "full")
 #: How the Laplacian of Gaussian is combined with the grey image (:func:`chitrakar.tone.enhance`).
 ENHANCE_MODES = ("add", "multiply")
 #: Stipplers by name (:data:`chitrakar.curve.stipple.STIPPLERS` holds them).
@@ -52,8 +53,9 @@ IMPORTANCE_MAPS = ("face", "none")
 #: ``benchmarks/likeness.py``): how dark the clothes are drawn, how much darker the features.
 DEFAULT_BODY = 0.35
 #: (features: 2 until the tour's lift and refinement, benchmarks/likeness.py at 10,000 points on
-#: all 30 photos, 2 seeds: 0.75 with them 0.626 mean distance against 0.631 at 0.5, 0.658 at 2)
-DEFAULT_FEATURES = 0.75
+#: all 30 photos, 2 seeds: 0.75 with them 0.626 mean distance against 0.631 at 0.5, 0.658 at 2;
+#: 0.5 with the head framing, 23 photos x 2 seeds: 0.542 against 0.552 at 0.75, 0.547 at 0.25)
+DEFAULT_FEATURES = 0.5
 #: The drawing's long side and the pen's width on paper, in mm (as ``[drawing] size`` and
 #: ``[pen] width`` of the drawing configuration).
 DEFAULT_SIZE_MM = 150.0
@@ -246,9 +248,10 @@ class PortraitParams:
         "portrait",
         choices=FRAMES,
         flag="--frame",
-        help="portrait: crop to head and shoulders around the chosen face; full: whole photo.",
+        help="portrait: crop to the head around the chosen face; shoulders: its head and "
+        "shoulders; full: the whole photo.",
         label="Framing",
-        choice_labels=("Portrait crop", "Whole photo"),
+        choice_labels=("Head", "Head and shoulders", "Whole photo"),
     )
     person: int | None = option(
         None,

@@ -140,21 +140,62 @@ def _segmenter(params: PortraitParams) -> segment.Segmenter | str:
     return MaskRCNNSegmenter(params.weights, person_index=params.person, keep_threshold=None)
 
 
-#: Head-and-shoulders crop around a face of width w: 2.2 w wide, 2.75 w tall, from 0.6 w above
-#: it. Tight: the face takes a third of the drawing, where a wider frame (3.2 w x 4 w) spent
-#: most of the points on clothes (benchmarks/likeness.py measured both).
-FRAME_WIDTH, FRAME_HEIGHT, FRAME_ABOVE = 2.2, 2.75, 0.6
+#: The crops around a face of width w (``--frame``): (width, height, from above the face), in
+#: face widths. ``portrait`` (the default) is the head: 1.6 w x 2.0 w from 0.6 w above it, the
+#: face about 60 % of the drawing's width, at :data:`HEAD_FRAME_POINTS` points and more;
+#: ``shoulders`` (2.2 w x 2.75 w) takes in the shoulders. benchmarks/likeness.py (issue 12, 23
+#: photos x 2 seeds, 10,000 points): the head 0.552 mean identity distance, 41/46 ranked first;
+#: head and shoulders 0.580, 38/46; a still wider frame (3.2 w x 4 w) spent most of the points
+#: on clothes.
+FRAMINGS: dict[str, tuple[float, float, float]] = {
+    "portrait": (1.6, 2.0, 0.6),
+    "shoulders": (2.2, 2.75, 0.6),
+}
+#: ``portrait`` is the head frame from the second count of points up, the head-and-shoulders
+#: frame up to the first, and between them interpolated in log(points): with few points a face
+#: drawn large is a sparse line that detectors miss (at 3,000 points OpenCV's Haar cascade found
+#: 15/46 drawings with the head and shoulders, 9/46 with the head; the identity distance the same).
+HEAD_FRAME_POINTS = (3_000, 10_000)
 #: Crop only when the head-and-shoulders box is at most this share of the photo.
 FRAME_MAX_SHARE = 1.0
 
 
-def head_and_shoulders(face_box: Box, width: int, height: int) -> Box:
-    """A portrait crop (4:5) around a face box, shifted (not shrunk) to stay inside the image."""
+def frame_size(frame: str, points: int) -> tuple[float, float, float]:
+    """The crop of ``frame`` for ``points`` points: (width, height, above) in face widths.
+
+    Examples
+    --------
+    >>> frame_size("portrait", 10_000), frame_size("portrait", 1_000)
+    ((1.6, 2.0, 0.6), (2.2, 2.75, 0.6))
+    >>> tuple(round(v, 2) for v in frame_size("portrait", 5_000))
+    (1.95, 2.43, 0.6)
+    """
+    if frame != "portrait":
+        return FRAMINGS[frame]
+    few, many = HEAD_FRAME_POINTS
+    t = float(np.clip(np.log(max(points, 1) / few) / np.log(many / few), 0.0, 1.0))
+    wide, tight = FRAMINGS["shoulders"], FRAMINGS["portrait"]
+    return (
+        wide[0] + t * (tight[0] - wide[0]),
+        wide[1] + t * (tight[1] - wide[1]),
+        wide[2] + t * (tight[2] - wide[2]),
+    )
+
+
+def head_and_shoulders(
+    face_box: Box, width: int, height: int, size: tuple[float, float, float] | None = None
+) -> Box:
+    """A portrait crop (4:5) around a face box, shifted (not shrunk) to stay inside the image.
+
+    ``size`` is (width, height, above) in face widths (:func:`frame_size`; default the
+    head-and-shoulders frame).
+    """
     x0, y0, x1, _y1 = face_box
     w = x1 - x0
-    cw, ch = min(FRAME_WIDTH * w, width), min(FRAME_HEIGHT * w, height)
+    across, down, above = FRAMINGS["shoulders"] if size is None else size
+    cw, ch = min(across * w, width), min(down * w, height)
     left = min(max((x0 + x1) / 2 - cw / 2, 0.0), width - cw)
-    top = min(max(y0 - FRAME_ABOVE * w, 0.0), height - ch)
+    top = min(max(y0 - above * w, 0.0), height - ch)
     return (left, top, left + cw, top + ch)
 
 
@@ -167,8 +208,8 @@ def frame_and_segment(
        :func:`chitrakar.face.find_all_faces`) and the segmenter's person regions; the sitter
        is the person or face with the largest face (``params.person``: K-th from the left,
        :func:`chitrakar.segment.find_sitters`).
-    2. ``frame="portrait"``: the head and shoulders around the sitter's face are read again
-       from the source at full resolution and segmented on their own (where the selfie model
+    2. ``frame="portrait"`` (or ``"shoulders"``): the head (or the head and shoulders) around
+       the sitter's face (:func:`frame_size`) are read again from the source at full resolution and segmented on their own (where the selfie model
        works best). If no person region there holds the face, a region grown from the face
        is used instead (:attr:`Framing.region` ``"face"``).
     3. The resolution rule: if the person has fewer than :data:`PIXELS_PER_POINT` pixels per
@@ -181,7 +222,7 @@ def frame_and_segment(
         one of those found.
     """
     none = params.segmenter == "none"
-    found = face.find_all_faces(whole.rgb) if not none or params.frame == "portrait" else []
+    found = face.find_all_faces(whole.rgb) if not none or params.frame in FRAMINGS else []
     boxes = [f.box for f in found]
     model = _segmenter(params)
     ready = segment.get_segmenter(model) if isinstance(model, str) else model
@@ -203,8 +244,9 @@ def frame_and_segment(
     if chosen is not None and chosen.face is not None:
         sitter = next(f for f in found if f.box == chosen.face)
     crop = None
-    if params.frame == "portrait" and sitter is not None:
-        box = head_and_shoulders(sitter.box, whole.width, whole.height)
+    if params.frame in FRAMINGS and sitter is not None:
+        size = frame_size(params.frame, params.points)
+        box = head_and_shoulders(sitter.box, whole.width, whole.height, size)
         if (box[2] - box[0]) * (box[3] - box[1]) <= FRAME_MAX_SHARE * whole.width * whole.height:
             crop = box
     if crop is None:

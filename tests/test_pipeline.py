@@ -158,6 +158,28 @@ def test_portrait_framing_crops_to_head_and_shoulders() -> None:
     assert 0 < x0 < 160 and 360 < x1 < 512 and (y1 - y0) / (x1 - x0) == pytest.approx(1.25, 0.05)
 
 
+def test_the_portrait_frame_is_the_head_with_many_points_and_widens_with_few() -> None:
+    from chitrakar.pipeline import FRAMINGS, frame_and_segment, frame_size
+
+    photo = capture.load_image("sample:grace_hopper")
+    widths = {}
+    for frame, points in [("portrait", 10_000), ("portrait", 3_000), ("shoulders", 10_000)]:
+        params = PortraitParams(points=points, frame=frame, max_size=400)
+        _work, _seg, framing = frame_and_segment(photo, params)
+        assert framing.crop is not None and framing.face is not None
+        x0, y0, x1, y1 = framing.crop
+        fx0, fy0, fx1, fy1 = framing.face
+        assert x0 <= fx0 and fx1 <= x1 and y0 <= fy0 and fy1 <= y1  # the face inside
+        assert (y1 - y0) / (x1 - x0) == pytest.approx(1.25, rel=0.02)  # 4:5
+        widths[frame, points] = (x1 - x0) / (fx1 - fx0)
+    # the head: 1.6 face widths at 10,000 points; head and shoulders (2.2) at 3,000 or asked for
+    assert widths["portrait", 10_000] == pytest.approx(FRAMINGS["portrait"][0], rel=0.01)
+    assert widths["portrait", 3_000] == pytest.approx(FRAMINGS["shoulders"][0], rel=0.01)
+    assert widths["shoulders", 10_000] == pytest.approx(FRAMINGS["shoulders"][0], rel=0.01)
+    sizes = [frame_size("portrait", n)[0] for n in (1_000, 3_000, 5_000, 10_000, 100_000)]
+    assert sizes == sorted(sizes, reverse=True) and sizes[0] == sizes[1] and sizes[3] == sizes[4]
+
+
 def test_small_face_in_a_large_photo_gets_the_points(tmp_path) -> None:  # type: ignore[no-untyped-def]
     import skimage.data
     from PIL import Image
@@ -224,7 +246,8 @@ def test_a_64_px_face_thumbnail_at_100k_points(hard_photos) -> None:  # type: ig
     assert p.framing is not None and p.framing.region == "model"
     assert p.segmentation.mask.sum() >= PIXELS_PER_POINT * 100_000
     assert p.framing.pixels_per_point >= PIXELS_PER_POINT
-    assert p.photo.width > 8 * 64 and p.photo.source_box == (0.0, 0.0, 64.0, 64.0)
+    x0, y0, x1, y1 = p.photo.source_box  # the head, cropped from the 64 px photo and enlarged
+    assert 0 <= x0 < x1 <= 64 and 0 <= y0 < y1 <= 64 and p.photo.width > 7 * (x1 - x0)
 
 
 @pytest.mark.parametrize(("name", "points"), [("face112", 10_000), ("scene", 10_000)])
@@ -292,14 +315,29 @@ def test_face_grown_region_when_the_model_finds_no_person(monkeypatch: pytest.Mo
 
 
 #: SHA-256 of the vertices ``make demo`` writes to curve.json (``chitrakar portrait
-#: sample:grace_hopper --seed 2026``, default options). A change of this number is a change of
-#: every user's curve for the same seed: make it only on purpose (new defaults), never as a
-#: side effect of moving code.
-#: (Changed on purpose by issue 12's defaults, lift 0.1, refine 2, features 0.75; with
-#: ``features=2.0, lift=0.0, refine=0`` the curve is still dae576fb..., the one before.)
-#: (Changed again on purpose by the eyes' and lips' outline strokes, importance.CONTOURS; with
-#: ``outlines=0.0`` (``--outlines 0``) the curve is still 1043c461..., the one before.)
-DEMO_VERTICES_SHA256 = "43d08737f86776badd8b27f47fc07dd2fabdd3471c5de3208410cda027afa4f9"
+#: sample:grace_hopper --seed 2026``, default options), per machine: the bits of a curve depend
+#: on the numeric packages' versions and on the CPU features numpy and LiteRT dispatch to (the
+#: same seed gave a different curve on a new machine, 2026-12-21). A change of a number here is a
+#: change of every user's curve for the same seed on that machine: make it only on purpose (new
+#: defaults), never as a side effect of moving code.
+#: (Changed on purpose by issue 12's head framing and features 0.5; with ``frame="shoulders",
+#: features=0.75`` this machine gives 306970dc..., the curve before.)
+DEMO_VERTICES_SHA256 = {
+    "8682607d": "df882635816a6294b7860e11b2e8047aef7e5e2b8f64bc28bad9f4b9893dc06e",
+}
+
+
+def _numeric_machine() -> str:
+    """What a curve's bits depend on besides the code: package versions and numpy's CPU features."""
+    import hashlib
+    from importlib.metadata import version
+
+    from numpy._core._multiarray_umath import __cpu_features__
+
+    packages = ("numpy", "scipy", "numba", "llvmlite", "ai-edge-litert", "scikit-image", "pillow")
+    text = " ".join(f"{name}={version(name)}" for name in packages)
+    text += " " + ",".join(sorted(k for k, on in __cpu_features__.items() if on))
+    return hashlib.sha256(text.encode()).hexdigest()[:8]
 
 
 def test_the_demo_curve_is_the_same_vertex_for_vertex() -> None:
@@ -311,4 +349,11 @@ def test_the_demo_curve_is_the_same_vertex_for_vertex() -> None:
     portrait = make_portrait("sample:grace_hopper", PortraitParams(seed=2026))
     vertices = curve_document(portrait)["vertices"]
     assert len(vertices) == 10_000
-    assert hashlib.sha256(json.dumps(vertices).encode()).hexdigest() == DEMO_VERTICES_SHA256
+    digest = hashlib.sha256(json.dumps(vertices).encode()).hexdigest()
+    machine = _numeric_machine()
+    if machine not in DEMO_VERTICES_SHA256:
+        # another machine or other package versions: the same seed twice must still agree
+        again = curve_document(make_portrait("sample:grace_hopper", PortraitParams(seed=2026)))
+        assert hashlib.sha256(json.dumps(again["vertices"]).encode()).hexdigest() == digest
+        pytest.skip(f"no pinned demo curve for machine {machine} (its curve: {digest[:8]}...)")
+    assert digest == DEMO_VERTICES_SHA256[machine]

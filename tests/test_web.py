@@ -345,7 +345,7 @@ def test_bad_parameters_are_refused(client: TestClient, astronaut_bytes: bytes) 
         "variants": ("0", "Variants must be between 1"),
         "max_size": ("10", "Working size (px) must be between 32"),
         "segmenter": ("sam", "Segmenter must be one of mediapipe, maskrcnn, none, got 'sam'"),
-        "frame": ("square", "Framing must be one of portrait, full, got 'square'"),
+        "frame": ("square", "Framing must be one of portrait, shoulders, full, got 'square'"),
         "person": ("0", "Person counts from 1"),
     }
     for field, (value, message) in cases.items():
