@@ -209,9 +209,10 @@ def frame_and_segment(
        is the person or face with the largest face (``params.person``: K-th from the left,
        :func:`chitrakar.segment.find_sitters`).
     2. ``frame="portrait"`` (or ``"shoulders"``): the head (or the head and shoulders) around
-       the sitter's face (:func:`frame_size`) are read again from the source at full resolution and segmented on their own (where the selfie model
-       works best). If no person region there holds the face, a region grown from the face
-       is used instead (:attr:`Framing.region` ``"face"``).
+       the sitter's face (:func:`frame_size`) are read again from the source at full
+       resolution and segmented on their own (where the selfie model works best). If no
+       person region there holds the face, a region grown from the face is used instead
+       (:attr:`Framing.region` ``"face"``).
     3. The resolution rule: if the person has fewer than :data:`PIXELS_PER_POINT` pixels per
        point, the region is read again larger (at most :data:`MAX_WORKING_PIXELS`).
 
