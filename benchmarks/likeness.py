@@ -19,6 +19,7 @@ extra (``pip install -e '.[likeness]'``) and OpenCV (``opencv-python-headless<5`
 Usage::
 
     python benchmarks/likeness.py                        # the bundled samples
+    python benchmarks/likeness.py --manifest faces/MANIFEST.tsv --ceiling   # where it is lost
     python benchmarks/likeness.py --manifest faces/MANIFEST.tsv --points 3000 10000 30000
 
 A manifest is a TSV with ``file`` and ``person`` columns (rows whose person starts with
@@ -144,6 +145,79 @@ def load_photos(manifest: Path | None) -> list[tuple[str, str]]:
     ]
 
 
+def _halftone(grey: np.ndarray, cell: int) -> np.ndarray:
+    """Floyd-Steinberg dots one pen wide (``cell`` px): the best a binary pen could do."""
+    from PIL import Image
+
+    h, w = grey.shape
+    small = Image.fromarray(_u8(grey)).resize((max(1, w // cell), max(1, h // cell)), Image.BOX)
+    dots = small.convert("1")  # Pillow's conversion to 1 bit is Floyd-Steinberg dithering
+    return np.asarray(dots.resize((w, h), Image.Resampling.NEAREST), np.float64)
+
+
+def ceiling(judges: Judges, kept: list[tuple[str, str]], points: int) -> None:
+    """Where is the likeness lost? Each photo's default drawing (seed 0) against pictures the
+    line aims at or could not draw: the tone, the density's target as grey, a pen-dot halftone
+    of the tone, and the drawing with the halftone pasted into its features or face oval."""
+    from PIL import Image
+
+    from chitrakar.curve.stipple import LINE_PER_POINT
+    from chitrakar.person import face, importance
+
+    rows: dict[str, list[float]] = {}
+    for photo, _person in kept:
+        params = pipeline.PortraitParams(points=points, seed=0)
+        prepared = pipeline.prepare_portrait(photo, params)
+        if prepared.landmarks is None:
+            continue
+        portrait = pipeline.finish_portrait(prepared, params, score=False)
+        rgb = prepared.photo.rgb
+        h, w = rgb.shape[:2]
+        pen = params.pen_px(w, h)
+        shape = judges.landmarks(_u8(rgb))
+        if shape is None:
+            continue
+        k = max(1.0, FACE_SIDE / max(shape.rect.width(), 1))
+        big = _upscaled(rgb, k)
+        big_shape = judges.landmarks(big)
+        if big_shape is None:
+            continue
+        own = judges.descriptor(big, big_shape)
+        size = big.shape[1], big.shape[0]
+
+        def up(a: np.ndarray, size: tuple[int, int] = size) -> np.ndarray:
+            return np.asarray(Image.fromarray(np.float32(a)).resize(size, Image.BILINEAR), float)
+
+        def distance(grey: np.ndarray, shape=big_shape, own=own) -> float:  # type: ignore[no-untyped-def]
+            rgb3 = np.ascontiguousarray(np.repeat(_u8(grey)[..., None], 3, axis=2))
+            return float(np.linalg.norm(judges.descriptor(rgb3, shape) - own))
+
+        drawing = render_drawing(portrait.curve.vertices, w, h, pen_px=pen, scale=k)
+        line = np.asarray(drawing, np.float64) / 255.0
+        tone = np.clip(up(prepared.tone.tone), 0, 1)
+        coverage = 1 - np.exp(-pen * LINE_PER_POINT[params.stippler] * np.sqrt(prepared.density))
+        dots = _halftone(tone, max(1, round(pen * k)))
+        marks = prepared.landmarks
+        features = up(face.feature_mask((h, w), marks)) > 0.3
+        oval = up(importance.face_oval_mask((h, w), marks).astype(float)) > 0.5
+        for name, value in {
+            "the drawing": distance(line),
+            "the tone image": distance(tone),
+            "the target (the density's coverage as grey)": distance(
+                np.clip(up(1 - coverage), 0, 1)
+            ),
+            "a halftone of the tone, dots one pen wide": distance(dots),
+            "the drawing, its features from the halftone": distance(np.where(features, dots, line)),
+            "the drawing, its face oval from the halftone": distance(np.where(oval, dots, line)),
+        }.items():
+            rows.setdefault(name, []).append(value)
+    judged = len(next(iter(rows.values())))
+    print(f"| {points:,} points, seed 0, {judged} photos | identity distance (mean) |")
+    print("|---|---:|")
+    for name, values in rows.items():
+        print(f"| {name} | {np.mean(values):.3f} |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--manifest", type=Path, default=None)
@@ -151,6 +225,9 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=1)
     parser.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
     parser.add_argument("--per-photo", action="store_true", help="a row per photo too")
+    parser.add_argument(
+        "--ceiling", action="store_true", help="where the likeness is lost (halftone comparison)"
+    )
     args = parser.parse_args()
     judges = Judges()
     photos = load_photos(args.manifest)
@@ -177,6 +254,10 @@ def main() -> None:
         f"# {time.strftime('%Y-%m-%d')}, {len(kept)} photos of {len(people)} people; "
         f"{args.seeds} seed(s); pen {DEFAULT_PEN_MM} mm on {DEFAULT_SIZE_MM:g} mm"
     )
+    if args.ceiling:
+        for n in args.points:
+            ceiling(judges, kept, n)
+        return
     header = (
         "| config | points | identity distance (mean) | ranked first | HOG finds | Haar finds "
         "| landmark error | seconds |"
