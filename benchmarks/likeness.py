@@ -47,8 +47,8 @@ from chitrakar.params import DEFAULT_PEN_MM, DEFAULT_SIZE_MM
 #: The configurations compared: name -> (PortraitParams overrides, framing constants or None).
 CONFIGS: dict[str, tuple[dict[str, object], tuple[float, float, float, float] | None]] = {
     "default": ({}, None),
-    # issue 12's defaults before the head framing: head and shoulders, features 0.75
-    "shoulders": ({"frame": "shoulders", "features": 0.75}, None),
+    # issue 12's defaults before the head framing: head and shoulders at every point count
+    "shoulders": ({"frame": "shoulders"}, None),
     # the defaults before the tour's lift and refinement and the outline strokes (issue 12)
     "plain-tour": ({"features": 2.0, "lift": 0.0, "refine": 0, "outlines": 0.0}, None),
     "no-outlines": ({"outlines": 0.0}, None),

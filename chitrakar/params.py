@@ -54,8 +54,9 @@ IMPORTANCE_MAPS = ("face", "none")
 DEFAULT_BODY = 0.35
 #: (features: 2 until the tour's lift and refinement, benchmarks/likeness.py at 10,000 points on
 #: all 30 photos, 2 seeds: 0.75 with them 0.626 mean distance against 0.631 at 0.5, 0.658 at 2;
-#: 0.5 with the head framing, 23 photos x 2 seeds: 0.542 against 0.552 at 0.75, 0.547 at 0.25)
-DEFAULT_FEATURES = 0.5
+#: with the head framing, 23 photos x 2 seeds, 0.5 is 0.01 better at 10,000 points (0.542 against
+#: 0.552) and 0.02 worse at 3,000 (0.663 against 0.642, 15/46 against 20/46 ranked first): kept)
+DEFAULT_FEATURES = 0.75
 #: The drawing's long side and the pen's width on paper, in mm (as ``[drawing] size`` and
 #: ``[pen] width`` of the drawing configuration).
 DEFAULT_SIZE_MM = 150.0

@@ -93,7 +93,7 @@ def main() -> None:
     both.paste(pair[0], (0, 0))
     both.paste(pair[1], (pair[0].width + 20, 0))
     jpeg(both, "likeness.jpg")
-    curve = drawn(demo, 1.6)
+    curve = drawn(demo, 800 / demo.photo.height)
     curve.thumbnail((800, 800))
     curve.save(DOCS / "curve.png", optimize=True)
     jpeg(export.stages_figure(demo), "stages.jpg")

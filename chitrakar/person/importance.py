@@ -12,7 +12,7 @@ than the jacket. :func:`portrait_darkness` turns tone into the darkness the draw
 * **large dark areas** (hair, a hat): capped at :data:`DARK_CAP`, so they keep their outline
   but do not take the budget from the face;
 * **features** (eyes, brows, nose and lips from :func:`chitrakar.person.face.feature_mask`): their
-  darkness raised up to ``1 + features`` times (``features`` 0.5 by default), so that
+  darkness raised up to ``1 + features`` times (``features`` 0.75 by default), so that
   they stay crisp; and the outlines of the eyes and lips (the FaceMesh contours, lids and the
   line between the lips) drawn into it as strokes one pen width wide at full darkness
   (:data:`CONTOURS`), so that the stipples line up along them and the tour draws them as lines;
