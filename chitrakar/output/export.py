@@ -219,7 +219,7 @@ def stages_figure(portrait: Portrait, *, panel_height: int = 400) -> bytes:
 
 def framing_panel(portrait: Portrait, width: int, height: int) -> Image.Image:
     """The whole photo, fitted into ``width x height``, with every face found (yellow), the
-    sitter's (red) and the head-and-shoulders crop (blue) marked."""
+    sitter's (red) and the portrait crop (blue) marked."""
     framing = portrait.framing
     assert framing is not None
     panel = Image.new("RGB", (width, height), "white")

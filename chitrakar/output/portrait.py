@@ -27,7 +27,8 @@ class Framing:
     face : box or None
         The sitter's face (source pixels); None when the chosen person shows no face.
     crop : box or None
-        The head-and-shoulders crop read from the source (source pixels); None: whole photo.
+        The portrait crop (the head, or the head and shoulders) read from the source (source
+        pixels); None: whole photo.
     region : str
         ``"model"`` (the segmenter's person region), ``"face"`` (no region held the face: a
         head-and-shoulders region grown from it,

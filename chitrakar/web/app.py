@@ -282,7 +282,7 @@ def create_app(
 
     @app.get("/api/jobs/{job_id}/framed.jpg")
     def framed_photo(job_id: str) -> FileResponse:
-        """The photo cropped as the curves frame it (head and shoulders by default)."""
+        """The photo cropped as the curves frame it (the head by default: ``frame_size``)."""
         return FileResponse(store.framed_photo(job_id), media_type="image/jpeg", headers=_IMMUTABLE)
 
     @app.get("/api/jobs/{job_id}/contact-sheet.png")
