@@ -629,6 +629,9 @@ def test_ctrl_c_in_send_stops_and_exits_4(
 ) -> None:
     fake = make_fake(run_polls=1, program_polls={0: 1_000_000})  # the pen lift: brief
     done = threading.Event()
+    # what Ctrl-C did before send (the default handler; SIG_IGN when pytest runs in the
+    # background of a shell without job control)
+    before = signal.getsignal(signal.SIGINT)
 
     def ctrl_c_once_drawing() -> None:
         # the handlers are in place once a program has arrived (after 30 s: press anyway,
@@ -649,8 +652,8 @@ def test_ctrl_c_in_send_stops_and_exits_4(
     assert code == 4 and "interrupted by SIGINT" in err.strip().splitlines()[-1]
     assert "stop" in fake.commands and fake.state == "STOPPED"
     assert len(fake.programs) == 2 and fake.programs[1].startswith(b"def chitrakar_lift():")
-    # the handlers are put back: Ctrl-C is KeyboardInterrupt again outside send
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # the handlers are put back: Ctrl-C does again what it did before send
+    assert signal.getsignal(signal.SIGINT) is before
     assert set(fake.commands) <= QUERIES | {"stop"}
 
 
