@@ -132,6 +132,23 @@ def _upscaled(rgb: np.ndarray, k: float) -> np.ndarray:
     return np.asarray(image)
 
 
+def _as_rgb(grey_u8: np.ndarray) -> np.ndarray:
+    """A grey uint8 picture as the three-channel array dlib and OpenCV take."""
+    return np.ascontiguousarray(np.repeat(np.asarray(grey_u8)[..., None], 3, axis=2))
+
+
+def face_view(judges: Judges, photo: np.ndarray):  # type: ignore[no-untyped-def]
+    """``(k, big, shape)``: the photo upscaled by ``k`` so that its face is at least
+    :data:`FACE_SIDE` px wide, and dlib's landmarks on it; None when dlib finds no face."""
+    shape = judges.landmarks(_u8(photo))
+    if shape is None:
+        return None
+    k = max(1.0, FACE_SIDE / max(shape.rect.width(), 1))
+    big = _upscaled(photo, k)
+    big_shape = judges.landmarks(big)
+    return None if big_shape is None else (k, big, big_shape)
+
+
 def load_photos(manifest: Path | None) -> list[tuple[str, str]]:
     """``(photo, person)`` pairs: the bundled samples, or a manifest's single-person photos."""
     if manifest is None:
@@ -171,17 +188,12 @@ def ceiling(judges: Judges, kept: list[tuple[str, str]], points: int) -> None:
         if prepared.landmarks is None:
             continue
         portrait = pipeline.finish_portrait(prepared, params, score=False)
-        rgb = prepared.photo.rgb
-        h, w = rgb.shape[:2]
+        h, w = prepared.photo.rgb.shape[:2]
         pen = params.pen_px(w, h)
-        shape = judges.landmarks(_u8(rgb))
-        if shape is None:
+        view = face_view(judges, prepared.photo.rgb)
+        if view is None:
             continue
-        k = max(1.0, FACE_SIDE / max(shape.rect.width(), 1))
-        big = _upscaled(rgb, k)
-        big_shape = judges.landmarks(big)
-        if big_shape is None:
-            continue
+        k, big, big_shape = view
         own = judges.descriptor(big, big_shape)
         size = big.shape[1], big.shape[0]
 
@@ -189,8 +201,7 @@ def ceiling(judges: Judges, kept: list[tuple[str, str]], points: int) -> None:
             return np.asarray(Image.fromarray(np.float32(a)).resize(size, Image.BILINEAR), float)
 
         def distance(grey: np.ndarray, shape=big_shape, own=own) -> float:  # type: ignore[no-untyped-def]
-            rgb3 = np.ascontiguousarray(np.repeat(_u8(grey)[..., None], 3, axis=2))
-            return float(np.linalg.norm(judges.descriptor(rgb3, shape) - own))
+            return float(np.linalg.norm(judges.descriptor(_as_rgb(_u8(grey)), shape) - own))
 
         drawing = render_drawing(portrait.curve.vertices, w, h, pen_px=pen, scale=k)
         line = np.asarray(drawing, np.float64) / 255.0
@@ -312,18 +323,11 @@ def judge(
     photo = portrait.photo.rgb
     h, w = photo.shape[:2]
     pen = portrait.params.pen_px(w, h)
-    rgb = _u8(photo)
-    shape = judges.landmarks(rgb)
-    if shape is None:
+    view = face_view(judges, photo)
+    if view is None:
         return (np.nan, np.nan, False, False, np.nan)
-    face_w = shape.rect.width()
-    k = max(1.0, FACE_SIDE / max(face_w, 1))
-    big_photo = _upscaled(photo, k)
-    drawing = np.asarray(render_drawing(portrait.curve.vertices, w, h, pen_px=pen, scale=k))
-    drawing = np.ascontiguousarray(np.repeat(drawing[..., None], 3, axis=2))
-    big_shape = judges.landmarks(big_photo)
-    if big_shape is None:
-        return (np.nan, np.nan, False, False, np.nan)
+    k, big_photo, big_shape = view
+    drawing = _as_rgb(render_drawing(portrait.curve.vertices, w, h, pen_px=pen, scale=k))
     mine = judges.descriptor(drawing, big_shape)
     own = np.linalg.norm(judges.descriptor(big_photo, big_shape) - mine)
     best: dict[str, float] = {}
