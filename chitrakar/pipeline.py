@@ -144,8 +144,8 @@ def _segmenter(params: PortraitParams) -> segment.Segmenter | str:
 #: face widths. ``portrait`` (the default) is the head: 1.6 w x 2.0 w from 0.6 w above it, the
 #: face about 60 % of the drawing's width, at :data:`HEAD_FRAME_POINTS` points and more;
 #: ``shoulders`` (2.2 w x 2.75 w) takes in the shoulders. benchmarks/likeness.py (issue 12, 23
-#: photos x 2 seeds, 10,000 points): the head 0.552 mean identity distance, 41/46 ranked first;
-#: head and shoulders 0.580, 38/46; a still wider frame (3.2 w x 4 w) spent most of the points
+#: photos x 2 seeds, 10,000 points): the head 0.554 mean identity distance, 40/46 ranked first;
+#: head and shoulders 0.583, 38/46; a still wider frame (3.2 w x 4 w) spent most of the points
 #: on clothes.
 FRAMINGS: dict[str, tuple[float, float, float]] = {
     "portrait": (1.6, 2.0, 0.6),
@@ -154,7 +154,7 @@ FRAMINGS: dict[str, tuple[float, float, float]] = {
 #: ``portrait`` is the head frame from the second count of points up, the head-and-shoulders
 #: frame up to the first, and between them interpolated in log(points): with few points a face
 #: drawn large is a sparse line that detectors miss (at 3,000 points OpenCV's Haar cascade found
-#: 15/46 drawings with the head and shoulders, 9/46 with the head; the identity distance the same).
+#: 15/46 drawings with the head and shoulders, 8/46 with the head; the identity distance the same).
 HEAD_FRAME_POINTS = (3_000, 10_000)
 #: Crop only when the head-and-shoulders box is at most this share of the photo.
 FRAME_MAX_SHARE = 1.0
@@ -174,25 +174,23 @@ def frame_size(frame: str, points: int) -> tuple[float, float, float]:
         return FRAMINGS[frame]
     few, many = HEAD_FRAME_POINTS
     t = float(np.clip(np.log(max(points, 1) / few) / np.log(many / few), 0.0, 1.0))
-    wide, tight = FRAMINGS["shoulders"], FRAMINGS["portrait"]
-    return (
-        wide[0] + t * (tight[0] - wide[0]),
-        wide[1] + t * (tight[1] - wide[1]),
-        wide[2] + t * (tight[2] - wide[2]),
+    across, down, above = (
+        wide + t * (tight - wide)
+        for wide, tight in zip(FRAMINGS["shoulders"], FRAMINGS["portrait"], strict=True)
     )
+    return across, down, above
 
 
 def head_and_shoulders(
-    face_box: Box, width: int, height: int, size: tuple[float, float, float] | None = None
+    face_box: Box, width: int, height: int, size: tuple[float, float, float]
 ) -> Box:
     """A portrait crop (4:5) around a face box, shifted (not shrunk) to stay inside the image.
 
-    ``size`` is (width, height, above) in face widths (:func:`frame_size`; default the
-    head-and-shoulders frame).
+    ``size`` is (width, height, above) in face widths (:func:`frame_size`).
     """
     x0, y0, x1, _y1 = face_box
     w = x1 - x0
-    across, down, above = FRAMINGS["shoulders"] if size is None else size
+    across, down, above = size
     cw, ch = min(across * w, width), min(down * w, height)
     left = min(max((x0 + x1) / 2 - cw / 2, 0.0), width - cw)
     top = min(max(y0 - above * w, 0.0), height - ch)
