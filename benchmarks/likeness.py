@@ -21,6 +21,7 @@ Usage::
     python benchmarks/likeness.py                        # the bundled samples
     python benchmarks/likeness.py --manifest faces/MANIFEST.tsv --ceiling   # where it is lost
     python benchmarks/likeness.py --manifest faces/MANIFEST.tsv --points 3000 10000 30000
+    python benchmarks/likeness.py --manifest faces/MANIFEST.tsv --variants 8   # "most alike"
 
 A manifest is a TSV with ``file`` and ``person`` columns (rows whose person starts with
 ``GROUP`` are skipped; photos of one person share a gallery identity).
@@ -41,7 +42,7 @@ import numpy as np
 
 from chitrakar import pipeline
 from chitrakar.output.render import render_drawing
-from chitrakar.output.score import FACE_SIDE, face_likeness
+from chitrakar.output.score import FACE_SIDE, LANDMARK_HALF, face_likeness
 from chitrakar.params import DEFAULT_PEN_MM, DEFAULT_SIZE_MM
 
 #: The configurations compared: name -> (PortraitParams overrides, framing constants or None).
@@ -239,6 +240,13 @@ def main() -> None:
     parser.add_argument(
         "--ceiling", action="store_true", help="where the likeness is lost (halftone comparison)"
     )
+    parser.add_argument(
+        "--variants",
+        type=int,
+        default=0,
+        metavar="K",
+        help='K seeds a photo: the drawing "most alike" picks, by landmarks and by dlib',
+    )
     args = parser.parse_args()
     judges = Judges()
     photos = load_photos(args.manifest)
@@ -275,6 +283,11 @@ def main() -> None:
     )
     print(header)
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    if args.variants:
+        for n in args.points:
+            for name in args.configs:
+                most_alike(judges, kept, gallery, name, n, args.variants)
+        return
     for n in args.points:
         for name in args.configs:
             overrides, frame = CONFIGS[name]
@@ -310,6 +323,60 @@ def main() -> None:
                 f"| {np.nanmedian(a[:, 4]):.3f} | {np.nanmean(a[:, 5]):.1f} |",
                 flush=True,
             )
+
+
+def most_alike(
+    judges: Judges,
+    kept: list[tuple[str, str]],
+    gallery: list[tuple[str, np.ndarray]],
+    name: str,
+    n: int,
+    count: int,
+) -> None:
+    """K variants (seeds 0..K-1) a photo, judged: all of them, and the one "most alike" picks
+    (:attr:`chitrakar.output.score.FaceLikeness.value`) without dlib (FaceMesh's landmark
+    error) and with it (the library's own identity distance, computed apart from the judge's).
+    The pick with dlib is chosen by the recogniser that judges it: an upper bound for what a
+    different recogniser would see."""
+    overrides, frame = CONFIGS[name]
+    every: list[tuple[float, ...]] = []
+    by_marks: list[tuple[float, ...]] = []
+    by_dlib: list[tuple[float, ...]] = []
+    for photo, person in kept:
+        with framing(frame):
+            base = pipeline.PortraitParams(points=n, **overrides)  # type: ignore[arg-type]
+            prepared = pipeline.prepare_portrait(photo, base)
+        if prepared.landmarks is None:
+            continue
+        rows, marks, dlib = [], [], []
+        for seed in range(count):
+            params = dataclasses.replace(base, seed=seed)
+            portrait = pipeline.finish_portrait(prepared, params, score=False)
+            rows.append(judge(judges, portrait, prepared, person, gallery))
+            w, h = portrait.photo.width, portrait.photo.height
+            face = face_likeness(
+                portrait.curve.vertices,
+                portrait.photo.rgb,
+                prepared.landmarks,
+                pen_px=params.pen_px(w, h),
+            )
+            marks.append(0.5 ** (face.landmark_error / LANDMARK_HALF))
+            dlib.append(face.value if face.identity is not None else np.nan)
+        every.extend(rows)
+        by_marks.append(rows[int(np.argmax(marks))])
+        by_dlib.append(rows[int(np.nanargmax(dlib))] if np.isfinite(dlib).any() else rows[0])
+    for label, picked in (
+        (f"{name}, every variant", every),
+        (f"{name}, most alike by landmarks (no dlib)", by_marks),
+        (f"{name}, most alike by dlib (the likeness extra)", by_dlib),
+    ):
+        a = np.array(picked, float)
+        print(
+            f"| {label} | {n:,} | {np.nanmean(a[:, 0]):.3f} | {int(np.nansum(a[:, 1]))}/{len(a)} "
+            f"| {int(a[:, 2].sum())}/{len(a)} | {int(a[:, 3].sum())}/{len(a)} "
+            f"| {np.nanmedian(a[:, 4]):.3f} | - |",
+            flush=True,
+        )
 
 
 def judge(

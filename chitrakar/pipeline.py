@@ -406,13 +406,15 @@ def finish_portrait(
     on_stage: Callable[[str], None] | None = None,
     drawer: CurveDrawer = draw_curve,
     score: bool = True,
+    identity: bool = False,
 ) -> Portrait:
     """Stipple, tour, uncross, verify and score with ``params.seed`` (drawn if None).
 
     ``drawer`` runs the curve stages: :func:`chitrakar.curve.draw_curve` here, or a
     :class:`chitrakar.worker.CurveWorker` that loaded them in a helper process meanwhile.
     ``score=False`` leaves the likeness score to :func:`score_portrait` (the CLI runs it
-    while the pictures are written).
+    while the pictures are written); ``identity`` adds dlib's identity distance to it
+    (:func:`score_portrait`).
     """
     params = params.with_seed()
     params.validate()
@@ -430,13 +432,22 @@ def finish_portrait(
         landmarks=prepared.landmarks,
         ink=prepared.ink,
     )
-    return score_portrait(portrait, on_stage=on_stage) if score else portrait
+    return score_portrait(portrait, on_stage=on_stage, identity=identity) if score else portrait
 
 
 def score_portrait(
-    portrait: Portrait, *, on_stage: Callable[[str], None] | None = None
+    portrait: Portrait,
+    *,
+    on_stage: Callable[[str], None] | None = None,
+    identity: bool = False,
 ) -> Portrait:
-    """``portrait`` with its likeness scores: to the tone, and of the face as drawn."""
+    """``portrait`` with its likeness scores: to the tone, and of the face as drawn.
+
+    ``identity`` also measures dlib's identity distance when the ``likeness`` extra is
+    installed (about 0.1 s a drawing once the photo's face is known, 0.8 s the first time),
+    and then it ranks the drawing (:attr:`chitrakar.output.score.FaceLikeness.value`):
+    ``--variants`` asks for it, a single portrait does not.
+    """
     from .output.score import face_likeness, likeness
 
     timings = dict(portrait.timings_s)
@@ -456,7 +467,7 @@ def score_portrait(
                 portrait.photo.rgb,
                 portrait.landmarks,
                 pen_px=portrait.params.pen_px(w, h),
-                identity=False,  # dlib's descriptor costs seconds: `chitrakar score` adds it
+                identity=identity,
             )
     return dataclasses.replace(
         portrait, score=whole, face_score=face, likeness=drawn, timings_s=timings

@@ -27,6 +27,7 @@ from ._version import __version__
 from .errors import ParameterError
 from .output.export import write_outputs
 from .output.render import render_curve
+from .output.score import identity_available
 from .params import PortraitParams
 from .pipeline import Prepared, finish_portrait, prepare_portrait
 from .worker import die_with_parent, prepare_die_with_parent
@@ -49,11 +50,11 @@ def _init_worker(prepared: Prepared, parent_pid: int | None = None) -> None:
 
 
 def _run_variant(
-    job: tuple[int, PortraitParams, str, list[str], bool],
+    job: tuple[int, PortraitParams, str, list[str], bool, bool],
 ) -> dict[str, Any]:
-    index, params, outdir, command, stages = job
+    index, params, outdir, command, stages, identity = job
     assert _PREPARED is not None
-    portrait = finish_portrait(_PREPARED, params)
+    portrait = finish_portrait(_PREPARED, params, identity=identity)
     folder = Path(outdir) / f"variant-{index:02d}"
     written = write_outputs(portrait, folder, command=command, stages=stages)
     return {
@@ -81,6 +82,7 @@ def make_variants(
     workers: int | None = None,
     stages: bool = False,
     on_done: Callable[[int, int], None] | None = None,
+    identity: bool | None = None,
 ) -> dict[str, Any]:
     """Generate ``count`` variants into ``outdir``; returns the ``variants.json`` document.
 
@@ -91,6 +93,11 @@ def make_variants(
         command that regenerates that variant).
     workers : int, optional
         Worker processes (default: the number of cores).
+    identity : bool, optional
+        Score each variant with dlib's identity distance, which then ranks them ("most
+        alike"); default: when the ``likeness`` extra is installed. FaceMesh's landmark error,
+        the ranking without it, does not tell the seeds of one photo apart
+        (:attr:`chitrakar.output.score.FaceLikeness.value`).
     """
     if not 1 <= count <= MAX_VARIANTS:
         raise ParameterError(
@@ -101,11 +108,13 @@ def make_variants(
     params = params.with_seed()
     assert params.seed is not None
     prepared = prepare_portrait(source, params)
+    if identity is None:
+        identity = identity_available()
     jobs = []
     for k in range(count):
         vparams = dataclasses.replace(params, seed=params.seed + k)
         folder = outdir / f"variant-{k + 1:02d}"
-        jobs.append((k + 1, vparams, str(outdir), command_for(vparams, folder), stages))
+        jobs.append((k + 1, vparams, str(outdir), command_for(vparams, folder), stages, identity))
     workers = max(1, min(count, workers or os.cpu_count() or 1))
     results: list[dict[str, Any]] = []
     if workers == 1:

@@ -85,7 +85,43 @@ def test_face_likeness_prefers_the_drawing_known_to_be_better() -> None:
     assert better.likeness.landmark_error < 0.1 < scrambled.landmark_error
     assert better.likeness.pen_px == pytest.approx(0.5 / 150 * max(w, h))
     doc = better.likeness.as_dict()
-    assert set(doc) == {"value", "landmark_error", "presence", "identity", "pen_px"}
+    assert set(doc) == {"value", "landmark_error", "presence", "identity", "ranked_by", "pen_px"}
+    assert doc["ranked_by"] == "landmarks" and doc["identity"] is None
+
+
+def test_face_likeness_ranks_by_the_recogniser_when_it_has_one() -> None:
+    # among the seeds of one photo FaceMesh's landmark error does not follow dlib's distance
+    # (benchmarks/likeness.py --variants): where the distance is known, it alone ranks
+    near_marks_far_face = score.FaceLikeness(0.02, 1.0, 0.62, 1.0)
+    far_marks_near_face = score.FaceLikeness(0.09, 1.0, 0.41, 1.0)
+    assert far_marks_near_face.value > near_marks_far_face.value
+    assert far_marks_near_face.ranked_by == "identity"
+    # dlib's own "same person" threshold is where the value halves
+    assert score.FaceLikeness(0.5, 0.0, score.IDENTITY_HALF, 1.0).value == pytest.approx(0.5)
+    # without it, the landmarks rank as before
+    assert score.FaceLikeness(0.02, 1.0, None, 1.0).value > score.FaceLikeness(
+        0.09, 1.0, None, 1.0
+    ).value
+    assert score.FaceLikeness(0.02, 1.0, None, 1.0).ranked_by == "landmarks"
+
+
+def test_identity_finds_the_photo_face_once_and_knows_the_better_drawing() -> None:
+    pytest.importorskip("dlib")
+    pytest.importorskip("face_recognition_models")
+    base = PortraitParams(points=3000, seed=1, max_size=400)
+    drawn = make_portrait("sample:grace_hopper", base, score=False)
+    assert drawn.landmarks is not None
+    w, h = drawn.photo.width, drawn.photo.height
+    pen = base.pen_px(w, h)
+    kept = score.face_likeness(drawn.curve.vertices, drawn.photo.rgb, drawn.landmarks, pen_px=pen)
+    cached = score._PHOTO_FACE
+    again = score.face_likeness(drawn.curve.vertices, drawn.photo.rgb, drawn.landmarks, pen_px=pen)
+    assert score._PHOTO_FACE is cached  # the photo's face was not looked for again
+    assert kept.identity is not None and again.identity == kept.identity
+    shuffled = drawn.curve.vertices[np.random.default_rng(0).permutation(3000)]
+    scrambled = score.face_likeness(shuffled, drawn.photo.rgb, drawn.landmarks, pen_px=pen)
+    assert scrambled.identity is not None and scrambled.identity > kept.identity + 0.1
+    assert kept.value > scrambled.value and kept.ranked_by == "identity"
 
 
 def test_score_command_rescores_an_enlarged_photo(
@@ -111,4 +147,6 @@ def test_score_command_rescores_an_enlarged_photo(
     assert max(doc["width"], doc["height"]) > 1.2 * max(x1 - x0, y1 - y0)  # the crop enlarged
     scored = runner.invoke(cli, ["score", "out"])
     assert scored.exit_code == 0, scored.output
-    assert f"face likeness {doc['likeness']['value']:.4f}" in scored.output
+    assert f"landmark error {doc['likeness']['landmark_error']:.4f}" in scored.output
+    if "identity distance" not in scored.output:  # with dlib (an extra) the value follows it
+        assert f"face likeness {doc['likeness']['value']:.4f}" in scored.output

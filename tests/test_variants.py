@@ -112,3 +112,42 @@ def test_variant_count_limits(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     )
     assert code == 2 and "--variants" in err
     assert not np.any([p.exists() for p in tmp_path.iterdir()])
+
+
+def test_most_alike_follows_the_recogniser_when_one_is_installed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # dlib is an extra (not installed here by `make test`): a stand-in for its distance, one
+    # per drawing, checks the wiring; tests/test_score.py runs the real one where it is
+    from chitrakar.output import score
+    from chitrakar.params import PortraitParams
+    from chitrakar.variants import make_variants, variant_likeness
+
+    distances = iter([0.66, 0.41, 0.58])
+    monkeypatch.setattr(score, "_identity", lambda drawing, photo: next(distances))
+    doc = make_variants(
+        "sample:astronaut",
+        PortraitParams(points=800, seed=7, max_size=240),
+        3,
+        tmp_path,
+        command_for=lambda p, d: ["chitrakar"],
+        workers=1,
+        identity=True,
+    )
+    ranks = [variant_likeness(v) for v in doc["variants"]]
+    assert [v["likeness"]["ranked_by"] for v in doc["variants"]] == ["identity"] * 3
+    assert [v["likeness"]["identity"] for v in doc["variants"]] == [0.66, 0.41, 0.58]
+    best = max(doc["variants"], key=lambda v: variant_likeness(v) or 0.0)
+    assert best["seed"] == 8  # the second variant: the smallest distance
+    assert ranks[1] > ranks[2] > ranks[0]
+    # and without the recogniser the landmarks rank, as before
+    plain = make_variants(
+        "sample:astronaut",
+        PortraitParams(points=800, seed=7, max_size=240),
+        1,
+        tmp_path / "plain",
+        command_for=lambda p, d: ["chitrakar"],
+        workers=1,
+        identity=False,
+    )
+    assert plain["variants"][0]["likeness"]["ranked_by"] == "landmarks"

@@ -347,10 +347,13 @@ def _report_variants(
             f"-> {outdir}/{v['dir']}/"
         )
     best = max(doc["variants"], key=lambda v: variant_likeness(v) or 0.0)
+    face = best.get("likeness") or {}
+    by = {"identity": " by dlib's identity distance", "landmarks": " by FaceMesh's landmarks"}
     _say(
         f"{count} variants, {params.points:,} vertices each, all simple, "
         f"{elapsed:.1f} s -> {outdir}/contact-sheet.png, variants.json "
-        f"(highest likeness: {best['index']}; choose with: chitrakar pick {outdir} N)"
+        f"(highest likeness{by.get(str(face.get('ranked_by')), '')}: {best['index']}; "
+        f"choose with: chitrakar pick {outdir} N)"
     )
     if doc.get("note"):
         click.echo(f"note: {doc['note']}")

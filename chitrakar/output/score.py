@@ -89,6 +89,9 @@ def likeness(
 FACE_SIDE = 256
 #: Landmark error at which :attr:`FaceLikeness.value` halves (in inter-ocular distances).
 LANDMARK_HALF = 0.08
+#: dlib's identity distance at which :attr:`FaceLikeness.value` halves: its own threshold for
+#: "the same person" (a value above 0.5: the recogniser takes the drawing for the sitter).
+IDENTITY_HALF = 0.6
 
 
 @dataclass(frozen=True)
@@ -118,20 +121,33 @@ class FaceLikeness:
     def value(self) -> float:
         """One number to rank drawings of one photo by, in (0, 1] (higher: more alike).
 
-        It halves for every :data:`LANDMARK_HALF` of landmark error. Over 30 photos and two
-        mappings (``benchmarks/likeness.py``) the landmark error followed dlib's identity
-        distance (correlation 0.38); an SSIM of the blurred face did not (it rose with the
-        distance, and rated a curve through the same points in random order highest: a
-        blurred-tone score cannot see a face), so it was dropped.
+        With dlib's identity distance (the ``likeness`` extra; :func:`face_likeness` with
+        ``identity``) it is the recogniser's own verdict: it halves for every
+        :data:`IDENTITY_HALF`. Without it, the landmark error: it halves for every
+        :data:`LANDMARK_HALF`. Across photos and mappings the landmark error followed dlib's
+        distance (30 photos, two mappings: correlation 0.38), but not among the seeds of one
+        photo (``benchmarks/likeness.py --variants``: at 10,000 points its pick of 8 variants
+        was no better than a random one), so where the recogniser is installed it ranks. An
+        SSIM of the blurred face followed neither (it rose with the distance, and rated a
+        curve through the same points in random order highest: a blurred-tone score cannot
+        see a face).
         """
+        if self.identity is not None:
+            return float(0.5 ** (max(self.identity, 0.0) / IDENTITY_HALF))
         return float(0.5 ** (self.landmark_error / LANDMARK_HALF))
 
-    def as_dict(self) -> dict[str, float | bool | None]:
+    @property
+    def ranked_by(self) -> str:
+        """What :attr:`value` follows: ``"identity"`` (dlib) or ``"landmarks"`` (FaceMesh)."""
+        return "landmarks" if self.identity is None else "identity"
+
+    def as_dict(self) -> dict[str, float | bool | str | None]:
         return {
             "value": round(self.value, 4),
             "landmark_error": round(self.landmark_error, 4),
             "presence": round(self.presence, 4),
             "identity": None if self.identity is None else round(self.identity, 4),
+            "ranked_by": self.ranked_by,
             "pen_px": round(self.pen_px, 3),
         }
 
@@ -231,17 +247,35 @@ def _identity(drawing_rgb: np.ndarray, photo_rgb: np.ndarray) -> float | None:
     """dlib's descriptor distance, landmarks (68 points) found on the photo; None without dlib."""
     if not identity_available():
         return None
-    models = _dlib_models()
-    detector, predictor, recogniser = models
-    photo = np.ascontiguousarray(np.round(np.clip(photo_rgb, 0, 1) * 255).astype(np.uint8))
-    drawing = np.ascontiguousarray(np.round(np.clip(drawing_rgb, 0, 1) * 255).astype(np.uint8))
-    faces = detector(photo, 1)
-    if not faces:
+    _detector, _predictor, recogniser = _dlib_models()
+    found = _photo_face(photo_rgb)
+    if found is None:
         return None
-    shape = predictor(photo, max(faces, key=lambda r: r.width() * r.height()))
-    a = np.asarray(recogniser.compute_face_descriptor(photo, shape, 1))
+    shape, a = found
+    drawing = np.ascontiguousarray(np.round(np.clip(drawing_rgb, 0, 1) * 255).astype(np.uint8))
     b = np.asarray(recogniser.compute_face_descriptor(drawing, shape, 1))
     return float(np.linalg.norm(a - b))
+
+
+def _photo_face(photo_rgb: np.ndarray) -> tuple[Any, np.ndarray] | None:
+    """dlib's landmarks and descriptor of the photo's largest face (None: no face), kept for
+    the last photo: the variants of one photo are scored against the same face, and finding
+    it is most of the cost (0.7 of 0.8 s on the demo photo)."""
+    global _PHOTO_FACE
+    import hashlib
+
+    photo = np.ascontiguousarray(np.round(np.clip(photo_rgb, 0, 1) * 255).astype(np.uint8))
+    key = (photo.shape, hashlib.blake2b(photo.tobytes(), digest_size=16).digest())
+    if _PHOTO_FACE is not None and _PHOTO_FACE[0] == key:
+        return _PHOTO_FACE[1]
+    detector, predictor, recogniser = _dlib_models()
+    faces = detector(photo, 1)
+    found = None
+    if faces:
+        shape = predictor(photo, max(faces, key=lambda r: r.width() * r.height()))
+        found = (shape, np.asarray(recogniser.compute_face_descriptor(photo, shape, 1)))
+    _PHOTO_FACE = (key, found)
+    return found
 
 
 def _dlib_models() -> tuple[Any, Any, Any]:
@@ -259,3 +293,4 @@ def _dlib_models() -> tuple[Any, Any, Any]:
 
 
 _DLIB: tuple[Any, Any, Any] | None = None
+_PHOTO_FACE: tuple[Any, tuple[Any, np.ndarray] | None] | None = None

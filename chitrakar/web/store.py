@@ -571,6 +571,8 @@ def _public(record: _Record) -> dict[str, Any]:
             "index": v["index"],
             "seed": v["seed"],
             "likeness": variant_likeness(v),
+            # what that number follows: "identity" (dlib, the likeness extra) or "landmarks"
+            "ranked_by": (v.get("likeness") or {}).get("ranked_by", "landmarks"),
             "correlation": None if v.get("score") is None else v["score"].get("correlation"),
             "length_px": v["length_px"],
             "points": v["points"],
