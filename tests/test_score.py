@@ -99,9 +99,10 @@ def test_face_likeness_ranks_by_the_recogniser_when_it_has_one() -> None:
     # dlib's own "same person" threshold is where the value halves
     assert score.FaceLikeness(0.5, 0.0, score.IDENTITY_HALF, 1.0).value == pytest.approx(0.5)
     # without it, the landmarks rank as before
-    assert score.FaceLikeness(0.02, 1.0, None, 1.0).value > score.FaceLikeness(
-        0.09, 1.0, None, 1.0
-    ).value
+    assert (
+        score.FaceLikeness(0.02, 1.0, None, 1.0).value
+        > score.FaceLikeness(0.09, 1.0, None, 1.0).value
+    )
     assert score.FaceLikeness(0.02, 1.0, None, 1.0).ranked_by == "landmarks"
 
 
