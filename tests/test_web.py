@@ -352,7 +352,10 @@ def test_bad_parameters_are_refused(client: TestClient, astronaut_bytes: bytes) 
         response = upload(client, astronaut_bytes, **{field: value})
         assert response.status_code == 422 and message in response.json()["detail"], field
     response = upload(client, astronaut_bytes, points="many")
-    assert response.status_code == 422 and response.json()["detail"].startswith("points:")
+    # pydantic's own refusals name the field by its label too, not by its form name
+    assert response.status_code == 422 and response.json()["detail"].startswith("Points:")
+    response = upload(client, astronaut_bytes, max_size="big")
+    assert response.json()["detail"].startswith("Working size (px):"), response.json()
 
 
 def test_too_large_uploads_are_refused_early(client: TestClient) -> None:

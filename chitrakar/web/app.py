@@ -177,11 +177,13 @@ def create_app(
 
     @app.exception_handler(RequestValidationError)
     async def bad_request(request: Request, exc: RequestValidationError) -> JSONResponse:
-        # one sentence a person can read, not pydantic's list of dicts
+        # one sentence a person can read, not pydantic's list of dicts: each field by the
+        # page's label (as every other refusal names it), not its form name
         parts = []
         for error in exc.errors():
             where = [str(p) for p in error.get("loc", ()) if p not in ("body", "query", "path")]
-            parts.append(f"{'.'.join(where) or 'request'}: {error.get('msg', 'invalid')}")
+            name = jobs.label(where[-1]) if where else "Request"
+            parts.append(f"{name}: {error.get('msg', 'invalid')}")
         return JSONResponse({"detail": "; ".join(parts)}, status_code=422)
 
     # -- the page -------------------------------------------------------------------------------
