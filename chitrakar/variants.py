@@ -138,7 +138,8 @@ def make_variants(
         prepared.photo.height,
         [r["likeness"] or r["score"] for r in results],
         pen_px=params.pen_px(prepared.photo.width, prepared.photo.height),
-        label=f"drawn as a {params.pen_mm:g} mm pen draws it, {params.size_mm:g} mm long side",
+        label=f"drawn as a {params.pen_mm:g} mm pen draws it, {params.size_mm:g} mm long side"
+        + _likeness_legend(results),
     )
     atomic_write(outdir / "contact-sheet.png", lambda f: sheet.save(f, format="PNG"))
     doc = {
@@ -156,6 +157,16 @@ def make_variants(
     }
     write_variants_json(outdir, doc)
     return doc
+
+
+def _likeness_legend(results: list[dict[str, Any]]) -> str:
+    """What the contact sheet's likeness numbers are: dlib's verdict or FaceMesh's landmarks."""
+    ranked = {(r.get("likeness") or {}).get("ranked_by") for r in results}
+    if ranked == {"identity"}:
+        return "; likeness: a face recogniser's (dlib), above 0.5 the same person"
+    if ranked == {"landmarks"}:
+        return "; likeness: the face's landmarks found again (1: in place)"
+    return ""
 
 
 def variant_likeness(variant: dict[str, Any]) -> float | None:
@@ -323,14 +334,16 @@ def contact_sheet(
     scale = thumb_height / height
     tw, th = max(1, round(width * scale)), thumb_height
     label_h, gap = 34, 12
-    footer = label_h if label else 0
-    sheet = Image.new(
-        "RGB", (columns * (tw + gap) + gap, rows * (th + label_h + gap) + gap + footer), "white"
-    )
-    draw = ImageDraw.Draw(sheet)
     font = ImageFont.load_default(size=20)
-    if label:
-        draw.text((gap, sheet.height - footer), label, fill=(90, 90, 90), font=font)
+    width = columns * (tw + gap) + gap
+    lines = [] if not label else [label]
+    if label and ImageDraw.Draw(Image.new("RGB", (1, 1))).textlength(label, font=font) > width:
+        lines = [part.strip() for part in label.split(";")]  # too wide: a line a clause
+    footer = label_h * len(lines)
+    sheet = Image.new("RGB", (width, rows * (th + label_h + gap) + gap + footer), "white")
+    draw = ImageDraw.Draw(sheet)
+    for k, line in enumerate(lines):
+        draw.text((gap, sheet.height - footer + k * label_h), line, fill=(90, 90, 90), font=font)
     for k, (vertices, score) in enumerate(zip(curves, scores, strict=True)):
         x = gap + (k % columns) * (tw + gap)
         y = gap + (k // columns) * (th + label_h + gap)

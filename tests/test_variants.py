@@ -151,3 +151,17 @@ def test_most_alike_follows_the_recogniser_when_one_is_installed(
         identity=False,
     )
     assert plain["variants"][0]["likeness"]["ranked_by"] == "landmarks"
+
+
+def test_contact_sheet_says_what_its_likeness_is_and_wraps_a_long_label() -> None:
+    from chitrakar.variants import _likeness_legend, contact_sheet
+
+    assert "recogniser" in _likeness_legend([{"likeness": {"ranked_by": "identity"}}] * 2)
+    assert "landmarks" in _likeness_legend([{"likeness": {"ranked_by": "landmarks"}}])
+    assert _likeness_legend([{"likeness": None, "score": {"ssim": 0.5}}]) == ""  # no face
+    square = np.array([[10.0, 10.0], [90.0, 10.0], [90.0, 90.0], [10.0, 90.0]])
+    short = contact_sheet([square], 100, 100, [None], thumb_height=120, label="pen")
+    long = contact_sheet(
+        [square], 100, 100, [None], thumb_height=120, label="a clause much wider; than one thumb"
+    )
+    assert long.width == short.width and long.height == short.height + 34  # two lines, not cut
