@@ -229,10 +229,15 @@ def photo_face_likeness(
     return face_likeness(vertices, photo_rgb, marks, pen_px=pen_px, identity=identity, faces=found)
 
 
+def _u8(rgb: np.ndarray) -> np.ndarray:
+    """A [0, 1] float picture as the contiguous uint8 array PIL and dlib take."""
+    return np.ascontiguousarray(np.round(np.clip(rgb, 0, 1) * 255).astype(np.uint8))
+
+
 def _resize(rgb: np.ndarray, height: int, width: int) -> np.ndarray:
     from PIL import Image
 
-    image = Image.fromarray(np.round(np.clip(rgb, 0, 1) * 255).astype(np.uint8))
+    image = Image.fromarray(_u8(rgb))
     return np.asarray(image.resize((width, height), Image.Resampling.BICUBIC), np.float64) / 255
 
 
@@ -252,8 +257,7 @@ def _identity(drawing_rgb: np.ndarray, photo_rgb: np.ndarray) -> float | None:
     if found is None:
         return None
     shape, a = found
-    drawing = np.ascontiguousarray(np.round(np.clip(drawing_rgb, 0, 1) * 255).astype(np.uint8))
-    b = np.asarray(recogniser.compute_face_descriptor(drawing, shape, 1))
+    b = np.asarray(recogniser.compute_face_descriptor(_u8(drawing_rgb), shape, 1))
     return float(np.linalg.norm(a - b))
 
 
@@ -264,7 +268,7 @@ def _photo_face(photo_rgb: np.ndarray) -> tuple[Any, np.ndarray] | None:
     global _PHOTO_FACE
     import hashlib
 
-    photo = np.ascontiguousarray(np.round(np.clip(photo_rgb, 0, 1) * 255).astype(np.uint8))
+    photo = _u8(photo_rgb)
     key = (photo.shape, hashlib.blake2b(photo.tobytes(), digest_size=16).digest())
     if _PHOTO_FACE is not None and _PHOTO_FACE[0] == key:
         return _PHOTO_FACE[1]
