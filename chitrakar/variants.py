@@ -337,7 +337,7 @@ def contact_sheet(
     font = ImageFont.load_default(size=20)
     width = columns * (tw + gap) + gap
     lines = [] if not label else [label]
-    if label and ImageDraw.Draw(Image.new("RGB", (1, 1))).textlength(label, font=font) > width:
+    if label and font.getlength(label) > width:
         lines = [part.strip() for part in label.split(";")]  # too wide: a line a clause
     footer = label_h * len(lines)
     sheet = Image.new("RGB", (width, rows * (th + label_h + gap) + gap + footer), "white")
