@@ -42,7 +42,7 @@ import numpy as np
 
 from chitrakar import pipeline
 from chitrakar.output.render import render_drawing
-from chitrakar.output.score import FACE_SIDE, LANDMARK_HALF, face_likeness
+from chitrakar.output.score import FACE_SIDE, face_likeness
 from chitrakar.params import DEFAULT_PEN_MM, DEFAULT_SIZE_MM
 
 #: The configurations compared: name -> (PortraitParams overrides, framing constants or None).
@@ -315,14 +315,19 @@ def main() -> None:
                             f"{x:.3f}" if isinstance(x, float) else str(x) for x in r
                         )
                         print(f"|  {Path(photo).name} | {n:,} | {cells} |")
-            a = np.array(rows, float)
-            print(
-                f"| {name} | {n:,} | {np.nanmean(a[:, 0]):.3f} "
-                f"| {int(np.nansum(a[:, 1]))}/{len(a)} "
-                f"| {int(a[:, 2].sum())}/{len(a)} | {int(a[:, 3].sum())}/{len(a)} "
-                f"| {np.nanmedian(a[:, 4]):.3f} | {np.nanmean(a[:, 5]):.1f} |",
-                flush=True,
-            )
+            print(table_row(name, n, rows), flush=True)
+
+
+def table_row(label: str, n: int, rows: list[tuple[float, ...]]) -> str:
+    """One row of the table: ``rows`` are :func:`judge`'s tuples, a time in seconds after
+    them when they were timed."""
+    a = np.array(rows, float)
+    seconds = f"{np.nanmean(a[:, 5]):.1f}" if a.shape[1] > 5 else "-"
+    return (
+        f"| {label} | {n:,} | {np.nanmean(a[:, 0]):.3f} | {int(np.nansum(a[:, 1]))}/{len(a)} "
+        f"| {int(a[:, 2].sum())}/{len(a)} | {int(a[:, 3].sum())}/{len(a)} "
+        f"| {np.nanmedian(a[:, 4]):.3f} | {seconds} |"
+    )
 
 
 def most_alike(
@@ -334,10 +339,10 @@ def most_alike(
     count: int,
 ) -> None:
     """K variants (seeds 0..K-1) a photo, judged: all of them, and the one "most alike" picks
-    (:attr:`chitrakar.output.score.FaceLikeness.value`) without dlib (FaceMesh's landmark
-    error) and with it (the library's own identity distance, computed apart from the judge's).
-    The pick with dlib is chosen by the recogniser that judges it: an upper bound for what a
-    different recogniser would see."""
+    (:attr:`chitrakar.output.score.FaceLikeness.value`) without dlib (the least FaceMesh
+    landmark error, which :func:`judge` measures) and with it (the library's own identity
+    distance, computed apart from the judge's). The pick with dlib is chosen by the recogniser
+    that judges it: an upper bound for what a different recogniser would see."""
     overrides, frame = CONFIGS[name]
     every: list[tuple[float, ...]] = []
     by_marks: list[tuple[float, ...]] = []
@@ -348,7 +353,7 @@ def most_alike(
             prepared = pipeline.prepare_portrait(photo, base)
         if prepared.landmarks is None:
             continue
-        rows, marks, dlib = [], [], []
+        rows, dlib = [], []
         for seed in range(count):
             params = dataclasses.replace(base, seed=seed)
             portrait = pipeline.finish_portrait(prepared, params, score=False)
@@ -360,23 +365,17 @@ def most_alike(
                 prepared.landmarks,
                 pen_px=params.pen_px(w, h),
             )
-            marks.append(0.5 ** (face.landmark_error / LANDMARK_HALF))
             dlib.append(face.value if face.identity is not None else np.nan)
         every.extend(rows)
-        by_marks.append(rows[int(np.argmax(marks))])
+        errors = np.array([r[4] for r in rows], float)
+        by_marks.append(rows[int(np.nanargmin(errors))] if np.isfinite(errors).any() else rows[0])
         by_dlib.append(rows[int(np.nanargmax(dlib))] if np.isfinite(dlib).any() else rows[0])
     for label, picked in (
         (f"{name}, every variant", every),
         (f"{name}, most alike by landmarks (no dlib)", by_marks),
         (f"{name}, most alike by dlib (the likeness extra)", by_dlib),
     ):
-        a = np.array(picked, float)
-        print(
-            f"| {label} | {n:,} | {np.nanmean(a[:, 0]):.3f} | {int(np.nansum(a[:, 1]))}/{len(a)} "
-            f"| {int(a[:, 2].sum())}/{len(a)} | {int(a[:, 3].sum())}/{len(a)} "
-            f"| {np.nanmedian(a[:, 4]):.3f} | - |",
-            flush=True,
-        )
+        print(table_row(label, n, picked), flush=True)
 
 
 def judge(
