@@ -27,7 +27,7 @@ from ._version import __version__
 from .errors import ParameterError
 from .output.export import write_outputs
 from .output.render import render_curve
-from .output.score import identity_available
+from .output.score import identity_available, prepare_identity
 from .params import PortraitParams
 from .pipeline import Prepared, finish_portrait, prepare_portrait
 from .worker import die_with_parent, prepare_die_with_parent
@@ -110,6 +110,9 @@ def make_variants(
     prepared = prepare_portrait(source, params)
     if identity is None:
         identity = identity_available()
+    if identity and prepared.landmarks is not None:
+        # dlib's models and the photo's face, once here: forked workers inherit them
+        prepare_identity(prepared.photo.rgb, prepared.landmarks)
     jobs = []
     for k in range(count):
         vparams = dataclasses.replace(params, seed=params.seed + k)

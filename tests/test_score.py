@@ -114,8 +114,11 @@ def test_identity_finds_the_photo_face_once_and_knows_the_better_drawing() -> No
     assert drawn.landmarks is not None
     w, h = drawn.photo.width, drawn.photo.height
     pen = base.pen_px(w, h)
-    kept = score.face_likeness(drawn.curve.vertices, drawn.photo.rgb, drawn.landmarks, pen_px=pen)
+    # found ahead (as make_variants does before forking its workers): the scoring reuses it
+    assert score.prepare_identity(drawn.photo.rgb, drawn.landmarks)
     cached = score._PHOTO_FACE
+    kept = score.face_likeness(drawn.curve.vertices, drawn.photo.rgb, drawn.landmarks, pen_px=pen)
+    assert score._PHOTO_FACE is cached
     again = score.face_likeness(drawn.curve.vertices, drawn.photo.rgb, drawn.landmarks, pen_px=pen)
     assert score._PHOTO_FACE is cached  # the photo's face was not looked for again
     assert kept.identity is not None and again.identity == kept.identity

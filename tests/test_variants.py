@@ -119,12 +119,17 @@ def test_most_alike_follows_the_recogniser_when_one_is_installed(
 ) -> None:
     # dlib is an extra (not installed here by `make test`): a stand-in for its distance, one
     # per drawing, checks the wiring; tests/test_score.py runs the real one where it is
+    from chitrakar import variants
     from chitrakar.output import score
     from chitrakar.params import PortraitParams
     from chitrakar.variants import make_variants, variant_likeness
 
     distances = iter([0.66, 0.41, 0.58])
     monkeypatch.setattr(score, "_identity", lambda drawing, photo: next(distances))
+    ahead: list[tuple[int, ...]] = []  # the photo's face is found once, before the workers
+    monkeypatch.setattr(
+        variants, "prepare_identity", lambda rgb, marks: ahead.append(rgb.shape) or True
+    )
     doc = make_variants(
         "sample:astronaut",
         PortraitParams(points=800, seed=7, max_size=240),
@@ -140,6 +145,7 @@ def test_most_alike_follows_the_recogniser_when_one_is_installed(
     best = max(doc["variants"], key=lambda v: variant_likeness(v) or 0.0)
     assert best["seed"] == 8  # the second variant: the smallest distance
     assert ranks[1] > ranks[2] > ranks[0]
+    assert len(ahead) == 1 and ahead[0][2] == 3
     # and without the recogniser the landmarks rank, as before
     plain = make_variants(
         "sample:astronaut",
@@ -151,6 +157,7 @@ def test_most_alike_follows_the_recogniser_when_one_is_installed(
         identity=False,
     )
     assert plain["variants"][0]["likeness"]["ranked_by"] == "landmarks"
+    assert len(ahead) == 1  # no recogniser asked for: nothing found ahead
 
 
 def test_contact_sheet_says_what_its_likeness_is_and_wraps_a_long_label() -> None:

@@ -187,11 +187,7 @@ def face_likeness(
 
     height, width = photo_rgb.shape[:2]
     xy = np.asarray(landmarks, np.float64)[:, :2]
-    x0 = xy[:, 0].min()
-    x1 = xy[:, 0].max()
-    # render large enough that the face is FACE_SIDE px wide (a small working image is
-    # upscaled; the pen keeps its width relative to the drawing)
-    k = max(1.0, FACE_SIDE / max(x1 - x0, 1.0))
+    k = _face_scale(xy)
     out_w, out_h = round(width * k), round(height * k)
     drawn = render_drawing(vertices, width, height, pen_px=pen_px, scale=k)
     drawing_rgb = np.repeat((np.asarray(drawn, np.float64) / 255.0)[..., None], 3, axis=2)
@@ -214,6 +210,24 @@ def face_likeness(
     error = float(np.linalg.norm(again.points[:, :2] - marks, axis=1).mean() / max(eyes, 1e-9))
     distance = _identity(drawing_rgb, _resize(photo_rgb, out_h, out_w)) if identity else None
     return FaceLikeness(min(error, 10.0), float(again.presence), distance, pen_px)
+
+
+def _face_scale(xy: np.ndarray) -> float:
+    """The scale a face is scored at: FACE_SIDE px wide (a small working image is upscaled;
+    the pen keeps its width relative to the drawing)."""
+    return max(1.0, FACE_SIDE / max(float(xy[:, 0].max() - xy[:, 0].min()), 1.0))
+
+
+def prepare_identity(photo_rgb: np.ndarray, landmarks: np.ndarray) -> bool:
+    """Find dlib's face on the photo as :func:`face_likeness` will score it, ahead of the
+    drawings: kept (for the last photo) in this process and in any process forked after it,
+    so that variant workers do not each load dlib and find the face again. Returns whether
+    a face was found (False also without dlib)."""
+    if not identity_available():
+        return False
+    height, width = photo_rgb.shape[:2]
+    k = _face_scale(np.asarray(landmarks, np.float64)[:, :2])
+    return _photo_face(_resize(photo_rgb, round(height * k), round(width * k))) is not None
 
 
 def photo_face_likeness(
