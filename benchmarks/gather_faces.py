@@ -92,7 +92,7 @@ SOURCES = (
         "MIT",
         (
             Photo("mahotas/demos/data/luispedro.jpg", "luis_pedro_coelho"),
-            Photo("mahotas/demos/data/lena.jpg", "lena_forsen"),
+            # (mahotas also ships lena.jpg: left out, its sitter asked for its retirement)
         ),
     ),
     Source(

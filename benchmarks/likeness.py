@@ -53,6 +53,8 @@ CONFIGS: dict[str, tuple[dict[str, object], tuple[float, float, float, float] | 
     # the defaults before the tour's lift and refinement and the outline strokes (issue 12)
     "plain-tour": ({"features": 2.0, "lift": 0.0, "refine": 0, "outlines": 0.0}, None),
     "no-outlines": ({"outlines": 0.0}, None),
+    # a finer pen (0.3 mm on 150 mm, as 0.5 mm on 250 mm): is the pen or the point budget the limit?
+    "fine-pen": ({"pen_mm": 0.3}, None),
     "probabilistic": ({"stippler": "probabilistic"}, None),
     "no-face-map": ({"importance": "none", "features": 0.0}, None),
     "paper": (

@@ -320,10 +320,11 @@ def test_face_grown_region_when_the_model_finds_no_person(monkeypatch: pytest.Mo
 #: same seed gave a different curve on a new machine, 2026-12-21). A change of a number here is a
 #: change of every user's curve for the same seed on that machine: make it only on purpose (new
 #: defaults), never as a side effect of moving code.
-#: (Changed on purpose by issue 12's head framing; with ``frame="shoulders"`` this machine gives
-#: 306970dc..., the curve before.)
+#: (Changed on purpose by issue 12's head framing; with ``frame="shoulders"`` this machine gave
+#: 306970dc..., the curve before; and by its fifth round's face power 3, where 1.5 gave
+#: 22cd6520....)
 DEMO_VERTICES_SHA256 = {
-    "8682607d": "22cd6520ca258cbc2732915f453c50f2cba2802f1db8e98fc3eb8ae5684a48b1",
+    "8682607d": "9c5dcfaa752012831d89ffca3f6fb84711fda7cd93cf8a6105ba5cbfc68bdf71",
 }
 
 

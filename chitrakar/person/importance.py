@@ -50,8 +50,13 @@ CHIN_FADE: float | None = 0.35
 FACE_PERCENTILES = (2.0, 98.0)
 #: ... by at most this gain.
 MAX_FACE_GAIN = 2.5
-#: The stretched face darkness is raised to this power: skin lighter, eyes and brows kept.
-FACE_GAMMA = 1.5
+#: The stretched face darkness is raised to this power: skin lighter, eyes and brows kept, so
+#: the points go to the features. benchmarks/likeness.py's photos (22, 4 seeds each), powers 1.5 /
+#: 2 / 2.5 / 3 / 4: at 3,000 points mean distance 0.656 / 0.633 / 0.624 / 0.608 / 0.607, ranked
+#: first 28 / 39 / 53 / 50 / 44 of 88, dlib's HOG finds 36 / 46 / 59 / 63 / 59, Haar 33 / 36 /
+#: 34 / 40 / 35; at 10,000 points (no 4) 0.553 / 0.549 / 0.552 / 0.551, ranked first 77 / 73 /
+#: 72 / 73, HOG 73 / 77 / 77 / 76, Haar 56 / 61 / 68 / 66.
+FACE_GAMMA = 3.0
 #: Large dark areas (hair, a hat, a dark collar) are drawn no darker than this (features excepted).
 DARK_CAP = 0.6
 #: Feature outlines drawn as strokes into the darkness (when ``features`` > 0 and the pen's
