@@ -129,14 +129,17 @@ def cat_greyscale(
         mean_rgb = flat.mean(axis=0)
     else:
         w = weights.ravel()
-        mean_rgb = (w @ flat) / max(float(w.sum()), 1e-12)
+        # numpy's own (pairwise) sums, not a BLAS product: BLAS splits a long dot product
+        # by its thread count, and the last bits (so the curve) would follow the machine's cores
+        mean_rgb = (flat * w[:, None]).sum(axis=0) / max(float(w.sum()), 1e-12)
     xyz_w = SRGB_TO_XYZ @ mean_rgb
     if xyz_w[1] <= 1e-6:  # a black photo has no colour cast to remove
         xyz_w = D65_XYZ
     xyz_w = xyz_w / xyz_w[1]
     # only the luminance row of (adaptation @ RGB->XYZ) is needed: one dot product per pixel
     y_row = (von_kries_matrix(xyz_w, D65_XYZ, cat) @ SRGB_TO_XYZ)[1]
-    grey = lightness(np.clip(linear @ y_row, 0.0, 1.0))
+    luminance = linear[..., 0] * y_row[0] + linear[..., 1] * y_row[1] + linear[..., 2] * y_row[2]
+    grey = lightness(np.clip(luminance, 0.0, 1.0))
     xy = (float(xyz_w[0] / xyz_w.sum()), float(xyz_w[1] / xyz_w.sum()))
     return np.clip(grey, 0.0, 1.0), xy
 

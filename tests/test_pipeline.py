@@ -321,10 +321,11 @@ def test_face_grown_region_when_the_model_finds_no_person(monkeypatch: pytest.Mo
 #: change of every user's curve for the same seed on that machine: make it only on purpose (new
 #: defaults), never as a side effect of moving code.
 #: (Changed on purpose by issue 12's head framing; with ``frame="shoulders"`` this machine gave
-#: 306970dc..., the curve before; and by its fifth round's face power 3, where 1.5 gave
-#: 22cd6520....)
+#: 306970dc..., the curve before; by its fifth round's face power 3, where 1.5 gave
+#: 22cd6520...; and by the tone's illuminant mean summed without BLAS, so that the bits no
+#: longer follow BLAS's thread count, 9c5dcfaa... before.)
 DEMO_VERTICES_SHA256 = {
-    "8682607d": "9c5dcfaa752012831d89ffca3f6fb84711fda7cd93cf8a6105ba5cbfc68bdf71",
+    "8682607d": "4ad3caf229810972f82f021c80c00633cc4eb6716efa0e2a1992a3c015a62f0a",
 }
 
 

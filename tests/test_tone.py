@@ -108,3 +108,27 @@ def test_adjust_levels() -> None:
     assert tone.adjust_levels(ramp, invert=True) == pytest.approx(1 - ramp)
     with pytest.raises(ParameterError):
         tone.adjust_levels(ramp, black=0.9, white=0.1)
+
+
+def test_cat_greyscale_is_the_same_bits_whatever_blas_threads_it_has() -> None:
+    # BLAS splits a long dot product by its thread count: the illuminant's weighted mean was
+    # one (w @ flat), so the tone's last bits, and with them the curve of a seed, followed the
+    # machine's cores (OPENBLAS_NUM_THREADS 1 and 2 gave different 30,000-point curves)
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import hashlib, numpy as np; from chitrakar.tone import cat_greyscale; "
+        "rng = np.random.default_rng(0); rgb = rng.random((1000, 1000, 3)); "
+        "grey, xy = cat_greyscale(rgb, weights=rng.random((1000, 1000))); "
+        "print(hashlib.sha256(grey.tobytes()).hexdigest(), xy)"
+    )
+    outputs = set()
+    for threads in ("1", "2"):
+        env = {**os.environ, "OPENBLAS_NUM_THREADS": threads, "OMP_NUM_THREADS": threads}
+        run = subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+        )
+        outputs.add(run.stdout)
+    assert len(outputs) == 1, outputs
