@@ -188,7 +188,6 @@ def face_likeness(
     height, width = photo_rgb.shape[:2]
     xy = np.asarray(landmarks, np.float64)[:, :2]
     k = _face_scale(xy)
-    out_w, out_h = round(width * k), round(height * k)
     drawn = render_drawing(vertices, width, height, pen_px=pen_px, scale=k)
     drawing_rgb = np.repeat((np.asarray(drawn, np.float64) / 255.0)[..., None], 3, axis=2)
     marks = xy * k
@@ -208,7 +207,7 @@ def face_likeness(
     )
     again = face._shared_landmarker().run(drawing_rgb, seed)
     error = float(np.linalg.norm(again.points[:, :2] - marks, axis=1).mean() / max(eyes, 1e-9))
-    distance = _identity(drawing_rgb, _resize(photo_rgb, out_h, out_w)) if identity else None
+    distance = _identity(drawing_rgb, _scaled(photo_rgb, k)) if identity else None
     return FaceLikeness(min(error, 10.0), float(again.presence), distance, pen_px)
 
 
@@ -225,9 +224,14 @@ def prepare_identity(photo_rgb: np.ndarray, landmarks: np.ndarray) -> bool:
     a face was found (False also without dlib)."""
     if not identity_available():
         return False
-    height, width = photo_rgb.shape[:2]
     k = _face_scale(np.asarray(landmarks, np.float64)[:, :2])
-    return _photo_face(_resize(photo_rgb, round(height * k), round(width * k))) is not None
+    return _photo_face(_scaled(photo_rgb, k)) is not None
+
+
+def _scaled(photo_rgb: np.ndarray, k: float) -> np.ndarray:
+    """The photo at the drawing's scoring scale ``k`` (:func:`_face_scale`), as dlib sees it."""
+    height, width = photo_rgb.shape[:2]
+    return _resize(photo_rgb, round(height * k), round(width * k))
 
 
 def photo_face_likeness(
