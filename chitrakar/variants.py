@@ -164,12 +164,10 @@ def make_variants(
 
 def _likeness_legend(results: list[dict[str, Any]]) -> str:
     """What the contact sheet's likeness numbers are: dlib's verdict or FaceMesh's landmarks."""
-    ranked = {(r.get("likeness") or {}).get("ranked_by") for r in results}
-    if ranked == {"identity"}:
-        return "; likeness: a face recogniser's (dlib), above 0.5 the same person"
-    if ranked == {"landmarks"}:
-        return "; likeness: the face's landmarks found again (1: in place)"
-    return ""
+    from .output.score import likeness_meaning
+
+    meaning = likeness_meaning((r.get("likeness") or {}).get("ranked_by") for r in results)
+    return "" if meaning is None else f"; likeness: {meaning}"
 
 
 def variant_likeness(variant: dict[str, Any]) -> float | None:

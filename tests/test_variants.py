@@ -165,6 +165,8 @@ def test_contact_sheet_says_what_its_likeness_is_and_wraps_a_long_label() -> Non
 
     assert "recogniser" in _likeness_legend([{"likeness": {"ranked_by": "identity"}}] * 2)
     assert "landmarks" in _likeness_legend([{"likeness": {"ranked_by": "landmarks"}}])
+    mixed = [{"likeness": {"ranked_by": "landmarks"}}, {"likeness": {"ranked_by": "identity"}}]
+    assert _likeness_legend(mixed) == ""  # no one meaning: the sheet says none
     assert _likeness_legend([{"likeness": None, "score": {"ssim": 0.5}}]) == ""  # no face
     square = np.array([[10.0, 10.0], [90.0, 10.0], [90.0, 90.0], [10.0, 90.0]])
     short = contact_sheet([square], 100, 100, [None], thumb_height=120, label="pen")

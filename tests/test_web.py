@@ -23,6 +23,7 @@ from fastapi.testclient import TestClient
 from PIL import Image
 
 from chitrakar.errors import ChitrakarError
+from chitrakar.output import score
 from chitrakar.web import access_token, create_app, is_local_host, open_server
 from chitrakar.web.jobs import MAX_UPLOAD_BYTES
 
@@ -148,6 +149,9 @@ def test_variants_listed_with_scores(client: TestClient, done_job: dict[str, Any
     assert all(0 <= v["background_share"] <= 0.02 for v in job["variants"])
     assert not any(v["scratch"] for v in job["variants"])
     assert job["variants"][1]["seed"] == job["variants"][0]["seed"] + 1 == job["base_seed"] + 1
+    # the gallery says what the numbers are, in the contact sheet's words
+    ranked = {v["ranked_by"] for v in job["variants"]}
+    assert len(ranked) == 1 and job["likeness_meaning"] == score.RANKED_BY[ranked.pop()][1]
     assert job["params"] == {
         "points": 1500,
         "variants": 2,

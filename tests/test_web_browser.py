@@ -14,6 +14,7 @@ import pytest
 from fake_ur import FakeUR
 from PIL import Image
 
+from chitrakar.output import score
 from chitrakar.web import open_server
 
 CHROMIUM = Path("/usr/bin/chromium")
@@ -115,6 +116,9 @@ def test_upload_generate_choose_preview_download_send_stop(
                 expect(page.locator(".variant img").nth(k)).to_have_js_property("complete", True)
             assert "likeness 0." in page.inner_text(".variant[data-variant='1']")
             assert page.inner_text("#progress-text") == "4 variants ready"
+            # the gallery says what its likeness numbers are (the server's words for them)
+            info = page.inner_text("#gallery-info")
+            assert any(f"Likeness: {m}." in info for _, m in score.RANKED_BY.values()), info
             page.click(".variant[data-variant='3']")
             page.wait_for_selector("#viewer", state="visible")
             expect(page.locator("#viewer-photo")).to_have_js_property("complete", True)

@@ -338,6 +338,7 @@ def _portrait_variants(
 def _report_variants(
     doc: dict[str, Any], params: PortraitParams, count: int, outdir: Path, elapsed: float
 ) -> None:
+    from ..output.score import RANKED_BY
     from ..variants import variant_likeness
 
     for v in doc["variants"]:
@@ -348,11 +349,11 @@ def _report_variants(
         )
     best = max(doc["variants"], key=lambda v: variant_likeness(v) or 0.0)
     face = best.get("likeness") or {}
-    by = {"identity": " by dlib's identity distance", "landmarks": " by FaceMesh's landmarks"}
+    by = RANKED_BY.get(str(face.get("ranked_by")))
     _say(
         f"{count} variants, {params.points:,} vertices each, all simple, "
         f"{elapsed:.1f} s -> {outdir}/contact-sheet.png, variants.json "
-        f"(highest likeness{by.get(str(face.get('ranked_by')), '')}: {best['index']}; "
+        f"(highest likeness{'' if by is None else ' by ' + by[0]}: {best['index']}; "
         f"choose with: chitrakar pick {outdir} N)"
     )
     if doc.get("note"):

@@ -94,6 +94,38 @@ LANDMARK_HALF = 0.08
 IDENTITY_HALF = 0.6
 
 
+#: What a face likeness number follows (:attr:`FaceLikeness.ranked_by`), in a few words and
+#: in a sentence: the CLI's summary, the contact sheet and the Studio say it the same way.
+RANKED_BY: dict[str, tuple[str, str]] = {
+    "identity": (
+        "dlib's identity distance",
+        "how alike a face recogniser (dlib) finds the drawing and the photo "
+        "(above 0.5: the same person)",
+    ),
+    "landmarks": (
+        "FaceMesh's landmarks",
+        "how well the face's landmarks are found again on the drawing (1: in place)",
+    ),
+}
+
+
+def likeness_meaning(ranked_by: Any) -> str | None:
+    """The sentence :data:`RANKED_BY` has for what the likeness numbers of a set of drawings
+    follow (``ranked_by`` one name, or an iterable of them); None when they follow different
+    things or none is known.
+
+    >>> likeness_meaning(["landmarks", "landmarks"])
+    "how well the face's landmarks are found again on the drawing (1: in place)"
+    >>> likeness_meaning(["landmarks", "identity"]) is None
+    True
+    """
+    names = {ranked_by} if isinstance(ranked_by, str) or ranked_by is None else set(ranked_by)
+    if len(names) != 1:
+        return None
+    entry = RANKED_BY.get(str(next(iter(names))))
+    return None if entry is None else entry[1]
+
+
 @dataclass(frozen=True)
 class FaceLikeness:
     """How well the face survives as drawn: the line at the pen's width, seen whole.

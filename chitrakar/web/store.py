@@ -51,6 +51,7 @@ from PIL import Image
 from .._fileio import atomic_write
 from ..errors import ChitrakarError, InputImageError, ParameterError
 from ..output.export import read_curve
+from ..output.score import likeness_meaning
 from ..params import PortraitParams
 from ..photo import capture
 from ..variants import read_variants, variant_likeness
@@ -566,6 +567,11 @@ def _public(record: _Record) -> dict[str, Any]:
     variants = record.variants
     out["chosen"] = None if variants is None else variants.get("chosen")
     out["base_seed"] = None if variants is None else variants.get("base_seed")
+    listed = (variants or {}).get("variants", [])
+    # what the likeness numbers are, in the words of the CLI and the contact sheet
+    out["likeness_meaning"] = likeness_meaning(
+        (v.get("likeness") or {}).get("ranked_by", "landmarks") for v in listed
+    )
     out["variants"] = [
         {
             "index": v["index"],
@@ -582,6 +588,6 @@ def _public(record: _Record) -> dict[str, Any]:
             "background_share": (v.get("scratch") or {}).get("longest_background_share"),
             "scratch": bool((v.get("scratch") or {}).get("scratches", 0)),
         }
-        for v in (variants or {}).get("variants", [])
+        for v in listed
     ]
     return out

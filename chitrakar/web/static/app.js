@@ -355,10 +355,7 @@ function renderGallery() {
     `${job.photo_name}: ${job.variants.length} curves of ${p.points.toLocaleString()} points, ` +
     `seeds ${job.base_seed}…, made in ${job.seconds ?? "?"} s. ` +
     "Each curve is drawn as a 0.5 mm pen draws it on a 150 mm portrait. " +
-    (job.variants.some((v) => v.ranked_by === "identity")
-      ? "Likeness: how alike a face recogniser (dlib) finds the drawing and the photo " +
-        "(above 0.5: the same person)."
-      : "Likeness: how well the face's landmarks are found again on the drawing (1 = in place).");
+    (job.likeness_meaning ? `Likeness: ${job.likeness_meaning}.` : "");
 }
 
 function select(index) {
