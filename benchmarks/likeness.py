@@ -42,7 +42,7 @@ import numpy as np
 
 from chitrakar import pipeline
 from chitrakar.output.render import render_drawing
-from chitrakar.output.score import FACE_SIDE, face_likeness
+from chitrakar.output.score import FACE_SIDE, FaceLikeness, face_likeness
 from chitrakar.params import DEFAULT_PEN_MM, DEFAULT_SIZE_MM
 
 #: The configurations compared: name -> (PortraitParams overrides, framing constants or None).
@@ -359,14 +359,15 @@ def most_alike(
         for seed in range(count):
             params = dataclasses.replace(base, seed=seed)
             portrait = pipeline.finish_portrait(prepared, params, score=False)
-            rows.append(judge(judges, portrait, prepared, person, gallery))
             w, h = portrait.photo.width, portrait.photo.height
+            # the library's own score, landmarks and identity: judge's landmark error too
             face = face_likeness(
                 portrait.curve.vertices,
                 portrait.photo.rgb,
                 prepared.landmarks,
                 pen_px=params.pen_px(w, h),
             )
+            rows.append(judge(judges, portrait, prepared, person, gallery, face=face))
             dlib.append(face.value if face.identity is not None else np.nan)
         every.extend(rows)
         errors = np.array([r[4] for r in rows], float)
@@ -386,8 +387,11 @@ def judge(
     prepared: pipeline.Prepared,
     person: str,
     gallery: list[tuple[str, np.ndarray]],
+    *,
+    face: FaceLikeness | None = None,
 ) -> tuple[float, float, bool, bool, float]:
-    """(distance, ranked first, HOG finds, Haar finds, landmark error)."""
+    """(distance, ranked first, HOG finds, Haar finds, landmark error); the landmark error
+    from ``face`` when the caller has scored the drawing already (FaceMesh runs once)."""
     photo = portrait.photo.rgb
     h, w = photo.shape[:2]
     pen = portrait.params.pen_px(w, h)
@@ -404,8 +408,8 @@ def judge(
     first = min(best, key=lambda p: best[p]) == person
     r = big_shape.rect
     hog, haar = judges.finds(drawing, (r.left(), r.top(), r.right(), r.bottom()))
-    error = np.nan
-    if prepared.landmarks is not None:
+    error = np.nan if face is None else face.landmark_error
+    if face is None and prepared.landmarks is not None:
         ours = face_likeness(
             portrait.curve.vertices, photo, prepared.landmarks, pen_px=pen, identity=False
         )
