@@ -316,29 +316,34 @@ def test_face_grown_region_when_the_model_finds_no_person(monkeypatch: pytest.Mo
 
 #: SHA-256 of the vertices ``make demo`` writes to curve.json (``chitrakar portrait
 #: sample:grace_hopper --seed 2026``, default options), per machine: the bits of a curve depend
-#: on the numeric packages' versions and on the CPU features numpy and LiteRT dispatch to (the
-#: same seed gave a different curve on a new machine, 2026-12-21). A change of a number here is a
-#: change of every user's curve for the same seed on that machine: make it only on purpose (new
-#: defaults), never as a side effect of moving code.
+#: on the numeric packages' versions and on the CPU numpy, numba and LiteRT compile or dispatch
+#: for (the same seed gave a different curve on a new machine, 2026-12-21; and on 2026-12-22 the
+#: same code, packages and numpy CPU features gave another on an AMD Zen 2, so the key has LLVM's
+#: name for the CPU too, and the old pin, whose CPU name was not recorded, went). A change of a
+#: number here is a change of every user's curve for the same seed on that machine: make it only
+#: on purpose (new defaults), never as a side effect of moving code.
 #: (Changed on purpose by issue 12's head framing; with ``frame="shoulders"`` this machine gave
 #: 306970dc..., the curve before; by its fifth round's face power 3, where 1.5 gave
 #: 22cd6520...; and by the tone's illuminant mean summed without BLAS, so that the bits no
 #: longer follow BLAS's thread count, 9c5dcfaa... before.)
 DEMO_VERTICES_SHA256 = {
-    "8682607d": "4ad3caf229810972f82f021c80c00633cc4eb6716efa0e2a1992a3c015a62f0a",
+    "8e2d4e61": "d0ca09c7a7a683b658f9dfd5d8bce8e829d338979a6ef8560677ac26ab3e8400",
 }
 
 
 def _numeric_machine() -> str:
-    """What a curve's bits depend on besides the code: package versions and numpy's CPU features."""
+    """What a curve's bits depend on besides the code: package versions and the CPU."""
     import hashlib
     from importlib.metadata import version
 
+    from llvmlite import binding
     from numpy._core._multiarray_umath import __cpu_features__
 
     packages = ("numpy", "scipy", "numba", "llvmlite", "ai-edge-litert", "scikit-image", "pillow")
     text = " ".join(f"{name}={version(name)}" for name in packages)
     text += " " + ",".join(sorted(k for k, on in __cpu_features__.items() if on))
+    # the features alone are not enough: numba compiles for the CPU model LLVM names
+    text += " " + binding.get_host_cpu_name()
     return hashlib.sha256(text.encode()).hexdigest()[:8]
 
 
