@@ -166,7 +166,7 @@ def _likeness_legend(results: list[dict[str, Any]]) -> str:
     """What the contact sheet's likeness numbers are: dlib's verdict or FaceMesh's landmarks."""
     from .output.score import likeness_meaning
 
-    meaning = likeness_meaning((r.get("likeness") or {}).get("ranked_by") for r in results)
+    meaning = likeness_meaning(variant_ranked_by(r) for r in results)
     return "" if meaning is None else f"; likeness: {meaning}"
 
 
@@ -179,6 +179,19 @@ def variant_likeness(variant: dict[str, Any]) -> float | None:
     score = variant.get("score")
     value = score.get("ssim") if isinstance(score, dict) else None
     return float(value) if isinstance(value, int | float) else None
+
+
+def variant_ranked_by(variant: dict[str, Any]) -> str | None:
+    """What :func:`variant_likeness` of ``variant`` follows, a key of
+    :data:`chitrakar.output.score.RANKED_BY`: ``"identity"``, ``"landmarks"`` or, with no face
+    found, ``"tone"``; None when there is no number."""
+    face = variant.get("likeness")
+    if isinstance(face, dict) and isinstance(face.get("value"), int | float):
+        # files from before ranked_by was recorded were ranked by the landmarks
+        return str(face.get("ranked_by") or "landmarks")
+    score = variant.get("score")
+    tone = isinstance(score, dict) and isinstance(score.get("ssim"), int | float)
+    return "tone" if tone else None
 
 
 def write_variants_json(outdir: Path, doc: dict[str, Any]) -> None:

@@ -24,6 +24,21 @@ def test_score_is_recorded_and_stated(portrait) -> None:  # type: ignore[no-unty
     assert s.sigma_px == pytest.approx(0.01 * max(portrait.photo.width, portrait.photo.height))
 
 
+def test_a_flat_picture_has_no_correlation_and_its_json_no_nan() -> None:
+    import json
+    import warnings
+
+    square = np.array([[4.0, 4.0], [60.0, 4.0], [60.0, 60.0], [4.0, 60.0]])
+    white = np.ones((64, 64), np.float32)  # a blank photo: the target is flat
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy's "invalid value in divide" would be one
+        s = score.likeness(square, white)
+    assert np.isnan(s.correlation) and np.isfinite(s.ssim)
+    doc = s.as_dict()
+    assert doc["correlation"] is None
+    json.dumps(doc, allow_nan=False)  # strict JSON: no bare NaN in curve.json
+
+
 def test_score_prefers_the_real_curve(portrait) -> None:  # type: ignore[no-untyped-def]
     tone, alpha = portrait.tone.tone, portrait.segmentation.alpha
     real = score.likeness(portrait.curve.vertices, tone, alpha)

@@ -163,11 +163,15 @@ def test_most_alike_follows_the_recogniser_when_one_is_installed(
 def test_contact_sheet_says_what_its_likeness_is_and_wraps_a_long_label() -> None:
     from chitrakar.variants import _likeness_legend, contact_sheet
 
-    assert "recogniser" in _likeness_legend([{"likeness": {"ranked_by": "identity"}}] * 2)
-    assert "landmarks" in _likeness_legend([{"likeness": {"ranked_by": "landmarks"}}])
-    mixed = [{"likeness": {"ranked_by": "landmarks"}}, {"likeness": {"ranked_by": "identity"}}]
-    assert _likeness_legend(mixed) == ""  # no one meaning: the sheet says none
-    assert _likeness_legend([{"likeness": None, "score": {"ssim": 0.5}}]) == ""  # no face
+    marks = {"likeness": {"value": 0.7, "ranked_by": "landmarks"}}
+    dlib = {"likeness": {"value": 0.6, "ranked_by": "identity"}}
+    assert "recogniser" in _likeness_legend([dlib] * 2)
+    assert "landmarks" in _likeness_legend([marks])
+    assert _likeness_legend([marks, dlib]) == ""  # no one meaning: the sheet says none
+    # no face found: the number is the tone's SSIM, and the sheet says so (not "landmarks")
+    no_face = {"likeness": None, "score": {"ssim": 0.5, "correlation": None}}
+    assert "no face was found" in _likeness_legend([no_face, no_face])
+    assert _likeness_legend([{"likeness": None, "score": None}]) == ""  # no number at all
     square = np.array([[10.0, 10.0], [90.0, 10.0], [90.0, 90.0], [10.0, 90.0]])
     short = contact_sheet([square], 100, 100, [None], thumb_height=120, label="pen")
     long = contact_sheet(

@@ -234,6 +234,15 @@ def test_device_and_paper_choice(client: TestClient, chosen_job: str) -> None:
     assert wrong.status_code == 409 and "takes svg" in wrong.json()["detail"]
     unknown = client.get(f"{base}/plan", params={"device": "plotomatic"})
     assert unknown.status_code in (400, 422) and "no device" in unknown.json()["detail"]
+    # the request's own mistakes are refused as such, never a server error (500)
+    robot_hpgl = client.get(f"{base}/download/hpgl", params={"device": "ur5"})
+    assert robot_hpgl.status_code == 409 and "not hpgl" in robot_hpgl.json()["detail"]
+    for paper in ("10x10", "../../etc", "nanxnan"):
+        bad = client.get(f"{base}/plan", params={"device": "axidraw-v3", "paper": paper})
+        assert bad.status_code == 422, (paper, bad.text)
+        assert bad.json()["detail"].count("\n") == 0
+    odd = client.get(f"{base}/download/hpgl", params={"device": "hp7475a", "paper": "300x200mm"})
+    assert odd.status_code == 409 and "takes the papers" in odd.json()["detail"]
 
 
 def test_pause_play_and_resume_on_the_robot(
@@ -661,3 +670,19 @@ def test_gallery_flags_a_variant_with_a_scratch() -> None:
     # variants made before the scratch record existed show no flag
     record.variants["variants"][0].pop("scratch")  # type: ignore[index]
     assert store._public(record)["variants"][0]["scratch"] is False
+
+
+def test_gallery_says_a_faceless_likeness_is_the_tone() -> None:
+    from chitrakar.output import score
+    from chitrakar.web import store
+
+    # no face found (a blank photo, person detection off): the number is the tone's SSIM
+    faceless = {"index": 1, "seed": 1, "likeness": None, "length_px": 9.0, "points": 4}
+    faceless["score"] = {"ssim": 1.0, "correlation": None}
+    record = store._Record(
+        doc={"id": "x", "state": "done"}, variants={"variants": [faceless], "base_seed": 1}
+    )
+    shown = store._public(record)
+    assert shown["variants"][0]["ranked_by"] == "tone"
+    assert shown["likeness_meaning"] == score.RANKED_BY["tone"][1]
+    assert "landmarks" not in shown["likeness_meaning"]

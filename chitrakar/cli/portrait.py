@@ -339,7 +339,7 @@ def _report_variants(
     doc: dict[str, Any], params: PortraitParams, count: int, outdir: Path, elapsed: float
 ) -> None:
     from ..output.score import RANKED_BY
-    from ..variants import variant_likeness
+    from ..variants import variant_likeness, variant_ranked_by
 
     for v in doc["variants"]:
         _say(
@@ -348,8 +348,7 @@ def _report_variants(
             f"-> {outdir}/{v['dir']}/"
         )
     best = max(doc["variants"], key=lambda v: variant_likeness(v) or 0.0)
-    face = best.get("likeness") or {}
-    by = RANKED_BY.get(str(face.get("ranked_by")))
+    by = RANKED_BY.get(str(variant_ranked_by(best)))
     _say(
         f"{count} variants, {params.points:,} vertices each, all simple, "
         f"{elapsed:.1f} s -> {outdir}/contact-sheet.png, variants.json "

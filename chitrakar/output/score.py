@@ -28,12 +28,17 @@ class Likeness:
     correlation: float
     sigma_px: float
 
-    def as_dict(self) -> dict[str, float]:
+    def as_dict(self) -> dict[str, float | None]:
+        # None where a number is undefined (a flat picture has no correlation): JSON has no NaN
         return {
-            "ssim": round(self.ssim, 4),
-            "correlation": round(self.correlation, 4),
+            "ssim": _rounded(self.ssim, 4),
+            "correlation": _rounded(self.correlation, 4),
             "sigma_px": round(self.sigma_px, 2),
         }
+
+
+def _rounded(value: float, digits: int) -> float | None:
+    return round(value, digits) if np.isfinite(value) else None
 
 
 def line_darkness(vertices: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -81,7 +86,10 @@ def likeness(
     d = np.clip(d * scale, 0.0, 1.0)
     ssim = float(structural_similarity(d, t, data_range=1.0))
     inside = region[window]
-    corr = float(np.corrcoef(d[inside], t[inside])[0, 1]) if inside.sum() > 2 else 0.0
+    a, b = d[inside], t[inside]
+    # Pearson's r is undefined where either side is flat (a blank photo, an empty drawing)
+    defined = a.size > 2 and float(a.std()) > 0.0 and float(b.std()) > 0.0
+    corr = float(np.corrcoef(a, b)[0, 1]) if defined else float("nan")
     return Likeness(ssim=ssim, correlation=corr, sigma_px=sigma)
 
 
@@ -105,6 +113,12 @@ RANKED_BY: dict[str, tuple[str, str]] = {
     "landmarks": (
         "FaceMesh's landmarks",
         "how well the face's landmarks are found again on the drawing (1: in place)",
+    ),
+    # no face found: :func:`chitrakar.variants.variant_likeness` falls back to the tone's SSIM
+    "tone": (
+        "the tone's SSIM",
+        "no face was found, so how closely the drawing's blurred tone follows the photo's "
+        "(1: the same)",
     ),
 }
 

@@ -321,13 +321,16 @@ def create_app(
         if key not in device_plans:
             if len(device_plans) >= 8:
                 device_plans.pop(next(iter(device_plans)))
-            device_plans[key] = PlanCache(
-                load_config(
+            try:
+                chosen = load_config(
                     config_path,
                     device={"name": key[0]},
                     paper={"size": key[1], "orientation": key[2]},
                 )
-            )
+            except ConfigError as exc:
+                # the server's own file was read at start: what fails here is the request's
+                raise ParameterError(str(exc), param="paper") from None
+            device_plans[key] = PlanCache(chosen)
         return device_plans[key]
 
     def planned(

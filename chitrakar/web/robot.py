@@ -24,7 +24,7 @@ import numpy as np
 
 from ..drawing.config import DrawingConfig
 from ..drawing.job import DrawingJob, plan_drawing
-from ..errors import ChitrakarError, ReachabilityError
+from ..errors import ChitrakarError, ConfigError, ReachabilityError
 from ..output.export import read_curve
 from ..robot.session import MoveProgress, SessionControl
 from .jobs import Conflict
@@ -110,8 +110,13 @@ class PlannedDrawing:
                 f"the {self.config.device.label} takes {', '.join(self.config.device.formats)}"
                 f", not {fmt}"
             )
-        with _PLOTTER_LOCK:
-            return plotter.drawing_file(self.job, self.config, fmt)
+        try:
+            with _PLOTTER_LOCK:
+                return plotter.drawing_file(self.job, self.config, fmt)
+        except ConfigError as exc:
+            # this device cannot make this file on this paper (vpype's HPGL papers): the
+            # request's choice, not the server's configuration
+            raise Conflict(str(exc)) from None
 
 
 class PlanCache:

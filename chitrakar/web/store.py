@@ -54,7 +54,7 @@ from ..output.export import read_curve
 from ..output.score import likeness_meaning
 from ..params import PortraitParams
 from ..photo import capture
-from ..variants import read_variants, variant_likeness
+from ..variants import read_variants, variant_likeness, variant_ranked_by
 from .jobs import (
     HINTS,
     MAX_VARIANTS,
@@ -569,16 +569,15 @@ def _public(record: _Record) -> dict[str, Any]:
     out["base_seed"] = None if variants is None else variants.get("base_seed")
     listed = (variants or {}).get("variants", [])
     # what the likeness numbers are, in the words of the CLI and the contact sheet
-    out["likeness_meaning"] = likeness_meaning(
-        (v.get("likeness") or {}).get("ranked_by", "landmarks") for v in listed
-    )
+    out["likeness_meaning"] = likeness_meaning(variant_ranked_by(v) for v in listed)
     out["variants"] = [
         {
             "index": v["index"],
             "seed": v["seed"],
             "likeness": variant_likeness(v),
-            # what that number follows: "identity" (dlib, the likeness extra) or "landmarks"
-            "ranked_by": (v.get("likeness") or {}).get("ranked_by", "landmarks"),
+            # what that number follows: "identity" (dlib, the likeness extra), "landmarks" or
+            # "tone" (no face found)
+            "ranked_by": variant_ranked_by(v),
             "correlation": None if v.get("score") is None else v["score"].get("correlation"),
             "length_px": v["length_px"],
             "points": v["points"],

@@ -424,7 +424,6 @@ async function loadPlan() {
       `(stop-and-go would take ${minutes(plan.stop_and_go_s)})`;
     $("plan-warning").hidden = plan.robot_ok;
     $("plan-warning").textContent = plan.robot_ok ? "" : `The robot cannot draw this: ${plan.reach_error}`;
-    $("dl-urscript").classList.toggle("disabled", !plan.robot_ok);
     $("clock").textContent = clock(0);
     $("clock-total").textContent = clock(plan.planned_s);
     setupCanvas(plan);
@@ -458,24 +457,62 @@ async function updateDownloads() {
   const base = `/api/jobs/${job.id}/variants/${index}`;
   const device = state.info.devices.find((d) => d.name === $("device").value);
   const query = deviceQuery();
-  for (const fmt of ["svg", "urscript", "gcode", "hpgl"]) {
+  const links = DRAWING_FORMATS.map((fmt) => $(`dl-${fmt}`));
+  for (const fmt of DRAWING_FORMATS) {
     const link = $(`dl-${fmt}`);
     const offered = device && device.formats.includes(fmt);
     link.hidden = !offered;
     link.href = apiUrl(`${base}/download/${fmt}?${query}`);
   }
+  // no file until the plan says this device can draw it on this paper
+  for (const link of links) setLinkEnabled(link, false);
   $("dl-json").href = apiUrl(`${base}/download/json`);
   $("paper").disabled = $("orientation").disabled = device && device.kind === "robot";
   $("device-text").textContent = "";
   try {
     const plan = await apiJson(`${base}/plan?${query}`);
-    if (state.job.id !== job.id || state.selected !== index) return;
+    if (state.job.id !== job.id || state.selected !== index || deviceQuery() !== query) return;
     const [w, h] = plan.size_mm;
     $("device-text").textContent =
       `On the ${plan.device_label}, ${plan.paper}: ${w.toFixed(0)} × ${h.toFixed(0)} mm, ` +
       `planned ${minutes(plan.planned_s)}.`;
+    for (const link of links) setLinkEnabled(link, true);
+    // the robot's program only where it can reach every point (the plotter files still work)
+    setLinkEnabled($("dl-urscript"), plan.robot_ok);
   } catch (err) {
+    if (state.job.id !== job.id || state.selected !== index || deviceQuery() !== query) return;
     $("device-text").textContent = `The ${device ? device.label : "device"} cannot draw this: ${err.message}`;
+  }
+}
+
+const DRAWING_FORMATS = ["svg", "urscript", "gcode", "hpgl"];
+
+function setLinkEnabled(link, enabled) {
+  link.classList.toggle("disabled", !enabled);
+  link.setAttribute("aria-disabled", String(!enabled));
+}
+
+// A file is made when it is asked for, and can still be refused then (an HPGL plotter's
+// range is checked only when its file is written): fetch it first, so that a refusal is said
+// on the page instead of a download that silently fails.
+async function download(event) {
+  const link = event.currentTarget;
+  event.preventDefault();
+  if (link.classList.contains("disabled")) return;
+  try {
+    const response = await api(link.getAttribute("href"));
+    const disposition = response.headers.get("Content-Disposition") || "";
+    const name = (disposition.match(/filename="([^"]+)"/) || [])[1] || "chitrakar-drawing";
+    const url = URL.createObjectURL(await response.blob());
+    const save = document.createElement("a");
+    save.href = url;
+    save.download = name;
+    document.body.append(save);
+    save.click();
+    save.remove();
+    setTimeout(() => URL.revokeObjectURL(url), 60_000);
+  } catch (err) {
+    $("device-text").textContent = `Could not make the ${link.textContent} file: ${err.message}`;
   }
 }
 
@@ -849,6 +886,9 @@ async function start() {
   fillSelect($("paper"), info.papers, "a4", (p) => p.toUpperCase());
   for (const id of ["device", "paper", "orientation"]) {
     $(id).addEventListener("change", updateDownloads);
+  }
+  for (const fmt of [...DRAWING_FORMATS, "json"]) {
+    $(`dl-${fmt}`).addEventListener("click", download);
   }
   if (info.robot.configured) pollRobot();
   await loadJobs();
