@@ -590,6 +590,30 @@ def test_plot_streams_gcode_to_a_grbl_on_a_pty(
         code, out, err = run(["plot", str(target), "--port", fake.port, "-q"], capsys)
         assert code == 3 and "refused line 41" in err and err.count("\n") == 1
         assert fake.received[-2:] == ["M3 S0", "G4 P0.3"] and not fake.pen_down
+        # a Z-axis file: the pen goes up the file's way (its header names its dialect)
+        z_file = tmp_path / "z.gcode"
+        code, _, err = run(
+            ["plan", str(curve_json), "-f", "gcode", "-d", "grbl-z", "-o", str(z_file)], capsys
+        )
+        assert code == 0, err
+        z_lines = gcode_lines(z_file.read_text())
+        fake.errors = {z_lines[40]: 2}
+        code, out, err = run(["plot", str(z_file), "--port", fake.port, "-q"], capsys)
+        assert code == 3 and fake.received[-1] == "G0 Z5", fake.received[-3:]
+        sent = len(fake.received)
+        code, _, err = run(
+            ["plot", str(z_file), "--port", fake.port, "--gcode-profile", "grbl_servo"], capsys
+        )
+        assert code == 2 and "written for the G-code profile 'grbl_z'" in err
+        # not G-code (a URScript program, a settings change): refused before a byte is sent
+        script = tmp_path / "draw.script"
+        script.write_text("def chitrakar_001():\n  movel(p[0,0,0,0,0,0])\nend\n")
+        settings = tmp_path / "settings.gcode"
+        settings.write_text("G21\n$110=5000\nG1 X1 Y1\n")
+        for wrong, message in ((script, "line 1 "), (settings, "GRBL system command")):
+            code, _, err = run(["plot", str(wrong), "--port", fake.port], capsys)
+            assert code == 2 and message in err and err.count("\n") == 1, err
+        assert len(fake.received) == sent
     finally:
         fake.close()
     code, _, err = run(["plot", str(target), "--port", "/dev/chitrakar-none"], capsys)

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import os
+import re
 import threading
 import time
 from collections.abc import Iterator
@@ -37,6 +38,24 @@ def _port(fake: FakeGrbl) -> grbl.GrblPort:
 def test_gcode_lines_drop_comments() -> None:
     text = "; header\nG21 ; millimetres\n\n(a comment) G90\nG1 X1 Y2 F300\n"
     assert grbl.gcode_lines(text) == ["G21", "G90", "G1 X1 Y2 F300"]
+    assert grbl.gcode_lines("%\nG1X1.5Y-.5 F300\nM3 S90\n") == ["%", "G1X1.5Y-.5 F300", "M3 S90"]
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("def chitrakar_001():\n", "is not G-code"),
+        ("hello this is not an image\n", "is not G-code"),
+        ("G21\n$H\n", "line 2 '$H' is a GRBL system command"),
+        ("G1 X1 Y\n", "is not G-code"),
+        ("G1 X1 ; é\nG1 Xé\n", "not ASCII"),
+    ],
+)
+def test_gcode_lines_refuse_what_is_not_gcode(text: str, message: str) -> None:
+    from chitrakar.errors import ParameterError
+
+    with pytest.raises(ParameterError, match=re.escape(message)):
+        grbl.gcode_lines(text)
 
 
 def test_status_report_parsing() -> None:

@@ -9,7 +9,7 @@ from typing import Any
 
 import click
 
-from ..errors import ChitrakarError
+from ..errors import ChitrakarError, ParameterError
 from ._common import (
     _VERBOSITY,
     SECONDS,
@@ -525,9 +525,9 @@ def _send_session(
 @click.option("--baud", type=int, default=115_200, show_default=True, help="Baud rate.")
 @click.option(
     "--gcode-profile",
-    default="grbl_servo",
-    show_default=True,
-    help="The dialect the file was written in: its pen-up command is sent after a stop.",
+    default=None,
+    help="The dialect the file was written in: its pen-up command is sent after a stop "
+    "[default: the one a file from `plan` names, else grbl_servo].",
 )
 @click.option(
     "--gcode-config",
@@ -542,7 +542,7 @@ def plot(
     gcode: Path,
     serial_port: str,
     baud: int,
-    gcode_profile: str,
+    gcode_profile: str | None,
     gcode_config: Path | None,
     timeout: float,
 ) -> None:
@@ -564,12 +564,23 @@ def plot(
         text = sys.stdin.read() if from_stdin else gcode.read_text()
     except (OSError, UnicodeDecodeError) as exc:
         raise ChitrakarError(f"{gcode}: cannot read ({exc})") from None
-    lines = gcode_lines(text)
+    try:
+        lines = gcode_lines(text)
+    except ChitrakarError as exc:
+        raise ChitrakarError(f"{gcode}: {exc}") from None
     if not lines:
         raise ChitrakarError(f"{gcode}: no G-code in it")
     if gcode_config is not None:
         _check_gcode_config(gcode_config)
-    pen_up = plotter.pen_up_lines(gcode_profile, gcode_config)
+    written = plotter.gcode_file_profile(text)
+    if gcode_profile is not None and written is not None and gcode_profile != written:
+        # the pen-up after a stop must be the file's: a servo's M3 S0 leaves a Z pen down
+        raise ParameterError(
+            f"{gcode} was written for the G-code profile {written!r}, not {gcode_profile!r}",
+            param="gcode_profile",
+            advice="leave out --gcode-profile, or plan the file again with the profile",
+        )
+    pen_up = plotter.pen_up_lines(gcode_profile or written or "grbl_servo", gcode_config)
     control = PlotControl()
     port = GrblPort(serial_port, baudrate=baud, timeout=timeout)
     bar = None

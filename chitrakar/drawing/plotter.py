@@ -148,6 +148,31 @@ def gcode_profile_table(profile: str, profiles: Path | None) -> dict[str, Any]:
     return dict(table)
 
 
+#: The comment a G-code file from :func:`gcode_text` names its dialect with.
+PROFILE_COMMENT = "gcode profile: "
+
+
+def gcode_file_profile(text: str) -> str | None:
+    """The dialect a G-code file from :func:`gcode_text` names in its leading comments, or
+    None (a file from elsewhere).
+
+    >>> gcode_file_profile("; chitrakar 0.1.0\\n; gcode profile: grbl_z\\nG21\\n")
+    'grbl_z'
+    >>> gcode_file_profile("G21\\n; gcode profile: grbl_z\\n") is None
+    True
+    """
+    for raw in text.splitlines():
+        line = raw.strip()
+        if not line:
+            continue
+        if not line.startswith(";"):
+            return None  # the comments at the head of the file are over
+        body = line[1:].strip()
+        if body.startswith(PROFILE_COMMENT):
+            return body[len(PROFILE_COMMENT) :].strip() or None
+    return None
+
+
 def pen_up_lines(profile: str = "grbl_servo", profiles: Path | None = None) -> list[str]:
     """The profile's pen-up commands (its ``line_end``), sent after a stop."""
     return str(gcode_profile_table(profile, profiles).get("line_end", "")).splitlines()
@@ -190,6 +215,8 @@ def gcode_text(
             raise ConfigError(f"G-code profile {profile!r}: {key} is malformed ({exc})") from None
 
     parts = ["".join(f"; {line}\n" for line in header.splitlines())]
+    # machine-readable: `chitrakar plot` lifts the pen the way this dialect does after a stop
+    parts.append(f"; {PROFILE_COMMENT}{profile}\n")
     parts.append(fill("document_start"))
     parts.append(fill("segment_first", x=mm[0, 0], y=mm[0, 1], f=feeds[0], index=0))
     parts.extend(
