@@ -20,7 +20,7 @@ from .curve.records import (
     timed,
 )
 from .output.portrait import Box, Framing, Portrait
-from .params import DEFAULT_MAX_SIZE, PortraitParams
+from .params import DEFAULT_MAX_SIZE, MIN_SIDE, PortraitParams
 from .person import face, segment
 from .person.importance import portrait_darkness
 from .photo import capture
@@ -246,6 +246,7 @@ def frame_and_segment(
     if params.frame in FRAMINGS and sitter is not None:
         size = frame_size(params.frame, params.points)
         box = head_and_shoulders(sitter.box, whole.width, whole.height, size)
+        box = _at_least(whole, box, MIN_SIDE)  # a thumbnail's head is a few dozen pixels
         if (box[2] - box[0]) * (box[3] - box[1]) <= FRAME_MAX_SHARE * whole.width * whole.height:
             crop = box
     if crop is None:
@@ -296,6 +297,22 @@ def frame_and_segment(
         preview_box=whole.source_box,
     )
     return work, seg, framing
+
+
+def _at_least(photo: capture.Photo, box: Box, side: float) -> Box:
+    """``box`` (working pixels of ``photo``) grown about its centre, and moved inside the
+    photo, until it spans at least ``side`` source pixels each way (what a photo read from a
+    file must have): the head of a 100 px thumbnail is smaller than that."""
+    sx0, sy0, sx1, sy1 = photo.source_box
+    out = list(box)
+    for axis, (extent, source) in enumerate(((photo.width, sx1 - sx0), (photo.height, sy1 - sy0))):
+        lo, hi = box[axis], box[axis + 2]
+        want = min(side * extent / source * 1.001, extent)  # a hair over, for rounding
+        if hi - lo < want:
+            centre = (lo + hi) / 2
+            lo = min(max(centre - want / 2, 0.0), extent - want)
+            out[axis], out[axis + 2] = lo, lo + want
+    return out[0], out[1], out[2], out[3]
 
 
 def _to_source(photo: capture.Photo, box: Box) -> Box:

@@ -250,6 +250,22 @@ def test_a_64_px_face_thumbnail_at_100k_points(hard_photos) -> None:  # type: ig
     assert 0 <= x0 < x1 <= 64 and 0 <= y0 < y1 <= 64 and p.photo.width > 7 * (x1 - x0)
 
 
+@pytest.mark.parametrize("side", [48, 100])
+def test_a_whole_person_thumbnail_at_the_default_points(astronaut, tmp_path, side: int) -> None:  # type: ignore[no-untyped-def]
+    from PIL import Image
+
+    from chitrakar.params import MIN_SIDE
+
+    # the head crop of a 100 px photo is about 30 px: it was refused as too small to read
+    path = tmp_path / f"astronaut{side}.png"
+    Image.fromarray(astronaut).resize((side, side), Image.LANCZOS).save(path)
+    p = make_portrait(str(path), PortraitParams(seed=1, solver="greedy-2opt", effort=0.0))
+    assert len(p.curve.vertices) == 10_000 and geometry.is_simple_closed(p.curve.vertices)
+    x0, y0, x1, y1 = p.photo.source_box
+    assert 0 <= x0 < x1 <= side and 0 <= y0 < y1 <= side
+    assert min(x1 - x0, y1 - y0) >= MIN_SIDE
+
+
 @pytest.mark.parametrize(("name", "points"), [("face112", 10_000), ("scene", 10_000)])
 def test_thumbnail_and_small_face_in_a_scene(hard_photos, name: str, points: int) -> None:  # type: ignore[no-untyped-def]
     p = make_portrait(str(hard_photos[name]), PortraitParams(points=points, seed=2))
