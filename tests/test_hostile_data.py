@@ -144,7 +144,7 @@ def test_sigkill_after_the_pictures_leaves_the_previous_run_whole(
     code, _, err = run(["portrait", *SMALL, "-o", str(out), "-s", "3"], capsys)
     assert code == 0, err
     assert consistent(out) == 3
-    assert sorted(p.name for p in tmp_path.iterdir()) == [".me.lock", "me"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["me"]
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP], ids=["SIGTERM", "SIGHUP"])
@@ -161,7 +161,7 @@ def test_sigterm_or_sighup_cleans_up_like_ctrl_c(
         proc.kill()
     assert proc.returncode == 130 and err.decode().strip() == "chitrakar: aborted"  # as Ctrl-C
     assert snapshot(out) == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == [".me.lock", "me"]  # nothing left
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["me"]  # nothing left
     assert not any(alive(p) for p in helpers)
 
 
@@ -180,7 +180,7 @@ def test_a_full_disk_fails_cleanly_and_keeps_the_previous_run(
     line = one_line_error(proc.returncode, err.decode())
     assert "cannot write" in line and "File too large" in line
     assert snapshot(out) == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == [".me.lock", "me"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["me"]
 
 
 def test_a_second_run_into_a_busy_folder_is_refused_at_once(

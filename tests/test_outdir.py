@@ -30,7 +30,7 @@ def test_the_new_files_replace_the_old_ones_whole(
         fill(staging, curve_json="new")
         assert contents(target)["curve.json"] == "old"  # nothing changes before the end
     assert contents(target) == {"curve.json": "new", "notes.txt": "mine"}
-    assert sorted(p.name for p in tmp_path.iterdir()) == [".me.lock", "me"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["me"]
 
 
 def test_a_failed_run_changes_nothing(tmp_path: Path) -> None:
@@ -39,7 +39,7 @@ def test_a_failed_run_changes_nothing(tmp_path: Path) -> None:
         fill(staging, curve_json="new")
         raise KeyboardInterrupt
     assert contents(target) == {"curve.json": "old"}
-    assert sorted(p.name for p in tmp_path.iterdir()) == [".me.lock", "me"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["me"]
 
 
 def test_a_half_swapped_folder_is_put_back(tmp_path: Path) -> None:
@@ -50,7 +50,7 @@ def test_a_half_swapped_folder_is_put_back(tmp_path: Path) -> None:
         assert contents(tmp_path / "me") == {"curve.json": "old"}
         fill(staging, curve_json="new")
     assert contents(tmp_path / "me") == {"curve.json": "new"}
-    assert sorted(p.name for p in tmp_path.iterdir()) == [".me.lock", "me"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["me"]
 
 
 def test_a_linked_output_folder_is_written_where_it_points(tmp_path: Path) -> None:
@@ -72,6 +72,41 @@ def test_refused_folders(tmp_path: Path) -> None:
     with pytest.raises(OutputError, match="part of that path is a file"):
         with outdir.staged_folder(tmp_path / "file" / "me"):
             pass
+
+
+def test_the_lock_file_and_the_folders_made_for_a_failed_run_go(tmp_path: Path) -> None:
+    target = tmp_path / "new" / "deep" / "me"
+    with pytest.raises(RuntimeError):
+        with outdir.staged_folder(target):
+            raise RuntimeError("the photo would not load")
+    assert not (tmp_path / "new").exists()  # nothing written: nothing left
+    with outdir.staged_folder(target) as staging:
+        (staging / "curve.json").write_text("{}")
+    assert (target / "curve.json").exists()
+    assert sorted(p.name for p in target.parent.iterdir()) == ["me"]  # no .me.lock
+
+
+def test_a_lock_taken_on_a_file_just_removed_is_taken_again(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import fcntl
+    import os
+
+    path = tmp_path / ".me.lock"
+    real = fcntl.flock
+    calls = []
+
+    def released_meanwhile(fd: int, how: int) -> None:
+        calls.append(fd)
+        if len(calls) == 1:
+            os.unlink(path)  # the holder let go (release_lock) between our open and flock
+        real(fd, how)
+
+    monkeypatch.setattr(outdir.fcntl, "flock", released_meanwhile)
+    fd = outdir.hold_lock(path, "busy{who}")
+    assert len(calls) == 2 and os.fstat(fd).st_ino == os.stat(path).st_ino
+    outdir.release_lock(path, fd)
+    assert not path.exists()
 
 
 def test_the_lock_names_its_holder(tmp_path: Path) -> None:

@@ -12,7 +12,8 @@ the next run puts back). Until then ``NAME`` holds the previous run's files, unt
 Files in ``NAME`` that chitrakar did not write (a photo kept there, notes) are carried over
 into the new folder; a folder holding sub-folders chitrakar did not make is refused before
 the work starts, as is the current folder. A lock file beside it (``.NAME.lock``, ``flock``)
-keeps two runs from writing one folder: the second one stops at once with a clear error.
+keeps two runs from writing one folder: the second one stops at once with a clear error. It is
+removed when the run ends, and so are the folders a run that wrote nothing had made for it.
 """
 
 from __future__ import annotations
@@ -60,15 +61,46 @@ def folder_lock(outdir: Path) -> Iterator[None]:
         Another process holds it (its pid is named), or the lock file cannot be made.
     """
     outdir = Path(outdir)
+    path = lock_path(outdir)
+    made = _missing_folders(path.parent)
     fd = hold_lock(
-        lock_path(outdir),
+        path,
         f"{outdir}: another chitrakar run{{who}} is writing into it; wait for it to finish "
         "or choose another output folder",
     )
     try:
         yield
     finally:
-        os.close(fd)  # releases the lock; the file stays (removing it would race a waiter)
+        release_lock(path, fd)
+        if not outdir.exists():
+            # a run that wrote nothing (a photo that would not load) leaves no folders behind
+            for folder in made:
+                try:
+                    folder.rmdir()
+                except OSError:
+                    break  # not empty (another run's, or the user's): keep it and its parents
+
+
+def _missing_folders(folder: Path) -> list[Path]:
+    """``folder`` and those of its parents that do not exist yet, deepest first."""
+    missing = []
+    while not folder.exists() and folder != folder.parent:
+        missing.append(folder)
+        folder = folder.parent
+    return missing
+
+
+def release_lock(path: Path, fd: int) -> None:
+    """Remove the lock file ``path`` taken by :func:`hold_lock` and release it.
+
+    Unlinked while still held, so a process waiting on the old file finds, once it has it,
+    that ``path`` is no longer that file, and takes the lock again (:func:`hold_lock`).
+    """
+    try:
+        os.unlink(path)
+    except OSError:
+        pass  # gone already, or a read-only folder: the lock is released all the same
+    os.close(fd)
 
 
 def hold_lock(path: Path, busy: str) -> int:
@@ -82,22 +114,35 @@ def hold_lock(path: Path, busy: str) -> int:
     OutputError
         Another process holds the lock, or the file cannot be made.
     """
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
-    except (FileExistsError, NotADirectoryError):
-        raise OutputError(f"cannot write into {path.parent}: part of that path is a file") from None
-    except OSError as exc:
-        raise OutputError(f"cannot write into {path.parent}: {exc.strerror or exc}") from None
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+    while True:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        except (FileExistsError, NotADirectoryError):
+            raise OutputError(
+                f"cannot write into {path.parent}: part of that path is a file"
+            ) from None
+        except OSError as exc:
+            raise OutputError(f"cannot write into {path.parent}: {exc.strerror or exc}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+            os.close(fd)
+            who = f" (pid {holder})" if holder.isdigit() else ""
+            raise OutputError(busy.format(who=who)) from None
+        except BaseException:
+            os.close(fd)
+            raise
+        # the holder before us may have removed the file as it let go (release_lock): then
+        # this lock is on a file nobody else can find, and the one at `path` is the lock
+        try:
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
         os.close(fd)
-        raise OutputError(busy.format(who=f" (pid {holder})" if holder.isdigit() else "")) from None
-    except BaseException:
-        os.close(fd)
-        raise
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
     return fd
