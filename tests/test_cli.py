@@ -669,6 +669,7 @@ def test_send_ctrl_c_stops_lifts_the_pen_and_resumes(
     curve_json: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     import json
+    import shlex
     import signal
     import subprocess
     import sys
@@ -698,6 +699,10 @@ def test_send_ctrl_c_stops_lifts_the_pen_and_resumes(
         last = stderr.decode().strip().splitlines()[-1]
         assert last.startswith("chitrakar: error: drawing interrupted by SIGINT")
         assert "pen lifted" in last and "--resume" in last
+        # the command it names reaches the same robot: the host and ports given here
+        again = shlex.split(last.split("continue with: ", 1)[1])
+        assert again[:4] == ["chitrakar", "send", str(script), "--resume"]
+        assert again[4:] == ["--host", "127.0.0.1", *ports]
         assert "stop" in fake.commands and fake.programs[-1].startswith(b"def chitrakar_lift():")
     finally:
         if proc.poll() is None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shlex
 import sys
 import threading
 from pathlib import Path
@@ -381,8 +382,19 @@ def send(
         f"{'resuming' if resume else 'sending'} {len(programs)} programs to {host} "
         f"(planned {_minutes(sum(expected))})"
     )
+    # the command that continues this drawing: the options given here, so that it reaches
+    # the same robot (a host given on the command line is not in any file)
+    given = {
+        "--host": None if host == config.robot.host else host,
+        "--port": port,
+        "--dashboard-port": dashboard_port,
+        "-c": config_path,
+        "--state": state_file,
+    }
+    again = ["chitrakar", "send", str(script), "--resume"]
+    again += [str(a) for k, v in given.items() if v is not None for a in (k, v)]
     report, state = _send_session(
-        script, text, programs, host, config, expected, resume, state_file,
+        script, text, programs, host, config, expected, resume, state_file, shlex.join(again),
         port=config.robot.port if port is None else port,
         dashboard_port=config.robot.dashboard_port if dashboard_port is None else dashboard_port,
         poll_interval=poll_interval,
@@ -427,6 +439,7 @@ def _send_session(
     expected: list[float],
     resume: bool,
     state_file: Path | None,
+    resume_command: str,
     **ports: Any,
 ) -> Any:
     """Run :func:`chitrakar.session.draw_session` with a progress bar over the moves,
@@ -506,7 +519,7 @@ def _send_session(
             sent = (
                 f"at program {report.programs}/{len(programs)}, {report.completed} completed; "
                 f"the robot was stopped and the pen lifted at vertex {state.acknowledged:,} of "
-                f"{state.vertices:,}; continue with: chitrakar send {script} --resume"
+                f"{state.vertices:,}; continue with: {resume_command}"
             )
         else:
             sent = "before any program was sent"
