@@ -68,6 +68,27 @@ def test_portrait_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert again["vertices"] == doc["vertices"]
 
 
+def test_a_photo_named_by_a_relative_path_is_found_again_from_anywhere(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from skimage import data
+
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    Image.fromarray(data.astronaut()).resize((256, 256)).save(photos / "me.png")
+    monkeypatch.chdir(photos)
+    args = ["portrait", "me.png", "-o", str(tmp_path / "me"), "-n", "800", "--no-stages", "-q"]
+    code, _, err = run(args, capsys)
+    assert code == 0, err
+    doc = json.loads((tmp_path / "me" / "curve.json").read_text())
+    assert doc["source"] == "me.png" and doc["source_path"] == str(photos / "me.png")
+    assert doc["command"][2] == str(photos / "me.png")  # the replay works from any folder
+    monkeypatch.chdir(tmp_path)
+    code, out, err = run(["score", str(tmp_path / "me")], capsys)
+    assert code == 0, err
+    assert "face likeness" in out and "not scored" not in out, out
+
+
 def bad_inputs(tmp: Path) -> dict[str, list[str]]:
     (tmp / "notes.txt").write_text("hello")
     (tmp / "empty.png").write_bytes(b"")
@@ -478,6 +499,8 @@ def test_capture_and_portrait_from_a_camera(
     assert code == 0, err
     doc = json.loads((out_dir / "curve.json").read_text())
     assert (out_dir / "photo.jpg").exists() and doc["source"] == "photo.jpg"
+    # recorded where the frame is once the run's folder is in place, not where it was made
+    assert doc["source_path"] == str((out_dir / "photo.jpg").resolve())
     code, _, err = run(
         [
             "capture",

@@ -96,7 +96,7 @@ def test_score_command(variants_dir: Path, capsys: pytest.CaptureFixture[str]) -
     assert code == 0, err
     doc = json.loads((variants_dir / "variant-01" / "curve.json").read_text())
     # rescored from tone.png, whose 8-bit tone moves the fourth decimal at most
-    rescored = float(out.split("likeness (SSIM) ")[1].split(",")[0])
+    rescored = float(out.split("tone SSIM ")[1].split(",")[0])
     sigma = 0.01 * max(doc["width"], doc["height"])
     assert rescored == pytest.approx(doc["score"]["ssim"], abs=2e-4)
     assert f"sigma {sigma:.1f} px" in out

@@ -196,6 +196,9 @@ def _portrait_run(
         else:
             assert photo is not None
             source = photo
+            if not photo.startswith("sample:"):
+                # the replay command in curve.json works from any folder
+                photo = str(Path(photo).resolve())
         if variants != 1:
             doc = _portrait_variants(
                 photo, source, params, variants, outdir, staging, workers, not no_stages, quiet
@@ -241,8 +244,8 @@ def _camera_photo(
 
     # the frame is kept next to the curve: the photo is part of what the user made
     shot = save_frame(camera, staging / "photo.jpg")
-    # loaded here, from where it is until the swap; it is recorded by its name, as any photo
-    return load_image(shot, max_size=params.max_size), str(outdir / shot.name)
+    # loaded here, from where it is until the swap (curve.json records where it will be)
+    return load_image(shot, max_size=params.max_size), str((outdir / shot.name).resolve())
 
 
 def _portrait_single(
@@ -414,13 +417,26 @@ def score(curve_dir: Path, sigma: float | None) -> None:
         raise ParameterError(f"--sigma must be in (0, {max(width, height)}] px, got {sigma}")
     result = likeness(vertices, tone_img, alpha, sigma_px=sigma)
     _say(
-        f"{curve_dir}: likeness (SSIM) {result.ssim:.4f}, correlation {result.correlation:.4f} "
+        f"{curve_dir}: tone SSIM {result.ssim:.4f}, correlation {result.correlation:.4f} "
         f"at blur sigma {result.sigma_px:.1f} px"
     )
-    _say(f"{curve_dir}: {_face_score_text(doc, vertices)}")
+    _say(f"{curve_dir}: {_face_score_text(doc, vertices, curve_dir)}")
 
 
-def _face_score_text(doc: dict[str, Any], vertices: Any) -> str:
+def _source_of(doc: dict[str, Any], curve_dir: Path) -> str:
+    """The photo a curve was made from: its recorded absolute path (or sample:NAME); for
+    files from before that was recorded, its name beside the curve, else as written."""
+    recorded = doc.get("source_path")
+    if isinstance(recorded, str) and recorded:
+        return recorded
+    name = str(doc.get("source", ""))
+    if name.startswith("sample:"):
+        return name
+    beside = Path(curve_dir) / name
+    return str(beside) if beside.is_file() else name
+
+
+def _face_score_text(doc: dict[str, Any], vertices: Any, curve_dir: Path) -> str:
     """The face as drawn, scored again from the photo the curve was made from."""
     from ..errors import ChitrakarError
     from ..output.score import photo_face_likeness
@@ -437,7 +453,9 @@ def _face_score_text(doc: dict[str, Any], vertices: Any) -> str:
     try:
         # the working image at its own size: the resolution rule may have enlarged it
         photo = capture.load_image(
-            doc["source"], size=max(width, height), crop=None if box is None else tuple(box)
+            _source_of(doc, curve_dir),
+            size=max(width, height),
+            crop=None if box is None else tuple(box),
         )
     except ChitrakarError as error:
         return f"face likeness: not scored ({error.render(flag)})"

@@ -21,6 +21,7 @@ from PIL import Image, ImageDraw
 
 from .._fileio import atomic_write
 from .._version import __version__
+from .outdir import settled_path
 from .portrait import Portrait
 from .render import grey_panel, render_drawing, tone_png
 
@@ -42,6 +43,9 @@ def curve_document(portrait: Portrait, command: list[str] | None = None) -> dict
         "height": portrait.photo.height,
         "vertices": portrait.curve.vertices.tolist(),
         "source": portrait.photo.source,
+        # where to read it again: an absolute path (or sample:NAME), whatever folder the
+        # command ran in; None for an array given directly
+        "source_path": None if portrait.photo.path is None else settled_path(portrait.photo.path),
         "source_size": list(portrait.photo.source_size),
         "source_box": list(portrait.photo.source_box),
         "seed": portrait.seed,

@@ -46,6 +46,25 @@ _RENAME_EXCHANGE = 2
 _AT_FDCWD = -100
 
 
+_STAGING_NAME = re.compile(r"\.(.+)\.[^.]+\.staging")
+
+
+def settled_path(path: str) -> str:
+    """Where ``path``, inside a run's staging folder, will be once the folder is swapped in
+    (``.NAME.XXXX.staging`` becomes ``NAME``); any other path unchanged.
+
+    >>> settled_path("/home/me/out/.cam.k3j_x.staging/photo.jpg")
+    '/home/me/out/cam/photo.jpg'
+    >>> settled_path("sample:astronaut")
+    'sample:astronaut'
+    """
+    parts = Path(path).parts
+    named = [_STAGING_NAME.fullmatch(p) for p in parts]
+    if not any(named):
+        return path
+    return str(Path(*(m.group(1) if m else p for p, m in zip(parts, named, strict=True))))
+
+
 def lock_path(outdir: Path) -> Path:
     """The lock file of ``outdir``: ``.NAME.lock`` beside it (it survives the swap)."""
     return outdir.parent / f".{outdir.name}.lock"
