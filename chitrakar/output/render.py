@@ -15,13 +15,21 @@ from PIL import Image, ImageDraw
 def render_curve(
     vertices: np.ndarray, width: int, height: int, *, scale: float = 1.0, line_px: float = 1.0
 ) -> Image.Image:
-    """The closed curve drawn black on white, anti-aliased by 2x supersampling."""
+    """The closed curve drawn black on white, anti-aliased by 2x supersampling.
+
+    Corners are round, as a round pen tip draws them (Pillow's mitre-less joins leave a
+    notch at every vertex of a wide line); Pillow rounds joins of lines wider than 4 px.
+    """
     ss = 2
     out_w, out_h = max(1, round(width * scale)), max(1, round(height * scale))
     canvas = Image.new("L", (out_w * ss, out_h * ss), 255)
     draw = ImageDraw.Draw(canvas)
     pts = np.vstack([vertices, vertices[:1]]) * (out_w * ss / width, out_h * ss / height)
-    draw.line(pts.ravel().tolist(), fill=0, width=max(1, round(line_px * ss)))
+    line = max(1, round(line_px * ss))
+    draw.line(pts.ravel().tolist(), fill=0, width=line, joint="curve")
+    if line > 4:  # the join where the closed line meets its start
+        (x, y), r = pts[0], (line - 1) / 2
+        draw.ellipse((x - r, y - r, x + r, y + r), fill=0)
     return canvas.reduce(ss)  # box-filter 2 x 2 -> 1: the anti-aliasing, and fast
 
 
@@ -46,7 +54,12 @@ def render_drawing(
         draw = ImageDraw.Draw(image)
         size = max(10, round(image.height / 60))
         font = ImageFont.load_default(size=size)
-        draw.text((size // 2, image.height - size * 1.4), label, fill=96, font=font)
+        at = (size // 2, image.height - size * 1.4)
+        # on a white ground: over the line (a dark sweater, hair) grey text cannot be read
+        x0, y0, x1, y1 = draw.textbbox(at, label, font=font)
+        pad = max(2, size // 4)
+        draw.rectangle((x0 - pad, y0 - pad, x1 + pad, y1 + pad), fill=255)
+        draw.text(at, label, fill=64, font=font)
     return image
 
 
