@@ -152,6 +152,7 @@ def test_variants_listed_with_scores(client: TestClient, done_job: dict[str, Any
     # the gallery says what the numbers are, in the contact sheet's words
     ranked = {v["ranked_by"] for v in job["variants"]}
     assert len(ranked) == 1 and job["likeness_meaning"] == score.RANKED_BY[ranked.pop()][1]
+    assert job["drawing"] == {"size_mm": 150.0, "pen_mm": 0.5}  # the server's [drawing] size
     assert job["params"] == {
         "points": 1500,
         "variants": 2,
@@ -686,3 +687,22 @@ def test_gallery_says_a_faceless_likeness_is_the_tone() -> None:
     assert shown["variants"][0]["ranked_by"] == "tone"
     assert shown["likeness_meaning"] == score.RANKED_BY["tone"][1]
     assert "landmarks" not in shown["likeness_meaning"]
+
+
+def test_the_pictures_are_drawn_at_the_size_the_server_plans(
+    tmp_path: Path, astronaut_bytes: bytes
+) -> None:
+    config = tmp_path / "small.toml"
+    config.write_text('[drawing]\nsize = "100mm"\n')
+    with TestClient(create_app(tmp_path / "data", config_path=config), base_url=LOCAL) as small:
+        job = upload(small, astronaut_bytes, variants="1").json()
+        assert follow(small, job["id"])[-1]["state"] == "done"
+        shown = small.get(f"/api/jobs/{job['id']}").json()
+        assert shown["drawing"] == {"size_mm": 100.0, "pen_mm": 0.5}
+        curve = small.get(f"/api/jobs/{job['id']}/variants/1/download/json").json()
+        plan = small.get(f"/api/jobs/{job['id']}/variants/1/plan").json()
+    # the pen drawn to the same scale as the plan's drawing: 0.5 mm of the 100 mm long side
+    assert curve["drawing"]["size_mm"] == 100.0 and max(plan["size_mm"]) == pytest.approx(100.0)
+    assert curve["drawing"]["pen_px"] == pytest.approx(
+        0.5 / 100 * max(curve["width"], curve["height"])
+    )

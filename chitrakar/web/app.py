@@ -143,7 +143,7 @@ def create_app(
     """
     config = load_config(config_path)
     camera_label = None if camera is None else parse_camera(camera).label
-    store = JobStore(Path(data_dir), max_jobs=max_jobs)
+    store = JobStore(Path(data_dir), max_jobs=max_jobs, size_mm=config.drawing.size * 1000.0)
     plans = PlanCache(config)
     device_plans: dict[tuple[str, str, str], PlanCache] = {}
     device_names = list(device_presets())

@@ -26,6 +26,7 @@ second one would take the first one's running jobs for interrupted.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -104,10 +105,17 @@ class JobStore:
     max_jobs : int, optional
         Jobs that may run at once (default: :func:`default_max_jobs`, what fits in
         :data:`~chitrakar.web.jobs.MEMORY_BOUND_MB`, at most one per core).
+    size_mm : float, optional
+        The size the server's drawings are planned at (its ``[drawing] size``): each job's
+        pictures and likeness draw the pen to that scale (default: the portrait's own).
     """
 
-    def __init__(self, data_dir: Path, *, max_jobs: int | None = None) -> None:
+    def __init__(
+        self, data_dir: Path, *, max_jobs: int | None = None, size_mm: float | None = None
+    ) -> None:
         from ..output.outdir import hold_lock
+
+        self.size_mm = size_mm
 
         self.root = Path(data_dir).expanduser() / "jobs"
         # photos of people: readable by their owner only (an existing folder keeps its mode)
@@ -307,7 +315,10 @@ class JobStore:
                 raise Conflict("the server is shutting down")
             self._jobs[job_id] = _Record(doc)
         self._save(job_id)
-        self._runners.submit(self._run, job_id, params.portrait_params())
+        portrait = params.portrait_params()
+        if self.size_mm is not None:
+            portrait = dataclasses.replace(portrait, size_mm=self.size_mm)
+        self._runners.submit(self._run, job_id, portrait)
         return self.get(job_id)
 
     def choose(self, job_id: str, index: int) -> dict[str, Any]:
@@ -568,6 +579,12 @@ def _public(record: _Record) -> dict[str, Any]:
     out["chosen"] = None if variants is None else variants.get("chosen")
     out["base_seed"] = None if variants is None else variants.get("base_seed")
     listed = (variants or {}).get("variants", [])
+    # the pen and size the gallery's pictures are drawn with (the portrait's parameters)
+    drawn = (variants or {}).get("params") or {}
+    out["drawing"] = {
+        "size_mm": drawn.get("size_mm", PortraitParams.size_mm),
+        "pen_mm": drawn.get("pen_mm", PortraitParams.pen_mm),
+    }
     # what the likeness numbers are, in the words of the CLI and the contact sheet
     out["likeness_meaning"] = likeness_meaning(variant_ranked_by(v) for v in listed)
     out["variants"] = [

@@ -354,7 +354,8 @@ function renderGallery() {
   $("gallery-info").textContent =
     `${job.photo_name}: ${job.variants.length} curves of ${p.points.toLocaleString()} points, ` +
     `seeds ${job.base_seed}…, made in ${job.seconds ?? "?"} s. ` +
-    "Each curve is drawn as a 0.5 mm pen draws it on a 150 mm portrait. " +
+    `Each curve is drawn as a ${job.drawing.pen_mm} mm pen draws it on a ` +
+    `${job.drawing.size_mm} mm portrait. ` +
     (job.likeness_meaning ? `Likeness: ${job.likeness_meaning}.` : "");
 }
 
