@@ -453,6 +453,33 @@ def test_a_job_cut_short_by_a_restart_says_so(tmp_path: Path, astronaut_bytes: b
     assert json.loads(path.read_text())["state"] == "error"
 
 
+def test_a_job_can_be_cancelled_queued_or_running(tmp_path: Path, astronaut_bytes: bytes) -> None:
+    app = create_app(tmp_path, max_jobs=1)
+    with TestClient(app, base_url=LOCAL) as client:
+        running = upload(client, astronaut_bytes, points="20000", max_size="600").json()
+        queued = upload(client, astronaut_bytes).json()  # waits: one worker
+        with client.stream("GET", f"/api/jobs/{running['id']}/events") as response:
+            for line in response.iter_lines():
+                if line.startswith("data: ") and '"stage": "preparing"' in line:
+                    break
+        assert client.get(f"/api/jobs/{queued['id']}").json()["state"] == "queued"
+        gone = client.post(f"/api/jobs/{queued['id']}/cancel", json={}).json()
+        assert gone["state"] == "error" and gone["error_type"] == "cancelled"
+        stopped = client.post(f"/api/jobs/{running['id']}/cancel", json={})
+        assert stopped.status_code == 200
+        final = follow(client, running["id"])[-1]
+        assert final["state"] == "error" and final["error_type"] == "cancelled"
+        assert final["message"] == "Cancelled." and final["hint"]
+        assert app.state.store.running() == 0  # its process ended, the worker is free
+        assert client.post(f"/api/jobs/{running['id']}/cancel", json={}).status_code == 409
+        assert client.post(f"/api/jobs/{'0' * 32}/cancel", json={}).status_code == 404
+        time.sleep(0.5)  # the cancelled queued job never starts on the freed worker
+        assert client.get(f"/api/jobs/{queued['id']}").json()["error_type"] == "cancelled"
+        assert app.state.store.running() == 0
+        # the photo it was made from is kept: nothing the user made is lost
+        assert (tmp_path / "jobs" / running["id"] / "job.json").exists()
+
+
 def test_a_crashed_job_process_fails_only_its_job(tmp_path: Path, astronaut_bytes: bytes) -> None:
     app = create_app(tmp_path)
     with TestClient(app, base_url=LOCAL) as client:

@@ -300,6 +300,11 @@ def create_app(
         path = store.variant_file(job_id, index, "curve.svg")
         return FileResponse(path, media_type="image/svg+xml", headers=_IMMUTABLE)
 
+    @app.post("/api/jobs/{job_id}/cancel")
+    def cancel(job_id: str) -> dict[str, Any]:
+        """Stop a queued or running job (409 once it has ended); it stays, as cancelled."""
+        return store.cancel(job_id)
+
     @app.post("/api/jobs/{job_id}/choose")
     def choose(job_id: str, body: ChooseRequest) -> dict[str, Any]:
         """Choose the variant to draw (:func:`chitrakar.variants.pick_variant`)."""

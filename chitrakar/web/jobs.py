@@ -93,6 +93,7 @@ HINTS = {
     "ParameterError": "Try fewer points or a larger working size.",
     "GeometryError": "Try more points.",
     "interrupted": "Upload the photo again and generate.",
+    "cancelled": "Generate again when you are ready (the photo needs uploading again).",
     "killed": (
         "The job's process was ended from outside (killed, or out of memory); try again, "
         "with fewer points or a smaller working size."

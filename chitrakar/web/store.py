@@ -93,6 +93,7 @@ class _Record:
     version: int = 0
     variants: dict[str, Any] | None = None
     started_at: float | None = field(default=None, repr=False)
+    cancelled: bool = False  # the person cancelled it: not started, or its process ended
 
 
 class JobStore:
@@ -321,6 +322,39 @@ class JobStore:
         self._runners.submit(self._run, job_id, portrait)
         return self.get(job_id)
 
+    def cancel(self, job_id: str) -> dict[str, Any]:
+        """Stop a queued or running job (its process is ended, its worker slot freed); the
+        job stays, as an error "cancelled", with its photo. Returns the job.
+
+        Raises
+        ------
+        NotFound
+            No such job.
+        Conflict
+            The job has ended already.
+        """
+        with self._lock:
+            record = self._record(job_id)
+            if record.doc["state"] in FINAL_STATES:
+                raise Conflict(f"the job has ended already ({record.doc['state']})")
+            record.cancelled = True
+            process = self._processes.get(job_id)
+            queued = record.doc["state"] == "queued"
+        if process is not None:
+            try:
+                process.terminate()  # its runner sees the end and records why (_execute)
+            except ValueError:
+                pass  # closed by its runner meanwhile: it ended on its own
+        elif queued:
+            self._update(
+                job_id,
+                state="error",
+                error="cancelled before it started",
+                error_type="cancelled",
+                finished=_now(),
+            )
+        return self.get(job_id)
+
     def choose(self, job_id: str, index: int) -> dict[str, Any]:
         """Mark variant ``index`` as the chosen one (:func:`pick_variant`); returns the job."""
         from ..variants import pick_variant
@@ -372,8 +406,8 @@ class JobStore:
     def _execute(self, job_id: str, params: PortraitParams) -> None:
         ctx = multiprocessing.get_context("spawn")
         with self._lock:
-            if self._closing:
-                return
+            if self._closing or self._jobs[job_id].cancelled:
+                return  # a cancelled job was marked so when it was cancelled
             doc = self._jobs[job_id].doc
             photo, count = str(doc["photo"]), int(doc["total"])
         reader, writer = ctx.Pipe(duplex=False)
@@ -387,7 +421,7 @@ class JobStore:
         self._update(job_id, state="running", stage="starting", started=_now())
         try:
             with self._lock:
-                if not self._closing:
+                if not self._closing and not self._jobs[job_id].cancelled:
                     process.start()
                     self._processes[job_id] = process
         except BaseException:
@@ -395,14 +429,19 @@ class JobStore:
             raise
         finally:
             writer.close()  # the child has its own end; EOF on ours means it has exited
-        if process.pid is None:  # the store closed meanwhile
+        if process.pid is None:  # the store closed (or the job was cancelled) meanwhile
             reader.close()
             process.close()
+            with self._lock:
+                cancelled = self._jobs[job_id].cancelled
             self._update(
                 job_id,
                 state="error",
-                error="interrupted: the server shut down before this job started",
-                error_type="interrupted",
+                error="cancelled before it started"
+                if cancelled
+                else "interrupted: the server shut down before this job started",
+                error_type="cancelled" if cancelled else "interrupted",
+                finished=_now(),
             )
             return
         outcome: tuple[Any, ...] | None = None
@@ -422,6 +461,7 @@ class JobStore:
             with self._lock:
                 self._processes.pop(job_id, None)
                 closing = self._closing
+                cancelled = self._jobs[job_id].cancelled
             code = process.exitcode
             process.close()
         seconds = round(time.monotonic() - started, 2)
@@ -438,6 +478,15 @@ class JobStore:
                 state="error",
                 error=str(outcome[2]),
                 error_type=str(outcome[1]),
+                finished=_now(),
+                seconds=seconds,
+            )
+        elif cancelled:
+            self._update(
+                job_id,
+                state="error",
+                error="cancelled",
+                error_type="cancelled",
                 finished=_now(),
                 seconds=seconds,
             )

@@ -241,7 +241,24 @@ function showProgress(job) {
   const share = job.state === "done" ? 1 : (job.done + (job.stage === "variants" ? 0.5 : 0)) / Math.max(1, job.total);
   $("progress-fill").style.width = `${Math.round(Math.min(1, share) * 100)}%`;
   $("progress-text").textContent = job.message;
-  box.classList.toggle("working", job.state === "queued" || job.state === "running");
+  const working = job.state === "queued" || job.state === "running";
+  box.classList.toggle("working", working);
+  $("cancel-job").hidden = !working;
+}
+
+async function cancelJob() {
+  const job = state.job;
+  if (!job) return;
+  const button = $("cancel-job");
+  button.disabled = true;
+  try {
+    // the job's events then say it was cancelled
+    await postJson(`/api/jobs/${job.id}/cancel`, {});
+  } catch (err) {
+    if (err.status !== 409) showError(err.message); // 409: it had just ended
+  } finally {
+    button.disabled = false;
+  }
 }
 
 function openJob(job) {
@@ -865,6 +882,7 @@ async function start() {
   $("robot-panel").hidden = !info.robot.configured;
   setupPhoto();
   $("generate").addEventListener("click", generate);
+  $("cancel-job").addEventListener("click", cancelJob);
   $("choose").addEventListener("click", choose);
   $("preview-play").addEventListener("click", playPause);
   $("preview-restart").addEventListener("click", restart);
