@@ -389,6 +389,24 @@ def test_too_large_uploads_are_refused_early(client: TestClient) -> None:
     assert response.status_code == 413
     response = client.post("/api/robot/stop", content=b"x" * 2**20)
     assert response.status_code == 413  # commands are small too
+    assert "photo" not in response.json()["detail"]  # and the refusal says what was too large
+    assert "64 KB" in response.json()["detail"]
+
+    def command() -> Iterator[bytes]:  # the same, counted while it arrives
+        yield b"x" * 2**20
+
+    response = client.post(f"/api/jobs/{'0' * 32}/choose", content=command())
+    assert response.status_code == 413 and "64 KB" in response.json()["detail"]
+
+
+def test_malformed_json_is_said_so(client: TestClient) -> None:
+    response = client.post(
+        f"/api/jobs/{'0' * 32}/choose",
+        content=b"{bad",
+        headers={"Content-Type": "application/json"},
+    )
+    assert response.status_code == 422
+    assert response.json()["detail"].startswith("Request: not valid JSON (")
 
 
 def test_bad_ids_are_not_found(client: TestClient, done_job: dict[str, Any]) -> None:

@@ -181,6 +181,9 @@ def create_app(
         # page's label (as every other refusal names it), not its form name
         parts = []
         for error in exc.errors():
+            if error.get("type") == "json_invalid":  # its loc is a position, not a field
+                parts.append(f"Request: not valid JSON ({error.get('ctx', {}).get('error', '?')})")
+                continue
             where = [str(p) for p in error.get("loc", ()) if p not in ("body", "query", "path")]
             name = jobs.label(where[-1]) if where else "Request"
             parts.append(f"{name}: {error.get('msg', 'invalid')}")
@@ -459,11 +462,13 @@ def _form_signature() -> inspect.Signature:
 _IMMUTABLE = {"Cache-Control": "private, max-age=86400, immutable"}
 
 
-def _too_large() -> HTTPException:
-    return HTTPException(
-        status_code=413,
-        detail=f"the photo is larger than {jobs.MAX_UPLOAD_BYTES // 2**20} MB; use a smaller one",
-    )
+def _too_large(limit: int | None = None) -> HTTPException:
+    """413 for a body over ``limit`` bytes: the photo upload's limit (None), or another's."""
+    if limit is None or limit > MAX_BODY_BYTES:
+        detail = f"the photo is larger than {jobs.MAX_UPLOAD_BYTES // 2**20} MB; use a smaller one"
+    else:
+        detail = f"the request is larger than the {limit // 1024} KB this address takes"
+    return HTTPException(status_code=413, detail=detail)
 
 
 def _loopback_name(host_header: str) -> bool:
@@ -532,8 +537,9 @@ class _Guard:
         if length is not None:
             if not length.isdigit():
                 return 400, "malformed Content-Length"
-            if int(length) > self._body_limit(scope):
-                return 413, str(_too_large().detail)
+            limit = self._body_limit(scope)
+            if int(length) > limit:
+                return 413, str(_too_large(limit).detail)
         return None
 
     def _authorized(self, scope: Scope, headers: Headers) -> bool:
@@ -570,7 +576,7 @@ def _limited(receive: Receive, limit: int) -> Receive:
         if message["type"] == "http.request":
             total += len(message.get("body", b""))
             if total > limit:
-                raise _too_large()
+                raise _too_large(limit)
             complete = not message.get("more_body", False)
         else:
             complete = True

@@ -91,6 +91,10 @@ function showTokenNeeded() {
 
 // ---- words and numbers -------------------------------------------------------------------
 
+function plural(count, word) {
+  return `${count.toLocaleString()} ${word}${count === 1 ? "" : "s"}`;
+}
+
 function clock(seconds) {
   const s = Math.max(0, Math.floor(seconds));
   const h = Math.floor(s / 3600);
@@ -369,7 +373,7 @@ function renderGallery() {
   }
   const p = job.params;
   $("gallery-info").textContent =
-    `${job.photo_name}: ${job.variants.length} curves of ${p.points.toLocaleString()} points, ` +
+    `${job.photo_name}: ${plural(job.variants.length, "curve")} of ${p.points.toLocaleString()} points, ` +
     `seeds ${job.base_seed}…, made in ${job.seconds ?? "?"} s. ` +
     `Each curve is drawn as a ${job.drawing.pen_mm} mm pen draws it on a ` +
     `${job.drawing.size_mm} mm portrait. ` +
@@ -443,7 +447,9 @@ async function loadPlan() {
     $("plan-warning").hidden = plan.robot_ok;
     $("plan-warning").textContent = plan.robot_ok ? "" : `The robot cannot draw this: ${plan.reach_error}`;
     $("clock").textContent = clock(0);
-    $("clock-total").textContent = clock(plan.planned_s);
+    // the clock runs over the line as drawn (the preview's time; the pen's lift and travel
+    // to the start, in the planned total above, are not animated)
+    $("clock-total").textContent = clock(plan.preview.t[plan.preview.t.length - 1]);
     setupCanvas(plan);
     $("preview-play").disabled = false;
     $("send").disabled = !plan.robot_ok;
@@ -557,7 +563,10 @@ function setupCanvas(plan) {
     canvas.style.height = `${cssHeight}px`;
   }
   stage.style.height = `${cssHeight}px`;
+  // the ink at the pen's width to the preview's scale (at least a device pixel)
+  const penMm = (state.job && state.job.drawing && state.job.drawing.pen_mm) || 0.5;
   state.anim = {
+    pen: Math.max(1, penMm * scale * ratio),
     points,
     t: plan.preview.t,
     total: plan.preview.t[plan.preview.t.length - 1],
@@ -612,7 +621,7 @@ function drawTo(time) {
   }
   const ink = $("preview-ink").getContext("2d");
   ink.strokeStyle = "#1d1a17";
-  ink.lineWidth = 1.1 * anim.ratio;
+  ink.lineWidth = anim.pen;
   ink.lineJoin = "round";
   ink.lineCap = "round";
   ink.beginPath();
@@ -840,7 +849,7 @@ async function loadJobs() {
     text.className = "job-text";
     const when = new Date(job.created).toLocaleString();
     const status = job.state === "done"
-      ? (job.chosen ? `variant ${job.chosen} chosen` : `${job.variants.length} variants`)
+      ? (job.chosen ? `variant ${job.chosen} chosen` : plural(job.variants.length, "variant"))
       : job.state === "error" ? "failed" : "in progress";
     text.textContent = `${job.photo_name} · ${when} · ${status}`;
     item.append(text);
