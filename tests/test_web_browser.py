@@ -181,6 +181,14 @@ def test_upload_generate_choose_preview_download_send_stop(
             page.reload()
             expect(page.locator("#chosen-mark")).to_be_visible()
             expect(page.locator(".job")).to_have_count(1)
+            # ... with what it was made from: its settings in the form and its photo, so it can
+            # be generated again without uploading
+            expect(page.locator("#points")).to_have_value("2000")
+            expect(page.locator("#variants")).to_have_value("4")
+            expect(page.locator("#seed")).to_have_value("2026")
+            expect(page.locator("#photo-preview")).to_be_visible()
+            expect(page.locator("#photo-name")).to_have_text("astronaut.png")
+            expect(page.locator("#generate")).to_be_enabled()
         finally:
             browser.close()
     assert problems == []

@@ -92,8 +92,8 @@ HINTS = {
     "InputImageError": "Try another photo file (JPEG or PNG, at least 32 pixels a side).",
     "ParameterError": "Try fewer points or a larger working size.",
     "GeometryError": "Try more points.",
-    "interrupted": "Upload the photo again and generate.",
-    "cancelled": "Generate again when you are ready (the photo needs uploading again).",
+    "interrupted": "Generate again: the job's photo and settings are still in the form.",
+    "cancelled": "Generate again when you are ready: the photo and settings are still here.",
     "killed": (
         "The job's process was ended from outside (killed, or out of memory); try again, "
         "with fewer points or a smaller working size."

@@ -229,6 +229,7 @@ async function generate() {
   showProgress({ state: "queued", message: "Uploading and checking the photo (queued while the server is busy)", done: 0, total: 1 });
   try {
     const job = await apiJson("/api/jobs", { method: "POST", body: form });
+    state.photoJob = job.id; // the photo shown is this job's already
     openJob(job);
   } catch (err) {
     $("progress").hidden = true;
@@ -278,9 +279,47 @@ function openJob(job) {
   const query = new URLSearchParams(window.location.search);
   query.set("job", job.id);
   history.replaceState(null, "", `${window.location.pathname}?${query}`);
+  fillForm(job.params);
+  if (state.photoJob !== job.id) restorePhoto(job);
   renderJob();
   if (job.state === "queued" || job.state === "running") follow(job.id);
   else if (job.chosen) select(job.chosen);
+}
+
+// A job opened again (a reload, the list, ?job=) shows what it was made with: its settings in
+// the form and its photo, so it can be generated again with other settings without uploading.
+function fillForm(params) {
+  if (!params) return;
+  const set = (id, value) => {
+    const field = $(id);
+    if (value == null) {
+      field.value = "";
+      return;
+    }
+    if (field.tagName === "SELECT" && ![...field.options].some((o) => o.value === String(value))) {
+      return; // a value the page does not offer (set through the API): keep the page's
+    }
+    field.value = String(value);
+  };
+  set("points", params.points);
+  set("variants", params.variants);
+  set("max-size", params.max_size);
+  set("seed", params.seed);
+  set("frame", params.frame);
+  set("person", params.person);
+  $("no-segmenter").checked = params.segmenter === "none";
+}
+
+async function restorePhoto(job) {
+  try {
+    const response = await api(`/api/jobs/${job.id}/photo`);
+    const blob = await response.blob();
+    if (!state.job || state.job.id !== job.id) return; // another job was opened meanwhile
+    setPhoto(blob, job.photo_name || "photo");
+    state.photoJob = job.id;
+  } catch (err) {
+    // its photo is gone (a damaged folder): the job is still shown; a new upload works
+  }
 }
 
 // live progress: the server sends the job each time it changes, and closes after it ends
@@ -913,7 +952,13 @@ async function start() {
     (n) => info.devices.find((d) => d.name === n).label);
   fillSelect($("paper"), info.papers, "a4", (p) => p.toUpperCase());
   for (const id of ["device", "paper", "orientation"]) {
-    $(id).addEventListener("change", updateDownloads);
+    // the machine and paper are the person's, not the job's: kept across reloads
+    const saved = localStorage.getItem(`chitrakar-${id}`);
+    if (saved && [...$(id).options].some((o) => o.value === saved)) $(id).value = saved;
+    $(id).addEventListener("change", () => {
+      localStorage.setItem(`chitrakar-${id}`, $(id).value);
+      updateDownloads();
+    });
   }
   for (const fmt of [...DRAWING_FORMATS, "json"]) {
     $(`dl-${fmt}`).addEventListener("click", download);
