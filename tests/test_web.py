@@ -110,8 +110,13 @@ def astronaut_bytes(astronaut: np.ndarray) -> bytes:
 
 @pytest.fixture(scope="module")
 def done_job(client: TestClient, astronaut_bytes: bytes) -> dict[str, Any]:
-    """One finished job, with the events that showed its progress."""
-    response = upload(client, astronaut_bytes, "astronaut.png")
+    """One finished job, with the events that showed its progress.
+
+    Its seed is fixed: on about 2 % of random seeds a 1,500-point drawing of this photo keeps
+    a scratch the repair could not remove (flagged, as test_gallery_flags_a_variant_with_a_scratch
+    checks), and the tests below assert none.
+    """
+    response = upload(client, astronaut_bytes, "astronaut.png", seed="2026")
     assert response.status_code == 201, response.text
     job = response.json()
     assert job["state"] in ("queued", "running") and job["total"] == 2
@@ -146,7 +151,8 @@ def test_variants_listed_with_scores(client: TestClient, done_job: dict[str, Any
     assert [v["index"] for v in job["variants"]] == [1, 2]
     assert all(0 < v["likeness"] <= 1 and v["points"] == 1500 for v in job["variants"])
     # what the gallery flags: an edge's run over the background (none here)
-    assert all(0 <= v["background_share"] <= 0.02 for v in job["variants"])
+    shares = [(v["seed"], v["background_share"]) for v in job["variants"]]
+    assert all(0 <= share <= 0.02 for _, share in shares), shares
     assert not any(v["scratch"] for v in job["variants"])
     assert job["variants"][1]["seed"] == job["variants"][0]["seed"] + 1 == job["base_seed"] + 1
     # the gallery says what the numbers are, in the contact sheet's words
@@ -157,7 +163,7 @@ def test_variants_listed_with_scores(client: TestClient, done_job: dict[str, Any
         "points": 1500,
         "variants": 2,
         "max_size": 300,
-        "seed": None,
+        "seed": 2026,
         "segmenter": "mediapipe",
         "frame": "portrait",
         "person": None,
