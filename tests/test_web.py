@@ -757,3 +757,30 @@ def test_the_pictures_are_drawn_at_the_size_the_server_plans(
     assert curve["drawing"]["pen_px"] == pytest.approx(
         0.5 / 100 * max(curve["width"], curve["height"])
     )
+
+
+def test_a_job_and_its_photo_can_be_deleted(tmp_path: Path, astronaut_bytes: bytes) -> None:
+    app = create_app(tmp_path, max_jobs=1)
+    with TestClient(app, base_url=LOCAL) as client:
+        done = upload(client, astronaut_bytes, seed="3").json()
+        assert follow(client, done["id"])[-1]["state"] == "done"
+        assert client.get(f"/api/jobs/{done['id']}/variants/1/plan").is_success  # planned
+        running = upload(client, astronaut_bytes, points="20000", max_size="600").json()
+        refused = client.delete(f"/api/jobs/{running['id']}")
+        assert refused.status_code == 409 and "cancel it first" in refused.json()["detail"]
+        assert client.delete(f"/api/jobs/{done['id']}").json() == {"deleted": done["id"]}
+        assert not (tmp_path / "jobs" / done["id"]).exists()  # the photo and every file
+        assert client.get(f"/api/jobs/{done['id']}").status_code == 404
+        assert client.get(f"/api/jobs/{done['id']}/photo").status_code == 404
+        assert client.get(f"/api/jobs/{done['id']}/variants/1/plan").status_code == 404
+        assert done["id"] not in [j["id"] for j in client.get("/api/jobs").json()["jobs"]]
+        assert client.delete(f"/api/jobs/{done['id']}").status_code == 404
+        client.post(f"/api/jobs/{running['id']}/cancel", json={})
+        assert follow(client, running["id"])[-1]["error_type"] == "cancelled"
+        assert client.delete(f"/api/jobs/{running['id']}").status_code == 200
+    # a removal cut short (the server stopped mid-way) is finished at the next start
+    left = tmp_path / "jobs" / f"{'a' * 32}.deleted"
+    (left / "variant-01").mkdir(parents=True)
+    with TestClient(create_app(tmp_path), base_url=LOCAL) as client:
+        assert client.get("/api/jobs").json()["jobs"] == []
+    assert not left.exists()

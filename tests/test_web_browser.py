@@ -189,6 +189,13 @@ def test_upload_generate_choose_preview_download_send_stop(
             expect(page.locator("#photo-preview")).to_be_visible()
             expect(page.locator("#photo-name")).to_have_text("astronaut.png")
             expect(page.locator("#generate")).to_be_enabled()
+
+            # the person deletes the job (after a confirmation): photo and curves gone
+            page.once("dialog", lambda dialog: dialog.accept())
+            page.click("#delete-job")
+            expect(page.locator(".job")).to_have_count(0)
+            expect(page.locator("#gallery-card")).to_be_hidden()
+            assert "job=" not in page.url
         finally:
             browser.close()
     assert problems == []

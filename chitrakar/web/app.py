@@ -303,6 +303,17 @@ def create_app(
         path = store.variant_file(job_id, index, "curve.svg")
         return FileResponse(path, media_type="image/svg+xml", headers=_IMMUTABLE)
 
+    @app.delete("/api/jobs/{job_id}")
+    def delete_job(job_id: str) -> dict[str, Any]:
+        """Delete a job that has ended, with its photo and every file made from it."""
+        status = robot.status()
+        if status.get("job") == job_id and status.get("state") in ("sending", "stopping"):
+            raise Conflict("the robot is drawing this job; stop it first")
+        store.delete(job_id)
+        for cache in (plans, *device_plans.values()):
+            cache.forget(job_id)
+        return {"deleted": job_id}
+
     @app.post("/api/jobs/{job_id}/cancel")
     def cancel(job_id: str) -> dict[str, Any]:
         """Stop a queued or running job (409 once it has ended); it stays, as cancelled."""

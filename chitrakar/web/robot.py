@@ -151,6 +151,12 @@ class PlanCache:
                     self._plans.popitem(last=False)
             return planned
 
+    def forget(self, job_id: str) -> None:
+        """Drop the plans of a job's variants (the job was deleted)."""
+        with self._lock:
+            for key in [k for k in self._plans if k[0] == job_id]:
+                del self._plans[key]
+
     def _plan(self, curve_json: Path) -> PlannedDrawing:
         read = read_curve(curve_json, label=curve_json.name)
         vertices, width, height = read.vertices, read.width, read.height

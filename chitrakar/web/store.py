@@ -33,6 +33,7 @@ import math
 import multiprocessing
 import os
 import re
+import shutil
 import signal
 import threading
 import time
@@ -70,6 +71,8 @@ from .jobs import (
 )
 
 JOB_FORMAT = "chitrakar-job"
+#: A deleted job's folder while it is removed (not a job id: never listed).
+_DELETED = ".deleted"
 #: A job id: what :func:`uuid.uuid4` ``.hex`` makes. Every route checks ids against it.
 JOB_ID = re.compile(r"[0-9a-f]{32}")
 FINAL_STATES = frozenset({"done", "error"})
@@ -145,6 +148,8 @@ class JobStore:
     # -- reading --------------------------------------------------------------------------------
 
     def _load(self) -> None:
+        for left in self.root.glob(f"*{_DELETED}"):
+            shutil.rmtree(left, ignore_errors=True)  # a delete cut short: finish it
         for folder in sorted(self.root.iterdir()):
             if not (JOB_ID.fullmatch(folder.name) and (folder / "job.json").is_file()):
                 continue
@@ -321,6 +326,32 @@ class JobStore:
             portrait = dataclasses.replace(portrait, size_mm=self.size_mm)
         self._runners.submit(self._run, job_id, portrait)
         return self.get(job_id)
+
+    def delete(self, job_id: str) -> None:
+        """Remove a job that has ended, its photo and every file made from it.
+
+        The record goes first (nothing serves it any more), then the folder is renamed out
+        of the way in one step and removed; a removal cut short is finished at the next start.
+
+        Raises
+        ------
+        NotFound
+            No such job.
+        Conflict
+            It is still queued or running (cancel it first).
+        """
+        with self._lock:
+            record = self._record(job_id)
+            if record.doc["state"] not in FINAL_STATES:
+                raise Conflict("the job is still running; cancel it first")
+            del self._jobs[job_id]
+        folder = self.root / job_id
+        doomed = self.root / f"{job_id}{_DELETED}"
+        try:
+            os.rename(folder, doomed)
+        except FileNotFoundError:
+            return  # gone already
+        shutil.rmtree(doomed, ignore_errors=True)
 
     def cancel(self, job_id: str) -> dict[str, Any]:
         """Stop a queued or running job (its process is ended, its worker slot freed); the

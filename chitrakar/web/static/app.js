@@ -249,6 +249,38 @@ function showProgress(job) {
   const working = job.state === "queued" || job.state === "running";
   box.classList.toggle("working", working);
   $("cancel-job").hidden = !working;
+  // only a job the server has (not the upload in flight, which has no id yet)
+  $("delete-job").hidden = working || !job.id;
+}
+
+// Photos of people: a person can remove theirs, and everything made from it, from the server.
+async function deleteJob() {
+  const job = state.job;
+  if (!job || !window.confirm(`Delete this job (${job.photo_name}), its photo and its curves from the server? This cannot be undone.`)) {
+    return;
+  }
+  try {
+    await api(`/api/jobs/${job.id}`, { method: "DELETE" });
+  } catch (err) {
+    showError(err.message);
+    return;
+  }
+  if (state.events) {
+    state.events.close();
+    state.events = null;
+  }
+  stopAnimation();
+  state.job = null;
+  state.selected = null;
+  state.plan = null;
+  state.photoJob = null;
+  for (const id of ["gallery-card", "viewer", "progress", "delete-job"]) $(id).hidden = true;
+  clearError();
+  const query = new URLSearchParams(window.location.search);
+  query.delete("job");
+  const search = query.toString();
+  history.replaceState(null, "", window.location.pathname + (search ? `?${search}` : ""));
+  loadJobs();
 }
 
 async function cancelJob() {
@@ -931,6 +963,7 @@ async function start() {
   setupPhoto();
   $("generate").addEventListener("click", generate);
   $("cancel-job").addEventListener("click", cancelJob);
+  $("delete-job").addEventListener("click", deleteJob);
   $("choose").addEventListener("click", choose);
   $("preview-play").addEventListener("click", playPause);
   $("preview-restart").addEventListener("click", restart);
