@@ -641,6 +641,10 @@ def test_plot_streams_gcode_to_a_grbl_on_a_pty(
         fake.close()
     code, _, err = run(["plot", str(target), "--port", "/dev/chitrakar-none"], capsys)
     assert code == 3 and "cannot open the serial port" in err  # a device failure
+    code, _, err = run(
+        ["plot", str(target), "--port", "/dev/chitrakar-none", "--baud", "0"], capsys
+    )
+    assert code == 2 and "--baud" in err  # a usage mistake, before any port is opened
 
 
 def test_plot_ctrl_z_holds_and_ctrl_c_stops_with_the_pen_up(

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +28,20 @@ def test_a_bare_number_is_refused_naming_the_unit() -> None:
             config.parse_length(bare, name="drawing.size")
     with pytest.raises(ConfigError, match="'150mm'"):
         config.load_config(drawing={"size": "150"})
+
+
+def test_a_rate_with_a_unit_is_refused_saying_what_it_is_counted_in(tmp_path: Path) -> None:
+    # lengths carry their unit; speeds and accelerations are plain numbers in m/s, m/s^2
+    cases = {
+        "[motion]\nspeed": "motion.speed: expected a number of m/s",
+        "[motion]\nacceleration": "motion.acceleration: expected a number of m/s^2",
+        '[device]\nname = "grbl-servo"\nspeed': "device.speed: expected a number of m/s",
+    }
+    for head, message in cases.items():
+        path = tmp_path / "speed.toml"
+        path.write_text(f'{head} = "100mm/s"\n')
+        with pytest.raises(ConfigError, match=re.escape(message)):
+            config.load_config(path)
 
 
 def test_lengths_are_vpypes() -> None:

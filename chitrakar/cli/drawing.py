@@ -10,6 +10,7 @@ from typing import Any
 
 import click
 
+from ..drawing.config import device_presets
 from ..errors import ChitrakarError, ParameterError
 from ._common import (
     _VERBOSITY,
@@ -61,9 +62,8 @@ SUFFIXES = {"urscript": ".script", "svg": ".svg", "gcode": ".gcode", "hpgl": ".h
     "--device",
     default=None,
     metavar="NAME",
-    help="The machine that draws: ur5, axidraw-v3, axidraw-v3-a3, axidraw-se-a3, grbl-servo, "
-    "grbl-z, hp7475a [default: [device] name; for svg / gcode / hpgl: axidraw-v3 / "
-    "grbl-servo / hp7475a].",
+    help=f"The machine that draws: {', '.join(device_presets())} [default: [device] name; "
+    "for svg / gcode / hpgl: axidraw-v3 / grbl-servo / hp7475a].",
 )
 @click.option(
     "-p",
@@ -535,7 +535,9 @@ def _send_session(
     required=True,
     help="The plotter's serial port: /dev/ttyUSB0, /dev/ttyACM0, COM3...",
 )
-@click.option("--baud", type=int, default=115_200, show_default=True, help="Baud rate.")
+@click.option(
+    "--baud", type=click.IntRange(min=1), default=115_200, show_default=True, help="Baud rate."
+)
 @click.option(
     "--gcode-profile",
     default=None,

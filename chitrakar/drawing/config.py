@@ -16,11 +16,12 @@ import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from ..errors import ConfigError
+
+if TYPE_CHECKING:  # numpy only where a sheet's axes are computed: the CLI starts without it
+    import numpy as np
 
 _NUMBER = re.compile(r"^\s*[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?\s*$")
 _METRE_PX = 3779.527559055118  # vpype's CSS pixels per metre (96 px per inch)
@@ -104,9 +105,14 @@ def _numbers(value: object, size: int, name: str) -> tuple[float, ...]:
     return tuple(_number(v, name) for v in value)
 
 
-def _number(value: object, name: str) -> float:
+def _number(value: object, name: str, unit: str | None = None) -> float:
+    """A finite plain number; ``unit`` is what it is counted in, said when it is not one
+    (``speed = "100mm/s"``: rates are plain numbers in SI units, lengths carry their unit)."""
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"{name}: expected a number, got {value!r}")
+        counted = "" if unit is None else f" of {unit} (no unit written: 0.1 is 100 mm/s)"
+        if unit is not None and unit != "m/s":
+            counted = f" of {unit} (no unit written)"
+        raise ConfigError(f"{name}: expected a number{counted}, got {value!r}")
     out = float(value)
     if not math.isfinite(out):
         raise ConfigError(f"{name}: must be finite, got {value!r}")
@@ -160,6 +166,8 @@ class Sheet:
     @property
     def axes(self) -> np.ndarray:
         """Rows: the sheet's unit x axis, y axis and normal, in base coordinates."""
+        import numpy as np
+
         x = np.array(self.x_axis, float)
         x = x - np.array([0.0, 0.0, 1.0]) * x[2]  # the sheet lies flat: its x axis is horizontal
         x /= np.linalg.norm(x)
@@ -330,9 +338,9 @@ def _device(section: dict[str, Any], sheet: Sheet) -> Device:
         "travel_speed": (MAX_PLOTTER_SPEED, "m/s"),
     }
     speeds = {
-        k: _positive(_number(d[k], f"device.{k}"), f"device.{k}", hi, unit)
+        k: _positive(_number(d[k], f"device.{k}", unit), f"device.{k}", hi, unit)
         if plotter
-        else _number(d[k], f"device.{k}")
+        else _number(d[k], f"device.{k}", unit)
         for k, (hi, unit) in limits.items()
     }
     if not isinstance(d["rotate"], bool):
@@ -471,14 +479,14 @@ def _drawing(d: dict[str, Any]) -> Drawing:
 def _motion(m: dict[str, Any]) -> Motion:
     def speed(key: str) -> float:
         name = f"motion.{key}"
-        return _bounded(_number(m[key], name), name, MIN_TOOL_SPEED, MAX_TOOL_SPEED, "m/s")
+        return _bounded(_number(m[key], name, "m/s"), name, MIN_TOOL_SPEED, MAX_TOOL_SPEED, "m/s")
 
     joint_speed_limit = round(UR5_JOINT_SPEED_LIMIT, 4)  # scripts write it with 4 decimals
     pen_up = parse_length(m["pen_up"], name="motion.pen_up")
     return Motion(
         speed=speed("speed"),
         acceleration=_positive(
-            _number(m["acceleration"], "motion.acceleration"),
+            _number(m["acceleration"], "motion.acceleration", "m/s^2"),
             "motion.acceleration",
             MAX_TOOL_ACCELERATION,
             "m/s^2",
