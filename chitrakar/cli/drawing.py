@@ -182,7 +182,7 @@ def plan(
             f"path {info['path_length_m']:.2f} m, {info['moves']:,} moves"
             f"{f' in {len(job.programs)} programs' if fmt == 'urscript' else ''}, "
             f"planned {_minutes(info['planned_s'])} (stop-and-go would take "
-            f"{_minutes(info['stop_and_go_s'])}, {info['drawing_s'] / info['stop_and_go_s']:.0%}; "
+            f"{_minutes(info['stop_and_go_s'])}, {info['planned_s'] / info['stop_and_go_s']:.0%}; "
             f"no motion that follows the line is faster than {_minutes(info['line_bound_s'])}); "
             f"IK: {info['ik_branch']} -> {where}",
             err=to_stdout,

@@ -57,7 +57,8 @@ class DrawingJob:
             "path_length_m": self.plan.length,
             "planned_s": self.total_time,
             "drawing_s": self.plan.total_time,
-            "stop_and_go_s": self.plan.stop_and_go_time,
+            # the same pen lifts, travel and approach as planned_s, so the two compare
+            "stop_and_go_s": self.plan.stop_and_go_time + self.total_time - self.plan.total_time,
             "line_bound_s": self.plan.line_bound_time,
             "scale_mm_per_px": self.placement.scale * 1000,
             "merged_vertices": self.placement.merged,

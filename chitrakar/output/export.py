@@ -119,7 +119,7 @@ def svg_text(
         '<?xml version="1.0" encoding="UTF-8"?>\n'
         f'<svg xmlns="http://www.w3.org/2000/svg" width="{width * per_px:.4f}{unit}" '
         f'height="{height * per_px:.4f}{unit}" viewBox="0 0 {width} {height}">\n'
-        f'<path d="M {coords} Z" fill="none" stroke="black" stroke-width="{stroke_px}" '
+        f'<path d="M {coords} Z" fill="none" stroke="black" stroke-width="{stroke_px:.4g}" '
         'stroke-linejoin="round"/>\n</svg>\n'
     )
 
