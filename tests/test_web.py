@@ -784,3 +784,14 @@ def test_a_job_and_its_photo_can_be_deleted(tmp_path: Path, astronaut_bytes: byt
     with TestClient(create_app(tmp_path), base_url=LOCAL) as client:
         assert client.get("/api/jobs").json()["jobs"] == []
     assert not left.exists()
+
+
+def test_an_uploaded_name_keeps_its_letters_in_any_script() -> None:
+    from chitrakar.web.jobs import safe_name
+
+    assert safe_name("पोर्ट्रेट «x».jpg") == "पोर्ट्रेट _x_.jpg"  # vowel signs are marks
+    assert safe_name("José Müller.png") == "José Müller.png"
+    assert safe_name("C:\\Users\\me\\../../etc/passwd") == "passwd"
+    assert safe_name("a\x00b<script>.png") == "a_b_script_.png"  # no controls, no markup
+    assert safe_name("\u202eevil.png") == "_evil.png"  # nor a right-to-left override
+    assert safe_name("...") == safe_name(None) == "photo"

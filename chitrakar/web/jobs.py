@@ -14,6 +14,7 @@ import re
 import signal
 import threading
 import traceback
+import unicodedata
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -105,7 +106,10 @@ HINTS = {
     "OutputError": "The server cannot write its files (disk full?); its log has the details.",
     "internal": "This is a bug in Chitrakar; the server's log has the details.",
 }
-_SAFE_NAME = re.compile(r"[^A-Za-z0-9._ -]+")
+#: What a shown file name may hold besides letters, marks and digits of any script (a name in
+#: Devanagari or with accents stays readable): no controls, slashes or symbols that could be
+#: read as markup or a path.
+_SAFE_PUNCTUATION = frozenset("._ -")
 
 
 class NotFound(ChitrakarError):
@@ -196,8 +200,11 @@ def form_fields() -> dict[str, dict[str, Any]]:
 
 def safe_name(filename: str | None) -> str:
     """A display name for an uploaded file: its base name, plain characters, at most 80."""
-    base = re.split(r"[\\/]", filename or "")[-1]
-    cleaned = _SAFE_NAME.sub("_", base).strip(" .")[:80]
+    base = unicodedata.normalize("NFC", re.split(r"[\\/]", filename or "")[-1])
+    plain = "".join(
+        c if c in _SAFE_PUNCTUATION or unicodedata.category(c)[0] in "LMN" else "_" for c in base
+    )
+    cleaned = re.sub(r"_+", "_", plain).strip(" .")[:80]
     return cleaned or "photo"
 
 

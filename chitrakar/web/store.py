@@ -504,10 +504,16 @@ class JobStore:
                 job_id, state="done", stage="done", done=count, finished=_now(), seconds=seconds
             )
         elif outcome is not None:
+            message = str(outcome[2])
+            with self._lock:
+                shown = str(self._jobs[job_id].doc.get("photo_name") or photo)
+            if message.startswith(f"{photo}:"):
+                # the job's own copy is photo.<type>: say the name the person uploaded
+                message = shown + message[len(photo) :]
             self._update(
                 job_id,
                 state="error",
-                error=str(outcome[2]),
+                error=message,
                 error_type=str(outcome[1]),
                 finished=_now(),
                 seconds=seconds,

@@ -152,6 +152,14 @@ function setPhoto(blob, name) {
   clearError();
   const limit = state.info ? state.info.limits.upload_bytes : 25 * 2 ** 20;
   if (blob.size > limit) {
+    // the photo shown before is not the one chosen now: Generate must not send it
+    if (state.fileUrl) URL.revokeObjectURL(state.fileUrl);
+    state.file = state.fileUrl = null;
+    state.photoJob = null;
+    $("photo-preview").hidden = true;
+    $("drop-text").hidden = false;
+    $("photo-name").textContent = "";
+    $("generate").disabled = true;
     showError(`The photo is larger than ${Math.round(limit / 2 ** 20)} MB; use a smaller one.`);
     return;
   }
