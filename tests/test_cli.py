@@ -535,6 +535,16 @@ def test_people_lists_and_marks_two_sitters(
     assert "1: box" in out and "2: box" in out and "(default)" in out and "2 person(s)" in out
     with Image.open(tmp_path / "p.png") as marked:
         assert marked.size == (1000, 500)
+    # boxes in the photo's own pixels (1200 x 600), not the 1000 px working image's
+    second = next(line for line in out.splitlines() if line.strip().startswith("2: box"))
+    x0, _, x1, _ = (int(v) for v in second.split("(")[1].split(")")[0].split(","))
+    assert 600 < x0 < 700 and 900 < x1 <= 1200, second  # in working px x1 would be < 850
+    code, _, err = run(["people", str(tmp_path / "two.png"), "-o", str(tmp_path / "p.jpg")], capsys)
+    assert code == 0, err
+    with Image.open(tmp_path / "p.jpg") as marked:
+        assert marked.format == "JPEG"  # what its name says
+    code, _, err = run(["people", str(tmp_path / "two.png"), "-o", str(tmp_path / "p.gif")], capsys)
+    assert code == 2 and ".png, .jpg or .webp" in err and not (tmp_path / "p.gif").exists()
     code, _, err = run(
         [
             "portrait",

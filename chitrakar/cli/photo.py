@@ -69,7 +69,23 @@ def people(photo: str, out_path: Path | None, max_size: int) -> None:
     from ..person.segment import choose_person, find_sitters, get_segmenter
     from ..photo.capture import load_image
 
+    target = out_path or Path(f"{Path(photo.removeprefix('sample:')).stem}-people.png")
+    picture_format = _PICTURE_FORMATS.get(target.suffix.lower())
+    if picture_format is None:
+        raise ChitrakarError(
+            f"{target}: the picture is written as PNG, JPEG or WebP; name it .png, .jpg or .webp"
+        )
     image = load_image(photo, max_size=max_size)
+    # boxes are found on the working image; they are printed in the photo's own pixels
+    sx0, sy0, sx1, sy1 = image.source_box
+    kx, ky = (sx1 - sx0) / image.width, (sy1 - sy0) / image.height
+
+    def shown(box: Any) -> str:
+        x0, y0, x1, y1 = box
+        return (
+            f"({sx0 + x0 * kx:.0f}, {sy0 + y0 * ky:.0f}, {sx0 + x1 * kx:.0f}, {sy0 + y1 * ky:.0f})"
+        )
+
     faces = [f.box for f in find_all_faces(image.rgb)]
     found, _ = find_sitters(get_segmenter("mediapipe")(image.rgb), faces=faces)
     if not found:
@@ -79,17 +95,20 @@ def people(photo: str, out_path: Path | None, max_size: int) -> None:
         mark = "  (default)" if p is default else ""
         if p.has_region:
             face_text = "a face" if p.face else "no face found"
-            _say(f"  {p.index}: box {p.box}, {p.area:.0%} of the photo, {face_text}{mark}")
+            _say(f"  {p.index}: box {shown(p.box)}, {p.area:.0%} of the photo, {face_text}{mark}")
         else:
-            _say(f"  {p.index}: a face at {p.box}, no person region found{mark}")
-    target = out_path or Path(f"{Path(photo.removeprefix('sample:')).stem}-people.png")
+            _say(f"  {p.index}: a face at {shown(p.box)}, no person region found{mark}")
     picture = _annotate_people(image.rgb, found, default.index)
-    atomic_write(target, lambda f: picture.save(f, format="PNG"))
+    atomic_write(target, lambda f: picture.save(f, format=picture_format))
     regions = sum(p.has_region for p in found)
     _say(
         f"{len(found)} person(s) ({regions} region(s), {len(found) - regions} face(s) only, "
         f"{len(faces)} face(s) in all) -> {target}"
     )
+
+
+#: The picture ``people`` writes, by the suffix of its name.
+_PICTURE_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".webp": "WEBP"}
 
 
 def _annotate_people(rgb: Any, found: Any, default: int) -> Any:
