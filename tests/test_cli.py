@@ -757,3 +757,27 @@ def test_send_ctrl_c_stops_lifts_the_pen_and_resumes(
         assert f"resume at vertex {k}," in fake.programs[0].decode()
     finally:
         fake.close()
+
+
+def test_a_run_that_replaces_a_pick_says_how_to_make_it_again(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import shlex
+
+    out = tmp_path / "me"
+    make = ["portrait", "sample:astronaut", "-n", "600", "--max-size", "300", "--variants", "2"]
+    code, _, err = run([*make, "-o", str(out), "--no-stages", "-q"], capsys)
+    assert code == 0, err
+    code, _, err = run(["pick", str(out), "2", "-q"], capsys)
+    assert code == 0, err
+    picked = json.loads((out / "chosen" / "curve.json").read_text())["vertices"]
+    code, said, err = run([*make, "-o", str(out), "--no-stages", "-q"], capsys)
+    assert code == 0, err
+    note = next(line for line in said.splitlines() if "replaced the variant chosen" in line)
+    again = shlex.split(note.split("by: ", 1)[1])
+    assert again[again.index("-o") + 1] == str(tmp_path / "me-chosen-before")
+    code, _, err = run([*again[1:], "--no-stages", "-q"], capsys)
+    assert code == 0, err
+    assert (
+        json.loads((tmp_path / "me-chosen-before" / "curve.json").read_text())["vertices"] == picked
+    )

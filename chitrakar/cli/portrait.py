@@ -188,6 +188,7 @@ def _portrait_run(
         stem = photo.removeprefix("sample:") if photo.startswith("sample:") else Path(photo).stem
         outdir = Path("out") / (stem or "portrait")
     start = time.perf_counter()
+    replaced_pick = _chosen_before(outdir)
     # every output goes into a sibling folder that replaces outdir only once all are written
     with staged_folder(outdir) as staging:
         source: str | Photo
@@ -208,6 +209,9 @@ def _portrait_run(
                 photo, source, params, outdir, staging, no_stages, quiet, helper
             )
     elapsed = time.perf_counter() - start
+    if replaced_pick is not None:
+        # the pick was ours to replace (chosen/ is an output), but it was the person's choice
+        click.echo(f"note: this run replaced the variant chosen before; {replaced_pick}")
     if variants != 1:
         _report_variants(doc, params, variants, outdir, elapsed)
         return
@@ -221,6 +225,23 @@ def _portrait_run(
     )
     if result.framing is not None and result.framing.note:
         click.echo(f"note: {result.framing.note}")
+
+
+def _chosen_before(outdir: Path) -> str | None:
+    """How to make again the variant chosen in ``outdir`` (``pick``), which a run into it
+    replaces: its recorded command, writing to a folder beside ``outdir``; None if none."""
+    import json
+    import shlex
+
+    try:
+        command = json.loads((outdir / "chosen" / "curve.json").read_text())["command"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if not isinstance(command, list) or "-o" not in command[:-1]:
+        return None
+    again = [str(a) for a in command]
+    again[again.index("-o") + 1] = str(outdir.parent / f"{outdir.name}-chosen-before")
+    return f"it is made again, vertex for vertex, by: {shlex.join(again)}"
 
 
 def _scratch_text(report: ScratchReport | dict[str, Any] | None, end: str) -> str:
