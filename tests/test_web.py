@@ -232,6 +232,8 @@ def test_device_and_paper_choice(client: TestClient, chosen_job: str) -> None:
     assert len(set(re.findall(r"F(\d+)", gcode))) > 10  # the planned feed of each segment
     svg = client.get(f"{base}/download/svg", params={"device": "axidraw-v3", "paper": "a4"})
     assert 'width="210mm"' in svg.text and 'height="297mm"' in svg.text
+    # files for two machines do not share a name
+    assert svg.headers["content-disposition"].endswith('-02-axidraw-v3-a4.svg"')
     hpgl = client.get(f"{base}/download/hpgl", params={"device": "hp7475a"})
     assert hpgl.status_code == 200 and hpgl.text.startswith("IN;")
     assert hpgl.text.count("PD") == 1

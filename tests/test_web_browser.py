@@ -142,7 +142,7 @@ def test_upload_generate_choose_preview_download_send_stop(
             with page.expect_download() as download_info:
                 page.click("#dl-urscript")
             download = download_info.value
-            assert download.suggested_filename.endswith("-03.script")
+            assert download.suggested_filename.endswith("-03-ur5.script")  # the device in the name
             saved = tmp_path / download.suggested_filename
             download.save_as(saved)
             assert saved.read_text().splitlines()[0] == "def chitrakar_001():"
@@ -198,4 +198,40 @@ def test_upload_generate_choose_preview_download_send_stop(
             assert "job=" not in page.url
         finally:
             browser.close()
+    assert problems == []
+
+
+def test_the_token_page_takes_the_printed_address_and_says_a_wrong_token(tmp_path: Path) -> None:
+    bound = open_server("127.0.0.1", 0, tmp_path / "data", token="right-token")
+    thread = threading.Thread(target=bound.run, name="studio", daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 10
+    while not bound.server.started and thread.is_alive() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    base = f"http://127.0.0.1:{bound.port}/"
+    problems: list[str] = []
+    try:
+        with sync_api.sync_playwright() as playwright:
+            browser = playwright.chromium.launch(
+                executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS
+            )
+            try:
+                page = browser.new_page()
+                page.on("pageerror", lambda exc: problems.append(f"page error: {exc}"))
+                page.goto(base)
+                expect(page.locator("#token-needed")).to_be_visible()
+                expect(page.locator("#token-wrong")).to_be_hidden()  # none given yet
+                page.fill("#token-input", "wrong-token")
+                page.click("#token-form button")
+                expect(page.locator("#token-wrong")).to_be_visible()
+                # the printed address pasted into the same tab: only the fragment changes
+                page.goto(f"{base}#token=right-token")
+                expect(page.locator("#main")).to_be_visible()
+                expect(page.locator("#token-needed")).to_be_hidden()
+                assert "token" not in page.url  # kept out of the address bar
+            finally:
+                browser.close()
+    finally:
+        bound.server.should_exit = True
+        thread.join(10)
     assert problems == []

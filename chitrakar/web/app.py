@@ -22,6 +22,7 @@ import dataclasses
 import inspect
 import ipaddress
 import json
+import re
 import secrets
 import typing
 import urllib.parse
@@ -389,7 +390,9 @@ def create_app(
         if fmt not in FORMATS:
             raise NotFound(f"no format {fmt[:20]!r}; choose from {', '.join(FORMATS)}")
         suffix, media_type = FORMATS[fmt]
-        name = f"chitrakar-{job_id[:8]}-{index:02d}{suffix}"
+        # the device and paper in the name: files for two machines must not overwrite each other
+        chosen = "-".join(re.sub(r"[^A-Za-z0-9.]+", "", v) for v in (device, paper) if v)
+        name = f"chitrakar-{job_id[:8]}-{index:02d}{'-' + chosen if chosen else ''}{suffix}"
         headers = {"Content-Disposition": f'attachment; filename="{name}"'}
         if fmt == "json":
             path = store.variant_file(job_id, index, "curve.json")

@@ -85,6 +85,7 @@ function readToken() {
 }
 
 function showTokenNeeded() {
+  $("token-wrong").hidden = !state.token; // one was given, and refused
   $("token-needed").hidden = false;
   $("main").hidden = true;
 }
@@ -895,6 +896,12 @@ async function stopRobot() {
 
 // ---- earlier jobs ------------------------------------------------------------------------
 
+function markCurrentJob() {
+  for (const item of document.querySelectorAll("#jobs .job")) {
+    item.classList.toggle("current", state.job !== null && item.dataset.job === state.job.id);
+  }
+}
+
 async function loadJobs() {
   let jobs;
   try {
@@ -935,6 +942,7 @@ async function loadJobs() {
     item.addEventListener("click", async () => {
       try {
         openJob(await apiJson(`/api/jobs/${job.id}`));
+        markCurrentJob();
         window.scrollTo({ top: 0, behavior: "smooth" });
       } catch (err) {
         showError(err.message);
@@ -948,6 +956,10 @@ async function loadJobs() {
 
 async function start() {
   state.token = readToken();
+  // the printed address pasted into this tab changes only its #token=...: take it then
+  window.addEventListener("hashchange", () => {
+    if (new URLSearchParams(window.location.hash.slice(1)).get("token")) window.location.reload();
+  });
   $("token-form").addEventListener("submit", (event) => {
     event.preventDefault();
     sessionStorage.setItem("chitrakar-token", $("token-input").value.trim());
@@ -1010,6 +1022,7 @@ async function start() {
   if (wanted) {
     try {
       openJob(await apiJson(`/api/jobs/${encodeURIComponent(wanted)}`));
+      markCurrentJob();
     } catch (err) {
       showError(err.message);
     }
