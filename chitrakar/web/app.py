@@ -391,7 +391,7 @@ def create_app(
             raise NotFound(f"no format {fmt[:20]!r}; choose from {', '.join(FORMATS)}")
         suffix, media_type = FORMATS[fmt]
         # the device and paper in the name: files for two machines must not overwrite each other
-        chosen = "-".join(re.sub(r"[^A-Za-z0-9.]+", "", v) for v in (device, paper) if v)
+        chosen = "-".join(re.sub(r"[^A-Za-z0-9.-]+", "", v) for v in (device, paper) if v)
         name = f"chitrakar-{job_id[:8]}-{index:02d}{'-' + chosen if chosen else ''}{suffix}"
         headers = {"Content-Disposition": f'attachment; filename="{name}"'}
         if fmt == "json":
