@@ -415,6 +415,10 @@ def test_send_is_a_session_that_resumes_after_a_protective_stop(
         assert code == 0, err
         n = int(programs[-1].split(" of ")[2].split()[0])  # "vertices a..b of N"
         assert out.startswith("resuming") and f"(vertex {n:,} of {n:,})" in out
+        # what is left is announced, not the whole drawing: from vertex 1000, 2 of 3 programs
+        first = out.splitlines()[0]
+        assert first.startswith(f"resuming at vertex 1,000: {len(programs) - 1} of {len(programs)}")
+        assert f"done: {len(programs) - 1}/{len(programs) - 1} programs" in out
         sent = [p.decode() for p in fake.programs]
         assert len(sent) == len(programs) - 1  # the second program, resumed, and the third
         assert "resume at vertex 1000" in sent[0] and sent[1:] == programs[2:]

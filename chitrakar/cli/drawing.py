@@ -378,10 +378,19 @@ def send(
     if resume and checked.pen_up_only(config):
         raise ChitrakarError("a dry run is not resumed: send it again from the start")
     expected = [planned_seconds(p) for p in programs]
-    _say(
-        f"{'resuming' if resume else 'sending'} {len(programs)} programs to {host} "
-        f"(planned {_minutes(sum(expected))})"
-    )
+    if resume:
+        from ..robot import session
+
+        # what is left, not the whole drawing: the session sends the same (checked again there)
+        left = session.plan_resume(
+            programs, text, config, state_file or session.state_path(script), expected
+        )
+        _say(
+            f"resuming at vertex {left.vertex:,}: {len(left.programs)} of {len(programs)} "
+            f"programs to {host} (planned {_minutes(sum(left.seconds or [0.0]))} left)"
+        )
+    else:
+        _say(f"sending {len(programs)} programs to {host} (planned {_minutes(sum(expected))})")
     # the command that continues this drawing: the options given here, so that it reaches
     # the same robot (a host given on the command line is not in any file)
     given = {

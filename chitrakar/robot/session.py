@@ -303,6 +303,56 @@ def _targets(text: str) -> np.ndarray:
     return np.array(poses, float).reshape(-1, 3)
 
 
+@dataclass(frozen=True)
+class Resumption:
+    """What resuming a session sends: from ``vertex``, ``programs`` (the first new, replacing
+    original program ``first``), and their planned ``seconds`` when the originals' were given."""
+
+    vertex: int
+    first: int
+    programs: list[str]
+    seconds: list[float] | None
+
+
+def plan_resume(
+    programs: Sequence[str],
+    script_text: str,
+    config: DrawingConfig,
+    state_file: Path,
+    expected_seconds: Sequence[float] | None = None,
+) -> Resumption:
+    """The programs that resume the session in ``state_file`` from its last acknowledged
+    vertex, checked (what :func:`draw_session` sends with ``resume``).
+
+    Raises
+    ------
+    SessionError
+        No state file for this script, the drawing is finished, the file does not match the
+        script, or the resuming programs fail their check.
+    """
+    ranges = program_ranges(programs)
+    total = ranges[-1].last
+    previous = load_state(state_file, script_text)
+    if previous.status == "done" or previous.acknowledged >= total:
+        raise SessionError(f"{state_file}: this drawing is already finished")
+    if previous.programs != len(programs) or previous.vertices != total:
+        raise SessionError(
+            f"{state_file}: records {previous.programs} programs and {previous.vertices} "
+            f"vertices, the script has {len(programs)} and {total}; send it anew"
+        )
+    start_vertex = previous.acknowledged
+    to_send, first = resume_programs(programs, start_vertex, config)
+    _check_resumed(to_send, programs, config)
+    seconds = None
+    if expected_seconds is not None:
+        expected = list(expected_seconds)
+        done = (start_vertex - ranges[first].first + 1) / (
+            ranges[first].last - ranges[first].first + 1
+        )
+        seconds = [expected[first] * (1 - done), *expected[first + 1 :]]
+    return Resumption(start_vertex, first, to_send, seconds)
+
+
 def draw_session(
     programs: Sequence[str],
     script_text: str,
@@ -340,22 +390,13 @@ def draw_session(
     start_vertex, first = 0, 0
     to_send = list(programs)
     if resume:
-        previous = load_state(state_file, script_text)
-        if previous.status == "done" or previous.acknowledged >= total:
-            raise SessionError(f"{state_file}: this drawing is already finished")
-        if previous.programs != len(programs) or previous.vertices != total:
-            raise SessionError(
-                f"{state_file}: records {previous.programs} programs and {previous.vertices} "
-                f"vertices, the script has {len(programs)} and {total}; send it anew"
-            )
-        start_vertex = previous.acknowledged
-        to_send, first = resume_programs(programs, start_vertex, config)
-        _check_resumed(to_send, programs, config)
-        if expected is not None:
-            done = (start_vertex - ranges[first].first + 1) / (
-                ranges[first].last - ranges[first].first + 1
-            )
-            expected = [expected[first] * (1 - done), *expected[first + 1 :]]
+        plan = plan_resume(programs, script_text, config, state_file, expected)
+        start_vertex, first, to_send, expected = (
+            plan.vertex,
+            plan.first,
+            plan.programs,
+            plan.seconds,
+        )
     # the vertex each sent program starts and ends at, and its moves' planned times
     last_vertex = [ranges[first + k].last for k in range(len(to_send))]
     first_vertex = [start_vertex, *last_vertex[:-1]]
