@@ -425,29 +425,27 @@ function renderGallery() {
     const likeness = v.likeness == null ? "" : ` · likeness ${v.likeness.toFixed(3)}`;
     caption.textContent = `${v.index}${likeness}`;
     card.append(img, caption);
-    if (v.likeness === best && job.variants.length > 1) {
+    // the tags sit under the drawing, not over it (they hid the hair)
+    const tags = document.createElement("div");
+    tags.className = "tags";
+    const addTag = (text, kind) => {
       const tag = document.createElement("span");
-      tag.className = "tag";
-      tag.textContent = "most alike";
-      card.append(tag);
-    }
+      tag.className = `tag ${kind}`;
+      tag.textContent = text;
+      tags.append(tag);
+      return tag;
+    };
+    if (v.likeness === best && job.variants.length > 1) addTag("most alike", "");
+    if (v.index === job.chosen) addTag("✓ chosen", "chosen-tag");
     if (v.scratch) {
       // an edge runs straight over the blank paper: the robot would draw it as a scratch
-      const tag = document.createElement("span");
-      tag.className = "tag scratch-tag";
-      tag.textContent = `scratch ${Math.round(v.background_px)} px`;
+      const tag = addTag(`scratch: ${Math.round(v.background_px)} px over the paper`, "scratch-tag");
       tag.title =
         `a straight stroke runs ${Math.round(v.background_px)} px ` +
         `(${(100 * v.background_share).toFixed(1)} % of the long side) over the background`;
-      card.append(tag);
       card.classList.add("has-scratch");
     }
-    if (v.index === job.chosen) {
-      const tag = document.createElement("span");
-      tag.className = "tag chosen-tag";
-      tag.textContent = "✓ chosen";
-      card.append(tag);
-    }
+    if (tags.childElementCount) card.append(tags);
     card.addEventListener("click", () => select(v.index));
     gallery.append(card);
   }
