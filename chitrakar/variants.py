@@ -252,7 +252,11 @@ def check_variants(doc: Any, label: str) -> None:
         score = v.get("score")
         if score is not None and not (
             isinstance(score, dict)
-            and all(isinstance(x, int | float) and not isinstance(x, bool) for x in score.values())
+            # None: a number that is undefined for this drawing (a flat photo's correlation)
+            and all(
+                x is None or (isinstance(x, int | float) and not isinstance(x, bool))
+                for x in score.values()
+            )
         ):
             raise bad(f"variant {index}: 'score' is not an object of numbers")
         folder = v.get("dir")

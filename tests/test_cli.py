@@ -785,3 +785,24 @@ def test_a_run_that_replaces_a_pick_says_how_to_make_it_again(
     assert (
         json.loads((tmp_path / "me-chosen-before" / "curve.json").read_text())["vertices"] == picked
     )
+
+
+def test_variants_of_a_flat_photo_can_be_picked(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import warnings
+
+    # no face, no tone: the likeness is the tone's SSIM and the correlation is undefined (null)
+    Image.fromarray(np.full((300, 300, 3), 200, np.uint8)).save(tmp_path / "flat.png")
+    out = tmp_path / "flat"
+    args = ["portrait", str(tmp_path / "flat.png"), "-o", str(out), "-n", "500", "--variants", "2"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # no numpy 0 / 0 on the terminal
+        code, said, err = run([*args, "--segmenter", "none", "--no-stages"], capsys)
+    assert code == 0, err
+    assert "highest likeness by the tone's SSIM" in said
+    doc = json.loads((out / "variants.json").read_text())
+    assert doc["variants"][0]["score"]["correlation"] is None
+    code, _, err = run(["pick", str(out), "1", "-q"], capsys)
+    assert code == 0, err
+    assert (out / "chosen" / "curve.json").exists()

@@ -44,6 +44,15 @@ def test_a_rate_with_a_unit_is_refused_saying_what_it_is_counted_in(tmp_path: Pa
             config.load_config(path)
 
 
+def test_a_quoted_number_is_said_to_be_quoted(tmp_path: Path) -> None:
+    path = tmp_path / "quoted.toml"
+    path.write_text('[motion]\nacceleration = "0.5"\n')
+    with pytest.raises(
+        ConfigError, match=re.escape("motion.acceleration: write the number without quotes: 0.5")
+    ):
+        config.load_config(path)
+
+
 def test_lengths_are_vpypes() -> None:
     import json
     import subprocess

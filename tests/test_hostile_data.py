@@ -756,7 +756,24 @@ def test_plan_checks_the_gcode_profile_before_the_work(
     code, _, err = run([*args, "-o", str(target)], capsys)
     assert code == 0, err
     assert "M3 S90" in target.read_text()
+    # plotted without the file that defines its profile: the error says which it names
+    code, _, err = run(["plot", str(target), "--port", "/dev/chitrakar-none"], capsys)
+    assert code == 2 and "names the G-code profile 'mine'" in err and "--gcode-config" in err
     target.unlink()
+    # a profile writing what plot refuses ($H homing in its start) writes no file
+    homing = tmp_path / "homing.toml"
+    homing.write_text(
+        packaged.replace("[gwrite.grbl_servo]", "[gwrite.homing]").replace(
+            "G21\\nG90", "$H\\nG21\\nG90", 1
+        )
+    )
+    assert "$H" in homing.read_text()
+    code, _, err = run(
+        ["plan", curve, "-f", "gcode", "--gcode-config", str(homing), "--gcode-profile", "homing",
+         "-o", str(target)], capsys,
+    )  # fmt: skip
+    assert code == 2 and "writes what `chitrakar plot` refuses" in err and "$H" in err
+    assert not target.exists()
     # a drawing too large for A4 fails only in the work: each error here shows it came first
     too_large = ["--size", "280mm", "--margin", "5mm", "-o", str(target)]
     cases = {

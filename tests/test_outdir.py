@@ -109,6 +109,22 @@ def test_a_lock_taken_on_a_file_just_removed_is_taken_again(
     assert not path.exists()
 
 
+def test_a_link_to_a_folder_shares_the_folders_lock(tmp_path: Path) -> None:
+    (tmp_path / "real").mkdir()
+    (tmp_path / "link").symlink_to(tmp_path / "real")
+    with outdir.folder_lock(tmp_path / "real"):  # a run into the folder itself
+        with pytest.raises(OutputError, match="another chitrakar run"):
+            with outdir.folder_lock(tmp_path / "link"):  # pick through the link
+                pass
+
+
+def test_no_folders_are_left_when_the_lock_cannot_be_made(tmp_path: Path) -> None:
+    with pytest.raises(OutputError):
+        with outdir.folder_lock(tmp_path / "new" / "deep" / ("a" * 300)):
+            pass
+    assert not (tmp_path / "new").exists()
+
+
 def test_the_lock_names_its_holder(tmp_path: Path) -> None:
     with outdir.folder_lock(tmp_path / "me"):
         with pytest.raises(OutputError, match=r"another chitrakar run \(pid \d+\)"):

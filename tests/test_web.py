@@ -479,7 +479,9 @@ def test_a_job_cut_short_by_a_restart_says_so(tmp_path: Path, astronaut_bytes: b
     assert json.loads(path.read_text())["state"] == "error"
 
 
-def test_a_job_can_be_cancelled_queued_or_running(tmp_path: Path, astronaut_bytes: bytes) -> None:
+def test_a_job_can_be_cancelled_queued_or_running(
+    tmp_path: Path, astronaut_bytes: bytes, capfd: pytest.CaptureFixture[str]
+) -> None:
     app = create_app(tmp_path, max_jobs=1)
     with TestClient(app, base_url=LOCAL) as client:
         running = upload(client, astronaut_bytes, points="20000", max_size="600").json()
@@ -491,6 +493,9 @@ def test_a_job_can_be_cancelled_queued_or_running(tmp_path: Path, astronaut_byte
         assert client.get(f"/api/jobs/{queued['id']}").json()["state"] == "queued"
         gone = client.post(f"/api/jobs/{queued['id']}/cancel", json={}).json()
         assert gone["state"] == "error" and gone["error_type"] == "cancelled"
+        also = upload(client, astronaut_bytes).json()  # cancelled, then deleted, while queued
+        client.post(f"/api/jobs/{also['id']}/cancel", json={})
+        assert client.delete(f"/api/jobs/{also['id']}").status_code == 200
         stopped = client.post(f"/api/jobs/{running['id']}/cancel", json={})
         assert stopped.status_code == 200
         final = follow(client, running["id"])[-1]
@@ -502,8 +507,11 @@ def test_a_job_can_be_cancelled_queued_or_running(tmp_path: Path, astronaut_byte
         time.sleep(0.5)  # the cancelled queued job never starts on the freed worker
         assert client.get(f"/api/jobs/{queued['id']}").json()["error_type"] == "cancelled"
         assert app.state.store.running() == 0
-        # the photo it was made from is kept: nothing the user made is lost
-        assert (tmp_path / "jobs" / running["id"] / "job.json").exists()
+        # the photo it was made from is kept (nothing the user made is lost); the half-made
+        # variants and .tmp files its process left are not
+        left = sorted(p.name for p in (tmp_path / "jobs" / running["id"]).iterdir())
+        assert left == ["job.json", "photo.png"], left
+    assert "Traceback" not in capfd.readouterr().err  # the deleted queued job was skipped
 
 
 def test_a_crashed_job_process_fails_only_its_job(tmp_path: Path, astronaut_bytes: bytes) -> None:

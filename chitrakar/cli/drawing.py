@@ -158,6 +158,16 @@ def plan(
     from ..drawing.plotter import drawing_file
 
     text = drawing_file(job, config, fmt, gcode_profile=gcode_profile, gcode_config=gcode_config)
+    if fmt == "gcode":
+        from ..robot.grbl import gcode_lines
+
+        try:  # a file `plot` would refuse is not written (a profile's $H, a typo)
+            gcode_lines(text)
+        except ChitrakarError as exc:
+            profile = gcode_profile or config.device.gcode_profile
+            raise ChitrakarError(
+                f"G-code profile {profile!r} writes what `chitrakar plot` refuses: {exc}"
+            ) from None
     if to_stdout:
         sys.stdout.write(text)
         sys.stdout.flush()
@@ -597,6 +607,14 @@ def plot(
     if gcode_config is not None:
         _check_gcode_config(gcode_config)
     written = plotter.gcode_file_profile(text)
+    if gcode_profile is None and written is not None:
+        try:
+            plotter.gcode_profile_table(written, gcode_config)
+        except ChitrakarError:
+            raise ChitrakarError(
+                f"{gcode} names the G-code profile {written!r} (its header); give the file that "
+                "defines it with --gcode-config"
+            ) from None
     if gcode_profile is not None and written is not None and gcode_profile != written:
         # the pen-up after a stop must be the file's: a servo's M3 S0 leaves a Z pen down
         raise ParameterError(

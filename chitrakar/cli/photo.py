@@ -103,7 +103,8 @@ def people(photo: str, out_path: Path | None, max_size: int) -> None:
     regions = sum(p.has_region for p in found)
     _say(
         f"{len(found)} person(s) ({regions} region(s), {len(found) - regions} face(s) only, "
-        f"{len(faces)} face(s) in all) -> {target}"
+        f"{len(faces)} face(s) in all) -> {target} ({picture.width} x {picture.height} px; "
+        f"the boxes above are in the photo's {image.source_size[0]} x {image.source_size[1]} px)"
     )
 
 

@@ -178,8 +178,6 @@ def _portrait_run(
     camera: str | None,
     helper: CurveWorker | None,
 ) -> None:
-    from ..output.outdir import staged_folder
-
     if camera is not None:
         outdir = outdir or Path("out") / (Path(photo).stem if photo else "camera")
     assert photo is not None or camera is not None
@@ -189,6 +187,49 @@ def _portrait_run(
         outdir = Path("out") / (stem or "portrait")
     start = time.perf_counter()
     replaced_pick = _chosen_before(outdir)
+    try:
+        doc, result, written = _portrait_into(
+            outdir, photo, camera, params, variants, workers, no_stages, quiet, helper
+        )
+    except BaseException:
+        if replaced_pick is not None and replaced_pick[1] is not None:
+            replaced_pick[1].unlink(missing_ok=True)  # the pick was not replaced after all
+        raise
+    elapsed = time.perf_counter() - start
+    if replaced_pick is not None:
+        # the pick was ours to replace (chosen/ is an output), but it was the person's choice
+        click.echo(f"note: this run replaced the variant chosen before; {replaced_pick[0]}")
+    if variants != 1:
+        _report_variants(doc, params, variants, outdir, elapsed)
+        return
+    names = ", ".join(p.name for p in written)
+    for stage, seconds in result.timings_s.items():
+        _say(f"  {stage}: {seconds:.2f} s", err=True, level=2)
+    _say(
+        f"{len(result.curve.vertices):,} vertices, length {result.curve.length_px:,.0f} px, "
+        f"simple: yes, {_scratch_text(result.curve.scratch, ', ')}{_likeness_text(result)}, "
+        f"seed {result.seed}, {elapsed:.1f} s -> {outdir}/ ({names})"
+    )
+    if result.framing is not None and result.framing.note:
+        click.echo(f"note: {result.framing.note}")
+
+
+def _portrait_into(
+    outdir: Path,
+    photo: str | None,
+    camera: str | None,
+    params: PortraitParams,
+    variants: int,
+    workers: int | None,
+    no_stages: bool,
+    quiet: bool,
+    helper: CurveWorker | None,
+) -> tuple[Any, Any, Any]:
+    """The run itself, into a staged folder swapped in for ``outdir``: the variants'
+    document, or the portrait and the files written."""
+    from ..output.outdir import staged_folder
+
+    doc = result = written = None
     # every output goes into a sibling folder that replaces outdir only once all are written
     with staged_folder(outdir) as staging:
         source: str | Photo
@@ -208,40 +249,34 @@ def _portrait_run(
             result, written = _portrait_single(
                 photo, source, params, outdir, staging, no_stages, quiet, helper
             )
-    elapsed = time.perf_counter() - start
-    if replaced_pick is not None:
-        # the pick was ours to replace (chosen/ is an output), but it was the person's choice
-        click.echo(f"note: this run replaced the variant chosen before; {replaced_pick}")
-    if variants != 1:
-        _report_variants(doc, params, variants, outdir, elapsed)
-        return
-    names = ", ".join(p.name for p in written)
-    for stage, seconds in result.timings_s.items():
-        _say(f"  {stage}: {seconds:.2f} s", err=True, level=2)
-    _say(
-        f"{len(result.curve.vertices):,} vertices, length {result.curve.length_px:,.0f} px, "
-        f"simple: yes, {_scratch_text(result.curve.scratch, ', ')}{_likeness_text(result)}, "
-        f"seed {result.seed}, {elapsed:.1f} s -> {outdir}/ ({names})"
-    )
-    if result.framing is not None and result.framing.note:
-        click.echo(f"note: {result.framing.note}")
+    return doc, result, written
 
 
-def _chosen_before(outdir: Path) -> str | None:
+def _chosen_before(outdir: Path) -> tuple[str, Path | None] | None:
     """How to make again the variant chosen in ``outdir`` (``pick``), which a run into it
-    replaces: its recorded command, writing to a folder beside ``outdir``; None if none."""
+    replaces: its recorded command, writing to a folder beside ``outdir`` (and the copy of
+    its camera frame made for it, which the run replaces too); None if nothing was chosen."""
     import json
     import shlex
+
+    from .._fileio import atomic_write
 
     try:
         command = json.loads((outdir / "chosen" / "curve.json").read_text())["command"]
     except (OSError, ValueError, KeyError, TypeError):
         return None
-    if not isinstance(command, list) or "-o" not in command[:-1]:
+    if not isinstance(command, list) or "-o" not in command[:-1] or len(command) < 3:
         return None
     again = [str(a) for a in command]
     again[again.index("-o") + 1] = str(outdir.parent / f"{outdir.name}-chosen-before")
-    return f"it is made again, vertex for vertex, by: {shlex.join(again)}"
+    frame, kept = Path(again[2]), None
+    if frame.is_file() and outdir.resolve() in frame.resolve().parents:
+        # a camera frame kept in the folder: the new run writes its own over it
+        kept = outdir.parent / f"{outdir.name}-chosen-before{frame.suffix}"
+        data = frame.read_bytes()
+        atomic_write(kept, lambda f: f.write(data))
+        again[2] = str(kept.resolve())
+    return f"it is made again, vertex for vertex, by: {shlex.join(again)}", kept
 
 
 def _scratch_text(report: ScratchReport | dict[str, Any] | None, end: str) -> str:
@@ -448,13 +483,16 @@ def _source_of(doc: dict[str, Any], curve_dir: Path) -> str:
     """The photo a curve was made from: its recorded absolute path (or sample:NAME); for
     files from before that was recorded, its name beside the curve, else as written."""
     recorded = doc.get("source_path")
-    if isinstance(recorded, str) and recorded:
+    if isinstance(recorded, str) and (recorded.startswith("sample:") or Path(recorded).is_file()):
         return recorded
     name = str(doc.get("source", ""))
     if name.startswith("sample:"):
         return name
+    # moved with its folder (a camera frame kept beside the curve), or an older file
     beside = Path(curve_dir) / name
-    return str(beside) if beside.is_file() else name
+    if beside.is_file():
+        return str(beside)
+    return recorded if isinstance(recorded, str) and recorded else name
 
 
 def _face_score_text(doc: dict[str, Any], vertices: Any, curve_dir: Path) -> str:

@@ -112,6 +112,8 @@ def _number(value: object, name: str, unit: str | None = None) -> float:
         counted = "" if unit is None else f" of {unit} (no unit written: 0.1 is 100 mm/s)"
         if unit is not None and unit != "m/s":
             counted = f" of {unit} (no unit written)"
+        if isinstance(value, str) and re.fullmatch(r"\s*[-+]?(\d+\.?\d*|\.\d+)\s*", value):
+            raise ConfigError(f"{name}: write the number without quotes: {value.strip()}")
         raise ConfigError(f"{name}: expected a number{counted}, got {value!r}")
     out = float(value)
     if not math.isfinite(out):

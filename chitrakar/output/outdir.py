@@ -80,24 +80,35 @@ def folder_lock(outdir: Path) -> Iterator[None]:
         Another process holds it (its pid is named), or the lock file cannot be made.
     """
     outdir = Path(outdir)
+    if outdir.is_symlink():
+        outdir = outdir.resolve()  # the folder it names: the lock a run into it takes
     path = lock_path(outdir)
     made = _missing_folders(path.parent)
-    fd = hold_lock(
-        path,
-        f"{outdir}: another chitrakar run{{who}} is writing into it; wait for it to finish "
-        "or choose another output folder",
-    )
+    try:
+        fd = hold_lock(
+            path,
+            f"{outdir}: another chitrakar run{{who}} is writing into it; wait for it to finish "
+            "or choose another output folder",
+        )
+    except BaseException:
+        _remove_empty(made)  # the lock could not be made: nor is anything else
+        raise
     try:
         yield
     finally:
         release_lock(path, fd)
         if not outdir.exists():
             # a run that wrote nothing (a photo that would not load) leaves no folders behind
-            for folder in made:
-                try:
-                    folder.rmdir()
-                except OSError:
-                    break  # not empty (another run's, or the user's): keep it and its parents
+            _remove_empty(made)
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    """Remove ``folders`` (deepest first) while they are empty."""
+    for folder in folders:
+        try:
+            folder.rmdir()
+        except OSError:
+            break  # not empty (another run's, or the user's): keep it and its parents
 
 
 def _missing_folders(folder: Path) -> list[Path]:

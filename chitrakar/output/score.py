@@ -87,9 +87,12 @@ def likeness(
     ssim = float(structural_similarity(d, t, data_range=1.0))
     inside = region[window]
     a, b = d[inside], t[inside]
-    # Pearson's r is undefined where either side is flat (a blank photo, an empty drawing)
-    defined = a.size > 2 and float(a.std()) > 0.0 and float(b.std()) > 0.0
-    corr = float(np.corrcoef(a, b)[0, 1]) if defined else float("nan")
+    # Pearson's r is undefined where either side is flat (a blank photo, an empty drawing);
+    # a spread of rounding noise is flat too (numpy would warn of a 0 / 0)
+    corr = float("nan")
+    if a.size > 2 and float(a.std()) > 1e-9 and float(b.std()) > 1e-9:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            corr = float(np.corrcoef(a, b)[0, 1])
     return Likeness(ssim=ssim, correlation=corr, sigma_px=sigma)
 
 

@@ -390,8 +390,10 @@ def create_app(
         if fmt not in FORMATS:
             raise NotFound(f"no format {fmt[:20]!r}; choose from {', '.join(FORMATS)}")
         suffix, media_type = FORMATS[fmt]
-        # the device and paper in the name: files for two machines must not overwrite each other
-        chosen = "-".join(re.sub(r"[^A-Za-z0-9.-]+", "", v) for v in (device, paper) if v)
+        # device, paper and orientation in the name: files for two set-ups must not share one
+        chosen = "-".join(
+            re.sub(r"[^A-Za-z0-9.-]+", "", v) for v in (device, paper, orientation) if v
+        )
         name = f"chitrakar-{job_id[:8]}-{index:02d}{'-' + chosen if chosen else ''}{suffix}"
         headers = {"Content-Disposition": f'attachment; filename="{name}"'}
         if fmt == "json":

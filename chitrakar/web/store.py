@@ -401,9 +401,27 @@ class JobStore:
                 record.version += 1
         return self.get(job_id)
 
+    def _clear_outputs(self, job_id: str, photo: str) -> None:
+        """Remove what a cancelled job's process left in its folder; its record and photo stay."""
+        folder = self.root / job_id
+        for path in folder.iterdir() if folder.is_dir() else ():
+            if path.name in ("job.json", photo):
+                continue
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path, ignore_errors=True)
+            else:
+                path.unlink(missing_ok=True)
+
+    def _gone(self, job_id: str) -> bool:
+        """Cancelled, or deleted after it was cancelled (call with the lock held)."""
+        record = self._jobs.get(job_id)
+        return record is None or record.cancelled
+
     def _update(self, job_id: str, **fields: Any) -> None:
         with self._lock:
-            record = self._jobs[job_id]
+            record = self._jobs.get(job_id)
+            if record is None:
+                return  # deleted meanwhile (cancelled while queued, then deleted)
             record.doc.update(fields)
             record.version += 1
         self._save(job_id)
@@ -412,7 +430,10 @@ class JobStore:
         with self._write_lock:
             # the latest state, whoever changed it last: the file never goes backwards
             with self._lock:
-                text = json.dumps(self._jobs[job_id].doc, indent=1)
+                record = self._jobs.get(job_id)
+                if record is None:
+                    return  # deleted: its folder is gone, nothing to write
+                text = json.dumps(record.doc, indent=1)
             atomic_write(self.root / job_id / "job.json", lambda f: f.write(text.encode()))
 
     # -- running --------------------------------------------------------------------------------
@@ -437,8 +458,9 @@ class JobStore:
     def _execute(self, job_id: str, params: PortraitParams) -> None:
         ctx = multiprocessing.get_context("spawn")
         with self._lock:
-            if self._closing or self._jobs[job_id].cancelled:
-                return  # a cancelled job was marked so when it was cancelled
+            record = self._jobs.get(job_id)
+            if self._closing or record is None or record.cancelled:
+                return  # a cancelled job was marked so when it was cancelled (or deleted)
             doc = self._jobs[job_id].doc
             photo, count = str(doc["photo"]), int(doc["total"])
         reader, writer = ctx.Pipe(duplex=False)
@@ -452,7 +474,7 @@ class JobStore:
         self._update(job_id, state="running", stage="starting", started=_now())
         try:
             with self._lock:
-                if not self._closing and not self._jobs[job_id].cancelled:
+                if not self._closing and not self._gone(job_id):
                     process.start()
                     self._processes[job_id] = process
         except BaseException:
@@ -464,7 +486,7 @@ class JobStore:
             reader.close()
             process.close()
             with self._lock:
-                cancelled = self._jobs[job_id].cancelled
+                cancelled = self._gone(job_id)
             self._update(
                 job_id,
                 state="error",
@@ -492,7 +514,7 @@ class JobStore:
             with self._lock:
                 self._processes.pop(job_id, None)
                 closing = self._closing
-                cancelled = self._jobs[job_id].cancelled
+                cancelled = self._gone(job_id)
             code = process.exitcode
             process.close()
         seconds = round(time.monotonic() - started, 2)
@@ -519,6 +541,7 @@ class JobStore:
                 seconds=seconds,
             )
         elif cancelled:
+            self._clear_outputs(job_id, photo)  # half-written variants and .tmp files
             self._update(
                 job_id,
                 state="error",

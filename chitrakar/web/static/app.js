@@ -149,18 +149,12 @@ function setupForm(fields) {
 
 // ---- the photo ---------------------------------------------------------------------------
 
-function setPhoto(blob, name) {
-  clearError();
+function setPhoto(blob, name, { keepError = false } = {}) {
+  if (!keepError) clearError();
   const limit = state.info ? state.info.limits.upload_bytes : 25 * 2 ** 20;
   if (blob.size > limit) {
     // the photo shown before is not the one chosen now: Generate must not send it
-    if (state.fileUrl) URL.revokeObjectURL(state.fileUrl);
-    state.file = state.fileUrl = null;
-    state.photoJob = null;
-    $("photo-preview").hidden = true;
-    $("drop-text").hidden = false;
-    $("photo-name").textContent = "";
-    $("generate").disabled = true;
+    clearPhoto();
     showError(`The photo is larger than ${Math.round(limit / 2 ** 20)} MB; use a smaller one.`);
     return;
   }
@@ -174,6 +168,17 @@ function setPhoto(blob, name) {
   $("photo-name").textContent = name;
   $("change-photo").hidden = false;
   $("generate").disabled = false;
+}
+
+function clearPhoto() {
+  if (state.fileUrl) URL.revokeObjectURL(state.fileUrl);
+  state.file = state.fileUrl = null;
+  state.photoJob = null;
+  $("photo-preview").hidden = true;
+  $("drop-text").hidden = false;
+  $("photo-name").textContent = "";
+  $("change-photo").hidden = true;
+  $("generate").disabled = true;
 }
 
 function setupPhoto() {
@@ -285,6 +290,7 @@ async function deleteJob() {
   state.photoJob = null;
   for (const id of ["gallery-card", "viewer", "progress", "delete-job"]) $(id).hidden = true;
   clearError();
+  clearPhoto(); // its photo is gone from the server: not kept in the page to upload again
   const query = new URLSearchParams(window.location.search);
   query.delete("job");
   const search = query.toString();
@@ -356,7 +362,8 @@ async function restorePhoto(job) {
     const response = await api(`/api/jobs/${job.id}/photo`);
     const blob = await response.blob();
     if (!state.job || state.job.id !== job.id) return; // another job was opened meanwhile
-    setPhoto(blob, job.photo_name || "photo");
+    // the job's own error (why it failed, what to do) stays on the page
+    setPhoto(blob, job.photo_name || "photo", { keepError: true });
     state.photoJob = job.id;
   } catch (err) {
     // its photo is gone (a damaged folder): the job is still shown; a new upload works
@@ -934,7 +941,7 @@ async function loadJobs() {
     const when = new Date(job.created).toLocaleString();
     const status = job.state === "done"
       ? (job.chosen ? `variant ${job.chosen} chosen` : plural(job.variants.length, "variant"))
-      : job.state === "error" ? "failed" : "in progress";
+      : job.state === "error" ? (job.error_type === "cancelled" ? "cancelled" : "failed") : "in progress";
     text.textContent = `${job.photo_name} · ${when} · ${status}`;
     item.append(text);
     item.addEventListener("click", async () => {
