@@ -505,6 +505,14 @@ def test_capture_and_portrait_from_a_camera(
     assert (out_dir / "photo.jpg").exists() and doc["source"] == "photo.jpg"
     # recorded where the frame is once the run's folder is in place, not where it was made
     assert doc["source_path"] == str((out_dir / "photo.jpg").resolve())
+    # the folder moved elsewhere: score finds the frame beside the curve
+    import shutil
+
+    moved = tmp_path / "elsewhere" / "cam"
+    shutil.copytree(out_dir, moved)
+    (out_dir / "photo.jpg").unlink()
+    code, said, err = run(["score", str(moved)], capsys)
+    assert code == 0 and "face likeness" in said and "not scored" not in said, said + err
     code, _, err = run(
         [
             "capture",
@@ -806,3 +814,31 @@ def test_variants_of_a_flat_photo_can_be_picked(
     code, _, err = run(["pick", str(out), "1", "-q"], capsys)
     assert code == 0, err
     assert (out / "chosen" / "curve.json").exists()
+
+
+def test_a_replaced_camera_pick_keeps_its_frame(
+    snapshot_server: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import shlex
+
+    out = tmp_path / "cam"
+    make = ["portrait", "--camera", snapshot_server, "-o", str(out), "-n", "600"]
+    make += ["--max-size", "300", "--variants", "2", "--no-stages", "-q"]
+    code, _, err = run(make, capsys)
+    assert code == 0, err
+    frame = (out / "photo.jpg").read_bytes()
+    code, _, err = run(["pick", str(out), "1", "-q"], capsys)
+    assert code == 0, err
+    picked = json.loads((out / "chosen" / "curve.json").read_text())["vertices"]
+    code, said, err = run(make, capsys)  # a new frame is written over photo.jpg
+    assert code == 0, err
+    note = next(line for line in said.splitlines() if "replaced the variant chosen" in line)
+    again = shlex.split(note.split("by: ", 1)[1])
+    kept = tmp_path / "cam-chosen-before.jpg"  # the old frame, copied before the run
+    assert again[2] == str(kept.resolve()) and kept.read_bytes() == frame
+    code, _, err = run([*again[1:], "--no-stages", "-q"], capsys)
+    assert code == 0, err
+    assert (
+        json.loads((tmp_path / "cam-chosen-before" / "curve.json").read_text())["vertices"]
+        == picked
+    )
