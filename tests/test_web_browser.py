@@ -235,3 +235,34 @@ def test_the_token_page_takes_the_printed_address_and_says_a_wrong_token(tmp_pat
         bound.server.should_exit = True
         thread.join(10)
     assert problems == []
+
+
+def test_a_failed_job_opened_again_still_says_why(
+    studio: str, rocket_png: Path, tmp_path: Path
+) -> None:
+    problems: list[str] = []
+    with sync_api.sync_playwright() as playwright:
+        browser = playwright.chromium.launch(
+            executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS
+        )
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 960})
+            page.on("pageerror", lambda exc: problems.append(f"page error: {exc}"))
+            page.goto(studio)
+            page.set_input_files("#photo-input", str(rocket_png))
+            page.select_option("#points", "2000")
+            page.click("#generate")
+            expect(page.locator("#error-text")).to_contain_text("No person found", timeout=60_000)
+            hint = page.inner_text("#error-hint")
+            assert "another photo" in hint
+            # reopened (its photo fetched back into the form): the error and hint stay
+            page.reload()
+            expect(page.locator("#photo-preview")).to_be_visible()
+            expect(page.locator("#error-text")).to_contain_text("No person found")
+            page.wait_for_timeout(500)  # the photo's fetch has finished by now
+            expect(page.locator("#error")).to_be_visible()
+            assert page.inner_text("#error-hint") == hint
+            expect(page.locator("#delete-job")).to_be_visible()
+        finally:
+            browser.close()
+    assert problems == []
