@@ -961,6 +961,21 @@ async function loadJobs() {
 
 async function start() {
   state.token = readToken();
+  // another tab (or person) may have chosen meanwhile: the choice shown is the server's
+  document.addEventListener("visibilitychange", async () => {
+    const job = state.job;
+    if (document.visibilityState !== "visible" || !job || job.state !== "done") return;
+    try {
+      const fresh = await apiJson(`/api/jobs/${job.id}`);
+      if (!state.job || state.job.id !== fresh.id || fresh.chosen === job.chosen) return;
+      state.job = fresh;
+      renderGallery();
+      if (state.selected != null) renderChoice();
+      loadJobs();
+    } catch (err) {
+      // deleted meanwhile, or the server is gone: the next action says so
+    }
+  });
   // the printed address pasted into this tab changes only its #token=...: take it then
   window.addEventListener("hashchange", () => {
     if (new URLSearchParams(window.location.hash.slice(1)).get("token")) window.location.reload();
