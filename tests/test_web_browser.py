@@ -266,3 +266,36 @@ def test_a_failed_job_opened_again_still_says_why(
         finally:
             browser.close()
     assert problems == []
+
+
+def test_a_tab_shown_again_takes_the_choice_made_in_another(
+    studio: str, astronaut_png: Path
+) -> None:
+    with sync_api.sync_playwright() as playwright:
+        browser = playwright.chromium.launch(
+            executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS
+        )
+        try:
+            # bypass_csp: this test dispatches the page's visibilitychange itself (headless
+            # tabs never become hidden); the CSP is checked by the other tests
+            context = browser.new_context(bypass_csp=True)
+            first = context.new_page()
+            first.goto(studio)
+            first.set_input_files("#photo-input", str(astronaut_png))
+            first.select_option("#points", "2000")
+            first.select_option("#variants", "2")
+            first.click("#more summary")
+            first.fill("#max-size", "300")
+            first.fill("#seed", "7")
+            first.click("#generate")
+            expect(first.locator(".variant")).to_have_count(2, timeout=60_000)
+            second = context.new_page()
+            second.goto(first.url)  # the same job, in another tab
+            second.click(".variant[data-variant='2']")
+            second.click("#choose")
+            expect(second.locator("#chosen-mark")).to_be_visible()
+            assert "✓ chosen" not in first.inner_text(".variant[data-variant='2']")
+            first.evaluate("document.dispatchEvent(new Event('visibilitychange'))")
+            expect(first.locator(".variant[data-variant='2']")).to_contain_text("✓ chosen")
+        finally:
+            browser.close()
