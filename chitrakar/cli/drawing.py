@@ -388,11 +388,12 @@ def send(
     if resume and checked.pen_up_only(config):
         raise ChitrakarError("a dry run is not resumed: send it again from the start")
     expected = [planned_seconds(p) for p in programs]
+    resumed: Any = False
     if resume:
         from ..robot import session
 
-        # what is left, not the whole drawing: the session sends the same (checked again there)
-        left = session.plan_resume(
+        # what is left, not the whole drawing: the session sends exactly this
+        left = resumed = session.plan_resume(
             programs, text, config, state_file or session.state_path(script), expected
         )
         _say(
@@ -413,7 +414,7 @@ def send(
     again = ["chitrakar", "send", str(script), "--resume"]
     again += [str(a) for k, v in given.items() if v is not None for a in (k, v)]
     report, state = _send_session(
-        script, text, programs, host, config, expected, resume, state_file, shlex.join(again),
+        script, text, programs, host, config, expected, resumed, state_file, shlex.join(again),
         port=config.robot.port if port is None else port,
         dashboard_port=config.robot.dashboard_port if dashboard_port is None else dashboard_port,
         poll_interval=poll_interval,
@@ -456,14 +457,14 @@ def _send_session(
     host: str,
     config: Any,
     expected: list[float],
-    resume: bool,
+    resume: Any,
     state_file: Path | None,
     resume_command: str,
     **ports: Any,
 ) -> Any:
     """Run :func:`chitrakar.session.draw_session` with a progress bar over the moves,
     Ctrl-Z as pause / play, and any of STOP_SIGNALS as stop (the robot first, then the pen
-    lifted where it stands).
+    lifted where it stands). ``resume`` is False, or the :class:`session.Resumption` to send.
 
     Raises
     ------
@@ -607,14 +608,6 @@ def plot(
     if gcode_config is not None:
         _check_gcode_config(gcode_config)
     written = plotter.gcode_file_profile(text)
-    if gcode_profile is None and written is not None:
-        try:
-            plotter.gcode_profile_table(written, gcode_config)
-        except ChitrakarError:
-            raise ChitrakarError(
-                f"{gcode} names the G-code profile {written!r} (its header); give the file that "
-                "defines it with --gcode-config"
-            ) from None
     if gcode_profile is not None and written is not None and gcode_profile != written:
         # the pen-up after a stop must be the file's: a servo's M3 S0 leaves a Z pen down
         raise ParameterError(
@@ -622,7 +615,15 @@ def plot(
             param="gcode_profile",
             advice="leave out --gcode-profile, or plan the file again with the profile",
         )
-    pen_up = plotter.pen_up_lines(gcode_profile or written or "grbl_servo", gcode_config)
+    try:
+        pen_up = plotter.pen_up_lines(gcode_profile or written or "grbl_servo", gcode_config)
+    except ChitrakarError:
+        if gcode_profile is not None or written is None:
+            raise
+        raise ChitrakarError(
+            f"{gcode} names the G-code profile {written!r} (its header); give the file that "
+            "defines it with --gcode-config"
+        ) from None
     control = PlotControl()
     port = GrblPort(serial_port, baudrate=baud, timeout=timeout)
     bar = None

@@ -109,11 +109,10 @@ def _number(value: object, name: str, unit: str | None = None) -> float:
     """A finite plain number; ``unit`` is what it is counted in, said when it is not one
     (``speed = "100mm/s"``: rates are plain numbers in SI units, lengths carry their unit)."""
     if isinstance(value, bool) or not isinstance(value, int | float):
-        counted = "" if unit is None else f" of {unit} (no unit written: 0.1 is 100 mm/s)"
-        if unit is not None and unit != "m/s":
-            counted = f" of {unit} (no unit written)"
         if isinstance(value, str) and re.fullmatch(r"\s*[-+]?(\d+\.?\d*|\.\d+)\s*", value):
             raise ConfigError(f"{name}: write the number without quotes: {value.strip()}")
+        example = ": 0.1 is 100 mm/s" if unit == "m/s" else ""
+        counted = "" if unit is None else f" of {unit} (no unit written{example})"
         raise ConfigError(f"{name}: expected a number{counted}, got {value!r}")
     out = float(value)
     if not math.isfinite(out):

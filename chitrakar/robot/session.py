@@ -360,7 +360,7 @@ def draw_session(
     config: DrawingConfig,
     *,
     state_file: Path,
-    resume: bool = False,
+    resume: bool | Resumption = False,
     port: int | None = None,
     dashboard_port: int | None = None,
     poll_interval: float = 0.2,
@@ -371,7 +371,8 @@ def draw_session(
 ) -> tuple[SendReport, SessionState]:
     """Draw ``programs`` (the programs of ``script_text``) as a session kept in ``state_file``.
 
-    With ``resume``, continue the session in ``state_file`` from its last acknowledged vertex.
+    With ``resume``, continue the session in ``state_file`` from its last acknowledged vertex
+    (``True``; or the :func:`plan_resume` a caller has made already, which is not made again).
 
     Raises
     ------
@@ -390,7 +391,11 @@ def draw_session(
     start_vertex, first = 0, 0
     to_send = list(programs)
     if resume:
-        plan = plan_resume(programs, script_text, config, state_file, expected)
+        plan = (
+            resume
+            if isinstance(resume, Resumption)
+            else plan_resume(programs, script_text, config, state_file, expected)
+        )
         start_vertex, first, to_send, expected = (
             plan.vertex,
             plan.first,
