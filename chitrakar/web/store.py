@@ -71,6 +71,7 @@ from .jobs import (
 )
 
 JOB_FORMAT = "chitrakar-job"
+_SHUT_DOWN_BEFORE = "interrupted: the server shut down before this job started"
 #: A deleted job's folder while it is removed (not a job id: never listed).
 _DELETED = ".deleted"
 #: A job id: what :func:`uuid.uuid4` ``.hex`` makes. Every route checks ids against it.
@@ -120,7 +121,6 @@ class JobStore:
         from ..output.outdir import hold_lock
 
         self.size_mm = size_mm
-
         self.root = Path(data_dir).expanduser() / "jobs"
         # photos of people: readable by their owner only (an existing folder keeps its mode)
         self.root.mkdir(mode=0o700, parents=True, exist_ok=True)
@@ -377,13 +377,7 @@ class JobStore:
             except ValueError:
                 pass  # closed by its runner meanwhile: it ended on its own
         elif queued:
-            self._update(
-                job_id,
-                state="error",
-                error="cancelled before it started",
-                error_type="cancelled",
-                finished=_now(),
-            )
+            self._fail(job_id, "cancelled before it started", "cancelled", finished=_now())
         return self.get(job_id)
 
     def choose(self, job_id: str, index: int) -> dict[str, Any]:
@@ -417,6 +411,11 @@ class JobStore:
         record = self._jobs.get(job_id)
         return record is None or record.cancelled
 
+    def _fail(self, job_id: str, error: str, kind: str, **fields: Any) -> None:
+        """End a job in state error: ``error`` in the Studio's words, ``kind`` its type (a
+        key of :data:`~chitrakar.web.jobs.HINTS`, or an error class's name)."""
+        self._update(job_id, state="error", error=error, error_type=kind, **fields)
+
     def _update(self, job_id: str, **fields: Any) -> None:
         with self._lock:
             record = self._jobs.get(job_id)
@@ -445,13 +444,8 @@ class JobStore:
             # never leave a job "running" with nobody watching it (disk full, no processes)
             traceback.print_exc()
             try:
-                self._update(
-                    job_id,
-                    state="error",
-                    error=f"internal error: {type(exc).__name__}: {exc}",
-                    error_type="internal",
-                    finished=_now(),
-                )
+                why = f"internal error: {type(exc).__name__}: {exc}"
+                self._fail(job_id, why, "internal", finished=_now())
             except Exception:
                 traceback.print_exc()
 
@@ -461,7 +455,7 @@ class JobStore:
             record = self._jobs.get(job_id)
             if self._closing or record is None or record.cancelled:
                 return  # a cancelled job was marked so when it was cancelled (or deleted)
-            doc = self._jobs[job_id].doc
+            doc = record.doc
             photo, count = str(doc["photo"]), int(doc["total"])
         reader, writer = ctx.Pipe(duplex=False)
         process = ctx.Process(
@@ -487,15 +481,10 @@ class JobStore:
             process.close()
             with self._lock:
                 cancelled = self._gone(job_id)
-            self._update(
-                job_id,
-                state="error",
-                error="cancelled before it started"
-                if cancelled
-                else "interrupted: the server shut down before this job started",
-                error_type="cancelled" if cancelled else "interrupted",
-                finished=_now(),
-            )
+            if cancelled:
+                self._fail(job_id, "cancelled before it started", "cancelled", finished=_now())
+            else:
+                self._fail(job_id, _SHUT_DOWN_BEFORE, "interrupted", finished=_now())
             return
         outcome: tuple[Any, ...] | None = None
         try:
@@ -532,34 +521,13 @@ class JobStore:
             if message.startswith(f"{photo}:"):
                 # the job's own copy is photo.<type>: say the name the person uploaded
                 message = shown + message[len(photo) :]
-            self._update(
-                job_id,
-                state="error",
-                error=message,
-                error_type=str(outcome[1]),
-                finished=_now(),
-                seconds=seconds,
-            )
+            self._fail(job_id, message, str(outcome[1]), finished=_now(), seconds=seconds)
         elif cancelled:
             self._clear_outputs(job_id, photo)  # half-written variants and .tmp files
-            self._update(
-                job_id,
-                state="error",
-                error="cancelled",
-                error_type="cancelled",
-                finished=_now(),
-                seconds=seconds,
-            )
+            self._fail(job_id, "cancelled", "cancelled", finished=_now(), seconds=seconds)
         else:
             why, kind = _ended(code, closing)
-            self._update(
-                job_id,
-                state="error",
-                error=why,
-                error_type=kind,
-                finished=_now(),
-                seconds=seconds,
-            )
+            self._fail(job_id, why, kind, finished=_now(), seconds=seconds)
 
     def _progress(self, job_id: str, message: tuple[Any, ...]) -> None:
         if message[0] == "stage":
@@ -588,12 +556,7 @@ class JobStore:
         with self._lock:
             waiting = [i for i, r in self._jobs.items() if r.doc["state"] == "queued"]
         for job_id in waiting:
-            self._update(
-                job_id,
-                state="error",
-                error="interrupted: the server shut down before this job started",
-                error_type="interrupted",
-            )
+            self._fail(job_id, _SHUT_DOWN_BEFORE, "interrupted")
         self._unlock()  # another server may use the data folder now
 
 
