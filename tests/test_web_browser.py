@@ -3,12 +3,14 @@ generate, gallery, choice, preview and a download, against the real server on a 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from fake_ur import FakeUR
@@ -49,6 +51,37 @@ def save_for_docs(shot: Path, target: Path) -> None:
     palette.save(target, optimize=True)
 
 
+@contextlib.contextmanager
+def chromium() -> Iterator[Any]:
+    """Debian's headless Chromium, closed afterwards."""
+    with sync_api.sync_playwright() as playwright:
+        browser = playwright.chromium.launch(
+            executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS
+        )
+        try:
+            yield browser
+        finally:
+            browser.close()
+
+
+@contextlib.contextmanager
+def serving(data_dir: Path, **options: Any) -> Iterator[Any]:
+    """The real server (uvicorn) on 127.0.0.1 and a free port, in a thread, until the block ends."""
+    bound = open_server("127.0.0.1", 0, data_dir, **options)
+    thread = threading.Thread(target=bound.run, name="studio", daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 10
+    while not bound.server.started and thread.is_alive() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert bound.server.started, "the server did not start"
+    try:
+        yield bound
+    finally:
+        bound.server.should_exit = True
+        thread.join(10)
+    assert not thread.is_alive()
+
+
 @pytest.fixture
 def robot(tmp_path: Path) -> Iterator[FakeUR]:
     """A loopback stand-in for the UR controller whose first program runs until stopped."""
@@ -65,175 +98,142 @@ def studio(tmp_path: Path, robot: FakeUR) -> Iterator[str]:
         f'[robot]\nhost = "127.0.0.1"\nport = {robot.secondary_port}\n'
         f"dashboard_port = {robot.dashboard_port}\n"
     )
-    bound = open_server("127.0.0.1", 0, tmp_path / "data", config_path=config)
-    thread = threading.Thread(target=bound.run, name="studio", daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 10
-    while not bound.server.started and thread.is_alive() and time.monotonic() < deadline:
-        time.sleep(0.02)
-    assert bound.server.started, "the server did not start"
-    yield bound.url
-    bound.server.should_exit = True
-    thread.join(10)
-    assert not thread.is_alive()
+    with serving(tmp_path / "data", config_path=config) as bound:
+        yield bound.url
 
 
 def test_upload_generate_choose_preview_download_send_stop(
     studio: str, robot: FakeUR, astronaut_png: Path, tmp_path: Path
 ) -> None:
     problems: list[str] = []
-    with sync_api.sync_playwright() as playwright:
-        browser = playwright.chromium.launch(
-            executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS
+    with chromium() as browser:
+        page = browser.new_page(viewport={"width": 1280, "height": 960}, accept_downloads=True)
+        # a script error or a refused resource (CSP) shows up here
+        page.on("pageerror", lambda exc: problems.append(f"page error: {exc}"))
+        page.on(
+            "console",
+            lambda msg: problems.append(f"console: {msg.text}") if msg.type == "error" else None,
         )
-        try:
-            page = browser.new_page(viewport={"width": 1280, "height": 960}, accept_downloads=True)
-            # a script error or a refused resource (CSP) shows up here
-            page.on("pageerror", lambda exc: problems.append(f"page error: {exc}"))
-            page.on(
-                "console",
-                lambda msg: (
-                    problems.append(f"console: {msg.text}") if msg.type == "error" else None
-                ),
-            )
-            page.goto(studio)
-            assert page.title() == "Chitrakar Studio"
-            assert page.locator("#take-photo").is_hidden()  # no camera configured
-            expect(page.locator("#robot-badge")).to_have_text("Robot 127.0.0.1: ready")
+        page.goto(studio)
+        assert page.title() == "Chitrakar Studio"
+        assert page.locator("#take-photo").is_hidden()  # no camera configured
+        expect(page.locator("#robot-badge")).to_have_text("Robot 127.0.0.1: ready")
 
-            page.set_input_files("#photo-input", str(astronaut_png))
-            page.wait_for_selector("#photo-preview", state="visible")
-            page.select_option("#points", "2000")
-            page.select_option("#variants", "4")
-            page.click("#more summary")
-            page.fill("#max-size", "300")
-            page.fill("#seed", "2026")  # the same curves every run
-            page.click("#generate")
+        page.set_input_files("#photo-input", str(astronaut_png))
+        page.wait_for_selector("#photo-preview", state="visible")
+        page.select_option("#points", "2000")
+        page.select_option("#variants", "4")
+        page.click("#more summary")
+        page.fill("#max-size", "300")
+        page.fill("#seed", "2026")  # the same curves every run
+        page.click("#generate")
 
-            # the page's CSP forbids eval, so no wait_for_function: Playwright's own assertions
-            expect(page.locator(".variant")).to_have_count(4, timeout=60_000)
-            for k in range(4):  # a thumbnail that failed to load is a console error
-                expect(page.locator(".variant img").nth(k)).to_have_js_property("complete", True)
-            assert "likeness 0." in page.inner_text(".variant[data-variant='1']")
-            assert page.inner_text("#progress-text") == "4 variants ready"
-            # the gallery says what its likeness numbers are (the server's words for them)
-            info = page.inner_text("#gallery-info")
-            assert any(f"Likeness: {m}." in info for _, m in score.RANKED_BY.values()), info
-            page.click(".variant[data-variant='3']")
-            page.wait_for_selector("#viewer", state="visible")
-            expect(page.locator("#viewer-photo")).to_have_js_property("complete", True)
-            expect(page.locator("#viewer-curve")).to_have_js_property("complete", True)
-            shot = tmp_path / "studio.png"
-            page.screenshot(path=str(shot))
-            if os.environ.get("CHITRAKAR_UPDATE_DOCS"):
-                save_for_docs(shot, DOCS_SCREENSHOT)
+        # the page's CSP forbids eval, so no wait_for_function: Playwright's own assertions
+        expect(page.locator(".variant")).to_have_count(4, timeout=60_000)
+        for k in range(4):  # a thumbnail that failed to load is a console error
+            expect(page.locator(".variant img").nth(k)).to_have_js_property("complete", True)
+        assert "likeness 0." in page.inner_text(".variant[data-variant='1']")
+        assert page.inner_text("#progress-text") == "4 variants ready"
+        # the gallery says what its likeness numbers are (the server's words for them)
+        info = page.inner_text("#gallery-info")
+        assert any(f"Likeness: {m}." in info for _, m in score.RANKED_BY.values()), info
+        page.click(".variant[data-variant='3']")
+        page.wait_for_selector("#viewer", state="visible")
+        expect(page.locator("#viewer-photo")).to_have_js_property("complete", True)
+        expect(page.locator("#viewer-curve")).to_have_js_property("complete", True)
+        shot = tmp_path / "studio.png"
+        page.screenshot(path=str(shot))
+        if os.environ.get("CHITRAKAR_UPDATE_DOCS"):
+            save_for_docs(shot, DOCS_SCREENSHOT)
 
-            page.click("#choose")
-            page.wait_for_selector("#chosen-mark", state="visible")
-            assert "✓ chosen" in page.inner_text(".variant[data-variant='3']")
-            expect(page.locator("#preview-play")).to_be_enabled()
-            assert "planned" in page.inner_text("#plan-text")
-            total = page.inner_text("#clock-total")
-            assert total != "0:00"
-            page.click("#preview-play")
-            expect(page.locator("#clock")).not_to_have_text("0:00")  # the clock runs
-            expect(page.locator("#preview-play")).to_have_text("❚❚ Pause")
+        page.click("#choose")
+        page.wait_for_selector("#chosen-mark", state="visible")
+        assert "✓ chosen" in page.inner_text(".variant[data-variant='3']")
+        expect(page.locator("#preview-play")).to_be_enabled()
+        assert "planned" in page.inner_text("#plan-text")
+        total = page.inner_text("#clock-total")
+        assert total != "0:00"
+        page.click("#preview-play")
+        expect(page.locator("#clock")).not_to_have_text("0:00")  # the clock runs
+        expect(page.locator("#preview-play")).to_have_text("❚❚ Pause")
 
-            with page.expect_download() as download_info:
-                page.click("#dl-urscript")
-            download = download_info.value
-            assert download.suggested_filename.endswith("-03-ur5.script")  # the device in the name
-            saved = tmp_path / download.suggested_filename
-            download.save_as(saved)
-            assert saved.read_text().splitlines()[0] == "def chitrakar_001():"
+        with page.expect_download() as download_info:
+            page.click("#dl-urscript")
+        download = download_info.value
+        assert download.suggested_filename.endswith("-03-ur5.script")  # the device in the name
+        saved = tmp_path / download.suggested_filename
+        download.save_as(saved)
+        assert saved.read_text().splitlines()[0] == "def chitrakar_001():"
 
-            # send to the robot: a confirmation first, then progress, then Stop
-            page.click("#send")
-            expect(page.locator("#confirm-send")).to_be_visible()
-            confirm = page.inner_text("#confirm-text")
-            assert "Variant 3" in confirm and " mm" in confirm and "127.0.0.1" in confirm
-            assert "planned" in confirm
-            page.click("#confirm-draw")
-            # "program 1 of" once the controller runs it (before: "Sending ...")
-            expect(page.locator("#send-text")).to_contain_text("Drawing variant 3")
-            expect(page.locator("#send-text")).to_contain_text(re.compile(r"program 1 of \d+"))
-            expect(page.locator("#robot-badge")).to_have_text("Robot 127.0.0.1: drawing")
-            assert len(robot.programs) == 1
-            page.click("#pause")  # the dashboard's pause, then play
-            expect(page.locator("#send-text")).to_contain_text("Paused variant 3")
-            expect(page.locator("#pause")).to_have_text("▶ Play")
-            assert robot.state == "PAUSED"
-            page.click("#pause")
-            expect(page.locator("#send-text")).to_contain_text("Drawing variant 3")
-            assert "play" in robot.commands
-            page.click("#stop")
-            expect(page.locator("#send-text")).to_contain_text("Stopped after")
-            expect(page.locator("#send-text")).to_contain_text("pen lifted")
-            # stopped, then the pen lifted where it stood
-            assert "stop" in robot.commands and len(robot.programs) == 2
-            assert robot.programs[1].startswith(b"def chitrakar_lift():")
-            # resume: from the last acknowledged vertex (here the start: no program finished)
-            page.click("#resume")
-            expect(page.locator("#send-text")).to_contain_text("Finished variant 3")
-            assert b"resume at vertex 0" in robot.programs[2]
+        # send to the robot: a confirmation first, then progress, then Stop
+        page.click("#send")
+        expect(page.locator("#confirm-send")).to_be_visible()
+        confirm = page.inner_text("#confirm-text")
+        assert "Variant 3" in confirm and " mm" in confirm and "127.0.0.1" in confirm
+        assert "planned" in confirm
+        page.click("#confirm-draw")
+        # "program 1 of" once the controller runs it (before: "Sending ...")
+        expect(page.locator("#send-text")).to_contain_text("Drawing variant 3")
+        expect(page.locator("#send-text")).to_contain_text(re.compile(r"program 1 of \d+"))
+        expect(page.locator("#robot-badge")).to_have_text("Robot 127.0.0.1: drawing")
+        assert len(robot.programs) == 1
+        page.click("#pause")  # the dashboard's pause, then play
+        expect(page.locator("#send-text")).to_contain_text("Paused variant 3")
+        expect(page.locator("#pause")).to_have_text("▶ Play")
+        assert robot.state == "PAUSED"
+        page.click("#pause")
+        expect(page.locator("#send-text")).to_contain_text("Drawing variant 3")
+        assert "play" in robot.commands
+        page.click("#stop")
+        expect(page.locator("#send-text")).to_contain_text("Stopped after")
+        expect(page.locator("#send-text")).to_contain_text("pen lifted")
+        # stopped, then the pen lifted where it stood
+        assert "stop" in robot.commands and len(robot.programs) == 2
+        assert robot.programs[1].startswith(b"def chitrakar_lift():")
+        # resume: from the last acknowledged vertex (here the start: no program finished)
+        page.click("#resume")
+        expect(page.locator("#send-text")).to_contain_text("Finished variant 3")
+        assert b"resume at vertex 0" in robot.programs[2]
 
-            # a reload finds the job again (its id is in the address), choice included
-            page.reload()
-            expect(page.locator("#chosen-mark")).to_be_visible()
-            expect(page.locator(".job")).to_have_count(1)
-            # ... with what it was made from: its settings in the form and its photo, so it can
-            # be generated again without uploading
-            expect(page.locator("#points")).to_have_value("2000")
-            expect(page.locator("#variants")).to_have_value("4")
-            expect(page.locator("#seed")).to_have_value("2026")
-            expect(page.locator("#photo-preview")).to_be_visible()
-            expect(page.locator("#photo-name")).to_have_text("astronaut.png")
-            expect(page.locator("#generate")).to_be_enabled()
+        # a reload finds the job again (its id is in the address), choice included
+        page.reload()
+        expect(page.locator("#chosen-mark")).to_be_visible()
+        expect(page.locator(".job")).to_have_count(1)
+        # ... with what it was made from: its settings in the form and its photo, so it can
+        # be generated again without uploading
+        expect(page.locator("#points")).to_have_value("2000")
+        expect(page.locator("#variants")).to_have_value("4")
+        expect(page.locator("#seed")).to_have_value("2026")
+        expect(page.locator("#photo-preview")).to_be_visible()
+        expect(page.locator("#photo-name")).to_have_text("astronaut.png")
+        expect(page.locator("#generate")).to_be_enabled()
 
-            # the person deletes the job (after a confirmation): photo and curves gone
-            page.once("dialog", lambda dialog: dialog.accept())
-            page.click("#delete-job")
-            expect(page.locator(".job")).to_have_count(0)
-            expect(page.locator("#gallery-card")).to_be_hidden()
-            assert "job=" not in page.url
-        finally:
-            browser.close()
+        # the person deletes the job (after a confirmation): photo and curves gone
+        page.once("dialog", lambda dialog: dialog.accept())
+        page.click("#delete-job")
+        expect(page.locator(".job")).to_have_count(0)
+        expect(page.locator("#gallery-card")).to_be_hidden()
+        assert "job=" not in page.url
     assert problems == []
 
 
 def test_the_token_page_takes_the_printed_address_and_says_a_wrong_token(tmp_path: Path) -> None:
-    bound = open_server("127.0.0.1", 0, tmp_path / "data", token="right-token")
-    thread = threading.Thread(target=bound.run, name="studio", daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 10
-    while not bound.server.started and thread.is_alive() and time.monotonic() < deadline:
-        time.sleep(0.02)
-    base = f"http://127.0.0.1:{bound.port}/"
     problems: list[str] = []
-    try:
-        with sync_api.sync_playwright() as playwright:
-            browser = playwright.chromium.launch(
-                executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS
-            )
-            try:
-                page = browser.new_page()
-                page.on("pageerror", lambda exc: problems.append(f"page error: {exc}"))
-                page.goto(base)
-                expect(page.locator("#token-needed")).to_be_visible()
-                expect(page.locator("#token-wrong")).to_be_hidden()  # none given yet
-                page.fill("#token-input", "wrong-token")
-                page.click("#token-form button")
-                expect(page.locator("#token-wrong")).to_be_visible()
-                # the printed address pasted into the same tab: only the fragment changes
-                page.goto(f"{base}#token=right-token")
-                expect(page.locator("#main")).to_be_visible()
-                expect(page.locator("#token-needed")).to_be_hidden()
-                assert "token" not in page.url  # kept out of the address bar
-            finally:
-                browser.close()
-    finally:
-        bound.server.should_exit = True
-        thread.join(10)
+    with serving(tmp_path / "data", token="right-token") as bound, chromium() as browser:
+        base = f"http://127.0.0.1:{bound.port}/"
+        page = browser.new_page()
+        page.on("pageerror", lambda exc: problems.append(f"page error: {exc}"))
+        page.goto(base)
+        expect(page.locator("#token-needed")).to_be_visible()
+        expect(page.locator("#token-wrong")).to_be_hidden()  # none given yet
+        page.fill("#token-input", "wrong-token")
+        page.click("#token-form button")
+        expect(page.locator("#token-wrong")).to_be_visible()
+        # the printed address pasted into the same tab: only the fragment changes
+        page.goto(f"{base}#token=right-token")
+        expect(page.locator("#main")).to_be_visible()
+        expect(page.locator("#token-needed")).to_be_hidden()
+        assert "token" not in page.url  # kept out of the address bar
     assert problems == []
 
 
@@ -241,61 +241,49 @@ def test_a_failed_job_opened_again_still_says_why(
     studio: str, rocket_png: Path, tmp_path: Path
 ) -> None:
     problems: list[str] = []
-    with sync_api.sync_playwright() as playwright:
-        browser = playwright.chromium.launch(
-            executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS
-        )
-        try:
-            page = browser.new_page(viewport={"width": 1280, "height": 960})
-            page.on("pageerror", lambda exc: problems.append(f"page error: {exc}"))
-            page.goto(studio)
-            page.set_input_files("#photo-input", str(rocket_png))
-            page.select_option("#points", "2000")
-            page.click("#generate")
-            expect(page.locator("#error-text")).to_contain_text("No person found", timeout=60_000)
-            hint = page.inner_text("#error-hint")
-            assert "another photo" in hint
-            # reopened (its photo fetched back into the form): the error and hint stay
-            page.reload()
-            expect(page.locator("#photo-preview")).to_be_visible()
-            expect(page.locator("#error-text")).to_contain_text("No person found")
-            page.wait_for_timeout(500)  # the photo's fetch has finished by now
-            expect(page.locator("#error")).to_be_visible()
-            assert page.inner_text("#error-hint") == hint
-            expect(page.locator("#delete-job")).to_be_visible()
-        finally:
-            browser.close()
+    with chromium() as browser:
+        page = browser.new_page(viewport={"width": 1280, "height": 960})
+        page.on("pageerror", lambda exc: problems.append(f"page error: {exc}"))
+        page.goto(studio)
+        page.set_input_files("#photo-input", str(rocket_png))
+        page.select_option("#points", "2000")
+        page.click("#generate")
+        expect(page.locator("#error-text")).to_contain_text("No person found", timeout=60_000)
+        hint = page.inner_text("#error-hint")
+        assert "another photo" in hint
+        # reopened (its photo fetched back into the form): the error and hint stay
+        page.reload()
+        expect(page.locator("#photo-preview")).to_be_visible()
+        expect(page.locator("#error-text")).to_contain_text("No person found")
+        page.wait_for_timeout(500)  # the photo's fetch has finished by now
+        expect(page.locator("#error")).to_be_visible()
+        assert page.inner_text("#error-hint") == hint
+        expect(page.locator("#delete-job")).to_be_visible()
     assert problems == []
 
 
 def test_a_tab_shown_again_takes_the_choice_made_in_another(
     studio: str, astronaut_png: Path
 ) -> None:
-    with sync_api.sync_playwright() as playwright:
-        browser = playwright.chromium.launch(
-            executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS
-        )
-        try:
-            # bypass_csp: this test dispatches the page's visibilitychange itself (headless
-            # tabs never become hidden); the CSP is checked by the other tests
-            context = browser.new_context(bypass_csp=True)
-            first = context.new_page()
-            first.goto(studio)
-            first.set_input_files("#photo-input", str(astronaut_png))
-            first.select_option("#points", "2000")
-            first.select_option("#variants", "2")
-            first.click("#more summary")
-            first.fill("#max-size", "300")
-            first.fill("#seed", "7")
-            first.click("#generate")
-            expect(first.locator(".variant")).to_have_count(2, timeout=60_000)
-            second = context.new_page()
-            second.goto(first.url)  # the same job, in another tab
-            second.click(".variant[data-variant='2']")
-            second.click("#choose")
-            expect(second.locator("#chosen-mark")).to_be_visible()
-            assert "✓ chosen" not in first.inner_text(".variant[data-variant='2']")
-            first.evaluate("document.dispatchEvent(new Event('visibilitychange'))")
-            expect(first.locator(".variant[data-variant='2']")).to_contain_text("✓ chosen")
-        finally:
-            browser.close()
+    with chromium() as browser:
+        # bypass_csp: this test dispatches the page's visibilitychange itself (headless
+        # tabs never become hidden); the CSP is checked by the other tests
+        context = browser.new_context(bypass_csp=True)
+        first = context.new_page()
+        first.goto(studio)
+        first.set_input_files("#photo-input", str(astronaut_png))
+        first.select_option("#points", "2000")
+        first.select_option("#variants", "2")
+        first.click("#more summary")
+        first.fill("#max-size", "300")
+        first.fill("#seed", "7")
+        first.click("#generate")
+        expect(first.locator(".variant")).to_have_count(2, timeout=60_000)
+        second = context.new_page()
+        second.goto(first.url)  # the same job, in another tab
+        second.click(".variant[data-variant='2']")
+        second.click("#choose")
+        expect(second.locator("#chosen-mark")).to_be_visible()
+        assert "✓ chosen" not in first.inner_text(".variant[data-variant='2']")
+        first.evaluate("document.dispatchEvent(new Event('visibilitychange'))")
+        expect(first.locator(".variant[data-variant='2']")).to_contain_text("✓ chosen")
