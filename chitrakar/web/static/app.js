@@ -287,7 +287,6 @@ async function deleteJob() {
   state.job = null;
   state.selected = null;
   state.plan = null;
-  state.photoJob = null;
   for (const id of ["gallery-card", "viewer", "progress", "delete-job"]) $(id).hidden = true;
   clearError();
   clearPhoto(); // its photo is gone from the server: not kept in the page to upload again
@@ -328,6 +327,7 @@ function openJob(job) {
   history.replaceState(null, "", `${window.location.pathname}?${query}`);
   fillForm(job.params);
   if (state.photoJob !== job.id) restorePhoto(job);
+  markCurrentJob();
   renderJob();
   if (job.state === "queued" || job.state === "running") follow(job.id);
   else if (job.chosen) select(job.chosen);
@@ -335,6 +335,10 @@ function openJob(job) {
 
 // A job opened again (a reload, the list, ?job=) shows what it was made with: its settings in
 // the form and its photo, so it can be generated again with other settings without uploading.
+function offers(select, value) {
+  return [...select.options].some((o) => o.value === String(value));
+}
+
 function fillForm(params) {
   if (!params) return;
   const set = (id, value) => {
@@ -343,7 +347,7 @@ function fillForm(params) {
       field.value = "";
       return;
     }
-    if (field.tagName === "SELECT" && ![...field.options].some((o) => o.value === String(value))) {
+    if (field.tagName === "SELECT" && !offers(field, value)) {
       return; // a value the page does not offer (set through the API): keep the page's
     }
     field.value = String(value);
@@ -922,7 +926,6 @@ async function loadJobs() {
     item.type = "button";
     item.className = "job";
     item.dataset.job = job.id;
-    item.classList.toggle("current", state.job !== null && state.job.id === job.id);
     const shown = job.chosen || (job.variants.length ? job.variants[0].index : null);
     if (shown) {
       const img = document.createElement("img");
@@ -947,7 +950,6 @@ async function loadJobs() {
     item.addEventListener("click", async () => {
       try {
         openJob(await apiJson(`/api/jobs/${job.id}`));
-        markCurrentJob();
         window.scrollTo({ top: 0, behavior: "smooth" });
       } catch (err) {
         showError(err.message);
@@ -955,6 +957,7 @@ async function loadJobs() {
     });
     list.append(item);
   }
+  markCurrentJob();
 }
 
 // ---- start -------------------------------------------------------------------------------
@@ -1027,7 +1030,7 @@ async function start() {
   for (const id of ["device", "paper", "orientation"]) {
     // the machine and paper are the person's, not the job's: kept across reloads
     const saved = localStorage.getItem(`chitrakar-${id}`);
-    if (saved && [...$(id).options].some((o) => o.value === saved)) $(id).value = saved;
+    if (saved && offers($(id), saved)) $(id).value = saved;
     $(id).addEventListener("change", () => {
       localStorage.setItem(`chitrakar-${id}`, $(id).value);
       updateDownloads();
@@ -1042,7 +1045,6 @@ async function start() {
   if (wanted) {
     try {
       openJob(await apiJson(`/api/jobs/${encodeURIComponent(wanted)}`));
-      markCurrentJob();
     } catch (err) {
       showError(err.message);
     }
