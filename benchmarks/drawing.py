@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from chitrakar.drawing.config import load_config
-from chitrakar.drawing.place import place
-from chitrakar.drawing.plan import line_bound_limits, plan_motion
+from chitrakar.machine.config import load_config
+from chitrakar.machine.place import place
+from chitrakar.machine.plan import line_bound_limits, plan_motion
 
 CORNERING_MM = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0)
 

@@ -9,8 +9,8 @@ door (paths in ``chitrakar``)::
 
 (faces, crop and segmentation together: ``pipeline.frame_and_segment``; stipple, tour and
 uncross together: ``curve.draw_curve``; every stage: ``pipeline.make_portrait``). A curve is
-drawn with ``drawing.job.plan_drawing`` (placement, motion, URScript) and sent by
-``robot.send``.
+drawn with ``machine.job.plan_drawing`` (placement, motion, URScript) and sent by
+``devices.send``.
 
 The subpackages are layered, each importing only from the layers below it (``make lint``
 checks this, and that no import cycle comes back): ``cli`` > ``web`` > the orchestration
@@ -45,7 +45,7 @@ if TYPE_CHECKING:
     from .curve.stipple import stipple
     from .curve.tour import solve_tour
     from .curve.uncross import uncross
-    from .drawing.job import plan_drawing
+    from .machine.job import plan_drawing
     from .output.export import read_curve, write_outputs
     from .params import PortraitParams
     from .person.segment import segment_person
@@ -76,7 +76,7 @@ _HOMES = {
     "draw_curve": ".curve",
     "load_image": ".photo.capture",
     "make_portrait": ".pipeline",
-    "plan_drawing": ".drawing.job",
+    "plan_drawing": ".machine.job",
     "read_curve": ".output.export",
     "segment_person": ".person.segment",
     "solve_tour": ".curve.tour",

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from .drawing.config import DrawingConfig
-from .drawing.plan import plan_motion
+from .machine.config import DrawingConfig
+from .machine.plan import plan_motion
 
 #: The paper's fitted parameters (Eq. 3 and the line of its Fig. 10b).
 PAPER_STROKE_FITS = {

@@ -347,7 +347,7 @@ def test_send_to_a_loopback_controller(
 ) -> None:
     from fake_ur import FakeUR
 
-    from chitrakar.drawing.urscript import split_programs
+    from chitrakar.machine.urscript import split_programs
 
     script = tmp_path / "dry.script"
     code, _, err = run(["plan", str(curve_json), "--dry-run", "-o", str(script)], capsys)
@@ -391,7 +391,7 @@ def test_send_is_a_session_that_resumes_after_a_protective_stop(
 
     from fake_ur import FakeUR
 
-    from chitrakar.drawing.urscript import split_programs
+    from chitrakar.machine.urscript import split_programs
 
     script = tmp_path / "draw.script"
     code, _, err = run(["plan", str(curve_json), "-o", str(script)], capsys)
@@ -617,7 +617,7 @@ def test_plot_streams_gcode_to_a_grbl_on_a_pty(
 ) -> None:
     from fake_grbl import FakeGrbl
 
-    from chitrakar.robot.grbl import gcode_lines
+    from chitrakar.devices.grbl import gcode_lines
 
     target = tmp_path / "draw.gcode"
     code, _, err = run(

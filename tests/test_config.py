@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from chitrakar.drawing import config
 from chitrakar.errors import ConfigError
+from chitrakar.machine import config
 
 
 def test_lengths_with_units() -> None:
@@ -66,7 +66,7 @@ def test_lengths_are_vpypes() -> None:
     assert [config.parse_length(t) for t in texts] == pytest.approx(expected, rel=1e-12)
     # in a fresh process the common units are converted without importing vpype, identically
     code = (
-        "import json, sys; from chitrakar.drawing.config import parse_length as p; "
+        "import json, sys; from chitrakar.machine.config import parse_length as p; "
         f"v = [p(t) for t in {texts[:7]!r}]; "
         "print(json.dumps(['vpype' in sys.modules, v]))"
     )

@@ -3,10 +3,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from chitrakar.drawing import config
-from chitrakar.drawing.job import plan_drawing, travel_time
-from chitrakar.drawing.plan import integrated_time, sample_trajectory
 from chitrakar.errors import ConfigError, ReachabilityError
+from chitrakar.machine import config
+from chitrakar.machine.job import plan_drawing, travel_time
+from chitrakar.machine.plan import integrated_time, sample_trajectory
 
 PLOTTERS = [n for n, d in config.device_presets().items() if d["kind"] == "plotter"]
 

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from fake_grbl import FakeGrbl
 
-from chitrakar.drawing import plotter
-from chitrakar.drawing.plan import plan_motion
-from chitrakar.robot import grbl
+from chitrakar.devices import grbl
+from chitrakar.machine import plotter
+from chitrakar.machine.plan import plan_motion
 
 
 def _gcode(n: int = 300) -> list[str]:

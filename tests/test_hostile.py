@@ -26,10 +26,10 @@ import pytest
 from fake_ur import FakeUR
 
 from chitrakar.cli import main
-from chitrakar.drawing import config as config_module
-from chitrakar.drawing.urscript import inspect_script, split_programs
+from chitrakar.devices.send import send_programs
 from chitrakar.errors import ConfigError, GeometryError, ParameterError, RobotError
-from chitrakar.robot.send import send_programs
+from chitrakar.machine import config as config_module
+from chitrakar.machine.urscript import inspect_script, split_programs
 
 FAST = {"timeout": 1.0, "poll_interval": 0.01, "start_timeout": 0.5}
 # commands a watcher may send; anything else (play, unlock protective stop, ...) acts on the robot
@@ -493,7 +493,7 @@ def test_plan_refuses_a_curve_that_is_not_a_simple_ring(
 
 
 def test_plan_drawing_verifies_its_input() -> None:
-    from chitrakar.drawing.job import plan_drawing
+    from chitrakar.machine.job import plan_drawing
 
     cfg = config_module.load_config()
     with pytest.raises(GeometryError, match=r"Self-intersection"):

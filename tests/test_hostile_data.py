@@ -871,8 +871,8 @@ def test_a_missing_mask_rcnn_is_not_the_photos_fault(tmp_path: Path, astronaut_p
 def test_a_closed_connection_is_not_blamed_on_the_arms_power() -> None:
     from fake_ur import FakeUR
 
+    from chitrakar.devices.send import send_programs
     from chitrakar.errors import RobotError
-    from chitrakar.robot.send import send_programs
 
     class DroppingUR(FakeUR):
         """Takes the program, then drops the connection; the dashboard stays up."""

@@ -16,7 +16,7 @@ HOMES = {
     "draw_curve": "chitrakar.curve",
     "load_image": "chitrakar.photo.capture",
     "make_portrait": "chitrakar.pipeline",
-    "plan_drawing": "chitrakar.drawing.job",
+    "plan_drawing": "chitrakar.machine.job",
     "read_curve": "chitrakar.output.export",
     "segment_person": "chitrakar.person.segment",
     "solve_tour": "chitrakar.curve.tour",

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from chitrakar.curve import geometry
-from chitrakar.drawing import config, place
 from chitrakar.errors import ReachabilityError
+from chitrakar.machine import config, place
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from chitrakar.drawing import plan
+from chitrakar.machine import plan
 
 
 def test_single_segment_triangle_and_trapezoid() -> None:

@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from chitrakar.drawing import config, plotter
-from chitrakar.drawing.plan import plan_motion
 from chitrakar.errors import ConfigError, ReachabilityError
+from chitrakar.machine import config, plotter
+from chitrakar.machine.plan import plan_motion
 
 
 @pytest.fixture(scope="module")

@@ -8,8 +8,8 @@ import pytest
 import ur_analytic_ik
 from scipy.spatial.transform import Rotation
 
-from chitrakar.drawing import reach
 from chitrakar.errors import ParameterError, ReachabilityError
+from chitrakar.machine import reach
 
 PEN_DOWN = np.array([0.0, math.pi, 0.0])
 PEN = np.array([0.0, 0.0, 0.15, 0.0, 0.0, 0.0])  # 15 cm pen along the flange axis

@@ -11,9 +11,9 @@ from typing import Any
 import pytest
 from fake_ur import FakeUR
 
+from chitrakar.devices.send import SendReport, send_programs
+from chitrakar.devices.ur import dashboard_query
 from chitrakar.errors import ParameterError, RobotError
-from chitrakar.robot.send import SendReport, send_programs
-from chitrakar.robot.ur import dashboard_query
 
 PROGRAMS = [
     'def chitrakar_001():\n  textmsg("one")\nend\n',

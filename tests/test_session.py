@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from fake_ur import FakeUR
 
-from chitrakar.drawing import config, place, plan, urscript
-from chitrakar.robot import session
+from chitrakar.devices import session
+from chitrakar.machine import config, place, plan, urscript
 
 _POSE = re.compile(r"movep\(p\[([^\]]+)\]")
 

@@ -6,7 +6,7 @@ import re
 import numpy as np
 import pytest
 
-from chitrakar.drawing import config, place, plan, urscript
+from chitrakar.machine import config, place, plan, urscript
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +56,7 @@ def test_chunks_structure_and_moves(setup) -> None:  # type: ignore[no-untyped-d
         p.total_time + 2 * touch_s * len(programs)
     )
     # each program states its planned time; the sender's time-left estimate reads it back
-    from chitrakar.drawing.urscript import planned_seconds
+    from chitrakar.machine.urscript import planned_seconds
 
     for q in programs:
         assert f"  # planned {q.planned_s:.3f} s\n" in q.text

@@ -16,7 +16,7 @@ import click
 from .._version import __version__
 from ..errors import EXIT_USAGE, ChitrakarError
 from ..params import flag
-from . import drawing, photo, portrait, serve
+from . import machine, photo, portrait, serve
 from ._common import _VERBOSITY
 
 
@@ -117,11 +117,11 @@ cli.add_command(portrait.pick)
 cli.add_command(portrait.score)
 cli.add_command(photo.capture)
 cli.add_command(photo.people)
-cli.add_command(drawing.plan)
-cli.add_command(drawing.check)
-cli.add_command(drawing.send)
-cli.add_command(drawing.plot)
-cli.add_command(drawing.timing_study)
+cli.add_command(machine.plan)
+cli.add_command(machine.check)
+cli.add_command(machine.send)
+cli.add_command(machine.plot)
+cli.add_command(machine.timing_study)
 cli.add_command(serve.serve)
 cli.add_command(serve.warm_command)
 

@@ -40,7 +40,6 @@ from starlette.datastructures import Headers, MutableHeaders
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from .._version import __version__
-from ..drawing.config import device_presets, load_config
 from ..errors import (
     CameraError,
     ChitrakarError,
@@ -51,6 +50,7 @@ from ..errors import (
     ReachabilityError,
     RobotError,
 )
+from ..machine.config import device_presets, load_config
 from ..params import MIN_SIDE
 from ..photo.camera import grab_frame, parse_camera
 from . import jobs
@@ -124,7 +124,7 @@ def create_app(
         listed again, with their choices.
     config_path : Path, optional
         Drawing configuration overriding the packaged one
-        (:func:`chitrakar.drawing.config.load_config`); ``[robot] host`` enables "Send to robot".
+        (:func:`chitrakar.machine.config.load_config`); ``[robot] host`` enables "Send to robot".
     token : str, optional
         Required on every ``/api`` request when given. Without one the app answers only
         requests addressed to a loopback name.

@@ -1,10 +1,10 @@
 """The Studio's drawing side: planned drawings of variants (cached), their files, and the robot.
 
-A variant is planned with :func:`chitrakar.draw.plan_drawing` once and kept (a 10,000-point
+A variant is planned with :func:`chitrakar.machine.job.plan_drawing` once and kept (a 10,000-point
 curve takes about half a second); the plan gives the time estimate, the preview's timing, the
 URScript, and the sheet coordinates for the plotter files. Only one drawing is sent at a time:
-:class:`RobotSender` runs :func:`chitrakar.robot.session.draw_session` in a thread (a state file per
-variant, so a stopped drawing can be resumed), keeps its progress for the page, pauses and
+:class:`RobotSender` runs :func:`chitrakar.devices.session.draw_session` in a thread (a state file
+per variant, so a stopped drawing can be resumed), keeps its progress for the page, pauses and
 plays it, and stops it when asked (or when the server shuts down: a drawing must not go on
 unattended by the server that started it), lifting the pen where it stands.
 """
@@ -22,11 +22,11 @@ from typing import Any
 
 import numpy as np
 
-from ..drawing.config import DrawingConfig
-from ..drawing.job import DrawingJob, plan_drawing
+from ..devices.session import MoveProgress, SessionControl
 from ..errors import ChitrakarError, ConfigError, ReachabilityError
+from ..machine.config import DrawingConfig
+from ..machine.job import DrawingJob, plan_drawing
 from ..output.export import read_curve
-from ..robot.session import MoveProgress, SessionControl
 from .jobs import Conflict
 
 #: Download formats: name -> (file suffix, media type).
@@ -97,7 +97,7 @@ class PlannedDrawing:
 
     def file_text(self, fmt: str) -> str:
         """The drawing as a ``svg`` (mm), ``urscript``, ``gcode`` or ``hpgl`` file."""
-        from ..drawing import plotter
+        from ..machine import plotter
 
         if fmt == "urscript":
             if self.config.device.is_plotter:
@@ -269,7 +269,7 @@ class RobotSender:
         state_file: Path,
         resume: bool,
     ) -> None:
-        from ..robot.session import draw_session
+        from ..devices.session import draw_session
 
         started = time.monotonic()
         try:

@@ -10,8 +10,8 @@ from typing import Any
 
 import click
 
-from ..drawing.config import device_presets
 from ..errors import ChitrakarError, ParameterError
+from ..machine.config import device_presets
 from ._common import (
     _VERBOSITY,
     SECONDS,
@@ -116,8 +116,8 @@ def plan(
     (each segment's feed from the plan) / HPGL file.
     """
 
-    from ..drawing.config import load_config
-    from ..drawing.job import plan_drawing
+    from ..machine.config import load_config
+    from ..machine.job import plan_drawing
 
     read = _load_curve(curve)
     vertices, width, height = read.vertices, read.width, read.height
@@ -144,7 +144,7 @@ def plan(
     if gcode_config is not None:
         _check_gcode_config(gcode_config)
     if fmt == "gcode":
-        from ..drawing.plotter import gcode_profile_table
+        from ..machine.plotter import gcode_profile_table
 
         gcode_profile_table(gcode_profile or config.device.gcode_profile, gcode_config)
     job = plan_drawing(
@@ -155,11 +155,11 @@ def plan(
         dry_run=dry_run,
         check_reach=fmt == "urscript",
     )
-    from ..drawing.plotter import drawing_file
+    from ..machine.plotter import drawing_file
 
     text = drawing_file(job, config, fmt, gcode_profile=gcode_profile, gcode_config=gcode_config)
     if fmt == "gcode":
-        from ..robot.grbl import gcode_lines
+        from ..devices.grbl import gcode_lines
 
         try:  # a file `plot` would refuse is not written (a profile's $H, a typo)
             gcode_lines(text)
@@ -236,8 +236,8 @@ def check(script: Path, config_path: Path | None) -> None:
     - every pose reachable by the UR5 on the movej's IK branch, away from singularities,
       joints below 180 deg/s at the commanded speeds.
     """
-    from ..drawing.config import load_config
-    from ..drawing.urscript import inspect_script
+    from ..machine.config import load_config
+    from ..machine.urscript import inspect_script
 
     text = _read_script(script)
     report = inspect_script(text, load_config(config_path))
@@ -270,8 +270,8 @@ _GCODE_TEXT_KEYS = frozenset(
 
 def _check_gcode_config(path: Path) -> None:
     """Before the work: ``--gcode-config`` is a readable TOML file of ``[gwrite.NAME]`` tables."""
-    from ..drawing.config import read_toml
     from ..errors import ConfigError
+    from ..machine.config import read_toml
 
     data = read_toml(path, f"--gcode-config {path}")
     profiles = data.get("gwrite")
@@ -363,8 +363,8 @@ def send(
     connection reconnects to stop it, and says so if that failed. After a protective stop
     nothing is resumed automatically.
     """
-    from ..drawing.config import load_config
-    from ..drawing.urscript import inspect_script
+    from ..machine.config import load_config
+    from ..machine.urscript import inspect_script
 
     config = load_config(config_path)
     text = _read_script(script)
@@ -379,7 +379,7 @@ def send(
             f"{checked.lowest * 1000:.1f} mm above the paper (a dry run stays "
             f"{config.motion.pen_up * 1000:g} mm above it); plan it with --dry-run"
         )
-    from ..drawing.urscript import planned_seconds, split_programs
+    from ..machine.urscript import planned_seconds, split_programs
 
     programs = split_programs(text)
     host = host or config.robot.host
@@ -390,7 +390,7 @@ def send(
     expected = [planned_seconds(p) for p in programs]
     resumed: Any = False
     if resume:
-        from ..robot import session
+        from ..devices import session
 
         # what is left, not the whole drawing: the session sends exactly this
         left = resumed = session.plan_resume(
@@ -473,8 +473,8 @@ def _send_session(
     """
     import signal
 
+    from ..devices import session
     from ..errors import DrawingInterrupted
-    from ..robot import session
 
     control = session.SessionControl()
     caught: list[str] = []
@@ -589,8 +589,8 @@ def plot(
     reset once the machine is at rest, and the pen lifted.
     """
 
-    from ..drawing import plotter
-    from ..robot.grbl import GrblPort, PlotControl, gcode_lines, stream_gcode
+    from ..devices.grbl import GrblPort, PlotControl, gcode_lines, stream_gcode
+    from ..machine import plotter
 
     from_stdin = str(gcode) == "-"
     if not from_stdin:
@@ -716,7 +716,7 @@ def timing_study(outdir: Path, config_path: Path | None, device: str | None) -> 
     import json
 
     from .._fileio import atomic_write
-    from ..drawing.config import load_config
+    from ..machine.config import load_config
     from ..study import run_study, study_figure
 
     config = load_config(config_path, device={"name": device} if device else {})

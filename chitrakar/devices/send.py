@@ -2,7 +2,7 @@
 
 The controller is spoken to over its secondary client interface (the program goes there, and
 its stream of robot state is read) and its dashboard server (program state, safety status,
-``stop``): the wire protocol is :mod:`chitrakar.robot.ur`; this module is the policy.
+``stop``): the wire protocol is :mod:`chitrakar.devices.ur`; this module is the policy.
 
 Programs run strictly one after another, each sent only when the previous one has ended (a
 program sent while another runs replaces it). A safety stop ends the run with a

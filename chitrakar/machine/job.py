@@ -5,7 +5,7 @@ branch within joint speed limits -> emit URScript programs -> statically check t
 Plotter (``config.device.is_plotter``): place on the paper -> check it is inside the device's
 work area -> plan the motion with the device's own limits, plus its pen lifts and the travel
 from and back to the origin. Nothing is written here; the CLI writes the files and
-:mod:`chitrakar.robot.send` sends them.
+:mod:`chitrakar.devices.send` sends them.
 """
 
 from __future__ import annotations
@@ -159,7 +159,7 @@ def check_fits_device(sheet_xy: np.ndarray, config: DrawingConfig) -> None:
     A device whose software turns a portrait page (``rotate``, the AxiDraw) needs the page
     inside its travel either way round; any other needs the drawing's extent, measured from
     the paper's lower-left corner (its origin), inside its work area. An HPGL plotter's
-    ranges depend on the paper and how vpype turns it: :func:`chitrakar.drawing.plotter.hpgl_text`
+    ranges depend on the paper and how vpype turns it: :func:`chitrakar.machine.plotter.hpgl_text`
     checks the file it writes instead.
     """
     device, paper = config.device, config.paper

@@ -11,11 +11,11 @@ orientation, the segment's planned peak speed, the acceleration limit, and a ble
 larger than 0.45 x the shorter neighbouring segment (so blends never overlap) and 0 at the end
 of each program. With the pen lifted at both ends of every program it never stands on the
 paper between two programs, and a drawing can be resumed at any vertex
-(:mod:`chitrakar.robot.session`). ``dry_run`` draws everything ``pen_up`` above the paper.
+(:mod:`chitrakar.devices.session`). ``dry_run`` draws everything ``pen_up`` above the paper.
 
 :func:`check_script` holds a script to the configuration it is sent with (see its docstring);
 ``chitrakar check`` and ``chitrakar send`` run it before anything moves. Besides the programs
-emitted here it accepts the two that :mod:`chitrakar.robot.session` writes, under the same rules: a
+emitted here it accepts the two that :mod:`chitrakar.devices.session` writes, by the same rules: a
 *resume* program (the pen lifted straight up where the arm stands, then the approach above a
 vertex, touch-down, drawing and lift) and a *lift-only* program (that lift and nothing else).
 """
@@ -251,7 +251,7 @@ def inspect_script(
       vertical ``movel`` from there (touch-down) and then every move draws on the paper
       (``movep``) until a vertical ``movel`` lifts it back to ``pen_up``, the program's last
       move. A program that never touches down draws ``pen_up`` above the paper (a dry run).
-    * **Resume and lift-only programs** (:mod:`chitrakar.robot.session`): the first program of a
+    * **Resume and lift-only programs** (:mod:`chitrakar.devices.session`): the first program of a
       script may instead begin (after its ``set_tcp``) with a *lift in place*,
       ``movel(pose_add(get_actual_tcp_pose(), p[0, 0, pen_up, 0, 0, 0]), ...)``: straight up
       by exactly ``motion.pen_up`` at no more than ``motion.approach_speed`` and
@@ -262,7 +262,7 @@ def inspect_script(
       as a script of its own). A lift in place anywhere else is refused.
     * **Joint move**: joints within +-360 degrees; speed at most ``motion.joint_speed`` (itself
       at most a UR5 joint's 180 degrees/s), acceleration at most
-      :data:`~chitrakar.drawing.config.MAX_JOINT_ACCELERATION`; with ``kinematics``, the UR5's
+      :data:`~chitrakar.machine.config.MAX_JOINT_ACCELERATION`; with ``kinematics``, the UR5's
       forward kinematics with the configured TCP put the pen tip on the approach pose that
       follows (to 0.1 mm and 1e-3 rad).
     * **Tool speeds and accelerations** at most the configured ones: ``motion.speed`` drawing,
@@ -277,7 +277,7 @@ def inspect_script(
     * **Reach** (with ``kinematics``, once all of the above pass): every pose, in order,
       reachable on the IK branch the joint move starts on, away from singularities, each
       joint within +-360 degrees and below a UR5 joint's pi rad/s with every move timed at
-      its commanded speed (:func:`chitrakar.drawing.reach.check_reachability`). A resumed drawing
+      its commanded speed (:func:`chitrakar.machine.reach.check_reachability`). A resumed drawing
       has no joint move: its poses are checked on the branch nearest to ``q_branch`` (the
       joints of the original script's ``movej``, which the arm drew on), or without it on
       the preferred branch. A lift-only script has no pose to check.

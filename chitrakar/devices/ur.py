@@ -1,4 +1,4 @@
-"""The UR controller's wire protocol: its two TCP interfaces that :mod:`chitrakar.robot.send` uses.
+"""The UR controller's wire protocol: the two TCP interfaces :mod:`chitrakar.devices.send` uses.
 
 As Universal Robots documents them:
 

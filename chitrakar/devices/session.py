@@ -1,6 +1,6 @@
 """A robot drawing as a session: a state file, pause / resume / stop, and resuming at a vertex.
 
-One drawing is one job, sent with :func:`chitrakar.robot.send.send_programs` (the protocol) under
+One drawing is one job, sent with :func:`chitrakar.devices.send.send_programs` (the protocol) under
 this module's policy:
 
 * **State file** (``draw.script.session.json`` beside the script): the script's SHA-256, the
@@ -22,7 +22,7 @@ this module's policy:
   segment or two when the position is streamed, is drawn again on the same line). A dry run
   is not resumed.
 * **Checked**: the programs a resume sends, and the lift program, pass
-  :func:`chitrakar.drawing.urscript.check_script` (the resume and lift-only shapes it accepts, under
+  :func:`chitrakar.machine.urscript.check_script` (the resume and lift-only shapes it accepts, under
   the same TCP, speed, height and reach rules) before they are sent; the resumed poses are
   checked on the IK branch of the original script's joint move.
 * **Progress per move**: the move the arm was last seen at (or, before the stream has said,
@@ -44,9 +44,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..drawing.config import DrawingConfig
-from ..drawing.urscript import check_script, touch_acceleration
 from ..errors import ChitrakarError, RobotError
+from ..machine.config import DrawingConfig
+from ..machine.urscript import check_script, touch_acceleration
 from .send import SendReport, send_programs
 from .ur import dashboard_query
 
@@ -378,9 +378,9 @@ def draw_session(
     ------
     SessionError
         ``resume`` without a state file for this script, or it is already done, or the
-        programs that would resume it fail :func:`chitrakar.drawing.urscript.check_script`.
+        programs that would resume it fail :func:`chitrakar.machine.urscript.check_script`.
     RobotError
-        As :func:`chitrakar.robot.send.send_programs`; the state file is written first.
+        As :func:`chitrakar.devices.send.send_programs`; the state file is written first.
     """
     ranges = program_ranges(programs)
     total = ranges[-1].last
