@@ -138,6 +138,15 @@ def _push(queue: np.ndarray, inq: np.ndarray, state: np.ndarray, c: int) -> None
 
 
 @njit(cache=True)
+def _push_changed(
+    queue: np.ndarray, inq: np.ndarray, state: np.ndarray, changed: np.ndarray, count: int
+) -> None:
+    """Queue the ``count`` cities an improving move changed (their neighbourhoods may improve)."""
+    for j in range(count):
+        _push(queue, inq, state, changed[j])
+
+
+@njit(cache=True)
 def _pop(queue: np.ndarray, inq: np.ndarray, state: np.ndarray) -> int:
     """Take the oldest city off the work queue (which must not be empty)."""
     c = queue[state[0]]

@@ -38,7 +38,7 @@ from ._arraytour import (
     _pop,
     _positions,
     _pred,
-    _push,
+    _push_changed,
     _rollback,
     _succ,
 )
@@ -359,8 +359,7 @@ def kopt_descent(xy, neigh, tour, K, breadth, chain):
         if count > 0:
             moves += 1
             total += delta
-            for j in range(count):
-                _push(queue, inq, state, changed[j])
+            _push_changed(queue, inq, state, changed, count)
     return moves, total
 
 

@@ -23,6 +23,7 @@ from ._arraytour import (
     _positions,
     _pred,
     _push,
+    _push_changed,
     _reverse,
     _rollback,
     _step,
@@ -325,8 +326,7 @@ def _drain(
         if count > 0:
             moves += 1
             total += delta
-            for k in range(count):
-                _push(queue, inq, state, changed[k])
+            _push_changed(queue, inq, state, changed, count)
     return moves, total
 
 

@@ -84,17 +84,21 @@ class _Target:
     has_credentials: bool
 
 
-def http_frame(
-    url: str,
-    label: str,
-    user: str | None,
-    password: str | None,
-    timeout: float,
-    retries: int,
-    warmup_frames: int,
-) -> bytes:
+@dataclass(frozen=True)
+class CameraAccess:
+    """How a camera is asked for a frame (checked by :func:`chitrakar.photo.camera.grab_frame`)."""
+
+    timeout: float
+    retries: int
+    user: str | None
+    password: str | None
+    warmup_frames: int
+
+
+def http_frame(url: str, label: str, access: CameraAccess) -> bytes:
     """One frame from the camera at ``url`` (``label``: its redacted name for messages), with
-    ``retries`` further attempts after a failure that may pass."""
+    ``access.retries`` further attempts after a failure that may pass."""
+    user, password = access.user, access.password
     path = urllib.parse.urlsplit(url).path.lower()
     if user is not None and path.endswith(_FOSCAM_CGI):
         url = _add_foscam_credentials(url, user, password or "")
@@ -111,10 +115,10 @@ def http_frame(
         url=url,
         label=label,
         host=urllib.parse.urlsplit(url).hostname or "",
-        timeout=timeout,
+        timeout=access.timeout,
         has_credentials=user is not None,
     )
-    return with_retries(lambda: _http_attempt(opener, target, warmup_frames), retries)
+    return with_retries(lambda: _http_attempt(opener, target, access.warmup_frames), access.retries)
 
 
 class _DigestAuth(urllib.request.HTTPDigestAuthHandler):

@@ -54,6 +54,7 @@ from . import capture
 from ._http import (
     PASSWORD_ENV,
     USER_ENV,
+    CameraAccess,
     Retryable,
     http_frame,
     image_format,
@@ -197,12 +198,11 @@ def grab_frame(
     query = urllib.parse.urlsplit(source.url).query
     in_query = [v for k, v in urllib.parse.parse_qsl(query, True) if k.lower() in _SECRET_PARAMS]
     secrets = [s for s in (password, url_password, *in_query) if s]
+    access = CameraAccess(timeout, retries, user, password, warmup_frames)
     try:
         if source.kind in ("http", "mjpeg"):
-            return http_frame(
-                source.url, source.label, user, password, timeout, retries, warmup_frames
-            )
-        return _opencv_frame(source, user, password, timeout, retries, warmup_frames)
+            return http_frame(source.url, source.label, access)
+        return _opencv_frame(source, access)
     except CameraError as exc:
         # messages are built from redacted URLs; this catches a secret echoed by the camera
         text = _scrub(str(exc), secrets)
@@ -421,14 +421,7 @@ def _import_cv2() -> ModuleType:
     return cv2
 
 
-def _opencv_frame(
-    source: CameraSource,
-    user: str | None,
-    password: str | None,
-    timeout: float,
-    retries: int,
-    warmup_frames: int,
-) -> bytes:
+def _opencv_frame(source: CameraSource, access: CameraAccess) -> bytes:
     cv2 = _import_cv2()
     label = source.label
     target: int | str
@@ -436,9 +429,10 @@ def _opencv_frame(
         assert source.index is not None
         target = source.index
     else:
-        target = _with_userinfo(source.url, user, password)
+        target = _with_userinfo(source.url, access.user, access.password)
     return with_retries(
-        lambda: _opencv_attempt(cv2, target, label, timeout, warmup_frames), retries
+        lambda: _opencv_attempt(cv2, target, label, access.timeout, access.warmup_frames),
+        access.retries,
     )
 
 
