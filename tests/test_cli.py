@@ -347,7 +347,7 @@ def test_send_to_a_loopback_controller(
 ) -> None:
     from fake_ur import FakeUR
 
-    from chitrakar.machine.urscript import split_programs
+    from chitrakar.machine.urscript_reader import split_programs
 
     script = tmp_path / "dry.script"
     code, _, err = run(["plan", str(curve_json), "--dry-run", "-o", str(script)], capsys)
@@ -391,7 +391,7 @@ def test_send_is_a_session_that_resumes_after_a_protective_stop(
 
     from fake_ur import FakeUR
 
-    from chitrakar.machine.urscript import split_programs
+    from chitrakar.machine.urscript_reader import split_programs
 
     script = tmp_path / "draw.script"
     code, _, err = run(["plan", str(curve_json), "-o", str(script)], capsys)

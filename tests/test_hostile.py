@@ -26,10 +26,11 @@ import pytest
 from fake_ur import FakeUR
 
 from chitrakar.cli import main
-from chitrakar.devices.send import send_programs
+from chitrakar.devices.send import SendOptions, send_programs
 from chitrakar.errors import ConfigError, GeometryError, ParameterError, RobotError
 from chitrakar.machine import config as config_module
-from chitrakar.machine.urscript import inspect_script, split_programs
+from chitrakar.machine.urscript_check import inspect_script
+from chitrakar.machine.urscript_reader import split_programs
 
 FAST = {"timeout": 1.0, "poll_interval": 0.01, "start_timeout": 0.5}
 # commands a watcher may send; anything else (play, unlock protective stop, ...) acts on the robot
@@ -311,9 +312,7 @@ def test_dashboard_lost_mid_drawing_reconnects_and_stops(make_fake: Any) -> None
         send_programs(
             programs,
             "127.0.0.1",
-            port=fake.secondary_port,
-            dashboard_port=fake.dashboard_port,
-            **FAST,
+            SendOptions(port=fake.secondary_port, dashboard_port=fake.dashboard_port, **FAST),
         )
     message = str(info.value)
     assert "closed the connection" in message and "the robot was stopped (stop sent)" in message
@@ -328,10 +327,12 @@ def test_dashboard_gone_says_the_arm_may_still_be_moving(make_fake: Any) -> None
         send_programs(
             ['def a():\n  textmsg("a")\nend\n'],
             "127.0.0.1",
-            port=fake.secondary_port,
-            dashboard_port=fake.dashboard_port,
-            stop_timeout=0.6,
-            **FAST,
+            SendOptions(
+                port=fake.secondary_port,
+                dashboard_port=fake.dashboard_port,
+                stop_timeout=0.6,
+                **FAST,
+            ),
         )
     took = time.monotonic() - t0
     message = str(info.value)
@@ -399,9 +400,7 @@ def test_unparseable_safety_status_before_sending(make_fake: Any) -> None:
         send_programs(
             ['def a():\n  textmsg("a")\nend\n'],
             "127.0.0.1",
-            port=fake.secondary_port,
-            dashboard_port=fake.dashboard_port,
-            **FAST,
+            SendOptions(port=fake.secondary_port, dashboard_port=fake.dashboard_port, **FAST),
         )
     assert fake.programs == [] and "stop" not in fake.commands
 
@@ -416,10 +415,8 @@ def test_unparseable_safety_status_mid_drawing_stops(make_fake: Any) -> None:
         send_programs(
             ['def a():\n  textmsg("a")\nend\n'],
             "127.0.0.1",
-            port=fake.secondary_port,
-            dashboard_port=fake.dashboard_port,
+            SendOptions(port=fake.secondary_port, dashboard_port=fake.dashboard_port, **FAST),
             on_progress=garble,
-            **FAST,
         )
     assert "stop" in fake.commands and fake.state == "STOPPED"
 
@@ -434,11 +431,13 @@ def test_unparseable_program_state_is_not_the_end_of_a_program(make_fake: Any) -
         send_programs(
             ['def a():\n  textmsg("a")\nend\n', 'def b():\n  textmsg("b")\nend\n'],
             "127.0.0.1",
-            port=fake.secondary_port,
-            dashboard_port=fake.dashboard_port,
+            SendOptions(
+                port=fake.secondary_port,
+                dashboard_port=fake.dashboard_port,
+                stop_timeout=0.3,
+                **FAST,
+            ),
             on_progress=garble,
-            stop_timeout=0.3,
-            **FAST,
         )
     assert len(fake.programs) == 1  # the second one is not sent over a running first one
 
@@ -450,9 +449,7 @@ def test_no_safety_information_at_all_is_unsafe(make_fake: Any) -> None:
         send_programs(
             ['def a():\n  textmsg("a")\nend\n'],
             "127.0.0.1",
-            port=fake.secondary_port,
-            dashboard_port=fake.dashboard_port,
-            **FAST,
+            SendOptions(port=fake.secondary_port, dashboard_port=fake.dashboard_port, **FAST),
         )
     assert "stop" in fake.commands and fake.state == "STOPPED"
 
@@ -531,9 +528,13 @@ def test_serve_port_range_and_port_zero(tmp_path: Path, capsys: pytest.CaptureFi
 @pytest.mark.parametrize("port", [70000, 0, -1, True, 3.0])
 def test_library_ports_are_range_checked(port: object) -> None:
     with pytest.raises(ParameterError, match="port must be a port number from 1 to 65535"):
-        send_programs(['def a():\n  textmsg("a")\nend\n'], "127.0.0.1", port=port)  # type: ignore[arg-type]
+        send_programs(['def a():\n  textmsg("a")\nend\n'], "127.0.0.1", SendOptions(port=port))  # type: ignore[arg-type]
     with pytest.raises(ParameterError, match="dashboard_port must be"):
-        send_programs(['def a():\n  textmsg("a")\nend\n'], "127.0.0.1", dashboard_port=port)  # type: ignore[arg-type]
+        send_programs(
+            ['def a():\n  textmsg("a")\nend\n'],
+            "127.0.0.1",
+            SendOptions(dashboard_port=port),  # type: ignore[arg-type]
+        )
 
 
 def test_camera_url_port_out_of_range() -> None:

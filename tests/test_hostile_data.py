@@ -871,7 +871,7 @@ def test_a_missing_mask_rcnn_is_not_the_photos_fault(tmp_path: Path, astronaut_p
 def test_a_closed_connection_is_not_blamed_on_the_arms_power() -> None:
     from fake_ur import FakeUR
 
-    from chitrakar.devices.send import send_programs
+    from chitrakar.devices.send import SendOptions, send_programs
     from chitrakar.errors import RobotError
 
     class DroppingUR(FakeUR):
@@ -888,10 +888,12 @@ def test_a_closed_connection_is_not_blamed_on_the_arms_power() -> None:
             send_programs(
                 ["def p():\n  textmsg(1)\nend\n"],
                 "127.0.0.1",
-                port=fake.secondary_port,
-                dashboard_port=fake.dashboard_port,
-                poll_interval=0.01,
-                start_timeout=0.3,
+                SendOptions(
+                    port=fake.secondary_port,
+                    dashboard_port=fake.dashboard_port,
+                    poll_interval=0.01,
+                    start_timeout=0.3,
+                ),
             )
     finally:
         fake.close()

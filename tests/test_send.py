@@ -6,12 +6,13 @@ import socket
 import threading
 import time
 from collections.abc import Iterator
+from dataclasses import fields
 from typing import Any
 
 import pytest
 from fake_ur import FakeUR
 
-from chitrakar.devices.send import SendReport, send_programs
+from chitrakar.devices.send import SendOptions, SendReport, send_programs
 from chitrakar.devices.ur import dashboard_query
 from chitrakar.errors import ParameterError, RobotError
 
@@ -20,6 +21,7 @@ PROGRAMS = [
     'def chitrakar_002():\n  textmsg("two")\nend\n',
 ]
 FAST = {"timeout": 1.0, "poll_interval": 0.01, "start_timeout": 0.5}
+OPTIONS = {f.name for f in fields(SendOptions)}
 # commands a watcher may send; anything else (play, unlock protective stop, ...) acts on the robot
 QUERIES = {"programState", "safetystatus", "safetymode", "robotmode"}
 
@@ -38,21 +40,17 @@ def make_fake() -> Iterator[Any]:
 
 
 def send(fake: FakeUR, programs: list[str] = PROGRAMS, **kwargs: Any) -> SendReport:
-    options = {**FAST, **kwargs}
+    settings = {**FAST, **{k: v for k, v in kwargs.items() if k in OPTIONS}}
+    options = SendOptions(port=fake.secondary_port, dashboard_port=fake.dashboard_port, **settings)
+    callbacks = {k: v for k, v in kwargs.items() if k not in OPTIONS}
     watchdog = None
-    if "stop_event" not in options:
+    if "stop_event" not in callbacks:
         # a regression that waits forever ends as a stopped report (a failure), not a hang
-        options["stop_event"] = threading.Event()
-        watchdog = threading.Timer(3.0, options["stop_event"].set)
+        callbacks["stop_event"] = threading.Event()
+        watchdog = threading.Timer(3.0, callbacks["stop_event"].set)
         watchdog.start()
     try:
-        report = send_programs(
-            programs,
-            "127.0.0.1",
-            port=fake.secondary_port,
-            dashboard_port=fake.dashboard_port,
-            **options,
-        )
+        report = send_programs(programs, "127.0.0.1", options, **callbacks)
     finally:
         if watchdog is not None:
             watchdog.cancel()
@@ -238,7 +236,7 @@ def test_connection_refused_is_quick() -> None:
     port = unused_port()
     t0 = time.monotonic()
     with pytest.raises(RobotError, match=rf"127\.0\.0\.1:{port} refused"):
-        send_programs(PROGRAMS, "127.0.0.1", port=port, dashboard_port=port, timeout=2.0)
+        send_programs(PROGRAMS, "127.0.0.1", SendOptions(port, port, timeout=2.0))
     assert time.monotonic() - t0 < 0.5
 
 
@@ -246,7 +244,7 @@ def test_unreachable_host_is_quick() -> None:
     # TEST-NET-1 is never routed: a timeout or "network unreachable", both within the timeout
     t0 = time.monotonic()
     with pytest.raises(RobotError, match=r"192\.0\.2\.1:29999"):
-        send_programs(PROGRAMS, "192.0.2.1", timeout=0.2)
+        send_programs(PROGRAMS, "192.0.2.1", SendOptions(timeout=0.2))
     assert time.monotonic() - t0 < 1.0
 
 
@@ -254,7 +252,7 @@ def test_secondary_refused(make_fake: Any) -> None:
     fake = make_fake()
     port = unused_port()
     with pytest.raises(RobotError, match=rf"127\.0\.0\.1:{port} refused .* secondary interface"):
-        send_programs(PROGRAMS, "127.0.0.1", port=port, dashboard_port=fake.dashboard_port)
+        send_programs(PROGRAMS, "127.0.0.1", SendOptions(port, fake.dashboard_port))
     assert "stop" not in fake.commands  # nothing was sent
 
 
@@ -265,10 +263,10 @@ def test_silent_servers_time_out(make_fake: Any) -> None:
         silent.listen(4)
         port = silent.getsockname()[1]
         with pytest.raises(RobotError, match=rf"no greeting from .*{port} within 0.2 s"):
-            send_programs(PROGRAMS, "127.0.0.1", dashboard_port=port, timeout=0.2)
+            send_programs(PROGRAMS, "127.0.0.1", SendOptions(dashboard_port=port, timeout=0.2))
         with pytest.raises(RobotError, match=rf"{port} sent no greeting within 0.2 s"):
             send_programs(
-                PROGRAMS, "127.0.0.1", port=port, dashboard_port=fake.dashboard_port, timeout=0.2
+                PROGRAMS, "127.0.0.1", SendOptions(port, fake.dashboard_port, timeout=0.2)
             )
     assert fake.programs == []
 
@@ -276,9 +274,7 @@ def test_silent_servers_time_out(make_fake: Any) -> None:
 def test_not_a_secondary_interface(make_fake: Any) -> None:
     fake = make_fake()
     with pytest.raises(RobotError, match="does not speak the UR secondary-interface protocol"):
-        send_programs(
-            PROGRAMS, "127.0.0.1", port=fake.dashboard_port, dashboard_port=fake.dashboard_port
-        )
+        send_programs(PROGRAMS, "127.0.0.1", SendOptions(fake.dashboard_port, fake.dashboard_port))
 
 
 def test_dashboard_query(make_fake: Any) -> None:
@@ -301,11 +297,11 @@ def test_bad_arguments() -> None:
     with pytest.raises(ParameterError, match="2 programs"):
         send_programs(PROGRAMS, "127.0.0.1", expected_seconds=[1.0])
     with pytest.raises(ParameterError, match="poll_interval"):
-        send_programs(PROGRAMS, "127.0.0.1", poll_interval=0)
+        send_programs(PROGRAMS, "127.0.0.1", SendOptions(poll_interval=0))
     with pytest.raises(ParameterError, match="timeout"):
         dashboard_query("127.0.0.1", "robotmode", timeout=math.inf)
 
 
 def test_no_programs_is_a_no_op() -> None:
-    report = send_programs([], "127.0.0.1", dashboard_port=unused_port())
+    report = send_programs([], "127.0.0.1", SendOptions(dashboard_port=unused_port()))
     assert report == SendReport(programs=0, completed=0, stopped=False, seconds=report.seconds)

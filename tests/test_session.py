@@ -1,7 +1,6 @@
 from __future__ import annotations
 
 import json
-import re
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -11,13 +10,15 @@ import pytest
 from fake_ur import FakeUR
 
 from chitrakar.devices import session
+from chitrakar.devices.send import SendOptions
 from chitrakar.machine import config, place, plan, urscript
-
-_POSE = re.compile(r"movep\(p\[([^\]]+)\]")
+from chitrakar.machine.urscript import Program
+from chitrakar.machine.urscript_check import check_script
+from chitrakar.machine.urscript_reader import read_programs
 
 
 @pytest.fixture(scope="module")
-def drawing() -> tuple[config.DrawingConfig, list[str], np.ndarray]:
+def drawing() -> tuple[config.DrawingConfig, list[Program], np.ndarray]:
     cfg = config.load_config(robot={"max_moves": 400})
     rng = np.random.default_rng(3)
     angle = np.cumsum(rng.normal(0, 0.8, 1000))
@@ -27,31 +28,35 @@ def drawing() -> tuple[config.DrawingConfig, list[str], np.ndarray]:
     p = plan.plan_motion(xy, speed=m.speed, acceleration=m.acceleration, cornering=m.cornering)
     base = place.sheet_to_base(p.path, cfg.sheet)
     programs = urscript.emit_programs(base, p, cfg, q_start=np.array([0, -1.5, 1.5, -1.5, -1.5, 0]))
-    return cfg, [q.text for q in programs], np.round(base, 6)
+    return cfg, programs, np.round(base, 6)
+
+
+def _text(programs: list[Program]) -> str:
+    return "".join(p.text for p in programs)
 
 
 def _drawn_vertices(texts: list[str], base: np.ndarray) -> list[int]:
     """The vertex index of every movep in ``texts`` (each pose found in the drawing)."""
     out = []
-    for text in texts:
-        for match in _POSE.finditer(text):
-            xyz = np.array([float(v) for v in match.group(1).split(",")[:3]])
+    for program in read_programs("".join(texts)):
+        for move in (m for m in program.motions if m.kind == "movep"):
+            xyz = np.array(move.target[:3])
             hit = np.flatnonzero(np.all(np.abs(base - xyz) < 5e-7, axis=1))
             assert len(hit) >= 1
             out.append(int(hit[-1]) if hit[-1] > 0 else 0)
     return out
 
 
-def _run(fake: FakeUR, programs: list[str], cfg: config.DrawingConfig, state: Path, **kw: Any):  # type: ignore[no-untyped-def]
+def _run(fake: FakeUR, programs: list[Program], cfg: config.DrawingConfig, state: Path, **kw: Any):  # type: ignore[no-untyped-def]
     return session.draw_session(
         programs,
-        "".join(programs),
+        _text(programs),
         "127.0.0.1",
         cfg,
         state_file=state,
-        port=fake.secondary_port,
-        dashboard_port=fake.dashboard_port,
-        poll_interval=0.01,
+        options=SendOptions(
+            port=fake.secondary_port, dashboard_port=fake.dashboard_port, poll_interval=0.01
+        ),
         **kw,
     )
 
@@ -104,19 +109,20 @@ def test_resume_after_a_stop_continues_the_same_line(drawing, tmp_path: Path) ->
     vertex_k = ", ".join(f"{v:.6f}" for v in base[k])
     above_k = ", ".join(f"{v:.6f}" for v in base[k] + [0, 0, cfg.motion.pen_up])
     assert above_k in resumed[4] and vertex_k in resumed[5] and resumed[5].endswith("# touch down")
-    assert urscript.check_script("".join(second_run), cfg) == []
+    assert check_script("".join(second_run), cfg) == []
 
 
 @pytest.mark.parametrize("k", [0, 1, 399, 400, 537, 999])
 def test_resume_at_any_vertex(drawing, k: int) -> None:  # type: ignore[no-untyped-def]
     cfg, programs, base = drawing
-    texts, first = session.resume_programs(programs, k, cfg)
+    resumed, first = session.resume_programs(programs, k, cfg)
+    texts = [p.text for p in resumed]
     ranges = session.program_ranges(programs)
     assert ranges[first].first <= k + 1 <= ranges[first].last
-    before = [v for v in _drawn_vertices(programs, base) if v <= k]
+    before = [v for v in _drawn_vertices([p.text for p in programs], base) if v <= k]
     after = _drawn_vertices(texts, base)
     assert sorted(before + after) == list(range(1, 1001)) and after == list(range(k + 1, 1001))
-    assert urscript.check_script("".join(texts), cfg) == []
+    assert check_script("".join(texts), cfg) == []
     assert texts[0].count("# lift") == 2  # lifted where it stands, and at the program's end
 
 
@@ -150,18 +156,18 @@ def test_resume_refusals(drawing, tmp_path: Path) -> None:  # type: ignore[no-un
     state_file = tmp_path / "s.json"
     with pytest.raises(session.SessionError, match="no session to resume"):
         session.draw_session(
-            programs, "".join(programs), "127.0.0.1", cfg, state_file=state_file, resume=True
+            programs, _text(programs), "127.0.0.1", cfg, state_file=state_file, resume=True
         )
     session.save_state(state_file, session.SessionState("0" * 64, 3, 1000, 1, 400, "stopped"))
     with pytest.raises(session.SessionError, match="another version of the script"):
         session.draw_session(
-            programs, "".join(programs), "127.0.0.1", cfg, state_file=state_file, resume=True
+            programs, _text(programs), "127.0.0.1", cfg, state_file=state_file, resume=True
         )
-    digest = session.script_digest("".join(programs))
+    digest = session.script_digest(_text(programs))
     session.save_state(state_file, session.SessionState(digest, 3, 1000, 3, 1000, "done"))
     with pytest.raises(session.SessionError, match="already finished"):
         session.draw_session(
-            programs, "".join(programs), "127.0.0.1", cfg, state_file=state_file, resume=True
+            programs, _text(programs), "127.0.0.1", cfg, state_file=state_file, resume=True
         )
     # a damaged or edited state file is refused before anything is sent
     damaged = [
@@ -179,7 +185,7 @@ def test_resume_refusals(drawing, tmp_path: Path) -> None:  # type: ignore[no-un
         state_file.write_text(json.dumps({**good, **changes}))
         with pytest.raises(session.SessionError, match=says):
             session.draw_session(
-                programs, "".join(programs), "127.0.0.1", cfg, state_file=state_file, resume=True
+                programs, _text(programs), "127.0.0.1", cfg, state_file=state_file, resume=True
             )
 
 
@@ -230,17 +236,17 @@ def test_the_checker_holds_resume_and_lift_programs_to_the_configuration(drawing
     """The two programs a session adds pass the check, with every rule still applied to them:
     the TCP, the lift height and speeds, no movej, the lift in place only where it belongs."""
     cfg, programs, _ = drawing
-    lift = session.lift_program(cfg)
+    lift = urscript.lift_program(cfg).text
     assert lift.splitlines()[1].strip().startswith("set_tcp(")
-    assert urscript.check_script(lift, cfg) == []
-    texts, _ = session.resume_programs(programs, 537, cfg)
+    assert check_script(lift, cfg) == []
+    texts = [p.text for p in session.resume_programs(programs, 537, cfg)[0]]
     resumed = "".join(texts)
-    assert urscript.check_script(resumed, cfg) == []
+    assert check_script(resumed, cfg) == []
 
     def problems(text: str) -> list[str]:
-        return [p.message for p in urscript.check_script(text, cfg)]
+        return [p.message for p in check_script(text, cfg)]
 
-    here = session.lift_here(cfg)
+    here = urscript.render_move(urscript.lift_here(cfg.motion))
     # a lift-only program only on its own: not before (nor inside) a drawing
     assert any("send it on its own" in m for m in problems(lift + resumed))
     assert any("only in the first program" in m for m in problems(texts[0] + lift))
@@ -256,7 +262,7 @@ def test_the_checker_holds_resume_and_lift_programs_to_the_configuration(drawing
     assert any("above motion.acceleration" in m for m in problems(hard))
     # a resumed drawing: no joint move, and the lift in place only as its first move
     lines = texts[0].splitlines()
-    movej = next(ln for ln in programs[0].splitlines() if ln.strip().startswith("movej("))
+    movej = next(ln for ln in programs[0].text.splitlines() if ln.strip().startswith("movej("))
     with_movej = "\n".join([*lines[:3], movej, *lines[3:]]) + "\n"
     assert any("no movej in a program that lifts" in m for m in problems(with_movej))
     late = "\n".join([*lines[:7], here, *lines[7:]]) + "\n"
@@ -269,13 +275,13 @@ def test_the_checker_holds_resume_and_lift_programs_to_the_configuration(drawing
     )
     # and the reach check still runs: on the original joint move's branch
     q = np.array([float(v) for v in movej.split("[")[1].split("]")[0].split(",")])
-    assert urscript.check_script(resumed, cfg, q_branch=q) == []
+    assert check_script(resumed, cfg, q_branch=q) == []
 
 
 def test_a_resume_that_fails_its_check_sends_nothing(drawing, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     cfg, programs, _ = drawing
     state_file = tmp_path / "s.json"
-    digest = session.script_digest("".join(programs))
+    digest = session.script_digest(_text(programs))
     session.save_state(state_file, session.SessionState(digest, 3, 1000, 1, 537, "stopped"))
     slow = config.load_config(robot={"max_moves": 400}, motion={"approach_speed": 0.01})
     fake = FakeUR(run_polls=1)
@@ -286,6 +292,6 @@ def test_a_resume_that_fails_its_check_sends_nothing(drawing, tmp_path: Path) ->
     finally:
         fake.close()
     # a dry run is not resumed
-    dry = [p.replace("# lift", "") for p in programs]
+    dry = read_programs("".join(p.text.replace("# lift", "") for p in programs))
     with pytest.raises(session.SessionError, match="dry run"):
         session.resume_programs(dry, 537, cfg)

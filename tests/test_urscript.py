@@ -6,7 +6,8 @@ import re
 import numpy as np
 import pytest
 
-from chitrakar.machine import config, place, plan, urscript
+from chitrakar.machine import config, place, plan, urscript, urscript_check
+from chitrakar.machine.urscript_reader import read_programs
 
 
 @pytest.fixture(scope="module")
@@ -56,15 +57,15 @@ def test_chunks_structure_and_moves(setup) -> None:  # type: ignore[no-untyped-d
         p.total_time + 2 * touch_s * len(programs)
     )
     # each program states its planned time; the sender's time-left estimate reads it back
-    from chitrakar.machine.urscript import planned_seconds
-
     for q in programs:
         assert f"  # planned {q.planned_s:.3f} s\n" in q.text
-        assert planned_seconds(q.text) == pytest.approx(q.planned_s, abs=1e-3)
+        [read] = read_programs(q.text)
+        assert read.seconds == pytest.approx(q.planned_s, abs=1e-3)
         unstated = q.text.replace(f"  # planned {q.planned_s:.3f} s\n", "")
-        assert planned_seconds(unstated) > 0  # older scripts: estimated from the moves
+        [older] = read_programs(unstated)
+        assert older.planned_s is None and older.seconds > 0  # estimated from the moves
     # (the joint configuration here is made up: the kinematic check is in test_hostile.py)
-    assert urscript.check_script(text, cfg, kinematics=False) == []
+    assert urscript_check.check_script(text, cfg, kinematics=False) == []
 
 
 def test_blends_are_bounded_and_never_overlap(setup) -> None:  # type: ignore[no-untyped-def]
@@ -83,11 +84,11 @@ def test_checker_rejects_overlapping_blends_and_out_of_sheet(setup) -> None:  # 
     lines = text.splitlines()
     i = next(k for k, ln in enumerate(lines) if "movep" in ln and "r=0.0000" in ln and k > 10)
     lines[i] = re.sub(r"r=[0-9.]+\)", "r=0.050000)", lines[i])
-    problems = urscript.check_script("\n".join(lines) + "\n", cfg, kinematics=False)
+    problems = urscript_check.check_script("\n".join(lines) + "\n", cfg, kinematics=False)
     assert any("exceeds 0.45" in p.message for p in problems)
     assert any("overlaps" in p.message for p in problems)
     far = re.sub(r"movep\(p\[[0-9.-]+,", "movep(p[1.900000,", text, count=1)
-    far_problems = urscript.check_script(far, cfg, kinematics=False)
+    far_problems = urscript_check.check_script(far, cfg, kinematics=False)
     assert any("outside the sheet box" in p.message for p in far_problems)
     for bad, message in [
         (text.replace("end\n", ""), "not closed"),
@@ -98,7 +99,7 @@ def test_checker_rejects_overlapping_blends_and_out_of_sheet(setup) -> None:  # 
         (text + "# caf\u00e9\n", "non-ASCII"),
         (text.replace("3.141593", "3.0", 1), "orientation"),
     ]:
-        found = urscript.check_script(bad, cfg, kinematics=False)
+        found = urscript_check.check_script(bad, cfg, kinematics=False)
         assert any(message in p.message for p in found), message
 
 
@@ -110,5 +111,5 @@ def test_dry_run_is_lifted_everywhere(setup) -> None:  # type: ignore[no-untyped
     ]
     assert min(zs) == pytest.approx(cfg.motion.pen_up)
     assert "touch down" not in dry[0].text and "# lift" not in dry[-1].text
-    report = urscript.inspect_script("".join(d.text for d in dry), cfg, kinematics=False)
+    report = urscript_check.inspect_script("".join(d.text for d in dry), cfg, kinematics=False)
     assert report.problems == [] and report.pen_up_only(cfg)

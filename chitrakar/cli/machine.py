@@ -237,7 +237,7 @@ def check(script: Path, config_path: Path | None) -> None:
       joints below 180 deg/s at the commanded speeds.
     """
     from ..machine.config import load_config
-    from ..machine.urscript import inspect_script
+    from ..machine.urscript_check import inspect_script
 
     text = _read_script(script)
     report = inspect_script(text, load_config(config_path))
@@ -364,7 +364,7 @@ def send(
     nothing is resumed automatically.
     """
     from ..machine.config import load_config
-    from ..machine.urscript import inspect_script
+    from ..machine.urscript_check import inspect_script
 
     config = load_config(config_path)
     text = _read_script(script)
@@ -379,22 +379,22 @@ def send(
             f"{checked.lowest * 1000:.1f} mm above the paper (a dry run stays "
             f"{config.motion.pen_up * 1000:g} mm above it); plan it with --dry-run"
         )
-    from ..machine.urscript import planned_seconds, split_programs
+    from ..machine.urscript_reader import read_programs
 
-    programs = split_programs(text)
+    programs = read_programs(text)
     host = host or config.robot.host
     if not host:
         raise ChitrakarError("no robot host: give --host or set [robot] host in the config")
     if resume and checked.pen_up_only(config):
         raise ChitrakarError("a dry run is not resumed: send it again from the start")
-    expected = [planned_seconds(p) for p in programs]
+    expected = [p.seconds for p in programs]
     resumed: Any = False
     if resume:
         from ..devices import session
 
         # what is left, not the whole drawing: the session sends exactly this
         left = resumed = session.plan_resume(
-            programs, text, config, state_file or session.state_path(script), expected
+            programs, text, config, state_file or session.state_path(script)
         )
         _say(
             f"resuming at vertex {left.vertex:,}: {len(left.programs)} of {len(programs)} "
@@ -413,12 +413,16 @@ def send(
     }
     again = ["chitrakar", "send", str(script), "--resume"]
     again += [str(a) for k, v in given.items() if v is not None for a in (k, v)]
-    report, state = _send_session(
-        script, text, programs, host, config, expected, resumed, state_file, shlex.join(again),
+    from ..devices.send import SendOptions
+
+    options = SendOptions(
         port=config.robot.port if port is None else port,
         dashboard_port=config.robot.dashboard_port if dashboard_port is None else dashboard_port,
         poll_interval=poll_interval,
-    )  # fmt: skip
+    )
+    report, state = _send_session(
+        script, text, programs, host, config, options, resumed, state_file, shlex.join(again)
+    )
     where = f"vertex {state.acknowledged:,} of {state.vertices:,}"
     try:
         _say(
@@ -453,14 +457,13 @@ def _restore_ctrl_z(previous: Any) -> None:
 def _send_session(
     script: Path,
     text: str,
-    programs: list[str],
+    programs: list[Any],
     host: str,
     config: Any,
-    expected: list[float],
+    options: Any,
     resume: Any,
     state_file: Path | None,
     resume_command: str,
-    **ports: Any,
 ) -> Any:
     """Run :func:`chitrakar.session.draw_session` with a progress bar over the moves,
     Ctrl-Z as pause / play, and any of STOP_SIGNALS as stop (the robot first, then the pen
@@ -517,11 +520,10 @@ def _send_session(
             host,
             config,
             state_file=state_file or session.state_path(script),
+            options=options,
             resume=resume,
-            expected_seconds=expected,
             control=control,
             on_progress=progress,
-            **ports,
         )
     finally:
         if threading.current_thread() is threading.main_thread():

@@ -10,8 +10,8 @@ program sent while another runs replaces it). A safety stop ends the run with a
 unpaused or sent again automatically. An answer we cannot read (a safety status or program
 state we do not know) counts as unsafe. Any other failure once a program was sent (a lost
 connection, a timeout) sends ``stop`` on a fresh dashboard connection, retried for
-``stop_timeout`` seconds, and the error says whether the robot was stopped or may still be
-moving.
+``SendOptions.stop_timeout`` seconds, and the error says whether the robot was stopped or may
+still be moving.
 """
 
 from __future__ import annotations
@@ -44,6 +44,45 @@ MAY_BE_MOVING = (
 
 
 @dataclass(frozen=True)
+class SendOptions:
+    """How a controller is reached and watched: its ports, and the bounds of every wait.
+
+    Attributes
+    ----------
+    port, dashboard_port : int
+        Secondary client interface and dashboard server ports.
+    timeout : float
+        Seconds allowed for every connect, greeting, send and dashboard answer.
+    poll_interval : float
+        Seconds between polls of the program and safety state.
+    start_timeout : float
+        Seconds a sent program may take to start running.
+    stop_timeout : float
+        Seconds to keep trying to reconnect to the dashboard server and stop the robot, when
+        a run ends early (stop requested, Ctrl-C, a lost connection...).
+    """
+
+    port: int = SECONDARY_PORT
+    dashboard_port: int = DASHBOARD_PORT
+    timeout: float = 5.0
+    poll_interval: float = 0.2
+    start_timeout: float = 10.0
+    stop_timeout: float = 10.0
+
+    def check(self) -> None:
+        """Raise ParameterError for a wait that is not a positive number or a port outside
+        1..65535."""
+        check_seconds(
+            timeout=self.timeout,
+            poll_interval=self.poll_interval,
+            start_timeout=self.start_timeout,
+            stop_timeout=self.stop_timeout,
+        )
+        check_port(self.port, "port")
+        check_port(self.dashboard_port, "dashboard_port")
+
+
+@dataclass(frozen=True)
 class SendReport:
     """What :func:`send_programs` did."""
 
@@ -56,16 +95,11 @@ class SendReport:
 def send_programs(
     programs: Sequence[str],
     host: str,
+    options: SendOptions | None = None,
     *,
-    port: int = SECONDARY_PORT,
-    dashboard_port: int = DASHBOARD_PORT,
-    timeout: float = 5.0,
-    poll_interval: float = 0.2,
-    start_timeout: float = 10.0,
     expected_seconds: Sequence[float] | None = None,
     on_progress: Callable[[int, int, float, float], None] | None = None,
     stop_event: threading.Event | None = None,
-    stop_timeout: float = 10.0,
     on_pose: Callable[[int, tuple[float, float, float]], None] | None = None,
 ) -> SendReport:
     """Run ``programs`` on the controller at ``host``, one after another, each to its end.
@@ -83,14 +117,8 @@ def send_programs(
         (the controller runs a program only once it has seen it).
     host : str
         Controller address.
-    port, dashboard_port : int
-        Secondary client interface and dashboard server ports.
-    timeout : float
-        Seconds allowed for every connect, greeting, send and dashboard answer.
-    poll_interval : float
-        Seconds between polls of the program and safety state.
-    start_timeout : float
-        Seconds a sent program may take to start running.
+    options : SendOptions, optional
+        Ports and waits (the defaults: the standard ports, 5 s answers, a poll every 0.2 s).
     expected_seconds : sequence of float, optional
         Planned duration of each program, for the estimate of the time left.
     on_progress : callable, optional
@@ -102,9 +130,6 @@ def send_programs(
     stop_event : threading.Event, optional
         Set it (from another thread, from ``on_progress`` or from a signal handler) to stop:
         the dashboard ``stop`` command is sent and a report with ``stopped=True`` is returned.
-    stop_timeout : float
-        Seconds to keep trying to reconnect to the dashboard server and stop the robot, when
-        a run ends early (stop requested, Ctrl-C, a lost connection...).
     on_pose : callable, optional
         ``on_pose(index, (x, y, z))`` after each poll at which the secondary stream has
         reported the tool position (its cartesian info, metres in the base frame).
@@ -118,7 +143,7 @@ def send_programs(
     RobotError
         The controller cannot be reached or does not answer within ``timeout`` (the message
         names ``host:port``); a program is already running; a program did not start within
-        ``start_timeout``; the controller reported a runtime error; or the robot left the
+        ``options.start_timeout``; the controller reported a runtime error; or the robot left the
         normal safety state (protective stop, emergency stop...). On a safety stop the robot is
         left as it is, to be cleared on the teach pendant; on the other errors, once a program
         has been sent, ``stop`` is sent as a precaution (a late start must not move the arm
@@ -134,14 +159,8 @@ def send_programs(
     if isinstance(programs, str):
         raise ParameterError("programs must be a sequence of program texts, not one string")
     data = [_encode_program(text, k) for k, text in enumerate(programs)]
-    check_seconds(
-        timeout=timeout,
-        poll_interval=poll_interval,
-        start_timeout=start_timeout,
-        stop_timeout=stop_timeout,
-    )
-    check_port(port, "port")
-    check_port(dashboard_port, "dashboard_port")
+    options = options or SendOptions()
+    options.check()
     expected: list[float] | None = None
     if expected_seconds is not None:
         expected = [float(s) for s in expected_seconds]
@@ -153,20 +172,7 @@ def send_programs(
             raise ParameterError("expected_seconds must be finite and non-negative")
     if not data:
         return SendReport(programs=0, completed=0, stopped=False, seconds=0.0)
-    run = _Run(
-        data,
-        host,
-        port=port,
-        dashboard_port=dashboard_port,
-        timeout=timeout,
-        poll_interval=poll_interval,
-        start_timeout=start_timeout,
-        expected=expected,
-        on_progress=on_progress,
-        stop_event=stop_event,
-        stop_timeout=stop_timeout,
-        on_pose=on_pose,
-    )
+    run = _Run(data, host, options, expected, on_progress, stop_event, on_pose)
     try:
         run.execute()
     except _StopRequested:
@@ -226,26 +232,15 @@ class _Run:
         self,
         data: list[bytes],
         host: str,
-        *,
-        port: int,
-        dashboard_port: int,
-        timeout: float,
-        poll_interval: float,
-        start_timeout: float,
+        options: SendOptions,
         expected: list[float] | None,
         on_progress: Callable[[int, int, float, float], None] | None,
         stop_event: threading.Event | None,
-        stop_timeout: float,
-        on_pose: Callable[[int, tuple[float, float, float]], None] | None = None,
+        on_pose: Callable[[int, tuple[float, float, float]], None] | None,
     ) -> None:
         self.data = data
-        self.stop_timeout = stop_timeout
         self.host = host
-        self.port = port
-        self.dashboard_port = dashboard_port
-        self.timeout = timeout
-        self.poll_interval = poll_interval
-        self.start_timeout = start_timeout
+        self.options = options
         self.expected = expected
         self.on_progress = on_progress
         self.on_pose = on_pose
@@ -271,7 +266,7 @@ class _Run:
         )
 
     def execute(self) -> None:
-        self.dashboard = Dashboard(self.host, self.dashboard_port, self.timeout)
+        self.dashboard = Dashboard(self.host, self.options.dashboard_port, self.options.timeout)
         self.check_safety(0, None, before=True)
         answer, state = self.program_state()
         if state in ACTIVE_STATES:
@@ -285,7 +280,7 @@ class _Run:
             self.completed += 1
 
     def run_one(self, k: int, data: bytes) -> None:
-        secondary = Secondary(self.host, self.port, self.timeout)
+        secondary = Secondary(self.host, self.options.port, self.options.timeout)
         try:
             self.sent += 1  # counted before sendall: a half-sent program may still run
             secondary.send(data)
@@ -299,14 +294,14 @@ class _Run:
                     started = True
                 elif started or secondary.seen_running:
                     # ended; a runtime exception may trail the state change by a package
-                    secondary.pump(min(self.poll_interval, 0.1))
+                    secondary.pump(min(self.options.poll_interval, 0.1))
                     self.check_exception(k, secondary)
                     break
-                elif time.monotonic() - sent_at > self.start_timeout:
+                elif time.monotonic() - sent_at > self.options.start_timeout:
                     raise RobotError(self.not_started(k, answer, secondary))
                 self.progress(k, time.monotonic() - sent_at)
                 self.report_pose(k, secondary)
-                self.wait(secondary, self.poll_interval)
+                self.wait(secondary, self.options.poll_interval)
             self.durations.append(time.monotonic() - sent_at)
         finally:
             secondary.close()
@@ -317,7 +312,7 @@ class _Run:
 
     def program_state(self) -> tuple[str, str]:
         answer = self.query("programState")
-        return answer, parse_program_state(answer, self.host, self.dashboard_port)
+        return answer, parse_program_state(answer, self.host, self.options.dashboard_port)
 
     def check_safety(self, k: int, secondary: Secondary | None, *, before: bool = False) -> None:
         if self.safety_command is not None:
@@ -335,8 +330,8 @@ class _Run:
                 where = "nothing was sent" if before else f"at program {k + 1}/{len(self.data)}"
                 raise RobotError(
                     f"unrecognised answer {answer!r} to {self.safety_command!r} from the "
-                    f"dashboard server at {self.host}:{self.dashboard_port}: the robot's safety "
-                    f"state is unknown, so it counts as unsafe ({where})"
+                    f"dashboard server at {self.host}:{self.options.dashboard_port}: the robot's "
+                    f"safety state is unknown, so it counts as unsafe ({where})"
                 )
             if status not in SAFE_STATES:
                 raise self.safety_error(k, describe_safety(status), answer, before)
@@ -346,13 +341,13 @@ class _Run:
             self.safety_command is None
             and secondary is not None
             and not secondary.mode_seen
-            and time.monotonic() - self.sent_at > self.start_timeout
+            and time.monotonic() - self.sent_at > self.options.start_timeout
         ):
             # neither dashboard command is understood and the stream says nothing either
             raise RobotError(
                 f"no safety status from {self.host}: its dashboard server understands neither "
                 "safetystatus nor safetymode and its secondary interface sent no robot mode "
-                f"data within {self.start_timeout:g} s, so the robot counts as unsafe (at "
+                f"data within {self.options.start_timeout:g} s, so the robot counts as unsafe (at "
                 f"program {k + 1}/{len(self.data)})"
             )
 
@@ -387,13 +382,13 @@ class _Run:
             return (
                 f"the connection to {secondary.where} was closed after program "
                 f"{k + 1}/{len(self.data)} was sent, and the program did not start within "
-                f"{self.start_timeout:g} s ({answer}; {mode}): check the network and the "
+                f"{self.options.start_timeout:g} s ({answer}; {mode}): check the network and the "
                 "controller's log on the teach pendant"
             )
         return (
             f"the controller did not start program {k + 1}/{len(self.data)} within "
-            f"{self.start_timeout:g} s ({answer}; {mode}): check that the arm is powered on "
-            "with its brakes released and, on e-Series, in Remote Control, and read the log "
+            f"{self.options.start_timeout:g} s ({answer}; {mode}): check that the arm is powered "
+            "on with its brakes released and, on e-Series, in Remote Control, and read the log "
             "on the teach pendant"
         )
 
@@ -433,7 +428,7 @@ class _Run:
             raise _StopRequested
 
     def stop_robot(self) -> str:
-        """Send ``stop`` on a fresh dashboard connection, retried for ``stop_timeout`` s.
+        """Send ``stop`` on a fresh dashboard connection, retried for ``options.stop_timeout``.
 
         Returns how it ended (``"the robot was stopped"``, or no program was running any
         more); raises RobotError, saying that the arm may still be moving, if it could not.
@@ -441,11 +436,11 @@ class _Run:
         # a fresh connection: Ctrl-C may have come between a query and its answer, or the
         # connection may be what failed
         self.close()
-        deadline = time.monotonic() + self.stop_timeout
+        deadline = time.monotonic() + self.options.stop_timeout
         attempts = 0
         while True:
             attempts += 1
-            timeout = max(0.05, min(self.timeout, deadline - time.monotonic()))
+            timeout = max(0.05, min(self.options.timeout, deadline - time.monotonic()))
             try:
                 return self._stop_once(timeout)
             except RobotError as exc:
@@ -455,17 +450,17 @@ class _Run:
             time.sleep(_STOP_RETRY)
         raise RobotError(
             f"could not stop the robot ({failure}; {attempts} attempt(s) in "
-            f"{self.stop_timeout:g} s): {MAY_BE_MOVING}"
+            f"{self.options.stop_timeout:g} s): {MAY_BE_MOVING}"
         ) from failure
 
     def _stop_once(self, timeout: float) -> str:
-        with Dashboard(self.host, self.dashboard_port, timeout) as dashboard:
+        with Dashboard(self.host, self.options.dashboard_port, timeout) as dashboard:
             answer = dashboard.query("stop")
             if answer.lower().startswith("stopped"):
                 return "the robot was stopped"
             # "Failed to execute: stop" also comes when nothing runs any more
             state = dashboard.query("programState")
-        if parse_program_state(state, self.host, self.dashboard_port) in ACTIVE_STATES:
+        if parse_program_state(state, self.host, self.options.dashboard_port) in ACTIVE_STATES:
             raise RobotError(f"the controller did not stop the program ({answer}; {state})")
         return "no program was running any more"
 

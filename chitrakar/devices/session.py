@@ -21,10 +21,14 @@ this module's policy:
   the rest after (what was drawn between the acknowledged vertex and the stop, at most a
   segment or two when the position is streamed, is drawn again on the same line). A dry run
   is not resumed.
-* **Checked**: the programs a resume sends, and the lift program, pass
-  :func:`chitrakar.machine.urscript.check_script` (the resume and lift-only shapes it accepts, under
-  the same TCP, speed, height and reach rules) before they are sent; the resumed poses are
-  checked on the IK branch of the original script's joint move.
+* **Written and checked in one place**: the programs come as
+  :class:`~chitrakar.machine.urscript.Program` records (the drawing's, from the emitter or read
+  back from its file); the resume and lift programs are written by the same emitter
+  (:func:`~chitrakar.machine.urscript.resume_program`,
+  :func:`~chitrakar.machine.urscript.lift_program`) and pass
+  :func:`chitrakar.machine.urscript_check.check_script` (the resume and lift-only shapes it
+  accepts, under the same TCP, speed, height and reach rules) before they are sent; the resumed
+  poses are checked on the IK branch of the original script's joint move.
 * **Progress per move**: the move the arm was last seen at (or, before the stream has said,
   an estimate from the planned time of each move: length / commanded speed), and the time
   left.
@@ -35,7 +39,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import re
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -46,13 +49,12 @@ import numpy as np
 
 from ..errors import ChitrakarError, RobotError
 from ..machine.config import DrawingConfig
-from ..machine.urscript import check_script, touch_acceleration
-from .send import SendReport, send_programs
+from ..machine.urscript import LIFT, TOUCH_DOWN, Move, Program, Span, lift_program, resume_program
+from ..machine.urscript_check import check_script
+from .send import SendOptions, SendReport, send_programs
 from .ur import dashboard_query
 
 STATE_FORMAT = "chitrakar-session"
-_RANGE = re.compile(r"program (\d+) of (\d+), vertices (\d+)\.\.(\d+) of (\d+)")
-_POSE = re.compile(r"p\[([^\]]+)\]")
 
 
 class SessionError(ChitrakarError):
@@ -143,68 +145,41 @@ def _check_fields(path: Path, state: SessionState) -> None:
         raise SessionError(f"{path}: a damaged session state ({problem}); send the script anew")
 
 
-@dataclass(frozen=True)
-class ProgramRange:
-    """Program ``index`` (0-based) draws the moves to vertices ``first..last``."""
-
-    index: int
-    first: int
-    last: int
-
-
-def program_ranges(programs: Sequence[str]) -> list[ProgramRange]:
-    """The vertex range of each program, from the emitter's header comment."""
+def program_ranges(programs: Sequence[Program]) -> list[Span]:
+    """The vertex range of each program, as its header states."""
     out = []
-    for k, text in enumerate(programs):
-        match = _RANGE.search(text)
-        if not match:
+    for k, program in enumerate(programs):
+        if program.span is None:
             raise SessionError(
                 f"program {k + 1} has no 'vertices a..b of n' comment: not one of ours"
             )
-        out.append(ProgramRange(k, int(match.group(3)), int(match.group(4))))
+        out.append(program.span)
     return out
 
 
-def vertex_lines(programs: Sequence[str]) -> dict[int, str]:
-    """The move line that reaches each vertex: ``movep`` lines, and the touch-down that
+def vertex_moves(programs: Sequence[Program]) -> dict[int, Move]:
+    """The move that reaches each vertex: the ``movep`` moves, and the touch-down that
     reaches each program's start vertex (vertex 0, and each seam)."""
-    out: dict[int, str] = {}
-    for rng, text in zip(program_ranges(programs), programs, strict=True):
-        lines = text.splitlines()
-        down = [ln for ln in lines if ln.rstrip().endswith("# touch down")]
+    out: dict[int, Move] = {}
+    for k, (span, program) in enumerate(zip(program_ranges(programs), programs, strict=True)):
+        down = [m for m in program.motions if m.comment == TOUCH_DOWN]
         if down:
-            out.setdefault(rng.first - 1, down[0])
-        moves = [ln for ln in lines if ln.strip().startswith("movep(")]
-        if len(moves) != rng.last - rng.first + 1:
-            raise SessionError(f"program {rng.index + 1} does not have the moves it states")
-        for i, line in enumerate(moves):
-            out[rng.first + i] = line
+            out.setdefault(span.first - 1, down[0])
+        moves = [m for m in program.motions if m.kind == "movep"]
+        if len(moves) != span.last - span.first + 1:
+            raise SessionError(f"program {k + 1} does not have the moves it states")
+        for i, move in enumerate(moves):
+            out[span.first + i] = move
     return out
 
 
-def lift_here(config: DrawingConfig) -> str:
-    """The statement that lifts the pen straight up by ``pen_up`` from wherever the arm
-    stands, at the touch-down's speed and acceleration."""
-    m = config.motion
-    return (
-        f"  movel(pose_add(get_actual_tcp_pose(), p[0, 0, {m.pen_up:.6f}, 0, 0, 0]), "
-        f"a={touch_acceleration(m):.4f}, v={m.approach_speed:.4f})  # lift here"
-    )
-
-
-def _set_tcp(config: DrawingConfig) -> str:
-    return "  set_tcp(p[{:.6f}, {:.6f}, {:.6f}, {:.6f}, {:.6f}, {:.6f}])".format(*config.tool.tcp)
-
-
-def lift_program(config: DrawingConfig) -> str:
-    """A one-move program (after the configured TCP): the pen lifted by ``pen_up`` where it
-    stands."""
-    return f"def chitrakar_lift():\n{_set_tcp(config)}\n{lift_here(config)}\nend\n"
+def _lifts(program: Program) -> list[Move]:
+    return [m for m in program.motions if m.comment == LIFT]
 
 
 def resume_programs(
-    programs: Sequence[str], vertex: int, config: DrawingConfig
-) -> tuple[list[str], int]:
+    programs: Sequence[Program], vertex: int, config: DrawingConfig
+) -> tuple[list[Program], int]:
     """The programs that continue the drawing from ``vertex``, and the index of the first
     original program they replace.
 
@@ -215,32 +190,14 @@ def resume_programs(
     total = ranges[-1].last
     if not 0 <= vertex < total:
         raise SessionError(f"cannot resume at vertex {vertex}: the drawing has 0..{total - 1}")
-    if not all(re.search(r"# lift\s*$", text, re.MULTILINE) for text in programs):
+    if not all(_lifts(program) for program in programs):
         raise SessionError("a dry run (the pen never down) is not resumed: send it again")
-    lines = vertex_lines(programs)
-    j = next(r for r in ranges if r.first <= vertex + 1 <= r.last)
-    m = config.motion
-    text = programs[j.index].splitlines()
-    pose = _POSE.search(lines[vertex])
-    assert pose is not None
-    xyz = [float(v) for v in pose.group(1).split(",")]
-    lift = config.sheet.axes[2] * m.pen_up
-    above = ", ".join(f"{v:.6f}" for v in (*(np.array(xyz[:3]) + lift), *xyz[3:]))
-    at = ", ".join(f"{v:.6f}" for v in xyz)
-    body = [
-        f"def chitrakar_resume_{j.index + 1:03d}():",
-        f"  # chitrakar: resume at vertex {vertex}, program {j.index + 1} of {len(programs)}, "
-        f"vertices {vertex + 1}..{j.last} of {total}",
-        _set_tcp(config),
-        lift_here(config),
-        f"  movel(p[{above}], a={m.acceleration:.4f}, v={m.travel_speed:.4f})  # above vertex "
-        f"{vertex}",
-        f"  movel(p[{at}], a={touch_acceleration(m):.4f}, v={m.approach_speed:.4f})  # touch down",
-        *(lines[i] for i in range(vertex + 1, j.last + 1)),
-        next(ln for ln in reversed(text) if ln.rstrip().endswith("# lift")),
-        "end",
-    ]
-    return ["\n".join(body) + "\n", *programs[j.index + 1 :]], j.index
+    moves = vertex_moves(programs)
+    j = next(k for k, r in enumerate(ranges) if r.first <= vertex + 1 <= r.last)
+    span = Span(j + 1, len(programs), vertex + 1, ranges[j].last, total)
+    rest = [moves[i] for i in range(vertex + 1, span.last + 1)]
+    first = resume_program(moves[vertex], rest, _lifts(programs[j])[-1], span, config)
+    return [first, *programs[j + 1 :]], j
 
 
 @dataclass(frozen=True)
@@ -283,43 +240,25 @@ class SessionControl:
         return out
 
 
-def _move_times(programs: Sequence[str]) -> list[np.ndarray]:
-    """Estimated seconds per movep of each program (length / commanded speed)."""
-    out = []
-    for text in programs:
-        moves = re.findall(r"move[pl]\(p\[([^\]]+)\][^v]*v=([0-9.eE+-]+)", text)
-        if len(moves) < 2:
-            out.append(np.zeros(0))
-            continue
-        pts = np.array([[float(x) for x in m[0].split(",")[:3]] for m in moves])
-        speeds = np.array([float(m[1]) for m in moves[1:]])
-        out.append(np.linalg.norm(np.diff(pts, axis=0), axis=1) / np.maximum(speeds, 1e-3))
-    return out
-
-
-def _targets(text: str) -> np.ndarray:
-    """The positions (m) the ``movep`` lines of a program go to, in order."""
-    poses = [m.split(",")[:3] for m in re.findall(r"movep\(p\[([^\]]+)\]", text)]
+def _targets(program: Program) -> np.ndarray:
+    """The positions (m) the ``movep`` moves of a program go to, in order."""
+    poses = [m.target[:3] for m in program.motions if m.kind == "movep"]
     return np.array(poses, float).reshape(-1, 3)
 
 
 @dataclass(frozen=True)
 class Resumption:
     """What resuming a session sends: from ``vertex``, ``programs`` (the first new, replacing
-    original program ``first``), and their planned ``seconds`` when the originals' were given."""
+    original program ``first``), and their planned ``seconds``."""
 
     vertex: int
     first: int
-    programs: list[str]
-    seconds: list[float] | None
+    programs: list[Program]
+    seconds: list[float]
 
 
 def plan_resume(
-    programs: Sequence[str],
-    script_text: str,
-    config: DrawingConfig,
-    state_file: Path,
-    expected_seconds: Sequence[float] | None = None,
+    programs: Sequence[Program], script_text: str, config: DrawingConfig, state_file: Path
 ) -> Resumption:
     """The programs that resume the session in ``state_file`` from its last acknowledged
     vertex, checked (what :func:`draw_session` sends with ``resume``).
@@ -343,36 +282,31 @@ def plan_resume(
     start_vertex = previous.acknowledged
     to_send, first = resume_programs(programs, start_vertex, config)
     _check_resumed(to_send, programs, config)
-    seconds = None
-    if expected_seconds is not None:
-        expected = list(expected_seconds)
-        done = (start_vertex - ranges[first].first + 1) / (
-            ranges[first].last - ranges[first].first + 1
-        )
-        seconds = [expected[first] * (1 - done), *expected[first + 1 :]]
+    expected = [program.seconds for program in programs]
+    done = (start_vertex - ranges[first].first + 1) / (ranges[first].last - ranges[first].first + 1)
+    seconds = [expected[first] * (1 - done), *expected[first + 1 :]]
     return Resumption(start_vertex, first, to_send, seconds)
 
 
 def draw_session(
-    programs: Sequence[str],
+    programs: Sequence[Program],
     script_text: str,
     host: str,
     config: DrawingConfig,
     *,
     state_file: Path,
+    options: SendOptions | None = None,
     resume: bool | Resumption = False,
-    port: int | None = None,
-    dashboard_port: int | None = None,
-    poll_interval: float = 0.2,
-    expected_seconds: Sequence[float] | None = None,
     control: SessionControl | None = None,
     on_progress: Callable[[MoveProgress], None] | None = None,
-    timeout: float = 5.0,
 ) -> tuple[SendReport, SessionState]:
     """Draw ``programs`` (the programs of ``script_text``) as a session kept in ``state_file``.
 
-    With ``resume``, continue the session in ``state_file`` from its last acknowledged vertex
-    (``True``; or the :func:`plan_resume` a caller has made already, which is not made again).
+    ``options`` are the controller's ports and waits (by default the configured robot's
+    ports). The time left is estimated from each program's planned seconds
+    (:attr:`~chitrakar.machine.urscript.Program.seconds`). With ``resume``, continue the
+    session in ``state_file`` from its last acknowledged vertex (``True``; or the
+    :func:`plan_resume` a caller has made already, which is not made again).
 
     Raises
     ------
@@ -385,16 +319,17 @@ def draw_session(
     ranges = program_ranges(programs)
     total = ranges[-1].last
     digest = script_digest(script_text)
-    port = port or config.robot.port
-    dashboard_port = dashboard_port or config.robot.dashboard_port
-    expected = list(expected_seconds) if expected_seconds is not None else None
+    options = options or SendOptions(
+        port=config.robot.port, dashboard_port=config.robot.dashboard_port
+    )
+    expected = [program.seconds for program in programs]
     start_vertex, first = 0, 0
     to_send = list(programs)
     if resume:
         plan = (
             resume
             if isinstance(resume, Resumption)
-            else plan_resume(programs, script_text, config, state_file, expected)
+            else plan_resume(programs, script_text, config, state_file)
         )
         start_vertex, first, to_send, expected = (
             plan.vertex,
@@ -405,14 +340,12 @@ def draw_session(
     # the vertex each sent program starts and ends at, and its moves' planned times
     last_vertex = [ranges[first + k].last for k in range(len(to_send))]
     first_vertex = [start_vertex, *last_vertex[:-1]]
-    move_times = _move_times(to_send)
-    if expected is None:
-        expected = [float(t.sum()) for t in move_times]
+    move_times = [program.move_seconds() for program in to_send]
     state = SessionState(digest, len(programs), total, 0, start_vertex, "running")
     save_state(state_file, state)
     control = control or SessionControl()
     # the robot's reported tool position, matched to the vertices of the program under way
-    targets = [_targets(text) for text in to_send]
+    targets = [_targets(program) for program in to_send]
     cursor = [0] * len(to_send)
     tracked: dict[int, int] = {}  # program index -> the vertex the arm was last seen at
     tolerance = max(2 * config.motion.blend, 1e-3)
@@ -448,12 +381,13 @@ def draw_session(
             acknowledge(last_vertex[index - 1], force=True)
         for request in control.take():
             command = "pause" if request == "pause" else "play"
-            answer = dashboard_query(host, command, port=dashboard_port, timeout=timeout)
+            answer = dashboard_query(
+                host, command, port=options.dashboard_port, timeout=options.timeout
+            )
             control.paused = request == "pause" and not answer.lower().startswith("failed")
             state = replace(state, status="paused" if control.paused else "running")
             save_state(state_file, state)
         if on_progress is not None:
-            assert expected is not None
             # send_programs' left = the rest of this program + the later ones, as planned
             in_program = max(0.0, expected[index] - (left - math.fsum(expected[index + 1 :])))
             times = move_times[index]
@@ -463,22 +397,19 @@ def draw_session(
 
     try:
         report = send_programs(
-            to_send,
+            [program.text for program in to_send],
             host,
-            port=port,
-            dashboard_port=dashboard_port,
-            poll_interval=poll_interval,
+            options,
             expected_seconds=expected,
             on_progress=progress,
             stop_event=control.stop_event,
-            timeout=timeout,
             on_pose=pose,
         )
     except KeyboardInterrupt:
         # send_programs has stopped the program: lift the pen, keep the vertex
         state = replace(state, status="stopped", message="interrupted (Ctrl-C)")
         save_state(state_file, state)
-        _lift(host, config, port, dashboard_port, timeout, poll_interval)
+        _lift(host, config, options)
         raise
     except RobotError as exc:
         state = replace(state, status="failed", message=str(exc))
@@ -492,46 +423,34 @@ def draw_session(
         state = replace(state, status="stopped", message="stopped")
         save_state(state_file, state)
         if report.programs:  # nothing sent, nothing of ours moved: no lift either
-            _lift(host, config, port, dashboard_port, timeout, poll_interval)
+            _lift(host, config, options)
     else:
         state = replace(state, status="done", acknowledged=total)
         save_state(state_file, state)
     return report, state
 
 
-def _check_resumed(to_send: Sequence[str], programs: Sequence[str], config: DrawingConfig) -> None:
+def _check_resumed(
+    to_send: Sequence[Program], programs: Sequence[Program], config: DrawingConfig
+) -> None:
     """The programs of a resume pass the checker, their poses on the IK branch of the
     original script's joint move (the arm drew on it, and a stop keeps it there)."""
-    joints = re.search(r"^\s*movej\(\[([^\]]+)\]", programs[0], re.MULTILINE)
-    q_branch = np.array([float(v) for v in joints.group(1).split(",")]) if joints else None
-    problems = check_script("".join(to_send), config, q_branch=q_branch)
+    joints = next((m for m in programs[0].motions if m.kind == "movej"), None)
+    q_branch = np.array(joints.target) if joints is not None else None
+    problems = check_script("".join(p.text for p in to_send), config, q_branch=q_branch)
     if problems:
         raise SessionError(f"the resumed programs fail their check ({problems[0]}); not sent")
 
 
-def _lift(
-    host: str,
-    config: DrawingConfig,
-    port: int,
-    dashboard_port: int,
-    timeout: float,
-    poll_interval: float,
-) -> None:
+def _lift(host: str, config: DrawingConfig, options: SendOptions) -> None:
     """After our stop: lift the pen straight up where it stands."""
-    program = lift_program(config)
+    program = lift_program(config).text
     problems = check_script(program, config)
     if problems:  # never expected: the session and the checker disagree
         raise RobotError(
             f"stopped, but the lift program fails its check ({problems[0]}): lift it by hand"
         )
     try:
-        send_programs(
-            [program],
-            host,
-            port=port,
-            dashboard_port=dashboard_port,
-            timeout=timeout,
-            poll_interval=poll_interval,
-        )
+        send_programs([program], host, options)
     except RobotError as exc:
         raise RobotError(f"stopped, but could not lift the pen ({exc}): lift it by hand") from exc

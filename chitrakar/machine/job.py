@@ -21,7 +21,8 @@ from ..errors import GeometryError, ReachabilityError
 from .config import Device, DrawingConfig
 from .place import Placement, place, sheet_to_base
 from .plan import MotionPlan, plan_motion, segment_times
-from .urscript import Program, check_script, emit_programs, program_spans
+from .urscript import Program, emit_programs, program_spans
+from .urscript_check import check_script
 
 
 @dataclass(frozen=True)
@@ -46,7 +47,7 @@ class DrawingJob:
         """The planned time on the device: the robot's programs, or the plotter's plan plus
         its pen lifts and travel."""
         if self.programs:
-            return float(sum(p.planned_s for p in self.programs))
+            return float(sum(p.seconds for p in self.programs))
         return self.plan.total_time + self.overhead_s
 
     def summary(self) -> dict[str, Any]:

@@ -1,4 +1,4 @@
-"""Stage 8: URScript programs for a UR5 that draw a planned curve, and a checker for them.
+"""Stage 8: the URScript model (a program and its moves, as records) and its one emitter.
 
 One program per chunk of at most ``robot.max_moves`` moves (controllers are reported to fail
 on programs of more than about 1,000-2,500 moves); the sender runs them one after another.
@@ -13,46 +13,211 @@ of each program. With the pen lifted at both ends of every program it never stan
 paper between two programs, and a drawing can be resumed at any vertex
 (:mod:`chitrakar.devices.session`). ``dry_run`` draws everything ``pen_up`` above the paper.
 
-:func:`check_script` holds a script to the configuration it is sent with (see its docstring);
-``chitrakar check`` and ``chitrakar send`` run it before anything moves. Besides the programs
-emitted here it accepts the two that :mod:`chitrakar.devices.session` writes, by the same rules: a
-*resume* program (the pen lifted straight up where the arm stands, then the approach above a
-vertex, touch-down, drawing and lift) and a *lift-only* program (that lift and nothing else).
+Three kinds of program, all written here: the *drawing* programs (:func:`emit_programs`), a
+session's *resume* program (:func:`resume_program`: the pen lifted straight up where the arm
+stands, then the approach above a vertex, touch-down, drawing and lift) and its *lift-only*
+program (:func:`lift_program`: that lift and nothing else). A :class:`Program` holds its
+numbers as they are written (poses to 6 decimals, speeds to 4), so that
+:func:`chitrakar.machine.urscript_reader.read_script` gives back the same records from the
+text; :mod:`chitrakar.machine.urscript_check` holds a script to its configuration.
 """
 
 from __future__ import annotations
 
-import math
-import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Literal
 
 import numpy as np
 
 from .._version import __version__
-from .config import MAX_JOINT_ACCELERATION, UR5_JOINT_SPEED_LIMIT, DrawingConfig, Motion
-from .plan import BLEND_FRACTION, MotionPlan, blend_radii
+from .config import DrawingConfig, Motion
+from .plan import MotionPlan, blend_radii
 
-#: Checker tolerances. Speeds and accelerations are written with 4 decimals: one may exceed
-#: its configured limit by RATE_TOLERANCE (relative) plus half its last digit.
-RATE_TOLERANCE = 1e-3
-#: m: poses are written with 6 decimals; heights above the paper and the drift of a vertical
-#: move (touch-down, lift) are compared within this.
-POSITION_TOLERANCE = 1e-5
-#: The joint move must put the pen tip on the approach pose within these (forward kinematics).
-JOINT_MOVE_POSITION_TOLERANCE = 1e-4  # m
-JOINT_MOVE_ANGLE_TOLERANCE = 1e-3  # rad
+__all__ = ["blend_radii"]  # re-exported: the radii the emitter writes
+
 _TOUCH_ACCELERATION = 0.5  # m/s^2 for touch-down and lift (at most the configured one)
-_NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+
+MoveKind = Literal["movej", "movel", "movep", "lift_here"]
+ProgramKind = Literal["drawing", "resume", "lift"]
+
+#: The comments that say what a ``movel`` is for (the checker goes by the poses, not by these).
+ABOVE_START = "above the start"
+TOUCH_DOWN = "touch down"
+LIFT = "lift"
+LIFT_HERE = "lift here"
+
+
+@dataclass(frozen=True)
+class Move:
+    """One motion statement of a program, its numbers as written.
+
+    Attributes
+    ----------
+    kind : {"movej", "movel", "movep", "lift_here"}
+        ``lift_here`` is a ``movel`` relative to the actual tool pose (the pen lifted where
+        the arm stands).
+    target : tuple of 6 float
+        Joints (rad) of a ``movej``; the pose ``[x, y, z, rx, ry, rz]`` (base frame, metres)
+        of a ``movel`` or ``movep``; the offset ``[0, 0, dz, 0, 0, 0]`` of a ``lift_here``.
+    a, v : float
+        Acceleration and speed (tool: m/s^2, m/s; joints: rad/s^2, rad/s).
+    r : float or None
+        Blend radius (m) of a ``movep``; None where none is written.
+    comment : str
+        What the move is for (:data:`ABOVE_START`, :data:`TOUCH_DOWN`, :data:`LIFT`...).
+    """
+
+    kind: MoveKind
+    target: tuple[float, ...]
+    a: float
+    v: float
+    r: float | None = None
+    comment: str = ""
+
+
+@dataclass(frozen=True)
+class Span:
+    """Program ``number`` of ``count`` of a drawing of ``total`` moves draws the moves to
+    vertices ``first..last`` (1-based: vertex 0 is the start)."""
+
+    number: int
+    count: int
+    first: int
+    last: int
+    total: int
 
 
 @dataclass(frozen=True)
 class Program:
-    """One URScript program (a chunk of the drawing)."""
+    """One URScript program: a chunk of a drawing, a session's resume, or its lift.
+
+    Attributes
+    ----------
+    name : str
+        The name after ``def``.
+    kind : {"drawing", "resume", "lift"}
+    tcp : tuple of 6 float
+        The ``set_tcp`` pose (empty if the program sets none).
+    motions : tuple of Move
+        Its moves, in order.
+    span : Span or None
+        The vertices it draws (stated in its header comment; None for a lift).
+    planned_s : float or None
+        The planned seconds (stated in a drawing program, to the millisecond; the emitter's
+        records keep the plan's exact sum).
+    dry_run : bool
+        Planned ``pen_up`` above the paper (stated in its header).
+    version : str
+        The chitrakar version its header names ("" where it names none).
+    source : str
+        The program's text as read from a file ("" for an emitted program): what is sent, so
+        that the text checked is the text that runs. Not compared.
+    """
 
     name: str
-    text: str
-    moves: int
-    planned_s: float
+    kind: ProgramKind
+    tcp: tuple[float, ...]
+    motions: tuple[Move, ...]
+    span: Span | None = None
+    planned_s: float | None = None
+    dry_run: bool = False
+    version: str = ""
+    source: str = field(default="", compare=False, repr=False)
+
+    @cached_property
+    def text(self) -> str:
+        """The program's URScript, ending in a newline."""
+        return self.source or render_program(self)
+
+    @property
+    def moves(self) -> int:
+        """Drawing moves (``movep``)."""
+        return sum(1 for m in self.motions if m.kind == "movep")
+
+    @property
+    def seconds(self) -> float:
+        """Planned time: :attr:`planned_s`, else the sum of :meth:`move_seconds` (a rough
+        upper bound, for programs that state none)."""
+        if self.planned_s is not None:
+            return self.planned_s
+        return float(self.move_seconds().sum())
+
+    def move_seconds(self) -> np.ndarray:
+        """Seconds from each pose the program moves to (``movel``, ``movep``) to the next:
+        length / commanded speed."""
+        moves = [m for m in self.motions if m.kind in ("movel", "movep")]
+        if len(moves) < 2:
+            return np.zeros(0)
+        pts = np.array([m.target[:3] for m in moves])
+        speeds = np.array([m.v for m in moves[1:]])
+        return np.linalg.norm(np.diff(pts, axis=0), axis=1) / np.maximum(speeds, 1e-3)
+
+
+# --------------------------------------------------------------------------------------------
+# the text of a record
+
+
+def _f6(values: Sequence[float]) -> str:
+    return ", ".join(f"{v:.6f}" for v in values)
+
+
+def render_move(move: Move) -> str:
+    """One move's line (indented, no newline)."""
+    note = f"  # {move.comment}" if move.comment else ""
+    if move.kind == "movej":
+        # the joint acceleration is a constant, written as it is ("1.0")
+        return f"  movej([{_f6(move.target)}], a={move.a!r}, v={move.v:.4f}){note}"
+    if move.kind == "lift_here":
+        dz = move.target[2]
+        return (
+            f"  movel(pose_add(get_actual_tcp_pose(), p[0, 0, {dz:.6f}, 0, 0, 0]), "
+            f"a={move.a:.4f}, v={move.v:.4f}){note}"
+        )
+    blend = "" if move.r is None else f", r={move.r:.6f}"
+    return f"  {move.kind}(p[{_f6(move.target)}], a={move.a:.4f}, v={move.v:.4f}{blend}){note}"
+
+
+def _header(program: Program) -> str:
+    s = program.span
+    assert s is not None
+    version = f" {program.version}" if program.version else ""
+    resume = f"resume at vertex {s.first - 1}, " if program.kind == "resume" else ""
+    dry = " (dry run, pen up)" if program.dry_run else ""
+    return (
+        f"  # chitrakar{version}: {resume}program {s.number} of {s.count}, "
+        f"vertices {s.first}..{s.last} of {s.total}{dry}"
+    )
+
+
+def render_program(program: Program) -> str:
+    """A program's URScript: ``def``, its header and planned time, ``set_tcp``, the moves,
+    ``end``."""
+    lines = [f"def {program.name}():"]
+    if program.span is not None:
+        lines.append(_header(program))
+    if program.planned_s is not None:
+        # read back by `chitrakar send` for its time-left estimate
+        lines.append(f"  # planned {program.planned_s:.3f} s")
+    if program.tcp:
+        lines.append(f"  set_tcp(p[{_f6(program.tcp)}])")
+    lines += [render_move(m) for m in program.motions]
+    lines.append("end")
+    return "\n".join(lines) + "\n"
+
+
+# --------------------------------------------------------------------------------------------
+# the emitter: records of the programs, with every number rounded as it is written
+
+
+def _w(values: Sequence[float] | np.ndarray, digits: int = 6) -> tuple[float, ...]:
+    """``values`` as written with ``digits`` decimals (and read back)."""
+    return tuple(float(f"{v:.{digits}f}") for v in values)
+
+
+def _r4(value: float) -> float:
+    return float(f"{value:.4f}")
 
 
 def touch_acceleration(motion: Motion) -> float:
@@ -60,13 +225,22 @@ def touch_acceleration(motion: Motion) -> float:
     return min(_TOUCH_ACCELERATION, motion.acceleration)
 
 
-def _pose(p: np.ndarray, rot: tuple[float, float, float]) -> str:
-    return "p[{:.6f}, {:.6f}, {:.6f}, {:.6f}, {:.6f}, {:.6f}]".format(*p, *rot)
-
-
 def program_spans(n_moves: int, max_moves: int) -> list[tuple[int, int]]:
     """``(first, last)`` vertex indices (1-based moves) of each program of a drawing."""
     return [(f, min(f + max_moves - 1, n_moves)) for f in range(1, n_moves + 1, max_moves)]
+
+
+def _tcp(config: DrawingConfig) -> tuple[float, ...]:
+    return _w(config.tool.tcp)
+
+
+def _movel(pose: Sequence[float], a: float, v: float, comment: str) -> Move:
+    return Move("movel", _w(pose), _r4(a), _r4(v), comment=comment)
+
+
+def _touch(pose: Sequence[float], motion: Motion, comment: str) -> Move:
+    """A touch-down or lift: vertical, at the approach speed."""
+    return _movel(pose, touch_acceleration(motion), motion.approach_speed, comment)
 
 
 def emit_programs(
@@ -78,7 +252,7 @@ def emit_programs(
     dry_run: bool = False,
     name: str = "chitrakar",
 ) -> list[Program]:
-    """URScript programs drawing ``base_path`` (pen-tip positions, base frame, metres).
+    """The drawing programs that draw ``base_path`` (pen-tip positions, base frame, metres).
 
     Parameters
     ----------
@@ -93,635 +267,86 @@ def emit_programs(
         Draw everything ``pen_up`` above the paper.
     """
     m, tool, robot = config.motion, config.tool, config.robot
-    normal = config.sheet.axes[2]
-    lift = normal * m.pen_up
+    lift = config.sheet.axes[2] * m.pen_up
     # poses are written with 6 decimals (1 um): plan the blends on exactly those numbers, and
     # round radii down, so that the checker re-reading the file finds the same geometry
     draw = np.round(base_path + (lift if dry_run else 0.0), 6)
     radii = np.floor(blend_radii(draw, m.blend) * 1e6) / 1e6
     speeds = np.maximum(plan.peak, 1e-3)
     rot = tool.orientation
-    touch_a = touch_acceleration(m)
     touch_s = m.pen_up / m.approach_speed
     n_moves = len(draw) - 1
     spans = program_spans(n_moves, robot.max_moves)
     programs: list[Program] = []
     for k, (first, last) in enumerate(spans):
         start = draw[first - 1]
-        lines = [
-            f"def {name}_{k + 1:03d}():",
-            f"  # chitrakar {__version__}: program {k + 1} of {len(spans)}, "
-            f"vertices {first}..{last} of {n_moves}{' (dry run, pen up)' if dry_run else ''}",
-            "  set_tcp(p[{:.6f}, {:.6f}, {:.6f}, {:.6f}, {:.6f}, {:.6f}])".format(*tool.tcp),
-        ]
+        motions: list[Move] = []
         if k == 0:
-            q = ", ".join(f"{v:.6f}" for v in q_start)
-            lines.append(f"  movej([{q}], a=1.0, v={m.joint_speed:.4f})")
+            motions.append(Move("movej", _w(q_start), 1.0, _r4(m.joint_speed)))
         above = start + (0.0 if dry_run else lift)
-        lines.append(
-            f"  movel({_pose(above, rot)}, a={m.acceleration:.4f}, v={m.travel_speed:.4f})"
-            "  # above the start"
-        )
+        motions.append(_movel((*above, *rot), m.acceleration, m.travel_speed, ABOVE_START))
         extra = 0.0
         if not dry_run:
-            lines.append(
-                f"  movel({_pose(start, rot)}, a={touch_a:.4f}, v={m.approach_speed:.4f})"
-                "  # touch down"
-            )
+            motions.append(_touch((*start, *rot), m, TOUCH_DOWN))
             extra += touch_s
+        a = _r4(m.acceleration)
         for i in range(first, last + 1):
             r = 0.0 if i == last else radii[i]
-            lines.append(
-                f"  movep({_pose(draw[i], rot)}, a={m.acceleration:.4f}, v={speeds[i - 1]:.4f}, "
-                f"r={r:.6f})"
-            )
+            motions.append(Move("movep", _w((*draw[i], *rot)), a, _r4(speeds[i - 1]), _w([r])[0]))
         if not dry_run:
-            lines.append(
-                f"  movel({_pose(draw[last] + lift, rot)}, a={touch_a:.4f}, "
-                f"v={m.approach_speed:.4f})  # lift"
-            )
+            motions.append(_touch((*(draw[last] + lift), *rot), m, LIFT))
             extra += touch_s
-        planned = float(plan.times[first - 1 : last].sum()) + extra
-        # read back by `chitrakar send` for its time-left estimate
-        lines.insert(2, f"  # planned {planned:.3f} s")
-        lines.append("end")
         programs.append(
-            Program(f"{name}_{k + 1:03d}", "\n".join(lines) + "\n", last - first + 1, planned)
+            Program(
+                f"{name}_{k + 1:03d}",
+                "drawing",
+                _tcp(config),
+                tuple(motions),
+                Span(k + 1, len(spans), first, last, n_moves),
+                planned_s=float(plan.times[first - 1 : last].sum()) + extra,
+                dry_run=dry_run,
+                version=__version__,
+            )
         )
     return programs
 
 
-# --------------------------------------------------------------------------------------------
-# static checker
+def lift_here(motion: Motion) -> Move:
+    """The pen lifted straight up by ``pen_up`` from wherever the arm stands, at the
+    touch-down's speed and acceleration."""
+    offset = (0.0, 0.0, _w([motion.pen_up])[0], 0.0, 0.0, 0.0)
+    return Move(
+        "lift_here",
+        offset,
+        _r4(touch_acceleration(motion)),
+        _r4(motion.approach_speed),
+        comment=LIFT_HERE,
+    )
 
 
-_MOVE = re.compile(
-    rf"^\s*(movep|movel)\(p\[({_NUM}(?:\s*,\s*{_NUM}){{5}})\]\s*,\s*a=({_NUM})\s*,\s*v=({_NUM})"
-    rf"(?:\s*,\s*r=({_NUM}))?\)\s*(?:#.*)?$"
-)
-_MOVEJ = re.compile(
-    rf"^\s*movej\(\[({_NUM}(?:\s*,\s*{_NUM}){{5}})\]\s*,\s*a=({_NUM})\s*,\s*v=({_NUM})\)\s*(?:#.*)?$"
-)
-_TCP = re.compile(rf"^\s*set_tcp\(p\[({_NUM}(?:\s*,\s*{_NUM}){{5}})\]\)\s*$")
-_DEF = re.compile(r"^def ([A-Za-z_][A-Za-z0-9_]*)\(\):\s*$")
+def lift_program(config: DrawingConfig) -> Program:
+    """The lift-only program: the configured TCP, then the pen lifted by ``pen_up`` where it
+    stands."""
+    return Program("chitrakar_lift", "lift", _tcp(config), (lift_here(config.motion),))
 
 
-@dataclass(frozen=True)
-class Problem:
-    line: int
-    message: str
+def resume_program(
+    at: Move, rest: Sequence[Move], lift: Move, span: Span, config: DrawingConfig
+) -> Program:
+    """The program that goes on with a drawing from vertex ``span.first - 1``.
 
-    def __str__(self) -> str:
-        return f"line {self.line}: {self.message}"
-
-
-@dataclass(frozen=True)
-class ScriptReport:
-    """What :func:`inspect_script` found.
-
-    Attributes
-    ----------
-    problems : list of Problem
-        Empty if the script passed every check.
-    programs : int
-        ``def ... end`` programs in the script.
-    lowest : float
-        Lowest height above the paper of any pose the script moves the pen tip to (m; NaN if
-        it has none). The joint move's pose is the approach pose it is checked to reach.
-    lowest_line : int
-        The line of that pose (0 if none).
+    The pen lifted where it stands, moved above ``at`` (the move that reached that vertex),
+    lowered onto it, then ``rest`` (the moves to vertices ``span.first..span.last``) and
+    ``lift`` (the lift that ends the original program).
     """
-
-    problems: list[Problem]
-    programs: int
-    lowest: float
-    lowest_line: int
-
-    def pen_up_only(self, config: DrawingConfig) -> bool:
-        """True if every pose is at least ``pen_up`` above the paper: a dry run."""
-        return self.lowest >= config.motion.pen_up - POSITION_TOLERANCE
-
-
-@dataclass
-class _Move:
-    line: int
-    kind: str  # movej, movel, movep, or lift_here (a movel relative to the actual pose)
-    values: np.ndarray  # joints (movej), pose [x, y, z, rx, ry, rz], or lift_here's offset
-    a: float
-    v: float
-    r: float = 0.0
-    height: float = math.nan  # above the paper (movel, movep)
-
-
-@dataclass
-class _Program:
-    line: int
-    tcp: list[tuple[int, np.ndarray]] = field(default_factory=list)
-    first_statement: str = ""
-    moves: list[_Move] = field(default_factory=list)
-
-
-def check_script(
-    text: str,
-    config: DrawingConfig,
-    *,
-    kinematics: bool = True,
-    q_branch: np.ndarray | None = None,
-) -> list[Problem]:
-    """The problems :func:`inspect_script` finds (empty: the script may be sent)."""
-    return inspect_script(text, config, kinematics=kinematics, q_branch=q_branch).problems
-
-
-def inspect_script(
-    text: str,
-    config: DrawingConfig,
-    *,
-    kinematics: bool = True,
-    q_branch: np.ndarray | None = None,
-) -> ScriptReport:
-    """Static checks of a URScript file we emitted, against the configuration it is sent with.
-
-    * **Structure**: ASCII; at least one program; every line inside a ``def``/``end`` pair and
-      one of the statements we emit; finite numbers.
-    * **Tool**: each program begins with ``set_tcp`` equal to ``[tool] tcp`` (to 1e-6), and
-      every pose has the configured orientation (to 1e-5 rad).
-    * **Pen up at both ends**: the first program (and only it) begins with ``movej``; every
-      program's first
-      (next) move is a ``movel`` ``pen_up`` above the paper; the pen is put down only by a
-      vertical ``movel`` from there (touch-down) and then every move draws on the paper
-      (``movep``) until a vertical ``movel`` lifts it back to ``pen_up``, the program's last
-      move. A program that never touches down draws ``pen_up`` above the paper (a dry run).
-    * **Resume and lift-only programs** (:mod:`chitrakar.devices.session`): the first program of a
-      script may instead begin (after its ``set_tcp``) with a *lift in place*,
-      ``movel(pose_add(get_actual_tcp_pose(), p[0, 0, pen_up, 0, 0, 0]), ...)``: straight up
-      by exactly ``motion.pen_up`` at no more than ``motion.approach_speed`` and
-      ``motion.acceleration``, from wherever a stop left the arm. Such a program has no
-      ``movej`` (the arm is already on the drawing's IK branch) and then either follows every
-      rule above from its approach on (a *resume* program: approach above a vertex,
-      touch-down, drawing, lift), or has no other move (a *lift-only* program, accepted only
-      as a script of its own). A lift in place anywhere else is refused.
-    * **Joint move**: joints within +-360 degrees; speed at most ``motion.joint_speed`` (itself
-      at most a UR5 joint's 180 degrees/s), acceleration at most
-      :data:`~chitrakar.machine.config.MAX_JOINT_ACCELERATION`; with ``kinematics``, the UR5's
-      forward kinematics with the configured TCP put the pen tip on the approach pose that
-      follows (to 0.1 mm and 1e-3 rad).
-    * **Tool speeds and accelerations** at most the configured ones: ``motion.speed`` drawing,
-      ``motion.travel_speed`` for the approach, ``motion.approach_speed`` for touch-down and
-      lift, ``motion.acceleration`` for all; each may exceed its limit by
-      :data:`RATE_TOLERANCE` (0.1 %) plus 0.00005 (half the last of the 4 decimals written).
-    * **Poses** inside the sheet box (on the paper up to ``pen_up`` + 5 mm above it), heights
-      equal to 0 or ``pen_up`` within :data:`POSITION_TOLERANCE`; at most ``robot.max_moves``
-      drawing moves per program.
-    * **Blends**: each radius at most ``motion.blend`` and 0.45 x its shorter neighbouring
-      segment, neighbouring blends not overlapping, none on a program's first or last move.
-    * **Reach** (with ``kinematics``, once all of the above pass): every pose, in order,
-      reachable on the IK branch the joint move starts on, away from singularities, each
-      joint within +-360 degrees and below a UR5 joint's pi rad/s with every move timed at
-      its commanded speed (:func:`chitrakar.machine.reach.check_reachability`). A resumed drawing
-      has no joint move: its poses are checked on the branch nearest to ``q_branch`` (the
-      joints of the original script's ``movej``, which the arm drew on), or without it on
-      the preferred branch. A lift-only script has no pose to check.
-    """
-    problems: list[Problem] = []
-    if not text.isascii():
-        bad = next(i for i, line in enumerate(text.splitlines(), 1) if not line.isascii())
-        problems.append(Problem(bad, "non-ASCII characters"))
-    axes = config.sheet.axes
-    origin = np.array(config.sheet.origin)
-    program: _Program | None = None
-    programs: list[_Program] = []
-    lines = text.splitlines()
-    for number, raw in enumerate(lines, 1):
-        line = raw.rstrip()
-        stripped = line.strip()
-        if not stripped or stripped.startswith("#"):
-            continue
-        if _DEF.match(line):
-            if program is not None:
-                problems.append(Problem(number, "'def' inside another program (missing 'end')"))
-                programs.append(program)
-            program = _Program(number)
-            continue
-        if stripped == "end":
-            if program is None:
-                problems.append(Problem(number, "'end' without 'def'"))
-            else:
-                programs.append(program)
-            program = None
-            continue
-        if program is None:
-            problems.append(Problem(number, "statement outside a def ... end program"))
-            continue
-        if not program.first_statement:
-            program.first_statement = stripped
-        statement = _parse_statement(number, line, axes, origin)
-        if isinstance(statement, Problem):
-            problems.append(statement)
-        elif isinstance(statement, _Move):
-            program.moves.append(statement)
-        else:
-            program.tcp.append((number, statement))
-    if program is not None:
-        problems.append(Problem(len(lines), "program not closed with 'end'"))
-        programs.append(program)
-    if not programs:
-        problems.append(Problem(max(len(lines), 1), "no program (def ... end) in the script"))
-    lowest, lowest_line = math.inf, 0
-    for k, prog in enumerate(programs):
-        problems.extend(_check_program(prog, k, len(programs), config, kinematics=kinematics))
-        for move in prog.moves:
-            if move.kind in ("movel", "movep") and move.height < lowest:
-                lowest, lowest_line = move.height, move.line
-    if kinematics and not problems:
-        problems.extend(_check_reach(programs, config, q_branch))
-    problems.sort(key=lambda p: p.line)
-    return ScriptReport(problems, len(programs), lowest if lowest_line else math.nan, lowest_line)
-
-
-_MOVE = re.compile(
-    rf"^\s*(movep|movel)\(p\[({_NUM}(?:\s*,\s*{_NUM}){{5}})\]\s*,\s*a=({_NUM})\s*,\s*v=({_NUM})"
-    rf"(?:\s*,\s*r=({_NUM}))?\)\s*(?:#.*)?$"
-)
-_MOVEJ = re.compile(
-    rf"^\s*movej\(\[({_NUM}(?:\s*,\s*{_NUM}){{5}})\]\s*,\s*a=({_NUM})\s*,\s*v=({_NUM})\)\s*(?:#.*)?$"
-)
-_TCP = re.compile(rf"^\s*set_tcp\(p\[({_NUM}(?:\s*,\s*{_NUM}){{5}})\]\)\s*$")
-#: The pen lifted straight up (base z) from wherever the arm stands: the first move of a
-#: resumed drawing and the only one of the program that lifts the pen after a stop.
-_LIFT_HERE = re.compile(
-    rf"^\s*movel\(pose_add\(get_actual_tcp_pose\(\), p\[0, 0, ({_NUM}), 0, 0, 0\]\)\s*,"
-    rf"\s*a=({_NUM})\s*,\s*v=({_NUM})\)\s*(?:#.*)?$"
-)
-_DEF = re.compile(r"^def ([A-Za-z_][A-Za-z0-9_]*)\(\):\s*$")
-
-
-def _floats(group: str) -> np.ndarray:
-    return np.array([float(v) for v in group.split(",")])
-
-
-def _parse_statement(
-    number: int, line: str, axes: np.ndarray, origin: np.ndarray
-) -> _Move | np.ndarray | Problem:
-    """One statement: a move, the numbers of a ``set_tcp``, or the problem with it."""
-    stripped = line.strip()
-    tcp = _TCP.match(line)
-    if tcp:
-        values = _floats(tcp.group(1))
-        return values if np.isfinite(values).all() else Problem(number, "non-finite number")
-    joint = _MOVEJ.match(line)
-    if joint:
-        q = _floats(joint.group(1))
-        a, v = float(joint.group(2)), float(joint.group(3))
-        if not (np.isfinite(q).all() and math.isfinite(a) and math.isfinite(v)):
-            return Problem(number, "non-finite number")
-        return _Move(number, "movej", q, a, v)
-    lift = _LIFT_HERE.match(line)
-    if lift:
-        dz, a, v = (float(g) for g in lift.groups())
-        if not (math.isfinite(dz) and math.isfinite(a) and math.isfinite(v)):
-            return Problem(number, "non-finite number")
-        return _Move(number, "lift_here", np.array([0.0, 0.0, dz, 0.0, 0.0, 0.0]), a, v)
-    move = _MOVE.match(line)
-    if not move:
-        return Problem(number, f"unexpected statement: {stripped[:60]}")
-    pose = _floats(move.group(2))
-    a, v = float(move.group(3)), float(move.group(4))
-    r = float(move.group(5) or 0.0)
-    if not (np.isfinite(pose).all() and math.isfinite(a) and math.isfinite(v)):
-        return Problem(number, "non-finite number")
-    if not math.isfinite(r):
-        return Problem(number, "non-finite number")
-    height = float((axes @ (pose[:3] - origin))[2])
-    return _Move(number, move.group(1), pose, a, v, r, height)
-
-
-def _rate_ok(value: float, limit: float) -> bool:
-    return 0 < value <= limit * (1 + RATE_TOLERANCE) + 5e-5
-
-
-def _check_program(
-    prog: _Program, k: int, count: int, config: DrawingConfig, *, kinematics: bool
-) -> list[Problem]:
-    """The rules of one program (see :func:`inspect_script`)."""
     m = config.motion
-    out: list[Problem] = []
-    name = f"program {k + 1}"
-    if not prog.first_statement.startswith("set_tcp("):
-        out.append(Problem(prog.line, f"{name} does not begin with set_tcp(...)"))
-    for i, (number, tcp) in enumerate(prog.tcp):
-        if i > 0:
-            out.append(Problem(number, "set_tcp only once, at the start of a program"))
-        elif not np.allclose(tcp, config.tool.tcp, rtol=0, atol=1e-6):
-            shown = ", ".join(f"{v:g}" for v in config.tool.tcp)
-            out.append(Problem(number, f"TCP differs from [tool] tcp = [{shown}]"))
-    out.extend(_check_poses(prog.moves, config))
-    moves = list(prog.moves)
-    if not moves:
-        return [*out, Problem(prog.line, f"{name} has no moves")]
-    joint = moves.pop(0) if moves[0].kind == "movej" else None
-    for extra in (mv for mv in moves if mv.kind == "movej"):
-        out.append(Problem(extra.line, "movej only as a program's first move"))
-    moves = [mv for mv in moves if mv.kind != "movej"]
-    pen_up = m.pen_up
-    # a lift in place (session.py): only as the first move of the first program, with no
-    # joint move (which would swing the arm with the pen possibly on the paper)
-    lift = moves.pop(0) if moves and moves[0].kind == "lift_here" else None
-    for extra in (mv for mv in moves if mv.kind == "lift_here"):
-        out.append(Problem(extra.line, "a lift in place only as the first move of a program"))
-    moves = [mv for mv in moves if mv.kind != "lift_here"]
-    if lift is not None:
-        if k > 0:
-            out.append(Problem(lift.line, "a lift in place only in the first program of a script"))
-        if joint is not None:
-            out.append(
-                Problem(joint.line, "no movej in a program that lifts in place (a resumed drawing)")
-            )
-        if abs(lift.values[2] - pen_up) > POSITION_TOLERANCE:
-            out.append(
-                Problem(
-                    lift.line,
-                    f"the lift in place is {lift.values[2] * 1000:g} mm, not motion.pen_up = "
-                    f"{pen_up * 1000:g} mm",
-                )
-            )
-        if not _rate_ok(lift.v, m.approach_speed):
-            out.append(_too_fast(lift, "speed", m.approach_speed, "motion.approach_speed"))
-        if not _rate_ok(lift.a, m.acceleration):
-            out.append(_too_fast(lift, "acceleration", m.acceleration, "motion.acceleration"))
-        if not moves:
-            # a lift-only program: the pen lifted after a stop, sent on its own
-            if count > 1:
-                out.append(Problem(prog.line, f"{name} only lifts the pen: send it on its own"))
-            return out
-    if joint is not None and k > 0:
-        # the reach check follows one IK branch from the first program's joint move
-        out.append(Problem(joint.line, "movej only at the start of the first program"))
-    if joint is None and k == 0 and lift is None:
-        out.append(
-            Problem(prog.line, "the first program must begin with movej to its approach pose")
-        )
-    if not moves:
-        return [*out, Problem(prog.line, f"{name} has no approach above the paper")]
-    approach = moves[0]
-    approached = approach.kind == "movel" and abs(approach.height - pen_up) <= POSITION_TOLERANCE
-    if not approached:
-        out.append(
-            Problem(
-                approach.line,
-                f"{name} does not start with the approach {pen_up * 1000:g} mm above the "
-                "paper (motion.pen_up)",
-            )
-        )
-    elif not _rate_ok(approach.v, m.travel_speed):
-        out.append(_too_fast(approach, "speed", m.travel_speed, "motion.travel_speed"))
-    if joint is not None:
-        out.extend(_check_joint_move(joint, approach, config, kinematics=kinematics))
-    rest = moves[1:]
-    touched = approached and bool(rest) and rest[0].kind == "movel"
-    # without the approach the pen's state is unknown: the heights below are not judged
-    draw_height: float | None = pen_up if approached else None
-    if touched:
-        touch = rest.pop(0)
-        draw_height = 0.0
-        if not _vertical(approach, touch) or abs(touch.height) > POSITION_TOLERANCE:
-            out.append(Problem(touch.line, "touch-down is not straight down onto the paper"))
-        if not _rate_ok(touch.v, m.approach_speed):
-            out.append(_too_fast(touch, "speed", m.approach_speed, "motion.approach_speed"))
-        if not rest or rest[-1].kind != "movel":
-            last = rest[-1].line if rest else touch.line
-            out.append(Problem(last, f"{name} does not end by lifting the pen"))
-        else:
-            up = rest.pop()
-            before = rest[-1] if rest else touch
-            if not _vertical(before, up) or abs(up.height - pen_up) > POSITION_TOLERANCE:
-                out.append(Problem(up.line, f"the lift is not straight up to {pen_up * 1000:g} mm"))
-            if not _rate_ok(up.v, m.approach_speed):
-                out.append(_too_fast(up, "speed", m.approach_speed, "motion.approach_speed"))
-    drawing = [mv for mv in rest if mv.kind == "movep"]
-    if not touched and approached and drawing:
-        down = next((mv for mv in drawing if mv.height < pen_up - POSITION_TOLERANCE), None)
-        if down is not None:
-            # one problem, not one per move: the pen goes down without the touch-down
-            out.append(
-                Problem(
-                    down.line,
-                    f"{name} moves the pen {down.height * 1000:.3f} mm above the paper with no "
-                    "straight touch-down from the approach",
-                )
-            )
-            draw_height = None
-    for mv in rest:
-        if mv.kind != "movep" and draw_height is not None:
-            out.append(Problem(mv.line, "only movep between touch-down and lift"))
-    if len(drawing) > config.robot.max_moves:
-        out.append(
-            Problem(
-                prog.line,
-                f"{name} has {len(drawing)} drawing moves, more than robot.max_moves = "
-                f"{config.robot.max_moves}",
-            )
-        )
-    for mv in drawing:
-        if draw_height is not None and abs(mv.height - draw_height) > POSITION_TOLERANCE:
-            where = "on the paper" if touched else f"{pen_up * 1000:g} mm above it (dry run)"
-            out.append(
-                Problem(
-                    mv.line,
-                    f"drawing move {mv.height * 1000:.3f} mm above the paper, not {where}",
-                )
-            )
-        if not _rate_ok(mv.v, m.speed):
-            out.append(_too_fast(mv, "speed", m.speed, "motion.speed"))
-        if mv.r > m.blend + 1e-6:
-            out.append(
-                Problem(
-                    mv.line,
-                    f"blend radius {mv.r * 1000:.3f} mm above motion.blend = {m.blend * 1000:g} mm",
-                )
-            )
-    for mv in moves:
-        if not _rate_ok(mv.a, m.acceleration):
-            out.append(_too_fast(mv, "acceleration", m.acceleration, "motion.acceleration"))
-    return out
-
-
-def _too_fast(move: _Move, what: str, limit: float, key: str) -> Problem:
-    value = move.v if what == "speed" else move.a
-    unit = "m/s" if what == "speed" else "m/s^2"
-    if value <= 0:
-        return Problem(move.line, f"{what} {value:g} {unit} must be positive")
-    return Problem(move.line, f"{what} {value:g} {unit} above {key} = {limit:g} {unit}")
-
-
-def _vertical(a: _Move, b: _Move) -> bool:
-    """``b`` straight above or below ``a`` (the same point on the sheet)."""
-    d = b.values[:3] - a.values[:3]
-    return float(np.linalg.norm(d - np.array([0.0, 0.0, 1.0]) * d[2])) <= POSITION_TOLERANCE
-
-
-def _check_joint_move(
-    joint: _Move, approach: _Move, config: DrawingConfig, *, kinematics: bool
-) -> list[Problem]:
-    out: list[Problem] = []
-    limit = min(config.motion.joint_speed, UR5_JOINT_SPEED_LIMIT)
-    if not _rate_ok(joint.v, limit):
-        out.append(
-            Problem(
-                joint.line,
-                f"joint speed {joint.v:g} rad/s above motion.joint_speed = {limit:g} rad/s",
-            )
-        )
-    if not _rate_ok(joint.a, MAX_JOINT_ACCELERATION):
-        out.append(
-            Problem(
-                joint.line,
-                f"joint acceleration {joint.a:g} rad/s^2 outside (0, {MAX_JOINT_ACCELERATION:g}]",
-            )
-        )
-    if (np.abs(joint.values) > 2 * math.pi + 1e-6).any():
-        out.append(Problem(joint.line, "joint angle beyond +-360 degrees"))
-    elif kinematics and approach.kind == "movel":
-        from .reach import forward_kinematics, pose_to_matrix
-
-        tip = forward_kinematics(joint.values, config.robot.model) @ pose_to_matrix(
-            np.array(config.tool.tcp)
-        )
-        want = pose_to_matrix(approach.values)
-        off = float(np.linalg.norm(tip[:3, 3] - want[:3, 3]))
-        cos = (np.trace(tip[:3, :3].T @ want[:3, :3]) - 1.0) / 2.0
-        angle = math.acos(max(-1.0, min(1.0, float(cos))))
-        if off > JOINT_MOVE_POSITION_TOLERANCE or angle > JOINT_MOVE_ANGLE_TOLERANCE:
-            out.append(
-                Problem(
-                    joint.line,
-                    f"movej puts the pen tip {off * 1000:.1f} mm and {math.degrees(angle):.2f} "
-                    f"degrees from the approach pose on line {approach.line}",
-                )
-            )
-    return out
-
-
-def _check_reach(
-    programs: list[_Program], config: DrawingConfig, q_branch: np.ndarray | None = None
-) -> list[Problem]:
-    """Every pose, in order, reachable by the UR5 on the IK branch of the joint move (of a
-    resumed drawing: nearest to ``q_branch``), away from singularities, within +-360 degrees
-    and a joint speed of pi rad/s.
-
-    Each move is timed at its commanded speed throughout (shorter than it takes, with the
-    acceleration phases), so the joint speeds checked are upper bounds.
-    """
-    from ..errors import ReachabilityError
-    from .reach import check_reachability
-
-    moves = [mv for prog in programs for mv in prog.moves if mv.kind != "lift_here"]
-    if not moves:
-        return []  # a lift-only script: no pose of its own
-    joint = moves[0] if moves[0].kind == "movej" else None
-    q_start = joint.values if joint is not None else q_branch
-    poses = [mv for mv in moves if mv.kind != "movej"]
-    xyz = np.array([mv.values[:3] for mv in poses])
-    lengths = np.linalg.norm(np.diff(xyz, axis=0), axis=1)
-    speeds = np.array([mv.v for mv in poses[1:]])
-    times = np.maximum(lengths / speeds, 1e-3)  # a move that goes nowhere takes some time
-    try:
-        check_reachability(
-            xyz,
-            np.array(config.tool.orientation),
-            tcp=np.array(config.tool.tcp),
-            model=config.robot.model,
-            q_start=q_start,
-            segment_times=times,
-        )
-    except ReachabilityError as exc:
-        line = poses[exc.point].line if exc.point is not None else (joint or poses[0]).line
-        return [Problem(line, f"the arm cannot draw this as written: {exc}")]
-    return []
-
-
-def _check_poses(moves: list[_Move], config: DrawingConfig) -> list[Problem]:
-    """Sheet box, orientation and blends of one program's poses."""
-    sheet, m = config.sheet, config.motion
-    axes, origin = sheet.axes, np.array(sheet.origin)
-    out: list[Problem] = []
-    poses: list[tuple[int, np.ndarray, float, str]] = []
-    for mv in moves:
-        if mv.kind in ("movej", "lift_here"):
-            continue
-        pose = mv.values
-        local = axes @ (pose[:3] - origin)
-        if not (
-            -1e-6 <= local[0] <= sheet.width + 1e-6
-            and -1e-6 <= local[1] <= sheet.height + 1e-6
-            and -1e-3 <= local[2] <= m.pen_up + 5e-3
-        ):
-            out.append(
-                Problem(
-                    mv.line,
-                    f"pose ({pose[0]:.4f}, {pose[1]:.4f}, {pose[2]:.4f}) m is outside the sheet "
-                    "box",
-                )
-            )
-        if not np.allclose(pose[3:], config.tool.orientation, atol=1e-5):
-            out.append(Problem(mv.line, "tool orientation differs from the configured one"))
-        if mv.r < 0:
-            out.append(Problem(mv.line, f"negative blend radius {mv.r}"))
-        poses.append((mv.line, pose[:3], mv.r, mv.kind))
-    return out + _check_blends(poses)
-
-
-def _check_blends(poses: list[tuple[int, np.ndarray, float, str]]) -> list[Problem]:
-    out: list[Problem] = []
-    for i, (number, p, r, _) in enumerate(poses):
-        if r == 0:
-            continue
-        if i == 0 or i == len(poses) - 1:
-            out.append(Problem(number, "blend on the first or last move of a program"))
-            continue
-        before = float(np.linalg.norm(p - poses[i - 1][1]))
-        after = float(np.linalg.norm(poses[i + 1][1] - p))
-        if r > BLEND_FRACTION * min(before, after) * (1 + 1e-6) + 1e-9:
-            out.append(
-                Problem(
-                    number,
-                    f"blend radius {r * 1000:.3f} mm exceeds 0.45 x the shorter neighbouring "
-                    f"segment ({min(before, after) * 1000:.3f} mm)",
-                )
-            )
-        r_next = poses[i + 1][2]
-        if r + r_next > after + 1e-9:
-            out.append(Problem(number, "blend overlaps the next one"))
-    return out
-
-
-def split_programs(text: str) -> list[str]:
-    """The ``def ... end`` programs of a script file, in order."""
-    programs: list[str] = []
-    current: list[str] = []
-    for line in text.splitlines():
-        if line.startswith("def "):
-            current = [line]
-        elif current:
-            current.append(line)
-            if line.strip() == "end":
-                programs.append("\n".join(current) + "\n")
-                current = []
-    return programs
-
-
-def planned_seconds(program: str) -> float:
-    """Planned time of a program: the emitter's ``# planned N s`` line, else a rough upper
-    bound from the per-move speeds (scripts from elsewhere or older versions)."""
-    import re
-
-    import numpy as np
-
-    stated = re.search(r"^\s*# planned ([0-9.]+) s$", program, re.MULTILINE)
-    if stated:
-        return float(stated.group(1))
-    moves = re.findall(r"move[pl]\(p\[([^\]]+)\][^v]*v=([0-9.eE+-]+)", program)
-    if len(moves) < 2:
-        return 0.0
-    pts = np.array([[float(x) for x in m[0].split(",")[:3]] for m in moves])
-    speeds = np.array([float(m[1]) for m in moves[1:]])
-    return float((np.linalg.norm(np.diff(pts, axis=0), axis=1) / np.maximum(speeds, 1e-3)).sum())
+    pose = np.array(at.target)
+    above = (*(pose[:3] + config.sheet.axes[2] * m.pen_up), *pose[3:])
+    motions = (
+        lift_here(m),
+        _movel(above, m.acceleration, m.travel_speed, f"above vertex {span.first - 1}"),
+        _touch(at.target, m, TOUCH_DOWN),
+        *rest,
+        lift,
+    )
+    return Program(f"chitrakar_resume_{span.number:03d}", "resume", _tcp(config), motions, span)

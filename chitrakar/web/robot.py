@@ -26,6 +26,7 @@ from ..devices.session import MoveProgress, SessionControl
 from ..errors import ChitrakarError, ConfigError, ReachabilityError
 from ..machine.config import DrawingConfig
 from ..machine.job import DrawingJob, plan_drawing
+from ..machine.urscript import Program
 from ..output.export import read_curve
 from .jobs import Conflict
 
@@ -229,8 +230,8 @@ class RobotSender:
             raise Conflict(f"this drawing is planned for the {planned.config.device.label}")
         if planned.reach_error is not None:
             raise Conflict(f"the robot cannot draw this: {planned.reach_error}")
-        programs = [p.text for p in planned.job.programs]
-        expected = [p.planned_s for p in planned.job.programs]
+        programs = planned.job.programs
+        expected = [p.seconds for p in programs]
         with self._lock:
             if self._thread is not None and self._thread.is_alive():
                 raise Conflict("the robot is already drawing: wait for it, or stop it first")
@@ -254,7 +255,7 @@ class RobotSender:
             }
             self._thread = threading.Thread(
                 target=self._run,
-                args=(programs, expected, self._control, state_file, resume),
+                args=(programs, self._control, state_file, resume),
                 name="chitrakar-send",
                 daemon=True,
             )
@@ -263,27 +264,28 @@ class RobotSender:
 
     def _run(
         self,
-        programs: list[str],
-        expected: list[float],
+        programs: list[Program],
         control: SessionControl,
         state_file: Path,
         resume: bool,
     ) -> None:
+        from ..devices.send import SendOptions
         from ..devices.session import draw_session
 
         started = time.monotonic()
         try:
             report, state = draw_session(
                 programs,
-                "".join(programs),
+                "".join(p.text for p in programs),
                 self.host,
                 self.config,
                 state_file=state_file,
+                options=SendOptions(
+                    port=self.port,
+                    dashboard_port=self.dashboard_port,
+                    poll_interval=self.poll_interval,
+                ),
                 resume=resume,
-                port=self.port,
-                dashboard_port=self.dashboard_port,
-                poll_interval=self.poll_interval,
-                expected_seconds=expected,
                 control=control,
                 on_progress=lambda p: self._progress(p, control),
             )
