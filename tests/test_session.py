@@ -295,3 +295,22 @@ def test_a_resume_that_fails_its_check_sends_nothing(drawing, tmp_path: Path) ->
     dry = read_programs("".join(p.text.replace("# lift", "") for p in programs))
     with pytest.raises(session.SessionError, match="dry run"):
         session.resume_programs(dry, 537, cfg)
+
+
+#: A drawing of 13 moves in two programs, and the resume at vertex 10 and the lift program a
+#: session sends for it: the bytes pinned (read from text, so no planner numbers are involved)
+PINNED = Path(__file__).parent / "data" / "urscript"
+
+
+def test_resume_and_lift_programs_are_pinned_to_the_byte() -> None:
+    cfg = config.load_config(robot={"max_moves": 10})
+    script = (PINNED / "drawing.script").read_text()
+    programs = read_programs(script)
+    assert "".join(urscript.render_program(p) for p in programs) == script
+    resumed, first = session.resume_programs(programs, 10, cfg)
+    assert first == 1 and [p.text for p in resumed] == [
+        (PINNED / "resumed-at-10.script").read_text()
+    ]
+    lift = (PINNED / "lift.script").read_text()
+    assert urscript.lift_program(cfg).text == lift
+    assert check_script(resumed[0].text, cfg) == [] and check_script(lift, cfg) == []

@@ -2,9 +2,12 @@ from __future__ import annotations
 
 import itertools
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from chitrakar.machine import config, place, plan, urscript, urscript_check
 from chitrakar.machine.urscript_reader import read_programs
@@ -113,3 +116,113 @@ def test_dry_run_is_lifted_everywhere(setup) -> None:  # type: ignore[no-untyped
     assert "touch down" not in dry[0].text and "# lift" not in dry[-1].text
     report = urscript_check.inspect_script("".join(d.text for d in dry), cfg, kinematics=False)
     assert report.problems == [] and report.pen_up_only(cfg)
+
+
+# --- one model: what the emitter writes, the reader gives back -------------------------------
+
+
+def _as_written(program: urscript.Program) -> urscript.Program:
+    """``program`` with its planned time as its text states it (to the millisecond; the
+    emitter's record keeps the plan's exact sum)."""
+    if program.planned_s is None:
+        return program
+    return replace(program, planned_s=float(f"{program.planned_s:.3f}"))
+
+
+def _round_trips(programs: list[urscript.Program]) -> None:
+    text = "".join(p.text for p in programs)
+    read = read_programs(text)
+    assert read == [_as_written(p) for p in programs]
+    assert [p.text for p in read] == [p.text for p in programs]
+    assert "".join(urscript.render_program(p) for p in read) == text
+
+
+def _walk(seed: int, n: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    angle = np.cumsum(rng.normal(0, 0.8, n))
+    xy = np.cumsum(np.column_stack([np.cos(angle), np.sin(angle)]) * 8e-4, axis=0) * 0.2
+    return xy - xy.mean(axis=0) + [0.25, 0.5]
+
+
+def test_the_reader_gives_back_every_program_the_emitter_writes(setup) -> None:  # type: ignore[no-untyped-def]
+    from chitrakar.devices import session
+
+    cfg, p, base, programs = setup
+    _round_trips(programs)
+    assert [q.kind for q in programs] == ["drawing"] * 3
+    assert [q.span for q in programs] == [
+        urscript.Span(1, 3, 1, 400, 1000),
+        urscript.Span(2, 3, 401, 800, 1000),
+        urscript.Span(3, 3, 801, 1000, 1000),
+    ]
+    dry = urscript.emit_programs(base, p, cfg, q_start=np.zeros(6), dry_run=True)
+    _round_trips(dry)
+    assert all(q.dry_run for q in read_programs(dry[0].text))
+    lift = urscript.lift_program(cfg)
+    _round_trips([lift])
+    assert read_programs(lift.text)[0].kind == "lift"
+    for k in (0, 399, 400, 537, 999):
+        resumed, _ = session.resume_programs(programs, k, cfg)
+        _round_trips(resumed)
+        assert read_programs(resumed[0].text)[0].kind == "resume"
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 2**16),
+    n=st.integers(3, 60),
+    max_moves=st.integers(10, 25),
+    dry_run=st.booleans(),
+    vertex=st.floats(0, 1, exclude_max=True),
+)
+def test_round_trip_of_any_drawing_and_its_resume(
+    seed: int, n: int, max_moves: int, dry_run: bool, vertex: float
+) -> None:
+    from chitrakar.devices import session
+
+    cfg = config.load_config(robot={"max_moves": max_moves})
+    m = cfg.motion
+    p = plan.plan_motion(
+        _walk(seed, n), speed=m.speed, acceleration=m.acceleration, cornering=m.cornering
+    )
+    base = place.sheet_to_base(p.path, cfg.sheet)
+    q_start = np.random.default_rng(seed).uniform(-3, 3, 6)
+    programs = urscript.emit_programs(base, p, cfg, q_start=q_start, dry_run=dry_run)
+    _round_trips(programs)
+    assert sum(q.moves for q in programs) == len(base) - 1
+    if not dry_run:
+        resumed, _ = session.resume_programs(programs, int(vertex * (len(base) - 1)), cfg)
+        _round_trips(resumed)
+
+
+def test_only_the_reader_holds_urscript_regexes() -> None:
+    """No module but :mod:`chitrakar.machine.urscript_reader` matches URScript with a regex:
+    every call of the ``re`` module, and every pattern compiled, in the package is looked at."""
+    import ast
+    from pathlib import Path
+
+    import chitrakar
+
+    words = ("movep", "movel", "movej", "set_tcp", "def ", "end", "planned", "vertices", "p\\[")
+    words += ("pose_add", "get_actual_tcp_pose", "_NUM", "program ", "lift", "touch")
+    offenders, reader_patterns = [], 0
+    for path in sorted(Path(chitrakar.__file__).parent.rglob("*.py")):
+        source = path.read_text()
+        for node in ast.walk(ast.parse(source)):
+            if not (
+                isinstance(node, ast.Call)
+                and isinstance(node.func, ast.Attribute)
+                and isinstance(node.func.value, ast.Name)
+                and node.func.value.id == "re"
+                and node.args
+            ):
+                continue
+            pattern = ast.get_source_segment(source, node.args[0]) or ""
+            if not any(word in pattern for word in words):
+                continue
+            if path.name == "urscript_reader.py":
+                reader_patterns += 1
+            else:
+                offenders.append(f"{path.name}:{node.lineno}: {pattern[:60]}")
+    assert offenders == []
+    assert reader_patterns >= 6  # the test sees the reader's own patterns

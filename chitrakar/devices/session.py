@@ -312,7 +312,7 @@ def draw_session(
     ------
     SessionError
         ``resume`` without a state file for this script, or it is already done, or the
-        programs that would resume it fail :func:`chitrakar.machine.urscript.check_script`.
+        programs that would resume it fail :func:`chitrakar.machine.urscript_check.check_script`.
     RobotError
         As :func:`chitrakar.devices.send.send_programs`; the state file is written first.
     """
