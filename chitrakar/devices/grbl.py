@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..errors import DeviceError, ParameterError
+from .control import Requests
 
 #: GRBL's serial receive buffer (bytes); its own streaming example keeps one byte spare.
 RX_BUFFER_SIZE = 128
@@ -195,32 +196,15 @@ def _describe(answer: str) -> str:
     return f"{answer} ({meaning})" if meaning else answer
 
 
-class PlotControl:
+class PlotControl(Requests):
     """Pause, resume and stop a running :func:`stream_gcode` from another thread or a signal
-    handler (no lock: a deque's append and popleft are atomic)."""
-
-    def __init__(self) -> None:
-        self._requests: deque[str] = deque()
-        self.paused = False
-
-    def pause(self) -> None:
-        self._requests.append("pause")
+    handler."""
 
     def resume(self) -> None:
-        self._requests.append("resume")
-
-    def toggle(self) -> None:
-        """Pause if running, resume if paused (Ctrl-Z on the command line)."""
-        self._requests.append("resume" if self.paused else "pause")
+        self._requests.append(self.RESUME)
 
     def stop(self) -> None:
         self._requests.append("stop")
-
-    def take(self) -> list[str]:
-        out = []
-        while self._requests:
-            out.append(self._requests.popleft())
-        return out
 
 
 @dataclass(frozen=True)

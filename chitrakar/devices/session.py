@@ -51,6 +51,7 @@ from ..errors import ChitrakarError, RobotError
 from ..machine.config import DrawingConfig
 from ..machine.urscript import LIFT, TOUCH_DOWN, Move, Program, Span, lift_program, resume_program
 from ..machine.urscript_check import check_script
+from .control import Requests
 from .send import SendOptions, SendReport, send_programs
 from .ur import dashboard_query
 
@@ -212,32 +213,22 @@ class MoveProgress:
     programs: int
 
 
-class SessionControl:
+class SessionControl(Requests):
     """Pause, play and stop a running :func:`draw_session` (from another thread, a signal
-    handler or its progress callback)."""
+    handler or its progress callback): the dashboard's ``pause`` and ``play``, and a stop
+    :func:`~chitrakar.devices.send.send_programs` notices within 50 ms."""
+
+    RESUME = "play"
 
     def __init__(self) -> None:
+        super().__init__()
         self.stop_event = threading.Event()
-        self._requests: list[str] = []
-        self.paused = False
-
-    def pause(self) -> None:
-        self._requests.append("pause")
 
     def play(self) -> None:
-        self._requests.append("play")
-
-    def toggle(self) -> None:
-        self._requests.append("play" if self.paused else "pause")
+        self._requests.append(self.RESUME)
 
     def stop(self) -> None:
         self.stop_event.set()
-
-    def take(self) -> list[str]:
-        out = []
-        while self._requests:
-            out.append(self._requests.pop(0))
-        return out
 
 
 def _targets(program: Program) -> np.ndarray:
