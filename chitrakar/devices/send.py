@@ -141,12 +141,12 @@ def send_programs(
     Raises
     ------
     RobotError
-        The controller cannot be reached or does not answer within ``timeout`` (the message
-        names ``host:port``); a program is already running; a program did not start within
-        ``options.start_timeout``; the controller reported a runtime error; or the robot left the
-        normal safety state (protective stop, emergency stop...). On a safety stop the robot is
-        left as it is, to be cleared on the teach pendant; on the other errors, once a program
-        has been sent, ``stop`` is sent as a precaution (a late start must not move the arm
+        The controller cannot be reached or does not answer within ``options.timeout`` (the
+        message names ``host:port``); a program is already running; a program did not start
+        within ``options.start_timeout``; the controller reported a runtime error; or the robot
+        left the normal safety state (protective stop, emergency stop...). On a safety stop the
+        robot is left as it is, to be cleared on the teach pendant; on the other errors, once a
+        program has been sent, ``stop`` is sent as a precaution (a late start must not move the arm
         unattended) and the message ends by saying whether the robot was stopped, or that the
         stop failed too and the arm may still be moving. An answer that cannot be read is an
         error too (the robot's state is unknown).

@@ -35,8 +35,6 @@ from .._version import __version__
 from .config import DrawingConfig, Motion
 from .plan import MotionPlan, blend_radii
 
-__all__ = ["blend_radii"]  # re-exported: the radii the emitter writes
-
 _TOUCH_ACCELERATION = 0.5  # m/s^2 for touch-down and lift (at most the configured one)
 
 MoveKind = Literal["movej", "movel", "movep", "lift_here"]
