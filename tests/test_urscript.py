@@ -226,3 +226,12 @@ def test_only_the_reader_holds_urscript_regexes() -> None:
                 offenders.append(f"{path.name}:{node.lineno}: {pattern[:60]}")
     assert offenders == []
     assert reader_patterns >= 6  # the test sees the reader's own patterns
+
+
+def test_a_planned_time_that_is_not_a_number_is_not_read(setup) -> None:  # type: ignore[no-untyped-def]
+    cfg, _, _, programs = setup
+    stated = f"  # planned {programs[0].planned_s:.3f} s\n"
+    garbled = programs[0].text.replace(stated, "  # planned 1.2.3 s\n")
+    [read] = read_programs(garbled)
+    assert read.planned_s is None and read.seconds > 0  # estimated from the moves instead
+    assert urscript_check.check_script(garbled, cfg, kinematics=False) == []

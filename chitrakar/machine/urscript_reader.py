@@ -35,7 +35,7 @@ _DEF = re.compile(r"^def ([A-Za-z_][A-Za-z0-9_]*)\(\):\s*$")
 # the header comment of a drawing or resume program, and its planned time
 _SPAN = re.compile(r"program (\d+) of (\d+), vertices (\d+)\.\.(\d+) of (\d+)")
 _VERSION = re.compile(r"^\s*# chitrakar ([^:\s]+):")
-_PLANNED = re.compile(r"^\s*# planned ([0-9.]+) s$")
+_PLANNED = re.compile(r"^\s*# planned (\d+(?:\.\d*)?|\.\d+) s$")
 
 
 @dataclass(frozen=True)
