@@ -9,7 +9,7 @@ FULL_VENV ?= .venv-full
 FULL_BIN := $(FULL_VENV)/bin
 FULL_STAMP := $(FULL_VENV)/.installed
 
-.PHONY: install demo lint format test test-full bench serve clean
+.PHONY: install demo lint format test test-full bench serve docs clean
 
 install: $(STAMP)
 
@@ -65,6 +65,10 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/memory.py --baseline main
 	$(BIN)/python benchmarks/photos.py --baseline main
 	$(BIN)/python benchmarks/scratch.py
+
+# docs/cli.md from every command's --help (tests/test_docs.py fails when it is stale)
+docs: $(STAMP)
+	$(BIN)/python docs/make_cli.py
 
 clean:
 	rm -rf $(VENV) $(FULL_VENV) out .pytest_cache .mypy_cache .ruff_cache .import_linter_cache
