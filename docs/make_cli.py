@@ -19,6 +19,32 @@ WIDTH = 88
 PAGE = Path(__file__).resolve().parent / "cli.md"
 REGENERATE = "python docs/make_cli.py (or: make docs)"
 
+EXIT_STATUSES = [
+    ("0", "done"),
+    (
+        "2",
+        "usage or input error: a bad option, file, curve, script or configuration; nothing was"
+        " sent to a robot or plotter",
+    ),
+    (
+        "3",
+        "robot, plotter, camera or network failure: unreachable, connection lost, an answer we"
+        " cannot read, a protective or emergency stop, a program the controller aborted or did"
+        " not start, a G-code line GRBL refused or an alarm",
+    ),
+    (
+        "4",
+        "a drawing interrupted by Ctrl-C, SIGTERM or SIGHUP; `send` and `plot` stopped the"
+        " machine and lifted the pen first",
+    ),
+    (
+        "130",
+        "any other command interrupted by Ctrl-C (`portrait`: also by SIGTERM or SIGHUP, its"
+        " output folder left as it was)",
+    ),
+    ("1", "an internal error (a bug: please report it)"),
+]
+
 INTRO = """\
 # Command line reference
 
@@ -52,14 +78,7 @@ script; a pipe or device where a file is expected (`plan -`, `plan -o -` and `pl
 excepted: there `-` is stdin or stdout). A disk that fills up during a run gives
 `cannot write ...: No space left on device` (exit 2), with the output folder untouched.
 
-| status | meaning |
-|---:|---|
-| 0 | done |
-| 2 | usage or input error: a bad option, file, curve, script or configuration; nothing was sent to a robot or plotter |
-| 3 | robot, plotter, camera or network failure: unreachable, connection lost, an answer we cannot read, a protective or emergency stop, a program the controller aborted or did not start, a G-code line GRBL refused or an alarm |
-| 4 | a drawing interrupted by Ctrl-C, SIGTERM or SIGHUP; `send` and `plot` stopped the machine and lifted the pen first |
-| 130 | any other command interrupted by Ctrl-C (`portrait`: also by SIGTERM or SIGHUP, its output folder left as it was) |
-| 1 | an internal error (a bug: please report it) |
+{statuses}
 
 ## Photos and cameras
 
@@ -87,7 +106,14 @@ def _help(command: click.Command, name: str, parent: click.Context | None) -> cl
 def render() -> str:
     """The whole page: :data:`INTRO`, then each command's ``--help`` in a code block."""
     root = _help(cli, "chitrakar", None)
-    parts = [INTRO, "## chitrakar\n", "```text\n" + cli.get_help(root) + "\n```\n"]
+    statuses = "\n".join(
+        ["| status | meaning |", "|---:|---|", *(f"| {s} | {m} |" for s, m in EXIT_STATUSES)]
+    )
+    parts = [
+        INTRO.format(statuses=statuses),
+        "## chitrakar\n",
+        "```text\n" + cli.get_help(root) + "\n```\n",
+    ]
     for name in sorted(cli.list_commands(root)):
         command = cli.get_command(root, name)
         assert command is not None
