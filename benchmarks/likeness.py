@@ -418,4 +418,7 @@ def judge(
 
 
 if __name__ == "__main__":
-    main()
+    from _report import section  # this script's section of docs/benchmarks.md
+
+    with section("likeness", __doc__):
+        main()

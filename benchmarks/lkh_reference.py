@@ -107,4 +107,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from _report import section  # this script's section of docs/benchmarks.md
+
+    with section("lkh_reference", __doc__):
+        main()

@@ -253,4 +253,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from _report import section  # this script's section of docs/benchmarks.md
+
+    with section("memory", __doc__):
+        main()

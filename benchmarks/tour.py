@@ -154,4 +154,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from _report import section  # this script's section of docs/benchmarks.md
+
+    with section("tour", __doc__):
+        main()
