@@ -85,7 +85,8 @@ def section(name: str, doc: str | None) -> Iterator[None]:
         sys.stdout = stdout
     if os.environ.get("CHITRAKAR_BENCH_REPORT", "1") == "0":
         return
-    title = (doc or name).strip().splitlines()[0].removeprefix("Benchmark: ").rstrip(".")
+    summary = " ".join((doc or name).strip().split("\n\n")[0].split())  # the first paragraph
+    title = summary.removeprefix("Benchmark: ").rstrip(".")
     command = shlex.join(["python", f"benchmarks/{name}.py", *sys.argv[1:]])
     body = (
         f"## {name}: {title}\n\n"
