@@ -1,0 +1,65 @@
+"""The docs: the CLI page is current, every relative link resolves, the README is short."""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+DOCS = ROOT / "docs"
+# [text](target) or ![alt](target); the target ends at whitespace or ')'
+LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)")
+FENCE = re.compile(r"^```.*?^```", re.MULTILINE | re.DOTALL)
+
+
+def _make_cli() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("make_cli", DOCS / "make_cli.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _pages() -> list[Path]:
+    return [ROOT / "README.md", *sorted(DOCS.glob("*.md")), *sorted(DOCS.glob("notes/*.md"))]
+
+
+def _links(page: Path) -> list[str]:
+    text = FENCE.sub("", page.read_text(encoding="utf-8"))  # code blocks hold no links
+    return LINK.findall(text)
+
+
+def test_cli_page_is_current() -> None:
+    make_cli = _make_cli()
+    committed = (DOCS / "cli.md").read_text(encoding="utf-8")
+    assert committed == make_cli.render(), (
+        f"docs/cli.md is stale (a command's --help changed); regenerate it: {make_cli.REGENERATE}"
+    )
+
+
+@pytest.mark.parametrize("page", _pages(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_relative_links_point_at_files(page: Path) -> None:
+    missing = []
+    for target in _links(page):
+        if re.match(r"[a-z][a-z0-9+.-]*:", target) or target.startswith("#"):
+            continue  # a URL (https:, mailto:) or an anchor in the same page
+        path = target.split("#", 1)[0]
+        if not (page.parent / path).exists():
+            missing.append(target)
+    assert not missing, f"{page.relative_to(ROOT)} links to files that do not exist: {missing}"
+
+
+def test_readme_is_short_and_links_every_docs_page() -> None:
+    readme = ROOT / "README.md"
+    lines = readme.read_text(encoding="utf-8").splitlines()
+    assert len(lines) <= 160, f"README.md has {len(lines)} lines; move detail into docs/"
+    linked = {(ROOT / t.split("#", 1)[0]).resolve() for t in _links(readme)}
+    unlinked = [p.name for p in sorted(DOCS.glob("*.md")) if p.resolve() not in linked]
+    assert not unlinked, f"docs pages the README does not link: {unlinked}"
+    assert (DOCS / "notes").resolve() in linked or any(
+        p.resolve() in linked for p in DOCS.glob("notes/*")
+    ), "the README does not link docs/notes/"
