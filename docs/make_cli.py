@@ -3,7 +3,9 @@
 Every command's help is rendered by click at a fixed width (:data:`WIDTH`), so the page is
 the same on every machine and terminal; ``tests/test_docs.py`` renders it again in memory and
 fails when the committed page differs (run ``make docs`` after changing an option or a help
-text). ``--check`` exits 1 when the page is stale, without writing it.
+text). ``--check`` exits 1 when the page is stale, without writing it; ``--stdout`` prints the
+page instead. Run it in a process of its own: click caches each command's help option the first
+time it is used, so a process that ran commands before may render ``--help`` differently.
 """
 
 from __future__ import annotations
@@ -125,6 +127,9 @@ def render() -> str:
 
 def main(argv: list[str]) -> int:
     text = render()
+    if "--stdout" in argv:
+        sys.stdout.write(text)
+        return 0
     if "--check" in argv:
         current = PAGE.read_text(encoding="utf-8") if PAGE.exists() else ""
         if current != text:

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import importlib.util
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 from types import ModuleType
 
@@ -36,7 +39,19 @@ def _links(page: Path) -> list[str]:
 def test_cli_page_is_current() -> None:
     make_cli = _make_cli()
     committed = (DOCS / "cli.md").read_text(encoding="utf-8")
-    assert committed == make_cli.render(), (
+    # a fresh process, as `make docs` runs it: click caches a command's help option when it is
+    # first used, so the commands other tests ran in this process may render it differently
+    rendered = subprocess.run(
+        [sys.executable, str(DOCS / "make_cli.py"), "--stdout"],
+        capture_output=True,
+        text=True,
+        check=True,
+        env={
+            **os.environ,
+            "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
+        },
+    ).stdout
+    assert committed == rendered, (
         f"docs/cli.md is stale (a command's --help changed); regenerate it: {make_cli.REGENERATE}"
     )
 
