@@ -40,7 +40,7 @@ import numpy as np
 from chitrakar import pipeline
 from chitrakar.curve import draw_curve
 from chitrakar.curve.records import CurveParams
-from chitrakar.output.score import likeness
+from chitrakar.output.score import tone_ssim
 from chitrakar.person import segment
 from chitrakar.photo import capture
 
@@ -127,7 +127,7 @@ def _run(
         over += share > 0.02
         edges = max(edges, curve.scratch.longest_edge_share)
         lengths.append(curve.length_px)
-        score = likeness(curve.vertices, prepared.tone.tone, prepared.segmentation.alpha)
+        score = tone_ssim(curve.vertices, prepared.tone.tone, prepared.segmentation.alpha)
         scores.append(score.ssim)
     return {
         "worst": worst,

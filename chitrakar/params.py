@@ -31,6 +31,12 @@ from .errors import ParameterError, param_word
 #: The fewest and most stipple points (vertices of the curve).
 MIN_POINTS = 3
 MAX_POINTS = 1_000_000
+#: The most variants of one run (``--variants``, :func:`chitrakar.variants.make_variants`).
+MAX_VARIANTS = 64
+#: The Studio's tighter limits (a request from the page should never tie the machine up for an
+#: hour): the most points and variants of one of its jobs.
+STUDIO_MAX_POINTS = 100_000
+STUDIO_MAX_VARIANTS = 24
 #: The smallest photo side accepted, in pixels, and the working image's default long side.
 MIN_SIDE = 32
 DEFAULT_MAX_SIZE = 1000

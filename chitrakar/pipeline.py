@@ -465,16 +465,16 @@ def score_portrait(
     and then it ranks the drawing (:attr:`chitrakar.output.score.FaceLikeness.value`):
     ``--variants`` asks for it, a single portrait does not.
     """
-    from .output.score import face_likeness, likeness
+    from .output.score import face_likeness, tone_ssim
 
     timings = dict(portrait.timings_s)
     tone_image, alpha = portrait.tone.tone, portrait.segmentation.alpha
     with timed(timings, "score", on_stage):
-        whole = likeness(portrait.curve.vertices, tone_image, alpha)
+        whole = tone_ssim(portrait.curve.vertices, tone_image, alpha)
         face = (
             None
             if portrait.face_box is None
-            else likeness(portrait.curve.vertices, tone_image, alpha, box=portrait.face_box)
+            else tone_ssim(portrait.curve.vertices, tone_image, alpha, box=portrait.face_box)
         )
         drawn = None
         if portrait.landmarks is not None:
@@ -487,7 +487,7 @@ def score_portrait(
                 identity=identity,
             )
     return dataclasses.replace(
-        portrait, score=whole, face_score=face, likeness=drawn, timings_s=timings
+        portrait, tone_ssim=whole, face_ssim=face, face_likeness=drawn, timings_s=timings
     )
 
 

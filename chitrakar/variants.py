@@ -28,7 +28,7 @@ from .errors import ParameterError
 from .output.export import write_outputs
 from .output.render import render_curve
 from .output.score import identity_available, prepare_identity
-from .params import PortraitParams
+from .params import MAX_VARIANTS, PortraitParams
 from .pipeline import Prepared, finish_portrait, prepare_portrait
 from .worker import die_with_parent, prepare_die_with_parent
 
@@ -36,7 +36,6 @@ if TYPE_CHECKING:
     from .photo.capture import Photo
 
 VARIANTS_FORMAT = "chitrakar-variants"
-MAX_VARIANTS = 64
 
 # set in each worker process by _init_worker: the shared, seed-independent inputs
 _PREPARED: Prepared | None = None
@@ -60,8 +59,8 @@ def _run_variant(
     return {
         "index": index,
         "seed": portrait.seed,
-        "score": None if portrait.score is None else portrait.score.as_dict(),
-        "likeness": None if portrait.likeness is None else portrait.likeness.as_dict(),
+        "score": None if portrait.tone_ssim is None else portrait.tone_ssim.as_dict(),
+        "likeness": None if portrait.face_likeness is None else portrait.face_likeness.as_dict(),
         "length_px": portrait.curve.length_px,
         "scratch": None if portrait.curve.scratch is None else portrait.curve.scratch.as_dict(),
         "points": len(portrait.curve.vertices),

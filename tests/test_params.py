@@ -302,7 +302,7 @@ def test_the_form_takes_the_tables_names_defaults_choices_and_labels() -> None:
             assert tuple(form[name]["choices"]) == row.choices
     assert form["frame"]["choice_labels"] == ["Head", "Head and shoulders", "Whole photo"]
     # the web's own limits are tighter; its own field is its own
-    assert form["points"]["max"] == jobs.MAX_POINTS < params.MAX_POINTS
+    assert form["points"]["max"] == params.STUDIO_MAX_POINTS < params.MAX_POINTS
     assert form["max_size"]["max"] == jobs.MAX_WORKING_SIZE
     assert form["seed"]["max"] == 2**63 - 1 and form["person"] == {
         "label": "Person",

@@ -140,7 +140,7 @@ def test_feature_aware_density_puts_more_points_on_the_face_features() -> None:
 
     assert on_features(boosted) > 1.5 * on_features(plain)
     assert geometry.is_simple_closed(boosted.curve.vertices)
-    assert boosted.face_score is not None and np.isfinite(boosted.face_score.ssim)
+    assert boosted.face_ssim is not None and np.isfinite(boosted.face_ssim.ssim)
 
 
 def test_portrait_framing_crops_to_head_and_shoulders() -> None:
@@ -228,9 +228,9 @@ def test_scoring_later_gives_the_same_portrait() -> None:
     params = PortraitParams(points=1200, seed=8, max_size=300)
     scored = make_portrait("sample:astronaut", params)
     later = make_portrait("sample:astronaut", params, score=False)
-    assert later.score is None and "score" not in later.timings_s
+    assert later.tone_ssim is None and "score" not in later.timings_s
     later = score_portrait(later)
-    assert later.score == scored.score and later.face_score == scored.face_score
+    assert later.tone_ssim == scored.tone_ssim and later.face_ssim == scored.face_ssim
     assert np.array_equal(later.curve.vertices, scored.curve.vertices)
     assert list(later.timings_s) == list(scored.timings_s)
 

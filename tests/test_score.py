@@ -18,7 +18,7 @@ def portrait():  # type: ignore[no-untyped-def]
 
 
 def test_score_is_recorded_and_stated(portrait) -> None:  # type: ignore[no-untyped-def]
-    s = portrait.score
+    s = portrait.tone_ssim
     assert s is not None and 0.5 < s.ssim <= 1 and 0.5 < s.correlation <= 1
     # 1 % of the long side (the head-and-shoulders crop, at the source's own resolution)
     assert s.sigma_px == pytest.approx(0.01 * max(portrait.photo.width, portrait.photo.height))
@@ -32,7 +32,7 @@ def test_a_flat_picture_has_no_correlation_and_its_json_no_nan() -> None:
     white = np.ones((64, 64), np.float32)  # a blank photo: the target is flat
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # numpy's "invalid value in divide" would be one
-        s = score.likeness(square, white)
+        s = score.tone_ssim(square, white)
     assert np.isnan(s.correlation) and np.isfinite(s.ssim)
     doc = s.as_dict()
     assert doc["correlation"] is None
@@ -41,15 +41,15 @@ def test_a_flat_picture_has_no_correlation_and_its_json_no_nan() -> None:
 
 def test_score_prefers_the_real_curve(portrait) -> None:  # type: ignore[no-untyped-def]
     tone, alpha = portrait.tone.tone, portrait.segmentation.alpha
-    real = score.likeness(portrait.curve.vertices, tone, alpha)
+    real = score.tone_ssim(portrait.curve.vertices, tone, alpha)
     # the same vertices in a random order: same ink budget, no likeness left
     shuffled = portrait.curve.vertices[
         np.random.default_rng(0).permutation(len(portrait.curve.vertices))
     ]
-    bad = score.likeness(shuffled, tone, alpha)
+    bad = score.tone_ssim(shuffled, tone, alpha)
     # the curve of another photo drawn against this tone
     other = make_portrait("sample:camera", PortraitParams(points=3000, seed=1, max_size=300))
-    wrong = score.likeness(other.curve.vertices * 300 / max(other.photo.rgb.shape), tone, alpha)
+    wrong = score.tone_ssim(other.curve.vertices * 300 / max(other.photo.rgb.shape), tone, alpha)
     assert real.ssim > bad.ssim + 0.1 and real.ssim > wrong.ssim + 0.1
     assert real.correlation > bad.correlation + 0.3 and real.correlation > wrong.correlation + 0.3
 
@@ -62,8 +62,8 @@ def test_more_points_score_higher_and_voronoi_beats_probabilistic() -> None:
                 "sample:grace_hopper",
                 PortraitParams(points=n, seed=2, max_size=300, stippler=stippler),
             )
-            assert p.score is not None
-            scores[stippler, n] = p.score.ssim
+            assert p.tone_ssim is not None
+            scores[stippler, n] = p.tone_ssim.ssim
     assert scores["voronoi", 1000] > scores["probabilistic", 1000]
     assert scores["voronoi", 4000] > scores["probabilistic", 4000]
     assert scores["probabilistic", 4000] > scores["probabilistic", 1000]
@@ -88,18 +88,18 @@ def test_face_likeness_prefers_the_drawing_known_to_be_better() -> None:
             refine=0,
         ),
     )
-    assert better.likeness is not None and paper.likeness is not None
+    assert better.face_likeness is not None and paper.face_likeness is not None
     assert better.landmarks is not None
     w, h = better.photo.width, better.photo.height
     shuffled = better.curve.vertices[np.random.default_rng(0).permutation(3000)]
     scrambled = score.face_likeness(
         shuffled, better.photo.rgb, better.landmarks, pen_px=base.pen_px(w, h), identity=False
     )
-    assert better.likeness.value > paper.likeness.value + 0.2
-    assert better.likeness.value > scrambled.value + 0.2
-    assert better.likeness.landmark_error < 0.1 < scrambled.landmark_error
-    assert better.likeness.pen_px == pytest.approx(0.5 / 150 * max(w, h))
-    doc = better.likeness.as_dict()
+    assert better.face_likeness.value > paper.face_likeness.value + 0.2
+    assert better.face_likeness.value > scrambled.value + 0.2
+    assert better.face_likeness.landmark_error < 0.1 < scrambled.landmark_error
+    assert better.face_likeness.pen_px == pytest.approx(0.5 / 150 * max(w, h))
+    doc = better.face_likeness.as_dict()
     assert set(doc) == {"value", "landmark_error", "presence", "identity", "ranked_by", "pen_px"}
     assert doc["ranked_by"] == "landmarks" and doc["identity"] is None
 

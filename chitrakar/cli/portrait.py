@@ -344,9 +344,9 @@ def _portrait_single(
 
 def _likeness_text(result: Portrait) -> str:
     """The summary's likeness: the face as drawn (and dlib's identity distance if installed)."""
-    face = result.likeness
+    face = result.face_likeness
     if face is None:
-        score = result.score.ssim if result.score else float("nan")
+        score = result.tone_ssim.ssim if result.tone_ssim else float("nan")
         return f"no face found (tone likeness {score:.3f})"
     text = f"face likeness {face.value:.3f} (landmarks {face.landmark_error:.3f} eye distances"
     if face.identity is not None:
@@ -453,7 +453,7 @@ def score(curve_dir: Path, sigma: float | None) -> None:
 
     from ..errors import InputImageError, ParameterError
     from ..output.render import read_tone_png
-    from ..output.score import likeness
+    from ..output.score import tone_ssim
 
     read = _load_curve(curve_dir / "curve.json")
     doc, vertices, width, height = read.doc, read.vertices, read.width, read.height
@@ -471,7 +471,7 @@ def score(curve_dir: Path, sigma: float | None) -> None:
         )
     if sigma is not None and not 0 < sigma <= max(width, height):
         raise ParameterError(f"--sigma must be in (0, {max(width, height)}] px, got {sigma}")
-    result = likeness(vertices, tone_img, alpha, sigma_px=sigma)
+    result = tone_ssim(vertices, tone_img, alpha, sigma_px=sigma)
     _say(
         f"{curve_dir}: tone SSIM {result.ssim:.4f}, correlation {result.correlation:.4f} "
         f"at blur sigma {result.sigma_px:.1f} px"

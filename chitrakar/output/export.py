@@ -80,11 +80,11 @@ def curve_document(portrait: Portrait, command: list[str] | None = None) -> dict
             # pixels of the person region dropped as detached (segment.drop_detached)
             "mask_dropped_px": portrait.segmentation.dropped_px,
         },
-        "score": None if portrait.score is None else portrait.score.as_dict(),
-        "face_score": None if portrait.face_score is None else portrait.face_score.as_dict(),
+        "score": None if portrait.tone_ssim is None else portrait.tone_ssim.as_dict(),
+        "face_score": None if portrait.face_ssim is None else portrait.face_ssim.as_dict(),
         "face_box": None if portrait.face_box is None else list(portrait.face_box),
         "framing": None if portrait.framing is None else portrait.framing.as_dict(),
-        "likeness": None if portrait.likeness is None else portrait.likeness.as_dict(),
+        "likeness": None if portrait.face_likeness is None else portrait.face_likeness.as_dict(),
         "drawing": {
             "size_mm": portrait.params.size_mm,
             "pen_mm": portrait.params.pen_mm,

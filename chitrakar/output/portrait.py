@@ -11,7 +11,7 @@ from ..curve.records import Curve
 from ..params import PortraitParams
 from ..person import segment
 from ..photo import capture
-from .score import FaceLikeness, Likeness
+from .score import FaceLikeness, ToneSSIM
 
 Box = tuple[float, float, float, float]
 
@@ -89,15 +89,17 @@ class Portrait:
     segmentation: segment.Segmentation
     tone: tone.Tone
     curve: Curve
-    score: Likeness | None = None
-    face_score: Likeness | None = None
+    #: The whole drawing's tone likeness (:func:`chitrakar.output.score.tone_ssim`).
+    tone_ssim: ToneSSIM | None = None
+    #: The same inside the face box only.
+    face_ssim: ToneSSIM | None = None
     face_box: tuple[float, float, float, float] | None = None
     timings_s: dict[str, float] = field(default_factory=dict)
     #: The sitter's FaceMesh landmarks on the working photo (None: no face found).
     landmarks: np.ndarray | None = None
     #: The face as drawn (:func:`chitrakar.output.score.face_likeness`): what "most alike"
     #: ranks by.
-    likeness: FaceLikeness | None = None
+    face_likeness: FaceLikeness | None = None
     #: Drawn coverage per unit of target darkness
     #: (see :func:`chitrakar.curve.stipple.line_density`).
     ink: float | None = None

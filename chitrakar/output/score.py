@@ -23,7 +23,9 @@ BLUR_FRACTION = 0.01
 
 
 @dataclass(frozen=True)
-class Likeness:
+class ToneSSIM:
+    """The blurred line against the blurred tone: SSIM, correlation and the blur used."""
+
     ssim: float
     correlation: float
     sigma_px: float
@@ -49,14 +51,14 @@ def line_darkness(vertices: np.ndarray, width: int, height: int) -> np.ndarray:
     return line_ink(vertices, width, height).astype(np.float32)
 
 
-def likeness(
+def tone_ssim(
     vertices: np.ndarray,
     tone: np.ndarray,
     alpha: np.ndarray | None = None,
     *,
     sigma_px: float | None = None,
     box: tuple[float, float, float, float] | None = None,
-) -> Likeness:
+) -> ToneSSIM:
     """Score a curve against its tone image (see the module docstring).
 
     ``box`` (x0, y0, x1, y1 pixels) scores only that region, e.g. the face.
@@ -79,7 +81,7 @@ def likeness(
         region = region & limit
     rows, cols = np.nonzero(region)
     if len(rows) < 49:  # smaller than one SSIM window
-        return Likeness(ssim=float("nan"), correlation=float("nan"), sigma_px=sigma)
+        return ToneSSIM(ssim=float("nan"), correlation=float("nan"), sigma_px=sigma)
     window = (slice(rows.min(), rows.max() + 1), slice(cols.min(), cols.max() + 1))
     d, t = drawn[window], target[window]
     scale = float((d * t).sum() / max((d * d).sum(), 1e-12))
@@ -93,7 +95,7 @@ def likeness(
     if a.size > 2 and float(a.std()) > 1e-9 and float(b.std()) > 1e-9:
         with np.errstate(invalid="ignore", divide="ignore"):
             corr = float(np.corrcoef(a, b)[0, 1])
-    return Likeness(ssim=ssim, correlation=corr, sigma_px=sigma)
+    return ToneSSIM(ssim=ssim, correlation=corr, sigma_px=sigma)
 
 
 #: The face comparison is made with the face this wide (px): FaceMesh's own input is 192 px.

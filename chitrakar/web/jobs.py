@@ -23,7 +23,15 @@ from typing import Any
 from PIL import Image
 
 from ..errors import ChitrakarError, InputImageError, MissingDependencyError, ParameterError
-from ..params import MIN_POINTS, MIN_SIDE, OPTIONS, Option, PortraitParams
+from ..params import (
+    MIN_POINTS,
+    MIN_SIDE,
+    OPTIONS,
+    STUDIO_MAX_POINTS,
+    STUDIO_MAX_VARIANTS,
+    Option,
+    PortraitParams,
+)
 from ..params import label as table_label
 from ..photo.camera import photo_from_bytes
 
@@ -49,10 +57,6 @@ MEDIA_TYPES = {
     "gif": "image/gif",
     "ppm": "image/x-portable-pixmap",
 }
-# The web's limits are tighter than the library's (1,000,000 points, 64 variants): a request
-# from the page should never tie the machine up for an hour.
-MAX_POINTS = 100_000
-MAX_VARIANTS = 24
 MAX_WORKING_SIZE = 4000
 DEFAULT_VARIANTS = 6
 #: The portrait parameters a job takes: those of the table with a label (the page offers
@@ -61,7 +65,9 @@ FORM_OPTIONS: dict[str, Option] = {
     name: row for name, row in OPTIONS.items() if row.label is not None
 } | {
     "points": dataclasses.replace(
-        OPTIONS["points"], high=MAX_POINTS, rule=f"must be between {MIN_POINTS} and {MAX_POINTS:,}"
+        OPTIONS["points"],
+        high=STUDIO_MAX_POINTS,
+        rule=f"must be between {MIN_POINTS} and {STUDIO_MAX_POINTS:,}",
     ),
     "max_size": dataclasses.replace(
         OPTIONS["max_size"],
@@ -155,9 +161,9 @@ class JobParams:
         """Raise :class:`ParameterError` for values outside the web's or the library's range."""
         for name, row in FORM_OPTIONS.items():
             row.check(getattr(self, name))
-        if not 1 <= self.variants <= MAX_VARIANTS:
+        if not 1 <= self.variants <= STUDIO_MAX_VARIANTS:
             raise ParameterError(
-                f"variants must be between 1 and {MAX_VARIANTS}, got {self.variants}",
+                f"variants must be between 1 and {STUDIO_MAX_VARIANTS}, got {self.variants}",
                 param="variants",
             )
         self.portrait_params().validate()
@@ -186,7 +192,7 @@ def form_fields() -> dict[str, dict[str, Any]]:
             "default": getattr(defaults, spec.name),
         }
         if row is None:  # variants
-            field_["min"], field_["max"] = 1, MAX_VARIANTS
+            field_["min"], field_["max"] = 1, STUDIO_MAX_VARIANTS
         elif row.choices is not None:
             field_["choices"] = list(row.choices)
             field_["choice_labels"] = list(row.choice_labels or row.choices)

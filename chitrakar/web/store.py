@@ -54,12 +54,11 @@ from .._fileio import atomic_write
 from ..errors import ChitrakarError, InputImageError, ParameterError
 from ..output.export import read_curve
 from ..output.score import likeness_meaning
-from ..params import PortraitParams
+from ..params import STUDIO_MAX_VARIANTS, PortraitParams
 from ..photo import capture
 from ..variants import read_variants, variant_likeness, variant_ranked_by
 from .jobs import (
     HINTS,
-    MAX_VARIANTS,
     MEDIA_TYPES,
     Busy,
     Conflict,
@@ -615,7 +614,7 @@ def job_problem(doc: Any, job_id: str) -> str | None:
             )
     if isinstance(doc["seconds"], float) and not math.isfinite(doc["seconds"]):
         return "'seconds' is not a finite number"
-    if not 1 <= doc["total"] <= MAX_VARIANTS or not 0 <= doc["done"] <= doc["total"]:
+    if not 1 <= doc["total"] <= STUDIO_MAX_VARIANTS or not 0 <= doc["done"] <= doc["total"]:
         return f"'done' {doc['done']} of 'total' {doc['total']} is out of range"
     size = doc.get("photo_size")
     if not (isinstance(size, list) and len(size) == 2 and all(type(x) is int for x in size)):
