@@ -44,6 +44,7 @@ from chitrakar import pipeline
 from chitrakar.output.render import render_drawing
 from chitrakar.output.score import FACE_SIDE, FaceLikeness, face_likeness
 from chitrakar.params import DEFAULT_PEN_MM, DEFAULT_SIZE_MM
+from chitrakar.person import framing as frames
 
 #: The configurations compared: name -> (PortraitParams overrides, framing constants or None).
 CONFIGS: dict[str, tuple[dict[str, object], tuple[float, float, float, float] | None]] = {
@@ -67,15 +68,15 @@ CONFIGS: dict[str, tuple[dict[str, object], tuple[float, float, float, float] | 
 @contextlib.contextmanager
 def framing(frame: tuple[float, float, float, float] | None) -> Iterator[None]:
     """Temporarily crop every face this way: (width, height, above, max share), at every N."""
-    saved, share = dict(pipeline.FRAMINGS), pipeline.FRAME_MAX_SHARE
+    saved, share = dict(frames.FRAMINGS), frames.FRAME_MAX_SHARE
     if frame is not None:
-        pipeline.FRAMINGS.update(portrait=frame[:3], shoulders=frame[:3])
-        pipeline.FRAME_MAX_SHARE = frame[3]
+        frames.FRAMINGS.update(portrait=frame[:3], shoulders=frame[:3])
+        frames.FRAME_MAX_SHARE = frame[3]
     try:
         yield
     finally:
-        pipeline.FRAMINGS.update(saved)
-        pipeline.FRAME_MAX_SHARE = share
+        frames.FRAMINGS.update(saved)
+        frames.FRAME_MAX_SHARE = share
 
 
 @dataclasses.dataclass

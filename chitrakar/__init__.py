@@ -7,7 +7,7 @@ door (paths in ``chitrakar``)::
         person.segment.segment_person -> tone.tone_image -> curve.stipple.stipple
         -> curve.tour.solve_tour -> curve.uncross.uncross -> output.export.write_outputs
 
-(faces, crop and segmentation together: ``pipeline.frame_and_segment``; stipple, tour and
+(faces, crop and segmentation together: ``person.framing.frame_sitter``; stipple, tour and
 uncross together: ``curve.draw_curve``; every stage: ``pipeline.make_portrait``). A curve is
 drawn with ``machine.job.plan_drawing`` (placement, motion, URScript) and sent by
 ``devices.send``.

@@ -43,7 +43,7 @@ DEFAULT_MAX_SIZE = 1000
 #: Person segmenters by name (:data:`chitrakar.person.segment.SEGMENTERS` builds them).
 SEGMENTERS = ("mediapipe", "maskrcnn", "none")
 #: How the portrait is framed: the head around the chosen face, its head and shoulders, or the
-#: whole photo (:data:`chitrakar.pipeline.FRAMINGS` holds the crops' sizes).
+#: whole photo (:data:`chitrakar.person.framing.FRAMINGS` holds the crops' sizes).
 FRAMES = ("portrait", "shoulders", "full")
 #: How the Laplacian of Gaussian is combined with the grey image (:func:`chitrakar.tone.enhance`).
 ENHANCE_MODES = ("add", "multiply")

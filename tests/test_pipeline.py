@@ -158,28 +158,6 @@ def test_portrait_framing_crops_to_head_and_shoulders() -> None:
     assert 0 < x0 < 160 and 360 < x1 < 512 and (y1 - y0) / (x1 - x0) == pytest.approx(1.25, 0.05)
 
 
-def test_the_portrait_frame_is_the_head_with_many_points_and_widens_with_few() -> None:
-    from chitrakar.pipeline import FRAMINGS, frame_and_segment, frame_size
-
-    photo = capture.load_image("sample:grace_hopper")
-    widths = {}
-    for frame, points in [("portrait", 10_000), ("portrait", 3_000), ("shoulders", 10_000)]:
-        params = PortraitParams(points=points, frame=frame, max_size=400)
-        _work, _seg, framing = frame_and_segment(photo, params)
-        assert framing.crop is not None and framing.face is not None
-        x0, y0, x1, y1 = framing.crop
-        fx0, fy0, fx1, fy1 = framing.face
-        assert x0 <= fx0 and fx1 <= x1 and y0 <= fy0 and fy1 <= y1  # the face inside
-        assert (y1 - y0) / (x1 - x0) == pytest.approx(1.25, rel=0.02)  # 4:5
-        widths[frame, points] = (x1 - x0) / (fx1 - fx0)
-    # the head: 1.6 face widths at 10,000 points; head and shoulders (2.2) at 3,000 or asked for
-    assert widths["portrait", 10_000] == pytest.approx(FRAMINGS["portrait"][0], rel=0.01)
-    assert widths["portrait", 3_000] == pytest.approx(FRAMINGS["shoulders"][0], rel=0.01)
-    assert widths["shoulders", 10_000] == pytest.approx(FRAMINGS["shoulders"][0], rel=0.01)
-    sizes = [frame_size("portrait", n)[0] for n in (1_000, 3_000, 5_000, 10_000, 100_000)]
-    assert sizes == sorted(sizes, reverse=True) and sizes[0] == sizes[1] and sizes[3] == sizes[4]
-
-
 def test_small_face_in_a_large_photo_gets_the_points(tmp_path) -> None:  # type: ignore[no-untyped-def]
     import skimage.data
     from PIL import Image
@@ -236,7 +214,7 @@ def test_scoring_later_gives_the_same_portrait() -> None:
 
 
 def test_a_64_px_face_thumbnail_at_100k_points(hard_photos) -> None:  # type: ignore[no-untyped-def]
-    from chitrakar.pipeline import PIXELS_PER_POINT
+    from chitrakar.person.framing import PIXELS_PER_POINT
 
     params = PortraitParams(points=100_000, seed=1, solver="greedy-2opt", effort=0.0)
     p = make_portrait(str(hard_photos["face64"]), params)

@@ -10,70 +10,9 @@ from .. import tone
 from ..curve.records import Curve
 from ..params import PortraitParams
 from ..person import segment
+from ..person.framing import Framing
 from ..photo import capture
 from .score import FaceLikeness, ToneSSIM
-
-Box = tuple[float, float, float, float]
-
-
-@dataclass(frozen=True)
-class Framing:
-    """How the sitter was found and framed: shown in ``stages.png``, kept in ``curve.json``.
-
-    Attributes
-    ----------
-    faces : tuple of boxes
-        Every face found on the whole photo, ``(x0, y0, x1, y1)`` in source pixels.
-    face : box or None
-        The sitter's face (source pixels); None when the chosen person shows no face.
-    crop : box or None
-        The portrait crop (the head, or the head and shoulders) read from the source (source
-        pixels); None: whole photo.
-    region : str
-        ``"model"`` (the segmenter's person region), ``"face"`` (no region held the face: a
-        head-and-shoulders region grown from it,
-        :func:`chitrakar.person.face.head_and_shoulders_mask`) or ``"whole"``
-        (``--segmenter none``).
-    people : int
-        Person regions and faces outside any region on the whole photo.
-    pixels_per_point : float
-        Person pixels of the working image per point (at least :data:`PIXELS_PER_POINT`
-        unless :data:`MAX_WORKING_PIXELS` stopped it).
-    preview : (h, w, 3) uint8 ndarray
-        The whole photo, long side at most :data:`PREVIEW_SIZE`.
-    preview_box : box
-        The source region the preview shows.
-    """
-
-    faces: tuple[Box, ...]
-    face: Box | None
-    crop: Box | None
-    region: str
-    people: int
-    pixels_per_point: float
-    preview: np.ndarray = field(repr=False, compare=False)
-    preview_box: Box = (0.0, 0.0, 0.0, 0.0)
-
-    def as_dict(self) -> dict[str, object]:
-        """The JSON-able part (for ``curve.json``)."""
-        return {
-            "faces": [list(f) for f in self.faces],
-            "face": None if self.face is None else list(self.face),
-            "crop": None if self.crop is None else list(self.crop),
-            "region": self.region,
-            "people": self.people,
-            "pixels_per_point": self.pixels_per_point,
-        }
-
-    @property
-    def note(self) -> str | None:
-        """A sentence for the run's summary when the person region is not the model's."""
-        if self.region == "face":
-            return (
-                "the segmentation model found no person holding the face: drawn inside a "
-                "head-and-shoulders region grown from the face"
-            )
-        return None
 
 
 @dataclass

@@ -343,6 +343,28 @@ def _tile_starts(length: int, tile: int) -> list[int]:
 
 
 def find_all_faces(rgb: np.ndarray) -> list[Face]:
+    """Every face the detectors find, merged, best first (:attr:`FaceSearch.faces`)."""
+    return search_faces(rgb).faces
+
+
+@dataclass(frozen=True, eq=False)
+class FaceSearch:
+    """What :func:`search_faces` found on a photo.
+
+    Attributes
+    ----------
+    faces : list of Face
+        Every face the detectors find, merged (a face found twice is kept once), best first.
+    first : list of Face
+        What :func:`detect_faces` returns on the same photo (the short-range model's faces,
+        else the full-range model's): the search's own first look, best first.
+    """
+
+    faces: list[Face]
+    first: list[Face]
+
+
+def search_faces(rgb: np.ndarray) -> FaceSearch:
     """Every face the detectors find, merged (a face found twice is kept once), best first.
 
     Short range (near faces), full range (far faces), and full range again on an antialiased
@@ -358,9 +380,9 @@ def find_all_faces(rgb: np.ndarray) -> list[Face]:
         if all(_box_iou(found.box, f.box) < 0.3 for f in faces):
             faces.append(found)
 
-    for model in ("short", "full"):
-        for found in detect_faces(rgb, model=model):
-            add(found)
+    near, far = detect_faces(rgb, model="short"), detect_faces(rgb, model="full")
+    for found in near + far:
+        add(found)
     h, w = rgb.shape[:2]
     scale = SMALL_FACE_SIDE / max(h, w)
     if scale < 0.75:
@@ -390,7 +412,7 @@ def find_all_faces(rgb: np.ndarray) -> list[Face]:
                         )
                         shift = np.array([x, y], np.float64)
                         add(Face(box, found.score, (found.keypoints + shift) / scale))
-    return sorted(faces, key=lambda f: -f.score)
+    return FaceSearch(sorted(faces, key=lambda f: -f.score), near or far)
 
 
 def _box_iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:
