@@ -183,7 +183,7 @@ def ceiling(judges: Judges, kept: list[tuple[str, str]], points: int) -> None:
     from PIL import Image
 
     from chitrakar.curve.stipple import LINE_PER_POINT
-    from chitrakar.person import face, importance
+    from chitrakar.person import face_geometry, importance
 
     rows: dict[str, list[float]] = {}
     for photo, _person in kept:
@@ -213,7 +213,7 @@ def ceiling(judges: Judges, kept: list[tuple[str, str]], points: int) -> None:
         coverage = 1 - np.exp(-pen * LINE_PER_POINT[params.stippler] * np.sqrt(prepared.density))
         dots = _halftone(tone, max(1, round(pen * k)))
         marks = prepared.landmarks
-        features = up(face.feature_mask((h, w), marks)) > 0.3
+        features = up(face_geometry.feature_mask((h, w), marks)) > 0.3
         oval = up(importance.face_oval_mask((h, w), marks).astype(float)) > 0.5
         for name, value in {
             "the drawing": distance(line),

@@ -22,7 +22,7 @@ from .curve.records import (
 )
 from .output.portrait import Portrait
 from .params import PortraitParams
-from .person import face, framing, segment
+from .person import face_geometry, framing, segment
 from .person.framing import Framing
 from .person.importance import portrait_darkness
 from .photo import capture
@@ -97,7 +97,7 @@ def prepare_portrait(
     with timed(timings, "features", on_stage):
         if marks is not None and params.importance == "none" and params.features > 0:
             # more points around eyes, brows, nose and lips: they stay crisp
-            features = face.feature_mask(dark.shape, marks) * (seg.alpha > 0)
+            features = face_geometry.feature_mask(dark.shape, marks) * (seg.alpha > 0)
             dark = dark * (1.0 + params.features * features)
         if marks is not None and params.importance == "face":
             pen_px = params.pen_px(photo.width, photo.height)

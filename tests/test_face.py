@@ -14,7 +14,7 @@ import skimage.transform
 from PIL import Image
 
 from chitrakar.errors import SegmentationError
-from chitrakar.person import face
+from chitrakar.person import face, face_geometry
 
 # What MediaPipe 0.10.21's own graphs (mp.solutions.face_detection / face_mesh with
 # static_image_mode, run once outside this suite) return on skimage's astronaut, moved by half
@@ -142,7 +142,7 @@ def test_landmarks_on_the_face(rgb: np.ndarray, landmarker: face.FaceLandmarker)
     pad = 0.15 * size
     assert all(inside(p, (x0 - pad, y0 - pad, x1 + pad, y1 + pad)) for p in points)
     for name, keypoint in (("right_eye", 0), ("left_eye", 1), ("lips", 3)):
-        centre = points[face.FEATURES[name]].mean(axis=0)
+        centre = points[face_geometry.FEATURES[name]].mean(axis=0)
         assert np.linalg.norm(centre - f.keypoints[keypoint]) < 0.1 * size, name
     np.testing.assert_allclose(face.face_landmarks(rgb), points)
 
@@ -167,11 +167,11 @@ def test_rotated_head_is_levelled(rgb: np.ndarray, landmarker: face.FaceLandmark
 
 def test_feature_mask(rgb: np.ndarray, landmarker: face.FaceLandmarker) -> None:
     points = landmarker(rgb, face.detect_faces(rgb)[0])
-    mask = face.feature_mask(rgb.shape, points)
+    mask = face_geometry.feature_mask(rgb.shape, points)
     assert mask.shape == (512, 512) and mask.dtype == np.float64
     assert mask.min() == 0.0 and mask.max() == 1.0
-    for name in face.FEATURES:
-        x, y = points[face.FEATURES[name]].mean(axis=0)
+    for name in face_geometry.FEATURES:
+        x, y = points[face_geometry.FEATURES[name]].mean(axis=0)
         assert mask[int(y), int(x)] == 1.0, name
     for index in (50, 280, 234, 454, 152, 10):  # cheeks, sides of the face, chin, forehead
         x, y = points[index]
@@ -180,17 +180,19 @@ def test_feature_mask(rgb: np.ndarray, landmarker: face.FaceLandmarker) -> None:
     assert 0.005 < mask.mean() < 0.05
     # softened: a ramp, not a cliff, between the features and the skin around them
     assert ((mask > 0.05) & (mask < 0.95)).sum() > 0.3 * (mask == 1.0).sum()
-    eyes = face.feature_mask(rgb.shape, points, features=["left_eye"], dilate_px=0, feather_px=0)
+    eyes = face_geometry.feature_mask(
+        rgb.shape, points, features=["left_eye"], dilate_px=0, feather_px=0
+    )
     assert set(np.unique(eyes)) == {0.0, 1.0}
-    x, y = points[face.FEATURES["right_eye"]].mean(axis=0)
+    x, y = points[face_geometry.FEATURES["right_eye"]].mean(axis=0)
     assert eyes[int(y), int(x)] == 0.0 and 100 < eyes.sum() < 1000
     # landmarks partly off the image still give a mask of the image's shape
-    shifted = face.feature_mask((300, 240), points - [0.0, 60.0])
+    shifted = face_geometry.feature_mask((300, 240), points - [0.0, 60.0])
     assert shifted.shape == (300, 240) and shifted.max() == 1.0
 
 
 def test_features_are_mediapipe_sets() -> None:
-    sizes = {name: len(indices) for name, indices in face.FEATURES.items()}
+    sizes = {name: len(indices) for name, indices in face_geometry.FEATURES.items()}
     assert sizes == {
         "right_eye": 16,
         "left_eye": 16,
@@ -199,9 +201,11 @@ def test_features_are_mediapipe_sets() -> None:
         "nose": 24,
         "lips": 40,
     }
-    everything = np.concatenate(list(face.FEATURES.values()))
+    everything = np.concatenate(list(face_geometry.FEATURES.values()))
     assert len(np.unique(everything)) == len(everything) and everything.max() < 468
-    assert {33, 133} <= set(face.FEATURES["right_eye"]) and 263 in face.FEATURES["left_eye"]
+    assert {33, 133} <= set(face_geometry.FEATURES["right_eye"]) and 263 in face_geometry.FEATURES[
+        "left_eye"
+    ]
 
 
 def test_ssd_anchors() -> None:
@@ -233,9 +237,9 @@ def test_bad_input(rgb: np.ndarray) -> None:
     with pytest.raises(ValueError, match="RGB"):
         face.detect_faces(rgb[..., :2])
     with pytest.raises(ValueError, match="468"):
-        face.feature_mask(rgb.shape, np.zeros((10, 2)))
+        face_geometry.feature_mask(rgb.shape, np.zeros((10, 2)))
     with pytest.raises(ValueError, match="unknown features"):
-        face.feature_mask(rgb.shape, np.zeros((468, 2)), features=["ears"])
+        face_geometry.feature_mask(rgb.shape, np.zeros((468, 2)), features=["ears"])
 
 
 def test_model_errors(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -256,7 +260,7 @@ def test_head_and_shoulders_mask_grown_from_the_face(
     found = face.detect_faces(rgb)[0]
     person = segment.segment_person(rgb).mask
     for marks in (landmarker(rgb, found), None):
-        mask = face.head_and_shoulders_mask(rgb.shape, found.box, marks)
+        mask = face_geometry.head_and_shoulders_mask(rgb.shape, found.box, marks)
         x0, y0, x1, y1 = (int(v) for v in found.box)
         w, h = x1 - x0, y1 - y0
         assert mask[y0 + h // 5 : y1 - h // 5, x0 + w // 5 : x1 - w // 5].all()  # the face

@@ -7,7 +7,7 @@ import skimage.data
 from chitrakar import params
 from chitrakar.curve import stipple
 from chitrakar.errors import ParameterError
-from chitrakar.person import face, importance
+from chitrakar.person import face, face_geometry, importance
 
 
 @pytest.fixture(scope="module")
@@ -44,12 +44,12 @@ def test_features_are_darkened_and_large_dark_areas_capped(
     rgb, marks = astronaut_marks
     dark = np.full(rgb.shape[:2], 0.9)
     target = importance.portrait_darkness(dark, marks, body=1.0, stretch=False)
-    features = face.feature_mask(rgb.shape[:2], marks) > 0.99
+    features = face_geometry.feature_mask(rgb.shape[:2], marks) > 0.99
     oval = importance.face_oval_mask(rgb.shape, marks)
     assert target[features].min() == pytest.approx(1.0, abs=1e-3)  # kept dark (and darker)
-    assert target[oval & ~(face.feature_mask(rgb.shape[:2], marks) > 0)].max() == pytest.approx(
-        importance.DARK_CAP
-    )
+    assert target[
+        oval & ~(face_geometry.feature_mask(rgb.shape[:2], marks) > 0)
+    ].max() == pytest.approx(importance.DARK_CAP)
 
 
 def test_face_stretch_spreads_the_face_tones(
@@ -77,7 +77,7 @@ def test_the_head_ends_sooner_below_the_chin(
 ) -> None:
     rgb, marks = astronaut_marks
     head = importance.head_weight(rgb.shape, marks)
-    oval_x = marks[list(importance.FACE_OVAL), 0]
+    oval_x = marks[list(face_geometry.FACE_OVAL), 0]
     width = float(oval_x.max() - oval_x.min())
     chin_x, chin_y = marks[152]
     col = int(chin_x)
@@ -99,9 +99,9 @@ def test_the_eye_and_lip_outlines_are_drawn_as_strokes_one_pen_wide(
     assert strokes.max() == pytest.approx(importance.CONTOUR_DARKNESS, abs=0.05)
     # on every outline landmark, nothing far from them
     for name in importance.CONTOURS:
-        cols, rows = np.floor(marks[face.FEATURES[name]]).astype(int).T
+        cols, rows = np.floor(marks[face_geometry.FEATURES[name]]).astype(int).T
         assert strokes[rows, cols].min() > 0.5
-    used = np.concatenate([marks[face.FEATURES[n]] for n in importance.CONTOURS])
+    used = np.concatenate([marks[face_geometry.FEATURES[n]] for n in importance.CONTOURS])
     x0, y0 = np.floor(used.min(axis=0) - pen).astype(int)
     x1, y1 = np.ceil(used.max(axis=0) + pen).astype(int)
     assert strokes[:y0].max() == 0.0 and strokes[y1:].max() == 0.0  # hair, chin, suit
@@ -110,7 +110,7 @@ def test_the_eye_and_lip_outlines_are_drawn_as_strokes_one_pen_wide(
     length = sum(
         float(np.hypot(*np.diff(np.vstack([loop, loop[:1]]), axis=0).T).sum())
         for name in importance.CONTOURS
-        for loop in (marks[list(lp)] for lp in face._OUTLINES[name])
+        for loop in (marks[list(lp)] for lp in face_geometry._OUTLINES[name])
     )
     assert strokes.sum() == pytest.approx(length * pen, rel=0.25)
 

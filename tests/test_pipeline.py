@@ -119,7 +119,7 @@ def test_time_budget_run_replays_from_its_kicks() -> None:
 
 
 def test_feature_aware_density_puts_more_points_on_the_face_features() -> None:
-    from chitrakar.person import face
+    from chitrakar.person import face, face_geometry
 
     # the paper's mapping, with and without the feature density (--importance none)
     paper = {"tone_map": "linear", "importance": "none", "max_size": 400}
@@ -132,7 +132,7 @@ def test_feature_aware_density_puts_more_points_on_the_face_features() -> None:
     assert boosted.face_box is not None and plain.face_box is not None
     marks = face.face_landmarks(plain.photo.rgb)
     assert marks is not None
-    mask = face.feature_mask(plain.photo.rgb.shape[:2], marks) > 0.5
+    mask = face_geometry.feature_mask(plain.photo.rgb.shape[:2], marks) > 0.5
 
     def on_features(p) -> int:  # type: ignore[no-untyped-def]
         cols, rows = np.floor(p.curve.vertices).astype(int).T

@@ -233,7 +233,7 @@ def face_likeness(
     -------
     FaceLikeness
     """
-    from ..person import face
+    from ..person import face, face_geometry
     from .render import render_drawing
 
     height, width = photo_rgb.shape[:2]
@@ -242,7 +242,7 @@ def face_likeness(
     drawn = render_drawing(vertices, width, height, pen_px=pen_px, scale=k)
     drawing_rgb = np.repeat((np.asarray(drawn, np.float64) / 255.0)[..., None], 3, axis=2)
     marks = xy * k
-    eyes = face.eye_distance(marks)
+    eyes = face_geometry.eye_distance(marks)
     # FaceMesh on the drawing, started (as MediaPipe starts it) from the face BlazeFace finds
     # on the photo: a crop made from the photo's own landmarks would align the drawing so well
     # that FaceMesh returns an average face on any texture (measured: a curve through the

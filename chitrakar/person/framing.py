@@ -15,7 +15,7 @@ import numpy as np
 
 from ..params import DEFAULT_MAX_SIZE, MIN_SIDE, PortraitParams
 from ..photo import capture
-from . import face, segment
+from . import face, face_geometry, segment
 from .face import Face
 
 Box = tuple[float, float, float, float]
@@ -37,7 +37,7 @@ class Framing:
     region : str
         ``"model"`` (the segmenter's person region), ``"face"`` (no region held the face: a
         head-and-shoulders region grown from it,
-        :func:`chitrakar.person.face.head_and_shoulders_mask`) or ``"whole"``
+        :func:`chitrakar.person.face_geometry.head_and_shoulders_mask`) or ``"whole"``
         (``--segmenter none``).
     people : int
         Person regions and faces outside any region on the whole photo.
@@ -396,7 +396,7 @@ def _face_region(
 ) -> segment.Segmentation:
     """The fallback person region: head and shoulders grown from the face (and its mesh)."""
     marks = face.face_landmarks(rgb, sitter)
-    mask = face.head_and_shoulders_mask(rgb.shape, sitter.box, marks)
+    mask = face_geometry.head_and_shoulders_mask(rgb.shape, sitter.box, marks)
     return segment.Segmentation(probability, mask, segment.feather(mask, params.feather_px))
 
 

@@ -11,11 +11,12 @@ than the jacket. :func:`portrait_darkness` turns tone into the darkness the draw
   raised to :data:`FACE_GAMMA`, so the eyes, brows, glasses and mouth stand out from the skin;
 * **large dark areas** (hair, a hat): capped at :data:`DARK_CAP`, so they keep their outline
   but do not take the budget from the face;
-* **features** (eyes, brows, nose and lips from :func:`chitrakar.person.face.feature_mask`): their
-  darkness raised up to ``1 + features`` times (``features`` 0.75 by default), so that
-  they stay crisp; and the outlines of the eyes and lips (the FaceMesh contours, lids and the
-  line between the lips) drawn into it as strokes one pen width wide at full darkness
-  (:data:`CONTOURS`), so that the stipples line up along them and the tour draws them as lines;
+* **features** (eyes, brows, nose and lips from
+  :func:`chitrakar.person.face_geometry.feature_mask`): their darkness raised up to
+  ``1 + features`` times (``features`` 0.75 by default), so that they stay crisp; and the
+  outlines of the eyes and lips (the FaceMesh contours, lids and the line between the lips)
+  drawn into it as strokes one pen width wide at full darkness (:data:`CONTOURS`), so that
+  the stipples line up along them and the tour draws them as lines;
 * **body** (the rest of the person: clothes, shoulders): darkness times ``body``, fading
   smoothly from the head, so a dark jacket is drawn as a light grey and does not eat the
   points.
@@ -34,11 +35,6 @@ from ..params import DEFAULT_BODY, DEFAULT_FEATURES, DEFAULT_OUTLINES
 if TYPE_CHECKING:  # numpy and scipy load when a map is made
     import numpy as np
 
-#: MediaPipe FaceMesh's face oval (FACEMESH_FACE_OVAL, walked as a closed loop from the top).
-FACE_OVAL = (
-    10, 338, 297, 332, 284, 251, 389, 356, 454, 323, 361, 288, 397, 365, 379, 378, 400, 377,
-    152, 148, 176, 149, 150, 136, 172, 58, 132, 93, 234, 127, 162, 21, 54, 103, 67, 109,
-)  # fmt: skip
 #: The head reaches this many face widths beyond the oval at full weight (hair, ears, jaw)...
 HEAD_GROW = 0.30
 #: ... and fades to the body's weight over this many more.
@@ -60,7 +56,7 @@ FACE_GAMMA = 3.0
 #: Large dark areas (hair, a hat, a dark collar) are drawn no darker than this (features excepted).
 DARK_CAP = 0.6
 #: Feature outlines drawn as strokes into the darkness (when ``features`` > 0 and the pen's
-#: width is known): names from :data:`chitrakar.person.face.FEATURES`, each of
+#: width is known): names from :data:`chitrakar.person.face_geometry.FEATURES`, each of
 #: its FaceMesh outline loops a closed stroke. benchmarks/likeness.py, 30 photos x 2 seeds,
 #: without / with them: 10,000 points 0.626 / 0.625 mean distance, 36 / 38 of 60 ranked first,
 #: Haar 32 / 34; 3,000 points 0.690 / 0.674, 13 / 16, Haar 13 / 17. Eyes and lips: the eyes
@@ -99,7 +95,7 @@ def contour_strokes(
     import numpy as np
     from PIL import Image, ImageDraw
 
-    from .face import _OUTLINES
+    from .face_geometry import _OUTLINES
 
     darkness = CONTOUR_DARKNESS if darkness is None else float(darkness)
     features = CONTOURS if features is None else tuple(features)
@@ -134,6 +130,8 @@ def face_oval_mask(shape: tuple[int, ...], landmarks: np.ndarray) -> np.ndarray:
     import numpy as np
     from skimage.draw import polygon
 
+    from .face_geometry import FACE_OVAL
+
     xy = np.asarray(landmarks, np.float64)[list(FACE_OVAL), :2]
     mask = np.zeros(shape[:2], bool)
     rows, cols = polygon(xy[:, 1] - 0.5, xy[:, 0] - 0.5, mask.shape)  # centres at + 0.5
@@ -145,6 +143,8 @@ def head_weight(shape: tuple[int, ...], landmarks: np.ndarray) -> np.ndarray:
     """(H, W) weight in [0, 1]: 1 on the head (the grown face oval), 0 far from it."""
     import numpy as np
     from scipy import ndimage
+
+    from .face_geometry import FACE_OVAL
 
     oval = face_oval_mask(shape, landmarks)
     xy = np.asarray(landmarks, np.float64)[list(FACE_OVAL), :2]
@@ -232,7 +232,7 @@ def portrait_darkness(
         dark = inner * stretched + (1.0 - inner) * dark
     mask = np.zeros_like(dark)
     if features > 0:
-        from .face import feature_mask
+        from .face_geometry import feature_mask
 
         mask = feature_mask(dark.shape, landmarks)
         dark = np.clip(dark * (1.0 + features * mask), 0.0, 1.0)
