@@ -1,7 +1,8 @@
 """The whole photo-to-Jordan-curve pipeline, stage after stage, with timings.
 
-This is what the CLI and the web app call; it never touches the file system except to read
-the photo (writing is :mod:`chitrakar.output.export`). Finding and framing the sitter is
+This is what the CLI and the web app call; it reads the photo and, in
+:func:`portrait_into_folder`, writes the portrait's files (:mod:`chitrakar.output.export`,
+:mod:`chitrakar.output.pictures`). Finding and framing the sitter is
 :mod:`chitrakar.person.framing`.
 """
 
@@ -10,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -226,3 +228,46 @@ def make_portrait(
     params = (params or PortraitParams()).with_seed()
     prepared = prepare_portrait(source, params, on_stage=on_stage)
     return finish_portrait(prepared, params, on_stage=on_stage, drawer=drawer, score=score)
+
+
+def portrait_into_folder(
+    prepared: Prepared,
+    params: PortraitParams,
+    folder: Path,
+    *,
+    command: Callable[[Portrait], list[str]],
+    stages: bool = True,
+    drawer: CurveDrawer = draw_curve,
+    on_stage: Callable[[str], None] | None = None,
+    identity: bool = False,
+) -> tuple[Portrait, list[Path]]:
+    """Finish ``prepared`` with ``params`` and write the portrait into ``folder``.
+
+    The one "portrait into a folder" of ``chitrakar portrait`` and of each variant: the curve
+    stages (:func:`finish_portrait`), then the pictures
+    (:func:`chitrakar.output.pictures.write_pictures`) written while the likeness is scored
+    (:func:`score_portrait`, ``identity`` as there), then ``curve.json`` with the scores and
+    ``command(portrait)`` as its replay command; ``on_stage`` hears ``"write"`` before it.
+
+    Returns
+    -------
+    (Portrait, list of Path)
+        The scored portrait, and the files written: ``curve.json`` first, then the pictures.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    from .output.export import write_curve_json
+    from .output.pictures import write_pictures
+
+    portrait = finish_portrait(prepared, params, on_stage=on_stage, drawer=drawer, score=False)
+    replay = command(portrait)
+    # the pictures do not show the score: write them while it is computed
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        pictures = pool.submit(write_pictures, portrait, folder, stages=stages)
+        try:
+            portrait = score_portrait(portrait, on_stage=on_stage, identity=identity)
+        finally:
+            pictures.exception()  # wait for the pictures, also after a failure
+    if on_stage is not None:
+        on_stage("write")
+    return portrait, [write_curve_json(portrait, folder, replay), *pictures.result()]

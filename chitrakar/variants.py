@@ -10,32 +10,24 @@ and ``contact-sheet.png`` (numbered thumbnails with their likeness scores).
 from __future__ import annotations
 
 import dataclasses
-import json
-import math
 import os
-import re
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-from PIL import Image, ImageDraw, ImageFont
-
 from ._fileio import atomic_write
-from ._version import __version__
 from .errors import ParameterError
-from .output.export import write_outputs
-from .output.render import render_curve
+from .output.pictures import contact_sheet
 from .output.score import identity_available, prepare_identity
+from .output.variants_file import variant_ranked_by, variants_document, write_variants_json
 from .params import MAX_VARIANTS, PortraitParams
-from .pipeline import Prepared, finish_portrait, prepare_portrait
+from .pipeline import Prepared, portrait_into_folder, prepare_portrait
 from .worker import die_with_parent, prepare_die_with_parent
 
 if TYPE_CHECKING:
     from .photo.capture import Photo
 
-VARIANTS_FORMAT = "chitrakar-variants"
 
 # set in each worker process by _init_worker: the shared, seed-independent inputs
 _PREPARED: Prepared | None = None
@@ -53,9 +45,10 @@ def _run_variant(
 ) -> dict[str, Any]:
     index, params, outdir, command, stages, identity = job
     assert _PREPARED is not None
-    portrait = finish_portrait(_PREPARED, params, identity=identity)
     folder = Path(outdir) / f"variant-{index:02d}"
-    written = write_outputs(portrait, folder, command=command, stages=stages)
+    portrait, written = portrait_into_folder(
+        _PREPARED, params, folder, command=lambda _: command, stages=stages, identity=identity
+    )
     return {
         "index": index,
         "seed": portrait.seed,
@@ -144,19 +137,7 @@ def make_variants(
         + _likeness_legend(results),
     )
     atomic_write(outdir / "contact-sheet.png", lambda f: sheet.save(f, format="PNG"))
-    doc = {
-        "format": VARIANTS_FORMAT,
-        "version": 1,
-        "generator": f"chitrakar {__version__}",
-        "source": prepared.photo.source,
-        "params": {k: v for k, v in dataclasses.asdict(params).items() if k != "seed"},
-        "base_seed": params.seed,
-        "framing": None if prepared.framing is None else prepared.framing.as_dict(),
-        "note": None if prepared.framing is None else prepared.framing.note,
-        "chosen": None,
-        "contact_sheet": "contact-sheet.png",
-        "variants": [{k: v for k, v in r.items() if k != "vertices"} for r in results],
-    }
+    doc = variants_document(prepared.photo.source, params, prepared.framing, results)
     write_variants_json(outdir, doc)
     return doc
 
@@ -167,208 +148,3 @@ def _likeness_legend(results: list[dict[str, Any]]) -> str:
 
     meaning = likeness_meaning(variant_ranked_by(r) for r in results)
     return "" if meaning is None else f"; likeness: {meaning}"
-
-
-def variant_likeness(variant: dict[str, Any]) -> float | None:
-    """What "most alike" ranks a variant by: its face as drawn (``likeness.value``), or for
-    a curve with no face found (and files from before 0.2) its tone SSIM."""
-    face = variant.get("likeness")
-    if isinstance(face, dict) and isinstance(face.get("value"), int | float):
-        return float(face["value"])
-    score = variant.get("score")
-    value = score.get("ssim") if isinstance(score, dict) else None
-    return float(value) if isinstance(value, int | float) else None
-
-
-def variant_ranked_by(variant: dict[str, Any]) -> str | None:
-    """What :func:`variant_likeness` of ``variant`` follows, a key of
-    :data:`chitrakar.output.score.RANKED_BY`: ``"identity"``, ``"landmarks"`` or, with no face
-    found, ``"tone"``; None when there is no number."""
-    face = variant.get("likeness")
-    if isinstance(face, dict) and isinstance(face.get("value"), int | float):
-        # files from before ranked_by was recorded were ranked by the landmarks
-        return str(face.get("ranked_by") or "landmarks")
-    score = variant.get("score")
-    tone = isinstance(score, dict) and isinstance(score.get("ssim"), int | float)
-    return "tone" if tone else None
-
-
-def write_variants_json(outdir: Path, doc: dict[str, Any]) -> None:
-    text = json.dumps(doc, indent=1)
-    atomic_write(outdir / "variants.json", lambda f: f.write(text.encode()))
-
-
-def read_variants(outdir: Path) -> dict[str, Any]:
-    """Load and check ``OUTDIR/variants.json`` (:func:`check_variants`)."""
-    path = Path(outdir) / "variants.json"
-    try:
-        doc = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ParameterError(
-            f"{path}: no such file", param="variants", advice="make variants with {variants} K"
-        ) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ParameterError(f"{path}: cannot read ({exc})") from None
-    check_variants(doc, str(path))
-    return dict(doc)
-
-
-def check_variants(doc: Any, label: str) -> None:
-    """Check a ``variants.json`` document: every field a reader uses, with its type.
-
-    Each variant's ``dir`` is a ``variant-NN`` folder name and each of its ``files`` a plain
-    name inside that folder, so nothing read from the file can point outside the folder
-    that holds it.
-
-    Raises
-    ------
-    ParameterError
-        Naming the first field that is missing or wrong.
-    """
-
-    def bad(what: str) -> ParameterError:
-        return ParameterError(f"{label}: damaged variants file ({what})")
-
-    if not isinstance(doc, dict) or doc.get("format") != VARIANTS_FORMAT:
-        raise ParameterError(f"{label}: not a chitrakar variants file")
-    variants = doc.get("variants")
-    if not isinstance(variants, list) or not variants:
-        raise bad("'variants' is not a list of variants")
-    seen: set[int] = set()
-    for k, v in enumerate(variants):
-        if not isinstance(v, dict):
-            raise bad(f"variant {k + 1} is not an object")
-        index = v.get("index")
-        if not isinstance(index, int) or isinstance(index, bool) or index < 1 or index in seen:
-            raise bad(f"variant {k + 1}: 'index' {index!r} is not a new whole number >= 1")
-        seen.add(index)
-        if not _is_int(v.get("seed")):
-            raise bad(f"variant {index}: 'seed' is missing or not a whole number")
-        if not _is_number(v.get("length_px")):
-            raise bad(f"variant {index}: 'length_px' is missing or not a number")
-        if not _is_int(v.get("points")):
-            raise bad(f"variant {index}: 'points' is missing or not a whole number")
-        score = v.get("score")
-        if score is not None and not (
-            isinstance(score, dict)
-            # None: a number that is undefined for this drawing (a flat photo's correlation)
-            and all(
-                x is None or (isinstance(x, int | float) and not isinstance(x, bool))
-                for x in score.values()
-            )
-        ):
-            raise bad(f"variant {index}: 'score' is not an object of numbers")
-        folder = v.get("dir")
-        if not isinstance(folder, str) or not VARIANT_DIR.fullmatch(folder):
-            raise bad(f"variant {index}: 'dir' {str(folder)[:40]!r} is not a variant-NN folder")
-        files = v.get("files")
-        if not isinstance(files, list) or not all(
-            isinstance(f, str) and _inside(f, folder) for f in files
-        ):
-            raise bad(f"variant {index}: 'files' must name files inside {folder}/")
-    chosen = doc.get("chosen")
-    if chosen is not None and chosen not in seen:
-        raise bad(f"'chosen' {chosen!r} is not one of the variants")
-
-
-#: A variant's folder name, as :func:`make_variants` makes it.
-VARIANT_DIR = re.compile(r"variant-[0-9]{2,3}")
-_FILE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _is_number(value: Any) -> bool:
-    return _is_int(value) or (isinstance(value, float) and math.isfinite(value))
-
-
-def _inside(rel: str, folder: str) -> bool:
-    head, sep, name = rel.partition("/")
-    return head == folder and bool(sep) and _FILE_NAME.fullmatch(name) is not None
-
-
-def pick_variant(outdir: Path, index: int) -> Path:
-    """Mark variant ``index`` (1-based) as chosen: copy its files to ``OUTDIR/chosen/``.
-
-    ``chosen/`` is replaced as a whole (:func:`chitrakar.output.outdir.staged_folder`), and under
-    ``OUTDIR``'s lock, so a pick during a run into the same folder is refused.
-
-    Raises
-    ------
-    ParameterError
-        No such variant, or a damaged ``variants.json``; or a file it names is missing or is
-        not a regular file inside ``OUTDIR`` (a link pointing elsewhere).
-    """
-    from .output.outdir import folder_lock, staged_folder
-
-    outdir = Path(outdir)
-    with folder_lock(outdir):
-        doc = read_variants(outdir)
-        by_index = {v["index"]: v for v in doc["variants"]}
-        if index not in by_index:
-            raise ParameterError(f"no variant {index}; {outdir} has 1..{len(by_index)}")
-        root = outdir.resolve()
-        sources = []
-        for rel in by_index[index]["files"]:
-            src = outdir / rel
-            real = src.resolve()
-            if root not in real.parents or src.is_symlink() or not src.is_file():
-                raise ParameterError(f"{src}: missing, or not a file of {outdir}")
-            sources.append(src)
-        with staged_folder(outdir / "chosen") as staging:
-            for src in sources:
-                atomic_write(staging / src.name, _copier(src))
-        doc["chosen"] = index
-        write_variants_json(outdir, doc)
-    return outdir / "chosen"
-
-
-def _copier(src: Path) -> Callable[[Any], object]:
-    data = src.read_bytes()
-    return lambda handle: handle.write(data)
-
-
-def contact_sheet(
-    curves: list[np.ndarray],
-    width: int,
-    height: int,
-    scores: list[dict[str, float] | None],
-    *,
-    thumb_height: int = 360,
-    pen_px: float = 1.0,
-    label: str | None = None,
-) -> Image.Image:
-    """Numbered thumbnails of the curves with their likeness scores, in a grid.
-
-    ``pen_px`` is the pen's width in working-image pixels: the thumbnails draw the line to
-    scale, so the choice is made on what the pen will draw; ``label`` is said under the grid.
-    """
-    n = len(curves)
-    columns = min(n, 4 if n > 6 else max(1, n))
-    rows = -(-n // columns)
-    scale = thumb_height / height
-    tw, th = max(1, round(width * scale)), thumb_height
-    label_h, gap = 34, 12
-    font = ImageFont.load_default(size=20)
-    width = columns * (tw + gap) + gap
-    lines = [] if not label else [label]
-    if label and font.getlength(label) > width:
-        lines = [part.strip() for part in label.split(";")]  # too wide: a line a clause
-    footer = label_h * len(lines)
-    sheet = Image.new("RGB", (width, rows * (th + label_h + gap) + gap + footer), "white")
-    draw = ImageDraw.Draw(sheet)
-    for k, line in enumerate(lines):
-        draw.text((gap, sheet.height - footer + k * label_h), line, fill=(90, 90, 90), font=font)
-    for k, (vertices, score) in enumerate(zip(curves, scores, strict=True)):
-        x = gap + (k % columns) * (tw + gap)
-        y = gap + (k // columns) * (th + label_h + gap)
-        thumb = render_curve(vertices, width, height, scale=scale, line_px=pen_px * scale)
-        thumb = thumb.convert("RGB")
-        sheet.paste(thumb, (x, y + label_h))
-        value = None if score is None else score.get("value", score.get("ssim"))
-        text = f"{k + 1}" + (f"   likeness {value:.3f}" if value is not None else "")
-        draw.text((x, y + 6), text, fill="black", font=font)
-        draw.rectangle([x - 1, y + label_h - 1, x + tw, y + label_h + th], outline=(200, 200, 200))
-    return sheet

@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from chitrakar._fileio import atomic_write
 from chitrakar.curve import geometry
 from chitrakar.errors import InputImageError
-from chitrakar.output import export
+from chitrakar.output import export, pictures
 from chitrakar.params import PortraitParams
 from chitrakar.pipeline import make_portrait
 
@@ -78,7 +79,7 @@ def test_atomic_write_keeps_old_file_on_failure(tmp_path: Path) -> None:
         raise RuntimeError("disk on fire")
 
     with pytest.raises(RuntimeError):
-        export.atomic_write(target, boom)
+        atomic_write(target, boom)
     assert target.read_text() == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["a.txt"]
 
@@ -99,13 +100,13 @@ def test_stages_show_the_whole_photo_with_faces_and_crop(tmp_path: Path) -> None
 
     from PIL import Image
 
-    from chitrakar.output import export
+    from chitrakar.output import export, pictures
     from chitrakar.params import PortraitParams
     from chitrakar.pipeline import make_portrait
 
     p = make_portrait("sample:astronaut", PortraitParams(points=800, seed=1, max_size=300))
     assert p.framing is not None and p.framing.crop is not None
-    with Image.open(io.BytesIO(export.stages_figure(p, panel_height=200))) as sheet:
+    with Image.open(io.BytesIO(pictures.stages_figure(p, panel_height=200))) as sheet:
         pw = round(p.photo.width * 200 / p.photo.height)
         assert sheet.size[0] == 4 * pw + 5 * 10  # 7 panels on 2 rows: the framing first
         pixels = np.asarray(sheet.convert("RGB"))
@@ -138,6 +139,6 @@ def test_curve_svg_is_plot_ready(written: tuple[Path, list[Path]]) -> None:
     assert lines.lines[0][0] == pytest.approx(lines.lines[0][-1])  # closed
     # the size can be given in any unit vpype reads; SVG's own are kept as written
     vertices = np.asarray(doc["vertices"])
-    assert 'width="4.8000in"' in export.svg_text(vertices, 240, 300, size="6in")
-    metres = export.svg_text(vertices, 240, 300, size="0.2m")
+    assert 'width="4.8000in"' in pictures.svg_text(vertices, 240, 300, size="6in")
+    metres = pictures.svg_text(vertices, 240, 300, size="0.2m")
     assert 'width="160.0000mm" height="200.0000mm"' in metres

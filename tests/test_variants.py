@@ -10,7 +10,7 @@ from PIL import Image
 
 from chitrakar.cli import main
 from chitrakar.errors import ParameterError
-from chitrakar.variants import pick_variant
+from chitrakar.output.variants_file import pick_variant
 
 
 def run(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
@@ -121,8 +121,9 @@ def test_most_alike_follows_the_recogniser_when_one_is_installed(
     # per drawing, checks the wiring; tests/test_score.py runs the real one where it is
     from chitrakar import variants
     from chitrakar.output import score
+    from chitrakar.output.variants_file import variant_likeness
     from chitrakar.params import PortraitParams
-    from chitrakar.variants import make_variants, variant_likeness
+    from chitrakar.variants import make_variants
 
     distances = iter([0.66, 0.41, 0.58])
     monkeypatch.setattr(score, "_identity", lambda drawing, photo: next(distances))
@@ -161,7 +162,8 @@ def test_most_alike_follows_the_recogniser_when_one_is_installed(
 
 
 def test_contact_sheet_says_what_its_likeness_is_and_wraps_a_long_label() -> None:
-    from chitrakar.variants import _likeness_legend, contact_sheet
+    from chitrakar.output.pictures import contact_sheet
+    from chitrakar.variants import _likeness_legend
 
     marks = {"likeness": {"value": 0.7, "ranked_by": "landmarks"}}
     dlib = {"likeness": {"value": 0.6, "ranked_by": "identity"}}

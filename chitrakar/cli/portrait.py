@@ -314,29 +314,23 @@ def _portrait_single(
     quiet: bool,
     helper: CurveWorker | None,
 ) -> tuple[Portrait, list[Path]]:
-    from concurrent.futures import ThreadPoolExecutor
-
     from ..curve import draw_curve
-    from ..output import export
-    from ..pipeline import STAGES, make_portrait, score_portrait
+    from ..pipeline import STAGES, portrait_into_folder, prepare_portrait
 
     progress = _StageProgress(not quiet, len(STAGES) + 1)
     if helper is not None:
         helper.on_warm = lambda name: progress.note(f"compiling kernels: {name}")
     try:
-        result = make_portrait(
-            source, params, on_stage=progress, drawer=helper or draw_curve, score=False
+        prepared = prepare_portrait(source, params, on_stage=progress)
+        result, written = portrait_into_folder(
+            prepared,
+            params,
+            staging,
+            command=lambda p: replay_command(photo, p.params, outdir, p.curve.tour_info.kicks),
+            stages=not no_stages,
+            drawer=helper or draw_curve,
+            on_stage=progress,
         )
-        # the pictures do not show the score: write them while it is computed
-        with ThreadPoolExecutor(max_workers=1) as pool:
-            pictures = pool.submit(export.write_pictures, result, staging, stages=not no_stages)
-            try:
-                result = score_portrait(result, on_stage=progress)
-            finally:
-                pictures.exception()  # wait for the pictures, also after a failure
-        progress("write")
-        command = replay_command(photo, result.params, outdir, result.curve.tour_info.kicks)
-        written = [export.write_curve_json(result, staging, command), *pictures.result()]
     finally:
         progress.close()
     return result, [outdir / p.name for p in written]
@@ -398,7 +392,7 @@ def _report_variants(
     doc: dict[str, Any], params: PortraitParams, count: int, outdir: Path, elapsed: float
 ) -> None:
     from ..output.score import RANKED_BY
-    from ..variants import variant_likeness, variant_ranked_by
+    from ..output.variants_file import variant_likeness, variant_ranked_by
 
     for v in doc["variants"]:
         _say(
@@ -427,7 +421,7 @@ def pick(outdir: Path, number: int) -> None:
 
     Copies its files to OUTDIR/chosen/ and records the choice in OUTDIR/variants.json.
     """
-    from ..variants import pick_variant
+    from ..output.variants_file import pick_variant
 
     chosen = pick_variant(outdir, number)
     _say(f"variant {number} chosen -> {chosen}/ (plan it: chitrakar plan {chosen}/curve.json)")

@@ -1,34 +1,29 @@
-"""Writing a portrait: curve.json (machine-readable, exact), curve.svg, curve.png, stages.png.
+"""The curve.json format: the document of a portrait (writer) and a checked reader.
 
-Every file is written to a temporary file in the output directory and renamed into place, so
-a reader never sees half a file and an interrupted run leaves the previous files intact.
+``curve.json`` is machine-readable and exact (the vertices as computed); the pictures beside it
+(curve.svg, curve.png, tone.png, stages.png) are :mod:`chitrakar.output.pictures`. Every file is
+written to a temporary file in the output directory and renamed into place, so a reader never
+sees half a file and an interrupted run leaves the previous files intact.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import io
 import json
-import re
 import sys
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
 import numpy as np
-from PIL import Image, ImageDraw
 
 from .._fileio import atomic_write
 from .._version import __version__
 from .outdir import settled_path
 from .portrait import Portrait
-from .render import grey_panel, render_drawing, tone_png
 
 CURVE_FORMAT = "chitrakar-curve"
 CURVE_VERSION = 1
-#: curve.png is rendered at least this large (long side, px) so the line stays readable.
-PNG_LONG_SIDE = 1600
 
 
 def curve_document(portrait: Portrait, command: list[str] | None = None) -> dict[str, Any]:
@@ -97,166 +92,12 @@ def curve_document(portrait: Portrait, command: list[str] | None = None) -> dict
     }
 
 
-def svg_text(
-    vertices: np.ndarray,
-    width: int,
-    height: int,
-    stroke_px: float = 0.6,
-    *,
-    size: str | float | None = None,
-) -> str:
-    """The curve ready to plot: one closed path and nothing else (no background shape, which
-    a plotter would draw as a frame), its page ``size`` on the long side (a length such as
-    ``"150mm"``, or metres; default: the packaged ``[drawing] size``), coordinates in
-    working-image pixels (the viewBox).
-
-    ``curve.png`` is the picture of it on a white page.
-    """
-    number, unit = _svg_length(default_drawing_size() if size is None else size)
-    per_px = number / max(width, height)
-    coords = " ".join(f"{x:.4f},{y:.4f}" for x, y in vertices)
-    return (
-        '<?xml version="1.0" encoding="UTF-8"?>\n'
-        f'<svg xmlns="http://www.w3.org/2000/svg" width="{width * per_px:.4f}{unit}" '
-        f'height="{height * per_px:.4f}{unit}" viewBox="0 0 {width} {height}">\n'
-        f'<path d="M {coords} Z" fill="none" stroke="black" stroke-width="{stroke_px:.4g}" '
-        'stroke-linejoin="round"/>\n</svg>\n'
-    )
-
-
-def _svg_length(size: str | float) -> tuple[float, str]:
-    """A length as a number and a unit SVG knows: a ``"150mm"`` (cm, in, pt, pc) is kept as
-    written; anything else is read by :func:`chitrakar.machine.config.parse_length` (vpype) into mm.
-    Keeping the unit spares a portrait run the import of vpype."""
-    if isinstance(size, str):
-        match = re.fullmatch(r"\s*(\d+(?:\.\d*)?|\.\d+)\s*(mm|cm|in|pt|pc)\s*", size)
-        if match and float(match.group(1)) > 0:
-            return float(match.group(1)), match.group(2)
-    from ..machine.config import parse_length
-
-    metres = parse_length(size, name="drawing.size", bare_metres=not isinstance(size, str))
-    if not metres > 0:
-        raise ValueError(f"drawing.size must be positive, got {size!r}")
-    return metres * 1000.0, "mm"
-
-
-def curve_svg(portrait: Portrait) -> str:
-    """``curve.svg``: plot-ready at the portrait's ``--size``, stroked at its ``--pen`` width."""
-    w, h = portrait.photo.width, portrait.photo.height
-    pen_px = portrait.params.pen_px(w, h)
-    size_m = portrait.params.size_mm / 1000.0
-    return svg_text(portrait.curve.vertices, w, h, pen_px, size=size_m)
-
-
-def default_drawing_size() -> str:
-    """The packaged ``[drawing] size`` as written (``"150mm"``): the long side of curve.svg."""
-    from ..machine.config import default_document
-
-    return str(default_document()["drawing"]["size"])
-
-
-def pen_label(portrait: Portrait) -> str:
-    """``"0.5 mm pen, 150 mm"``: what the picture shows (said on it)."""
-    return f"{portrait.params.pen_mm:g} mm pen, {portrait.params.size_mm:g} mm"
-
-
-def _png_bytes(image: Image.Image) -> Callable[[BinaryIO], object]:
-    return lambda handle: image.save(handle, format="PNG", compress_level=1)
-
-
-def stages_figure(portrait: Portrait, *, panel_height: int = 400) -> bytes:
-    """PNG of the stages side by side: the whole photo with its faces and the crop (when the
-    portrait knows its framing), photo, mask, grey, LoG, stipples, curve (2 rows)."""
-    from PIL import ImageFont
-
-    h, w = portrait.photo.height, portrait.photo.width
-    scale = panel_height / h
-    pw, ph = max(1, round(w * scale)), panel_height
-    log = portrait.tone.log
-    lim = float(np.percentile(np.abs(log), 99.5)) or 1.0
-    stipples = grey_panel(0.65 + 0.35 * portrait.tone.tone).resize((pw, ph))
-    dots = ImageDraw.Draw(stipples)
-    dots.point([tuple(p) for p in (portrait.curve.stipples * scale).tolist()], fill=(0, 0, 0))
-    p = portrait.params
-    region = "model" if portrait.framing is None else portrait.framing.region
-    mask_title = {
-        "face": "2. person: grown from the face",
-        "whole": "2. person: the whole photo",
-    }.get(region, f"2. person mask ({p.segmenter})")
-    panels = [
-        (mask_title, grey_panel(portrait.segmentation.alpha)),
-        (f"3. {p.cat} greyscale", grey_panel(portrait.tone.grey)),
-        (f"4. -LoG (sigma {p.sigma:g})", grey_panel(-log, -lim, lim)),
-        (f"5. tone ({p.enhance}), {len(portrait.curve.stipples):,} stipples", stipples),
-        (
-            f"6. Jordan curve, {pen_label(portrait)}",
-            render_drawing(
-                portrait.curve.vertices, w, h, pen_px=p.pen_px(w, h), scale=scale
-            ).convert("RGB"),
-        ),
-    ]
-    photo = Image.fromarray(np.round(portrait.photo.rgb * 255).astype(np.uint8)).resize((pw, ph))
-    if portrait.framing is None:
-        panels.insert(0, ("1. photo", photo))
-    else:
-        count = len(portrait.framing.faces)
-        panels[:0] = [
-            (f"0. {count} face{'s' if count != 1 else ''}, crop", framing_panel(portrait, pw, ph)),
-            (f"1. photo, {w} x {h} px", photo),
-        ]
-    title_h, gap = 30, 10
-    columns = (len(panels) + 1) // 2
-    sheet = Image.new(
-        "RGB", (columns * pw + (columns + 1) * gap, 2 * (ph + title_h) + 3 * gap), "white"
-    )
-    draw = ImageDraw.Draw(sheet)
-    font = ImageFont.load_default(size=18)
-    for k, (title, image) in enumerate(panels):
-        x = gap + (k % columns) * (pw + gap)
-        y = gap + (k // columns) * (ph + title_h + gap)
-        draw.text((x, y + 4), title, fill="black", font=font)
-        sheet.paste(image.resize((pw, ph)), (x, y + title_h))
-    buffer = io.BytesIO()
-    sheet.save(buffer, format="PNG", compress_level=1)
-    return buffer.getvalue()
-
-
-def framing_panel(portrait: Portrait, width: int, height: int) -> Image.Image:
-    """The whole photo, fitted into ``width x height``, with every face found (yellow), the
-    sitter's (red) and the portrait crop (blue) marked."""
-    framing = portrait.framing
-    assert framing is not None
-    panel = Image.new("RGB", (width, height), "white")
-    preview = Image.fromarray(framing.preview)
-    k = min(width / preview.width, height / preview.height)
-    size = (max(1, round(preview.width * k)), max(1, round(preview.height * k)))
-    left, top = (width - size[0]) // 2, (height - size[1]) // 2
-    panel.paste(preview.resize(size), (left, top))
-    draw = ImageDraw.Draw(panel)
-    bx0, by0, bx1, by1 = framing.preview_box
-    kx, ky = size[0] / (bx1 - bx0), size[1] / (by1 - by0)
-
-    def place(box: tuple[float, float, float, float]) -> list[float]:
-        return [
-            left + (box[0] - bx0) * kx,
-            top + (box[1] - by0) * ky,
-            left + (box[2] - bx0) * kx,
-            top + (box[3] - by0) * ky,
-        ]
-
-    for box in framing.faces:
-        draw.rectangle(place(box), outline=(250, 200, 0), width=2)
-    if framing.face is not None:
-        draw.rectangle(place(framing.face), outline=(220, 30, 30), width=2)
-    if framing.crop is not None:
-        draw.rectangle(place(framing.crop), outline=(30, 90, 220), width=3)
-    return panel
-
-
 def write_outputs(
     portrait: Portrait, outdir: Path, *, command: list[str] | None = None, stages: bool = True
 ) -> list[Path]:
     """Write all output files of ``portrait`` into ``outdir``; return their paths."""
+    from .pictures import write_pictures
+
     pictures = write_pictures(portrait, outdir, stages=stages)
     return [write_curve_json(portrait, outdir, command), *pictures]
 
@@ -267,44 +108,6 @@ def write_curve_json(portrait: Portrait, outdir: Path, command: list[str] | None
     path = Path(outdir) / "curve.json"
     atomic_write(path, lambda f: f.write(text.encode()))
     return path
-
-
-def write_pictures(portrait: Portrait, outdir: Path, *, stages: bool = True) -> list[Path]:
-    """Write ``curve.svg``, ``curve.png``, ``tone.png`` (and ``stages.png``).
-
-    None of them shows the likeness score, so they can be written while it is computed.
-    """
-    from concurrent.futures import ThreadPoolExecutor
-
-    outdir = Path(outdir)
-    w, h = portrait.photo.width, portrait.photo.height
-    scale = max(1.0, PNG_LONG_SIDE / max(w, h))
-
-    pen_px = portrait.params.pen_px(w, h)
-
-    def curve_png(f: BinaryIO) -> None:
-        image = render_drawing(
-            portrait.curve.vertices, w, h, pen_px=pen_px, scale=scale, label=pen_label(portrait)
-        )
-        _png_bytes(image)(f)
-
-    def tone_file(f: BinaryIO) -> None:
-        _png_bytes(tone_png(portrait.tone.tone, portrait.segmentation.alpha))(f)
-
-    files: list[tuple[str, Callable[[BinaryIO], object]]] = [
-        ("curve.svg", lambda f: f.write(curve_svg(portrait).encode())),
-        ("curve.png", curve_png),
-        ("tone.png", tone_file),
-    ]
-    if stages:
-        files.append(("stages.png", lambda f: f.write(stages_figure(portrait))))
-    # Pillow and zlib release the GIL while they draw and compress: write the files side by
-    # side, the slowest (stages.png) first
-    with ThreadPoolExecutor(max_workers=3) as pool:
-        done = [pool.submit(atomic_write, outdir / name, write) for name, write in files[::-1]]
-        for future in done:
-            future.result()  # re-raise the first failure
-    return [outdir / name for name, _ in files]
 
 
 #: The largest frame side a curve file may declare, px (the pipeline's working images are far

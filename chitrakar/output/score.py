@@ -119,7 +119,8 @@ RANKED_BY: dict[str, tuple[str, str]] = {
         "FaceMesh's landmarks",
         "how well the face's landmarks are found again on the drawing (1: in place)",
     ),
-    # no face found: :func:`chitrakar.variants.variant_likeness` falls back to the tone's SSIM
+    # no face found: :func:`chitrakar.output.variants_file.variant_likeness` falls back to the
+    # tone's SSIM
     "tone": (
         "the tone's SSIM",
         "no face was found, so how closely the drawing's blurred tone follows the photo's "

@@ -322,7 +322,7 @@ def create_app(
 
     @app.post("/api/jobs/{job_id}/choose")
     def choose(job_id: str, body: ChooseRequest) -> dict[str, Any]:
-        """Choose the variant to draw (:func:`chitrakar.variants.pick_variant`)."""
+        """Choose the variant to draw (:func:`chitrakar.output.variants_file.pick_variant`)."""
         return store.choose(job_id, body.variant)
 
     # -- drawing --------------------------------------------------------------------------------

@@ -6,8 +6,8 @@ Layout of ``DATA/jobs/<id>/`` (``id`` is a server-made uuid4 hex, never a user's
     job.json        parameters, state, progress, times and error (format "chitrakar-job")
     variant-NN/     what :func:`chitrakar.variants.make_variants` writes, with variants.json
     contact-sheet.png
-    chosen/         the chosen variant's files (:func:`chitrakar.variants.pick_variant`);
-                    variants.json "chosen" records the choice
+    chosen/         the chosen variant's files; variants.json "chosen" records the choice
+                    (:func:`chitrakar.output.variants_file.pick_variant`)
     framed.jpg      the photo cropped as the curves frame it, made when first shown
 
 Each job runs in a process of its own (``spawn``: the server has threads, and forking a
@@ -54,9 +54,9 @@ from .._fileio import atomic_write
 from ..errors import ChitrakarError, InputImageError, ParameterError
 from ..output.export import read_curve
 from ..output.score import likeness_meaning
+from ..output.variants_file import read_variants, variant_likeness, variant_ranked_by
 from ..params import STUDIO_MAX_VARIANTS, PortraitParams
 from ..photo import capture
-from ..variants import read_variants, variant_likeness, variant_ranked_by
 from .jobs import (
     HINTS,
     MEDIA_TYPES,
@@ -381,7 +381,7 @@ class JobStore:
 
     def choose(self, job_id: str, index: int) -> dict[str, Any]:
         """Mark variant ``index`` as the chosen one (:func:`pick_variant`); returns the job."""
-        from ..variants import pick_variant
+        from ..output.variants_file import pick_variant
 
         folder = self.folder(job_id)
         with self._choose_lock:

@@ -1,0 +1,211 @@
+"""The variants.json record: its document, writer and checked reader, ranking, and the pick.
+
+:func:`chitrakar.variants.make_variants` makes the variants and writes this record beside
+them; ``chitrakar pick`` and the Studio read it back (:func:`read_variants`) and mark the one
+chosen (:func:`pick_variant`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import re
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from .._fileio import atomic_write
+from .._version import __version__
+from ..errors import ParameterError
+
+if TYPE_CHECKING:
+    from ..params import PortraitParams
+    from ..person.framing import Framing
+
+VARIANTS_FORMAT = "chitrakar-variants"
+
+
+def variants_document(
+    source: str,
+    params: PortraitParams,
+    framing: Framing | None,
+    results: list[dict[str, Any]],
+) -> dict[str, Any]:
+    """The ``variants.json`` document of a run: ``params`` (the base seed apart), how the
+    photo was framed, and one record a variant (``results``, without their vertices)."""
+    assert params.seed is not None
+    return {
+        "format": VARIANTS_FORMAT,
+        "version": 1,
+        "generator": f"chitrakar {__version__}",
+        "source": source,
+        "params": {k: v for k, v in dataclasses.asdict(params).items() if k != "seed"},
+        "base_seed": params.seed,
+        "framing": None if framing is None else framing.as_dict(),
+        "note": None if framing is None else framing.note,
+        "chosen": None,
+        "contact_sheet": "contact-sheet.png",
+        "variants": [{k: v for k, v in r.items() if k != "vertices"} for r in results],
+    }
+
+
+def variant_likeness(variant: dict[str, Any]) -> float | None:
+    """What "most alike" ranks a variant by: its face as drawn (``likeness.value``), or for
+    a curve with no face found (and files from before 0.2) its tone SSIM."""
+    face = variant.get("likeness")
+    if isinstance(face, dict) and isinstance(face.get("value"), int | float):
+        return float(face["value"])
+    score = variant.get("score")
+    value = score.get("ssim") if isinstance(score, dict) else None
+    return float(value) if isinstance(value, int | float) else None
+
+
+def variant_ranked_by(variant: dict[str, Any]) -> str | None:
+    """What :func:`variant_likeness` of ``variant`` follows, a key of
+    :data:`chitrakar.output.score.RANKED_BY`: ``"identity"``, ``"landmarks"`` or, with no face
+    found, ``"tone"``; None when there is no number."""
+    face = variant.get("likeness")
+    if isinstance(face, dict) and isinstance(face.get("value"), int | float):
+        # files from before ranked_by was recorded were ranked by the landmarks
+        return str(face.get("ranked_by") or "landmarks")
+    score = variant.get("score")
+    tone = isinstance(score, dict) and isinstance(score.get("ssim"), int | float)
+    return "tone" if tone else None
+
+
+def write_variants_json(outdir: Path, doc: dict[str, Any]) -> None:
+    text = json.dumps(doc, indent=1)
+    atomic_write(outdir / "variants.json", lambda f: f.write(text.encode()))
+
+
+def read_variants(outdir: Path) -> dict[str, Any]:
+    """Load and check ``OUTDIR/variants.json`` (:func:`check_variants`)."""
+    path = Path(outdir) / "variants.json"
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ParameterError(
+            f"{path}: no such file", param="variants", advice="make variants with {variants} K"
+        ) from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ParameterError(f"{path}: cannot read ({exc})") from None
+    check_variants(doc, str(path))
+    return dict(doc)
+
+
+def check_variants(doc: Any, label: str) -> None:
+    """Check a ``variants.json`` document: every field a reader uses, with its type.
+
+    Each variant's ``dir`` is a ``variant-NN`` folder name and each of its ``files`` a plain
+    name inside that folder, so nothing read from the file can point outside the folder
+    that holds it.
+
+    Raises
+    ------
+    ParameterError
+        Naming the first field that is missing or wrong.
+    """
+
+    def bad(what: str) -> ParameterError:
+        return ParameterError(f"{label}: damaged variants file ({what})")
+
+    if not isinstance(doc, dict) or doc.get("format") != VARIANTS_FORMAT:
+        raise ParameterError(f"{label}: not a chitrakar variants file")
+    variants = doc.get("variants")
+    if not isinstance(variants, list) or not variants:
+        raise bad("'variants' is not a list of variants")
+    seen: set[int] = set()
+    for k, v in enumerate(variants):
+        if not isinstance(v, dict):
+            raise bad(f"variant {k + 1} is not an object")
+        index = v.get("index")
+        if not isinstance(index, int) or isinstance(index, bool) or index < 1 or index in seen:
+            raise bad(f"variant {k + 1}: 'index' {index!r} is not a new whole number >= 1")
+        seen.add(index)
+        if not _is_int(v.get("seed")):
+            raise bad(f"variant {index}: 'seed' is missing or not a whole number")
+        if not _is_number(v.get("length_px")):
+            raise bad(f"variant {index}: 'length_px' is missing or not a number")
+        if not _is_int(v.get("points")):
+            raise bad(f"variant {index}: 'points' is missing or not a whole number")
+        score = v.get("score")
+        if score is not None and not (
+            isinstance(score, dict)
+            # None: a number that is undefined for this drawing (a flat photo's correlation)
+            and all(
+                x is None or (isinstance(x, int | float) and not isinstance(x, bool))
+                for x in score.values()
+            )
+        ):
+            raise bad(f"variant {index}: 'score' is not an object of numbers")
+        folder = v.get("dir")
+        if not isinstance(folder, str) or not VARIANT_DIR.fullmatch(folder):
+            raise bad(f"variant {index}: 'dir' {str(folder)[:40]!r} is not a variant-NN folder")
+        files = v.get("files")
+        if not isinstance(files, list) or not all(
+            isinstance(f, str) and _inside(f, folder) for f in files
+        ):
+            raise bad(f"variant {index}: 'files' must name files inside {folder}/")
+    chosen = doc.get("chosen")
+    if chosen is not None and chosen not in seen:
+        raise bad(f"'chosen' {chosen!r} is not one of the variants")
+
+
+#: A variant's folder name, as :func:`chitrakar.variants.make_variants` makes it.
+VARIANT_DIR = re.compile(r"variant-[0-9]{2,3}")
+_FILE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number(value: Any) -> bool:
+    return _is_int(value) or (isinstance(value, float) and math.isfinite(value))
+
+
+def _inside(rel: str, folder: str) -> bool:
+    head, sep, name = rel.partition("/")
+    return head == folder and bool(sep) and _FILE_NAME.fullmatch(name) is not None
+
+
+def pick_variant(outdir: Path, index: int) -> Path:
+    """Mark variant ``index`` (1-based) as chosen: copy its files to ``OUTDIR/chosen/``.
+
+    ``chosen/`` is replaced as a whole (:func:`chitrakar.output.outdir.staged_folder`), and under
+    ``OUTDIR``'s lock, so a pick during a run into the same folder is refused.
+
+    Raises
+    ------
+    ParameterError
+        No such variant, or a damaged ``variants.json``; or a file it names is missing or is
+        not a regular file inside ``OUTDIR`` (a link pointing elsewhere).
+    """
+    from .outdir import folder_lock, staged_folder
+
+    outdir = Path(outdir)
+    with folder_lock(outdir):
+        doc = read_variants(outdir)
+        by_index = {v["index"]: v for v in doc["variants"]}
+        if index not in by_index:
+            raise ParameterError(f"no variant {index}; {outdir} has 1..{len(by_index)}")
+        root = outdir.resolve()
+        sources = []
+        for rel in by_index[index]["files"]:
+            src = outdir / rel
+            real = src.resolve()
+            if root not in real.parents or src.is_symlink() or not src.is_file():
+                raise ParameterError(f"{src}: missing, or not a file of {outdir}")
+            sources.append(src)
+        with staged_folder(outdir / "chosen") as staging:
+            for src in sources:
+                atomic_write(staging / src.name, _copier(src))
+        doc["chosen"] = index
+        write_variants_json(outdir, doc)
+    return outdir / "chosen"
+
+
+def _copier(src: Path) -> Callable[[Any], object]:
+    data = src.read_bytes()
+    return lambda handle: handle.write(data)
