@@ -457,6 +457,9 @@ class MaskRCNNSegmenter:
         :func:`chitrakar.person.face.detect_faces`.
     download : bool
         Let torchvision download the COCO weights when they are not cached.
+    model : torch.nn.Module, optional
+        A ready torchvision Mask R-CNN to use instead of loading ``weights``
+        (:meth:`from_model`).
 
     Attributes
     ----------
@@ -483,30 +486,20 @@ class MaskRCNNSegmenter:
         keep_threshold: float | None = KEEP_THRESHOLD,
         face_detector: Callable[[np.ndarray], Sequence[Face]] | None = None,
         download: bool = False,
+        model: Any = None,
     ) -> None:
         # the cheap checks first: a bad option should not cost a model load
         self._configure(device, score_threshold, max_size, person_index, keep_threshold)
         self.face_detector = face_detector
-        self._attach(load_model(weights, device=device, download=download))
+        self._attach(
+            load_model(weights, device=device, download=download) if model is None else model
+        )
 
     @classmethod
-    def from_model(
-        cls,
-        model: Any,
-        *,
-        device: str = "cpu",
-        score_threshold: float = 0.5,
-        max_size: int = 800,
-        person_index: int | None = None,
-        keep_threshold: float | None = KEEP_THRESHOLD,
-        face_detector: Callable[[np.ndarray], Sequence[Face]] | None = None,
-    ) -> MaskRCNNSegmenter:
-        """A segmenter around a ready torchvision Mask R-CNN (moved to ``device``, eval mode)."""
-        self = cls.__new__(cls)
-        self._configure(device, score_threshold, max_size, person_index, keep_threshold)
-        self.face_detector = face_detector
-        self._attach(model)
-        return self
+    def from_model(cls, model: Any, **options: Any) -> MaskRCNNSegmenter:
+        """A segmenter around a ready torchvision Mask R-CNN (moved to ``device``, eval mode);
+        ``options`` are the constructor's (``device=``, ``max_size=``, ...)."""
+        return cls(model=model, **options)
 
     def _configure(
         self,
