@@ -31,13 +31,19 @@ from .errors import ParameterError, param_word
 #: The fewest and most stipple points (vertices of the curve).
 MIN_POINTS = 3
 MAX_POINTS = 1_000_000
+#: The most variants of one run (``--variants``, :func:`chitrakar.variants.make_variants`).
+MAX_VARIANTS = 64
+#: The Studio's tighter limits (a request from the page should never tie the machine up for an
+#: hour): the most points and variants of one of its jobs.
+STUDIO_MAX_POINTS = 100_000
+STUDIO_MAX_VARIANTS = 24
 #: The smallest photo side accepted, in pixels, and the working image's default long side.
 MIN_SIDE = 32
 DEFAULT_MAX_SIZE = 1000
 #: Person segmenters by name (:data:`chitrakar.person.segment.SEGMENTERS` builds them).
 SEGMENTERS = ("mediapipe", "maskrcnn", "none")
 #: How the portrait is framed: the head around the chosen face, its head and shoulders, or the
-#: whole photo (:data:`chitrakar.pipeline.FRAMINGS` holds the crops' sizes).
+#: whole photo (:data:`chitrakar.person.framing.FRAMINGS` holds the crops' sizes).
 FRAMES = ("portrait", "shoulders", "full")
 #: How the Laplacian of Gaussian is combined with the grey image (:func:`chitrakar.tone.enhance`).
 ENHANCE_MODES = ("add", "multiply")

@@ -314,29 +314,23 @@ def _portrait_single(
     quiet: bool,
     helper: CurveWorker | None,
 ) -> tuple[Portrait, list[Path]]:
-    from concurrent.futures import ThreadPoolExecutor
-
     from ..curve import draw_curve
-    from ..output import export
-    from ..pipeline import STAGES, make_portrait, score_portrait
+    from ..pipeline import STAGES, portrait_into_folder, prepare_portrait
 
     progress = _StageProgress(not quiet, len(STAGES) + 1)
     if helper is not None:
         helper.on_warm = lambda name: progress.note(f"compiling kernels: {name}")
     try:
-        result = make_portrait(
-            source, params, on_stage=progress, drawer=helper or draw_curve, score=False
+        prepared = prepare_portrait(source, params, on_stage=progress)
+        result, written = portrait_into_folder(
+            prepared,
+            params,
+            staging,
+            command=lambda p: replay_command(photo, p.params, outdir, p.curve.tour_info.kicks),
+            stages=not no_stages,
+            drawer=helper or draw_curve,
+            on_stage=progress,
         )
-        # the pictures do not show the score: write them while it is computed
-        with ThreadPoolExecutor(max_workers=1) as pool:
-            pictures = pool.submit(export.write_pictures, result, staging, stages=not no_stages)
-            try:
-                result = score_portrait(result, on_stage=progress)
-            finally:
-                pictures.exception()  # wait for the pictures, also after a failure
-        progress("write")
-        command = replay_command(photo, result.params, outdir, result.curve.tour_info.kicks)
-        written = [export.write_curve_json(result, staging, command), *pictures.result()]
     finally:
         progress.close()
     return result, [outdir / p.name for p in written]
@@ -344,9 +338,9 @@ def _portrait_single(
 
 def _likeness_text(result: Portrait) -> str:
     """The summary's likeness: the face as drawn (and dlib's identity distance if installed)."""
-    face = result.likeness
+    face = result.face_likeness
     if face is None:
-        score = result.score.ssim if result.score else float("nan")
+        score = result.tone_ssim.ssim if result.tone_ssim else float("nan")
         return f"no face found (tone likeness {score:.3f})"
     text = f"face likeness {face.value:.3f} (landmarks {face.landmark_error:.3f} eye distances"
     if face.identity is not None:
@@ -398,7 +392,7 @@ def _report_variants(
     doc: dict[str, Any], params: PortraitParams, count: int, outdir: Path, elapsed: float
 ) -> None:
     from ..output.score import RANKED_BY
-    from ..variants import variant_likeness, variant_ranked_by
+    from ..output.variants_file import variant_likeness, variant_ranked_by
 
     for v in doc["variants"]:
         _say(
@@ -427,7 +421,7 @@ def pick(outdir: Path, number: int) -> None:
 
     Copies its files to OUTDIR/chosen/ and records the choice in OUTDIR/variants.json.
     """
-    from ..variants import pick_variant
+    from ..output.variants_file import pick_variant
 
     chosen = pick_variant(outdir, number)
     _say(f"variant {number} chosen -> {chosen}/ (plan it: chitrakar plan {chosen}/curve.json)")
@@ -453,7 +447,7 @@ def score(curve_dir: Path, sigma: float | None) -> None:
 
     from ..errors import InputImageError, ParameterError
     from ..output.render import read_tone_png
-    from ..output.score import likeness
+    from ..output.score import tone_ssim
 
     read = _load_curve(curve_dir / "curve.json")
     doc, vertices, width, height = read.doc, read.vertices, read.width, read.height
@@ -471,7 +465,7 @@ def score(curve_dir: Path, sigma: float | None) -> None:
         )
     if sigma is not None and not 0 < sigma <= max(width, height):
         raise ParameterError(f"--sigma must be in (0, {max(width, height)}] px, got {sigma}")
-    result = likeness(vertices, tone_img, alpha, sigma_px=sigma)
+    result = tone_ssim(vertices, tone_img, alpha, sigma_px=sigma)
     _say(
         f"{curve_dir}: tone SSIM {result.ssim:.4f}, correlation {result.correlation:.4f} "
         f"at blur sigma {result.sigma_px:.1f} px"

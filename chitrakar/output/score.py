@@ -23,7 +23,9 @@ BLUR_FRACTION = 0.01
 
 
 @dataclass(frozen=True)
-class Likeness:
+class ToneSSIM:
+    """The blurred line against the blurred tone: SSIM, correlation and the blur used."""
+
     ssim: float
     correlation: float
     sigma_px: float
@@ -49,14 +51,14 @@ def line_darkness(vertices: np.ndarray, width: int, height: int) -> np.ndarray:
     return line_ink(vertices, width, height).astype(np.float32)
 
 
-def likeness(
+def tone_ssim(
     vertices: np.ndarray,
     tone: np.ndarray,
     alpha: np.ndarray | None = None,
     *,
     sigma_px: float | None = None,
     box: tuple[float, float, float, float] | None = None,
-) -> Likeness:
+) -> ToneSSIM:
     """Score a curve against its tone image (see the module docstring).
 
     ``box`` (x0, y0, x1, y1 pixels) scores only that region, e.g. the face.
@@ -79,7 +81,7 @@ def likeness(
         region = region & limit
     rows, cols = np.nonzero(region)
     if len(rows) < 49:  # smaller than one SSIM window
-        return Likeness(ssim=float("nan"), correlation=float("nan"), sigma_px=sigma)
+        return ToneSSIM(ssim=float("nan"), correlation=float("nan"), sigma_px=sigma)
     window = (slice(rows.min(), rows.max() + 1), slice(cols.min(), cols.max() + 1))
     d, t = drawn[window], target[window]
     scale = float((d * t).sum() / max((d * d).sum(), 1e-12))
@@ -93,7 +95,7 @@ def likeness(
     if a.size > 2 and float(a.std()) > 1e-9 and float(b.std()) > 1e-9:
         with np.errstate(invalid="ignore", divide="ignore"):
             corr = float(np.corrcoef(a, b)[0, 1])
-    return Likeness(ssim=ssim, correlation=corr, sigma_px=sigma)
+    return ToneSSIM(ssim=ssim, correlation=corr, sigma_px=sigma)
 
 
 #: The face comparison is made with the face this wide (px): FaceMesh's own input is 192 px.
@@ -117,7 +119,8 @@ RANKED_BY: dict[str, tuple[str, str]] = {
         "FaceMesh's landmarks",
         "how well the face's landmarks are found again on the drawing (1: in place)",
     ),
-    # no face found: :func:`chitrakar.variants.variant_likeness` falls back to the tone's SSIM
+    # no face found: :func:`chitrakar.output.variants_file.variant_likeness` falls back to the
+    # tone's SSIM
     "tone": (
         "the tone's SSIM",
         "no face was found, so how closely the drawing's blurred tone follows the photo's "
@@ -231,7 +234,7 @@ def face_likeness(
     -------
     FaceLikeness
     """
-    from ..person import face
+    from ..person import face, face_geometry
     from .render import render_drawing
 
     height, width = photo_rgb.shape[:2]
@@ -240,7 +243,7 @@ def face_likeness(
     drawn = render_drawing(vertices, width, height, pen_px=pen_px, scale=k)
     drawing_rgb = np.repeat((np.asarray(drawn, np.float64) / 255.0)[..., None], 3, axis=2)
     marks = xy * k
-    eyes = face.eye_distance(marks)
+    eyes = face_geometry.eye_distance(marks)
     # FaceMesh on the drawing, started (as MediaPipe starts it) from the face BlazeFace finds
     # on the photo: a crop made from the photo's own landmarks would align the drawing so well
     # that FaceMesh returns an average face on any texture (measured: a curve through the
