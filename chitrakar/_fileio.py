@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import errno
 import os
+import secrets
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 from .errors import OutputError
 
@@ -28,11 +29,10 @@ def atomic_write(path: Path, write: Callable[[BinaryIO], object]) -> None:
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        fd, tmp = fresh_file(path.parent, prefix=f".{path.name}.", suffix=".tmp")
     except OSError as exc:
         raise _output_error(path, exc) from None
     try:
-        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
         with os.fdopen(fd, "wb") as handle:
             write(handle)
             handle.flush()
@@ -96,7 +96,37 @@ def check_writable_dir(folder: Path) -> None:
         os.unlink(probe)
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+#: How :func:`fresh_file` opens: as :func:`tempfile.mkstemp` does (never an existing name, never
+#: through a link, not inherited by child processes).
+_FRESH_FLAGS = os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | os.O_CLOEXEC
+
+
+def fresh_file(folder: Path, *, prefix: str, suffix: str) -> tuple[int, Path]:
+    """A new file of a name of its own in ``folder``, open for writing: its descriptor and path.
+
+    Like :func:`tempfile.mkstemp`, but with the usual permissions, 0666 less the umask (the
+    kernel applies it; mkstemp's own 0600 would keep the file from its group), without
+    reading the umask, which only setting it can do: in a threaded server that would change
+    it for every other thread meanwhile.
+    """
+    return _fresh(folder, prefix, suffix, lambda name: os.open(name, _FRESH_FLAGS, 0o666))
+
+
+def fresh_folder(folder: Path, *, prefix: str, suffix: str) -> Path:
+    """A new folder of a name of its own in ``folder``, with the usual permissions (0777 less
+    the umask; :func:`tempfile.mkdtemp`'s own are 0700), as :func:`fresh_file` makes files."""
+    return _fresh(folder, prefix, suffix, lambda name: os.mkdir(name, 0o777))[1]
+
+
+def _fresh(
+    folder: Path, prefix: str, suffix: str, make: Callable[[Path], object]
+) -> tuple[Any, Path]:
+    """``make(path)`` on names ``prefix + 8 random characters + suffix`` in ``folder`` until one
+    is new; what it returned, and the path."""
+    for _ in range(tempfile.TMP_MAX):
+        path = Path(folder) / f"{prefix}{secrets.token_hex(4)}{suffix}"
+        try:
+            return make(path), path
+        except FileExistsError:
+            continue
+    raise FileExistsError(errno.EEXIST, "no new name is left", str(folder))

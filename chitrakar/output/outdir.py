@@ -30,7 +30,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from .._fileio import check_writable_dir
+from .._fileio import check_writable_dir, fresh_folder
 from ..errors import OutputError
 
 #: What a run of chitrakar writes into an output folder (replaced as a whole by the next run).
@@ -254,25 +254,16 @@ def staged_folder(outdir: Path) -> Iterator[Path]:
         _recover(outdir)
         check_output_folder(outdir)  # again, now that nobody else can change it
         try:
-            staging = Path(
-                tempfile.mkdtemp(dir=outdir.parent, prefix=f".{outdir.name}.", suffix=_STAGING)
-            )
+            staging = fresh_folder(outdir.parent, prefix=f".{outdir.name}.", suffix=_STAGING)
         except OSError as exc:
             raise OutputError(f"cannot write into {outdir.parent}: {exc.strerror or exc}") from None
         try:
-            os.chmod(staging, 0o777 & ~_umask())  # mkdtemp makes 0700: the usual mode
             check_writable_dir(staging)
             yield staging
             _commit(staging, outdir)
         except BaseException:
             shutil.rmtree(staging, ignore_errors=True)
             raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def _commit(staging: Path, outdir: Path) -> None:
