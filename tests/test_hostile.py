@@ -514,13 +514,14 @@ def test_send_port_out_of_range_is_refused(
 
 
 def test_serve_port_range_and_port_zero(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from chitrakar.web.server import open_server
+    from chitrakar.web.server import StudioOptions, open_server
 
     code, _, err = run(["serve", "--port", "70000", "--data", str(tmp_path)], capsys)
     assert code == 2 and "0<=x<=65535" in one_line_error(err)
     with pytest.raises(ParameterError, match="port must be from 0"):
-        open_server("127.0.0.1", 70000, tmp_path)
-    bound = open_server("127.0.0.1", 0, tmp_path)  # as documented: 0 means a free port
+        open_server(StudioOptions("127.0.0.1", 70000, tmp_path))
+    # as documented: 0 means a free port
+    bound = open_server(StudioOptions("127.0.0.1", 0, tmp_path))
     try:
         assert 1 <= bound.port <= 65535 and bound.sock.getsockname()[1] == bound.port
         assert bound.url == f"http://127.0.0.1:{bound.port}/"

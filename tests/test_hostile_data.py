@@ -557,12 +557,12 @@ def test_the_job_queue_is_bounded(tmp_path: Path, astronaut: np.ndarray) -> None
 
 @pytest.fixture
 def live_server(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[int]:
+    from chitrakar.web import StudioOptions, open_server, server
     from chitrakar.web import app as web_app
-    from chitrakar.web import open_server, server
 
     monkeypatch.setattr(server, "HEADER_TIMEOUT_S", 0.5)
     monkeypatch.setattr(web_app, "BODY_IDLE_TIMEOUT_S", 0.5)
-    bound = open_server("127.0.0.1", 0, tmp_path / "data")
+    bound = open_server(StudioOptions("127.0.0.1", 0, tmp_path / "data"))
     thread = threading.Thread(target=bound.run, daemon=True)
     thread.start()
     wait_for(lambda: bound.server.started, 10, "the server")
@@ -595,10 +595,10 @@ def test_half_sent_requests_are_timed_out(live_server: int) -> None:
 
 
 def test_serve_refuses_an_empty_host_and_no_jobs(tmp_path: Path) -> None:
-    from chitrakar.web import open_server
+    from chitrakar.web import StudioOptions, open_server
 
     with pytest.raises(ChitrakarError, match="must not be empty"):
-        open_server("", 0, tmp_path / "data")
+        open_server(StudioOptions("", 0, tmp_path / "data"))
     for args in (["--host", ""], ["--max-jobs", "0"]):
         # a subprocess: a server that starts (as they did) must not hold up the tests
         done = subprocess.run(

@@ -24,7 +24,7 @@ from PIL import Image
 
 from chitrakar.errors import ChitrakarError
 from chitrakar.output import score
-from chitrakar.web import access_token, create_app, is_local_host, open_server
+from chitrakar.web import StudioOptions, access_token, create_app, is_local_host, open_server
 from chitrakar.web.jobs import MAX_UPLOAD_BYTES
 
 LOCAL = "http://127.0.0.1"
@@ -668,14 +668,14 @@ def test_take_photo_from_the_camera(tmp_path: Path, astronaut: np.ndarray) -> No
 
 
 def test_open_server_binds_a_free_port_and_says_where(tmp_path: Path) -> None:
-    bound = open_server("127.0.0.1", 0, tmp_path / "data")
+    bound = open_server(StudioOptions("127.0.0.1", 0, tmp_path / "data"))
     try:
         assert bound.port > 0 and bound.token is None
         assert bound.announcement()[0] == f"Chitrakar Studio: http://127.0.0.1:{bound.port}/"
         assert not any("token" in line for line in bound.announcement())
         assert (tmp_path / "data" / "jobs").stat().st_mode & 0o077 == 0  # owner only
         with pytest.raises(ChitrakarError, match=r"cannot listen on 127\.0\.0\.1"):
-            open_server("127.0.0.1", bound.port, tmp_path / "data")  # in use
+            open_server(StudioOptions("127.0.0.1", bound.port, tmp_path / "data"))  # in use
         remote = dataclasses.replace(bound, host="studio.example", token="abc")
         lines = remote.announcement()
         assert lines[0] == f"Chitrakar Studio: http://studio.example:{bound.port}/#token=abc"

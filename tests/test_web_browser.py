@@ -17,7 +17,7 @@ from fake_ur import FakeUR
 from PIL import Image
 
 from chitrakar.output import score
-from chitrakar.web import open_server
+from chitrakar.web import StudioOptions, open_server
 
 CHROMIUM = Path("/usr/bin/chromium")
 # the README's picture of the page; rewritten only when asked (CHITRAKAR_UPDATE_DOCS=1), so that
@@ -67,7 +67,7 @@ def chromium() -> Iterator[Any]:
 @contextlib.contextmanager
 def serving(data_dir: Path, **options: Any) -> Iterator[Any]:
     """The real server (uvicorn) on 127.0.0.1 and a free port, in a thread, until the block ends."""
-    bound = open_server("127.0.0.1", 0, data_dir, **options)
+    bound = open_server(StudioOptions("127.0.0.1", 0, data_dir, **options))
     thread = threading.Thread(target=bound.run, name="studio", daemon=True)
     thread.start()
     deadline = time.monotonic() + 10

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gc
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -58,33 +59,18 @@ from ._common import _not_empty, _Path, _verbosity, _warm_kernels
     help="Portraits made at once [default: one per core].",
 )
 @_verbosity
-def serve(
-    host: str,
-    port: int,
-    data_dir: Path | None,
-    config_path: Path | None,
-    token: str | None,
-    camera: str | None,
-    max_jobs: int | None,
-) -> None:
+def serve(**options: Any) -> None:
     """Run Chitrakar Studio, the web app: photo in, choose a curve, preview, download or draw.
 
     Prints the address to open (with the access token in it for a non-local --host) and
     serves until Ctrl-C, which also stops any drawing under way.
     """
+    from ..web import StudioOptions
     from ..web import serve as serve_studio
 
     gc.enable()  # a long-running server (see main)
-    serve_studio(
-        host,
-        port,
-        data_dir,
-        config_path=config_path,
-        token=token,
-        camera=camera,
-        max_jobs=max_jobs,
-        echo=click.echo,
-    )
+    # the options are named as StudioOptions' fields
+    serve_studio(StudioOptions(**options), echo=click.echo)
 
 
 @click.command("warm")

@@ -17,6 +17,7 @@ if TYPE_CHECKING:
     from .app import create_app
     from .server import (
         BoundServer,
+        StudioOptions,
         access_token,
         default_data_dir,
         is_local_host,
@@ -26,6 +27,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "BoundServer",
+    "StudioOptions",
     "access_token",
     "create_app",
     "default_data_dir",

@@ -137,18 +137,35 @@ class BoundServer:
             self.sock.close()
 
 
-def open_server(
-    host: str = DEFAULT_HOST,
-    port: int = DEFAULT_PORT,
-    data_dir: Path | None = None,
-    *,
-    config_path: Path | None = None,
-    token: str | None = None,
-    camera: str | None = None,
-    max_jobs: int | None = None,
-    log_level: str = "warning",
-) -> BoundServer:
-    """Build the app and bind ``host:port`` (port 0: a free one); nothing is served yet.
+@dataclass(frozen=True)
+class StudioOptions:
+    """What ``chitrakar serve`` is asked for: where to listen, where the jobs live, and the
+    app's options (as for :func:`chitrakar.web.create_app`).
+
+    Attributes
+    ----------
+    host, port : str, int
+        Where to listen (default 127.0.0.1:8000; port 0: a free one). Any non-loopback host
+        needs a token.
+    data_dir : Path, optional
+        Where jobs live (default :func:`default_data_dir`).
+    config_path, camera, max_jobs
+        As for :func:`chitrakar.web.create_app`.
+    token : str, optional
+        Access token; made up when the host is not loopback and none is given.
+    """
+
+    host: str = DEFAULT_HOST
+    port: int = DEFAULT_PORT
+    data_dir: Path | None = None
+    config_path: Path | None = None
+    token: str | None = None
+    camera: str | None = None
+    max_jobs: int | None = None
+
+
+def open_server(options: StudioOptions, *, log_level: str = "warning") -> BoundServer:
+    """Build the app and bind ``options.host:options.port``; nothing is served yet.
 
     Raises
     ------
@@ -159,18 +176,25 @@ def open_server(
     ConfigError, CameraError
         As for :func:`chitrakar.web.create_app`.
     """
+    host, port = options.host, options.port
     if not host.strip("[] "):
         # getaddrinfo would take it for "every interface"; that must be asked for by name
         raise ChitrakarError("the host must not be empty (0.0.0.0 listens on every interface)")
     if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
         # a larger number would wrap around (70000 listens on 4464)
         raise ParameterError(f"port must be from 0 (a free one) to 65535, got {port!r}")
-    token = access_token(host, token)
-    data_dir = Path(data_dir).expanduser() if data_dir is not None else default_data_dir()
+    token = access_token(host, options.token)
+    data_dir = (
+        Path(options.data_dir).expanduser() if options.data_dir is not None else default_data_dir()
+    )
     sock = _bind(host, port)
     try:
         app = create_app(
-            data_dir, config_path=config_path, token=token, camera=camera, max_jobs=max_jobs
+            data_dir,
+            config_path=options.config_path,
+            token=token,
+            camera=options.camera,
+            max_jobs=options.max_jobs,
         )
     except BaseException:
         sock.close()
@@ -186,39 +210,9 @@ def open_server(
     return BoundServer(uvicorn.Server(config), sock, host, bound_port, token, data_dir)
 
 
-def serve(
-    host: str = DEFAULT_HOST,
-    port: int = DEFAULT_PORT,
-    data_dir: Path | None = None,
-    *,
-    config_path: Path | None = None,
-    token: str | None = None,
-    camera: str | None = None,
-    max_jobs: int | None = None,
-    echo: Callable[[str], object] = print,
-) -> None:
-    """Run Chitrakar Studio on ``host:port`` until Ctrl-C; ``echo`` prints where it is.
-
-    Parameters
-    ----------
-    host, port : str, int
-        Where to listen (default 127.0.0.1:8000). Any non-loopback host needs a token.
-    data_dir : Path, optional
-        Where jobs live (default :func:`default_data_dir`).
-    config_path, camera, max_jobs
-        As for :func:`chitrakar.web.create_app`.
-    token : str, optional
-        Access token; made up when the host is not loopback and none is given.
-    """
-    bound = open_server(
-        host,
-        port,
-        data_dir,
-        config_path=config_path,
-        token=token,
-        camera=camera,
-        max_jobs=max_jobs,
-    )
+def serve(options: StudioOptions, *, echo: Callable[[str], object] = print) -> None:
+    """Run Chitrakar Studio as ``options`` say until Ctrl-C; ``echo`` prints where it is."""
+    bound = open_server(options)
     for line in bound.announcement():
         echo(line)
     warming = start_warming(echo)
