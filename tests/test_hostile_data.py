@@ -520,7 +520,7 @@ def test_one_server_per_data_folder(tmp_path: Path) -> None:
     running = write_job(tmp_path, 1, job_doc(f"{1:032x}", state="running", error=None))
     first = JobStore(tmp_path)
     doc_path = tmp_path / "jobs" / running / "job.json"
-    first._update(running, state="running", error=None, error_type=None)  # it is still running
+    first.update(running, state="running", error=None, error_type=None)  # it is still running
     with pytest.raises(
         OutputError, match=rf"in use by another Chitrakar Studio \(pid {os.getpid()}"
     ):
@@ -557,11 +557,10 @@ def test_the_job_queue_is_bounded(tmp_path: Path, astronaut: np.ndarray) -> None
 
 @pytest.fixture
 def live_server(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[int]:
-    from chitrakar.web import StudioOptions, open_server, server
-    from chitrakar.web import app as web_app
+    from chitrakar.web import StudioOptions, guard, open_server, server
 
     monkeypatch.setattr(server, "HEADER_TIMEOUT_S", 0.5)
-    monkeypatch.setattr(web_app, "BODY_IDLE_TIMEOUT_S", 0.5)
+    monkeypatch.setattr(guard, "BODY_IDLE_TIMEOUT_S", 0.5)
     bound = open_server(StudioOptions("127.0.0.1", 0, tmp_path / "data"))
     thread = threading.Thread(target=bound.run, daemon=True)
     thread.start()

@@ -522,7 +522,8 @@ def test_a_crashed_job_process_fails_only_its_job(tmp_path: Path, astronaut_byte
             for line in response.iter_lines():
                 if line.startswith("data: ") and '"stage": "preparing"' in line:
                     break
-        process = app.state.store._processes[job["id"]]
+        process = app.state.store.runner.process(job["id"])
+        assert process is not None
         os.kill(process.pid, signal.SIGKILL)  # what the OOM killer or a segfault does
         final = follow(client, job["id"])[-1]
         assert final["state"] == "error" and final["error_type"] == "killed"

@@ -15,12 +15,12 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from .app import create_app
+    from .guard import is_local_host
     from .server import (
         BoundServer,
         StudioOptions,
         access_token,
         default_data_dir,
-        is_local_host,
         open_server,
         serve,
     )
@@ -38,7 +38,11 @@ __all__ = [
 
 # Imported on first use: every job process imports chitrakar.web.jobs, which needs none of
 # FastAPI (a quarter of a second saved per job).
-_HOMES = {"create_app": ".app", **{name: ".server" for name in __all__ if name != "create_app"}}
+_HOMES = {
+    "create_app": ".app",
+    "is_local_host": ".guard",
+    **{name: ".server" for name in __all__ if name not in ("create_app", "is_local_host")},
+}
 
 
 def __getattr__(name: str) -> Any:

@@ -135,7 +135,7 @@ def default_max_jobs() -> int:
 class JobParams:
     """What a person chooses for a job: how many variants, and the portrait parameters of
     :data:`FORM_OPTIONS` (with their defaults); the rest of :class:`PortraitParams` keeps its
-    default. The API's form fields are these (:func:`chitrakar.web.app.create_app`)."""
+    default. The API's form fields are these (:data:`chitrakar.web.forms.JobForm`)."""
 
     points: int = OPTIONS["points"].default
     variants: int = DEFAULT_VARIANTS

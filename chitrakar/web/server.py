@@ -8,7 +8,6 @@ address (``http://HOST:PORT/#token=...``: the fragment never reaches a server or
 from __future__ import annotations
 
 import asyncio
-import ipaddress
 import multiprocessing
 import os
 import secrets
@@ -23,6 +22,7 @@ from uvicorn.protocols.http.h11_impl import H11Protocol
 
 from ..errors import ChitrakarError, ParameterError
 from .app import create_app
+from .guard import is_local_host
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8000
@@ -38,7 +38,7 @@ class _HeaderDeadlineProtocol(H11Protocol):
 
     uvicorn times out idle keep-alive connections, but not one that sent part of a request
     and then nothing: each would hold a connection (and a file descriptor) for ever. The
-    body's own pace is watched by the app (:data:`chitrakar.web.app.BODY_IDLE_TIMEOUT_S`).
+    body's own pace is watched by the app (:data:`chitrakar.web.guard.BODY_IDLE_TIMEOUT_S`).
     """
 
     _deadline: asyncio.TimerHandle | None = None
@@ -79,17 +79,6 @@ def default_data_dir() -> Path:
     """``$XDG_DATA_HOME/chitrakar``, by default ``~/.local/share/chitrakar``."""
     base = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
     return Path(base) / "chitrakar"
-
-
-def is_local_host(host: str) -> bool:
-    """True for loopback addresses and ``localhost`` (no token needed there)."""
-    name = host.strip().strip("[]").lower()
-    if name == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(name).is_loopback
-    except ValueError:
-        return False
 
 
 def access_token(host: str, token: str | None) -> str | None:

@@ -1,4 +1,4 @@
-"""The Studio's job store: one folder per job under the data directory, each run in its own process.
+"""The Studio's job records: one folder per job under the data directory, and its ``job.json``.
 
 Layout of ``DATA/jobs/<id>/`` (``id`` is a server-made uuid4 hex, never a user's name)::
 
@@ -10,15 +10,11 @@ Layout of ``DATA/jobs/<id>/`` (``id`` is a server-made uuid4 hex, never a user's
                     variants.json "chosen" records the choice
     framed.jpg      the photo cropped as the curves frame it, made when first shown
 
-Each job runs in a process of its own (``spawn``: the server has threads, and forking a
-threaded process can deadlock the child) that calls ``make_variants`` with one worker and
-reports over a pipe; a thread of the server waits for it and is the only writer of
-``job.json``. At most ``max_jobs`` processes run at once (default: as many as fit in
-:data:`~chitrakar.web.jobs.MEMORY_BOUND_MB`, at most one per core); the others wait in state
-``queued`` ("Busy, queued"). Upload checks decode at most
-:data:`~chitrakar.web.jobs.DECODE_SLOTS` photos at once. A process of its own per job, rather
-than a shared pool, so that one job that crashes (a numba segfault, the OOM killer) fails only
-itself, and so that a job can be ended at shutdown. A restarted store reads every ``job.json``
+Each job runs in a process of its own (:mod:`chitrakar.web.runner`), which tells the store how
+it goes; the store is the only writer of ``job.json``. At most ``max_jobs`` processes run at
+once (default: as many as fit in :data:`~chitrakar.web.jobs.MEMORY_BOUND_MB`, at most one per
+core); the others wait in state ``queued`` ("Busy, queued"). Upload checks decode at most
+:data:`~chitrakar.web.jobs.DECODE_SLOTS` photos at once. A restarted store reads every ``job.json``
 back; a job that was still queued or running when the server stopped is marked as an error
 ("interrupted"), unless its variants had all been written. One server per data directory: a
 second one would take the first one's running jobs for interrupted.
@@ -30,33 +26,22 @@ import dataclasses
 import json
 import logging
 import math
-import multiprocessing
 import os
 import re
 import shutil
-import signal
 import threading
-import time
-import traceback
 import uuid
 import weakref
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
-from multiprocessing.process import BaseProcess
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from PIL import Image
-
 from .._fileio import atomic_write
 from ..errors import ChitrakarError, InputImageError, ParameterError
-from ..output.export import read_curve
 from ..output.score import likeness_meaning
 from ..params import PortraitParams
-from ..photo import capture
 from ..variants import read_variants, variant_likeness, variant_ranked_by
+from .framed import write_framed_photo
 from .jobs import (
     HINTS,
     MAX_VARIANTS,
@@ -67,28 +52,21 @@ from .jobs import (
     NotFound,
     _describe,
     default_max_jobs,
-    run_job,
 )
+from .runner import SHUT_DOWN_BEFORE, JobRunner, now
 
 JOB_FORMAT = "chitrakar-job"
-_SHUT_DOWN_BEFORE = "interrupted: the server shut down before this job started"
 #: A deleted job's folder while it is removed (not a job id: never listed).
 _DELETED = ".deleted"
 #: A job id: what :func:`uuid.uuid4` ``.hex`` makes. Every route checks ids against it.
 JOB_ID = re.compile(r"[0-9a-f]{32}")
 FINAL_STATES = frozenset({"done", "error"})
-#: Long side of the framed photo shown beside the curves, px.
-FRAMED_SIZE = 1200
 #: Jobs that may wait for a free worker; beyond them a new job is refused (HTTP 503).
 MAX_QUEUED = 32
 #: The photo a job stores, as :meth:`JobStore.create` names it.
 PHOTO_NAME = re.compile(r"photo\.(" + "|".join(MEDIA_TYPES) + ")")
 STATES = frozenset({"queued", "running", "done", "error"})
 log = logging.getLogger("chitrakar.web")
-
-
-def _now() -> str:
-    return datetime.now(UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
 
 
 @dataclass
@@ -102,6 +80,9 @@ class _Record:
 
 class JobStore:
     """The jobs under ``DATA/jobs``: create, run, watch, list, choose.
+
+    Its job processes are run by a :class:`~chitrakar.web.runner.JobRunner`, to which it is
+    the :class:`~chitrakar.web.runner.JobBook`.
 
     Parameters
     ----------
@@ -136,13 +117,11 @@ class JobStore:
         self._write_lock = threading.Lock()  # one job.json write at a time
         self._choose_lock = threading.Lock()  # pick_variant reads, then rewrites variants.json
         self._jobs: dict[str, _Record] = {}
-        self._processes: dict[str, BaseProcess] = {}
-        self._closing = False
         if max_jobs is not None and max_jobs < 1:
             raise ParameterError(f"max_jobs must be at least 1, got {max_jobs}")
         self.max_jobs = max_jobs or default_max_jobs()
         self.max_queued = MAX_QUEUED
-        self._runners = ThreadPoolExecutor(self.max_jobs, thread_name_prefix="chitrakar-job")
+        self.runner = JobRunner(self.root, self.max_jobs, self, self._lock)
         self._load()
 
     # -- reading --------------------------------------------------------------------------------
@@ -233,23 +212,16 @@ class JobStore:
         return path, MEDIA_TYPES[name.rpartition(".")[2]]
 
     def framed_photo(self, job_id: str) -> Path:
-        """The photo as the curves frame it (their ``source_box``), to show beside them.
-
-        Made once with :func:`chitrakar.photo.capture.load_image` (EXIF, transparency and all) and
-        kept as ``framed.jpg`` in the job's folder.
-        """
+        """The photo as the curves frame it (their ``source_box``), to show beside them: made
+        once (:func:`~chitrakar.web.framed.write_framed_photo`) and kept as ``framed.jpg`` in
+        the job's folder."""
         target = self.root / job_id / "framed.jpg"
         if target.is_file():
             return target
         variants = self._finished(job_id)
         first = self.variant_dir(job_id, int(variants["variants"][0]["index"]))
-        box = read_curve(first / "curve.json").doc["source_box"]
         source, _ = self.photo(job_id)
-        photo = capture.load_image(
-            str(source), max_size=FRAMED_SIZE, crop=(box[0], box[1], box[2], box[3])
-        )
-        image = Image.fromarray(np.round(photo.rgb * 255).astype(np.uint8))
-        atomic_write(target, lambda f: image.save(f, format="JPEG", quality=88))
+        write_framed_photo(source, first / "curve.json", target)
         return target
 
     def _finished(self, job_id: str) -> dict[str, Any]:
@@ -301,7 +273,7 @@ class JobStore:
             "format": JOB_FORMAT,
             "version": 1,
             "id": job_id,
-            "created": _now(),
+            "created": now(),
             "photo": photo_file,
             "photo_name": name,
             "photo_size": list(size),
@@ -317,14 +289,14 @@ class JobStore:
             "seconds": None,
         }
         with self._lock:
-            if self._closing:
+            if self.runner.closing:
                 raise Conflict("the server is shutting down")
             self._jobs[job_id] = _Record(doc)
         self._save(job_id)
         portrait = params.portrait_params()
         if self.size_mm is not None:
             portrait = dataclasses.replace(portrait, size_mm=self.size_mm)
-        self._runners.submit(self._run, job_id, portrait)
+        self.runner.submit(job_id, portrait)
         return self.get(job_id)
 
     def delete(self, job_id: str) -> None:
@@ -369,15 +341,10 @@ class JobStore:
             if record.doc["state"] in FINAL_STATES:
                 raise Conflict(f"the job has ended already ({record.doc['state']})")
             record.cancelled = True
-            process = self._processes.get(job_id)
             queued = record.doc["state"] == "queued"
-        if process is not None:
-            try:
-                process.terminate()  # its runner sees the end and records why (_execute)
-            except ValueError:
-                pass  # closed by its runner meanwhile: it ended on its own
-        elif queued:
-            self._fail(job_id, "cancelled before it started", "cancelled", finished=_now())
+        # a job not started yet finds itself cancelled when its worker comes free
+        if not self.runner.end(job_id) and queued:
+            self.fail(job_id, "cancelled before it started", "cancelled", finished=now())
         return self.get(job_id)
 
     def choose(self, job_id: str, index: int) -> dict[str, Any]:
@@ -395,7 +362,29 @@ class JobStore:
                 record.version += 1
         return self.get(job_id)
 
-    def _clear_outputs(self, job_id: str, photo: str) -> None:
+    # -- what the runner tells (the JobBook) ---------------------------------------------------
+
+    def inputs(self, job_id: str) -> tuple[str, int] | None:
+        """The job's photo name and variant count, None if it is not to run (lock held)."""
+        record = self._jobs.get(job_id)
+        if record is None or record.cancelled:
+            return None
+        return str(record.doc["photo"]), int(record.doc["total"])
+
+    def photo_name(self, job_id: str) -> str:
+        """The name the person gave the job's photo."""
+        with self._lock:
+            doc = self._jobs[job_id].doc
+            return str(doc.get("photo_name") or doc["photo"])
+
+    def finish(self, job_id: str, **fields: Any) -> None:
+        """The job's variants are written: read them, and end the job in state done."""
+        variants = self._read_variants(self.root / job_id)
+        with self._lock:
+            self._jobs[job_id].variants = variants
+        self.update(job_id, state="done", stage="done", **fields)
+
+    def clear_outputs(self, job_id: str, photo: str) -> None:
         """Remove what a cancelled job's process left in its folder; its record and photo stay."""
         folder = self.root / job_id
         for path in folder.iterdir() if folder.is_dir() else ():
@@ -406,17 +395,18 @@ class JobStore:
             else:
                 path.unlink(missing_ok=True)
 
-    def _gone(self, job_id: str) -> bool:
+    def gone(self, job_id: str) -> bool:
         """Cancelled, or deleted after it was cancelled (call with the lock held)."""
         record = self._jobs.get(job_id)
         return record is None or record.cancelled
 
-    def _fail(self, job_id: str, error: str, kind: str, **fields: Any) -> None:
+    def fail(self, job_id: str, error: str, kind: str, **fields: Any) -> None:
         """End a job in state error: ``error`` in the Studio's words, ``kind`` its type (a
         key of :data:`~chitrakar.web.jobs.HINTS`, or an error class's name)."""
-        self._update(job_id, state="error", error=error, error_type=kind, **fields)
+        self.update(job_id, state="error", error=error, error_type=kind, **fields)
 
-    def _update(self, job_id: str, **fields: Any) -> None:
+    def update(self, job_id: str, **fields: Any) -> None:
+        """Record the job's new fields and write its ``job.json``."""
         with self._lock:
             record = self._jobs.get(job_id)
             if record is None:
@@ -435,128 +425,17 @@ class JobStore:
                 text = json.dumps(record.doc, indent=1)
             atomic_write(self.root / job_id / "job.json", lambda f: f.write(text.encode()))
 
-    # -- running --------------------------------------------------------------------------------
-
-    def _run(self, job_id: str, params: PortraitParams) -> None:
-        try:
-            self._execute(job_id, params)
-        except Exception as exc:
-            # never leave a job "running" with nobody watching it (disk full, no processes)
-            traceback.print_exc()
-            try:
-                why = f"internal error: {type(exc).__name__}: {exc}"
-                self._fail(job_id, why, "internal", finished=_now())
-            except Exception:
-                traceback.print_exc()
-
-    def _execute(self, job_id: str, params: PortraitParams) -> None:
-        ctx = multiprocessing.get_context("spawn")
-        with self._lock:
-            record = self._jobs.get(job_id)
-            if self._closing or record is None or record.cancelled:
-                return  # a cancelled job was marked so when it was cancelled (or deleted)
-            doc = record.doc
-            photo, count = str(doc["photo"]), int(doc["total"])
-        reader, writer = ctx.Pipe(duplex=False)
-        process = ctx.Process(
-            target=run_job,
-            args=(str(self.root / job_id), photo, params, count, writer, os.getpid()),
-            name=f"chitrakar-job-{job_id[:8]}",
-            daemon=True,  # ended with the server if it exits without closing the store
-        )
-        started = time.monotonic()
-        self._update(job_id, state="running", stage="starting", started=_now())
-        try:
-            with self._lock:
-                if not self._closing and not self._gone(job_id):
-                    process.start()
-                    self._processes[job_id] = process
-        except BaseException:
-            reader.close()
-            raise
-        finally:
-            writer.close()  # the child has its own end; EOF on ours means it has exited
-        if process.pid is None:  # the store closed (or the job was cancelled) meanwhile
-            reader.close()
-            process.close()
-            with self._lock:
-                cancelled = self._gone(job_id)
-            if cancelled:
-                self._fail(job_id, "cancelled before it started", "cancelled", finished=_now())
-            else:
-                self._fail(job_id, _SHUT_DOWN_BEFORE, "interrupted", finished=_now())
-            return
-        outcome: tuple[Any, ...] | None = None
-        try:
-            while True:
-                try:
-                    message = reader.recv()
-                except EOFError:
-                    break
-                if message[0] in ("done", "error"):
-                    outcome = message
-                else:
-                    self._progress(job_id, message)
-        finally:
-            reader.close()
-            process.join()
-            with self._lock:
-                self._processes.pop(job_id, None)
-                closing = self._closing
-                cancelled = self._gone(job_id)
-            code = process.exitcode
-            process.close()
-        seconds = round(time.monotonic() - started, 2)
-        if outcome is not None and outcome[0] == "done":
-            variants = self._read_variants(self.root / job_id)
-            with self._lock:
-                self._jobs[job_id].variants = variants
-            self._update(
-                job_id, state="done", stage="done", done=count, finished=_now(), seconds=seconds
-            )
-        elif outcome is not None:
-            message = str(outcome[2])
-            with self._lock:
-                shown = str(self._jobs[job_id].doc.get("photo_name") or photo)
-            if message.startswith(f"{photo}:"):
-                # the job's own copy is photo.<type>: say the name the person uploaded
-                message = shown + message[len(photo) :]
-            self._fail(job_id, message, str(outcome[1]), finished=_now(), seconds=seconds)
-        elif cancelled:
-            self._clear_outputs(job_id, photo)  # half-written variants and .tmp files
-            self._fail(job_id, "cancelled", "cancelled", finished=_now(), seconds=seconds)
-        else:
-            why, kind = _ended(code, closing)
-            self._fail(job_id, why, kind, finished=_now(), seconds=seconds)
-
-    def _progress(self, job_id: str, message: tuple[Any, ...]) -> None:
-        if message[0] == "stage":
-            self._update(job_id, stage=str(message[1]))
-        elif message[0] == "variant":
-            done, total = int(message[1]), int(message[2])
-            self._update(job_id, stage="finishing" if done >= total else "variants", done=done)
-
     def running(self) -> int:
         """How many job processes are running now."""
-        with self._lock:
-            return len(self._processes)
+        return self.runner.running()
 
     def close(self) -> None:
         """End every job process and runner; jobs not finished are marked interrupted."""
-        with self._lock:
-            self._closing = True
-            processes = list(self._processes.values())
-        self._runners.shutdown(wait=False, cancel_futures=True)
-        for process in processes:
-            try:
-                process.terminate()
-            except ValueError:
-                pass  # already closed by its runner
-        self._runners.shutdown(wait=True)
+        self.runner.close()
         with self._lock:
             waiting = [i for i, r in self._jobs.items() if r.doc["state"] == "queued"]
         for job_id in waiting:
-            self._fail(job_id, _SHUT_DOWN_BEFORE, "interrupted")
+            self.fail(job_id, SHUT_DOWN_BEFORE, "interrupted")
         self._unlock()  # another server may use the data folder now
 
 
@@ -566,17 +445,6 @@ def own_file(path: Path) -> Path:
     if path.is_symlink() or not path.is_file():
         raise NotFound(f"{path.name}: no such file for this job")
     return path
-
-
-def _ended(code: int | None, closing: bool) -> tuple[str, str]:
-    """Why a job's process ended without a word, and the kind of error that is."""
-    if closing:
-        return "interrupted: the server shut down while this job was running", "interrupted"
-    if code is not None and code < 0:
-        # a signal from outside (the OOM killer, a kill) or a crash (SIGSEGV): not the input
-        name = signal.Signals(-code).name if -code in signal.valid_signals() else str(-code)
-        return f"the job's process was ended by signal {name} (exit code {code})", "killed"
-    return f"the job's process stopped unexpectedly (exit code {code})", "internal"
 
 
 def job_problem(doc: Any, job_id: str) -> str | None:

@@ -1,0 +1,49 @@
+"""What the Studio's API takes in a request: the job form (a photo and :class:`JobParams`' fields)
+and the JSON bodies of the choice and of sending to the robot."""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from typing import TYPE_CHECKING, Annotated, Any
+
+from fastapi import File, UploadFile
+from pydantic import BaseModel, ConfigDict, Field, create_model
+
+from .jobs import JobParams, label
+
+
+class ChooseRequest(BaseModel):
+    variant: int
+
+
+class SendRequest(BaseModel):
+    job: str
+    confirm: bool = False
+    resume: bool = False  # go on from the last acknowledged vertex of a stopped drawing
+
+
+def _job_form() -> type[BaseModel]:
+    """The form model of ``POST /api/jobs``: the photo, then every field of :class:`JobParams`
+    with its type, its default and the page's label for a title."""
+    hints = typing.get_type_hints(JobParams)
+    photo = Annotated[UploadFile, File(description="the photo (JPEG, PNG, WebP, ...)")]
+    fields: dict[str, Any] = {
+        "photo": (photo, ...),
+        **{
+            spec.name: (hints[spec.name], Field(spec.default, title=label(spec.name)))
+            for spec in dataclasses.fields(JobParams)
+        },
+    }
+    return create_model("JobForm", __config__=ConfigDict(arbitrary_types_allowed=True), **fields)
+
+
+if TYPE_CHECKING:  # a model made at run time is no type to a checker: its base is
+    JobForm = BaseModel
+else:
+    JobForm = _job_form()
+
+
+def job_params(form: BaseModel) -> JobParams:
+    """The :class:`JobParams` a job form asks for."""
+    return JobParams(**form.model_dump(exclude={"photo"}))

@@ -1,0 +1,14 @@
+"""The Studio's routes, one :class:`fastapi.APIRouter` per area: the page and what the server
+offers (:mod:`.page`), jobs and their photos (:mod:`.jobs`), variants, the choice and their
+drawings (:mod:`.variants`), the robot (:mod:`.robot`) and the camera (:mod:`.camera`).
+
+Routes that do real work are plain ``def`` functions, which FastAPI runs in its thread pool,
+so the event loop only ever waits; the portraits themselves are made in job processes. Job
+ids are server-made and checked against :data:`~chitrakar.web.store.JOB_ID` on every route; no
+route takes a path from the request.
+"""
+
+from __future__ import annotations
+
+#: Variant files and photos never change once written.
+IMMUTABLE = {"Cache-Control": "private, max-age=86400, immutable"}

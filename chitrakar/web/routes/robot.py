@@ -1,0 +1,55 @@
+"""The robot: its state, and a chosen variant sent to it, stopped, paused and played."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter
+
+from ...errors import ParameterError
+from ..forms import SendRequest
+from ..jobs import Conflict
+from ..robot import NO_ROBOT
+from ..studio import StudioDep
+
+router = APIRouter()
+
+
+@router.get("/api/robot")
+def robot_status(studio: StudioDep) -> dict[str, Any]:
+    return studio.robot.status()
+
+
+@router.post("/api/robot/send")
+def robot_send(studio: StudioDep, body: SendRequest) -> dict[str, Any]:
+    """Draw the job's chosen variant on the robot (``confirm`` must be true)."""
+    store, robot = studio.store, studio.robot
+    if not robot.configured:
+        raise Conflict(NO_ROBOT)
+    if not body.confirm:
+        raise ParameterError("sending needs confirm: true (the page asks first)")
+    chosen = store.chosen(body.job)
+    if chosen is None:
+        store.get(body.job)  # 404 for an unknown job
+        raise Conflict("choose a variant first")
+    state_file = store.variant_dir(body.job, chosen) / "draw.session.json"
+    drawing = studio.planned(body.job, chosen)
+    return robot.start(body.job, chosen, drawing, state_file, resume=body.resume)
+
+
+@router.post("/api/robot/stop")
+def robot_stop(studio: StudioDep) -> dict[str, Any]:
+    """Stop the drawing under way (the dashboard ``stop``, then the pen lifted)."""
+    return studio.robot.stop()
+
+
+@router.post("/api/robot/pause")
+def robot_pause(studio: StudioDep) -> dict[str, Any]:
+    """Pause the drawing under way (the dashboard ``pause``)."""
+    return studio.robot.pause()
+
+
+@router.post("/api/robot/play")
+def robot_play(studio: StudioDep) -> dict[str, Any]:
+    """Continue a paused drawing (the dashboard ``play``)."""
+    return studio.robot.play()

@@ -1,0 +1,120 @@
+"""What the Studio's routes share: the configuration, the job store, the plans and the robot.
+
+One :class:`Studio` per application, kept in ``app.state.studio``; a route asks for it with a
+parameter typed :data:`StudioDep`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any
+
+from fastapi import Depends, Request
+
+from ..errors import ConfigError, ParameterError
+from ..machine.config import DrawingConfig, device_presets, load_config
+from ..photo.camera import parse_camera
+from .robot import PlanCache, PlannedDrawing, RobotSender
+from .store import JobStore
+
+#: Plans for other devices or papers than the configured ones: this many set-ups are kept.
+DEVICE_PLANS_KEPT = 8
+
+
+@dataclass
+class Studio:
+    """The state of one Studio application (see :func:`chitrakar.web.create_app`)."""
+
+    config: DrawingConfig
+    config_path: Path | None
+    camera: str | None
+    camera_label: str | None
+    store: JobStore
+    robot: RobotSender
+    plans: PlanCache
+    device_names: list[str] = field(default_factory=lambda: list(device_presets()))
+    device_plans: dict[tuple[str, str, str], PlanCache] = field(default_factory=dict)
+
+    @classmethod
+    def open(
+        cls,
+        data_dir: Path,
+        *,
+        config_path: Path | None,
+        camera: str | None,
+        max_jobs: int | None,
+        robot_poll_interval: float,
+    ) -> Studio:
+        """Read the configuration, check the camera, and open the job store over ``data_dir``."""
+        config = load_config(config_path)
+        camera_label = None if camera is None else parse_camera(camera).label
+        store = JobStore(Path(data_dir), max_jobs=max_jobs, size_mm=config.drawing.size * 1000.0)
+        return cls(
+            config=config,
+            config_path=config_path,
+            camera=camera,
+            camera_label=camera_label,
+            store=store,
+            robot=RobotSender(config, poll_interval=robot_poll_interval),
+            plans=PlanCache(config),
+        )
+
+    def close(self) -> None:
+        """Stop any drawing (it must not go on unattended by the server that started it),
+        then end the jobs."""
+        self.robot.close()
+        self.store.close()
+
+    def plans_for(
+        self, device: str | None, paper: str | None, orientation: str | None
+    ) -> PlanCache:
+        """The plans for another device or paper than the configured ones (a few are kept)."""
+        if not (device or paper or orientation):
+            return self.plans
+        if device is not None and device not in self.device_names:
+            raise ParameterError(
+                f"no device {device[:30]!r}; choose from {', '.join(self.device_names)}"
+            )
+        if orientation not in (None, "portrait", "landscape"):
+            raise ParameterError("orientation is portrait or landscape")
+        key = (device or self.config.device.name, paper or "", orientation or "")
+        if key not in self.device_plans:
+            if len(self.device_plans) >= DEVICE_PLANS_KEPT:
+                self.device_plans.pop(next(iter(self.device_plans)))
+            try:
+                chosen = load_config(
+                    self.config_path,
+                    device={"name": key[0]},
+                    paper={"size": key[1], "orientation": key[2]},
+                )
+            except ConfigError as exc:
+                # the server's own file was read at start: what fails here is the request's
+                raise ParameterError(str(exc), param="paper") from None
+            self.device_plans[key] = PlanCache(chosen)
+        return self.device_plans[key]
+
+    def planned(
+        self,
+        job_id: str,
+        index: int,
+        device: str | None = None,
+        paper: str | None = None,
+        orientation: str | None = None,
+    ) -> PlannedDrawing:
+        """Variant ``index`` of the job planned for the configured set-up, or another."""
+        curve = self.store.variant_file(job_id, index, "curve.json")
+        return self.plans_for(device, paper, orientation).get((job_id, index), curve)
+
+    def forget(self, job_id: str) -> None:
+        """Drop the job's plans (it was deleted)."""
+        for cache in (self.plans, *self.device_plans.values()):
+            cache.forget(job_id)
+
+
+async def _studio(request: Request) -> Any:
+    return request.app.state.studio
+
+
+#: A route's parameter for the application's :class:`Studio`.
+StudioDep = Annotated[Studio, Depends(_studio)]
