@@ -7,6 +7,7 @@ import dataclasses
 import io
 import json
 import os
+import re
 import shutil
 import signal
 import threading
@@ -26,6 +27,7 @@ from chitrakar.errors import ChitrakarError
 from chitrakar.output import score
 from chitrakar.web import StudioOptions, access_token, create_app, is_local_host, open_server
 from chitrakar.web.jobs import MAX_UPLOAD_BYTES
+from chitrakar.web.routes.page import STATIC
 
 LOCAL = "http://127.0.0.1"
 # small portraits keep the suite fast: 2 variants of 1,500 points on a 300 px working image
@@ -563,8 +565,21 @@ def test_local_app_refuses_other_names_and_sites(client: TestClient, tmp_path: P
     assert page.status_code == 200 and "Chitrakar Studio" in page.text
     assert "script-src 'self'" in page.headers["content-security-policy"]
     assert page.headers["x-content-type-options"] == "nosniff"
-    for name in ("app.js", "style.css"):
-        assert client.get(f"/static/{name}").status_code == 200
+    assert client.get("/static/style.css").status_code == 200
+    assert '<script type="module" src="/static/main.js">' in page.text
+    # the page's ES modules: each one served as JavaScript (a module served otherwise is
+    # refused under nosniff), and every one of static/ imported from the entry
+    wanted, served = ["main.js"], set()
+    while wanted:
+        name = wanted.pop()
+        if name in served:
+            continue
+        served.add(name)
+        module = client.get(f"/static/{name}")
+        assert module.status_code == 200, name
+        assert module.headers["content-type"] == "text/javascript; charset=utf-8", name
+        wanted += re.findall(r'^import .* from "\./([\w-]+\.js)";$', module.text, re.M)
+    assert served == {p.name for p in STATIC.glob("*.js")}
 
 
 def test_info_without_camera_or_robot(client: TestClient) -> None:

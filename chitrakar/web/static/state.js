@@ -1,0 +1,17 @@
+// What the page holds: the server's offer, the photo, the job open, its plan and preview.
+
+export const $ = (id) => document.getElementById(id);
+
+export const state = {
+  token: null,
+  info: null,
+  file: null, // the photo to upload (a File, or the camera's Blob)
+  fileName: "",
+  fileUrl: null,
+  job: null,
+  selected: null, // variant index shown large
+  plan: null,
+  events: null,
+  anim: null,
+  robotTimer: null,
+};

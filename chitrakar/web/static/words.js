@@ -1,0 +1,41 @@
+// Words and numbers, the error box, and the select boxes.
+
+import { $ } from "./state.js";
+
+export function plural(count, word) {
+  return `${count.toLocaleString()} ${word}${count === 1 ? "" : "s"}`;
+}
+
+export function clock(seconds) {
+  const s = Math.max(0, Math.floor(seconds));
+  const h = Math.floor(s / 3600);
+  const m = Math.floor((s % 3600) / 60);
+  const ss = String(s % 60).padStart(2, "0");
+  return h ? `${h}:${String(m).padStart(2, "0")}:${ss}` : `${m}:${ss}`;
+}
+
+export function minutes(seconds) {
+  if (seconds == null) return "?";
+  return seconds >= 60 ? `${(seconds / 60).toFixed(1)} min` : `${seconds.toFixed(0)} s`;
+}
+
+export function showError(message, hint) {
+  $("error-text").textContent = message;
+  $("error-hint").textContent = hint || "";
+  $("error").hidden = false;
+}
+
+export function clearError() {
+  $("error").hidden = true;
+}
+
+export function fillSelect(select, values, chosen, label) {
+  select.replaceChildren();
+  for (const value of values) {
+    const option = document.createElement("option");
+    option.value = String(value);
+    option.textContent = label(value);
+    option.selected = value === chosen;
+    select.append(option);
+  }
+}
