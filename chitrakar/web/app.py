@@ -30,11 +30,15 @@ from ..errors import (
     ReachabilityError,
     RobotError,
 )
+from ..machine.config import load_config
+from ..photo.camera import parse_camera
 from . import jobs
 from .guard import Guard
 from .jobs import Busy, Conflict, NotFound
+from .robot import PlanCache, RobotSender
 from .routes import camera, page, robot, variants
 from .routes import jobs as job_routes
+from .store import JobStore
 from .studio import Studio
 
 #: Every router, in the order their routes are listed.
@@ -90,12 +94,15 @@ def create_app(
     CameraError
         The camera specification is malformed.
     """
-    studio = Studio.open(
-        data_dir,
+    config = load_config(config_path)
+    studio = Studio(
+        config=config,
         config_path=config_path,
         camera=camera,
-        max_jobs=max_jobs,
-        robot_poll_interval=robot_poll_interval,
+        camera_label=None if camera is None else parse_camera(camera).label,
+        store=JobStore(Path(data_dir), max_jobs=max_jobs, size_mm=config.drawing.size * 1000.0),
+        robot=RobotSender(config, poll_interval=robot_poll_interval),
+        plans=PlanCache(config),
     )
 
     @asynccontextmanager

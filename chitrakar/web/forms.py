@@ -1,5 +1,5 @@
-"""What the Studio's API takes in a request: the job form (a photo and :class:`JobParams`' fields)
-and the JSON bodies of the choice and of sending to the robot."""
+"""What the Studio's API takes in a request: the job form (a photo and :class:`JobParams`' fields),
+a drawing's set-up (a query), and the JSON bodies of the choice and of sending to the robot."""
 
 from __future__ import annotations
 
@@ -15,6 +15,19 @@ from .jobs import JobParams, label
 
 class ChooseRequest(BaseModel):
     variant: int
+
+
+class DrawingSetup(BaseModel):
+    """The query of a variant's plan and files: the device, paper and orientation to plan for
+    (none given: the configured ones)."""
+
+    device: str | None = None
+    paper: str | None = None
+    orientation: str | None = None
+
+    def given(self) -> tuple[str, ...]:
+        """The values given, in that order."""
+        return tuple(v for v in (self.device, self.paper, self.orientation) if v)
 
 
 class SendRequest(BaseModel):

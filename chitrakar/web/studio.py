@@ -14,12 +14,13 @@ from fastapi import Depends, Request
 
 from ..errors import ConfigError, ParameterError
 from ..machine.config import DrawingConfig, device_presets, load_config
-from ..photo.camera import parse_camera
+from .forms import DrawingSetup
 from .robot import PlanCache, PlannedDrawing, RobotSender
 from .store import JobStore
 
 #: Plans for other devices or papers than the configured ones: this many set-ups are kept.
 DEVICE_PLANS_KEPT = 8
+_CONFIGURED = DrawingSetup()
 
 
 @dataclass
@@ -36,41 +37,16 @@ class Studio:
     device_names: list[str] = field(default_factory=lambda: list(device_presets()))
     device_plans: dict[tuple[str, str, str], PlanCache] = field(default_factory=dict)
 
-    @classmethod
-    def open(
-        cls,
-        data_dir: Path,
-        *,
-        config_path: Path | None,
-        camera: str | None,
-        max_jobs: int | None,
-        robot_poll_interval: float,
-    ) -> Studio:
-        """Read the configuration, check the camera, and open the job store over ``data_dir``."""
-        config = load_config(config_path)
-        camera_label = None if camera is None else parse_camera(camera).label
-        store = JobStore(Path(data_dir), max_jobs=max_jobs, size_mm=config.drawing.size * 1000.0)
-        return cls(
-            config=config,
-            config_path=config_path,
-            camera=camera,
-            camera_label=camera_label,
-            store=store,
-            robot=RobotSender(config, poll_interval=robot_poll_interval),
-            plans=PlanCache(config),
-        )
-
     def close(self) -> None:
         """Stop any drawing (it must not go on unattended by the server that started it),
         then end the jobs."""
         self.robot.close()
         self.store.close()
 
-    def plans_for(
-        self, device: str | None, paper: str | None, orientation: str | None
-    ) -> PlanCache:
+    def plans_for(self, setup: DrawingSetup) -> PlanCache:
         """The plans for another device or paper than the configured ones (a few are kept)."""
-        if not (device or paper or orientation):
+        device, paper, orientation = setup.device, setup.paper, setup.orientation
+        if not setup.given():
             return self.plans
         if device is not None and device not in self.device_names:
             raise ParameterError(
@@ -94,17 +70,10 @@ class Studio:
             self.device_plans[key] = PlanCache(chosen)
         return self.device_plans[key]
 
-    def planned(
-        self,
-        job_id: str,
-        index: int,
-        device: str | None = None,
-        paper: str | None = None,
-        orientation: str | None = None,
-    ) -> PlannedDrawing:
-        """Variant ``index`` of the job planned for the configured set-up, or another."""
+    def planned(self, job_id: str, index: int, setup: DrawingSetup = _CONFIGURED) -> PlannedDrawing:
+        """Variant ``index`` of the job planned for the configured set-up, or ``setup``."""
         curve = self.store.variant_file(job_id, index, "curve.json")
-        return self.plans_for(device, paper, orientation).get((job_id, index), curve)
+        return self.plans_for(setup).get((job_id, index), curve)
 
     def forget(self, job_id: str) -> None:
         """Drop the job's plans (it was deleted)."""

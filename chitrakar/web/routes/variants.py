@@ -3,18 +3,20 @@
 from __future__ import annotations
 
 import re
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Query
 from fastapi.responses import FileResponse, Response
 
-from ..forms import ChooseRequest
+from ..forms import ChooseRequest, DrawingSetup
 from ..jobs import NotFound
 from ..robot import FORMATS
 from ..studio import StudioDep
 from . import IMMUTABLE
 
 router = APIRouter()
+#: A route's query: the device, paper and orientation to plan for.
+SetupQuery = Annotated[DrawingSetup, Query()]
 
 
 @router.get("/api/jobs/{job_id}/variants/{index}/curve.svg")
@@ -31,41 +33,26 @@ def choose(studio: StudioDep, job_id: str, body: ChooseRequest) -> dict[str, Any
 
 
 @router.get("/api/jobs/{job_id}/variants/{index}/plan")
-def plan(
-    studio: StudioDep,
-    job_id: str,
-    index: int,
-    device: str | None = None,
-    paper: str | None = None,
-    orientation: str | None = None,
-) -> dict[str, Any]:
+def plan(studio: StudioDep, job_id: str, index: int, setup: SetupQuery) -> dict[str, Any]:
     """The planned drawing on the configured robot (or ``device`` on ``paper``): time
     estimate, size, and the path with its timing."""
-    drawing = studio.planned(job_id, index, device, paper, orientation)
+    drawing = studio.planned(job_id, index, setup)
     return {**drawing.summary(), "preview": drawing.preview()}
 
 
 @router.get("/api/jobs/{job_id}/variants/{index}/download/{fmt}")
-def download(
-    studio: StudioDep,
-    job_id: str,
-    index: int,
-    fmt: str,
-    device: str | None = None,
-    paper: str | None = None,
-    orientation: str | None = None,
-) -> Response:
+def download(studio: StudioDep, job_id: str, index: int, fmt: str, setup: SetupQuery) -> Response:
     """The variant as SVG (mm), URScript, G-code, HPGL or its curve.json, for the
     configured robot or ``device`` on ``paper``."""
     if fmt not in FORMATS:
         raise NotFound(f"no format {fmt[:20]!r}; choose from {', '.join(FORMATS)}")
     suffix, media_type = FORMATS[fmt]
     # device, paper and orientation in the name: files for two set-ups must not share one
-    chosen = "-".join(re.sub(r"[^A-Za-z0-9.-]+", "", v) for v in (device, paper, orientation) if v)
+    chosen = "-".join(re.sub(r"[^A-Za-z0-9.-]+", "", v) for v in setup.given())
     name = f"chitrakar-{job_id[:8]}-{index:02d}{'-' + chosen if chosen else ''}{suffix}"
     headers = {"Content-Disposition": f'attachment; filename="{name}"'}
     if fmt == "json":
         path = studio.store.variant_file(job_id, index, "curve.json")
         return FileResponse(path, media_type=media_type, headers=headers)
-    text = studio.planned(job_id, index, device, paper, orientation).file_text(fmt)
+    text = studio.planned(job_id, index, setup).file_text(fmt)
     return Response(text, media_type=media_type, headers=headers)
