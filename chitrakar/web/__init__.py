@@ -4,8 +4,9 @@
 says where the page is, and runs it with uvicorn. The page itself is plain HTML, JavaScript and
 CSS in ``static/`` (no build step). FastAPI, uvicorn and python-multipart are ordinary
 dependencies of chitrakar (there is no extra to install); this package imports them only in
-``app`` and ``server``, on first use of the names below, and the rest of chitrakar never imports
-this package (only the command line's ``serve`` does).
+the modules of the HTTP side (``app``, ``guard``, ``forms``, ``studio``, ``routes``, ``server``),
+on first use of the names below, never in those a job process imports (``jobs``); the rest of
+chitrakar never imports this package (only the command line's ``serve`` does).
 """
 
 from __future__ import annotations

@@ -214,13 +214,13 @@ def check_photo(data: bytes, label: str, *, max_size: int) -> tuple[str, tuple[i
     The type is decided by the content (Pillow identifies the format from its magic bytes),
     never by the file name. The photo is decoded exactly as the job will decode it, so every
     problem the job would meet (truncated, too small, a decompression bomb) is reported now,
-    with :mod:`chitrakar.capture`'s own words.
+    with :mod:`chitrakar.photo.capture`'s own words.
 
     Raises
     ------
     InputImageError
         Empty, not an image, an image format we do not take, damaged, too small or above
-        :data:`chitrakar.capture.MAX_PIXELS`.
+        :data:`chitrakar.photo.capture.MAX_PIXELS`.
     Busy
         No decoding slot came free within :data:`DECODE_WAIT_S`.
     """

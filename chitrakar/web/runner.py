@@ -35,7 +35,8 @@ def now() -> str:
 
 
 class JobBook(Protocol):
-    """What the runner asks of the job records and tells them (:class:`~.store.JobStore`)."""
+    """What the runner asks of the job records and tells them
+    (:class:`~chitrakar.web.store.JobStore`)."""
 
     def inputs(self, job_id: str) -> tuple[str, int] | None:
         """The job's photo name and variant count, or None if it is not to run (cancelled or
