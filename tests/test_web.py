@@ -7,6 +7,7 @@ import dataclasses
 import io
 import json
 import os
+import re
 import shutil
 import signal
 import threading
@@ -24,8 +25,9 @@ from PIL import Image
 
 from chitrakar.errors import ChitrakarError
 from chitrakar.output import score
-from chitrakar.web import access_token, create_app, is_local_host, open_server
+from chitrakar.web import StudioOptions, access_token, create_app, is_local_host, open_server
 from chitrakar.web.jobs import MAX_UPLOAD_BYTES
+from chitrakar.web.routes.page import STATIC
 
 LOCAL = "http://127.0.0.1"
 # small portraits keep the suite fast: 2 variants of 1,500 points on a 300 px working image
@@ -522,7 +524,8 @@ def test_a_crashed_job_process_fails_only_its_job(tmp_path: Path, astronaut_byte
             for line in response.iter_lines():
                 if line.startswith("data: ") and '"stage": "preparing"' in line:
                     break
-        process = app.state.store._processes[job["id"]]
+        process = app.state.store.runner.process(job["id"])
+        assert process is not None
         os.kill(process.pid, signal.SIGKILL)  # what the OOM killer or a segfault does
         final = follow(client, job["id"])[-1]
         assert final["state"] == "error" and final["error_type"] == "killed"
@@ -562,8 +565,21 @@ def test_local_app_refuses_other_names_and_sites(client: TestClient, tmp_path: P
     assert page.status_code == 200 and "Chitrakar Studio" in page.text
     assert "script-src 'self'" in page.headers["content-security-policy"]
     assert page.headers["x-content-type-options"] == "nosniff"
-    for name in ("app.js", "style.css"):
-        assert client.get(f"/static/{name}").status_code == 200
+    assert client.get("/static/style.css").status_code == 200
+    assert '<script type="module" src="/static/main.js">' in page.text
+    # the page's ES modules: each one served as JavaScript (a module served otherwise is
+    # refused under nosniff), and every one of static/ imported from the entry
+    wanted, served = ["main.js"], set()
+    while wanted:
+        name = wanted.pop()
+        if name in served:
+            continue
+        served.add(name)
+        module = client.get(f"/static/{name}")
+        assert module.status_code == 200, name
+        assert module.headers["content-type"] == "text/javascript; charset=utf-8", name
+        wanted += re.findall(r'^import .* from "\./([\w-]+\.js)";$', module.text, re.M)
+    assert served == {p.name for p in STATIC.glob("*.js")}
 
 
 def test_info_without_camera_or_robot(client: TestClient) -> None:
@@ -668,14 +684,14 @@ def test_take_photo_from_the_camera(tmp_path: Path, astronaut: np.ndarray) -> No
 
 
 def test_open_server_binds_a_free_port_and_says_where(tmp_path: Path) -> None:
-    bound = open_server("127.0.0.1", 0, tmp_path / "data")
+    bound = open_server(StudioOptions("127.0.0.1", 0, tmp_path / "data"))
     try:
         assert bound.port > 0 and bound.token is None
         assert bound.announcement()[0] == f"Chitrakar Studio: http://127.0.0.1:{bound.port}/"
         assert not any("token" in line for line in bound.announcement())
         assert (tmp_path / "data" / "jobs").stat().st_mode & 0o077 == 0  # owner only
         with pytest.raises(ChitrakarError, match=r"cannot listen on 127\.0\.0\.1"):
-            open_server("127.0.0.1", bound.port, tmp_path / "data")  # in use
+            open_server(StudioOptions("127.0.0.1", bound.port, tmp_path / "data"))  # in use
         remote = dataclasses.replace(bound, host="studio.example", token="abc")
         lines = remote.announcement()
         assert lines[0] == f"Chitrakar Studio: http://studio.example:{bound.port}/#token=abc"

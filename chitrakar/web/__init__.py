@@ -4,8 +4,9 @@
 says where the page is, and runs it with uvicorn. The page itself is plain HTML, JavaScript and
 CSS in ``static/`` (no build step). FastAPI, uvicorn and python-multipart are ordinary
 dependencies of chitrakar (there is no extra to install); this package imports them only in
-``app`` and ``server``, on first use of the names below, and the rest of chitrakar never imports
-this package (only the command line's ``serve`` does).
+the modules of the HTTP side (``app``, ``guard``, ``forms``, ``studio``, ``routes``, ``server``),
+on first use of the names below, never in those a job process imports (``jobs``); the rest of
+chitrakar never imports this package (only the command line's ``serve`` does).
 """
 
 from __future__ import annotations
@@ -15,17 +16,19 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from .app import create_app
+    from .guard import is_local_host
     from .server import (
         BoundServer,
+        StudioOptions,
         access_token,
         default_data_dir,
-        is_local_host,
         open_server,
         serve,
     )
 
 __all__ = [
     "BoundServer",
+    "StudioOptions",
     "access_token",
     "create_app",
     "default_data_dir",
@@ -36,7 +39,11 @@ __all__ = [
 
 # Imported on first use: every job process imports chitrakar.web.jobs, which needs none of
 # FastAPI (a quarter of a second saved per job).
-_HOMES = {"create_app": ".app", **{name: ".server" for name in __all__ if name != "create_app"}}
+_HOMES = {
+    "create_app": ".app",
+    "is_local_host": ".guard",
+    **{name: ".server" for name in __all__ if name not in ("create_app", "is_local_host")},
+}
 
 
 def __getattr__(name: str) -> Any:
