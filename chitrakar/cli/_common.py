@@ -221,7 +221,8 @@ def _interrupt_on_termination() -> Iterator[None]:
 
 def _length_mm(value: str, flag: str) -> float:
     """A length option with a unit (``150mm``, ``6in``) in millimetres."""
-    from ..machine.config import ConfigError, parse_length
+    from ..errors import ConfigError
+    from ..machine.units import parse_length
 
     text = str(value).strip()
     if text and (text[-1].isdigit() or text[-1] == "."):

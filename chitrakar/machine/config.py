@@ -3,15 +3,14 @@
 The packaged defaults (``chitrakar/data/robot.toml``) are read first, then a user file
 (``--config FILE``) overrides any keys it sets; the result is a tree of frozen dataclasses in SI
 units (metres, seconds, radians). Lengths may be written with units: ``"150mm"``, ``"15cm"``,
-``"0.15m"``, ``"6in"`` (read by vpype); a bare number is refused, except in the vectors
-documented in metres (``sheet.origin``, ``drawing.position``).
+``"0.15m"``, ``"6in"`` (read by :func:`chitrakar.machine.units.parse_length`); a bare number is
+refused, except in the vectors documented in metres (``sheet.origin``, ``drawing.position``).
 """
 
 from __future__ import annotations
 
 import math
 import re
-import sys
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -19,54 +18,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..errors import ConfigError
+from .units import METRE_PX, parse_length
 
 if TYPE_CHECKING:  # numpy only where a sheet's axes are computed: the CLI starts without it
     import numpy as np
-
-_NUMBER = re.compile(r"^\s*[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?\s*$")
-_METRE_PX = 3779.527559055118  # vpype's CSS pixels per metre (96 px per inch)
-#: Metres per unit for the four units people write (vpype's definitions, by the inch).
-_COMMON_UNITS = {"mm": 0.001, "cm": 0.01, "m": 1.0, "in": 0.0254}
-_COMMON = re.compile(r"^([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(mm|cm|m|in)$")
-
-
-def parse_length(value: object, *, name: str = "length", bare_metres: bool = False) -> float:
-    """A length in metres from a string with a unit, read by ``vpype.convert_length``
-    (mm, cm, m and in are converted the same way without importing vpype).
-
-    A bare number is refused (is ``150`` millimetres or metres?), except 0, and except with
-    ``bare_metres`` for the keys documented in metres (vectors such as ``sheet.origin``).
-
-    Examples
-    --------
-    >>> parse_length("150mm"), parse_length("6in"), parse_length("0.2m")
-    (0.15, 0.1524, 0.2)
-    """
-    if isinstance(value, bool) or not isinstance(value, int | float | str):
-        raise ConfigError(f"{name}: expected a length such as '150mm', got {value!r}")
-    text = str(value).strip()
-    if isinstance(value, int | float) or _NUMBER.match(text):
-        number = float(text)
-        if not (bare_metres or number == 0):
-            raise ConfigError(
-                f"{name}: {text} has no unit; write one, e.g. '{text}mm' (or in, cm, m)"
-            )
-        out = number
-    elif (common := _COMMON.match(text)) and "vpype" not in sys.modules:
-        # the units people write, converted as vpype does (tests/test_config.py checks that):
-        # importing vpype costs a portrait run 0.2-0.3 s
-        out = float(common.group(1)) * _COMMON_UNITS[common.group(2)]
-    else:
-        import vpype as vp  # its unit table: mm, cm, m, in, pt, pc, ft, yd...
-
-        try:
-            out = vp.convert_length(text.replace(" ", "")) / _METRE_PX
-        except ValueError:
-            raise ConfigError(f"{name}: cannot read length {value!r} (try '150mm')") from None
-    if not math.isfinite(out):
-        raise ConfigError(f"{name}: length must be finite, got {value!r}")
-    return round(out, 12)
-
 
 #: Motion limits a configuration (and so every script we emit) is held to. A UR5 can move its
 #: tool faster (its datasheet gives 1 m/s as the typical TCP speed); a drawing never needs to.
@@ -298,7 +253,7 @@ def parse_paper(size: str, orientation: str = "") -> Paper:
         w_px, h_px = vp.convert_page_size(text)
     except ValueError:
         raise ConfigError(f"paper: cannot read {size!r} (try 'a4' or '300x200mm')") from None
-    w, h = round(w_px / _METRE_PX, 9), round(h_px / _METRE_PX, 9)
+    w, h = round(w_px / METRE_PX, 9), round(h_px / METRE_PX, 9)
     if not (math.isfinite(w) and math.isfinite(h) and w > 0 and h > 0):
         raise ConfigError(f"paper: {size!r} must have a positive width and height")
     if not orientation:

@@ -126,13 +126,13 @@ def svg_text(
 
 def _svg_length(size: str | float) -> tuple[float, str]:
     """A length as a number and a unit SVG knows: a ``"150mm"`` (cm, in, pt, pc) is kept as
-    written; anything else is read by :func:`chitrakar.machine.config.parse_length` (vpype) into mm.
+    written; anything else is read by :func:`chitrakar.machine.units.parse_length` (vpype) into mm.
     Keeping the unit spares a portrait run the import of vpype."""
     if isinstance(size, str):
         match = re.fullmatch(r"\s*(\d+(?:\.\d*)?|\.\d+)\s*(mm|cm|in|pt|pc)\s*", size)
         if match and float(match.group(1)) > 0:
             return float(match.group(1)), match.group(2)
-    from ..machine.config import parse_length
+    from ..machine.units import parse_length
 
     metres = parse_length(size, name="drawing.size", bare_metres=not isinstance(size, str))
     if not metres > 0:
