@@ -1,8 +1,8 @@
 """The ``chitrakar`` command line: a thin layer that parses options and calls the library.
 
 One module per command group: :mod:`.portrait` (portrait, pick, score), :mod:`.photo`
-(capture, people), :mod:`.drawing` (plan, check, send, plot, timing-study), :mod:`.serve`
-(serve, warm); :mod:`._common` holds what they share.
+(capture, people), :mod:`.plan` (plan, check, timing-study), :mod:`.machine` (send, plot),
+:mod:`.serve` (serve, warm); :mod:`._common` holds what they share.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import click
 from .._version import __version__
 from ..errors import EXIT_USAGE, ChitrakarError
 from ..params import flag
-from . import machine, photo, portrait, serve
+from . import machine, photo, plan, portrait, serve
 from ._common import _VERBOSITY
 
 
@@ -112,19 +112,21 @@ def _error_line(line: str) -> None:
         pass
 
 
-cli.add_command(portrait.portrait)
-cli.add_command(portrait.pick)
-cli.add_command(portrait.score)
-cli.add_command(photo.capture)
-cli.add_command(photo.people)
-cli.add_command(machine.plan)
-cli.add_command(machine.check)
-cli.add_command(machine.send)
-cli.add_command(machine.plot)
-cli.add_command(machine.timing_study)
-cli.add_command(serve.serve)
-cli.add_command(serve.warm_command)
-
+for command in (
+    portrait.portrait,
+    portrait.pick,
+    portrait.score,
+    photo.capture,
+    photo.people,
+    plan.plan,
+    plan.check,
+    machine.send,
+    machine.plot,
+    plan.timing_study,
+    serve.serve,
+    serve.warm_command,
+):
+    cli.add_command(command)
 
 if __name__ == "__main__":  # pragma: no cover
     main()

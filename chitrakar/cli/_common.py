@@ -285,3 +285,15 @@ def _regular_file(path: Path) -> None:
         raise InputImageError(f"{path}: no such file")
     if not path.is_file():
         raise InputImageError(f"{path}: not a regular file (a folder, pipe or device)")
+
+
+def _read_script(path: Path) -> str:
+    """A URScript file's text (non-ASCII bytes as U+FFFD, for the check to report), refusing
+    what is not a regular file (reading a FIFO would wait for a writer)."""
+    from ..errors import InputImageError
+
+    _regular_file(path)
+    try:
+        return path.read_bytes().decode("ascii", errors="replace")
+    except OSError as exc:
+        raise InputImageError(f"{path}: cannot read ({exc.strerror or exc})") from None

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..errors import DeviceError, ParameterError
+from ..machine.plotter import gcode_lines as gcode_lines  # what plot accepts: the dialect we write
 
 #: GRBL's serial receive buffer (bytes); its own streaming example keeps one byte spare.
 RX_BUFFER_SIZE = 128
@@ -232,40 +233,6 @@ class StreamReport:
     stopped: bool  # stopped by a request (the pen lifted)
     seconds: float
     peak_buffer: int  # most bytes ever waiting in GRBL's receive buffer
-
-
-#: One line of G-code words (a letter and a number each, as GRBL reads them: ``G1 X1.5 Y-2``,
-#: ``G1X1.5``), or the program delimiter ``%``.
-_GCODE_LINE = re.compile(r"(?:[A-Za-z]\s*[-+]?(?:\d+\.?\d*|\.\d+)\s*)+|%")
-
-
-def gcode_lines(text: str) -> list[str]:
-    """The lines of a G-code file worth sending: comments (``;`` and ``( )``) and blank lines
-    dropped, whitespace stripped (every byte counts in GRBL's buffer).
-
-    Raises
-    ------
-    ParameterError
-        A line is not G-code: a URScript program or any other text is refused before a byte
-        is sent, and so is a GRBL system command (``$...``), which would change the machine's
-        settings rather than draw.
-    """
-    out = []
-    for number, raw in enumerate(text.splitlines(), start=1):
-        line = re.sub(r"\([^)]*\)", "", raw.split(";", 1)[0]).strip()
-        if not line:
-            continue
-        if not line.isascii():
-            raise ParameterError(f"G-code line {number} {raw[:40]!r} is not ASCII")
-        if line.startswith("$"):
-            raise ParameterError(
-                f"line {number} {raw[:40]!r} is a GRBL system command, not a drawing move: "
-                "plot sends G-code only (set the machine up with its own sender)"
-            )
-        if not _GCODE_LINE.fullmatch(line):
-            raise ParameterError(f"line {number} {raw[:40]!r} is not G-code: not a G-code file?")
-        out.append(line)
-    return out
 
 
 def stream_gcode(

@@ -19,8 +19,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..errors import ConfigError, ReachabilityError
-from .config import Paper, Sheet
+from ..errors import ConfigError, ParameterError, ReachabilityError
+from .config import Paper, Sheet, read_toml
 from .plan import MotionPlan
 
 if TYPE_CHECKING:
@@ -148,6 +148,30 @@ def gcode_profile_table(profile: str, profiles: Path | None) -> dict[str, Any]:
     return dict(table)
 
 
+#: The keys of a ``[gwrite.NAME]`` G-code profile that must be text.
+_GCODE_TEXT_KEYS = frozenset(
+    ("document_start", "segment_first", "segment", "line_end", "document_end", "unit", "info")
+)
+
+
+def check_gcode_config(path: Path) -> None:
+    """Before the work: ``--gcode-config`` is a readable TOML file of ``[gwrite.NAME]`` tables."""
+    data = read_toml(path, f"--gcode-config {path}")
+    profiles = data.get("gwrite")
+    if not isinstance(profiles, dict) or not profiles:
+        raise ConfigError(f"--gcode-config {path}: holds no [gwrite.NAME] profile")
+    for name, profile in profiles.items():
+        # the templates (and unit, info) are text; vpype-gcode's other settings, such as the
+        # packaged profiles' vertical_flip, may be true/false or numbers
+        if not isinstance(profile, dict) or not all(
+            isinstance(v, str) if k in _GCODE_TEXT_KEYS else isinstance(v, (str, bool, int, float))
+            for k, v in profile.items()
+        ):
+            raise ConfigError(
+                f"--gcode-config {path}: [gwrite.{name}] must be a table of text templates"
+            )
+
+
 #: The comment a G-code file from :func:`gcode_text` names its dialect with.
 PROFILE_COMMENT = "gcode profile: "
 
@@ -171,6 +195,40 @@ def gcode_file_profile(text: str) -> str | None:
         if body.startswith(PROFILE_COMMENT):
             return body[len(PROFILE_COMMENT) :].strip() or None
     return None
+
+
+#: One line of G-code words (a letter and a number each, as GRBL reads them: ``G1 X1.5 Y-2``,
+#: ``G1X1.5``), or the program delimiter ``%``.
+_GCODE_LINE = re.compile(r"(?:[A-Za-z]\s*[-+]?(?:\d+\.?\d*|\.\d+)\s*)+|%")
+
+
+def gcode_lines(text: str) -> list[str]:
+    """The lines of a G-code file worth sending: comments (``;`` and ``( )``) and blank lines
+    dropped, whitespace stripped (every byte counts in GRBL's buffer).
+
+    Raises
+    ------
+    ParameterError
+        A line is not G-code: a URScript program or any other text is refused before a byte
+        is sent, and so is a GRBL system command (``$...``), which would change the machine's
+        settings rather than draw.
+    """
+    out = []
+    for number, raw in enumerate(text.splitlines(), start=1):
+        line = re.sub(r"\([^)]*\)", "", raw.split(";", 1)[0]).strip()
+        if not line:
+            continue
+        if not line.isascii():
+            raise ParameterError(f"G-code line {number} {raw[:40]!r} is not ASCII")
+        if line.startswith("$"):
+            raise ParameterError(
+                f"line {number} {raw[:40]!r} is a GRBL system command, not a drawing move: "
+                "plot sends G-code only (set the machine up with its own sender)"
+            )
+        if not _GCODE_LINE.fullmatch(line):
+            raise ParameterError(f"line {number} {raw[:40]!r} is not G-code: not a G-code file?")
+        out.append(line)
+    return out
 
 
 def pen_up_lines(profile: str = "grbl_servo", profiles: Path | None = None) -> list[str]:

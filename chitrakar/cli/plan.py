@@ -1,0 +1,274 @@
+"""``chitrakar plan``, ``check`` and ``timing-study``: a curve planned for a device, a planned
+URScript checked, the drawing time studied.
+
+``plan`` asks :func:`chitrakar.machine.request.plan_file` for the drawing (the Studio plans with
+the same checks) and writes it.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from ..errors import ChitrakarError
+from ..machine.config import device_presets
+from ._common import (
+    _check_writable,
+    _load_curve,
+    _minutes,
+    _Path,
+    _read_script,
+    _say,
+    _verbosity,
+    _write_text,
+)
+
+#: The file ``plan`` writes without --out: draw.script, draw.svg, ...
+SUFFIXES = {"urscript": ".script", "svg": ".svg", "gcode": ".gcode", "hpgl": ".hpgl"}
+
+
+@click.command()
+@click.argument("curve", type=_Path(dir_okay=False, allow_dash=True, path_type=Path))
+@click.option(
+    "-c",
+    "--config",
+    "config_path",
+    type=_Path(dir_okay=False, path_type=Path),
+    help="TOML file overriding the packaged device / paper / sheet / motion defaults.",
+)
+@click.option(
+    "-o",
+    "--out",
+    "out_path",
+    type=_Path(dir_okay=False, allow_dash=True, path_type=Path),
+    help="Output file, '-' for standard output [default: draw.script, draw.svg, ...].",
+)
+@click.option(
+    "-f",
+    "--format",
+    "fmt",
+    type=click.Choice(list(SUFFIXES)),
+    default=None,
+    help="Robot program or plotter format [default: the device's first].",
+)
+@click.option(
+    "-d",
+    "--device",
+    default=None,
+    metavar="NAME",
+    help=f"The machine that draws: {', '.join(device_presets())} [default: [device] name; "
+    "for svg / gcode / hpgl: axidraw-v3 / grbl-servo / hp7475a].",
+)
+@click.option(
+    "-p",
+    "--paper",
+    default=None,
+    help="Paper: a4, a3, letter, ... or WxH with a unit (300x200mm) [default: A4 for a "
+    "plotter, the robot's sheet].",
+)
+@click.option(
+    "--orientation",
+    type=click.Choice(["portrait", "landscape"]),
+    default=None,
+    help="Paper orientation [default: portrait; WxH as written].",
+)
+@click.option("-m", "--margin", default=None, help="Margin inside the paper, e.g. 20mm.")
+@click.option(
+    "--gcode-profile",
+    default=None,
+    help="G-code dialect (grbl_servo, grbl_z, or one from --gcode-config) [default: the device's].",
+)
+@click.option(
+    "--gcode-config",
+    type=_Path(dir_okay=False, path_type=Path),
+    help="G-code profile file with more dialects (vpype-gcode's format).",
+)
+@click.option("-s", "--size", default=None, help="Long side of the drawing, with a unit: 150mm.")
+@click.option("--dry-run", is_flag=True, help="URScript that draws with the pen lifted by pen_up.")
+@_verbosity
+def plan(
+    curve: Path,
+    config_path: Path | None,
+    out_path: Path | None,
+    fmt: str | None,
+    device: str | None,
+    paper: str | None,
+    orientation: str | None,
+    margin: str | None,
+    gcode_profile: str | None,
+    gcode_config: Path | None,
+    size: str | None,
+    dry_run: bool,
+) -> None:
+    """Plan how to draw CURVE (a curve.json, '-' for standard input): robot program or plotter
+    file, and the time the device takes.
+
+    Places the curve on the sheet or paper (never cropping: a drawing that does not fit is
+    an error), simplifies it without creating a crossing, plans trapezoidal motion with
+    look-ahead at the device's own limits, and writes URScript for the UR5 (every pose
+    checked reachable, split into programs the controller accepts) or an SVG (mm) / G-code
+    (each segment's feed from the plan) / HPGL file.
+    """
+
+    from ..machine.request import DrawingRequest, plan_file
+
+    read = _load_curve(curve)
+    request = DrawingRequest(
+        device=device,
+        paper=paper,
+        orientation=orientation,
+        size=size,
+        margin=margin,
+        fmt=fmt,
+        gcode_profile=gcode_profile,
+        gcode_config=gcode_config,
+        dry_run=dry_run,
+    )
+    to_stdout = str(out_path) == "-"
+
+    def target(fmt: str) -> Path:
+        return out_path or Path(f"draw{SUFFIXES[fmt]}")
+
+    def check_output(fmt: str) -> None:  # before the work ('-': standard output)
+        if not to_stdout:
+            _check_writable(target(fmt))
+
+    drawn = plan_file(
+        read.vertices, read.width, read.height, request, config_path, before_work=check_output
+    )
+    job, config, fmt, text = drawn.job, drawn.config, drawn.fmt, drawn.text
+    if to_stdout:
+        sys.stdout.write(text)
+        sys.stdout.flush()
+        where = "standard output"
+    else:
+        _write_text(target(fmt), text)
+        where = str(target(fmt))
+    info = job.summary()
+    if config.device.is_plotter:
+        d = config.device
+        _say(
+            f"{d.label}, {config.paper.label}: path {info['path_length_m']:.2f} m, "
+            f"{info['moves']:,} moves, planned {_minutes(info['planned_s'])} "
+            f"(look-ahead at {d.speed * 1000:g} mm/s, {d.acceleration * 1000:g} mm/s^2, "
+            f"junction deviation {d.cornering * 1000:g} mm, with pen lifts and travel"
+            f"{'; G-code feed per segment from this plan' if fmt == 'gcode' else ''}; "
+            f"stop-and-go would take {_minutes(info['stop_and_go_s'])}) -> {where}",
+            err=to_stdout,
+        )
+    else:
+        _say(
+            f"path {info['path_length_m']:.2f} m, {info['moves']:,} moves"
+            f"{f' in {len(job.programs)} programs' if fmt == 'urscript' else ''}, "
+            f"planned {_minutes(info['planned_s'])} (stop-and-go would take "
+            f"{_minutes(info['stop_and_go_s'])}, {info['planned_s'] / info['stop_and_go_s']:.0%}; "
+            f"no motion that follows the line is faster than {_minutes(info['line_bound_s'])}); "
+            f"IK: {info['ik_branch']} -> {where}",
+            err=to_stdout,
+        )
+    _say(
+        f"drawing {job.placement.scale * 1000:.4f} mm per px, centred at "
+        f"({job.placement.centre[0] * 1000:.1f}, {job.placement.centre[1] * 1000:.1f}) mm; "
+        f"{info['merged_vertices']} vertices merged, {info['simplified_vertices']} simplified",
+        err=True,
+        level=2,
+    )
+
+
+@click.command()
+@click.argument("script", type=_Path(dir_okay=False, path_type=Path))
+@click.option(
+    "-c",
+    "--config",
+    "config_path",
+    type=_Path(dir_okay=False, path_type=Path),
+    help="The configuration the script was planned with.",
+)
+@_verbosity
+def check(script: Path, config_path: Path | None) -> None:
+    """Statically check a URScript file against the configuration it will be sent with.
+
+    \b
+    The checks `send` also applies before anything moves:
+    - structure: def ... end programs of only the statements we emit, ASCII, finite numbers;
+    - set_tcp equal to [tool] tcp, every pose with the configured orientation;
+    - the first program starts with movej, at most motion.joint_speed (a UR5 joint's
+      180 deg/s at most) and 1.4 rad/s^2, to the joints that put the pen tip on the
+      approach pose (forward kinematics);
+    - every program starts pen_up above the paper, touches down straight, draws on the
+      paper (or all pen_up above it: a dry run) and ends by lifting the pen straight up;
+      a session's resume program may first lift the pen by pen_up where the arm stands
+      (no movej), and its lift-only program is accepted only on its own;
+    - tool speeds and accelerations within motion.speed / travel_speed / approach_speed /
+      acceleration (+0.1 %), blends within motion.blend and 0.45 x the shorter segment,
+      never overlapping; every pose inside the sheet box; at most robot.max_moves moves;
+    - every pose reachable by the UR5 on the movej's IK branch, away from singularities,
+      joints below 180 deg/s at the commanded speeds.
+    """
+    from ..machine.config import load_config
+    from ..machine.urscript import inspect_script
+
+    text = _read_script(script)
+    report = inspect_script(text, load_config(config_path))
+    problems = report.problems
+    if problems:
+        for problem in problems[:20]:
+            click.echo(f"{script}: {problem}", err=True)
+        more = " (first 20 shown)" if len(problems) > 20 else ""
+        raise ChitrakarError(f"{script}: {len(problems)} problem(s){more}")
+    _say(f"{script}: ok ({report.programs} programs)")
+
+
+@click.command("timing-study")
+@click.option(
+    "-o",
+    "--out",
+    "outdir",
+    type=_Path(file_okay=False, path_type=Path),
+    default=Path("out/timing-study"),
+    show_default=True,
+    help="Output directory.",
+)
+@click.option(
+    "-c",
+    "--config",
+    "config_path",
+    type=_Path(dir_okay=False, path_type=Path),
+    help="Motion limits to study [default: the packaged ones].",
+)
+@click.option(
+    "-d",
+    "--device",
+    default=None,
+    metavar="NAME",
+    help="Study this device's limits (ur5, axidraw-v3, grbl-servo, hp7475a, ...) "
+    "[default: [device] name].",
+)
+@_verbosity
+def timing_study(outdir: Path, config_path: Path | None, device: str | None) -> None:
+    """Reproduce the paper's drawing-time analysis with our planner (plot + JSON), for the
+    UR5 or a plotter's own limits."""
+    import json
+
+    from .._fileio import atomic_write
+    from ..machine.config import load_config
+    from ..study import run_study, study_figure
+
+    config = load_config(config_path, device={"name": device} if device else {})
+    result = run_study(
+        config, on_step=lambda n: _say(f"portrait with {n:,} points", err=True, level=2)
+    )
+    png = study_figure(result)
+    atomic_write(outdir / "timing-study.png", lambda f: f.write(png))
+    doc = json.dumps(result.to_json(), indent=1)
+    atomic_write(outdir / "timing-study.json", lambda f: f.write(doc.encode()))
+    m, c = result.point_fits["planned"]
+    ms, cs = result.point_fits["stop_and_go"]
+    _say(
+        f"{result.device}: 10,000 points at <= 10 mm strokes: planned {m * 10000 + c:.1f} min, "
+        "stop-and-go "
+        f"{ms * 10000 + cs:.1f} min (paper: 27 min, UR5) -> {outdir}/timing-study.png, "
+        "timing-study.json"
+    )
