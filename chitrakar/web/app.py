@@ -51,6 +51,7 @@ from ..errors import (
     RobotError,
 )
 from ..machine.config import device_presets, load_config
+from ..machine.request import DrawingRequest, request_config
 from ..params import MIN_SIDE
 from ..photo.camera import grab_frame, parse_camera
 from . import jobs
@@ -342,10 +343,9 @@ def create_app(
             if len(device_plans) >= 8:
                 device_plans.pop(next(iter(device_plans)))
             try:
-                chosen = load_config(
+                chosen = request_config(
+                    DrawingRequest(device=key[0], paper=paper, orientation=orientation),
                     config_path,
-                    device={"name": key[0]},
-                    paper={"size": key[1], "orientation": key[2]},
                 )
             except ConfigError as exc:
                 # the server's own file was read at start: what fails here is the request's

@@ -1,6 +1,6 @@
 """The Studio's drawing side: planned drawings of variants (cached), their files, and the robot.
 
-A variant is planned with :func:`chitrakar.machine.job.plan_drawing` once and kept (a 10,000-point
+A variant is planned with :func:`chitrakar.machine.request.plan_for` once and kept (a 10,000-point
 curve takes about half a second); the plan gives the time estimate, the preview's timing, the
 URScript, and the sheet coordinates for the plotter files. Only one drawing is sent at a time:
 :class:`RobotSender` runs :func:`chitrakar.devices.session.draw_session` in a thread (a state file
@@ -25,7 +25,8 @@ import numpy as np
 from ..devices.session import MoveProgress, SessionControl
 from ..errors import ChitrakarError, ConfigError, ReachabilityError
 from ..machine.config import DrawingConfig
-from ..machine.job import DrawingJob, plan_drawing
+from ..machine.job import DrawingJob
+from ..machine.request import check_format, drawing_text, plan_for
 from ..output.export import read_curve
 from .jobs import Conflict
 
@@ -96,23 +97,20 @@ class PlannedDrawing:
         }
 
     def file_text(self, fmt: str) -> str:
-        """The drawing as a ``svg`` (mm), ``urscript``, ``gcode`` or ``hpgl`` file."""
-        from ..machine import plotter
-
+        """The drawing as a ``svg`` (mm), ``urscript``, ``gcode`` or ``hpgl`` file, made and
+        checked as ``chitrakar plan`` makes it (:func:`chitrakar.machine.request.drawing_text`)."""
         if fmt == "urscript":
             if self.config.device.is_plotter:
                 raise Conflict(f"the {self.config.device.label} takes no URScript")
             if self.reach_error is not None:
                 raise Conflict(f"the robot cannot draw this: {self.reach_error}")
-            return self.job.script
-        if fmt not in self.config.device.formats:
-            raise Conflict(
-                f"the {self.config.device.label} takes {', '.join(self.config.device.formats)}"
-                f", not {fmt}"
-            )
+        try:
+            check_format(fmt, self.config)
+        except ChitrakarError as exc:
+            raise Conflict(str(exc)) from None
         try:
             with _PLOTTER_LOCK:
-                return plotter.drawing_file(self.job, self.config, fmt)
+                return drawing_text(self.job, self.config, fmt)
         except ConfigError as exc:
             # this device cannot make this file on this paper (vpype's HPGL papers): the
             # request's choice, not the server's configuration
@@ -159,15 +157,15 @@ class PlanCache:
 
     def _plan(self, curve_json: Path) -> PlannedDrawing:
         read = read_curve(curve_json, label=curve_json.name)
-        vertices, width, height = read.vertices, read.width, read.height
+        curve = read.vertices, read.width, read.height
         reach_error = None
         try:
-            job = plan_drawing(vertices, width, height, self.config)
+            job = plan_for(*curve, self.config, "urscript")  # the arm's reach checked
         except ReachabilityError as exc:
             # a pose the arm cannot reach: the plotter files and the preview are still useful
             reach_error = str(exc)
-            job = plan_drawing(vertices, width, height, self.config, check_reach=False)
-        return PlannedDrawing(job, width, height, self.config, reach_error)
+            job = plan_for(*curve, self.config, "svg")
+        return PlannedDrawing(job, read.width, read.height, self.config, reach_error)
 
 
 class RobotSender:
