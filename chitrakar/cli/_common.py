@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -51,6 +51,53 @@ def _not_empty(ctx: click.Context, param: click.Parameter, value: str | None) ->
     if value is not None and not value.strip():
         raise click.BadParameter("must not be empty", ctx=ctx, param=param)
     return value
+
+
+def _config_option(help: str) -> Callable[[Any], Any]:
+    """``-c/--config FILE``: the drawing configuration (a TOML file), as ``config_path``."""
+    return click.option(
+        "-c", "--config", "config_path", type=_Path(dir_okay=False, path_type=Path), help=help
+    )
+
+
+def _out_option(
+    help: str,
+    *,
+    dest: str = "out_path",
+    folder: bool = False,
+    allow_dash: bool = False,
+    **settings: Any,
+) -> Callable[[Any], Any]:
+    """``-o/--out``: the file (or with ``folder``, the folder) a command writes, as ``dest``;
+    ``settings`` are click's (``default``, ``show_default``)."""
+    kind = (
+        _Path(file_okay=False, path_type=Path)
+        if folder
+        else _Path(dir_okay=False, allow_dash=allow_dash, path_type=Path)
+    )
+    return click.option("-o", "--out", dest, type=kind, help=help, **settings)
+
+
+def _device_option(help: str) -> Callable[[Any], Any]:
+    """``-d/--device NAME``: a device preset (``chitrakar/data/devices.toml``)."""
+    return click.option("-d", "--device", default=None, metavar="NAME", help=help)
+
+
+def _gcode_options(profile_help: str, config_help: str) -> Callable[[Any], Any]:
+    """``--gcode-profile NAME`` and ``--gcode-config FILE`` (more profiles), in that order."""
+
+    def add(command: Any) -> Any:
+        command = click.option(
+            "--gcode-config", type=_Path(dir_okay=False, path_type=Path), help=config_help
+        )(command)
+        return click.option("--gcode-profile", default=None, help=profile_help)(command)
+
+    return add
+
+
+def _timeout_option(help: str) -> Callable[[Any], Any]:
+    """``--timeout SECONDS``, 5 s unless given."""
+    return click.option("--timeout", type=SECONDS, default=5.0, show_default=True, help=help)
 
 
 class _StageProgress:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import shlex
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -14,11 +15,14 @@ from ..errors import ChitrakarError, ParameterError
 from ._common import (
     _VERBOSITY,
     SECONDS,
+    _config_option,
+    _gcode_options,
     _minutes,
     _Path,
     _read_script,
     _regular_file,
     _say,
+    _timeout_option,
     _verbosity,
 )
 
@@ -38,13 +42,7 @@ from ._common import (
     default=None,
     help="Dashboard server port [default: robot.dashboard_port, 29999].",
 )
-@click.option(
-    "-c",
-    "--config",
-    "config_path",
-    type=_Path(dir_okay=False, path_type=Path),
-    help="The configuration the script was planned with.",
-)
+@_config_option("The configuration the script was planned with.")
 @click.option(
     "--dry-run",
     is_flag=True,
@@ -167,21 +165,50 @@ def send(
 STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
 
 
-def _catch_ctrl_z(callback: Any) -> Any:
-    """Make Ctrl-Z (SIGTSTP) call ``callback()`` instead of suspending the process; returns
-    what :func:`_restore_ctrl_z` needs (nothing to do where there is no SIGTSTP: Windows)."""
+def _catch_stop_signals(
+    on_signal: Callable[[int, object], None], on_ctrl_z: Callable[[], None]
+) -> Callable[[], None]:
+    """Make STOP_SIGNALS call ``on_signal(signum, frame)`` and Ctrl-Z (SIGTSTP, where there is
+    one: not Windows) call ``on_ctrl_z()`` instead of suspending the process, in the main thread
+    (signals reach only that one); returns what puts the previous handlers back."""
     import signal
 
-    if not hasattr(signal, "SIGTSTP"):
+    previous: dict[int, Any] = {}
+    main = threading.current_thread() is threading.main_thread()
+    if main:
+        for name in STOP_SIGNALS:
+            number = getattr(signal, name, None)
+            if number is not None:
+                previous[number] = signal.signal(number, on_signal)
+    ctrl_z = getattr(signal, "SIGTSTP", None) if main else None
+    before_ctrl_z = None
+    if ctrl_z is not None:
+        before_ctrl_z = signal.signal(ctrl_z, lambda signum, frame: on_ctrl_z())
+
+    def restore() -> None:
+        if ctrl_z is not None:
+            signal.signal(ctrl_z, signal.SIG_DFL if before_ctrl_z is None else before_ctrl_z)
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+
+    return restore
+
+
+def _progress_bar(unit: str, total: int | None = None) -> Any:
+    """A tqdm bar on standard error (shown on a terminal only), or None with --quiet."""
+    if _VERBOSITY["level"] <= 0:
         return None
-    return signal.signal(signal.SIGTSTP, lambda signum, frame: callback())
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit=unit, file=sys.stderr, disable=None, leave=False)
 
 
-def _restore_ctrl_z(previous: Any) -> None:
-    import signal
-
-    if hasattr(signal, "SIGTSTP"):
-        signal.signal(signal.SIGTSTP, signal.SIG_DFL if previous is None else previous)
+def _close_bar(bar: Any) -> None:
+    if bar is not None:
+        try:
+            bar.close()
+        except OSError:
+            pass  # the terminal has gone
 
 
 def _send_session(
@@ -217,11 +244,7 @@ def _send_session(
         caught.append(signal.Signals(signum).name)
         control.stop()  # send_programs notices within 50 ms and sends stop
 
-    bar = None
-    if _VERBOSITY["level"] > 0:
-        from tqdm import tqdm
-
-        bar = tqdm(unit="move", file=sys.stderr, disable=None, leave=False)
+    bar = _progress_bar("move")
 
     def progress(p: Any) -> None:
         if bar is None:
@@ -236,14 +259,7 @@ def _send_session(
         except OSError:
             pass  # no terminal any more (SIGHUP): keep drawing until the signal stops it
 
-    previous: dict[int, Any] = {}
-    ctrl_z = None
-    if threading.current_thread() is threading.main_thread():
-        for name in STOP_SIGNALS:
-            number = getattr(signal, name, None)
-            if number is not None:
-                previous[number] = signal.signal(number, on_signal)
-        ctrl_z = _catch_ctrl_z(control.toggle)
+    restore_signals = _catch_stop_signals(on_signal, control.toggle)
     try:
         report, state = session.draw_session(
             programs,
@@ -258,15 +274,8 @@ def _send_session(
             **ports,
         )
     finally:
-        if threading.current_thread() is threading.main_thread():
-            _restore_ctrl_z(ctrl_z)
-        for number, handler in previous.items():
-            signal.signal(number, handler)
-        if bar is not None:
-            try:
-                bar.close()
-            except OSError:
-                pass
+        restore_signals()
+        _close_bar(bar)
     if report.stopped:
         what = caught[0] if caught else "a stop request"
         if report.programs:
@@ -292,20 +301,12 @@ def _send_session(
 @click.option(
     "--baud", type=click.IntRange(min=1), default=115_200, show_default=True, help="Baud rate."
 )
-@click.option(
-    "--gcode-profile",
-    default=None,
-    help="The dialect the file was written in: its pen-up command is sent after a stop "
+@_gcode_options(
+    "The dialect the file was written in: its pen-up command is sent after a stop "
     "[default: the one a file from `plan` names, else grbl_servo].",
+    "G-code profile file with more dialects.",
 )
-@click.option(
-    "--gcode-config",
-    type=_Path(dir_okay=False, path_type=Path),
-    help="G-code profile file with more dialects.",
-)
-@click.option(
-    "--timeout", type=SECONDS, default=5.0, show_default=True, help="Seconds to wait for answers."
-)
+@_timeout_option("Seconds to wait for answers.")
 @_verbosity
 def plot(
     gcode: Path,
@@ -360,11 +361,7 @@ def plot(
         ) from None
     control = PlotControl()
     port = GrblPort(serial_port, baudrate=baud, timeout=timeout)
-    bar = None
-    if _VERBOSITY["level"] > 0:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(lines), unit="line", file=sys.stderr, disable=None, leave=False)
+    bar = _progress_bar("line", len(lines))
 
     def progress(done: int, total: int, status: Any) -> None:
         if bar is not None:
@@ -385,27 +382,13 @@ def plot(
         caught.append(signal.Signals(signum).name)
         control.stop()  # feed hold, reset at rest, pen up: then stream_gcode returns
 
-    previous: dict[int, Any] = {}
-    ctrl_z = None
-    if threading.current_thread() is threading.main_thread():
-        for name in STOP_SIGNALS:
-            number = getattr(signal, name, None)
-            if number is not None:
-                previous[number] = signal.signal(number, on_signal)
-        ctrl_z = _catch_ctrl_z(control.toggle)
+    restore_signals = _catch_stop_signals(on_signal, control.toggle)
     try:
         report = stream_gcode(port, lines, pen_up=pen_up, control=control, on_progress=progress)
     finally:
-        if threading.current_thread() is threading.main_thread():
-            _restore_ctrl_z(ctrl_z)
-        for number, handler in previous.items():
-            signal.signal(number, handler)
+        restore_signals()
         port.close()
-        if bar is not None:
-            try:
-                bar.close()
-            except OSError:
-                pass
+        _close_bar(bar)
     if report.stopped:
         raise DrawingInterrupted(
             f"drawing interrupted by {caught[0] if caught else 'a stop request'} after "

@@ -8,21 +8,18 @@ from typing import Any
 import click
 
 from ..errors import ChitrakarError
-from ._common import SECONDS, _Path, _say, _verbosity
+from ._common import (
+    _out_option,
+    _say,
+    _timeout_option,
+    _verbosity,
+)
 
 
 @click.command()
 @click.argument("camera_spec", metavar="CAMERA")
-@click.option(
-    "-o",
-    "--out",
-    "out_path",
-    type=_Path(dir_okay=False, path_type=Path),
-    default=Path("photo.jpg"),
-    show_default=True,
-    help="Where to save the frame.",
-)
-@click.option("--timeout", type=SECONDS, default=5.0, show_default=True, help="Seconds to wait.")
+@_out_option("Where to save the frame.", default=Path("photo.jpg"), show_default=True)
+@_timeout_option("Seconds to wait.")
 @click.option(
     "--warmup",
     type=int,
@@ -46,14 +43,7 @@ def capture(camera_spec: str, out_path: Path, timeout: float, warmup: int) -> No
 
 @click.command()
 @click.argument("photo", metavar="PHOTO")
-@click.option(
-    "-o",
-    "--out",
-    "out_path",
-    type=_Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Annotated picture [default: <photo stem>-people.png].",
-)
+@_out_option("Annotated picture [default: <photo stem>-people.png].")
 @click.option("--max-size", type=int, default=1000, show_default=True)
 @_verbosity
 def people(photo: str, out_path: Path | None, max_size: int) -> None:

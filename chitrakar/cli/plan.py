@@ -16,8 +16,12 @@ from ..errors import ChitrakarError
 from ..machine.config import device_presets
 from ._common import (
     _check_writable,
+    _config_option,
+    _device_option,
+    _gcode_options,
     _load_curve,
     _minutes,
+    _out_option,
     _Path,
     _read_script,
     _say,
@@ -31,19 +35,10 @@ SUFFIXES = {"urscript": ".script", "svg": ".svg", "gcode": ".gcode", "hpgl": ".h
 
 @click.command()
 @click.argument("curve", type=_Path(dir_okay=False, allow_dash=True, path_type=Path))
-@click.option(
-    "-c",
-    "--config",
-    "config_path",
-    type=_Path(dir_okay=False, path_type=Path),
-    help="TOML file overriding the packaged device / paper / sheet / motion defaults.",
-)
-@click.option(
-    "-o",
-    "--out",
-    "out_path",
-    type=_Path(dir_okay=False, allow_dash=True, path_type=Path),
-    help="Output file, '-' for standard output [default: draw.script, draw.svg, ...].",
+@_config_option("TOML file overriding the packaged device / paper / sheet / motion defaults.")
+@_out_option(
+    "Output file, '-' for standard output [default: draw.script, draw.svg, ...].",
+    allow_dash=True,
 )
 @click.option(
     "-f",
@@ -53,13 +48,9 @@ SUFFIXES = {"urscript": ".script", "svg": ".svg", "gcode": ".gcode", "hpgl": ".h
     default=None,
     help="Robot program or plotter format [default: the device's first].",
 )
-@click.option(
-    "-d",
-    "--device",
-    default=None,
-    metavar="NAME",
-    help=f"The machine that draws: {', '.join(device_presets())} [default: [device] name; "
-    "for svg / gcode / hpgl: axidraw-v3 / grbl-servo / hp7475a].",
+@_device_option(
+    f"The machine that draws: {', '.join(device_presets())} [default: [device] name; "
+    "for svg / gcode / hpgl: axidraw-v3 / grbl-servo / hp7475a]."
 )
 @click.option(
     "-p",
@@ -75,15 +66,9 @@ SUFFIXES = {"urscript": ".script", "svg": ".svg", "gcode": ".gcode", "hpgl": ".h
     help="Paper orientation [default: portrait; WxH as written].",
 )
 @click.option("-m", "--margin", default=None, help="Margin inside the paper, e.g. 20mm.")
-@click.option(
-    "--gcode-profile",
-    default=None,
-    help="G-code dialect (grbl_servo, grbl_z, or one from --gcode-config) [default: the device's].",
-)
-@click.option(
-    "--gcode-config",
-    type=_Path(dir_okay=False, path_type=Path),
-    help="G-code profile file with more dialects (vpype-gcode's format).",
+@_gcode_options(
+    "G-code dialect (grbl_servo, grbl_z, or one from --gcode-config) [default: the device's].",
+    "G-code profile file with more dialects (vpype-gcode's format).",
 )
 @click.option("-s", "--size", default=None, help="Long side of the drawing, with a unit: 150mm.")
 @click.option("--dry-run", is_flag=True, help="URScript that draws with the pen lifted by pen_up.")
@@ -179,13 +164,7 @@ def plan(
 
 @click.command()
 @click.argument("script", type=_Path(dir_okay=False, path_type=Path))
-@click.option(
-    "-c",
-    "--config",
-    "config_path",
-    type=_Path(dir_okay=False, path_type=Path),
-    help="The configuration the script was planned with.",
-)
+@_config_option("The configuration the script was planned with.")
 @_verbosity
 def check(script: Path, config_path: Path | None) -> None:
     """Statically check a URScript file against the configuration it will be sent with.
@@ -222,29 +201,17 @@ def check(script: Path, config_path: Path | None) -> None:
 
 
 @click.command("timing-study")
-@click.option(
-    "-o",
-    "--out",
-    "outdir",
-    type=_Path(file_okay=False, path_type=Path),
+@_out_option(
+    "Output directory.",
+    dest="outdir",
+    folder=True,
     default=Path("out/timing-study"),
     show_default=True,
-    help="Output directory.",
 )
-@click.option(
-    "-c",
-    "--config",
-    "config_path",
-    type=_Path(dir_okay=False, path_type=Path),
-    help="Motion limits to study [default: the packaged ones].",
-)
-@click.option(
-    "-d",
-    "--device",
-    default=None,
-    metavar="NAME",
-    help="Study this device's limits (ur5, axidraw-v3, grbl-servo, hp7475a, ...) "
-    "[default: [device] name].",
+@_config_option("Motion limits to study [default: the packaged ones].")
+@_device_option(
+    "Study this device's limits (ur5, axidraw-v3, grbl-servo, hp7475a, ...) "
+    "[default: [device] name]."
 )
 @_verbosity
 def timing_study(outdir: Path, config_path: Path | None, device: str | None) -> None:

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..errors import ConfigError, ParameterError, ReachabilityError
+from ..errors import ChitrakarError, ConfigError, ParameterError, ReachabilityError
 from .config import Paper, Sheet, read_toml
 from .plan import MotionPlan
 
@@ -295,7 +295,7 @@ def drawing_file(
 ) -> str:
     """The file of a planned drawing: ``urscript`` (the robot's programs), ``svg`` (the
     paper in mm), ``hpgl`` or ``gcode`` (with the device's profile, the plan's feeds and a
-    header stating the plan)."""
+    header stating the plan; refused if ``chitrakar plot`` would refuse it)."""
     from .._version import __version__
 
     if fmt == "urscript":
@@ -319,6 +319,12 @@ def drawing_file(
         f"{corner * 1000:g} mm; each F is the segment's planned peak speed\n"
         f"set the machine to the same: $120=$121={acc * 1000:g} $11={corner * 1000:g}"
     )
-    return gcode_text(
-        job.plan, profile=gcode_profile or d.gcode_profile, profiles=gcode_config, header=header
-    )
+    profile = gcode_profile or d.gcode_profile
+    text = gcode_text(job.plan, profile=profile, profiles=gcode_config, header=header)
+    try:  # a file `plot` would refuse is not written (a profile's $H, a typo)
+        gcode_lines(text)
+    except ChitrakarError as exc:
+        raise ChitrakarError(
+            f"G-code profile {profile!r} writes what `chitrakar plot` refuses: {exc}"
+        ) from None
+    return text

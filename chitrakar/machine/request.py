@@ -4,8 +4,9 @@
 orientation, size, margin, file format, G-code profile, dry run): :func:`request_config` makes
 the configuration they ask for, :func:`file_format` checks the format against the device,
 :func:`plan_for` plans the curve for that format (:func:`chitrakar.machine.job.plan_drawing`) and
-:func:`drawing_text` writes the planned drawing's file, refusing a G-code file that ``chitrakar
-plot`` would refuse. :func:`plan_file` does all of it for one curve, in that order.
+:func:`chitrakar.machine.plotter.drawing_file` writes the planned drawing's file (refusing a G-code
+file that ``chitrakar plot`` would refuse). :func:`plan_file` does all of it for one curve, in
+that order.
 """
 
 from __future__ import annotations
@@ -134,32 +135,6 @@ def plan_for(
     )
 
 
-def drawing_text(
-    job: DrawingJob,
-    config: DrawingConfig,
-    fmt: str,
-    *,
-    gcode_profile: str | None = None,
-    gcode_config: Path | None = None,
-) -> str:
-    """The file of a planned drawing (:func:`chitrakar.machine.plotter.drawing_file`) in a
-    format the device takes; a G-code file that ``chitrakar plot`` would refuse (a profile's
-    ``$H``, a typo) is refused here instead of written."""
-    from .plotter import drawing_file, gcode_lines
-
-    check_format(fmt, config)
-    text = drawing_file(job, config, fmt, gcode_profile=gcode_profile, gcode_config=gcode_config)
-    if fmt == "gcode":
-        try:
-            gcode_lines(text)
-        except ChitrakarError as exc:
-            profile = gcode_profile or config.device.gcode_profile
-            raise ChitrakarError(
-                f"G-code profile {profile!r} writes what `chitrakar plot` refuses: {exc}"
-            ) from None
-    return text
-
-
 @dataclass(frozen=True)
 class PlannedFile:
     """A planned drawing and its file, as a request asked for them."""
@@ -190,17 +165,15 @@ def plan_file(
         A choice the device does not take, a wrong configuration or G-code profile, a curve
         that is not a simple ring, a drawing that does not fit or that the arm cannot reach.
     """
+    from .plotter import drawing_file
+
     config = request_config(request, config_path)
     fmt = file_format(request, config)
     if before_work is not None:
         before_work(fmt)
     check_gcode_choices(request, config, fmt)
     job = plan_for(vertices, width, height, config, fmt, dry_run=request.dry_run)
-    text = drawing_text(
-        job,
-        config,
-        fmt,
-        gcode_profile=request.gcode_profile,
-        gcode_config=request.gcode_config,
+    text = drawing_file(
+        job, config, fmt, gcode_profile=request.gcode_profile, gcode_config=request.gcode_config
     )
     return PlannedFile(config, fmt, job, text)

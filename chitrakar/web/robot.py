@@ -26,7 +26,7 @@ from ..devices.session import MoveProgress, SessionControl
 from ..errors import ChitrakarError, ConfigError, ReachabilityError
 from ..machine.config import DrawingConfig
 from ..machine.job import DrawingJob
-from ..machine.request import check_format, drawing_text, plan_for
+from ..machine.request import check_format, plan_for
 from ..output.export import read_curve
 from .jobs import Conflict
 
@@ -98,7 +98,9 @@ class PlannedDrawing:
 
     def file_text(self, fmt: str) -> str:
         """The drawing as a ``svg`` (mm), ``urscript``, ``gcode`` or ``hpgl`` file, made and
-        checked as ``chitrakar plan`` makes it (:func:`chitrakar.machine.request.drawing_text`)."""
+        checked as ``chitrakar plan`` makes it (:func:`chitrakar.machine.plotter.drawing_file`)."""
+        from ..machine import plotter
+
         if fmt == "urscript":
             if self.config.device.is_plotter:
                 raise Conflict(f"the {self.config.device.label} takes no URScript")
@@ -110,7 +112,7 @@ class PlannedDrawing:
             raise Conflict(str(exc)) from None
         try:
             with _PLOTTER_LOCK:
-                return drawing_text(self.job, self.config, fmt)
+                return plotter.drawing_file(self.job, self.config, fmt)
         except ConfigError as exc:
             # this device cannot make this file on this paper (vpype's HPGL papers): the
             # request's choice, not the server's configuration
