@@ -373,7 +373,7 @@ def test_the_library_names_no_flag() -> None:
     root = Path(params.__file__).parent
     stages = ["params.py", "curve/stipple.py", "person/segment.py", "person/maskrcnn.py"]
     others = ["photo/capture.py", "photo/camera.py", "person/_litert.py", "tone.py", "variants.py"]
-    for name in [*stages, *others, "machine/job.py", "machine/plotter.py"]:
+    for name in [*stages, *others, "machine/job.py", "machine/plotter.py", "machine/request.py"]:
         tree = ast.parse((root / name).read_text())
         messages: list[ast.AST] = [n for n in ast.walk(tree) if isinstance(n, ast.Raise)]
         messages += [

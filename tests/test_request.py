@@ -46,7 +46,7 @@ def test_the_format_is_checked_against_the_device_and_the_dry_run() -> None:
         check_format("gcode", axidraw)
     ur5 = request_config(DrawingRequest())
     assert file_format(DrawingRequest(), ur5) == "urscript"
-    with pytest.raises(ChitrakarError, match="--dry-run plans a URScript"):
+    with pytest.raises(ChitrakarError, match="dry run plans a URScript"):
         file_format(DrawingRequest(fmt="svg", dry_run=True), ur5)
 
 

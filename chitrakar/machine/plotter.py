@@ -155,11 +155,17 @@ _GCODE_TEXT_KEYS = frozenset(
 
 
 def check_gcode_config(path: Path) -> None:
-    """Before the work: ``--gcode-config`` is a readable TOML file of ``[gwrite.NAME]`` tables."""
-    data = read_toml(path, f"--gcode-config {path}")
+    """Before the work: the G-code profile file ``path`` (parameter ``gcode_config``) is a
+    readable TOML file of ``[gwrite.NAME]`` tables."""
+    try:
+        data = read_toml(path, f"gcode config {path}")
+    except ConfigError as exc:
+        raise ConfigError(str(exc), param="gcode_config") from None
     profiles = data.get("gwrite")
     if not isinstance(profiles, dict) or not profiles:
-        raise ConfigError(f"--gcode-config {path}: holds no [gwrite.NAME] profile")
+        raise ConfigError(
+            f"gcode config {path}: holds no [gwrite.NAME] profile", param="gcode_config"
+        )
     for name, profile in profiles.items():
         # the templates (and unit, info) are text; vpype-gcode's other settings, such as the
         # packaged profiles' vertical_flip, may be true/false or numbers
@@ -168,7 +174,8 @@ def check_gcode_config(path: Path) -> None:
             for k, v in profile.items()
         ):
             raise ConfigError(
-                f"--gcode-config {path}: [gwrite.{name}] must be a table of text templates"
+                f"gcode config {path}: [gwrite.{name}] must be a table of text templates",
+                param="gcode_config",
             )
 
 

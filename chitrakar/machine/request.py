@@ -80,7 +80,9 @@ def file_format(request: DrawingRequest, config: DrawingConfig) -> str:
     fmt = request.fmt or config.device.formats[0]
     check_format(fmt, config)
     if request.dry_run and fmt != "urscript":
-        raise ChitrakarError("--dry-run plans a URScript with the pen lifted; it is for the robot")
+        raise ChitrakarError(
+            "dry run plans a URScript with the pen lifted; it is for the robot", param="dry_run"
+        )
     return fmt
 
 
