@@ -1,292 +1,30 @@
-"""``chitrakar plan``, ``check``, ``send``, ``plot`` and ``timing-study``: curve to paper."""
+"""``chitrakar send`` and ``plot``: a planned file drawn by a live UR5 or a GRBL plotter."""
 
 from __future__ import annotations
 
 import shlex
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import click
 
 from ..errors import ChitrakarError, ParameterError
-from ..machine.config import device_presets
 from ._common import (
     _VERBOSITY,
     SECONDS,
-    _check_writable,
-    _load_curve,
+    _config_option,
+    _gcode_options,
     _minutes,
     _Path,
+    _read_script,
     _regular_file,
     _say,
+    _timeout_option,
     _verbosity,
-    _write_text,
 )
-
-#: The device a plotter format is drawn with when no --device is given (the packaged UR5
-#: draws URScript): A4 portrait on the machine people use that format with.
-FORMAT_DEVICES = {"urscript": "ur5", "svg": "axidraw-v3", "gcode": "grbl-servo", "hpgl": "hp7475a"}
-
-
-SUFFIXES = {"urscript": ".script", "svg": ".svg", "gcode": ".gcode", "hpgl": ".hpgl"}
-
-
-@click.command()
-@click.argument("curve", type=_Path(dir_okay=False, allow_dash=True, path_type=Path))
-@click.option(
-    "-c",
-    "--config",
-    "config_path",
-    type=_Path(dir_okay=False, path_type=Path),
-    help="TOML file overriding the packaged device / paper / sheet / motion defaults.",
-)
-@click.option(
-    "-o",
-    "--out",
-    "out_path",
-    type=_Path(dir_okay=False, allow_dash=True, path_type=Path),
-    help="Output file, '-' for standard output [default: draw.script, draw.svg, ...].",
-)
-@click.option(
-    "-f",
-    "--format",
-    "fmt",
-    type=click.Choice(list(SUFFIXES)),
-    default=None,
-    help="Robot program or plotter format [default: the device's first].",
-)
-@click.option(
-    "-d",
-    "--device",
-    default=None,
-    metavar="NAME",
-    help=f"The machine that draws: {', '.join(device_presets())} [default: [device] name; "
-    "for svg / gcode / hpgl: axidraw-v3 / grbl-servo / hp7475a].",
-)
-@click.option(
-    "-p",
-    "--paper",
-    default=None,
-    help="Paper: a4, a3, letter, ... or WxH with a unit (300x200mm) [default: A4 for a "
-    "plotter, the robot's sheet].",
-)
-@click.option(
-    "--orientation",
-    type=click.Choice(["portrait", "landscape"]),
-    default=None,
-    help="Paper orientation [default: portrait; WxH as written].",
-)
-@click.option("-m", "--margin", default=None, help="Margin inside the paper, e.g. 20mm.")
-@click.option(
-    "--gcode-profile",
-    default=None,
-    help="G-code dialect (grbl_servo, grbl_z, or one from --gcode-config) [default: the device's].",
-)
-@click.option(
-    "--gcode-config",
-    type=_Path(dir_okay=False, path_type=Path),
-    help="G-code profile file with more dialects (vpype-gcode's format).",
-)
-@click.option("-s", "--size", default=None, help="Long side of the drawing, with a unit: 150mm.")
-@click.option("--dry-run", is_flag=True, help="URScript that draws with the pen lifted by pen_up.")
-@_verbosity
-def plan(
-    curve: Path,
-    config_path: Path | None,
-    out_path: Path | None,
-    fmt: str | None,
-    device: str | None,
-    paper: str | None,
-    orientation: str | None,
-    margin: str | None,
-    gcode_profile: str | None,
-    gcode_config: Path | None,
-    size: str | None,
-    dry_run: bool,
-) -> None:
-    """Plan how to draw CURVE (a curve.json, '-' for standard input): robot program or plotter
-    file, and the time the device takes.
-
-    Places the curve on the sheet or paper (never cropping: a drawing that does not fit is
-    an error), simplifies it without creating a crossing, plans trapezoidal motion with
-    look-ahead at the device's own limits, and writes URScript for the UR5 (every pose
-    checked reachable, split into programs the controller accepts) or an SVG (mm) / G-code
-    (each segment's feed from the plan) / HPGL file.
-    """
-
-    from ..machine.config import load_config
-    from ..machine.job import plan_drawing
-
-    read = _load_curve(curve)
-    vertices, width, height = read.vertices, read.width, read.height
-    overrides: dict[str, dict[str, str]] = {
-        "drawing": {k: v for k, v in (("size", size), ("margin", margin)) if v},
-        "paper": {k: v for k, v in (("size", paper), ("orientation", orientation)) if v},
-    }
-    configured = load_config(config_path).device.name
-    if device is None and configured == "ur5" and fmt not in (None, "urscript"):
-        device = FORMAT_DEVICES[fmt]  # the packaged robot does not draw a plotter file
-    config = load_config(config_path, device={"name": device or configured}, **overrides)
-    fmt = fmt or config.device.formats[0]
-    if fmt not in config.device.formats:
-        raise ChitrakarError(
-            f"the {config.device.label} takes {', '.join(config.device.formats)}, not {fmt}"
-        )
-    if dry_run and fmt != "urscript":
-        raise ChitrakarError("--dry-run plans a URScript with the pen lifted; it is for the robot")
-    # before the work: the output file ('-': standard output) and the G-code profile
-    target = out_path or Path(f"draw{SUFFIXES[fmt]}")
-    to_stdout = str(target) == "-"
-    if not to_stdout:
-        _check_writable(target)
-    if gcode_config is not None:
-        _check_gcode_config(gcode_config)
-    if fmt == "gcode":
-        from ..machine.plotter import gcode_profile_table
-
-        gcode_profile_table(gcode_profile or config.device.gcode_profile, gcode_config)
-    job = plan_drawing(
-        vertices,
-        width,
-        height,
-        config,
-        dry_run=dry_run,
-        check_reach=fmt == "urscript",
-    )
-    from ..machine.plotter import drawing_file
-
-    text = drawing_file(job, config, fmt, gcode_profile=gcode_profile, gcode_config=gcode_config)
-    if fmt == "gcode":
-        from ..devices.grbl import gcode_lines
-
-        try:  # a file `plot` would refuse is not written (a profile's $H, a typo)
-            gcode_lines(text)
-        except ChitrakarError as exc:
-            profile = gcode_profile or config.device.gcode_profile
-            raise ChitrakarError(
-                f"G-code profile {profile!r} writes what `chitrakar plot` refuses: {exc}"
-            ) from None
-    if to_stdout:
-        sys.stdout.write(text)
-        sys.stdout.flush()
-        where = "standard output"
-    else:
-        _write_text(target, text)
-        where = str(target)
-    info = job.summary()
-    if config.device.is_plotter:
-        d = config.device
-        _say(
-            f"{d.label}, {config.paper.label}: path {info['path_length_m']:.2f} m, "
-            f"{info['moves']:,} moves, planned {_minutes(info['planned_s'])} "
-            f"(look-ahead at {d.speed * 1000:g} mm/s, {d.acceleration * 1000:g} mm/s^2, "
-            f"junction deviation {d.cornering * 1000:g} mm, with pen lifts and travel"
-            f"{'; G-code feed per segment from this plan' if fmt == 'gcode' else ''}; "
-            f"stop-and-go would take {_minutes(info['stop_and_go_s'])}) -> {where}",
-            err=to_stdout,
-        )
-    else:
-        _say(
-            f"path {info['path_length_m']:.2f} m, {info['moves']:,} moves"
-            f"{f' in {len(job.programs)} programs' if fmt == 'urscript' else ''}, "
-            f"planned {_minutes(info['planned_s'])} (stop-and-go would take "
-            f"{_minutes(info['stop_and_go_s'])}, {info['planned_s'] / info['stop_and_go_s']:.0%}; "
-            f"no motion that follows the line is faster than {_minutes(info['line_bound_s'])}); "
-            f"IK: {info['ik_branch']} -> {where}",
-            err=to_stdout,
-        )
-    _say(
-        f"drawing {job.placement.scale * 1000:.4f} mm per px, centred at "
-        f"({job.placement.centre[0] * 1000:.1f}, {job.placement.centre[1] * 1000:.1f}) mm; "
-        f"{info['merged_vertices']} vertices merged, {info['simplified_vertices']} simplified",
-        err=True,
-        level=2,
-    )
-
-
-@click.command()
-@click.argument("script", type=_Path(dir_okay=False, path_type=Path))
-@click.option(
-    "-c",
-    "--config",
-    "config_path",
-    type=_Path(dir_okay=False, path_type=Path),
-    help="The configuration the script was planned with.",
-)
-@_verbosity
-def check(script: Path, config_path: Path | None) -> None:
-    """Statically check a URScript file against the configuration it will be sent with.
-
-    \b
-    The checks `send` also applies before anything moves:
-    - structure: def ... end programs of only the statements we emit, ASCII, finite numbers;
-    - set_tcp equal to [tool] tcp, every pose with the configured orientation;
-    - the first program starts with movej, at most motion.joint_speed (a UR5 joint's
-      180 deg/s at most) and 1.4 rad/s^2, to the joints that put the pen tip on the
-      approach pose (forward kinematics);
-    - every program starts pen_up above the paper, touches down straight, draws on the
-      paper (or all pen_up above it: a dry run) and ends by lifting the pen straight up;
-      a session's resume program may first lift the pen by pen_up where the arm stands
-      (no movej), and its lift-only program is accepted only on its own;
-    - tool speeds and accelerations within motion.speed / travel_speed / approach_speed /
-      acceleration (+0.1 %), blends within motion.blend and 0.45 x the shorter segment,
-      never overlapping; every pose inside the sheet box; at most robot.max_moves moves;
-    - every pose reachable by the UR5 on the movej's IK branch, away from singularities,
-      joints below 180 deg/s at the commanded speeds.
-    """
-    from ..machine.config import load_config
-    from ..machine.urscript_check import inspect_script
-
-    text = _read_script(script)
-    report = inspect_script(text, load_config(config_path))
-    problems = report.problems
-    if problems:
-        for problem in problems[:20]:
-            click.echo(f"{script}: {problem}", err=True)
-        more = " (first 20 shown)" if len(problems) > 20 else ""
-        raise ChitrakarError(f"{script}: {len(problems)} problem(s){more}")
-    _say(f"{script}: ok ({report.programs} programs)")
-
-
-def _read_script(path: Path) -> str:
-    """A URScript file's text (non-ASCII bytes as U+FFFD, for the check to report), refusing
-    what is not a regular file (reading a FIFO would wait for a writer)."""
-    from ..errors import InputImageError
-
-    _regular_file(path)
-    try:
-        return path.read_bytes().decode("ascii", errors="replace")
-    except OSError as exc:
-        raise InputImageError(f"{path}: cannot read ({exc.strerror or exc})") from None
-
-
-#: The keys of a ``[gwrite.NAME]`` G-code profile that must be text.
-_GCODE_TEXT_KEYS = frozenset(
-    ("document_start", "segment_first", "segment", "line_end", "document_end", "unit", "info")
-)
-
-
-def _check_gcode_config(path: Path) -> None:
-    """Before the work: ``--gcode-config`` is a readable TOML file of ``[gwrite.NAME]`` tables."""
-    from ..errors import ConfigError
-    from ..machine.config import read_toml
-
-    data = read_toml(path, f"--gcode-config {path}")
-    profiles = data.get("gwrite")
-    if not isinstance(profiles, dict) or not profiles:
-        raise ConfigError(f"--gcode-config {path}: holds no [gwrite.NAME] profile")
-    for name, profile in profiles.items():
-        # the templates (and unit, info) are text; vpype-gcode's other settings, such as the
-        # packaged profiles' vertical_flip, may be true/false or numbers
-        if not isinstance(profile, dict) or not all(
-            isinstance(v, str) if k in _GCODE_TEXT_KEYS else isinstance(v, (str, bool, int, float))
-            for k, v in profile.items()
-        ):
-            raise ConfigError(
-                f"--gcode-config {path}: [gwrite.{name}] must be a table of text templates"
-            )
 
 
 @click.command()
@@ -304,13 +42,7 @@ def _check_gcode_config(path: Path) -> None:
     default=None,
     help="Dashboard server port [default: robot.dashboard_port, 29999].",
 )
-@click.option(
-    "-c",
-    "--config",
-    "config_path",
-    type=_Path(dir_okay=False, path_type=Path),
-    help="The configuration the script was planned with.",
-)
+@_config_option("The configuration the script was planned with.")
 @click.option(
     "--dry-run",
     is_flag=True,
@@ -437,21 +169,50 @@ def send(
 STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
 
 
-def _catch_ctrl_z(callback: Any) -> Any:
-    """Make Ctrl-Z (SIGTSTP) call ``callback()`` instead of suspending the process; returns
-    what :func:`_restore_ctrl_z` needs (nothing to do where there is no SIGTSTP: Windows)."""
+def _catch_stop_signals(
+    on_signal: Callable[[int, object], None], on_ctrl_z: Callable[[], None]
+) -> Callable[[], None]:
+    """Make STOP_SIGNALS call ``on_signal(signum, frame)`` and Ctrl-Z (SIGTSTP, where there is
+    one: not Windows) call ``on_ctrl_z()`` instead of suspending the process, in the main thread
+    (signals reach only that one); returns what puts the previous handlers back."""
     import signal
 
-    if not hasattr(signal, "SIGTSTP"):
+    previous: dict[int, Any] = {}
+    main = threading.current_thread() is threading.main_thread()
+    if main:
+        for name in STOP_SIGNALS:
+            number = getattr(signal, name, None)
+            if number is not None:
+                previous[number] = signal.signal(number, on_signal)
+    ctrl_z = getattr(signal, "SIGTSTP", None) if main else None
+    before_ctrl_z = None
+    if ctrl_z is not None:
+        before_ctrl_z = signal.signal(ctrl_z, lambda signum, frame: on_ctrl_z())
+
+    def restore() -> None:
+        if ctrl_z is not None:
+            signal.signal(ctrl_z, signal.SIG_DFL if before_ctrl_z is None else before_ctrl_z)
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+
+    return restore
+
+
+def _progress_bar(unit: str, total: int | None = None) -> Any:
+    """A tqdm bar on standard error (shown on a terminal only), or None with --quiet."""
+    if _VERBOSITY["level"] <= 0:
         return None
-    return signal.signal(signal.SIGTSTP, lambda signum, frame: callback())
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit=unit, file=sys.stderr, disable=None, leave=False)
 
 
-def _restore_ctrl_z(previous: Any) -> None:
-    import signal
-
-    if hasattr(signal, "SIGTSTP"):
-        signal.signal(signal.SIGTSTP, signal.SIG_DFL if previous is None else previous)
+def _close_bar(bar: Any) -> None:
+    if bar is not None:
+        try:
+            bar.close()
+        except OSError:
+            pass  # the terminal has gone
 
 
 def _send_session(
@@ -486,11 +247,7 @@ def _send_session(
         caught.append(signal.Signals(signum).name)
         control.stop()  # send_programs notices within 50 ms and sends stop
 
-    bar = None
-    if _VERBOSITY["level"] > 0:
-        from tqdm import tqdm
-
-        bar = tqdm(unit="move", file=sys.stderr, disable=None, leave=False)
+    bar = _progress_bar("move")
 
     def progress(p: Any) -> None:
         if bar is None:
@@ -505,14 +262,7 @@ def _send_session(
         except OSError:
             pass  # no terminal any more (SIGHUP): keep drawing until the signal stops it
 
-    previous: dict[int, Any] = {}
-    ctrl_z = None
-    if threading.current_thread() is threading.main_thread():
-        for name in STOP_SIGNALS:
-            number = getattr(signal, name, None)
-            if number is not None:
-                previous[number] = signal.signal(number, on_signal)
-        ctrl_z = _catch_ctrl_z(control.toggle)
+    restore_signals = _catch_stop_signals(on_signal, control.toggle)
     try:
         report, state = session.draw_session(
             programs,
@@ -526,15 +276,8 @@ def _send_session(
             on_progress=progress,
         )
     finally:
-        if threading.current_thread() is threading.main_thread():
-            _restore_ctrl_z(ctrl_z)
-        for number, handler in previous.items():
-            signal.signal(number, handler)
-        if bar is not None:
-            try:
-                bar.close()
-            except OSError:
-                pass
+        restore_signals()
+        _close_bar(bar)
     if report.stopped:
         what = caught[0] if caught else "a stop request"
         if report.programs:
@@ -560,20 +303,12 @@ def _send_session(
 @click.option(
     "--baud", type=click.IntRange(min=1), default=115_200, show_default=True, help="Baud rate."
 )
-@click.option(
-    "--gcode-profile",
-    default=None,
-    help="The dialect the file was written in: its pen-up command is sent after a stop "
+@_gcode_options(
+    "The dialect the file was written in: its pen-up command is sent after a stop "
     "[default: the one a file from `plan` names, else grbl_servo].",
+    "G-code profile file with more dialects.",
 )
-@click.option(
-    "--gcode-config",
-    type=_Path(dir_okay=False, path_type=Path),
-    help="G-code profile file with more dialects.",
-)
-@click.option(
-    "--timeout", type=SECONDS, default=5.0, show_default=True, help="Seconds to wait for answers."
-)
+@_timeout_option("Seconds to wait for answers.")
 @_verbosity
 def plot(
     gcode: Path,
@@ -608,7 +343,7 @@ def plot(
     if not lines:
         raise ChitrakarError(f"{gcode}: no G-code in it")
     if gcode_config is not None:
-        _check_gcode_config(gcode_config)
+        plotter.check_gcode_config(gcode_config)
     written = plotter.gcode_file_profile(text)
     if gcode_profile is not None and written is not None and gcode_profile != written:
         # the pen-up after a stop must be the file's: a servo's M3 S0 leaves a Z pen down
@@ -628,11 +363,7 @@ def plot(
         ) from None
     control = PlotControl()
     port = GrblPort(serial_port, baudrate=baud, timeout=timeout)
-    bar = None
-    if _VERBOSITY["level"] > 0:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(lines), unit="line", file=sys.stderr, disable=None, leave=False)
+    bar = _progress_bar("line", len(lines))
 
     def progress(done: int, total: int, status: Any) -> None:
         if bar is not None:
@@ -653,27 +384,13 @@ def plot(
         caught.append(signal.Signals(signum).name)
         control.stop()  # feed hold, reset at rest, pen up: then stream_gcode returns
 
-    previous: dict[int, Any] = {}
-    ctrl_z = None
-    if threading.current_thread() is threading.main_thread():
-        for name in STOP_SIGNALS:
-            number = getattr(signal, name, None)
-            if number is not None:
-                previous[number] = signal.signal(number, on_signal)
-        ctrl_z = _catch_ctrl_z(control.toggle)
+    restore_signals = _catch_stop_signals(on_signal, control.toggle)
     try:
         report = stream_gcode(port, lines, pen_up=pen_up, control=control, on_progress=progress)
     finally:
-        if threading.current_thread() is threading.main_thread():
-            _restore_ctrl_z(ctrl_z)
-        for number, handler in previous.items():
-            signal.signal(number, handler)
+        restore_signals()
         port.close()
-        if bar is not None:
-            try:
-                bar.close()
-            except OSError:
-                pass
+        _close_bar(bar)
     if report.stopped:
         raise DrawingInterrupted(
             f"drawing interrupted by {caught[0] if caught else 'a stop request'} after "
@@ -684,56 +401,3 @@ def plot(
         _say(f"done: {report.acknowledged:,} lines in {_minutes(report.seconds)} on {serial_port}")
     except OSError:
         pass  # the terminal has gone; the drawing is done
-
-
-@click.command("timing-study")
-@click.option(
-    "-o",
-    "--out",
-    "outdir",
-    type=_Path(file_okay=False, path_type=Path),
-    default=Path("out/timing-study"),
-    show_default=True,
-    help="Output directory.",
-)
-@click.option(
-    "-c",
-    "--config",
-    "config_path",
-    type=_Path(dir_okay=False, path_type=Path),
-    help="Motion limits to study [default: the packaged ones].",
-)
-@click.option(
-    "-d",
-    "--device",
-    default=None,
-    metavar="NAME",
-    help="Study this device's limits (ur5, axidraw-v3, grbl-servo, hp7475a, ...) "
-    "[default: [device] name].",
-)
-@_verbosity
-def timing_study(outdir: Path, config_path: Path | None, device: str | None) -> None:
-    """Reproduce the paper's drawing-time analysis with our planner (plot + JSON), for the
-    UR5 or a plotter's own limits."""
-    import json
-
-    from .._fileio import atomic_write
-    from ..machine.config import load_config
-    from ..study import run_study, study_figure
-
-    config = load_config(config_path, device={"name": device} if device else {})
-    result = run_study(
-        config, on_step=lambda n: _say(f"portrait with {n:,} points", err=True, level=2)
-    )
-    png = study_figure(result)
-    atomic_write(outdir / "timing-study.png", lambda f: f.write(png))
-    doc = json.dumps(result.to_json(), indent=1)
-    atomic_write(outdir / "timing-study.json", lambda f: f.write(doc.encode()))
-    m, c = result.point_fits["planned"]
-    ms, cs = result.point_fits["stop_and_go"]
-    _say(
-        f"{result.device}: 10,000 points at <= 10 mm strokes: planned {m * 10000 + c:.1f} min, "
-        "stop-and-go "
-        f"{ms * 10000 + cs:.1f} min (paper: 27 min, UR5) -> {outdir}/timing-study.png, "
-        "timing-study.json"
-    )

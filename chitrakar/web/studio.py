@@ -13,7 +13,8 @@ from typing import Annotated, Any
 from fastapi import Depends, Request
 
 from ..errors import ConfigError, ParameterError
-from ..machine.config import DrawingConfig, device_presets, load_config
+from ..machine.config import DrawingConfig, device_presets
+from ..machine.request import DrawingRequest, request_config
 from .forms import DrawingSetup
 from .robot import PlanCache, PlannedDrawing, RobotSender
 from .store import JobStore
@@ -59,10 +60,9 @@ class Studio:
             if len(self.device_plans) >= DEVICE_PLANS_KEPT:
                 self.device_plans.pop(next(iter(self.device_plans)))
             try:
-                chosen = load_config(
+                chosen = request_config(
+                    DrawingRequest(device=key[0], paper=paper, orientation=orientation),
                     self.config_path,
-                    device={"name": key[0]},
-                    paper={"size": key[1], "orientation": key[2]},
                 )
             except ConfigError as exc:
                 # the server's own file was read at start: what fails here is the request's
