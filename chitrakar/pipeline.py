@@ -211,7 +211,7 @@ def make_portrait(
     Parameters
     ----------
     source : str or Photo
-        A photo path, ``sample:NAME``, or an already loaded :class:`~chitrakar.capture.Photo`.
+        A photo path, ``sample:NAME``, or an already loaded :class:`~chitrakar.photo.capture.Photo`.
     params : PortraitParams, optional
         Defaults to ``PortraitParams()``; a missing seed is drawn and recorded.
     on_stage : callable, optional

@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> None:
 def quiet_pillow_bomb_warning() -> None:
     """Silence Pillow's process-wide decompression-bomb warning (for an application's start).
 
-    :mod:`chitrakar.capture` refuses every photo above its own per-call limit, which is below
+    :mod:`chitrakar.photo.capture` refuses every photo above its own per-call limit, which is below
     Pillow's, so the warning would only add two lines of noise above that one-line error.
     """
     import warnings

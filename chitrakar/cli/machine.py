@@ -226,9 +226,10 @@ def _send_session(
     state_file: Path | None,
     resume_command: str,
 ) -> Any:
-    """Run :func:`chitrakar.session.draw_session` with a progress bar over the moves,
+    """Run :func:`chitrakar.devices.session.draw_session` with a progress bar over the moves,
     Ctrl-Z as pause / play, and any of STOP_SIGNALS as stop (the robot first, then the pen
-    lifted where it stands). ``resume`` is False, or the :class:`session.Resumption` to send.
+    lifted where it stands). ``resume`` is False, or the
+    :class:`~chitrakar.devices.session.Resumption` to send.
 
     Raises
     ------

@@ -1,7 +1,7 @@
 """Compiled (numba) kernels of the light stage modules, imported only when they run.
 
-Keeping them here lets :mod:`chitrakar.curve.stipple` be imported (its options, :func:`darkness`)
-without loading numba.
+Keeping them here lets :mod:`chitrakar.curve.stipple` be imported (its options,
+:func:`~chitrakar.curve.stipple.darkness`) without loading numba.
 """
 
 from __future__ import annotations

@@ -38,12 +38,14 @@ class ScratchReport:
         Edges whose run over the background is longer than ``threshold_px`` (left after
         the repair).
     threshold_px : float
-        :data:`SCRATCH_SHARE` of the long side.
+        :data:`~chitrakar.curve.scratch.SCRATCH_SHARE` of the long side.
     repaired : int
-        Moves :func:`repair_scratches` applied to take edges off the background.
+        Moves :func:`~chitrakar.curve.scratch.repair_scratches` applied to take edges off the
+        background.
     polished : bool
         False when the repaired tour was kept without the final local search
-        (:func:`clear_scratches`): it then has a few long edges on the person.
+        (:func:`~chitrakar.curve.scratch.clear_scratches`): it then has a few long edges on the
+        person.
     """
 
     longest_edge_px: float

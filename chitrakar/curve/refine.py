@@ -53,7 +53,7 @@ def refine_vertices(
         The curve in tour order (``(x, y)`` pixels).
     density : (H, W) float ndarray
         Stipple density; the line a tour lays per unit area is proportional to its square
-        root (:func:`chitrakar.stipple.line_density`), which is the target here.
+        root (:func:`chitrakar.curve.stipple.line_density`), which is the target here.
     rounds : int
         Rounds of moves (0: the vertices as they are).
     person : (H, W) bool ndarray, optional

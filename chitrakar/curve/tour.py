@@ -8,7 +8,7 @@ lengths (as some TSP-art tools do) is wrong and leaves crossings.
 
 The quality solver ``lk`` follows Helsgaun's LKH where it counts: candidates by alpha-nearness
 after a short Held-Karp ascent (:func:`alpha_neighbour_lists`), a first descent by chained
-sequential 4-opt moves (:mod:`chitrakar._kopt`), then kicks repaired with Lin-Kernighan flip
+sequential 4-opt moves (:mod:`chitrakar.curve._kopt`), then kicks repaired with Lin-Kernighan flip
 chains.
 """
 

@@ -347,7 +347,8 @@ class JobStore:
         return self.get(job_id)
 
     def choose(self, job_id: str, index: int) -> dict[str, Any]:
-        """Mark variant ``index`` as the chosen one (:func:`pick_variant`); returns the job."""
+        """Mark variant ``index`` as the chosen one
+        (:func:`~chitrakar.output.variants_file.pick_variant`); returns the job."""
         from ..output.variants_file import pick_variant
 
         folder = self.folder(job_id)
