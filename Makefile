@@ -9,7 +9,7 @@ FULL_VENV ?= .venv-full
 FULL_BIN := $(FULL_VENV)/bin
 FULL_STAMP := $(FULL_VENV)/.installed
 
-.PHONY: install demo lint format test test-full bench serve clean
+.PHONY: install demo lint format test test-fast test-full bench serve clean
 
 install: $(STAMP)
 
@@ -42,6 +42,11 @@ format: $(STAMP)
 test: lint
 	$(BIN)/chitrakar warm --all --quiet
 	$(BIN)/python -m pytest -q
+
+# the edit loop (at most a minute): no browser, no chitrakar processes, nothing slow; no lint
+test-fast: $(STAMP)
+	$(BIN)/chitrakar warm --all --quiet
+	$(BIN)/python -m pytest -q -m "not browser and not subprocess and not slow"
 
 $(FULL_STAMP): pyproject.toml
 	$(PYTHON) -m venv $(FULL_VENV)

@@ -1,13 +1,63 @@
-"""Shared fixtures: small real photos from installed packages, written in several formats."""
+"""Shared fixtures: small real photos from installed packages, written in several formats; the
+CLI run in-process (``cli``); the fake UR controller and the fake GRBL (``make_fake_ur``,
+``make_fake_grbl``), closed after the test.
+
+Markers (registered in pyproject.toml): ``browser`` (a real Chromium), ``subprocess`` (spawns
+``chitrakar`` or a Python that imports it), ``slow`` (more than a few seconds here); ``make
+test-fast`` leaves all three out.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 import skimage.data
+from _harness import run_cli
+from fake_grbl import FakeGrbl
+from fake_ur import FakeUR
 from PIL import Image
+
+CliRun = Callable[[Sequence[str]], tuple[int, str, str]]
+
+
+@pytest.fixture
+def cli(capsys: pytest.CaptureFixture[str]) -> CliRun:
+    """``cli(["plan", ...])`` runs chitrakar in this process: (exit status, stdout, stderr)."""
+    return lambda args: run_cli(args, capsys)
+
+
+@pytest.fixture
+def make_fake_ur() -> Iterator[Callable[..., FakeUR]]:
+    """``make_fake_ur(**options)``: a :class:`fake_ur.FakeUR` on 127.0.0.1, closed after the
+    test (a test may make several, and close one itself)."""
+    fakes: list[FakeUR] = []
+
+    def make(**kwargs: Any) -> FakeUR:
+        fakes.append(FakeUR(**kwargs))
+        return fakes[-1]
+
+    yield make
+    for fake in fakes:
+        fake.close()
+
+
+@pytest.fixture
+def make_fake_grbl() -> Iterator[Callable[..., FakeGrbl]]:
+    """``make_fake_grbl(**options)``: a :class:`fake_grbl.FakeGrbl` on a pty, closed after the
+    test."""
+    fakes: list[FakeGrbl] = []
+
+    def make(**kwargs: Any) -> FakeGrbl:
+        fakes.append(FakeGrbl(**kwargs))
+        return fakes[-1]
+
+    yield make
+    for fake in fakes:
+        fake.close()
 
 
 @pytest.fixture(scope="session")

@@ -6,6 +6,11 @@ bytes (``?``, ``!``, ``~``, ``0x18``) are picked out of the stream at once, as G
 lines go into a 128-byte receive buffer (overflowing it is recorded as a protocol failure)
 and are "executed" one every ``line_time`` seconds, each answered ``ok`` (or ``error:N`` for
 a line in ``errors``). A feed hold stops executing (and so answering) until ``~``.
+
+What it saw, for tests to wait on (``_harness.wait_until``): ``received`` (the lines executed),
+``status_queries`` (``?`` answered), ``holds`` / ``resumes`` / ``resets``, and the events
+``hold_at_rest`` (a status report said ``Hold:0``: the hold has brought the machine to rest;
+cleared by the resume) and ``lifted`` (a pen-up line was executed).
 """
 
 from __future__ import annotations
@@ -42,6 +47,9 @@ class FakeGrbl:
         self.resumes = 0
         self.max_buffer = 0
         self.alarm = False
+        self.status_queries = 0
+        self.hold_at_rest = threading.Event()
+        self.lifted = threading.Event()
         self._rx = bytearray()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -58,6 +66,8 @@ class FakeGrbl:
                 self.hold_since is not None and time.monotonic() - self.hold_since > self.hold_delay
             )
             sub = ":0" if done else ":1"
+            if done:
+                self.hold_at_rest.set()
         return f"<{self.state}{sub}|MPos:0.000,0.000,0.000|Bf:15,{128 - len(self._rx)}|FS:0,0>"
 
     def _pen(self, line: str) -> None:
@@ -65,6 +75,7 @@ class FakeGrbl:
             self.pen_down = True
         elif line in ("M3 S0", "G0 Z5", "M5"):
             self.pen_down = False
+            self.lifted.set()
 
     def _run(self) -> None:
         import select
@@ -81,6 +92,7 @@ class FakeGrbl:
                     char = bytes([byte])
                     if char == b"?":
                         self._send(self._status())
+                        self.status_queries += 1
                     elif char == b"!":
                         if self.state in ("Run", "Idle"):
                             self.state, self.hold_since = "Hold", time.monotonic()
@@ -88,6 +100,7 @@ class FakeGrbl:
                     elif char == b"~":
                         if self.state == "Hold":
                             self.state, self.hold_since = "Run", None
+                            self.hold_at_rest.clear()
                             self.resumes += 1
                     elif char == b"\x18":
                         self.resets += 1
@@ -132,6 +145,8 @@ class FakeGrbl:
                 self.state = "Idle"  # the planner ran dry: the motion has ended
 
     def close(self) -> None:
+        if self._stop.is_set():
+            return  # closed already (by the test, then by the fixture)
         self._stop.set()
         self._thread.join(timeout=2)
         os.close(self.master)

@@ -3,6 +3,10 @@
 Real sockets on ephemeral ports, one thread per connection. A program is "received" when the
 bytes on a secondary connection end with ``end\\n``; it then runs for ``run_polls`` dashboard
 ``programState`` queries (polls, not wall time, so the tests are deterministic) and stops.
+
+What it saw, for tests to wait on (``_harness.wait_until``): ``programs``, ``commands``,
+``connections``, ``polls`` (of the running program), and the events ``program_arrived`` (set
+by each program) and ``stop_received`` (a dashboard ``stop``).
 """
 
 from __future__ import annotations
@@ -144,6 +148,8 @@ class FakeUR:
         self.connections: list[bytes] = []  # every byte of each closed secondary connection
         self.commands: list[str] = []
         self.early_bytes = False
+        self.program_arrived = threading.Event()
+        self.stop_received = threading.Event()
         self.lock = threading.Lock()
         self._changed = threading.Condition(self.lock)
         self._closing = threading.Event()
@@ -228,6 +234,7 @@ class FakeUR:
             index = len(self.programs)
             self.state_at_arrival.append(self.state)
             self.programs.append(received)
+            self.program_arrived.set()
             self._current = conn
             self._poses = [
                 tuple(float(v) for v in m.split(b",")[:3])  # type: ignore[misc]
@@ -293,6 +300,7 @@ class FakeUR:
                     return "Starting program"
                 return "Failed to execute: play"
             if command == "stop":
+                self.stop_received.set()
                 if self.state in ("PLAYING", "PAUSED"):
                     self.state = "STOPPED"
                     return "Stopped"

@@ -118,6 +118,7 @@ def test_size_resamples_up_as_well_as_down(tmp_path: Path, astronaut: np.ndarray
     assert np.abs(down.rgb.mean(axis=(0, 1)) - astronaut.mean(axis=(0, 1)) / 255).max() < 0.01
 
 
+@pytest.mark.subprocess
 def test_modes_are_reduced_before_floats(tmp_path: Path) -> None:
     grey16 = (np.linspace(0, 65535, 400 * 300).reshape(300, 400)).astype(np.uint16)
     Image.fromarray(grey16).save(tmp_path / "g16.png")

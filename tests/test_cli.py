@@ -4,21 +4,16 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from _harness import process_ended, wait_until
+from _harness import run_cli as run
 from PIL import Image
 
 from chitrakar._version import __version__
 from chitrakar.cli import main
-
-
-def run(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    with pytest.raises(SystemExit) as exit_info:
-        main(args)
-        raise SystemExit(0)
-    out, err = capsys.readouterr()
-    return int(exit_info.value.code or 0), out, err
 
 
 def test_version_and_help(capsys: pytest.CaptureFixture[str]) -> None:
@@ -171,6 +166,7 @@ def test_no_person_suggests_segmenter_none(
     assert code == 0, err
 
 
+@pytest.mark.subprocess
 def test_real_entry_point_has_no_traceback(tmp_path: Path) -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "chitrakar", "portrait", str(tmp_path / "missing.png")],
@@ -194,6 +190,7 @@ def test_cli_and_pipeline_load_without_numba() -> None:
     assert out.stdout.strip() == "[]"
 
 
+@pytest.mark.subprocess
 def test_the_command_line_starts_without_numpy() -> None:
     # `chitrakar --help`, a typo, `chitrakar check` answer in a tenth of a second: each command
     # imports what it needs when it runs
@@ -297,6 +294,7 @@ def test_plan_to_stdout_from_stdin(
     assert code == 0 and out.startswith("<?xml") and err == ""
 
 
+@pytest.mark.subprocess
 def test_plan_svg_through_a_pipe_into_vpype(curve_json: Path) -> None:
     import subprocess
     import sys
@@ -343,16 +341,14 @@ def test_plan_errors(curve_json: Path, tmp_path: Path, capsys: pytest.CaptureFix
 
 
 def test_send_to_a_loopback_controller(
-    curve_json: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    curve_json: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], make_fake_ur: Any
 ) -> None:
-    from fake_ur import FakeUR
-
     from chitrakar.machine.urscript import split_programs
 
     script = tmp_path / "dry.script"
     code, _, err = run(["plan", str(curve_json), "--dry-run", "-o", str(script)], capsys)
     assert code == 0, err
-    fake = FakeUR(run_polls=1)
+    fake = make_fake_ur(run_polls=1)
     try:
         args = [
             "send",
@@ -374,7 +370,7 @@ def test_send_to_a_loopback_controller(
         assert sent == split_programs(script.read_text())
     finally:
         fake.close()
-    protective = FakeUR(run_polls=5, protective_stop=(1, 2))
+    protective = make_fake_ur(run_polls=5, protective_stop=(1, 2))
     try:
         args[5], args[7] = str(protective.secondary_port), str(protective.dashboard_port)
         code, _, err = run(args, capsys)
@@ -385,11 +381,9 @@ def test_send_to_a_loopback_controller(
 
 
 def test_send_is_a_session_that_resumes_after_a_protective_stop(
-    curve_json: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    curve_json: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], make_fake_ur: Any
 ) -> None:
     import json
-
-    from fake_ur import FakeUR
 
     from chitrakar.machine.urscript import split_programs
 
@@ -397,7 +391,7 @@ def test_send_is_a_session_that_resumes_after_a_protective_stop(
     code, _, err = run(["plan", str(curve_json), "-o", str(script)], capsys)
     assert code == 0, err
     programs = split_programs(script.read_text())
-    fake = FakeUR(run_polls=3, protective_stop=(1, 2))
+    fake = make_fake_ur(run_polls=3, protective_stop=(1, 2))
     base = ["send", str(script), "--host", "127.0.0.1", "--poll-interval", "0.02"]
     try:
         ports = ["--port", str(fake.secondary_port), "--dashboard-port", str(fake.dashboard_port)]
@@ -408,7 +402,7 @@ def test_send_is_a_session_that_resumes_after_a_protective_stop(
     state = json.loads((tmp_path / "draw.script.session.json").read_text())
     assert state["status"] == "failed" and state["completed"] == 1
     assert state["acknowledged"] == 1000  # the end of the first program
-    fake = FakeUR(run_polls=1)
+    fake = make_fake_ur(run_polls=1)
     try:
         ports = ["--port", str(fake.secondary_port), "--dashboard-port", str(fake.dashboard_port)]
         code, out, err = run([*base, *ports, "--resume"], capsys)
@@ -613,10 +607,8 @@ def test_summary_and_curve_json_say_when_the_region_is_grown_from_the_face(
 
 
 def test_plot_streams_gcode_to_a_grbl_on_a_pty(
-    curve_json: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    curve_json: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], make_fake_grbl: Any
 ) -> None:
-    from fake_grbl import FakeGrbl
-
     from chitrakar.devices.grbl import gcode_lines
 
     target = tmp_path / "draw.gcode"
@@ -625,7 +617,7 @@ def test_plot_streams_gcode_to_a_grbl_on_a_pty(
     )
     assert code == 0, err
     lines = gcode_lines(target.read_text())
-    fake = FakeGrbl(line_time=0.0)
+    fake = make_fake_grbl(line_time=0.0)
     try:
         code, out, err = run(["plot", str(target), "--port", fake.port], capsys)
         assert code == 0, err
@@ -669,39 +661,33 @@ def test_plot_streams_gcode_to_a_grbl_on_a_pty(
     assert code == 2 and "--baud" in err  # a usage mistake, before any port is opened
 
 
+@pytest.mark.subprocess
 def test_plot_ctrl_z_holds_and_ctrl_c_stops_with_the_pen_up(
-    curve_json: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    curve_json: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], make_fake_grbl: Any
 ) -> None:
     import signal
     import subprocess
     import sys
-    import time
-    from collections.abc import Callable
-
-    from fake_grbl import FakeGrbl
 
     target = tmp_path / "draw.gcode"
     code, _, err = run(["plan", str(curve_json), "-f", "gcode", "-o", str(target)], capsys)
     assert code == 0, err
-    fake = FakeGrbl(line_time=0.002)  # about 6 s for the whole file
+    fake = make_fake_grbl(line_time=0.002)  # about 6 s for the whole file
     try:
         command = [sys.executable, "-m", "chitrakar", "plot", str(target), "--port", fake.port]
         proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
-        def wait_for(condition: Callable[[], bool], timeout: float = 20.0) -> None:
-            deadline = time.monotonic() + timeout
-            while not condition() and time.monotonic() < deadline:
-                time.sleep(0.02)
-            assert condition()
-
-        wait_for(lambda: len(fake.received) > 100)
+        ended = process_ended(proc)
+        wait_until(lambda: len(fake.received) > 100, 20, "100 lines plotted", unless=ended)
         proc.send_signal(signal.SIGTSTP)  # Ctrl-Z: a feed hold, the process goes on
-        wait_for(lambda: fake.holds == 1 and fake.state == "Hold")
-        held = len(fake.received)
-        time.sleep(0.3)
-        assert len(fake.received) == held and proc.poll() is None
+        wait_until(fake.hold_at_rest.is_set, 20, "the hold at rest", unless=ended)
+        held, asked = len(fake.received), fake.status_queries
+        wait_until(lambda: fake.status_queries > asked, 20, "a status query in the hold")
+        assert len(fake.received) == held and proc.poll() is None and fake.holds == 1
         proc.send_signal(signal.SIGTSTP)  # again: resume
-        wait_for(lambda: fake.resumes == 1 and len(fake.received) > held + 50)
+        wait_until(
+            lambda: fake.resumes == 1 and len(fake.received) > held + 50, 20, "50 lines resumed"
+        )
         proc.send_signal(signal.SIGINT)  # Ctrl-C: hold, reset at rest, pen up
         _, stderr = proc.communicate(timeout=30)
         assert proc.returncode == 4, stderr  # a drawing interrupted (and stopped)
@@ -714,22 +700,20 @@ def test_plot_ctrl_z_holds_and_ctrl_c_stops_with_the_pen_up(
         fake.close()
 
 
+@pytest.mark.subprocess
 def test_send_ctrl_c_stops_lifts_the_pen_and_resumes(
-    curve_json: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    curve_json: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], make_fake_ur: Any
 ) -> None:
     import json
     import shlex
     import signal
     import subprocess
     import sys
-    import time
-
-    from fake_ur import FakeUR
 
     script = tmp_path / "draw.script"
     code, _, err = run(["plan", str(curve_json), "-o", str(script)], capsys)
     assert code == 0, err
-    fake = FakeUR(run_polls=5, program_polls={1: 10**9}, stream_state=True, stream_poses=True)
+    fake = make_fake_ur(run_polls=5, program_polls={1: 10**9}, stream_state=True, stream_poses=True)
     try:
         ports = ["--port", str(fake.secondary_port), "--dashboard-port", str(fake.dashboard_port)]
         command = [sys.executable, "-m", "chitrakar", "send", str(script), "--host", "127.0.0.1"]
@@ -738,10 +722,12 @@ def test_send_ctrl_c_stops_lifts_the_pen_and_resumes(
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
         )
-        deadline = time.monotonic() + 30
-        while len(fake.programs) < 2 and time.monotonic() < deadline:
-            time.sleep(0.02)
-        time.sleep(0.3)
+        wait_until(
+            lambda: len(fake.programs) >= 2 and fake.polls >= 10,
+            30,
+            "the second program, polled 10 times",
+            unless=process_ended(proc),
+        )
         proc.send_signal(signal.SIGINT)
         _, stderr = proc.communicate(timeout=30)
         assert proc.returncode == 4, stderr  # a drawing interrupted (and stopped)
@@ -761,7 +747,7 @@ def test_send_ctrl_c_stops_lifts_the_pen_and_resumes(
     assert state["status"] == "stopped" and state["completed"] == 1
     k = state["acknowledged"]
     assert k >= 1000  # the first program, and whatever of the second the arm was seen at
-    fake = FakeUR(run_polls=1)
+    fake = make_fake_ur(run_polls=1)
     try:
         ports = ["--port", str(fake.secondary_port), "--dashboard-port", str(fake.dashboard_port)]
         code, _, err = run([*command[3:], *ports, "--resume", "--poll-interval", "0.02"], capsys)

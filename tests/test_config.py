@@ -53,6 +53,7 @@ def test_a_quoted_number_is_said_to_be_quoted(tmp_path: Path) -> None:
         config.load_config(path)
 
 
+@pytest.mark.subprocess
 def test_lengths_are_vpypes() -> None:
     import json
     import subprocess

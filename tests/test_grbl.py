@@ -4,10 +4,11 @@ import os
 import re
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable
 
 import numpy as np
 import pytest
+from _harness import wait_until
 from fake_grbl import FakeGrbl
 
 from chitrakar.devices import grbl
@@ -25,10 +26,8 @@ def _gcode(n: int = 300) -> list[str]:
 
 
 @pytest.fixture()
-def fake() -> Iterator[FakeGrbl]:
-    device = FakeGrbl()
-    yield device
-    device.close()
+def fake(make_fake_grbl: Callable[..., FakeGrbl]) -> FakeGrbl:
+    return make_fake_grbl()
 
 
 def _port(fake: FakeGrbl) -> grbl.GrblPort:
@@ -86,12 +85,15 @@ def test_feed_hold_and_resume(fake: FakeGrbl) -> None:
     during: list[int] = []
 
     def hold_for_a_while() -> None:
-        time.sleep(0.15)  # let the hold complete
-        during.append(len(fake.received))
-        time.sleep(0.3)
-        during.append(len(fake.received))
-        assert fake.state == "Hold" and control.paused
-        control.resume()
+        try:
+            wait_until(fake.hold_at_rest.is_set, 10, "the hold to bring the machine to rest")
+            during.append(len(fake.received))
+            asked = fake.status_queries  # the streamer asks on through the hold
+            wait_until(lambda: fake.status_queries >= asked + 5, 10, "5 status reports held")
+            during.append(len(fake.received))
+            assert fake.state == "Hold" and control.paused
+        finally:
+            control.resume()  # a failure above fails the test below, not hangs it
 
     def progress(done: int, total: int, status: grbl.Status | None) -> None:
         if done == 100 and not during and fake.holds == 0:

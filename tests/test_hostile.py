@@ -354,6 +354,7 @@ def test_cli_reports_a_lost_dashboard_with_exit_status_3(
 # --- 4. SIGTERM and SIGHUP stop the robot ------------------------------------------------------
 
 
+@pytest.mark.subprocess
 @pytest.mark.parametrize("signame", ["SIGTERM", "SIGHUP"])
 def test_signals_to_send_stop_the_robot(
     work: dict[str, Path], make_fake: Any, signame: str

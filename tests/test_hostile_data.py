@@ -133,6 +133,7 @@ def rerun_after_pictures(
     return out, before, proc
 
 
+@pytest.mark.subprocess
 def test_sigkill_after_the_pictures_leaves_the_previous_run_whole(
     first_run: tuple[Path, dict[str, bytes]], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -147,6 +148,7 @@ def test_sigkill_after_the_pictures_leaves_the_previous_run_whole(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["me"]
 
 
+@pytest.mark.subprocess
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP], ids=["SIGTERM", "SIGHUP"])
 def test_sigterm_or_sighup_cleans_up_like_ctrl_c(
     signum: int, first_run: tuple[Path, dict[str, bytes]], tmp_path: Path
@@ -165,6 +167,7 @@ def test_sigterm_or_sighup_cleans_up_like_ctrl_c(
     assert not any(alive(p) for p in helpers)
 
 
+@pytest.mark.subprocess
 def test_a_full_disk_fails_cleanly_and_keeps_the_previous_run(
     first_run: tuple[Path, dict[str, bytes]], tmp_path: Path
 ) -> None:
@@ -196,6 +199,7 @@ def test_a_second_run_into_a_busy_folder_is_refused_at_once(
     assert not out.exists()
 
 
+@pytest.mark.subprocess
 def test_two_runs_into_one_folder_never_mix(tmp_path: Path) -> None:
     out = tmp_path / "me"
     procs = [chitrakar("portrait", *SMALL, "-o", str(out), "-s", str(s)) for s in (5, 6)]
@@ -207,6 +211,7 @@ def test_two_runs_into_one_folder_never_mix(tmp_path: Path) -> None:
     assert consistent(out) in (5, 6)
 
 
+@pytest.mark.subprocess
 def test_an_interrupted_variants_rerun_keeps_variants_json_true(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -273,6 +278,7 @@ def alive(pid: int) -> bool:
     return state not in ("Z", "X")
 
 
+@pytest.mark.subprocess
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
 @pytest.mark.parametrize(
     ("extra", "helpers"),
@@ -297,6 +303,7 @@ def test_helpers_die_with_a_killed_portrait(extra: list[str], helpers: int, tmp_
     assert not reader.is_alive()
 
 
+@pytest.mark.subprocess
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
 def test_job_processes_die_with_a_killed_server(tmp_path: Path, astronaut_png: Path) -> None:
     import urllib.request
@@ -594,6 +601,7 @@ def test_half_sent_requests_are_timed_out(live_server: int) -> None:
     assert answer.startswith(b"HTTP/1.1 200")  # a whole request is served as before
 
 
+@pytest.mark.subprocess
 def test_serve_refuses_an_empty_host_and_no_jobs(tmp_path: Path) -> None:
     from chitrakar.web import open_server
 

@@ -243,6 +243,7 @@ def test_needs_torch_only_when_used(monkeypatch: pytest.MonkeyPatch) -> None:
         maskrcnn.cached_weights_path()
 
 
+@pytest.mark.subprocess
 def test_module_imports_without_torch() -> None:
     code = (
         "import sys; sys.modules['torch'] = sys.modules['torchvision'] = None; "

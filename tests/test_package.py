@@ -49,6 +49,7 @@ def test_an_unknown_name_is_an_attribute_error() -> None:
     assert not hasattr(chitrakar, "tour")  # the modules stay in their subpackages
 
 
+@pytest.mark.subprocess
 def test_import_chitrakar_alone_loads_no_numpy_nor_numba() -> None:
     loaded = _in_fresh_python(
         "import json, sys, chitrakar; "
@@ -57,6 +58,7 @@ def test_import_chitrakar_alone_loads_no_numpy_nor_numba() -> None:
     assert loaded == []
 
 
+@pytest.mark.subprocess
 def test_a_front_door_is_imported_on_first_use() -> None:
     loaded = _in_fresh_python(
         "import json, sys, chitrakar; before = 'chitrakar.pipeline' in sys.modules; "

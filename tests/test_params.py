@@ -185,6 +185,7 @@ def test_the_stages_take_their_vocabularies_from_the_table() -> None:
     )
 
 
+@pytest.mark.subprocess
 def test_params_is_a_leaf() -> None:
     tree = ast.parse(Path(params.__file__).read_text())
     imported = set()

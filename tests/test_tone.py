@@ -110,6 +110,7 @@ def test_adjust_levels() -> None:
         tone.adjust_levels(ramp, black=0.9, white=0.1)
 
 
+@pytest.mark.subprocess
 def test_cat_greyscale_is_the_same_bits_whatever_blas_threads_it_has() -> None:
     # BLAS splits a long dot product by its thread count: the illuminant's weighted mean was
     # one (w @ flat), so the tone's last bits, and with them the curve of a seed, followed the

@@ -153,6 +153,7 @@ def test_a_second_compiler_waits_for_the_first(tmp_path: Path) -> None:
     assert holder.exitcode == 0
 
 
+@pytest.mark.subprocess
 def test_warm_up_loads_every_kernel_a_real_run_calls(tmp_path: Path) -> None:
     """After :func:`warm.warm`, a portrait compiles (or loads) no kernel of its own."""
     script = textwrap.dedent(

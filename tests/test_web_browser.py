@@ -7,12 +7,12 @@ import contextlib
 import os
 import re
 import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
+from _harness import wait_until
 from fake_ur import FakeUR
 from PIL import Image
 
@@ -34,10 +34,13 @@ CHROMIUM_ARGS = [
     "--disable-sync",
 ]
 
-pytestmark = pytest.mark.skipif(
-    not CHROMIUM.exists(),
-    reason="needs Debian's Chromium at /usr/bin/chromium (apt-get install chromium)",
-)
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(
+        not CHROMIUM.exists(),
+        reason="needs Debian's Chromium at /usr/bin/chromium (apt-get install chromium)",
+    ),
+]
 sync_api = pytest.importorskip(
     "playwright.sync_api", reason="needs the playwright Python package (pip install playwright)"
 )
@@ -70,9 +73,9 @@ def serving(data_dir: Path, **options: Any) -> Iterator[Any]:
     bound = open_server("127.0.0.1", 0, data_dir, **options)
     thread = threading.Thread(target=bound.run, name="studio", daemon=True)
     thread.start()
-    deadline = time.monotonic() + 10
-    while not bound.server.started and thread.is_alive() and time.monotonic() < deadline:
-        time.sleep(0.02)
+    wait_until(
+        lambda: bound.server.started or not thread.is_alive(), 10, "the Studio server to start"
+    )
     assert bound.server.started, "the server did not start"
     try:
         yield bound
@@ -83,11 +86,9 @@ def serving(data_dir: Path, **options: Any) -> Iterator[Any]:
 
 
 @pytest.fixture
-def robot(tmp_path: Path) -> Iterator[FakeUR]:
+def robot(make_fake_ur: Any) -> FakeUR:
     """A loopback stand-in for the UR controller whose first program runs until stopped."""
-    fake = FakeUR(run_polls=2, program_polls={0: 10**9})
-    yield fake
-    fake.close()
+    return make_fake_ur(run_polls=2, program_polls={0: 10**9})  # type: ignore[no-any-return]
 
 
 @pytest.fixture

@@ -72,6 +72,7 @@ def test_close_stops_an_idle_helper_and_the_switch_turns_it_off(
     assert worker.start() is None
 
 
+@pytest.mark.subprocess
 def test_the_cli_run_with_and_without_the_helper_is_the_same(tmp_path) -> None:  # type: ignore[no-untyped-def]
     import json
     import subprocess
