@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from _harness import process_ended, wait_until
+from _harness import run_cli as run
 from fake_ur import FakeUR
 
 from chitrakar.cli import main
@@ -34,14 +36,6 @@ from chitrakar.machine.urscript import inspect_script, split_programs
 FAST = {"timeout": 1.0, "poll_interval": 0.01, "start_timeout": 0.5}
 # commands a watcher may send; anything else (play, unlock protective stop, ...) acts on the robot
 QUERIES = {"programState", "safetystatus", "safetymode", "robotmode"}
-
-
-def run(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    with pytest.raises(SystemExit) as exit_info:
-        main(args)
-        raise SystemExit(0)
-    out, err = capsys.readouterr()
-    return int(exit_info.value.code or 0), out, err
 
 
 def one_line_error(err: str) -> str:
@@ -371,10 +365,7 @@ def test_signals_to_send_stop_the_robot(
         env=env,
     )
     try:
-        deadline = time.monotonic() + 60
-        while not fake.programs and time.monotonic() < deadline and proc.poll() is None:
-            time.sleep(0.02)
-        assert fake.programs, "the program never arrived"
+        wait_until(fake.program_arrived.is_set, 60, "the program", unless=process_ended(proc))
         assert fake.state == "PLAYING"
         proc.send_signal(getattr(signal, signame))
         _, err = proc.communicate(timeout=30)
@@ -637,9 +628,7 @@ def test_ctrl_c_in_send_stops_and_exits_4(
     def ctrl_c_once_drawing() -> None:
         # the handlers are in place once a program has arrived (after 30 s: press anyway,
         # so that a regression fails instead of drawing for hours)
-        deadline = time.monotonic() + 30
-        while not fake.programs and time.monotonic() < deadline and not done.wait(0.01):
-            pass
+        fake.program_arrived.wait(30)
         if not done.is_set():
             os.kill(os.getpid(), signal.SIGINT)
 
@@ -649,6 +638,7 @@ def test_ctrl_c_in_send_stops_and_exits_4(
         code, _, err = run(send_args(work["real"], fake, work["config"]), capsys)
     finally:
         done.set()
+        fake.program_arrived.set()  # a run that ended with no program: the presser need not wait
         presser.join(5)
     assert code == 4 and "interrupted by SIGINT" in err.strip().splitlines()[-1]
     assert "stop" in fake.commands and fake.state == "STOPPED"

@@ -24,8 +24,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+from _harness import process_ended, wait_until
+from _harness import run_cli as run
 from PIL import Image
-from test_cli import run
 
 from chitrakar.cli import main
 from chitrakar.errors import ChitrakarError, OutputError
@@ -64,18 +65,19 @@ def consistent(folder: Path) -> int:
     return int(doc["seed"])
 
 
-def wait_for(
-    condition: Callable[[], bool],
-    timeout: float,
-    what: str,
-    proc: subprocess.Popen[bytes] | None = None,
-) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        if proc is not None and proc.poll() is not None:
-            pytest.fail(f"the run ended before {what}: {proc.communicate()[1].decode()}")
-        time.sleep(0.005)
+def cpu_seconds(pid: int) -> float:
+    """The CPU time process ``pid`` has used (user and system), or infinity once it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()
+    except (FileNotFoundError, ProcessLookupError):
+        return float("inf")
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def at_work(pids: set[int], seconds: float) -> Callable[[], bool]:
+    """True once each of ``pids`` has used ``seconds`` more CPU time than it had now."""
+    spent = {pid: cpu_seconds(pid) for pid in pids}
+    return lambda: all(cpu_seconds(pid) >= spent[pid] + seconds for pid in pids)
 
 
 def newer_file(parent: Path, name: str, than: float) -> Callable[[], bool]:
@@ -124,7 +126,12 @@ def rerun_after_pictures(
     mark = time.time_ns()
     proc = chitrakar("portrait", *SMALL, "-o", str(out), "-s", "2")
     try:
-        wait_for(newer_file(tmp_path, "curve.png", mark), 60, "the new curve.png", proc)
+        wait_until(
+            newer_file(tmp_path, "curve.png", mark),
+            60,
+            "the new curve.png",
+            unless=process_ended(proc),
+        )
         os.kill(proc.pid, signal.SIGSTOP)
     except BaseException:
         proc.kill()
@@ -222,7 +229,12 @@ def test_an_interrupted_variants_rerun_keeps_variants_json_true(
     mark = time.time_ns()
     proc = chitrakar(*args, "-s", "20")
     try:
-        wait_for(newer_file(tmp_path, "curve.json", mark), 60, "a new variant", proc)
+        wait_until(
+            newer_file(tmp_path, "curve.json", mark),
+            60,
+            "a new variant",
+            unless=process_ended(proc),
+        )
     finally:
         proc.kill()
         proc.communicate()
@@ -289,13 +301,14 @@ def test_helpers_die_with_a_killed_portrait(extra: list[str], helpers: int, tmp_
     args = ["portrait", "sample:astronaut", "-n", "30000", "--max-size", "500", "-q"]
     proc = chitrakar(*args, *extra, "-o", str(tmp_path / "o"))
     try:
-        wait_for(lambda: len(children(proc.pid)) >= helpers, 60, "the helper processes", proc)
-        time.sleep(0.5)  # into their work
+        ended = process_ended(proc)
+        wait_until(lambda: len(children(proc.pid)) >= helpers, 60, "the helpers", unless=ended)
         started = children(proc.pid)
+        wait_until(at_work(started, 0.3), 60, "0.3 s of the helpers' work", unless=ended)
     finally:
         proc.kill()
     proc.wait()
-    wait_for(lambda: not any(alive(p) for p in started), 10, f"helpers {started} to end")
+    wait_until(lambda: not any(alive(p) for p in started), 10, f"helpers {started} to end")
     # nobody holds the caller's pipes any more: they read to the end at once
     reader = threading.Thread(target=proc.communicate, daemon=True)
     reader.start()
@@ -328,13 +341,14 @@ def test_job_processes_die_with_a_killed_server(tmp_path: Path, astronaut_png: P
             with urllib.request.urlopen(f"{url}api/jobs/{job}", timeout=30) as answer:
                 return bool(json.loads(answer.read())["stage"] == "variants")
 
-        wait_for(drawing, 60, "the job to draw its variant", server)
-        time.sleep(0.5)
+        ended = process_ended(server)
+        wait_until(drawing, 60, "the job to draw its variant", unless=ended)
         started = children(server.pid)
+        wait_until(at_work(started, 0.3), 30, "0.3 s into the variant", unless=ended)
     finally:
         server.kill()
     server.communicate()
-    wait_for(lambda: not any(alive(p) for p in started), 30, f"job processes {started} to end")
+    wait_until(lambda: not any(alive(p) for p in started), 30, f"job processes {started} to end")
     # ended at once, not after drawing on unattended (and then failing to report it)
     assert not list((tmp_path / "data" / "jobs" / job).glob("variant-*/curve.json"))
 
@@ -556,7 +570,7 @@ def test_the_job_queue_is_bounded(tmp_path: Path, astronaut: np.ndarray) -> None
 
         first = post().json()
         started = lambda: client.get(f"/api/jobs/{first['id']}").json()["state"] != "queued"  # noqa: E731
-        wait_for(started, 30, "the first job to start")
+        wait_until(started, 30, "the first job to start")
         assert post().status_code == 201  # waits for the worker
         refused = post()
         assert refused.status_code == 503 and "waiting already" in refused.json()["detail"]
@@ -572,7 +586,7 @@ def live_server(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[int
     bound = open_server("127.0.0.1", 0, tmp_path / "data")
     thread = threading.Thread(target=bound.run, daemon=True)
     thread.start()
-    wait_for(lambda: bound.server.started, 10, "the server")
+    wait_until(lambda: bound.server.started, 10, "the server")
     yield bound.port
     bound.server.should_exit = True
     thread.join(10)

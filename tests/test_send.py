@@ -5,7 +5,6 @@ import math
 import socket
 import threading
 import time
-from collections.abc import Iterator
 from typing import Any
 
 import pytest
@@ -22,19 +21,6 @@ PROGRAMS = [
 FAST = {"timeout": 1.0, "poll_interval": 0.01, "start_timeout": 0.5}
 # commands a watcher may send; anything else (play, unlock protective stop, ...) acts on the robot
 QUERIES = {"programState", "safetystatus", "safetymode", "robotmode"}
-
-
-@pytest.fixture
-def make_fake() -> Iterator[Any]:
-    fakes: list[FakeUR] = []
-
-    def make(**kwargs: Any) -> FakeUR:
-        fakes.append(FakeUR(**kwargs))
-        return fakes[-1]
-
-    yield make
-    for fake in fakes:
-        fake.close()
 
 
 def send(fake: FakeUR, programs: list[str] = PROGRAMS, **kwargs: Any) -> SendReport:
@@ -66,8 +52,8 @@ def unused_port() -> int:
         return int(probe.getsockname()[1])
 
 
-def test_programs_sent_in_order_byte_exact(make_fake: Any) -> None:
-    fake = make_fake()
+def test_programs_sent_in_order_byte_exact(make_fake_ur: Any) -> None:
+    fake = make_fake_ur()
     report = send(fake)
     assert report.programs == 2 and report.completed == 2 and not report.stopped
     assert fake.programs == [p.encode() for p in PROGRAMS]
@@ -78,29 +64,29 @@ def test_programs_sent_in_order_byte_exact(make_fake: Any) -> None:
     assert 0 < report.seconds < 1
 
 
-def test_greeting_read_before_sending(make_fake: Any) -> None:
-    fake = make_fake(greeting_delay=0.15)
+def test_greeting_read_before_sending(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(greeting_delay=0.15)
     send(fake, PROGRAMS[:1])
     assert fake.programs == [PROGRAMS[0].encode()]
     assert not fake.early_bytes
 
 
-def test_fake_notices_a_client_that_does_not_wait_for_the_greeting(make_fake: Any) -> None:
-    fake = make_fake(greeting_delay=0.15)
+def test_fake_notices_a_client_that_does_not_wait_for_the_greeting(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(greeting_delay=0.15)
     with socket.create_connection(("127.0.0.1", fake.secondary_port), timeout=1) as naive:
         naive.sendall(PROGRAMS[0].encode())
         naive.recv(1024)  # the greeting, late
     assert fake.early_bytes
 
 
-def test_missing_final_newline_is_added(make_fake: Any) -> None:
-    fake = make_fake()
+def test_missing_final_newline_is_added(make_fake_ur: Any) -> None:
+    fake = make_fake_ur()
     send(fake, [PROGRAMS[0].rstrip("\n")])
     assert fake.programs == [PROGRAMS[0].encode()]
 
 
-def test_progress_time_left_decreases(make_fake: Any) -> None:
-    fake = make_fake(run_polls=4)
+def test_progress_time_left_decreases(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=4)
     calls: list[tuple[int, int, float, float]] = []
     send(fake, expected_seconds=[10.0, 20.0], on_progress=lambda *a: calls.append(a))
     assert [c[0] for c in calls] == sorted(c[0] for c in calls)
@@ -112,16 +98,16 @@ def test_progress_time_left_decreases(make_fake: Any) -> None:
     assert 29.0 < left[0] <= 30.0 and 19.0 < left[-1] <= 20.0
 
 
-def test_progress_without_expected_times(make_fake: Any) -> None:
-    fake = make_fake()
+def test_progress_without_expected_times(make_fake_ur: Any) -> None:
+    fake = make_fake_ur()
     calls: list[tuple[int, int, float, float]] = []
     send(fake, on_progress=lambda *a: calls.append(a))
     assert all(math.isnan(c[3]) for c in calls if c[0] == 0)
     assert all(math.isfinite(c[3]) and c[3] >= 0 for c in calls if c[0] == 1)
 
 
-def test_protective_stop_raises_and_never_resumes(make_fake: Any) -> None:
-    fake = make_fake(run_polls=5, protective_stop=(0, 2))
+def test_protective_stop_raises_and_never_resumes(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=5, protective_stop=(0, 2))
     with pytest.raises(RobotError, match=r"protective stop at program 1/2") as info:
         send(fake)
     assert "teach pendant" in str(info.value) and "\n" not in str(info.value)
@@ -130,53 +116,53 @@ def test_protective_stop_raises_and_never_resumes(make_fake: Any) -> None:
     assert fake.state == "PAUSED"
 
 
-def test_protective_stop_before_sending(make_fake: Any) -> None:
-    fake = make_fake(safety="PROTECTIVE_STOP")
+def test_protective_stop_before_sending(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(safety="PROTECTIVE_STOP")
     with pytest.raises(RobotError, match="not ready to draw: protective stop"):
         send(fake)
     assert fake.programs == []
 
 
-def test_emergency_stop(make_fake: Any) -> None:
-    fake = make_fake(safety="ROBOT_EMERGENCY_STOP")
+def test_emergency_stop(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(safety="ROBOT_EMERGENCY_STOP")
     with pytest.raises(RobotError, match="emergency stop"):
         send(fake)
 
 
-def test_reduced_mode_is_not_a_stop(make_fake: Any) -> None:
-    fake = make_fake(safety="REDUCED")
+def test_reduced_mode_is_not_a_stop(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(safety="REDUCED")
     assert send(fake).completed == 2
 
 
-def test_safetymode_fallback(make_fake: Any) -> None:
-    fake = make_fake(safety_commands=["safetymode"])
+def test_safetymode_fallback(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(safety_commands=["safetymode"])
     assert send(fake).completed == 2
     assert fake.commands.count("safetystatus") == 1  # asked once, then safetymode only
     assert fake.commands.count("safetymode") > 2
 
 
-def test_safetymode_fallback_sees_protective_stop(make_fake: Any) -> None:
-    fake = make_fake(safety_commands=["safetymode"], protective_stop=(1, 1))
+def test_safetymode_fallback_sees_protective_stop(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(safety_commands=["safetymode"], protective_stop=(1, 1))
     with pytest.raises(RobotError, match=r"protective stop at program 2/2 \(Safetymode: PROT"):
         send(fake)
     assert len(fake.programs) == 2
 
 
-def test_stream_protective_flag_without_dashboard_safety(make_fake: Any) -> None:
-    fake = make_fake(safety_commands=[], stream_state=True, protective_stop=(0, 1))
+def test_stream_protective_flag_without_dashboard_safety(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(safety_commands=[], stream_state=True, protective_stop=(0, 1))
     with pytest.raises(RobotError, match=r"protective stop at program 1/2 \(robot mode data\)"):
         send(fake)
 
 
-def test_stream_running_flag_when_dashboard_misses_scripts(make_fake: Any) -> None:
-    fake = make_fake(dashboard_shows_scripts=False, stream_state=True)
+def test_stream_running_flag_when_dashboard_misses_scripts(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(dashboard_shows_scripts=False, stream_state=True)
     report = send(fake)
     assert report.completed == 2
     assert fake.state_at_arrival == ["STOPPED", "STOPPED"]
 
 
-def test_stop_event(make_fake: Any) -> None:
-    fake = make_fake(run_polls=50)
+def test_stop_event(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=50)
     stop = threading.Event()
     report = send(fake, on_progress=lambda *a: stop.set(), stop_event=stop)
     assert report.stopped and report.programs == 1 and report.completed == 0
@@ -184,8 +170,8 @@ def test_stop_event(make_fake: Any) -> None:
     assert fake.programs == [PROGRAMS[0].encode()]
 
 
-def test_stop_event_set_from_another_thread(make_fake: Any) -> None:
-    fake = make_fake(run_polls=10_000)
+def test_stop_event_set_from_another_thread(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=10_000)
     stop = threading.Event()
     timer = threading.Timer(0.1, stop.set)
     timer.start()
@@ -197,8 +183,8 @@ def test_stop_event_set_from_another_thread(make_fake: Any) -> None:
     assert "stop" in fake.commands and fake.state == "STOPPED"
 
 
-def test_keyboard_interrupt_stops_robot_and_propagates(make_fake: Any) -> None:
-    fake = make_fake(run_polls=50)
+def test_keyboard_interrupt_stops_robot_and_propagates(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=50)
 
     def interrupt(*_: object) -> None:
         raise KeyboardInterrupt
@@ -209,8 +195,8 @@ def test_keyboard_interrupt_stops_robot_and_propagates(make_fake: Any) -> None:
     assert fake.programs == [PROGRAMS[0].encode()]
 
 
-def test_program_never_starts(make_fake: Any) -> None:
-    fake = make_fake(starts=False)
+def test_program_never_starts(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(starts=False)
     t0 = time.monotonic()
     with pytest.raises(RobotError, match=r"did not start program 1/2 within 0.2 s"):
         send(fake, start_timeout=0.2)
@@ -220,15 +206,15 @@ def test_program_never_starts(make_fake: Any) -> None:
 
 
 @pytest.mark.parametrize("when", ["arrival", "end"])
-def test_runtime_exception_is_reported(make_fake: Any, when: str) -> None:
-    fake = make_fake(runtime_exception=(0, when))
+def test_runtime_exception_is_reported(make_fake_ur: Any, when: str) -> None:
+    fake = make_fake_ur(runtime_exception=(0, when))
     with pytest.raises(RobotError, match=r"aborted program 1/2 .* line 2, column 3: compile_err"):
         send(fake)
     assert len(fake.programs) == 1
 
 
-def test_program_already_running(make_fake: Any) -> None:
-    fake = make_fake(initial_state="PLAYING")
+def test_program_already_running(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(initial_state="PLAYING")
     with pytest.raises(RobotError, match="already under way"):
         send(fake)
     assert fake.programs == [] and "stop" not in fake.commands
@@ -250,16 +236,16 @@ def test_unreachable_host_is_quick() -> None:
     assert time.monotonic() - t0 < 1.0
 
 
-def test_secondary_refused(make_fake: Any) -> None:
-    fake = make_fake()
+def test_secondary_refused(make_fake_ur: Any) -> None:
+    fake = make_fake_ur()
     port = unused_port()
     with pytest.raises(RobotError, match=rf"127\.0\.0\.1:{port} refused .* secondary interface"):
         send_programs(PROGRAMS, "127.0.0.1", port=port, dashboard_port=fake.dashboard_port)
     assert "stop" not in fake.commands  # nothing was sent
 
 
-def test_silent_servers_time_out(make_fake: Any) -> None:
-    fake = make_fake()
+def test_silent_servers_time_out(make_fake_ur: Any) -> None:
+    fake = make_fake_ur()
     with socket.socket() as silent:  # accepts connections (backlog) but never says anything
         silent.bind(("127.0.0.1", 0))
         silent.listen(4)
@@ -273,16 +259,16 @@ def test_silent_servers_time_out(make_fake: Any) -> None:
     assert fake.programs == []
 
 
-def test_not_a_secondary_interface(make_fake: Any) -> None:
-    fake = make_fake()
+def test_not_a_secondary_interface(make_fake_ur: Any) -> None:
+    fake = make_fake_ur()
     with pytest.raises(RobotError, match="does not speak the UR secondary-interface protocol"):
         send_programs(
             PROGRAMS, "127.0.0.1", port=fake.dashboard_port, dashboard_port=fake.dashboard_port
         )
 
 
-def test_dashboard_query(make_fake: Any) -> None:
-    fake = make_fake()
+def test_dashboard_query(make_fake_ur: Any) -> None:
+    fake = make_fake_ur()
     assert dashboard_query("127.0.0.1", "robotmode", port=fake.dashboard_port) == (
         "Robotmode: RUNNING"
     )

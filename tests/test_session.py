@@ -56,7 +56,9 @@ def _run(fake: FakeUR, programs: list[str], cfg: config.DrawingConfig, state: Pa
     )
 
 
-def test_resume_after_a_stop_continues_the_same_line(drawing, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_resume_after_a_stop_continues_the_same_line(
+    drawing, tmp_path: Path, make_fake_ur: Any
+) -> None:  # type: ignore[no-untyped-def]
     cfg, programs, base = drawing
     state_file = tmp_path / "draw.script.session.json"
     control = session.SessionControl()
@@ -67,7 +69,7 @@ def test_resume_after_a_stop_continues_the_same_line(drawing, tmp_path: Path) ->
         if p.program == 1:
             control.stop()  # stop during the second program
 
-    fake = FakeUR(run_polls=5)
+    fake = make_fake_ur(run_polls=5)
     try:
         report, state = _run(fake, programs, cfg, state_file, control=control, on_progress=progress)
         first_run = [p.decode() for p in fake.programs]
@@ -86,7 +88,7 @@ def test_resume_after_a_stop_continues_the_same_line(drawing, tmp_path: Path) ->
     )
     assert [p.move for p in seen] == sorted(p.move for p in seen) and seen[-1].moves == 1000
 
-    fake = FakeUR(run_polls=2)
+    fake = make_fake_ur(run_polls=2)
     try:
         report, state = _run(fake, programs, cfg, state_file, resume=True)
         second_run = [p.decode() for p in fake.programs]
@@ -120,7 +122,7 @@ def test_resume_at_any_vertex(drawing, k: int) -> None:  # type: ignore[no-untyp
     assert texts[0].count("# lift") == 2  # lifted where it stands, and at the program's end
 
 
-def test_pause_and_play_through_the_dashboard(drawing, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_pause_and_play_through_the_dashboard(drawing, tmp_path: Path, make_fake_ur: Any) -> None:  # type: ignore[no-untyped-def]
     cfg, programs, _ = drawing
     control = session.SessionControl()
     states: list[str] = []
@@ -133,7 +135,7 @@ def test_pause_and_play_through_the_dashboard(drawing, tmp_path: Path) -> None: 
         elif control.paused and states.count("paused") >= 3:
             control.play()
 
-    fake = FakeUR(run_polls=3)
+    fake = make_fake_ur(run_polls=3)
     try:
         report, state = _run(
             fake, programs, cfg, tmp_path / "s.json", control=control, on_progress=progress
@@ -183,7 +185,9 @@ def test_resume_refusals(drawing, tmp_path: Path) -> None:  # type: ignore[no-un
             )
 
 
-def test_stop_mid_program_resumes_at_the_vertex_the_robot_reported(drawing, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_stop_mid_program_resumes_at_the_vertex_the_robot_reported(
+    drawing, tmp_path: Path, make_fake_ur: Any
+) -> None:  # type: ignore[no-untyped-def]
     cfg, programs, base = drawing
     state_file = tmp_path / "draw.script.session.json"
     control = session.SessionControl()
@@ -195,7 +199,7 @@ def test_stop_mid_program_resumes_at_the_vertex_the_robot_reported(drawing, tmp_
             control.stop()
 
     # the controller streams the tool position: each program's targets over 40 polls
-    fake = FakeUR(run_polls=40, stream_state=True, stream_poses=True)
+    fake = make_fake_ur(run_polls=40, stream_state=True, stream_poses=True)
     try:
         report, state = _run(fake, programs, cfg, state_file, control=control, on_progress=progress)
         first_run = [p.decode() for p in fake.programs]
@@ -210,7 +214,7 @@ def test_stop_mid_program_resumes_at_the_vertex_the_robot_reported(drawing, tmp_
     assert 550 <= k + 1 <= reached and k not in (400, 800)  # inside the second program
     assert seen == sorted(seen)  # progress per move, forward only
     assert first_run[-1].startswith("def chitrakar_lift():")
-    fake = FakeUR(run_polls=3)
+    fake = make_fake_ur(run_polls=3)
     try:
         report, state = _run(fake, programs, cfg, state_file, resume=True)
         second_run = [p.decode() for p in fake.programs]
@@ -272,13 +276,15 @@ def test_the_checker_holds_resume_and_lift_programs_to_the_configuration(drawing
     assert urscript.check_script(resumed, cfg, q_branch=q) == []
 
 
-def test_a_resume_that_fails_its_check_sends_nothing(drawing, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_a_resume_that_fails_its_check_sends_nothing(
+    drawing, tmp_path: Path, make_fake_ur: Any
+) -> None:  # type: ignore[no-untyped-def]
     cfg, programs, _ = drawing
     state_file = tmp_path / "s.json"
     digest = session.script_digest("".join(programs))
     session.save_state(state_file, session.SessionState(digest, 3, 1000, 1, 537, "stopped"))
     slow = config.load_config(robot={"max_moves": 400}, motion={"approach_speed": 0.01})
-    fake = FakeUR(run_polls=1)
+    fake = make_fake_ur(run_polls=1)
     try:
         with pytest.raises(session.SessionError, match="fail their check"):
             _run(fake, programs, slow, state_file, resume=True)

@@ -6,21 +6,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _harness import run_cli as run
 from PIL import Image
 
 from chitrakar.cli import main
 from chitrakar.errors import ParameterError
 from chitrakar.variants import pick_variant
-
-
-def run(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    try:
-        main(args)
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 @pytest.fixture(scope="module")

@@ -10,9 +10,9 @@ import time
 from pathlib import Path
 
 import pytest
+from _harness import run_cli as run
 
 from chitrakar import _cache, warm
-from chitrakar.cli import main
 
 
 @pytest.fixture(scope="module")
@@ -133,7 +133,7 @@ def test_stamps_are_stale_after_an_upgrade(cache: Path, monkeypatch: pytest.Monk
 def _hold_lock(directory: Path, ready: object, seconds: float) -> None:
     with warm._compile_lock(directory, 10.0):
         ready.set()  # type: ignore[attr-defined]
-        time.sleep(seconds)
+        time.sleep(seconds)  # the behaviour under test: a compiler that holds the lock a while
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork and flock")
@@ -194,14 +194,6 @@ def test_warm_up_loads_every_kernel_a_real_run_calls(tmp_path: Path) -> None:
     )
     assert done.returncode == 0, done.stderr
     assert "exact ok" in done.stdout and "raster ok" in done.stdout
-
-
-def run(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    with pytest.raises(SystemExit) as exit_info:
-        main(args)
-        raise SystemExit(0)
-    out, err = capsys.readouterr()
-    return int(exit_info.value.code or 0), out, err
 
 
 def test_warm_command_compiles_once_and_says_so(

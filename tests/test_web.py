@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from _harness import wait_until
 from fake_ur import FakeUR
 from fastapi.testclient import TestClient
 from PIL import Image
@@ -78,18 +79,18 @@ def write_config(path: Path, fake: FakeUR) -> Path:
 
 
 def wait_robot(client: TestClient, states: set[str], timeout: float = 10.0) -> dict[str, Any]:
-    deadline = time.monotonic() + timeout
-    while True:
-        status = client.get("/api/robot").json()
-        if status["state"] in states or time.monotonic() > deadline:
-            return dict(status)
-        time.sleep(0.02)
+    seen: list[dict[str, Any]] = []
+
+    def reached() -> bool:
+        seen.append(client.get("/api/robot").json())
+        return seen[-1]["state"] in states
+
+    wait_until(reached, timeout, f"the robot's state to be one of {sorted(states)}")
+    return dict(seen[-1])
 
 
 def wait_first_program(fake: FakeUR, timeout: float = 5.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not fake.programs and time.monotonic() < deadline:
-        time.sleep(0.01)
+    wait_until(fake.program_arrived.is_set, timeout, "the first program at the robot")
 
 
 @pytest.fixture(scope="module")
@@ -255,11 +256,11 @@ def test_device_and_paper_choice(client: TestClient, chosen_job: str) -> None:
 
 
 def test_pause_play_and_resume_on_the_robot(
-    data_dir: Path, chosen_job: str, tmp_path: Path
+    data_dir: Path, chosen_job: str, tmp_path: Path, make_fake_ur: Any
 ) -> None:
     import json
 
-    fake = FakeUR(run_polls=3, program_polls={1: 10**9})  # the second runs until stopped
+    fake = make_fake_ur(run_polls=3, program_polls={1: 10**9})  # the second runs until stopped
     try:
         config = write_config(tmp_path / "robot.toml", fake)
         data = copy_of(data_dir, tmp_path)
@@ -267,18 +268,12 @@ def test_pause_play_and_resume_on_the_robot(
         with TestClient(app, base_url=LOCAL) as robot:
             assert robot.post("/api/robot/pause").status_code == 409  # nothing drawn yet
             robot.post("/api/robot/send", json={"job": chosen_job, "confirm": True})
-            deadline = time.monotonic() + 5
-            while len(fake.programs) < 2 and time.monotonic() < deadline:
-                time.sleep(0.01)
+            wait_until(lambda: len(fake.programs) >= 2, 5, "the second program at the robot")
             assert robot.post("/api/robot/pause").status_code == 200
-            deadline = time.monotonic() + 5
-            while not robot.get("/api/robot").json()["paused"] and time.monotonic() < deadline:
-                time.sleep(0.01)
+            wait_until(lambda: robot.get("/api/robot").json()["paused"], 5, "the Studio paused")
             assert fake.state == "PAUSED" and "pause" in fake.commands
             robot.post("/api/robot/play")
-            deadline = time.monotonic() + 5
-            while fake.state != "PLAYING" and time.monotonic() < deadline:
-                time.sleep(0.01)
+            wait_until(lambda: fake.state == "PLAYING", 5, "the robot playing again")
             assert "play" in fake.commands
             robot.post("/api/robot/stop")
             stopped = wait_robot(robot, {"stopped", "error", "done"})
@@ -504,8 +499,17 @@ def test_a_job_can_be_cancelled_queued_or_running(
         assert app.state.store.running() == 0  # its process ended, the worker is free
         assert client.post(f"/api/jobs/{running['id']}/cancel", json={}).status_code == 409
         assert client.post(f"/api/jobs/{'0' * 32}/cancel", json={}).status_code == 404
-        time.sleep(0.5)  # the cancelled queued job never starts on the freed worker
+        # the cancelled queued job never starts on the freed worker: one queued after it
+        # starts (one worker, in order), and by then the worker has passed it by
+        later = upload(client, astronaut_bytes).json()
+        wait_until(
+            lambda: client.get(f"/api/jobs/{later['id']}").json()["state"] != "queued",
+            60,
+            "the job queued after it to start",
+        )
         assert client.get(f"/api/jobs/{queued['id']}").json()["error_type"] == "cancelled"
+        client.post(f"/api/jobs/{later['id']}/cancel", json={})
+        assert follow(client, later["id"])[-1]["error_type"] == "cancelled"
         assert app.state.store.running() == 0
         # the photo it was made from is kept (nothing the user made is lost); the half-made
         # variants and .tmp files its process left are not
@@ -577,9 +581,9 @@ def test_info_without_camera_or_robot(client: TestClient) -> None:
 
 
 def test_send_to_a_fake_robot(
-    data_dir: Path, chosen_job: str, tmp_path: Path, client: TestClient
+    data_dir: Path, chosen_job: str, tmp_path: Path, client: TestClient, make_fake_ur: Any
 ) -> None:
-    fake = FakeUR(run_polls=2)
+    fake = make_fake_ur(run_polls=2)
     try:
         config = write_config(tmp_path / "robot.toml", fake)
         app = create_app(copy_of(data_dir, tmp_path), config_path=config, robot_poll_interval=0.01)
@@ -601,8 +605,10 @@ def test_send_to_a_fake_robot(
         fake.close()
 
 
-def test_stop_stops_the_robot(data_dir: Path, chosen_job: str, tmp_path: Path) -> None:
-    fake = FakeUR(run_polls=2, program_polls={0: 10**9})  # the first runs until stopped
+def test_stop_stops_the_robot(
+    data_dir: Path, chosen_job: str, tmp_path: Path, make_fake_ur: Any
+) -> None:
+    fake = make_fake_ur(run_polls=2, program_polls={0: 10**9})  # the first runs until stopped
     try:
         config = write_config(tmp_path / "robot.toml", fake)
         app = create_app(copy_of(data_dir, tmp_path), config_path=config, robot_poll_interval=0.01)
@@ -621,8 +627,10 @@ def test_stop_stops_the_robot(data_dir: Path, chosen_job: str, tmp_path: Path) -
         fake.close()
 
 
-def test_shutdown_stops_a_drawing(data_dir: Path, chosen_job: str, tmp_path: Path) -> None:
-    fake = FakeUR(run_polls=2, program_polls={0: 10**9})
+def test_shutdown_stops_a_drawing(
+    data_dir: Path, chosen_job: str, tmp_path: Path, make_fake_ur: Any
+) -> None:
+    fake = make_fake_ur(run_polls=2, program_polls={0: 10**9})
     try:
         config = write_config(tmp_path / "robot.toml", fake)
         app = create_app(copy_of(data_dir, tmp_path), config_path=config, robot_poll_interval=0.01)
