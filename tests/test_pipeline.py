@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 import pytest
@@ -363,14 +364,37 @@ def _numeric_machine() -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:8]
 
 
-def test_the_demo_curve_is_the_same_vertex_for_vertex() -> None:
+@pytest.fixture(scope="module")
+def demo_curve() -> dict[str, Any]:
+    """The curve.json document of ``make demo``'s portrait (made once for the two checks)."""
+    from chitrakar.output.export import curve_document
+
+    return curve_document(make_portrait("sample:grace_hopper", PortraitParams(seed=2026)))
+
+
+@pytest.mark.slow
+def test_the_demo_curve_is_a_simple_ring_of_its_length_on_any_machine(
+    demo_curve: dict[str, Any],
+) -> None:
+    """What holds whatever the CPU (the bits are pinned per machine below): the vertex count,
+    the written length is the written ring's to 1e-6, and the ring does not cross itself."""
+    import shapely
+
+    vertices = np.asarray(demo_curve["vertices"], dtype=float)
+    assert vertices.shape == (10_000, 2)
+    ring = shapely.LinearRing(vertices)
+    assert shapely.is_ring(ring)  # closed and simple: no crossing
+    assert ring.length == pytest.approx(demo_curve["length_px"], rel=1e-6)
+
+
+@pytest.mark.slow
+def test_the_demo_curve_is_the_same_vertex_for_vertex(demo_curve: dict[str, Any]) -> None:
     import hashlib
     import json
 
     from chitrakar.output.export import curve_document
 
-    portrait = make_portrait("sample:grace_hopper", PortraitParams(seed=2026))
-    vertices = curve_document(portrait)["vertices"]
+    vertices = demo_curve["vertices"]
     assert len(vertices) == 10_000
     digest = hashlib.sha256(json.dumps(vertices).encode()).hexdigest()
     machine = _numeric_machine()
