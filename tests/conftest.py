@@ -23,6 +23,18 @@ from PIL import Image
 
 CliRun = Callable[[Sequence[str]], tuple[int, str, str]]
 
+#: the package's docstring examples that take seconds (they run in ``make test``, not in
+#: ``make test-fast``)
+SLOW_DOCTESTS = {"chitrakar.curve.tour.solve_tour", "chitrakar.curve.uncross.uncross"}
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Mark :data:`SLOW_DOCTESTS` slow (a docstring cannot carry a marker). Called with every
+    item of the session, the package's doctests too."""
+    for item in items:
+        if isinstance(item, pytest.DoctestItem) and item.name in SLOW_DOCTESTS:
+            item.add_marker(pytest.mark.slow)
+
 
 @pytest.fixture
 def cli(capsys: pytest.CaptureFixture[str]) -> CliRun:

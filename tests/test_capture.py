@@ -167,6 +167,7 @@ def bomb(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_a_100_mpx_bomb_is_refused_before_decoding(bomb: Path) -> None:
     assert bomb.stat().st_size < 200_000
     with pytest.raises(InputImageError, match=r"image is 101.0 Mpx.*more than the 80 Mpx"):

@@ -23,6 +23,7 @@ def test_version_and_help(capsys: pytest.CaptureFixture[str]) -> None:
     assert code == 0 and "--points" in out and "sample:grace_hopper" in out
 
 
+@pytest.mark.slow
 def test_portrait_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out_dir = tmp_path / "demo"
     code, out, err = run(
@@ -63,6 +64,7 @@ def test_portrait_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert again["vertices"] == doc["vertices"]
 
 
+@pytest.mark.slow
 def test_a_photo_named_by_a_relative_path_is_found_again_from_anywhere(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -143,6 +145,7 @@ def test_bad_input_one_line_exit_2_no_files(
     assert not out_dir.exists() or not any(out_dir.iterdir())
 
 
+@pytest.mark.slow
 def test_no_person_suggests_segmenter_none(
     rocket_png: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -178,6 +181,7 @@ def test_real_entry_point_has_no_traceback(tmp_path: Path) -> None:
     assert proc.stderr.strip() == f"chitrakar: error: {tmp_path / 'missing.png'}: no such file"
 
 
+@pytest.mark.slow
 def test_cli_and_pipeline_load_without_numba() -> None:
     # the parent process of a portrait run never loads the compilers (chitrakar.worker)
     code = (
@@ -224,6 +228,7 @@ def curve_json(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out / "curve.json"
 
 
+@pytest.mark.slow
 def test_plan_urscript_and_check(
     curve_json: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -340,6 +345,7 @@ def test_plan_errors(curve_json: Path, tmp_path: Path, capsys: pytest.CaptureFix
     assert code == 2 and "does not fit" in err
 
 
+@pytest.mark.slow
 def test_send_to_a_loopback_controller(
     curve_json: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], make_fake_ur: Any
 ) -> None:
@@ -380,6 +386,7 @@ def test_send_to_a_loopback_controller(
         protective.close()
 
 
+@pytest.mark.slow
 def test_send_is_a_session_that_resumes_after_a_protective_stop(
     curve_json: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], make_fake_ur: Any
 ) -> None:
@@ -422,6 +429,7 @@ def test_send_is_a_session_that_resumes_after_a_protective_stop(
         fake.close()
 
 
+@pytest.mark.slow
 def test_send_refuses_unchecked_or_unplanned(
     curve_json: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -470,6 +478,7 @@ def snapshot_server():  # type: ignore[no-untyped-def]
     thread.join()
 
 
+@pytest.mark.slow
 def test_capture_and_portrait_from_a_camera(
     snapshot_server: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -522,6 +531,7 @@ def test_capture_and_portrait_from_a_camera(
     assert not (tmp_path / "x.jpg").exists()
 
 
+@pytest.mark.slow
 def test_people_lists_and_marks_two_sitters(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -571,6 +581,7 @@ def test_people_lists_and_marks_two_sitters(
     assert box[0] > 600  # framed on the astronaut, the second sitter from the left
 
 
+@pytest.mark.slow
 def test_people_lists_faces_no_region_holds(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], hard_photos: dict[str, Path]
 ) -> None:
@@ -586,6 +597,7 @@ def test_people_lists_faces_no_region_holds(
     assert (tmp_path / "m.png").exists()
 
 
+@pytest.mark.slow
 def test_summary_and_curve_json_say_when_the_region_is_grown_from_the_face(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -606,6 +618,7 @@ def test_summary_and_curve_json_say_when_the_region_is_grown_from_the_face(
     assert doc["framing"]["crop"] == doc["source_box"]
 
 
+@pytest.mark.slow
 def test_plot_streams_gcode_to_a_grbl_on_a_pty(
     curve_json: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], make_fake_grbl: Any
 ) -> None:
@@ -757,6 +770,7 @@ def test_send_ctrl_c_stops_lifts_the_pen_and_resumes(
         fake.close()
 
 
+@pytest.mark.slow
 def test_a_run_that_replaces_a_pick_says_how_to_make_it_again(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -781,6 +795,7 @@ def test_a_run_that_replaces_a_pick_says_how_to_make_it_again(
     )
 
 
+@pytest.mark.slow
 def test_variants_of_a_flat_photo_can_be_picked(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -802,6 +817,7 @@ def test_variants_of_a_flat_photo_can_be_picked(
     assert (out / "chosen" / "curve.json").exists()
 
 
+@pytest.mark.slow
 def test_a_replaced_camera_pick_keeps_its_frame(
     snapshot_server: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -33,6 +33,7 @@ def _trapezoid_integral(distance: float, vmax: float, acc: float, dt: float = 1e
     return t
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", PLOTTERS)
 def test_plotter_time_against_an_integrated_trajectory(name: str) -> None:
     cfg = config.load_config(device={"name": name})

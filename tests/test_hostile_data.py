@@ -247,6 +247,7 @@ def test_an_interrupted_variants_rerun_keeps_variants_json_true(
     assert json.loads((out / "chosen" / "curve.json").read_text())["seed"] == 11
 
 
+@pytest.mark.slow
 def test_other_files_in_the_folder_are_kept_and_foreign_folders_refused(
     first_run: tuple[Path, dict[str, bytes]],
     tmp_path: Path,

@@ -132,6 +132,7 @@ def test_outline_strokes_join_the_target_only_with_the_pen_and_the_features(
     )
 
 
+@pytest.mark.slow
 def test_the_stipples_line_up_along_the_outlines(
     astronaut_marks: tuple[np.ndarray, np.ndarray],
 ) -> None:

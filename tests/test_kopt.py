@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse.csgraph import minimum_spanning_tree
@@ -30,6 +31,7 @@ def is_hamiltonian_cycle(edges: list[tuple[int, int]], n: int) -> bool:
             return steps == n
 
 
+@pytest.mark.slow
 @settings(max_examples=400, deadline=None)
 @given(
     n=st.integers(6, 14),
@@ -64,6 +66,7 @@ def test_feasibility_and_application_of_any_sequential_move(n: int, k: int, seed
         assert log[0, 0] <= 2 * (k - 1)  # at most 2(k - 1) reversals
 
 
+@pytest.mark.slow
 def test_descent_only_shortens_and_its_gain_is_exact() -> None:
     for seed in range(5):
         pts = geometry.prepare_points(np.random.default_rng(seed).random((400, 2)) * 1000)
@@ -77,6 +80,7 @@ def test_descent_only_shortens_and_its_gain_is_exact() -> None:
         assert abs((after - before) - change) < 1e-6
 
 
+@pytest.mark.slow
 def test_deeper_moves_give_shorter_tours() -> None:
     pts = geometry.prepare_points(np.random.default_rng(7).random((3000, 2)) * 1000)
     nb = candidates.alpha_neighbour_lists(pts)

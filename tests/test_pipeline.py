@@ -59,6 +59,7 @@ def test_loaded_photo_can_be_passed_in() -> None:
     assert p.photo is photo
 
 
+@pytest.mark.slow
 def test_errors() -> None:
     with pytest.raises(ParameterError, match="between 3"):
         make_portrait("sample:camera", PortraitParams(points=2))
@@ -81,6 +82,7 @@ def test_errors() -> None:
     ).curve.vertices.size
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "options",
     [
@@ -108,6 +110,7 @@ def test_lift_and_refine_are_checked() -> None:
     assert (curve.lift, curve.refine) == (0.2, 3)
 
 
+@pytest.mark.slow
 def test_time_budget_run_replays_from_its_kicks() -> None:
     params = PortraitParams(points=1500, seed=4, max_size=300, time_budget=0.3)
     timed = make_portrait("sample:camera", params)
@@ -144,6 +147,7 @@ def test_feature_aware_density_puts_more_points_on_the_face_features() -> None:
     assert boosted.face_score is not None and np.isfinite(boosted.face_score.ssim)
 
 
+@pytest.mark.slow
 def test_portrait_framing_crops_to_head_and_shoulders() -> None:
     params = PortraitParams(points=1500, seed=1, max_size=400)
     framed = make_portrait("sample:astronaut", params)
@@ -199,6 +203,7 @@ def test_small_face_in_a_large_photo_gets_the_points(tmp_path) -> None:  # type:
     assert p.framing is not None and p.framing.region == "model" and p.framing.crop is not None
 
 
+@pytest.mark.slow
 def test_person_choice_on_two_people() -> None:
     import skimage.data
 
@@ -236,6 +241,7 @@ def test_scoring_later_gives_the_same_portrait() -> None:
     assert list(later.timings_s) == list(scored.timings_s)
 
 
+@pytest.mark.slow
 def test_a_64_px_face_thumbnail_at_100k_points(hard_photos) -> None:  # type: ignore[no-untyped-def]
     from chitrakar.pipeline import PIXELS_PER_POINT
 
@@ -281,6 +287,7 @@ def test_thumbnail_and_small_face_in_a_scene(hard_photos, name: str, points: int
         assert p.photo.width > 1.3 * (x1 - x0)
 
 
+@pytest.mark.slow
 def test_greyscale_speaker_the_model_misses_on_the_whole_photo(hard_photos) -> None:  # type: ignore[no-untyped-def]
     from chitrakar.person import face, segment
 

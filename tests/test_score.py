@@ -54,6 +54,7 @@ def test_score_prefers_the_real_curve(portrait) -> None:  # type: ignore[no-unty
     assert real.correlation > bad.correlation + 0.3 and real.correlation > wrong.correlation + 0.3
 
 
+@pytest.mark.slow
 def test_more_points_score_higher_and_voronoi_beats_probabilistic() -> None:
     scores = {}
     for stippler in ("probabilistic", "voronoi"):
@@ -69,6 +70,7 @@ def test_more_points_score_higher_and_voronoi_beats_probabilistic() -> None:
     assert scores["probabilistic", 4000] > scores["probabilistic", 1000]
 
 
+@pytest.mark.slow
 def test_face_likeness_prefers_the_drawing_known_to_be_better() -> None:
     # Grace Hopper at 3,000 points: the face-aware line mapping keeps her glasses and mouth
     # (dlib's identity distance 0.57-0.59 over two seeds), the paper's mapping loses them

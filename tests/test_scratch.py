@@ -243,6 +243,7 @@ def test_curve_on_a_blob_and_body_has_no_scratch_once_the_blob_is_dropped(
     assert len(clean.vertices) == 1500
 
 
+@pytest.mark.slow
 def test_issue_seed_has_no_scratch(monkeypatch: pytest.MonkeyPatch) -> None:
     """Issue 18: this seed drew a 122 px stroke from the side of the head to the shoulder."""
     import dataclasses
@@ -303,6 +304,7 @@ def _penalised(xy: np.ndarray, order: np.ndarray, person: np.ndarray) -> float:
     return float(geometry.tour_length(v) + scratch.PENALTY * scratch.curve_runs(v, person).sum())
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     st.integers(4, 160),

@@ -7,6 +7,7 @@ from chitrakar import tone
 from chitrakar.errors import ParameterError
 
 
+@pytest.mark.slow
 def test_cat_removes_a_colour_cast(astronaut: np.ndarray) -> None:
     import colour
 
@@ -72,6 +73,7 @@ def test_bad_parameters() -> None:
         tone.cat_greyscale(np.zeros((5, 5, 3)), cat="CAT99")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cat", ["CAT16", "CAT02"])
 def test_numpy_cat_matches_colour_science(cat: str, astronaut: np.ndarray) -> None:
     import colour

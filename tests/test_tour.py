@@ -90,6 +90,7 @@ def test_errors() -> None:
         tour.solve_tour(uniform(10), solver="nope")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("options", [{"three_opt": True}, {"lk_depth": 8}, {"or_opt": 0}])
 def test_move_kinds_keep_a_permutation_and_only_shorten(options: dict) -> None:
     for seed in range(15):
@@ -100,6 +101,7 @@ def test_move_kinds_keep_a_permutation_and_only_shorten(options: dict) -> None:
         assert geometry.tour_length(pts, out) < geometry.tour_length(pts, start)
 
 
+@pytest.mark.slow
 def test_stronger_searches_give_shorter_tours() -> None:
     pts = uniform(4000, seed=8)
     lengths = {

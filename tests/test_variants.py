@@ -105,6 +105,7 @@ def test_variant_count_limits(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert not np.any([p.exists() for p in tmp_path.iterdir()])
 
 
+@pytest.mark.slow
 def test_most_alike_follows_the_recogniser_when_one_is_installed(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

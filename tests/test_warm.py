@@ -208,6 +208,7 @@ def test_warm_command_compiles_once_and_says_so(
     assert code == 0 and out == "" and err == ""
 
 
+@pytest.mark.slow
 def test_portrait_announces_a_first_compile(
     cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

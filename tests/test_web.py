@@ -433,6 +433,7 @@ def test_bad_ids_are_not_found(client: TestClient, done_job: dict[str, Any]) -> 
     assert client.get(f"/api/jobs/{job_id}/variants/one/plan").status_code == 422
 
 
+@pytest.mark.slow
 def test_photo_without_a_person_ends_in_an_error(client: TestClient, rocket_png: Path) -> None:
     response = upload(client, rocket_png.read_bytes(), "rocket.png")
     assert response.status_code == 201
@@ -458,6 +459,7 @@ def test_restart_keeps_jobs_and_choices(
         assert again.get(f"/api/jobs/{chosen_job}/variants/2/download/urscript").is_success
 
 
+@pytest.mark.slow
 def test_a_job_cut_short_by_a_restart_says_so(tmp_path: Path, astronaut_bytes: bytes) -> None:
     with TestClient(create_app(tmp_path, max_jobs=1), base_url=LOCAL) as client:
         job = upload(client, astronaut_bytes).json()
@@ -474,6 +476,7 @@ def test_a_job_cut_short_by_a_restart_says_so(tmp_path: Path, astronaut_bytes: b
     assert json.loads(path.read_text())["state"] == "error"
 
 
+@pytest.mark.slow
 def test_a_job_can_be_cancelled_queued_or_running(
     tmp_path: Path, astronaut_bytes: bytes, capfd: pytest.CaptureFixture[str]
 ) -> None:
@@ -518,6 +521,7 @@ def test_a_job_can_be_cancelled_queued_or_running(
     assert "Traceback" not in capfd.readouterr().err  # the deleted queued job was skipped
 
 
+@pytest.mark.slow
 def test_a_crashed_job_process_fails_only_its_job(tmp_path: Path, astronaut_bytes: bytes) -> None:
     app = create_app(tmp_path)
     with TestClient(app, base_url=LOCAL) as client:
@@ -758,6 +762,7 @@ def test_gallery_says_a_faceless_likeness_is_the_tone() -> None:
     assert "landmarks" not in shown["likeness_meaning"]
 
 
+@pytest.mark.slow
 def test_the_pictures_are_drawn_at_the_size_the_server_plans(
     tmp_path: Path, astronaut_bytes: bytes
 ) -> None:
@@ -777,6 +782,7 @@ def test_the_pictures_are_drawn_at_the_size_the_server_plans(
     )
 
 
+@pytest.mark.slow
 def test_a_job_and_its_photo_can_be_deleted(tmp_path: Path, astronaut_bytes: bytes) -> None:
     app = create_app(tmp_path, max_jobs=1)
     with TestClient(app, base_url=LOCAL) as client:

@@ -19,6 +19,7 @@ pytestmark = pytest.mark.skipif(
 )
 
 
+@pytest.mark.slow
 def test_helper_draws_the_same_curve_as_this_process() -> None:
     params = PortraitParams(points=1500, seed=4, max_size=300)
     here = make_portrait("sample:astronaut", params)
