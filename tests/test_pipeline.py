@@ -32,6 +32,7 @@ def test_portrait_is_a_verified_jordan_curve(small_portrait) -> None:  # type: i
     assert p.segmentation.mask[rows, cols].all()
 
 
+@pytest.mark.slow
 def test_same_seed_same_curve(small_portrait) -> None:  # type: ignore[no-untyped-def]
     again = make_portrait("sample:astronaut", PortraitParams(points=2000, seed=11, max_size=400))
     assert np.array_equal(again.curve.vertices, small_portrait.curve.vertices)
@@ -46,6 +47,7 @@ def test_fresh_seed_is_recorded() -> None:
     assert np.array_equal(again.curve.vertices, p.curve.vertices)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("source", ["sample:grace_hopper", "sample:astronaut", "sample:camera"])
 def test_every_sample_photo_gives_a_verified_curve(source: str) -> None:
     p = make_portrait(source, PortraitParams(points=3000, seed=1, max_size=500))
@@ -122,6 +124,7 @@ def test_time_budget_run_replays_from_its_kicks() -> None:
     assert np.array_equal(replay.curve.vertices, timed.curve.vertices)
 
 
+@pytest.mark.slow
 def test_feature_aware_density_puts_more_points_on_the_face_features() -> None:
     from chitrakar.person import face
 
@@ -313,6 +316,7 @@ def _blind(rgb: np.ndarray) -> np.ndarray:
     return np.zeros(rgb.shape[:2])
 
 
+@pytest.mark.slow
 def test_face_grown_region_when_the_model_finds_no_person(monkeypatch: pytest.MonkeyPatch) -> None:
     from chitrakar.output import export
     from chitrakar.person import segment

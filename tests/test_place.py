@@ -31,6 +31,7 @@ def test_drawing_outside_the_sheet_is_refused() -> None:
         place.to_sheet(np.array([[0.0, 0.0], [100.0, 0.0], [50.0, 100.0]]), 100, 100, c)
 
 
+@pytest.mark.slow
 def test_merge_and_simplify_keep_the_curve_simple(cfg: config.DrawingConfig) -> None:
     from chitrakar.params import PortraitParams
     from chitrakar.pipeline import make_portrait

@@ -39,6 +39,7 @@ def test_a_flat_picture_has_no_correlation_and_its_json_no_nan() -> None:
     json.dumps(doc, allow_nan=False)  # strict JSON: no bare NaN in curve.json
 
 
+@pytest.mark.slow
 def test_score_prefers_the_real_curve(portrait) -> None:  # type: ignore[no-untyped-def]
     tone, alpha = portrait.tone.tone, portrait.segmentation.alpha
     real = score.likeness(portrait.curve.vertices, tone, alpha)
@@ -145,6 +146,7 @@ def test_identity_finds_the_photo_face_once_and_knows_the_better_drawing() -> No
     assert kept.value > scrambled.value and kept.ranked_by == "identity"
 
 
+@pytest.mark.slow
 def test_score_command_rescores_an_enlarged_photo(
     tmp_path, monkeypatch: pytest.MonkeyPatch
 ) -> None:  # type: ignore[no-untyped-def]

@@ -223,6 +223,7 @@ def test_thin_parts_stay_unless_they_lead_to_a_blob() -> None:
     assert 0 <= np.count_nonzero(bridged & ~body) - dropped <= 3
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("with_bridge", [False, True])
 def test_curve_on_a_blob_and_body_has_no_scratch_once_the_blob_is_dropped(
     with_bridge: bool,

@@ -99,6 +99,7 @@ def point_sets(draw: st.DrawFn) -> np.ndarray:
     return pts
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(point_sets(), st.integers(0, 1000))
 def test_property_every_point_set_ends_simple(points: np.ndarray, seed: int) -> None:

@@ -77,6 +77,7 @@ def test_blends_are_bounded_and_never_overlap(setup) -> None:  # type: ignore[no
     assert (r[1:-1] + r[2:] <= lengths[1:] + 1e-12).all()
 
 
+@pytest.mark.slow
 def test_checker_rejects_overlapping_blends_and_out_of_sheet(setup) -> None:  # type: ignore[no-untyped-def]
     cfg, _, _, programs = setup
     text = programs[0].text

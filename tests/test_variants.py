@@ -37,6 +37,7 @@ def variants_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_variants_layout_and_document(variants_dir: Path) -> None:
     doc = json.loads((variants_dir / "variants.json").read_text())
     assert doc["format"] == "chitrakar-variants" and doc["chosen"] is None
@@ -56,6 +57,7 @@ def test_variants_layout_and_document(variants_dir: Path) -> None:
         assert sheet.size[0] > 4 * 100
 
 
+@pytest.mark.slow
 def test_a_variant_regenerates_exactly_from_its_own_command(
     variants_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -68,6 +70,7 @@ def test_a_variant_regenerates_exactly_from_its_own_command(
     assert again["vertices"] == curve["vertices"]
 
 
+@pytest.mark.slow
 def test_pick(variants_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
     code, _out, err = run(["pick", str(variants_dir), "2"], capsys)
     assert code == 0, err
@@ -82,6 +85,7 @@ def test_pick(variants_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
         pick_variant(variants_dir / "nothing", 1)
 
 
+@pytest.mark.slow
 def test_score_command(variants_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
     code, out, err = run(["score", str(variants_dir / "variant-01")], capsys)
     assert code == 0, err

@@ -132,6 +132,7 @@ def chosen_job(client: TestClient, done_job: dict[str, Any]) -> str:
     return str(done_job["id"])
 
 
+@pytest.mark.slow
 def test_progress_events_until_done(done_job: dict[str, Any]) -> None:
     events = done_job["events"]
     stages = [e["stage"] for e in events]
@@ -141,12 +142,14 @@ def test_progress_events_until_done(done_job: dict[str, Any]) -> None:
     assert any(e["message"] == "Drawing variant 2 of 2" for e in events)
 
 
+@pytest.mark.slow
 def test_jobs_list_answers_quickly_while_a_job_runs(done_job: dict[str, Any]) -> None:
     probes = [e["probe_s"] for e in done_job["events"] if "probe_s" in e]
     assert len(probes) >= 2  # measured at several stages of the running job
     assert max(probes) < 0.5, probes
 
 
+@pytest.mark.slow
 def test_variants_listed_with_scores(client: TestClient, done_job: dict[str, Any]) -> None:
     job = done_job["job"]
     assert [v["index"] for v in job["variants"]] == [1, 2]
@@ -185,6 +188,7 @@ def test_variants_listed_with_scores(client: TestClient, done_job: dict[str, Any
     assert sheet.status_code == 200 and sheet.content.startswith(b"\x89PNG")
 
 
+@pytest.mark.slow
 def test_choose_records_the_choice(client: TestClient, chosen_job: str, data_dir: Path) -> None:
     job = client.get(f"/api/jobs/{chosen_job}").json()
     assert job["chosen"] == 2
@@ -196,6 +200,7 @@ def test_choose_records_the_choice(client: TestClient, chosen_job: str, data_dir
     assert client.post(f"/api/jobs/{chosen_job}/choose", json={"variant": 7}).status_code == 404
 
 
+@pytest.mark.slow
 def test_plan_and_downloads(client: TestClient, chosen_job: str) -> None:
     base = f"/api/jobs/{chosen_job}/variants/2"
     plan = client.get(f"{base}/plan").json()
@@ -217,6 +222,7 @@ def test_plan_and_downloads(client: TestClient, chosen_job: str) -> None:
     assert curve["format"] == "chitrakar-curve" and curve["points"] == 1500
 
 
+@pytest.mark.slow
 def test_device_and_paper_choice(client: TestClient, chosen_job: str) -> None:
     import re
 
@@ -255,6 +261,7 @@ def test_device_and_paper_choice(client: TestClient, chosen_job: str) -> None:
     assert odd.status_code == 409 and "takes the papers" in odd.json()["detail"]
 
 
+@pytest.mark.slow
 def test_pause_play_and_resume_on_the_robot(
     data_dir: Path, chosen_job: str, tmp_path: Path, make_fake_ur: Any
 ) -> None:
@@ -309,6 +316,7 @@ def test_bad_photos_are_refused_with_the_reason(client: TestClient) -> None:
     assert len(client.get("/api/jobs").json()["jobs"]) == before
 
 
+@pytest.mark.slow
 def test_two_uploads_of_the_same_bomb_at_once_are_both_refused(client: TestClient) -> None:
     out = io.BytesIO()
     Image.new("L", (10_000, 10_100), 0).save(out, format="PNG")  # 96 KB declaring 101 Mpx
@@ -412,6 +420,7 @@ def test_malformed_json_is_said_so(client: TestClient) -> None:
     assert response.json()["detail"].startswith("Request: not valid JSON (")
 
 
+@pytest.mark.slow
 def test_bad_ids_are_not_found(client: TestClient, done_job: dict[str, Any]) -> None:
     job_id = done_job["id"]
     for path in (
@@ -448,6 +457,7 @@ def test_photo_without_a_person_ends_in_an_error(client: TestClient, rocket_png:
     assert job["variants"] == []
 
 
+@pytest.mark.slow
 def test_restart_keeps_jobs_and_choices(
     data_dir: Path, chosen_job: str, client: TestClient, tmp_path: Path
 ) -> None:
@@ -584,6 +594,7 @@ def test_info_without_camera_or_robot(client: TestClient) -> None:
     assert response.status_code == 409 and "no robot is configured" in response.json()["detail"]
 
 
+@pytest.mark.slow
 def test_send_to_a_fake_robot(
     data_dir: Path, chosen_job: str, tmp_path: Path, client: TestClient, make_fake_ur: Any
 ) -> None:
@@ -609,6 +620,7 @@ def test_send_to_a_fake_robot(
         fake.close()
 
 
+@pytest.mark.slow
 def test_stop_stops_the_robot(
     data_dir: Path, chosen_job: str, tmp_path: Path, make_fake_ur: Any
 ) -> None:
@@ -631,6 +643,7 @@ def test_stop_stops_the_robot(
         fake.close()
 
 
+@pytest.mark.slow
 def test_shutdown_stops_a_drawing(
     data_dir: Path, chosen_job: str, tmp_path: Path, make_fake_ur: Any
 ) -> None:
