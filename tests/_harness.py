@@ -1,18 +1,25 @@
-"""What the tests share that is not a fixture: running the CLI in-process, and waiting on
-what happened (never on the clock).
-
-``conftest.py`` re-exports both as fixtures (``cli``, ``wait_until``); a helper function of a
-test module that has no fixture at hand imports them from here.
+"""What the tests share that is not a fixture: running the CLI in-process (:func:`run_cli`;
+``conftest.py``'s ``cli`` fixture is it with ``capsys`` bound), waiting on what happened, never
+on the clock (:func:`wait_until`), and the helpers of the hostile-input cases (one-line errors,
+small curves and scripts, ``chitrakar`` processes and their helpers, Studio job folders).
 """
 
 from __future__ import annotations
 
+import json
+import os
+import re
 import subprocess
+import sys
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
+from fake_ur import FakeUR
+from PIL import Image
 
 from chitrakar.cli import main
 
@@ -72,3 +79,199 @@ def process_ended(proc: subprocess.Popen[Any]) -> Callable[[], str | None]:
         return f"the process ended (exit status {proc.returncode}: {text.strip()[-2000:]})"
 
     return ended
+
+
+# -- what the hostile-input cases share (test_urscript, test_send, test_outdir, ...) --
+
+
+#: a portrait small enough for a test that runs it many times (600 points, 200 px)
+SMALL_PORTRAIT = ["sample:camera", "-n", "600", "--max-size", "200", "-q"]
+
+
+def error_line(err: str) -> str:
+    """The one error line of a failed run (any exit status), after checking there is only it."""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("chitrakar: error: "), err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+def usage_error_line(code: int, err: str) -> str:
+    """The error line of a run that must fail with exit 2 and one line, no traceback."""
+    lines = err.strip().splitlines()
+    assert code == 2, err
+    assert len(lines) == 1 and lines[0].startswith("chitrakar: error: "), err
+    return lines[0]
+
+
+def chitrakar_process(*args: str, **kwargs: Any) -> subprocess.Popen[bytes]:
+    """``chitrakar *args`` as a process of its own, its stdout and stderr piped."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "chitrakar", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        **kwargs,
+    )
+
+
+def wobbly_ring(n: int = 400, size: int = 300) -> np.ndarray:
+    """A simple closed curve (a seven-lobed ring) in a ``size`` x ``size`` pixel image."""
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    r = size * (0.33 + 0.06 * np.sin(7 * t))
+    return np.column_stack([size / 2 + r * np.cos(t), size / 2 + r * np.sin(t)])
+
+
+def write_curve(path: Path, vertices: object, size: int = 300) -> Path:
+    doc = {"format": "chitrakar-curve", "version": 1, "width": size, "height": size}
+    doc["vertices"] = vertices.tolist() if isinstance(vertices, np.ndarray) else vertices
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def send_args(script: Path, fake: FakeUR, cfg: Path, *extra: str) -> list[str]:
+    return [
+        "send",
+        str(script),
+        "-c",
+        str(cfg),
+        "--host",
+        "127.0.0.1",
+        "--port",
+        str(fake.secondary_port),
+        "--dashboard-port",
+        str(fake.dashboard_port),
+        "--poll-interval",
+        "0.01",
+        *extra,
+    ]
+
+
+def edited(scripts: dict[str, Path], name: str, text: str) -> Path:
+    path = scripts["dir"] / name
+    path.write_text(text)
+    return path
+
+
+def refused_by_check_and_send(
+    script: Path,
+    scripts: dict[str, Path],
+    make_fake_ur: Any,
+    capsys: pytest.CaptureFixture[str],
+    message: str,
+) -> None:
+    """``check`` exits 2 naming ``message``; ``send`` exits 2 and the robot receives nothing."""
+    code, _, err = run_cli(["check", str(script), "-c", str(scripts["config"])], capsys)
+    assert code == 2 and re.search(message, err), err
+    fake = make_fake_ur()
+    code, _, err = run_cli(send_args(script, fake, scripts["config"]), capsys)
+    assert code == 2 and "fails its check" in error_line(err)
+    assert fake.programs == [] and fake.commands == []
+
+
+def snapshot(folder: Path) -> dict[str, bytes]:
+    return {
+        str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()
+    }
+
+
+def newer_file(parent: Path, name: str, than: float) -> Callable[[], bool]:
+    """True once a file ``name`` anywhere under ``parent`` (hidden folders too) is newer."""
+
+    def check() -> bool:
+        for path in parent.rglob(name):
+            try:
+                if path.stat().st_mtime_ns > than:
+                    return True
+            except FileNotFoundError:
+                pass
+        return False
+
+    return check
+
+
+def cpu_seconds(pid: int) -> float:
+    """The CPU time process ``pid`` has used (user and system), or infinity once it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()
+    except (FileNotFoundError, ProcessLookupError):
+        return float("inf")
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def at_work(pids: set[int], seconds: float) -> Callable[[], bool]:
+    """True once each of ``pids`` has used ``seconds`` more CPU time than it had now."""
+    spent = {pid: cpu_seconds(pid) for pid in pids}
+    return lambda: all(cpu_seconds(pid) >= spent[pid] + seconds for pid in pids)
+
+
+def children(pid: int) -> set[int]:
+    found: set[int] = set()
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            found |= {int(c) for c in (task / "children").read_text().split()}
+        except (FileNotFoundError, ProcessLookupError):
+            pass
+    return found
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+    return state not in ("Z", "X")
+
+
+def job_doc(job_id: str, **changes: Any) -> dict[str, Any]:
+    doc = {
+        "format": "chitrakar-job",
+        "version": 1,
+        "id": job_id,
+        "created": "2026-01-01T00:00:00.000Z",
+        "photo": "photo.png",
+        "photo_name": "me.png",
+        "photo_size": [64, 64],
+        "params": {"points": 1000, "variants": 1},
+        "state": "error",
+        "stage": "variants",
+        "done": 0,
+        "total": 1,
+        "error": "no person found",
+        "error_type": "SegmentationError",
+        "started": None,
+        "finished": None,
+        "seconds": None,
+    }
+    doc.update(changes)
+    return doc
+
+
+def write_job(data: Path, n: int, doc: Any = None, *, raw: str | None = None) -> str:
+    job_id = f"{n:032x}"
+    folder = data / "jobs" / job_id
+    folder.mkdir(parents=True)
+    Image.new("RGB", (64, 64), "white").save(folder / "photo.png")
+    text = raw if raw is not None else json.dumps(job_doc(job_id) if doc is None else doc)
+    (folder / "job.json").write_text(text)
+    return job_id
+
+
+def make_variant_folder(out: Path, files: list[str]) -> None:
+    (out / "variant-01").mkdir(parents=True)
+    (out / "variant-01" / "curve.json").write_text("{}")
+    doc = {
+        "format": "chitrakar-variants",
+        "chosen": None,
+        "variants": [
+            {
+                "index": 1,
+                "seed": 1,
+                "length_px": 1.0,
+                "points": 3,
+                "score": None,
+                "dir": "variant-01",
+                "files": files,
+            }
+        ],
+    }
+    (out / "variants.json").write_text(json.dumps(doc))

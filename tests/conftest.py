@@ -1,6 +1,7 @@
 """Shared fixtures: small real photos from installed packages, written in several formats; the
 CLI run in-process (``cli``); the fake UR controller and the fake GRBL (``make_fake_ur``,
-``make_fake_grbl``), closed after the test.
+``make_fake_grbl``), closed after the test; the hostile-input cases' inputs (``scripts``, planned
+URScript; ``first_run`` / ``curve_dir``, a finished small portrait).
 
 Markers (registered in pyproject.toml): ``browser`` (a real Chromium), ``subprocess`` (spawns
 ``chitrakar`` or a Python that imports it), ``slow`` (more than a few seconds here); ``make
@@ -16,10 +17,12 @@ from typing import Any
 import numpy as np
 import pytest
 import skimage.data
-from _harness import run_cli
+from _harness import SMALL_PORTRAIT, run_cli, snapshot, wobbly_ring, write_curve
 from fake_grbl import FakeGrbl
 from fake_ur import FakeUR
 from PIL import Image
+
+from chitrakar.cli import main
 
 CliRun = Callable[[Sequence[str]], tuple[int, str, str]]
 
@@ -132,3 +135,34 @@ def compose_hard_photos(folder: Path, astronaut: np.ndarray) -> dict[str, Path]:
 def hard_photos(tmp_path_factory: pytest.TempPathFactory, astronaut: np.ndarray) -> dict[str, Path]:
     """:func:`compose_hard_photos`, once per session."""
     return compose_hard_photos(tmp_path_factory.mktemp("hard"), astronaut)
+
+
+# -- the hostile-input cases' inputs, made once per test module that uses them --
+
+
+@pytest.fixture(scope="module")
+def scripts(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """A curve, a configuration with short programs, and its pen-down and dry-run scripts."""
+    folder = tmp_path_factory.mktemp("hostile")
+    cfg = folder / "robot.toml"
+    cfg.write_text("[robot]\nmax_moves = 60\n")
+    curve = write_curve(folder / "curve.json", wobbly_ring())
+    paths = {"dir": folder, "config": cfg, "curve": curve}
+    for name, extra in (("real", []), ("dry", ["--dry-run"])):
+        script = folder / f"{name}.script"
+        main(["plan", str(curve), "-c", str(cfg), "-o", str(script), *extra])
+        paths[name] = script
+    return paths
+
+
+@pytest.fixture(scope="module")
+def first_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, bytes]]:
+    """A finished single run (seed 1, with stages.png), and its files."""
+    out = tmp_path_factory.mktemp("runs") / "me"
+    main(["portrait", *SMALL_PORTRAIT, "-o", str(out), "-s", "1"])
+    return out, snapshot(out)
+
+
+@pytest.fixture(scope="module")
+def curve_dir(first_run: tuple[Path, dict[str, bytes]]) -> Path:
+    return first_run[0]

@@ -731,3 +731,16 @@ def test_opencv_cannot_open(
         "cannot open camera rtsp://cam.local/live (OpenCV gives no reason) (after 2 attempts)"
     )
     assert len(fake_cv2.made) == 2 and all(v.released for v in fake_cv2.made)
+
+
+# hostile inputs (from the hostile passes)
+
+
+def test_camera_url_port_out_of_range() -> None:
+    from chitrakar.errors import CameraError
+    from chitrakar.photo.camera import grab_frame
+
+    for url in ("http://127.0.0.1:70000/snap.jpg", "http://127.0.0.1:0/snap.jpg"):
+        with pytest.raises(CameraError, match="port") as info:
+            grab_frame(url)
+        assert info.value.exit_code == 2

@@ -1,9 +1,11 @@
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _harness import run_cli, usage_error_line
 from PIL import Image
 
 from chitrakar.errors import InputImageError
@@ -217,3 +219,15 @@ def test_strips_reduce_as_the_whole_photo_does(
     strips = capture.load_image(tmp_path / "x.png", max_size=100)
     assert whole.rgb.shape == (66, 100, 3)
     assert np.array_equal(strips.rgb, whole.rgb)
+
+
+# hostile inputs (from the hostile passes)
+
+
+def test_a_fifo_is_not_called_empty(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    fifo = tmp_path / "photo.png"
+    os.mkfifo(fifo)
+    for args in (["portrait", str(fifo), "-q", "-o", str(tmp_path / "o")], ["check", str(fifo)]):
+        code, _, err = run_cli(args, capsys)
+        line = usage_error_line(code, err)
+        assert "not a regular file" in line and "empty" not in line

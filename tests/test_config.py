@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _harness import error_line, run_cli
 
 from chitrakar.errors import ConfigError
 from chitrakar.machine import config
@@ -184,3 +185,68 @@ def test_user_file_overrides_and_validation(tmp_path: Path) -> None:
             config.load_config(f)
     with pytest.raises(ConfigError, match="no such"):
         config.load_config(tmp_path / "missing.toml")
+
+
+# hostile inputs (from the hostile passes)
+
+
+def test_plan_refuses_configuration_beyond_the_limits(
+    scripts: dict[str, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    fast = scripts["dir"] / "fast.toml"
+    fast.write_text("[motion]\njoint_speed = 1e6\n")
+    target = scripts["dir"] / "fast.script"
+    code, _, err = run_cli(
+        ["plan", str(scripts["curve"]), "-c", str(fast), "-o", str(target)], capsys
+    )
+    assert code == 2 and "motion.joint_speed" in error_line(err)
+    assert not target.exists()
+
+
+CONFIG_CASES = {
+    "[drawing]\nmargin = '-1mm'\n": "drawing.margin",
+    "[drawing]\nmin_step = '-0.1mm'\n": "drawing.min_step",
+    "[drawing]\ntolerance = -0.001\n": "drawing.tolerance",
+    "[drawing]\nsize = '1e-9mm'\n": "drawing.size",
+    "[drawing]\nposition = 'left'\n": "drawing.position",
+    "[drawing]\nposition = ['600mm', '500mm']\n": "drawing.position",
+    "[motion]\nspeed = 50\n": "motion.speed",
+    "[motion]\nspeed = 'fast'\n": "motion.speed",
+    "[motion]\nacceleration = 0\n": "motion.acceleration",
+    "[motion]\nacceleration = nan\n": "motion.acceleration",
+    "[motion]\ncornering = '-0.2mm'\n": "motion.cornering",
+    "[motion]\nblend = '-1mm'\n": "motion.blend",
+    "[motion]\npen_up = 0\n": "motion.pen_up",
+    "[motion]\npen_up = 1\n": "motion.pen_up",
+    "[motion]\napproach_speed = 0\n": "motion.approach_speed",
+    "[motion]\ntravel_speed = 2\n": "motion.travel_speed",
+    "[motion]\njoint_speed = 1e6\n": "motion.joint_speed",
+    "[tool]\ntcp = [0, 0, 0.15]\n": "tool.tcp",
+    "[tool]\ntcp = [0, 0, inf, 0, 0, 0]\n": "tool.tcp",
+    "[tool]\norientation = ['down', 0, 0]\n": "tool.orientation",
+    "[sheet]\nx_axis = [0, 0, 0]\n": "sheet.x_axis",
+    "[sheet]\nwidth = '-5mm'\n": "sheet.width",
+    "[sheet]\norigin = [0, 0]\n": "sheet.origin",
+    "[robot]\nmax_moves = 1e9\n": "robot.max_moves",
+    "[robot]\nmax_moves = 5\n": "robot.max_moves",
+    "[robot]\nport = 70000\n": "robot.port",
+    "[robot]\nport = 3.5\n": "robot.port",
+    "[robot]\ndashboard_port = 0\n": "robot.dashboard_port",
+    "[robot]\nhost = 5\n": "robot.host",
+}
+
+
+@pytest.mark.parametrize("text", list(CONFIG_CASES))
+def test_every_config_key_is_validated_by_name(text: str, tmp_path: Path) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        config.load_config(path)
+    assert CONFIG_CASES[text] in str(info.value) and "\n" not in str(info.value)
+
+
+def test_unknown_override_keys_are_named() -> None:
+    with pytest.raises(ConfigError, match=r"unknown key\(s\) in \[motion\]: \['sped'\]"):
+        config.load_config(motion={"sped": 0.1})
+    with pytest.raises(ConfigError, match="unknown configuration section 'colour'"):
+        config.load_config(colour={"x": 1})

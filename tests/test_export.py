@@ -2,9 +2,11 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from _harness import run_cli, usage_error_line
 from PIL import Image
 
 from chitrakar.curve import geometry
@@ -141,3 +143,40 @@ def test_curve_svg_is_plot_ready(written: tuple[Path, list[Path]]) -> None:
     assert 'width="4.8000in"' in export.svg_text(vertices, 240, 300, size="6in")
     metres = export.svg_text(vertices, 240, 300, size="0.2m")
     assert 'width="160.0000mm" height="200.0000mm"' in metres
+
+
+# hostile inputs (from the hostile passes)
+
+
+def curve_file(tmp_path: Path, curve_dir: Path, **changes: Any) -> Path:
+    doc = json.loads((curve_dir / "curve.json").read_text())
+    doc.update(changes)
+    path = tmp_path / "curve.json"
+    path.write_text(json.dumps(doc))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("changes", "says"),
+    [
+        ({"vertices": "x"}, "not a list of [x, y] numbers"),
+        ({"vertices": [[1, "a"], [2, 3], [4, 5]]}, "not a list of [x, y] numbers"),
+        ({"vertices": [[1, 2], [3, 4]]}, "needs at least 3 vertices"),
+        ({"vertices": [[1, 2], [3, float("nan")], [5, 1]]}, "vertex 1 of the curve is not finite"),
+        ({"width": -5}, "'width' must be a whole number"),
+        ({"height": None}, "'height' must be a whole number"),
+        ({"width": 10}, "lies outside the curve's 10 x"),
+        ({"width": 100_000, "height": 100_000}, "the line would be"),
+    ],
+)
+def test_plan_refuses_a_malformed_curve_json(
+    changes: dict[str, Any],
+    says: str,
+    curve_dir: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    path = curve_file(tmp_path, curve_dir, **changes)
+    code, _, err = run_cli(["plan", str(path), "-f", "svg", "-o", str(tmp_path / "d.svg")], capsys)
+    assert says in usage_error_line(code, err)
+    assert not (tmp_path / "d.svg").exists()

@@ -1,8 +1,26 @@
 from __future__ import annotations
 
+import json
+import os
+import resource
+import signal
+import subprocess
+import time
 from pathlib import Path
 
 import pytest
+from _harness import (
+    SMALL_PORTRAIT,
+    alive,
+    children,
+    chitrakar_process,
+    newer_file,
+    process_ended,
+    run_cli,
+    snapshot,
+    usage_error_line,
+    wait_until,
+)
 
 from chitrakar.errors import OutputError
 from chitrakar.output import outdir
@@ -132,3 +150,166 @@ def test_the_lock_names_its_holder(tmp_path: Path) -> None:
                 pass
     with outdir.folder_lock(tmp_path / "me"):  # released
         pass
+
+
+# hostile inputs (from the hostile passes)
+
+
+def consistent(folder: Path) -> int:
+    """The seed of a single run's folder, after checking its files are of one curve."""
+    doc = json.loads((folder / "curve.json").read_text())
+    path = " ".join(f"{x:.4f},{y:.4f}" for x, y in doc["vertices"])
+    assert f'd="M {path} Z"' in (folder / "curve.svg").read_text()  # the same line
+    return int(doc["seed"])
+
+
+def fresh_copy(first: tuple[Path, dict[str, bytes]], tmp_path: Path) -> Path:
+    out = tmp_path / "me"
+    out.mkdir()
+    for name, data in first[1].items():
+        (out / name).write_bytes(data)
+    return out
+
+
+def rerun_after_pictures(
+    first: tuple[Path, dict[str, bytes]], tmp_path: Path
+) -> tuple[Path, dict[str, bytes], subprocess.Popen[bytes]]:
+    """A rerun (seed 2) into a copy of the first run's folder, stopped (SIGSTOP) as soon as its
+    curve.png is written, while tone.png and stages.png are still to come: the folder, its
+    files, the run. (Stopped, because on a loaded machine the few tens of milliseconds before
+    the folder swap could pass before the test's signal arrives.)"""
+    out = fresh_copy(first, tmp_path)
+    before = snapshot(out)
+    mark = time.time_ns()
+    proc = chitrakar_process("portrait", *SMALL_PORTRAIT, "-o", str(out), "-s", "2")
+    try:
+        wait_until(
+            newer_file(tmp_path, "curve.png", mark),
+            60,
+            "the new curve.png",
+            unless=process_ended(proc),
+        )
+        os.kill(proc.pid, signal.SIGSTOP)
+    except BaseException:
+        proc.kill()
+        proc.communicate()
+        raise
+    return out, before, proc
+
+
+@pytest.mark.subprocess
+def test_sigkill_after_the_pictures_leaves_the_previous_run_whole(
+    first_run: tuple[Path, dict[str, bytes]], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out, before, proc = rerun_after_pictures(first_run, tmp_path)
+    proc.kill()
+    proc.communicate()
+    assert snapshot(out) == before  # not one file of the killed run
+    # the next run clears what the killed one left and writes its own, whole
+    code, _, err = run_cli(["portrait", *SMALL_PORTRAIT, "-o", str(out), "-s", "3"], capsys)
+    assert code == 0, err
+    assert consistent(out) == 3
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["me"]
+
+
+@pytest.mark.subprocess
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP], ids=["SIGTERM", "SIGHUP"])
+def test_sigterm_or_sighup_cleans_up_like_ctrl_c(
+    signum: int, first_run: tuple[Path, dict[str, bytes]], tmp_path: Path
+) -> None:
+    out, before, proc = rerun_after_pictures(first_run, tmp_path)
+    try:
+        helpers = children(proc.pid)
+        proc.send_signal(signum)  # pending until the run continues
+        os.kill(proc.pid, signal.SIGCONT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130 and err.decode().strip() == "chitrakar: aborted"  # as Ctrl-C
+    assert snapshot(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["me"]  # nothing left
+    assert not any(alive(p) for p in helpers)
+
+
+@pytest.mark.subprocess
+def test_a_full_disk_fails_cleanly_and_keeps_the_previous_run(
+    first_run: tuple[Path, dict[str, bytes]], tmp_path: Path
+) -> None:
+    out = fresh_copy(first_run, tmp_path)
+    before = snapshot(out)
+
+    def small_files() -> None:  # in the child: files larger than 40 kB cannot be written
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (40_000, 40_000))
+
+    proc = chitrakar_process(
+        "portrait", *SMALL_PORTRAIT, "-o", str(out), "-s", "2", preexec_fn=small_files
+    )
+    _, err = proc.communicate(timeout=120)
+    line = usage_error_line(proc.returncode, err.decode())
+    assert "cannot write" in line and "File too large" in line
+    assert snapshot(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["me"]
+
+
+def test_a_second_run_into_a_busy_folder_is_refused_at_once(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from chitrakar.output.outdir import folder_lock
+
+    out = tmp_path / "me"
+    with folder_lock(out):
+        code, _, err = run_cli(["portrait", *SMALL_PORTRAIT, "-o", str(out)], capsys)
+    line = usage_error_line(code, err)
+    assert f"another chitrakar run (pid {os.getpid()}) is writing into it" in line
+    assert not out.exists()
+
+
+@pytest.mark.subprocess
+def test_two_runs_into_one_folder_never_mix(tmp_path: Path) -> None:
+    out = tmp_path / "me"
+    procs = [
+        chitrakar_process("portrait", *SMALL_PORTRAIT, "-o", str(out), "-s", str(s)) for s in (5, 6)
+    ]
+    results = [(p.wait(timeout=120), p.communicate()[1].decode()) for p in procs]
+    codes = sorted(code for code, _ in results)
+    assert codes in ([0, 0], [0, 2]), results
+    if codes == [0, 2]:
+        assert any("another chitrakar run" in err for _, err in results)
+    assert consistent(out) in (5, 6)
+
+
+@pytest.mark.slow
+def test_other_files_in_the_folder_are_kept_and_foreign_folders_refused(
+    first_run: tuple[Path, dict[str, bytes]],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    out = fresh_copy(first_run, tmp_path)
+    (out / "notes.txt").write_text("the sitter liked seed 1")
+    code, _, err = run_cli(
+        ["portrait", *SMALL_PORTRAIT, "-o", str(out), "-s", "4", "--no-stages"], capsys
+    )
+    assert code == 0, err
+    assert (out / "notes.txt").read_text() == "the sitter liked seed 1"
+    assert consistent(out) == 4 and not (out / "stages.png").exists()  # the old one is gone
+    (out / "holiday").mkdir()
+    code, _, err = run_cli(["portrait", *SMALL_PORTRAIT, "-o", str(out)], capsys)
+    assert "holds folders chitrakar did not make (holiday)" in usage_error_line(code, err)
+    monkeypatch.chdir(out)
+    code, _, err = run_cli(["portrait", *SMALL_PORTRAIT, "-o", "."], capsys)
+    assert "is the current folder" in usage_error_line(code, err)
+    code, _, err = run_cli(["portrait", *SMALL_PORTRAIT, "-o", ""], capsys)
+    assert "must not be empty" in usage_error_line(code, err)
+
+
+def test_an_unwritable_output_folder_is_refused_before_the_work(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "a-file").write_text("")
+    for out in (tmp_path / "a-file" / "o", Path("/proc/chitrakar-out")):
+        # the photo does not exist either: the folder's error shows it was checked first
+        args = ["portrait", str(tmp_path / "missing.png"), "-q", "-o", str(out)]
+        code, _, err = run_cli(args, capsys)
+        assert "cannot write into" in usage_error_line(code, err)

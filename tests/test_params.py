@@ -14,6 +14,7 @@ from pathlib import Path
 
 import click
 import pytest
+from _harness import SMALL_PORTRAIT, run_cli, usage_error_line
 
 from chitrakar import params
 from chitrakar.cli import main
@@ -393,3 +394,29 @@ def test_the_library_names_no_flag() -> None:
             for part in ast.walk(node):
                 if isinstance(part, ast.Constant) and isinstance(part.value, str):
                     assert "--" not in part.value, (name, part.value)
+
+
+# hostile inputs (from the hostile passes)
+
+
+@pytest.mark.parametrize(
+    ("option", "says"),
+    [
+        (["--gamma", "nan"], "--gamma must be a finite number"),
+        (["--contrast", "inf"], "--contrast must be a finite number"),
+        (["--enhance-weight", "inf"], "--enhance-weight must be a finite number"),
+        (["--enhance-weight", "-1"], "--enhance-weight must not be negative"),
+        (["--effort", "nan"], "--effort must be a finite number"),
+        (["--effort", "inf"], "--effort must be a finite number"),
+        (["--effort", "1e12"], "--effort must be between 0 and 100"),
+        (["--variants", "2", "--workers", "-4"], "'--workers': -4 is not in the range"),
+        (["-o", ""], "must not be empty"),
+    ],
+)
+def test_numeric_options_are_checked(
+    option: list[str], says: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    args = ["portrait", *SMALL_PORTRAIT, "-o", str(tmp_path / "o"), *option]
+    code, _, err = run_cli(args, capsys)
+    assert says in usage_error_line(code, err)
+    assert not (tmp_path / "o").exists()

@@ -1,7 +1,11 @@
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
+from _harness import run_cli, usage_error_line
+from PIL import Image
 
 from chitrakar.output import score
 from chitrakar.params import PortraitParams
@@ -173,3 +177,18 @@ def test_score_command_rescores_an_enlarged_photo(
     assert f"landmark error {doc['likeness']['landmark_error']:.4f}" in scored.output
     if "identity distance" not in scored.output:  # with dlib (an extra) the value follows it
         assert f"face likeness {doc['likeness']['value']:.4f}" in scored.output
+
+
+# hostile inputs (from the hostile passes)
+
+
+def test_score_refuses_an_unrelated_tone_image(
+    curve_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "curve.json").write_bytes((curve_dir / "curve.json").read_bytes())
+    Image.new("LA", (64, 48)).save(tmp_path / "tone.png")
+    code, _, err = run_cli(["score", str(tmp_path)], capsys)
+    assert "not this curve's tone.png" in usage_error_line(code, err)
+    (tmp_path / "tone.png").write_text("not a picture")
+    code, _, err = run_cli(["score", str(tmp_path)], capsys)
+    assert "not a readable tone image" in usage_error_line(code, err)

@@ -2,12 +2,18 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
+import signal
 import socket
+import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 import pytest
+from _harness import edited, error_line, process_ended, run_cli, send_args, wait_until
 from fake_ur import FakeUR
 
 from chitrakar.devices.send import SendReport, send_programs
@@ -295,3 +301,254 @@ def test_bad_arguments() -> None:
 def test_no_programs_is_a_no_op() -> None:
     report = send_programs([], "127.0.0.1", dashboard_port=unused_port())
     assert report == SendReport(programs=0, completed=0, stopped=False, seconds=report.seconds)
+
+
+# hostile inputs (from the hostile passes)
+
+
+def test_dry_run_is_decided_from_the_poses_not_from_a_comment(
+    scripts: dict[str, Path], make_fake_ur: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pen_down = scripts["real"].read_text()
+    disguised = edited(
+        scripts, "disguised.script", pen_down.replace("\n", "\n  # (dry run, pen up)\n", 1)
+    )
+    fake = make_fake_ur()
+    code, _, err = run_cli(send_args(disguised, fake, scripts["config"], "--dry-run"), capsys)
+    assert code == 2 and "not a dry run" in error_line(err) and "0.0 mm above" in err
+    assert fake.programs == [] and fake.commands == []
+    # a real dry run without the comment is still one
+    plain = edited(
+        scripts, "plain-dry.script", scripts["dry"].read_text().replace("(dry run, pen up)", "")
+    )
+    fake = make_fake_ur(run_polls=1)
+    code, out, err = run_cli(send_args(plain, fake, scripts["config"], "--dry-run"), capsys)
+    assert code == 0, err
+    assert f"done: {len(fake.programs)}/{len(fake.programs)}" in out and len(fake.programs) >= 3
+
+
+def test_dashboard_lost_mid_drawing_reconnects_and_stops(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=50, dashboard_lost=(0, 3))
+    programs = ['def a():\n  textmsg("a")\nend\n', 'def b():\n  textmsg("b")\nend\n']
+    with pytest.raises(RobotError) as info:
+        send_programs(
+            programs,
+            "127.0.0.1",
+            port=fake.secondary_port,
+            dashboard_port=fake.dashboard_port,
+            **FAST,
+        )
+    message = str(info.value)
+    assert "closed the connection" in message and "the robot was stopped (stop sent)" in message
+    assert "\n" not in message
+    assert "stop" in fake.commands and fake.state == "STOPPED" and len(fake.programs) == 1
+
+
+def test_dashboard_gone_says_the_arm_may_still_be_moving(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=50, dashboard_lost=(0, 3), dashboard_returns=False)
+    t0 = time.monotonic()
+    with pytest.raises(RobotError) as info:
+        send_programs(
+            ['def a():\n  textmsg("a")\nend\n'],
+            "127.0.0.1",
+            port=fake.secondary_port,
+            dashboard_port=fake.dashboard_port,
+            stop_timeout=0.6,
+            **FAST,
+        )
+    took = time.monotonic() - t0
+    message = str(info.value)
+    assert "could not stop the robot" in message and "THE ARM MAY STILL BE MOVING" in message
+    assert "attempt(s) in 0.6 s" in message and "\n" not in message
+    assert took < 2.0  # bounded: the stop is retried for stop_timeout, then given up
+    assert fake.state == "PLAYING" and "stop" not in fake.commands
+
+
+def test_cli_reports_a_lost_dashboard_with_exit_status_3(
+    scripts: dict[str, Path], make_fake_ur: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    fake = make_fake_ur(run_polls=50, dashboard_lost=(1, 2))
+    code, _, err = run_cli(send_args(scripts["real"], fake, scripts["config"]), capsys)
+    line = err.strip().splitlines()[-1]
+    assert code == 3 and line.startswith("chitrakar: error: ") and "robot was stopped" in line
+    assert len(fake.programs) == 2 and fake.state == "STOPPED"
+
+
+@pytest.mark.subprocess
+@pytest.mark.parametrize("signame", ["SIGTERM", "SIGHUP"])
+def test_signals_to_send_stop_the_robot(
+    scripts: dict[str, Path], make_fake_ur: Any, signame: str
+) -> None:
+    # the first program draws for ever; the one that lifts the pen after the stop runs briefly
+    fake = make_fake_ur(run_polls=1, program_polls={0: 1_000_000})
+    args = send_args(scripts["real"], fake, scripts["config"])
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "chitrakar", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    try:
+        wait_until(fake.program_arrived.is_set, 60, "the program", unless=process_ended(proc))
+        assert fake.state == "PLAYING"
+        proc.send_signal(getattr(signal, signame))
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 4, err
+    assert "stop" in fake.commands and fake.state == "STOPPED" and len(fake.programs) == 2
+    # after the stop, only the pen lifted where it stands (issue 16: a session's stop)
+    assert fake.programs[1].startswith(b"def chitrakar_lift():")
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("chitrakar: error: drawing interrupted by " + signame)
+    assert "the robot was stopped" in last and "Traceback" not in err
+
+
+def test_unparseable_safety_status_before_sending(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(safety_reply="OK")
+    with pytest.raises(RobotError, match=r"unrecognised answer 'OK' to 'safetystatus'.*unsafe"):
+        send_programs(
+            ['def a():\n  textmsg("a")\nend\n'],
+            "127.0.0.1",
+            port=fake.secondary_port,
+            dashboard_port=fake.dashboard_port,
+            **FAST,
+        )
+    assert fake.programs == [] and "stop" not in fake.commands
+
+
+def test_unparseable_safety_status_mid_drawing_stops(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=50)
+
+    def garble(*_: object) -> None:
+        fake.safety_reply = "Safetystatus"  # no colon, no status
+
+    with pytest.raises(RobotError, match=r"unrecognised answer.*at program 1/1.*robot was stopped"):
+        send_programs(
+            ['def a():\n  textmsg("a")\nend\n'],
+            "127.0.0.1",
+            port=fake.secondary_port,
+            dashboard_port=fake.dashboard_port,
+            on_progress=garble,
+            **FAST,
+        )
+    assert "stop" in fake.commands and fake.state == "STOPPED"
+
+
+def test_unparseable_program_state_is_not_the_end_of_a_program(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=50)
+
+    def garble(*_: object) -> None:
+        fake.state_reply = "OK"
+
+    with pytest.raises(RobotError, match=r"unrecognised answer 'OK' to 'programState'"):
+        send_programs(
+            ['def a():\n  textmsg("a")\nend\n', 'def b():\n  textmsg("b")\nend\n'],
+            "127.0.0.1",
+            port=fake.secondary_port,
+            dashboard_port=fake.dashboard_port,
+            on_progress=garble,
+            stop_timeout=0.3,
+            **FAST,
+        )
+    assert len(fake.programs) == 1  # the second one is not sent over a running first one
+
+
+def test_no_safety_information_at_all_is_unsafe(make_fake_ur: Any) -> None:
+    # neither safetystatus nor safetymode, and a secondary stream without robot mode data
+    fake = make_fake_ur(run_polls=1_000, safety_commands=[])
+    with pytest.raises(RobotError, match=r"no safety status from 127\.0\.0\.1.*counts as unsafe"):
+        send_programs(
+            ['def a():\n  textmsg("a")\nend\n'],
+            "127.0.0.1",
+            port=fake.secondary_port,
+            dashboard_port=fake.dashboard_port,
+            **FAST,
+        )
+    assert "stop" in fake.commands and fake.state == "STOPPED"
+
+
+@pytest.mark.parametrize("option", ["--port", "--dashboard-port"])
+@pytest.mark.parametrize("value", ["70000", "0", "-1"])
+def test_send_port_out_of_range_is_refused(
+    scripts: dict[str, Path], option: str, value: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    args = ["send", str(scripts["dry"]), "--host", "127.0.0.1", option, value]
+    code, _, err = run_cli(args, capsys)
+    assert code == 2 and "1<=x<=65535" in error_line(err)
+
+
+@pytest.mark.parametrize("port", [70000, 0, -1, True, 3.0])
+def test_library_ports_are_range_checked(port: object) -> None:
+    with pytest.raises(ParameterError, match="port must be a port number from 1 to 65535"):
+        send_programs(['def a():\n  textmsg("a")\nend\n'], "127.0.0.1", port=port)  # type: ignore[arg-type]
+    with pytest.raises(ParameterError, match="dashboard_port must be"):
+        send_programs(['def a():\n  textmsg("a")\nend\n'], "127.0.0.1", dashboard_port=port)  # type: ignore[arg-type]
+
+
+def test_ctrl_c_in_send_stops_and_exits_4(
+    scripts: dict[str, Path], make_fake_ur: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    fake = make_fake_ur(run_polls=1, program_polls={0: 1_000_000})  # the pen lift: brief
+    done = threading.Event()
+    # what Ctrl-C did before send (the default handler; SIG_IGN when pytest runs in the
+    # background of a shell without job control)
+    before = signal.getsignal(signal.SIGINT)
+
+    def ctrl_c_once_drawing() -> None:
+        # the handlers are in place once a program has arrived (after 30 s: press anyway,
+        # so that a regression fails instead of drawing for hours)
+        fake.program_arrived.wait(30)
+        if not done.is_set():
+            os.kill(os.getpid(), signal.SIGINT)
+
+    presser = threading.Thread(target=ctrl_c_once_drawing, daemon=True)
+    presser.start()
+    try:
+        code, _, err = run_cli(send_args(scripts["real"], fake, scripts["config"]), capsys)
+    finally:
+        done.set()
+        fake.program_arrived.set()  # a run that ended with no program: the presser need not wait
+        presser.join(5)
+    assert code == 4 and "interrupted by SIGINT" in err.strip().splitlines()[-1]
+    assert "stop" in fake.commands and fake.state == "STOPPED"
+    assert len(fake.programs) == 2 and fake.programs[1].startswith(b"def chitrakar_lift():")
+    # the handlers are put back: Ctrl-C does again what it did before send
+    assert signal.getsignal(signal.SIGINT) is before
+    assert set(fake.commands) <= QUERIES | {"stop"}
+
+
+def test_a_closed_connection_is_not_blamed_on_the_arms_power() -> None:
+    from fake_ur import FakeUR
+
+    from chitrakar.devices.send import send_programs
+    from chitrakar.errors import RobotError
+
+    class DroppingUR(FakeUR):
+        """Takes the program, then drops the connection; the dashboard stays up."""
+
+        def _program_arrived(self, conn: socket.socket, received: bytes) -> None:
+            with self.lock:
+                self.programs.append(received)
+            conn.shutdown(socket.SHUT_RDWR)
+
+    fake = DroppingUR(starts=False)
+    try:
+        with pytest.raises(RobotError) as error:
+            send_programs(
+                ["def p():\n  textmsg(1)\nend\n"],
+                "127.0.0.1",
+                port=fake.secondary_port,
+                dashboard_port=fake.dashboard_port,
+                poll_interval=0.01,
+                start_timeout=0.3,
+            )
+    finally:
+        fake.close()
+    message = str(error.value)
+    assert "connection to 127.0.0.1" in message and "was closed" in message
+    assert "powered on" not in message

@@ -2,9 +2,12 @@ from __future__ import annotations
 
 import itertools
 import re
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from _harness import edited, refused_by_check_and_send, run_cli
 
 from chitrakar.machine import config, place, plan, urscript
 
@@ -113,3 +116,162 @@ def test_dry_run_is_lifted_everywhere(setup) -> None:  # type: ignore[no-untyped
     assert "touch down" not in dry[0].text and "# lift" not in dry[-1].text
     report = urscript.inspect_script("".join(d.text for d in dry), cfg, kinematics=False)
     assert report.problems == [] and report.pen_up_only(cfg)
+
+
+# hostile inputs (from the hostile passes)
+
+
+def test_planned_scripts_pass_the_check(scripts: dict[str, Path]) -> None:
+    cfg = config.load_config(scripts["config"])
+    for name in ("real", "dry"):
+        report = urscript.inspect_script(scripts[name].read_text(), cfg)
+        assert report.problems == [] and report.programs >= 3
+        assert report.pen_up_only(cfg) == (name == "dry")
+
+
+def test_tcp_must_equal_the_configured_one(
+    scripts: dict[str, Path], make_fake_ur: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    text = scripts["real"].read_text()
+    bad = re.sub(r"set_tcp\(p\[[^\]]*\]\)", "set_tcp(p[0, 0, -0.5, 0, 0, 0])", text, count=1)
+    assert bad != text
+    refused_by_check_and_send(
+        edited(scripts, "tcp.script", bad),
+        scripts,
+        make_fake_ur,
+        capsys,
+        r"TCP differs from \[tool\]",
+    )
+
+
+def test_joint_move_within_ur5_limits_and_onto_the_approach(
+    scripts: dict[str, Path], make_fake_ur: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    text = scripts["real"].read_text()
+    wild = re.sub(r"movej\(.*\)", "movej([0, 0, 0, 0, 0, 0], a=1000, v=1000)", text, count=1)
+    cfg = config.load_config(scripts["config"])
+    messages = [p.message for p in urscript.inspect_script(wild, cfg).problems]
+    assert any("joint speed 1000 rad/s" in m for m in messages)
+    assert any("joint acceleration 1000" in m for m in messages)
+    assert any("movej puts the pen tip" in m for m in messages)
+    refused_by_check_and_send(
+        edited(scripts, "movej.script", wild), scripts, make_fake_ur, capsys, "joint speed"
+    )
+    # slow and gentle, but to other joints: the pen would not arrive above the start
+    joints = re.search(r"movej\(\[([^\]]*)\]", text)
+    assert joints is not None
+    q = [float(v) for v in joints.group(1).split(",")]
+    q[1] += 0.05
+    moved = text.replace(joints.group(1), ", ".join(f"{v:.6f}" for v in q), 1)
+    problems = urscript.inspect_script(moved, cfg).problems
+    assert len(problems) == 1 and "movej puts the pen tip" in problems[0].message
+    # a second joint move, in a later program, could change the arm's branch mid-drawing
+    movej = re.search(r"  movej\(.*\)\n", text)
+    assert movej is not None
+    second = text.index("def chitrakar_002():")
+    tcp_end = text.index("\n", text.index("set_tcp", second)) + 1
+    twice = text[:tcp_end] + movej.group(0) + text[tcp_end:]
+    problems = urscript.inspect_script(twice, cfg).problems
+    assert [p.message for p in problems][:1] == ["movej only at the start of the first program"]
+
+
+def test_every_program_starts_with_the_approach_above_the_paper(
+    scripts: dict[str, Path], make_fake_ur: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    lines = scripts["real"].read_text().splitlines()
+    approaches = [i for i, line in enumerate(lines) if "# above the start" in line]
+    assert len(approaches) >= 3  # one per program
+    for i in (approaches[0], approaches[1]):  # the first program's, and a later one's
+        cut = "\n".join(lines[:i] + lines[i + 1 :]) + "\n"
+        refused_by_check_and_send(
+            edited(scripts, "no-approach.script", cut),
+            scripts,
+            make_fake_ur,
+            capsys,
+            "does not start with the approach 10 mm above the paper",
+        )
+    touches = [i for i, line in enumerate(lines) if line.endswith("# touch down")]
+    cut = "\n".join(lines[: touches[1]] + lines[touches[1] + 1 :]) + "\n"
+    problems = urscript.inspect_script(cut, config.load_config(scripts["config"])).problems
+    assert [p.message for p in problems] == [
+        "program 2 moves the pen 0.000 mm above the paper with no straight touch-down from "
+        "the approach"
+    ]
+    lifts = [i for i, line in enumerate(lines) if line.endswith("# lift")]
+    cut = "\n".join(lines[: lifts[0]] + lines[lifts[0] + 1 :]) + "\n"
+    problems = urscript.inspect_script(cut, config.load_config(scripts["config"])).problems
+    assert any("does not end by lifting the pen" in p.message for p in problems)
+
+
+def test_every_pose_must_be_reachable_on_the_joint_moves_branch(scripts: dict[str, Path]) -> None:
+    cfg = config.load_config(scripts["config"])
+    lines = scripts["real"].read_text().splitlines()
+    i = next(k for k, line in enumerate(lines) if line.strip().startswith("movep(")) + 20
+    # a far corner of the sheet: inside the sheet box, but not on the way the arm draws
+    lines[i] = re.sub(r"p\[[^,]+, [^,]+,", "p[0.740000, 0.490000,", lines[i])
+    problems = urscript.inspect_script("\n".join(lines) + "\n", cfg).problems
+    assert len(problems) == 1 and problems[0].line == i + 1
+    assert "the arm cannot draw this as written: point" in problems[0].message
+    assert "(0.740, 0.490, 0.000) m needs a jump" in problems[0].message
+    assert urscript.inspect_script("\n".join(lines) + "\n", cfg, kinematics=False).problems == []
+
+
+def test_a_script_without_programs_is_refused(
+    scripts: dict[str, Path], make_fake_ur: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    for text in ("", "# only a comment\n"):
+        refused_by_check_and_send(
+            edited(scripts, "empty.script", text), scripts, make_fake_ur, capsys, "no program"
+        )
+
+
+def test_tool_speeds_within_the_configured_ones_with_the_stated_tolerance(
+    scripts: dict[str, Path],
+) -> None:
+    cfg = config.load_config(scripts["config"])
+    text = scripts["real"].read_text()
+    first = re.search(r"movep\(.*v=([0-9.]+), r=", text)
+    assert first is not None
+
+    def with_speed(v: str) -> list[str]:
+        at = first.start(1)
+        changed = text[:at] + v + text[first.end(1) :]
+        return [p.message for p in urscript.inspect_script(changed, cfg).problems]
+
+    # speed 0.25 m/s; written with 4 decimals, allowed up to 0.25 x 1.001 + 0.00005
+    assert with_speed("0.2502") == []
+    assert with_speed("0.2504") == ["speed 0.2504 m/s above motion.speed = 0.25 m/s"]
+    assert with_speed("0.9") == ["speed 0.9 m/s above motion.speed = 0.25 m/s"]
+    touch = text.replace("v=0.0200)  # touch down", "v=0.2000)  # touch down", 1)
+    assert [p.message for p in urscript.inspect_script(touch, cfg).problems] == [
+        "speed 0.2 m/s above motion.approach_speed = 0.02 m/s"
+    ]
+    accel = text.replace("a=1.2000, v=", "a=3.0000, v=", 1)
+    assert [p.message for p in urscript.inspect_script(accel, cfg).problems] == [
+        "acceleration 3 m/s^2 above motion.acceleration = 1.2 m/s^2"
+    ]
+    # the same script held to a slower configuration than it was planned with
+    slow = config.load_config(scripts["config"], motion={"speed": 0.1})
+    assert any(
+        "above motion.speed = 0.1" in p.message
+        for p in urscript.inspect_script(text, slow).problems
+    )
+
+
+def test_split_programs_matches_what_the_check_counts(scripts: dict[str, Path]) -> None:
+    text = scripts["real"].read_text()
+    cfg = config.load_config(scripts["config"])
+    assert len(urscript.split_programs(text)) == urscript.inspect_script(text, cfg).programs
+
+
+@pytest.mark.parametrize("command", ["check", "send"])
+def test_an_empty_script_is_an_error(
+    command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    script = tmp_path / "empty.script"
+    for text in ("", "# nothing here\n"):
+        script.write_text(text)
+        host = ["--host", "127.0.0.1"] if command == "send" else []
+        code, _, err = run_cli([command, str(script), *host], capsys)
+        # check lists its problems above the error line; send says it in one line
+        assert code == 2 and "no program (def ... end)" in err and "Traceback" not in err

@@ -2,10 +2,21 @@ from __future__ import annotations
 
 import itertools
 import json
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _harness import (
+    SMALL_PORTRAIT,
+    chitrakar_process,
+    make_variant_folder,
+    newer_file,
+    process_ended,
+    run_cli,
+    usage_error_line,
+    wait_until,
+)
 from _harness import run_cli as run
 from PIL import Image
 
@@ -174,3 +185,83 @@ def test_contact_sheet_says_what_its_likeness_is_and_wraps_a_long_label() -> Non
         [square], 100, 100, [None], thumb_height=120, label="a clause much wider; than one thumb"
     )
     assert long.width == short.width and long.height == short.height + 34  # two lines, not cut
+
+
+# hostile inputs (from the hostile passes)
+
+
+@pytest.mark.subprocess
+def test_an_interrupted_variants_rerun_keeps_variants_json_true(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "me"
+    args = ["portrait", *SMALL_PORTRAIT, "-o", str(out), "--variants", "2", "--workers", "1"]
+    code, _, err = run_cli([*args, "-s", "10", "--no-stages"], capsys)
+    assert code == 0, err
+    mark = time.time_ns()
+    proc = chitrakar_process(*args, "-s", "20")
+    try:
+        wait_until(
+            newer_file(tmp_path, "curve.json", mark),
+            60,
+            "a new variant",
+            unless=process_ended(proc),
+        )
+    finally:
+        proc.kill()
+        proc.communicate()
+    doc = json.loads((out / "variants.json").read_text())
+    for v in doc["variants"]:
+        assert json.loads((out / v["dir"] / "curve.json").read_text())["seed"] == v["seed"]
+    assert [v["seed"] for v in doc["variants"]] == [10, 11]
+    code, _, err = run_cli(["pick", str(out), "2"], capsys)
+    assert code == 0, err
+    assert json.loads((out / "chosen" / "curve.json").read_text())["seed"] == 11
+
+
+@pytest.mark.parametrize(
+    "files", [["variant-01/../../../../etc/hostname"], ["/etc/hostname"], ["variant-01/link"]]
+)
+def test_pick_copies_nothing_from_outside_the_folder(
+    files: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "me"
+    make_variant_folder(out, files)
+    (out / "variant-01" / "link").symlink_to("/etc/hostname")
+    code, _, err = run_cli(["pick", str(out), "1"], capsys)
+    usage_error_line(code, err)
+    assert not (out / "chosen").exists()
+
+
+def test_pick_is_refused_during_a_run_into_the_folder(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from chitrakar.output.outdir import folder_lock
+
+    out = tmp_path / "me"
+    make_variant_folder(out, ["variant-01/curve.json"])
+    with folder_lock(out):  # a portrait run into the same folder
+        code, _, err = run_cli(["pick", str(out), "1"], capsys)
+        assert "another chitrakar run" in usage_error_line(code, err)
+    assert not (out / "chosen").exists()
+    code, _, err = run_cli(["pick", str(out), "1"], capsys)
+    assert code == 0, err
+    assert (out / "chosen" / "curve.json").read_text() == "{}"
+    assert json.loads((out / "variants.json").read_text())["chosen"] == 1
+
+
+@pytest.mark.parametrize(
+    ("text", "says"),
+    [
+        ("{not json", "cannot read"),
+        ('{"format": "chitrakar-variants", "variants": [{"index": 1}]}', "'seed' is missing"),
+        ('{"format": "chitrakar-variants", "variants": "x"}', "not a list of variants"),
+        ("[]", "not a chitrakar variants file"),
+    ],
+)
+def test_pick_with_a_bad_variants_json_is_one_line(
+    text: str, says: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "variants.json").write_text(text)
+    code, _, err = run_cli(["pick", str(tmp_path), "1"], capsys)
+    assert says in usage_error_line(code, err)

@@ -3,9 +3,21 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
+from _harness import (
+    alive,
+    at_work,
+    children,
+    chitrakar_process,
+    process_ended,
+    run_cli,
+    usage_error_line,
+    wait_until,
+)
 
 from chitrakar import worker
 from chitrakar.curve import draw_curve
@@ -94,3 +106,57 @@ def test_the_cli_run_with_and_without_the_helper_is_the_same(tmp_path) -> None: 
         docs.append(json.loads((out / "curve.json").read_text()))
     assert docs[0]["vertices"] == docs[1]["vertices"]
     assert docs[0]["length_px"] == docs[1]["length_px"]
+
+
+# hostile inputs (from the hostile passes)
+
+
+@pytest.mark.subprocess
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+@pytest.mark.parametrize(
+    ("extra", "helpers"),
+    [([], 1), (["--variants", "2", "--workers", "2"], 2)],
+    ids=["curve helper", "variant workers"],
+)
+def test_helpers_die_with_a_killed_portrait(extra: list[str], helpers: int, tmp_path: Path) -> None:
+    args = ["portrait", "sample:astronaut", "-n", "30000", "--max-size", "500", "-q"]
+    proc = chitrakar_process(*args, *extra, "-o", str(tmp_path / "o"))
+    try:
+        ended = process_ended(proc)
+        wait_until(lambda: len(children(proc.pid)) >= helpers, 60, "the helpers", unless=ended)
+        started = children(proc.pid)
+        wait_until(at_work(started, 0.3), 60, "0.3 s of the helpers' work", unless=ended)
+    finally:
+        proc.kill()
+    proc.wait()
+    wait_until(lambda: not any(alive(p) for p in started), 10, f"helpers {started} to end")
+    # nobody holds the caller's pipes any more: they read to the end at once
+    reader = threading.Thread(target=proc.communicate, daemon=True)
+    reader.start()
+    reader.join(10)
+    assert not reader.is_alive()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the helper is Linux's")
+def test_a_helper_stopped_at_once_ends_on_sigterm(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # a mistake found after the helper was forked stops it at once; forked while the run
+    # turns SIGTERM into Ctrl-C, it used to swallow the SIGTERM and wait for SIGKILL (5 s)
+    from chitrakar import worker
+
+    monkeypatch.delenv(worker.ENV_SWITCH, raising=False)
+    codes: list[int | None] = []
+    close = worker.CurveWorker.close
+
+    def recorded(self: worker.CurveWorker) -> None:
+        close(self)
+        codes.append(self._process.exitcode)
+
+    monkeypatch.setattr(worker.CurveWorker, "close", recorded)
+    for _ in range(4):
+        code, _, err = run_cli(
+            ["portrait", "sample:camera", "-n", "2", "-o", str(tmp_path)], capsys
+        )
+        usage_error_line(code, err)
+    assert codes == [-signal.SIGTERM] * 4

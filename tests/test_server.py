@@ -1,0 +1,90 @@
+"""web/server.py: the Studio's listening socket, its ports and its request timeouts."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from _harness import error_line, run_cli, usage_error_line, wait_until
+
+from chitrakar.errors import ChitrakarError, ParameterError
+
+# hostile inputs (from the hostile passes)
+
+
+def test_serve_port_range_and_port_zero(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from chitrakar.web.server import open_server
+
+    code, _, err = run_cli(["serve", "--port", "70000", "--data", str(tmp_path)], capsys)
+    assert code == 2 and "0<=x<=65535" in error_line(err)
+    with pytest.raises(ParameterError, match="port must be from 0"):
+        open_server("127.0.0.1", 70000, tmp_path)
+    bound = open_server("127.0.0.1", 0, tmp_path)  # as documented: 0 means a free port
+    try:
+        assert 1 <= bound.port <= 65535 and bound.sock.getsockname()[1] == bound.port
+        assert bound.url == f"http://127.0.0.1:{bound.port}/"
+    finally:
+        bound.sock.close()
+
+
+@pytest.fixture
+def live_server(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[int]:
+    from chitrakar.web import app as web_app
+    from chitrakar.web import open_server, server
+
+    monkeypatch.setattr(server, "HEADER_TIMEOUT_S", 0.5)
+    monkeypatch.setattr(web_app, "BODY_IDLE_TIMEOUT_S", 0.5)
+    bound = open_server("127.0.0.1", 0, tmp_path / "data")
+    thread = threading.Thread(target=bound.run, daemon=True)
+    thread.start()
+    wait_until(lambda: bound.server.started, 10, "the server")
+    yield bound.port
+    bound.server.should_exit = True
+    thread.join(10)
+
+
+def talk(port: int, data: bytes, timeout: float = 5.0) -> tuple[bytes, float]:
+    """Send ``data`` and read until the server closes: what it said, and how long it took."""
+    with socket.create_connection(("127.0.0.1", port), timeout=timeout) as sock:
+        sock.sendall(data)
+        start, answer = time.monotonic(), b""
+        while chunk := sock.recv(4096):
+            answer += chunk
+        return answer, time.monotonic() - start
+
+
+def test_half_sent_requests_are_timed_out(live_server: int) -> None:
+    answer, took = talk(live_server, b"GET /api/info HTTP/1.1\r\nHost: 127.0.0.1\r\n")
+    assert answer == b"" and took < 3
+    head = (
+        b"POST /api/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 5000\r\n"
+        b"Content-Type: multipart/form-data; boundary=x\r\n\r\n--x\r\n"
+    )
+    answer, took = talk(live_server, head)
+    assert answer.startswith(b"HTTP/1.1 408") and took < 3
+    answer, _ = talk(live_server, b"GET /api/info HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
+    assert answer.startswith(b"HTTP/1.1 200")  # a whole request is served as before
+
+
+@pytest.mark.subprocess
+def test_serve_refuses_an_empty_host_and_no_jobs(tmp_path: Path) -> None:
+    from chitrakar.web import open_server
+
+    with pytest.raises(ChitrakarError, match="must not be empty"):
+        open_server("", 0, tmp_path / "data")
+    for args in (["--host", ""], ["--max-jobs", "0"]):
+        # a subprocess: a server that starts (as they did) must not hold up the tests
+        done = subprocess.run(
+            [sys.executable, "-m", "chitrakar", "serve", "--port", "0", *args],
+            capture_output=True,
+            timeout=30,
+            env={**os.environ, "XDG_DATA_HOME": str(tmp_path)},
+        )
+        usage_error_line(done.returncode, done.stderr.decode())

@@ -1,0 +1,146 @@
+"""web/store.py: the Studio's job records and the job processes it runs."""
+
+from __future__ import annotations
+
+import io
+import json
+import logging
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from _harness import (
+    alive,
+    at_work,
+    children,
+    chitrakar_process,
+    cpu_seconds,
+    job_doc,
+    process_ended,
+    wait_until,
+    write_job,
+)
+from PIL import Image
+
+from chitrakar.errors import OutputError
+
+# hostile inputs (from the hostile passes)
+
+
+@pytest.mark.subprocess
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_job_processes_die_with_a_killed_server(tmp_path: Path, astronaut_png: Path) -> None:
+    import urllib.request
+
+    server = chitrakar_process(
+        "serve", "--port", "0", "--data", str(tmp_path / "data"), "--max-jobs", "1"
+    )
+    try:
+        assert server.stdout is not None
+        first = server.stdout.readline().decode()
+        url = first.split(": ", 1)[1].strip()
+        body = (
+            b'--x\r\nContent-Disposition: form-data; name="points"\r\n\r\n35000\r\n'
+            b'--x\r\nContent-Disposition: form-data; name="photo"; filename="a.png"\r\n'
+            b"Content-Type: image/png\r\n\r\n" + astronaut_png.read_bytes() + b"\r\n--x--\r\n"
+        )
+        request = urllib.request.Request(
+            f"{url}api/jobs", body, {"Content-Type": "multipart/form-data; boundary=x"}
+        )
+        with urllib.request.urlopen(request, timeout=30) as created:
+            job = json.loads(created.read())["id"]
+
+        def drawing() -> bool:  # a long stretch in which the job sends nothing
+            with urllib.request.urlopen(f"{url}api/jobs/{job}", timeout=30) as answer:
+                return bool(json.loads(answer.read())["stage"] == "variants")
+
+        ended = process_ended(server)
+        wait_until(drawing, 60, "the job to draw its variant", unless=ended)
+        started = children(server.pid)  # the job's process, and multiprocessing's tracker
+        job_process = max(started, key=cpu_seconds)
+        wait_until(at_work({job_process}, 0.3), 30, "0.3 s into the variant", unless=ended)
+    finally:
+        server.kill()
+    server.communicate()
+    wait_until(lambda: not any(alive(p) for p in started), 30, f"job processes {started} to end")
+    # ended at once, not after drawing on unattended (and then failing to report it)
+    assert not list((tmp_path / "data" / "jobs" / job).glob("variant-*/curve.json"))
+
+
+def test_damaged_job_files_are_skipped_and_logged(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    from fastapi.testclient import TestClient
+
+    from chitrakar.web import create_app
+
+    good = write_job(tmp_path, 1)
+    write_job(tmp_path, 2, job_doc(f"{2:032x}", created=None))
+    write_job(tmp_path, 3, job_doc(f"{3:032x}", done="x"))
+    write_job(tmp_path, 4, raw='{"format": "chitrakar-job", ')
+    write_job(tmp_path, 5, job_doc(f"{5:032x}", photo="../../../../etc/passwd"))
+    # a finished job whose variants.json lost a variant's seed: listed, without its variants
+    seedless = write_job(tmp_path, 6, job_doc(f"{6:032x}", state="done", error=None))
+    variants = {
+        "format": "chitrakar-variants",
+        "chosen": None,
+        "variants": [{"index": 1, "length_px": 1.0, "points": 3, "dir": "variant-01", "files": []}],
+    }
+    (tmp_path / "jobs" / seedless / "variants.json").write_text(json.dumps(variants))
+    with caplog.at_level(logging.WARNING, "chitrakar.web"):
+        with TestClient(create_app(tmp_path), base_url="http://127.0.0.1") as client:
+            response = client.get("/api/jobs")
+            assert response.status_code == 200
+            jobs = response.json()["jobs"]
+            assert sorted(j["id"] for j in jobs) == [good, seedless]
+            assert next(j for j in jobs if j["id"] == seedless)["variants"] == []
+            assert client.get(f"/api/jobs/{5:032x}/photo").status_code == 404
+            assert client.get(f"/api/jobs/{good}/photo").status_code == 200
+    logged = caplog.text
+    assert "'created' is NoneType" in logged and "'done' is str" in logged
+    assert "not readable JSON" in logged and "is not a photo.<type> name" in logged
+    assert "'seed' is missing" in logged
+
+
+def test_one_server_per_data_folder(tmp_path: Path) -> None:
+    from chitrakar.web.store import JobStore
+
+    running = write_job(tmp_path, 1, job_doc(f"{1:032x}", state="running", error=None))
+    first = JobStore(tmp_path)
+    doc_path = tmp_path / "jobs" / running / "job.json"
+    first._update(running, state="running", error=None, error_type=None)  # it is still running
+    with pytest.raises(
+        OutputError, match=rf"in use by another Chitrakar Studio \(pid {os.getpid()}"
+    ):
+        JobStore(tmp_path)
+    assert json.loads(doc_path.read_text())["state"] == "running"  # not marked interrupted
+    first.close()
+    second = JobStore(tmp_path)  # once the first has stopped
+    second.close()
+
+
+def test_the_job_queue_is_bounded(tmp_path: Path, astronaut: np.ndarray) -> None:
+    from fastapi.testclient import TestClient
+
+    from chitrakar.web import create_app
+
+    buffer = io.BytesIO()
+    Image.fromarray(astronaut).save(buffer, format="PNG")
+    photo = buffer.getvalue()
+    app = create_app(tmp_path, max_jobs=1)
+    app.state.store.max_queued = 1
+    with TestClient(app, base_url="http://127.0.0.1") as client:
+
+        def post() -> Any:
+            form = {"points": "30000", "variants": "1"}
+            return client.post("/api/jobs", files={"photo": ("a.png", photo)}, data=form)
+
+        first = post().json()
+        started = lambda: client.get(f"/api/jobs/{first['id']}").json()["state"] != "queued"  # noqa: E731
+        wait_until(started, 30, "the first job to start")
+        assert post().status_code == 201  # waits for the worker
+        refused = post()
+        assert refused.status_code == 503 and "waiting already" in refused.json()["detail"]
