@@ -8,9 +8,9 @@ and are "executed" one every ``line_time`` seconds, each answered ``ok`` (or ``e
 a line in ``errors``). A feed hold stops executing (and so answering) until ``~``.
 
 What it saw, for tests to wait on (``_harness.wait_until``): ``received`` (the lines executed),
-``status_queries`` (``?`` answered), ``holds`` / ``resumes`` / ``resets``, and the events
+``status_queries`` (``?`` answered), ``holds`` / ``resumes`` / ``resets``, and the event
 ``hold_at_rest`` (a status report said ``Hold:0``: the hold has brought the machine to rest;
-cleared by the resume) and ``lifted`` (a pen-up line was executed).
+cleared by the resume).
 """
 
 from __future__ import annotations
@@ -49,7 +49,6 @@ class FakeGrbl:
         self.alarm = False
         self.status_queries = 0
         self.hold_at_rest = threading.Event()
-        self.lifted = threading.Event()
         self._rx = bytearray()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -75,7 +74,6 @@ class FakeGrbl:
             self.pen_down = True
         elif line in ("M3 S0", "G0 Z5", "M5"):
             self.pen_down = False
-            self.lifted.set()
 
     def _run(self) -> None:
         import select

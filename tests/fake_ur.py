@@ -5,8 +5,8 @@ bytes on a secondary connection end with ``end\\n``; it then runs for ``run_poll
 ``programState`` queries (polls, not wall time, so the tests are deterministic) and stops.
 
 What it saw, for tests to wait on (``_harness.wait_until``): ``programs``, ``commands``,
-``connections``, ``polls`` (of the running program), and the events ``program_arrived`` (set
-by each program) and ``stop_received`` (a dashboard ``stop``).
+``connections``, ``polls`` (of the running program), and the event ``program_arrived`` (set by
+each program).
 """
 
 from __future__ import annotations
@@ -149,7 +149,6 @@ class FakeUR:
         self.commands: list[str] = []
         self.early_bytes = False
         self.program_arrived = threading.Event()
-        self.stop_received = threading.Event()
         self.lock = threading.Lock()
         self._changed = threading.Condition(self.lock)
         self._closing = threading.Event()
@@ -300,7 +299,6 @@ class FakeUR:
                     return "Starting program"
                 return "Failed to execute: play"
             if command == "stop":
-                self.stop_received.set()
                 if self.state in ("PLAYING", "PAUSED"):
                     self.state = "STOPPED"
                     return "Stopped"
