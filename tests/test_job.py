@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
-from _harness import error_line, run_cli, wobbly_ring, write_curve
+from _harness import error_line, wobbly_ring, write_curve
 
 from chitrakar.errors import GeometryError
 from chitrakar.machine import config as config_module
@@ -38,12 +39,12 @@ def test_plan_refuses_a_curve_that_is_not_a_simple_ring(
     vertices: list[list[float]],
     message: str,
     tmp_path: Path,
-    capsys: pytest.CaptureFixture[str],
+    cli: Callable[[list[str]], tuple[int, str, str]],
 ) -> None:
     curve = write_curve(tmp_path / "curve.json", vertices)
     for fmt in ("urscript", "svg"):
         target = tmp_path / f"draw.{fmt}"
-        code, _, err = run_cli(["plan", str(curve), "-f", fmt, "-o", str(target)], capsys)
+        code, _, err = cli(["plan", str(curve), "-f", fmt, "-o", str(target)])
         assert code == 2 and re.search(message, error_line(err)), (case, err)
         assert not target.exists()
 

@@ -5,30 +5,31 @@ from __future__ import annotations
 import io
 import json
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from _harness import run_cli, usage_error_line
+from _harness import usage_error_line
 
 # hostile inputs (from the hostile passes)
 
 
 def test_plan_sizes_and_files_are_checked(
-    curve_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    curve_dir: Path, tmp_path: Path, cli: Callable[[list[str]], tuple[int, str, str]]
 ) -> None:
     curve = str(curve_dir / "curve.json")
     for size, says in (("1e-9mm", "drawing.size must be from"), ("5mm", "must be at least 10 mm")):
         tiny = ["plan", curve, "-f", "svg", "-s", size, "-o", str(tmp_path / "x.svg")]
-        code, _, err = run_cli(tiny, capsys)
+        code, _, err = cli(tiny)
         assert says in usage_error_line(code, err)
     (tmp_path / "bad.toml").write_text("garbage [[[")
     for config, says in (("bad.toml", "not valid TOML"), ("none.toml", "no such file")):
         args = ["plan", curve, "-f", "gcode", "--gcode-config", str(tmp_path / config)]
-        code, _, err = run_cli([*args, "-o", str(tmp_path / "d.gcode")], capsys)
+        code, _, err = cli([*args, "-o", str(tmp_path / "d.gcode")])
         assert says in usage_error_line(code, err)
     (tmp_path / "a-file").write_text("")
     for target in (tmp_path / "a-file" / "draw.svg", Path("/proc/draw.svg"), tmp_path):
-        code, _, err = run_cli(["plan", curve, "-f", "svg", "-o", str(target)], capsys)
+        code, _, err = cli(["plan", curve, "-f", "svg", "-o", str(target)])
         usage_error_line(code, err)
     assert not (tmp_path / "x.svg").exists()
 
@@ -36,40 +37,40 @@ def test_plan_sizes_and_files_are_checked(
 def test_plan_dash_is_stdin_or_stdout_and_any_other_path_is_checked(
     curve_dir: Path,
     tmp_path: Path,
-    capsys: pytest.CaptureFixture[str],
+    cli: Callable[[list[str]], tuple[int, str, str]],
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     curve = curve_dir / "curve.json"
     # '-' is standard input, read with the same checks of the curve as a file
     damaged = {**json.loads(curve.read_text()), "vertices": [[1, 2], [3, 4]]}
     monkeypatch.setattr("sys.stdin", io.StringIO(json.dumps(damaged)))
-    code, out, err = run_cli(["plan", "-", "-f", "svg", "-o", "-"], capsys)
+    code, out, err = cli(["plan", "-", "-f", "svg", "-o", "-"])
     assert "standard input: a closed curve needs at least 3" in usage_error_line(code, err)
     assert out == ""
     # '-o -' is standard output: no file, not even where nothing can be written (/proc),
     # while the default file there is refused before the work
     monkeypatch.chdir("/proc")
     monkeypatch.setattr("sys.stdin", io.StringIO(curve.read_text()))
-    code, out, err = run_cli(["plan", "-", "-f", "svg", "-o", "-"], capsys)
+    code, out, err = cli(["plan", "-", "-f", "svg", "-o", "-"])
     assert code == 0, err
     assert out.startswith("<?xml") and "standard output" in err
-    code, _, err = run_cli(["plan", str(curve), "-f", "svg"], capsys)
+    code, _, err = cli(["plan", str(curve), "-f", "svg"])
     assert "cannot write into" in usage_error_line(code, err)
     monkeypatch.chdir(tmp_path)
     # an empty path is not the current folder; any other path is checked
     for args in (["plan", "", "-f", "svg"], ["plan", str(curve), "-f", "svg", "-o", ""]):
-        code, _, err = run_cli(args, capsys)
+        code, _, err = cli(args)
         assert "must not be empty" in usage_error_line(code, err)
     (tmp_path / "a-file").write_text("")
     monkeypatch.setattr("sys.stdin", io.StringIO(curve.read_text()))
     target = tmp_path / "a-file" / "d.svg"
-    code, _, err = run_cli(["plan", "-", "-f", "svg", "-o", str(target)], capsys)
+    code, _, err = cli(["plan", "-", "-f", "svg", "-o", str(target)])
     assert "cannot write into" in usage_error_line(code, err)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]
 
 
 def test_plan_checks_the_gcode_profile_before_the_work(
-    curve_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    curve_dir: Path, tmp_path: Path, cli: Callable[[list[str]], tuple[int, str, str]]
 ) -> None:
     from importlib import resources
 
@@ -80,11 +81,11 @@ def test_plan_checks_the_gcode_profile_before_the_work(
     mine = tmp_path / "mine.toml"
     mine.write_text(packaged.replace("[gwrite.grbl_servo]", "[gwrite.mine]"))
     args = ["plan", curve, "-f", "gcode", "--gcode-config", str(mine), "--gcode-profile", "mine"]
-    code, _, err = run_cli([*args, "-o", str(target)], capsys)
+    code, _, err = cli([*args, "-o", str(target)])
     assert code == 0, err
     assert "M3 S90" in target.read_text()
     # plotted without the file that defines its profile: the error says which it names
-    code, _, err = run_cli(["plot", str(target), "--port", "/dev/chitrakar-none"], capsys)
+    code, _, err = cli(["plot", str(target), "--port", "/dev/chitrakar-none"])
     assert code == 2 and "names the G-code profile 'mine'" in err and "--gcode-config" in err
     target.unlink()
     # a profile writing what plot refuses ($H homing in its start) writes no file
@@ -95,10 +96,9 @@ def test_plan_checks_the_gcode_profile_before_the_work(
         )
     )
     assert "$H" in homing.read_text()
-    code, _, err = run_cli(
+    code, _, err = cli(
         ["plan", curve, "-f", "gcode", "--gcode-config", str(homing), "--gcode-profile", "homing",
-         "-o", str(target)], capsys,
-    )  # fmt: skip
+         "-o", str(target)])  # fmt: skip
     assert code == 2 and "writes what `chitrakar plot` refuses" in err and "$H" in err
     assert not target.exists()
     # a drawing too large for A4 fails only in the work: each error here shows it came first
@@ -111,22 +111,20 @@ def test_plan_checks_the_gcode_profile_before_the_work(
     }
     for text, says in cases.items():
         mine.write_text(text)
-        code, _, err = run_cli([*args, *too_large], capsys)
+        code, _, err = cli([*args, *too_large])
         assert says in usage_error_line(code, err), text
-    code, _, err = run_cli(
-        ["plan", curve, "-f", "gcode", "--gcode-profile", "nope", *too_large], capsys
-    )
+    code, _, err = cli(["plan", curve, "-f", "gcode", "--gcode-profile", "nope", *too_large])
     assert "unknown G-code profile 'nope'" in usage_error_line(code, err)
     assert not target.exists()
 
 
 def test_plot_refuses_a_fifo_and_an_empty_path(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, cli: Callable[[list[str]], tuple[int, str, str]]
 ) -> None:
     fifo = tmp_path / "draw.gcode"
     os.mkfifo(fifo)
-    code, _, err = run_cli(["plot", str(fifo), "--port", "/dev/chitrakar-none"], capsys)
+    code, _, err = cli(["plot", str(fifo), "--port", "/dev/chitrakar-none"])
     line = usage_error_line(code, err)
     assert "not a regular file" in line
-    code, _, err = run_cli(["plot", "", "--port", "/dev/chitrakar-none"], capsys)
+    code, _, err = cli(["plot", "", "--port", "/dev/chitrakar-none"])
     assert "must not be empty" in usage_error_line(code, err)

@@ -8,21 +8,23 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
-from _harness import error_line, run_cli, usage_error_line, wait_until
+from _harness import error_line, usage_error_line, wait_until
 
 from chitrakar.errors import ChitrakarError, ParameterError
 
 # hostile inputs (from the hostile passes)
 
 
-def test_serve_port_range_and_port_zero(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_serve_port_range_and_port_zero(
+    tmp_path: Path, cli: Callable[[list[str]], tuple[int, str, str]]
+) -> None:
     from chitrakar.web.server import open_server
 
-    code, _, err = run_cli(["serve", "--port", "70000", "--data", str(tmp_path)], capsys)
+    code, _, err = cli(["serve", "--port", "70000", "--data", str(tmp_path)])
     assert code == 2 and "0<=x<=65535" in error_line(err)
     with pytest.raises(ParameterError, match="port must be from 0"):
         open_server("127.0.0.1", 70000, tmp_path)
