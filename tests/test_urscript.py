@@ -66,7 +66,7 @@ def test_chunks_structure_and_moves(setup) -> None:  # type: ignore[no-untyped-d
         assert planned_seconds(q.text) == pytest.approx(q.planned_s, abs=1e-3)
         unstated = q.text.replace(f"  # planned {q.planned_s:.3f} s\n", "")
         assert planned_seconds(unstated) > 0  # older scripts: estimated from the moves
-    # (the joint configuration here is made up: the kinematic check is in test_hostile.py)
+    # (the joint configuration here is made up: the kinematic check is in the hostile inputs below)
     assert urscript.check_script(text, cfg, kinematics=False) == []
 
 
