@@ -137,7 +137,7 @@ def hard_photos(tmp_path_factory: pytest.TempPathFactory, astronaut: np.ndarray)
     return compose_hard_photos(tmp_path_factory.mktemp("hard"), astronaut)
 
 
-# -- the hostile-input cases' inputs, made once per test module that uses them --
+# -- the hostile-input cases' inputs: the scripts once per module, the portrait once --
 
 
 @pytest.fixture(scope="module")
@@ -155,14 +155,15 @@ def scripts(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return paths
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def first_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, bytes]]:
-    """A finished single run (seed 1, with stages.png), and its files."""
+    """A finished single run (seed 1, with stages.png), and its files (read, never changed:
+    a test that writes into such a folder copies it first)."""
     out = tmp_path_factory.mktemp("runs") / "me"
     main(["portrait", *SMALL_PORTRAIT, "-o", str(out), "-s", "1"])
     return out, snapshot(out)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def curve_dir(first_run: tuple[Path, dict[str, bytes]]) -> Path:
     return first_run[0]

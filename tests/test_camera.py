@@ -487,6 +487,7 @@ def test_mjpeg_reads_are_capped(server: CameraServer, monkeypatch: pytest.Monkey
     assert server.hits["/endless.mjpg"] == 1
 
 
+@pytest.mark.slow
 def test_mjpeg_time_is_capped(server: CameraServer) -> None:
     start = time.monotonic()
     error = fails(server.url("/trickle.mjpg"), timeout=0.3, retries=0)
@@ -503,6 +504,7 @@ def test_404_is_not_retried(server: CameraServer) -> None:
     assert server.hits["/nothing.jpg"] == 1
 
 
+@pytest.mark.slow
 def test_timeout_is_retried(server: CameraServer) -> None:
     start = time.monotonic()
     error = fails(server.url("/slow.jpg"), timeout=0.3, retries=2)

@@ -190,6 +190,7 @@ def test_a_100_mpx_bomb_is_refused_before_decoding(bomb: Path) -> None:
     assert not (bomb.parent / "out").exists()
 
 
+@pytest.mark.slow
 def test_a_large_jpeg_is_decoded_small(tmp_path: Path, astronaut: np.ndarray) -> None:
     path = tmp_path / "big.jpg"
     Image.fromarray(astronaut).resize((6000, 4000)).save(path, quality=85)  # 24 Mpx

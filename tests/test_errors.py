@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+import pytest
 from _harness import error_line
 
 # hostile inputs (from the hostile passes)
@@ -19,6 +20,7 @@ def test_exit_statuses_are_documented_in_help(
         assert status in out
 
 
+@pytest.mark.slow
 def test_robot_and_camera_failures_exit_3(
     scripts: dict[str, Path], cli: Callable[[list[str]], tuple[int, str, str]]
 ) -> None:

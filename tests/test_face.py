@@ -268,6 +268,7 @@ def test_head_and_shoulders_mask_grown_from_the_face(
         assert (mask & person).sum() > 0.5 * person.sum()
 
 
+@pytest.mark.slow
 def test_tiles_find_the_faces_in_a_hall(hard_photos: dict[str, Path]) -> None:
     from chitrakar.photo import capture
 

@@ -63,6 +63,7 @@ def test_prepare_points_dedupes_and_rejects_degenerate() -> None:
         geometry.prepare_points(np.array([[0, 0], [np.nan, 1], [2, 2]], float))
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(
     st.integers(4, 40).flatmap(

@@ -63,6 +63,7 @@ def test_status_report_parsing() -> None:
     assert grbl.Status.parse("ok") is None
 
 
+@pytest.mark.slow
 def test_streams_every_line_once_in_order_by_character_counting(fake: FakeGrbl) -> None:
     lines = _gcode()
     port = _port(fake)
@@ -79,6 +80,7 @@ def test_streams_every_line_once_in_order_by_character_counting(fake: FakeGrbl) 
     assert not fake.pen_down and fake.state == "Idle"
 
 
+@pytest.mark.slow
 def test_feed_hold_and_resume(fake: FakeGrbl) -> None:
     lines = _gcode()
     control = grbl.PlotControl()

@@ -188,6 +188,7 @@ def test_the_portrait_frame_is_the_head_with_many_points_and_widens_with_few() -
     assert sizes == sorted(sizes, reverse=True) and sizes[0] == sizes[1] and sizes[3] == sizes[4]
 
 
+@pytest.mark.slow
 def test_small_face_in_a_large_photo_gets_the_points(tmp_path) -> None:  # type: ignore[no-untyped-def]
     import skimage.data
     from PIL import Image
@@ -231,6 +232,7 @@ def test_person_choice_on_two_people() -> None:
         make_portrait(photo, PortraitParams(points=800, seed=1, person=3))
 
 
+@pytest.mark.slow
 def test_scoring_later_gives_the_same_portrait() -> None:
     from chitrakar.pipeline import score_portrait
 
@@ -276,6 +278,7 @@ def test_a_whole_person_thumbnail_at_the_default_points(astronaut, tmp_path, sid
     assert min(x1 - x0, y1 - y0) >= MIN_SIDE
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("name", "points"), [("face112", 10_000), ("scene", 10_000)])
 def test_thumbnail_and_small_face_in_a_scene(hard_photos, name: str, points: int) -> None:  # type: ignore[no-untyped-def]
     p = make_portrait(str(hard_photos[name]), PortraitParams(points=points, seed=2))

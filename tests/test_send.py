@@ -364,6 +364,7 @@ def test_dashboard_gone_says_the_arm_may_still_be_moving(make_fake_ur: Any) -> N
     assert fake.state == "PLAYING" and "stop" not in fake.commands
 
 
+@pytest.mark.slow
 def test_cli_reports_a_lost_dashboard_with_exit_status_3(
     scripts: dict[str, Path], make_fake_ur: Any, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -62,6 +62,7 @@ def talk(port: int, data: bytes, timeout: float = 5.0) -> tuple[bytes, float]:
         return answer, time.monotonic() - start
 
 
+@pytest.mark.slow
 def test_half_sent_requests_are_timed_out(live_server: int) -> None:
     answer, took = talk(live_server, b"GET /api/info HTTP/1.1\r\nHost: 127.0.0.1\r\n")
     assert answer == b"" and took < 3

@@ -56,6 +56,7 @@ def _run(fake: FakeUR, programs: list[str], cfg: config.DrawingConfig, state: Pa
     )
 
 
+@pytest.mark.slow
 def test_resume_after_a_stop_continues_the_same_line(
     drawing, tmp_path: Path, make_fake_ur: Any
 ) -> None:  # type: ignore[no-untyped-def]
@@ -185,6 +186,7 @@ def test_resume_refusals(drawing, tmp_path: Path) -> None:  # type: ignore[no-un
             )
 
 
+@pytest.mark.slow
 def test_stop_mid_program_resumes_at_the_vertex_the_robot_reported(
     drawing, tmp_path: Path, make_fake_ur: Any
 ) -> None:  # type: ignore[no-untyped-def]
@@ -230,6 +232,7 @@ def test_stop_mid_program_resumes_at_the_vertex_the_robot_reported(
     assert vertex_k in second_run[0].splitlines()[5]
 
 
+@pytest.mark.slow
 def test_the_checker_holds_resume_and_lift_programs_to_the_configuration(drawing) -> None:  # type: ignore[no-untyped-def]
     """The two programs a session adds pass the check, with every rule still applied to them:
     the TCP, the lift height and speeds, no movej, the lift in place only where it belongs."""

@@ -107,6 +107,7 @@ def _band_coverage(mode: str) -> tuple[np.ndarray, float | None]:
     return coverage / bands, ink
 
 
+@pytest.mark.slow
 def test_line_density_makes_the_drawn_ink_follow_the_tone() -> None:
     # measured on the rendered drawing, band by band: with the line mapping, ink per unit of
     # darkness is the same in every band (and near the predicted scale); the paper's linear

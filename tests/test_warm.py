@@ -136,6 +136,7 @@ def _hold_lock(directory: Path, ready: object, seconds: float) -> None:
         time.sleep(seconds)  # the behaviour under test: a compiler that holds the lock a while
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork and flock")
 def test_a_second_compiler_waits_for_the_first(tmp_path: Path) -> None:
     context = multiprocessing.get_context("fork")

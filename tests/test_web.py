@@ -673,6 +673,7 @@ class _Snapshot(BaseHTTPRequestHandler):
         pass
 
 
+@pytest.mark.slow
 def test_take_photo_from_the_camera(tmp_path: Path, astronaut: np.ndarray) -> None:
     _Snapshot.frame = png(astronaut[::4, ::4])
     server = ThreadingHTTPServer(("127.0.0.1", 0), _Snapshot)
