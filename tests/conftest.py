@@ -1,13 +1,78 @@
-"""Shared fixtures: small real photos from installed packages, written in several formats."""
+"""Shared fixtures: small real photos from installed packages, written in several formats; the
+CLI run in-process (``cli``); the fake UR controller and the fake GRBL (``make_fake_ur``,
+``make_fake_grbl``), closed after the test; the hostile-input cases' inputs (``scripts``, planned
+URScript; ``first_run`` / ``curve_dir``, a finished small portrait).
+
+Markers (registered in pyproject.toml): ``browser`` (a real Chromium), ``subprocess`` (spawns
+``chitrakar`` or a Python that imports it), ``slow`` (more than a few seconds here); ``make
+test-fast`` leaves all three out.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 import skimage.data
+from _harness import SMALL_PORTRAIT, run_cli, snapshot, wobbly_ring, write_curve
+from fake_grbl import FakeGrbl
+from fake_ur import FakeUR
 from PIL import Image
+
+from chitrakar.cli import main
+
+CliRun = Callable[[Sequence[str]], tuple[int, str, str]]
+
+#: the package's docstring examples that take seconds (they run in ``make test``, not in
+#: ``make test-fast``)
+SLOW_DOCTESTS = {"chitrakar.curve.tour.solve_tour", "chitrakar.curve.uncross.uncross"}
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Mark :data:`SLOW_DOCTESTS` slow (a docstring cannot carry a marker). Called with every
+    item of the session, the package's doctests too."""
+    for item in items:
+        if isinstance(item, pytest.DoctestItem) and item.name in SLOW_DOCTESTS:
+            item.add_marker(pytest.mark.slow)
+
+
+@pytest.fixture
+def cli(capsys: pytest.CaptureFixture[str]) -> CliRun:
+    """``cli(["plan", ...])`` runs chitrakar in this process: (exit status, stdout, stderr)."""
+    return lambda args: run_cli(args, capsys)
+
+
+@pytest.fixture
+def make_fake_ur() -> Iterator[Callable[..., FakeUR]]:
+    """``make_fake_ur(**options)``: a :class:`fake_ur.FakeUR` on 127.0.0.1, closed after the
+    test (a test may make several, and close one itself)."""
+    fakes: list[FakeUR] = []
+
+    def make(**kwargs: Any) -> FakeUR:
+        fakes.append(FakeUR(**kwargs))
+        return fakes[-1]
+
+    yield make
+    for fake in fakes:
+        fake.close()
+
+
+@pytest.fixture
+def make_fake_grbl() -> Iterator[Callable[..., FakeGrbl]]:
+    """``make_fake_grbl(**options)``: a :class:`fake_grbl.FakeGrbl` on a pty, closed after the
+    test."""
+    fakes: list[FakeGrbl] = []
+
+    def make(**kwargs: Any) -> FakeGrbl:
+        fakes.append(FakeGrbl(**kwargs))
+        return fakes[-1]
+
+    yield make
+    for fake in fakes:
+        fake.close()
 
 
 @pytest.fixture(scope="session")
@@ -70,3 +135,35 @@ def compose_hard_photos(folder: Path, astronaut: np.ndarray) -> dict[str, Path]:
 def hard_photos(tmp_path_factory: pytest.TempPathFactory, astronaut: np.ndarray) -> dict[str, Path]:
     """:func:`compose_hard_photos`, once per session."""
     return compose_hard_photos(tmp_path_factory.mktemp("hard"), astronaut)
+
+
+# -- the hostile-input cases' inputs: the scripts once per module, the portrait once --
+
+
+@pytest.fixture(scope="module")
+def scripts(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """A curve, a configuration with short programs, and its pen-down and dry-run scripts."""
+    folder = tmp_path_factory.mktemp("hostile")
+    cfg = folder / "robot.toml"
+    cfg.write_text("[robot]\nmax_moves = 60\n")
+    curve = write_curve(folder / "curve.json", wobbly_ring())
+    paths = {"dir": folder, "config": cfg, "curve": curve}
+    for name, extra in (("real", []), ("dry", ["--dry-run"])):
+        script = folder / f"{name}.script"
+        main(["plan", str(curve), "-c", str(cfg), "-o", str(script), *extra])
+        paths[name] = script
+    return paths
+
+
+@pytest.fixture(scope="session")
+def first_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, bytes]]:
+    """A finished single run (seed 1, with stages.png), and its files (read, never changed:
+    a test that writes into such a folder copies it first)."""
+    out = tmp_path_factory.mktemp("runs") / "me"
+    main(["portrait", *SMALL_PORTRAIT, "-o", str(out), "-s", "1"])
+    return out, snapshot(out)
+
+
+@pytest.fixture(scope="session")
+def curve_dir(first_run: tuple[Path, dict[str, bytes]]) -> Path:
+    return first_run[0]

@@ -1,9 +1,11 @@
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _harness import run_cli, usage_error_line
 from PIL import Image
 
 from chitrakar.errors import InputImageError
@@ -118,6 +120,7 @@ def test_size_resamples_up_as_well_as_down(tmp_path: Path, astronaut: np.ndarray
     assert np.abs(down.rgb.mean(axis=(0, 1)) - astronaut.mean(axis=(0, 1)) / 255).max() < 0.01
 
 
+@pytest.mark.subprocess
 def test_modes_are_reduced_before_floats(tmp_path: Path) -> None:
     grey16 = (np.linspace(0, 65535, 400 * 300).reshape(300, 400)).astype(np.uint16)
     Image.fromarray(grey16).save(tmp_path / "g16.png")
@@ -166,6 +169,7 @@ def bomb(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_a_100_mpx_bomb_is_refused_before_decoding(bomb: Path) -> None:
     assert bomb.stat().st_size < 200_000
     with pytest.raises(InputImageError, match=r"image is 101.0 Mpx.*more than the 80 Mpx"):
@@ -186,6 +190,7 @@ def test_a_100_mpx_bomb_is_refused_before_decoding(bomb: Path) -> None:
     assert not (bomb.parent / "out").exists()
 
 
+@pytest.mark.slow
 def test_a_large_jpeg_is_decoded_small(tmp_path: Path, astronaut: np.ndarray) -> None:
     path = tmp_path / "big.jpg"
     Image.fromarray(astronaut).resize((6000, 4000)).save(path, quality=85)  # 24 Mpx
@@ -215,3 +220,15 @@ def test_strips_reduce_as_the_whole_photo_does(
     strips = capture.load_image(tmp_path / "x.png", max_size=100)
     assert whole.rgb.shape == (66, 100, 3)
     assert np.array_equal(strips.rgb, whole.rgb)
+
+
+# hostile inputs (from the hostile passes)
+
+
+def test_a_fifo_is_not_called_empty(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    fifo = tmp_path / "photo.png"
+    os.mkfifo(fifo)
+    for args in (["portrait", str(fifo), "-q", "-o", str(tmp_path / "o")], ["check", str(fifo)]):
+        code, _, err = run_cli(args, capsys)
+        line = usage_error_line(code, err)
+        assert "not a regular file" in line and "empty" not in line

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 import pytest
@@ -31,6 +32,7 @@ def test_portrait_is_a_verified_jordan_curve(small_portrait) -> None:  # type: i
     assert p.segmentation.mask[rows, cols].all()
 
 
+@pytest.mark.slow
 def test_same_seed_same_curve(small_portrait) -> None:  # type: ignore[no-untyped-def]
     again = make_portrait("sample:astronaut", PortraitParams(points=2000, seed=11, max_size=400))
     assert np.array_equal(again.curve.vertices, small_portrait.curve.vertices)
@@ -45,6 +47,7 @@ def test_fresh_seed_is_recorded() -> None:
     assert np.array_equal(again.curve.vertices, p.curve.vertices)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("source", ["sample:grace_hopper", "sample:astronaut", "sample:camera"])
 def test_every_sample_photo_gives_a_verified_curve(source: str) -> None:
     p = make_portrait(source, PortraitParams(points=3000, seed=1, max_size=500))
@@ -58,6 +61,7 @@ def test_loaded_photo_can_be_passed_in() -> None:
     assert p.photo is photo
 
 
+@pytest.mark.slow
 def test_errors() -> None:
     with pytest.raises(ParameterError, match="between 3"):
         make_portrait("sample:camera", PortraitParams(points=2))
@@ -80,6 +84,7 @@ def test_errors() -> None:
     ).curve.vertices.size
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "options",
     [
@@ -107,6 +112,7 @@ def test_lift_and_refine_are_checked() -> None:
     assert (curve.lift, curve.refine) == (0.2, 3)
 
 
+@pytest.mark.slow
 def test_time_budget_run_replays_from_its_kicks() -> None:
     params = PortraitParams(points=1500, seed=4, max_size=300, time_budget=0.3)
     timed = make_portrait("sample:camera", params)
@@ -118,6 +124,7 @@ def test_time_budget_run_replays_from_its_kicks() -> None:
     assert np.array_equal(replay.curve.vertices, timed.curve.vertices)
 
 
+@pytest.mark.slow
 def test_feature_aware_density_puts_more_points_on_the_face_features() -> None:
     from chitrakar.person import face, face_geometry
 
@@ -143,6 +150,7 @@ def test_feature_aware_density_puts_more_points_on_the_face_features() -> None:
     assert boosted.face_ssim is not None and np.isfinite(boosted.face_ssim.ssim)
 
 
+@pytest.mark.slow
 def test_portrait_framing_crops_to_head_and_shoulders() -> None:
     params = PortraitParams(points=1500, seed=1, max_size=400)
     framed = make_portrait("sample:astronaut", params)
@@ -158,6 +166,7 @@ def test_portrait_framing_crops_to_head_and_shoulders() -> None:
     assert 0 < x0 < 160 and 360 < x1 < 512 and (y1 - y0) / (x1 - x0) == pytest.approx(1.25, 0.05)
 
 
+@pytest.mark.slow
 def test_small_face_in_a_large_photo_gets_the_points(tmp_path) -> None:  # type: ignore[no-untyped-def]
     import skimage.data
     from PIL import Image
@@ -176,6 +185,7 @@ def test_small_face_in_a_large_photo_gets_the_points(tmp_path) -> None:  # type:
     assert p.framing is not None and p.framing.region == "model" and p.framing.crop is not None
 
 
+@pytest.mark.slow
 def test_person_choice_on_two_people() -> None:
     import skimage.data
 
@@ -200,6 +210,7 @@ def test_person_choice_on_two_people() -> None:
         make_portrait(photo, PortraitParams(points=800, seed=1, person=3))
 
 
+@pytest.mark.slow
 def test_scoring_later_gives_the_same_portrait() -> None:
     from chitrakar.pipeline import score_portrait
 
@@ -213,6 +224,7 @@ def test_scoring_later_gives_the_same_portrait() -> None:
     assert list(later.timings_s) == list(scored.timings_s)
 
 
+@pytest.mark.slow
 def test_a_64_px_face_thumbnail_at_100k_points(hard_photos) -> None:  # type: ignore[no-untyped-def]
     from chitrakar.person.framing import PIXELS_PER_POINT
 
@@ -244,6 +256,7 @@ def test_a_whole_person_thumbnail_at_the_default_points(astronaut, tmp_path, sid
     assert min(x1 - x0, y1 - y0) >= MIN_SIDE
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("name", "points"), [("face112", 10_000), ("scene", 10_000)])
 def test_thumbnail_and_small_face_in_a_scene(hard_photos, name: str, points: int) -> None:  # type: ignore[no-untyped-def]
     p = make_portrait(str(hard_photos[name]), PortraitParams(points=points, seed=2))
@@ -258,6 +271,7 @@ def test_thumbnail_and_small_face_in_a_scene(hard_photos, name: str, points: int
         assert p.photo.width > 1.3 * (x1 - x0)
 
 
+@pytest.mark.slow
 def test_greyscale_speaker_the_model_misses_on_the_whole_photo(hard_photos) -> None:  # type: ignore[no-untyped-def]
     from chitrakar.person import face, segment
 
@@ -283,6 +297,7 @@ def _blind(rgb: np.ndarray) -> np.ndarray:
     return np.zeros(rgb.shape[:2])
 
 
+@pytest.mark.slow
 def test_face_grown_region_when_the_model_finds_no_person(monkeypatch: pytest.MonkeyPatch) -> None:
     from chitrakar.output import export
     from chitrakar.person import segment
@@ -341,14 +356,37 @@ def _numeric_machine() -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:8]
 
 
-def test_the_demo_curve_is_the_same_vertex_for_vertex() -> None:
+@pytest.fixture(scope="module")
+def demo_curve() -> dict[str, Any]:
+    """The curve.json document of ``make demo``'s portrait (made once for the two checks)."""
+    from chitrakar.output.export import curve_document
+
+    return curve_document(make_portrait("sample:grace_hopper", PortraitParams(seed=2026)))
+
+
+@pytest.mark.slow
+def test_the_demo_curve_is_a_simple_ring_of_its_length_on_any_machine(
+    demo_curve: dict[str, Any],
+) -> None:
+    """What holds whatever the CPU (the bits are pinned per machine below): the vertex count,
+    the written length is the written ring's to 1e-6, and the ring does not cross itself."""
+    import shapely
+
+    vertices = np.asarray(demo_curve["vertices"], dtype=float)
+    assert vertices.shape == (10_000, 2)
+    ring = shapely.LinearRing(vertices)
+    assert shapely.is_ring(ring)  # closed and simple: no crossing
+    assert ring.length == pytest.approx(demo_curve["length_px"], rel=1e-6)
+
+
+@pytest.mark.slow
+def test_the_demo_curve_is_the_same_vertex_for_vertex(demo_curve: dict[str, Any]) -> None:
     import hashlib
     import json
 
     from chitrakar.output.export import curve_document
 
-    portrait = make_portrait("sample:grace_hopper", PortraitParams(seed=2026))
-    vertices = curve_document(portrait)["vertices"]
+    vertices = demo_curve["vertices"]
     assert len(vertices) == 10_000
     digest = hashlib.sha256(json.dumps(vertices).encode()).hexdigest()
     machine = _numeric_machine()

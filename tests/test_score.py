@@ -1,7 +1,11 @@
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
+from _harness import run_cli, usage_error_line
+from PIL import Image
 
 from chitrakar.output import score
 from chitrakar.params import PortraitParams
@@ -39,6 +43,7 @@ def test_a_flat_picture_has_no_correlation_and_its_json_no_nan() -> None:
     json.dumps(doc, allow_nan=False)  # strict JSON: no bare NaN in curve.json
 
 
+@pytest.mark.slow
 def test_score_prefers_the_real_curve(portrait) -> None:  # type: ignore[no-untyped-def]
     tone, alpha = portrait.tone.tone, portrait.segmentation.alpha
     real = score.tone_ssim(portrait.curve.vertices, tone, alpha)
@@ -54,6 +59,7 @@ def test_score_prefers_the_real_curve(portrait) -> None:  # type: ignore[no-unty
     assert real.correlation > bad.correlation + 0.3 and real.correlation > wrong.correlation + 0.3
 
 
+@pytest.mark.slow
 def test_more_points_score_higher_and_voronoi_beats_probabilistic() -> None:
     scores = {}
     for stippler in ("probabilistic", "voronoi"):
@@ -69,6 +75,7 @@ def test_more_points_score_higher_and_voronoi_beats_probabilistic() -> None:
     assert scores["probabilistic", 4000] > scores["probabilistic", 1000]
 
 
+@pytest.mark.slow
 def test_face_likeness_prefers_the_drawing_known_to_be_better() -> None:
     # Grace Hopper at 3,000 points: the face-aware line mapping keeps her glasses and mouth
     # (dlib's identity distance 0.57-0.59 over two seeds), the paper's mapping loses them
@@ -143,6 +150,7 @@ def test_identity_finds_the_photo_face_once_and_knows_the_better_drawing() -> No
     assert kept.value > scrambled.value and kept.ranked_by == "identity"
 
 
+@pytest.mark.slow
 def test_score_command_rescores_an_enlarged_photo(
     tmp_path, monkeypatch: pytest.MonkeyPatch
 ) -> None:  # type: ignore[no-untyped-def]
@@ -169,3 +177,18 @@ def test_score_command_rescores_an_enlarged_photo(
     assert f"landmark error {doc['likeness']['landmark_error']:.4f}" in scored.output
     if "identity distance" not in scored.output:  # with dlib (an extra) the value follows it
         assert f"face likeness {doc['likeness']['value']:.4f}" in scored.output
+
+
+# hostile inputs (from the hostile passes)
+
+
+def test_score_refuses_an_unrelated_tone_image(
+    curve_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "curve.json").write_bytes((curve_dir / "curve.json").read_bytes())
+    Image.new("LA", (64, 48)).save(tmp_path / "tone.png")
+    code, _, err = run_cli(["score", str(tmp_path)], capsys)
+    assert "not this curve's tone.png" in usage_error_line(code, err)
+    (tmp_path / "tone.png").write_text("not a picture")
+    code, _, err = run_cli(["score", str(tmp_path)], capsys)
+    assert "not a readable tone image" in usage_error_line(code, err)

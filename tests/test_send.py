@@ -2,14 +2,19 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
+import signal
 import socket
+import subprocess
+import sys
 import threading
 import time
-from collections.abc import Iterator
 from dataclasses import fields
+from pathlib import Path
 from typing import Any
 
 import pytest
+from _harness import edited, error_line, process_ended, run_cli, send_args, wait_until
 from fake_ur import FakeUR
 
 from chitrakar.devices.send import SendOptions, SendReport, send_programs
@@ -24,19 +29,6 @@ FAST = {"timeout": 1.0, "poll_interval": 0.01, "start_timeout": 0.5}
 OPTIONS = {f.name for f in fields(SendOptions)}
 # commands a watcher may send; anything else (play, unlock protective stop, ...) acts on the robot
 QUERIES = {"programState", "safetystatus", "safetymode", "robotmode"}
-
-
-@pytest.fixture
-def make_fake() -> Iterator[Any]:
-    fakes: list[FakeUR] = []
-
-    def make(**kwargs: Any) -> FakeUR:
-        fakes.append(FakeUR(**kwargs))
-        return fakes[-1]
-
-    yield make
-    for fake in fakes:
-        fake.close()
 
 
 def send(fake: FakeUR, programs: list[str] = PROGRAMS, **kwargs: Any) -> SendReport:
@@ -64,8 +56,8 @@ def unused_port() -> int:
         return int(probe.getsockname()[1])
 
 
-def test_programs_sent_in_order_byte_exact(make_fake: Any) -> None:
-    fake = make_fake()
+def test_programs_sent_in_order_byte_exact(make_fake_ur: Any) -> None:
+    fake = make_fake_ur()
     report = send(fake)
     assert report.programs == 2 and report.completed == 2 and not report.stopped
     assert fake.programs == [p.encode() for p in PROGRAMS]
@@ -76,29 +68,29 @@ def test_programs_sent_in_order_byte_exact(make_fake: Any) -> None:
     assert 0 < report.seconds < 1
 
 
-def test_greeting_read_before_sending(make_fake: Any) -> None:
-    fake = make_fake(greeting_delay=0.15)
+def test_greeting_read_before_sending(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(greeting_delay=0.15)
     send(fake, PROGRAMS[:1])
     assert fake.programs == [PROGRAMS[0].encode()]
     assert not fake.early_bytes
 
 
-def test_fake_notices_a_client_that_does_not_wait_for_the_greeting(make_fake: Any) -> None:
-    fake = make_fake(greeting_delay=0.15)
+def test_fake_notices_a_client_that_does_not_wait_for_the_greeting(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(greeting_delay=0.15)
     with socket.create_connection(("127.0.0.1", fake.secondary_port), timeout=1) as naive:
         naive.sendall(PROGRAMS[0].encode())
         naive.recv(1024)  # the greeting, late
     assert fake.early_bytes
 
 
-def test_missing_final_newline_is_added(make_fake: Any) -> None:
-    fake = make_fake()
+def test_missing_final_newline_is_added(make_fake_ur: Any) -> None:
+    fake = make_fake_ur()
     send(fake, [PROGRAMS[0].rstrip("\n")])
     assert fake.programs == [PROGRAMS[0].encode()]
 
 
-def test_progress_time_left_decreases(make_fake: Any) -> None:
-    fake = make_fake(run_polls=4)
+def test_progress_time_left_decreases(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=4)
     calls: list[tuple[int, int, float, float]] = []
     send(fake, expected_seconds=[10.0, 20.0], on_progress=lambda *a: calls.append(a))
     assert [c[0] for c in calls] == sorted(c[0] for c in calls)
@@ -110,16 +102,16 @@ def test_progress_time_left_decreases(make_fake: Any) -> None:
     assert 29.0 < left[0] <= 30.0 and 19.0 < left[-1] <= 20.0
 
 
-def test_progress_without_expected_times(make_fake: Any) -> None:
-    fake = make_fake()
+def test_progress_without_expected_times(make_fake_ur: Any) -> None:
+    fake = make_fake_ur()
     calls: list[tuple[int, int, float, float]] = []
     send(fake, on_progress=lambda *a: calls.append(a))
     assert all(math.isnan(c[3]) for c in calls if c[0] == 0)
     assert all(math.isfinite(c[3]) and c[3] >= 0 for c in calls if c[0] == 1)
 
 
-def test_protective_stop_raises_and_never_resumes(make_fake: Any) -> None:
-    fake = make_fake(run_polls=5, protective_stop=(0, 2))
+def test_protective_stop_raises_and_never_resumes(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=5, protective_stop=(0, 2))
     with pytest.raises(RobotError, match=r"protective stop at program 1/2") as info:
         send(fake)
     assert "teach pendant" in str(info.value) and "\n" not in str(info.value)
@@ -128,53 +120,53 @@ def test_protective_stop_raises_and_never_resumes(make_fake: Any) -> None:
     assert fake.state == "PAUSED"
 
 
-def test_protective_stop_before_sending(make_fake: Any) -> None:
-    fake = make_fake(safety="PROTECTIVE_STOP")
+def test_protective_stop_before_sending(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(safety="PROTECTIVE_STOP")
     with pytest.raises(RobotError, match="not ready to draw: protective stop"):
         send(fake)
     assert fake.programs == []
 
 
-def test_emergency_stop(make_fake: Any) -> None:
-    fake = make_fake(safety="ROBOT_EMERGENCY_STOP")
+def test_emergency_stop(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(safety="ROBOT_EMERGENCY_STOP")
     with pytest.raises(RobotError, match="emergency stop"):
         send(fake)
 
 
-def test_reduced_mode_is_not_a_stop(make_fake: Any) -> None:
-    fake = make_fake(safety="REDUCED")
+def test_reduced_mode_is_not_a_stop(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(safety="REDUCED")
     assert send(fake).completed == 2
 
 
-def test_safetymode_fallback(make_fake: Any) -> None:
-    fake = make_fake(safety_commands=["safetymode"])
+def test_safetymode_fallback(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(safety_commands=["safetymode"])
     assert send(fake).completed == 2
     assert fake.commands.count("safetystatus") == 1  # asked once, then safetymode only
     assert fake.commands.count("safetymode") > 2
 
 
-def test_safetymode_fallback_sees_protective_stop(make_fake: Any) -> None:
-    fake = make_fake(safety_commands=["safetymode"], protective_stop=(1, 1))
+def test_safetymode_fallback_sees_protective_stop(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(safety_commands=["safetymode"], protective_stop=(1, 1))
     with pytest.raises(RobotError, match=r"protective stop at program 2/2 \(Safetymode: PROT"):
         send(fake)
     assert len(fake.programs) == 2
 
 
-def test_stream_protective_flag_without_dashboard_safety(make_fake: Any) -> None:
-    fake = make_fake(safety_commands=[], stream_state=True, protective_stop=(0, 1))
+def test_stream_protective_flag_without_dashboard_safety(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(safety_commands=[], stream_state=True, protective_stop=(0, 1))
     with pytest.raises(RobotError, match=r"protective stop at program 1/2 \(robot mode data\)"):
         send(fake)
 
 
-def test_stream_running_flag_when_dashboard_misses_scripts(make_fake: Any) -> None:
-    fake = make_fake(dashboard_shows_scripts=False, stream_state=True)
+def test_stream_running_flag_when_dashboard_misses_scripts(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(dashboard_shows_scripts=False, stream_state=True)
     report = send(fake)
     assert report.completed == 2
     assert fake.state_at_arrival == ["STOPPED", "STOPPED"]
 
 
-def test_stop_event(make_fake: Any) -> None:
-    fake = make_fake(run_polls=50)
+def test_stop_event(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=50)
     stop = threading.Event()
     report = send(fake, on_progress=lambda *a: stop.set(), stop_event=stop)
     assert report.stopped and report.programs == 1 and report.completed == 0
@@ -182,8 +174,8 @@ def test_stop_event(make_fake: Any) -> None:
     assert fake.programs == [PROGRAMS[0].encode()]
 
 
-def test_stop_event_set_from_another_thread(make_fake: Any) -> None:
-    fake = make_fake(run_polls=10_000)
+def test_stop_event_set_from_another_thread(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=10_000)
     stop = threading.Event()
     timer = threading.Timer(0.1, stop.set)
     timer.start()
@@ -195,8 +187,8 @@ def test_stop_event_set_from_another_thread(make_fake: Any) -> None:
     assert "stop" in fake.commands and fake.state == "STOPPED"
 
 
-def test_keyboard_interrupt_stops_robot_and_propagates(make_fake: Any) -> None:
-    fake = make_fake(run_polls=50)
+def test_keyboard_interrupt_stops_robot_and_propagates(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=50)
 
     def interrupt(*_: object) -> None:
         raise KeyboardInterrupt
@@ -207,8 +199,8 @@ def test_keyboard_interrupt_stops_robot_and_propagates(make_fake: Any) -> None:
     assert fake.programs == [PROGRAMS[0].encode()]
 
 
-def test_program_never_starts(make_fake: Any) -> None:
-    fake = make_fake(starts=False)
+def test_program_never_starts(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(starts=False)
     t0 = time.monotonic()
     with pytest.raises(RobotError, match=r"did not start program 1/2 within 0.2 s"):
         send(fake, start_timeout=0.2)
@@ -218,15 +210,15 @@ def test_program_never_starts(make_fake: Any) -> None:
 
 
 @pytest.mark.parametrize("when", ["arrival", "end"])
-def test_runtime_exception_is_reported(make_fake: Any, when: str) -> None:
-    fake = make_fake(runtime_exception=(0, when))
+def test_runtime_exception_is_reported(make_fake_ur: Any, when: str) -> None:
+    fake = make_fake_ur(runtime_exception=(0, when))
     with pytest.raises(RobotError, match=r"aborted program 1/2 .* line 2, column 3: compile_err"):
         send(fake)
     assert len(fake.programs) == 1
 
 
-def test_program_already_running(make_fake: Any) -> None:
-    fake = make_fake(initial_state="PLAYING")
+def test_program_already_running(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(initial_state="PLAYING")
     with pytest.raises(RobotError, match="already under way"):
         send(fake)
     assert fake.programs == [] and "stop" not in fake.commands
@@ -248,16 +240,16 @@ def test_unreachable_host_is_quick() -> None:
     assert time.monotonic() - t0 < 1.0
 
 
-def test_secondary_refused(make_fake: Any) -> None:
-    fake = make_fake()
+def test_secondary_refused(make_fake_ur: Any) -> None:
+    fake = make_fake_ur()
     port = unused_port()
     with pytest.raises(RobotError, match=rf"127\.0\.0\.1:{port} refused .* secondary interface"):
         send_programs(PROGRAMS, "127.0.0.1", SendOptions(port, fake.dashboard_port))
     assert "stop" not in fake.commands  # nothing was sent
 
 
-def test_silent_servers_time_out(make_fake: Any) -> None:
-    fake = make_fake()
+def test_silent_servers_time_out(make_fake_ur: Any) -> None:
+    fake = make_fake_ur()
     with socket.socket() as silent:  # accepts connections (backlog) but never says anything
         silent.bind(("127.0.0.1", 0))
         silent.listen(4)
@@ -271,14 +263,14 @@ def test_silent_servers_time_out(make_fake: Any) -> None:
     assert fake.programs == []
 
 
-def test_not_a_secondary_interface(make_fake: Any) -> None:
-    fake = make_fake()
+def test_not_a_secondary_interface(make_fake_ur: Any) -> None:
+    fake = make_fake_ur()
     with pytest.raises(RobotError, match="does not speak the UR secondary-interface protocol"):
         send_programs(PROGRAMS, "127.0.0.1", SendOptions(fake.dashboard_port, fake.dashboard_port))
 
 
-def test_dashboard_query(make_fake: Any) -> None:
-    fake = make_fake()
+def test_dashboard_query(make_fake_ur: Any) -> None:
+    fake = make_fake_ur()
     assert dashboard_query("127.0.0.1", "robotmode", port=fake.dashboard_port) == (
         "Robotmode: RUNNING"
     )
@@ -305,3 +297,257 @@ def test_bad_arguments() -> None:
 def test_no_programs_is_a_no_op() -> None:
     report = send_programs([], "127.0.0.1", SendOptions(dashboard_port=unused_port()))
     assert report == SendReport(programs=0, completed=0, stopped=False, seconds=report.seconds)
+
+
+# hostile inputs (from the hostile passes)
+
+
+def test_dry_run_is_decided_from_the_poses_not_from_a_comment(
+    scripts: dict[str, Path], make_fake_ur: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pen_down = scripts["real"].read_text()
+    disguised = edited(
+        scripts, "disguised.script", pen_down.replace("\n", "\n  # (dry run, pen up)\n", 1)
+    )
+    fake = make_fake_ur()
+    code, _, err = run_cli(send_args(disguised, fake, scripts["config"], "--dry-run"), capsys)
+    assert code == 2 and "not a dry run" in error_line(err) and "0.0 mm above" in err
+    assert fake.programs == [] and fake.commands == []
+    # a real dry run without the comment is still one
+    plain = edited(
+        scripts, "plain-dry.script", scripts["dry"].read_text().replace("(dry run, pen up)", "")
+    )
+    fake = make_fake_ur(run_polls=1)
+    code, out, err = run_cli(send_args(plain, fake, scripts["config"], "--dry-run"), capsys)
+    assert code == 0, err
+    assert f"done: {len(fake.programs)}/{len(fake.programs)}" in out and len(fake.programs) >= 3
+
+
+def test_dashboard_lost_mid_drawing_reconnects_and_stops(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=50, dashboard_lost=(0, 3))
+    programs = ['def a():\n  textmsg("a")\nend\n', 'def b():\n  textmsg("b")\nend\n']
+    with pytest.raises(RobotError) as info:
+        send_programs(
+            programs,
+            "127.0.0.1",
+            SendOptions(port=fake.secondary_port, dashboard_port=fake.dashboard_port, **FAST),
+        )
+    message = str(info.value)
+    assert "closed the connection" in message and "the robot was stopped (stop sent)" in message
+    assert "\n" not in message
+    assert "stop" in fake.commands and fake.state == "STOPPED" and len(fake.programs) == 1
+
+
+def test_dashboard_gone_says_the_arm_may_still_be_moving(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=50, dashboard_lost=(0, 3), dashboard_returns=False)
+    t0 = time.monotonic()
+    with pytest.raises(RobotError) as info:
+        send_programs(
+            ['def a():\n  textmsg("a")\nend\n'],
+            "127.0.0.1",
+            SendOptions(
+                port=fake.secondary_port,
+                dashboard_port=fake.dashboard_port,
+                stop_timeout=0.6,
+                **FAST,
+            ),
+        )
+    took = time.monotonic() - t0
+    message = str(info.value)
+    assert "could not stop the robot" in message and "THE ARM MAY STILL BE MOVING" in message
+    assert "attempt(s) in 0.6 s" in message and "\n" not in message
+    assert took < 2.0  # bounded: the stop is retried for stop_timeout, then given up
+    assert fake.state == "PLAYING" and "stop" not in fake.commands
+
+
+@pytest.mark.slow
+def test_cli_reports_a_lost_dashboard_with_exit_status_3(
+    scripts: dict[str, Path], make_fake_ur: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    fake = make_fake_ur(run_polls=50, dashboard_lost=(1, 2))
+    code, _, err = run_cli(send_args(scripts["real"], fake, scripts["config"]), capsys)
+    line = err.strip().splitlines()[-1]
+    assert code == 3 and line.startswith("chitrakar: error: ") and "robot was stopped" in line
+    assert len(fake.programs) == 2 and fake.state == "STOPPED"
+
+
+@pytest.mark.subprocess
+@pytest.mark.parametrize("signame", ["SIGTERM", "SIGHUP"])
+def test_signals_to_send_stop_the_robot(
+    scripts: dict[str, Path], make_fake_ur: Any, signame: str
+) -> None:
+    # the first program draws for ever; the one that lifts the pen after the stop runs briefly
+    fake = make_fake_ur(run_polls=1, program_polls={0: 1_000_000})
+    args = send_args(scripts["real"], fake, scripts["config"])
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "chitrakar", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    try:
+        wait_until(fake.program_arrived.is_set, 60, "the program", unless=process_ended(proc))
+        assert fake.state == "PLAYING"
+        proc.send_signal(getattr(signal, signame))
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 4, err
+    assert "stop" in fake.commands and fake.state == "STOPPED" and len(fake.programs) == 2
+    # after the stop, only the pen lifted where it stands (issue 16: a session's stop)
+    assert fake.programs[1].startswith(b"def chitrakar_lift():")
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("chitrakar: error: drawing interrupted by " + signame)
+    assert "the robot was stopped" in last and "Traceback" not in err
+
+
+def test_unparseable_safety_status_before_sending(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(safety_reply="OK")
+    with pytest.raises(RobotError, match=r"unrecognised answer 'OK' to 'safetystatus'.*unsafe"):
+        send_programs(
+            ['def a():\n  textmsg("a")\nend\n'],
+            "127.0.0.1",
+            SendOptions(port=fake.secondary_port, dashboard_port=fake.dashboard_port, **FAST),
+        )
+    assert fake.programs == [] and "stop" not in fake.commands
+
+
+def test_unparseable_safety_status_mid_drawing_stops(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=50)
+
+    def garble(*_: object) -> None:
+        fake.safety_reply = "Safetystatus"  # no colon, no status
+
+    with pytest.raises(RobotError, match=r"unrecognised answer.*at program 1/1.*robot was stopped"):
+        send_programs(
+            ['def a():\n  textmsg("a")\nend\n'],
+            "127.0.0.1",
+            SendOptions(port=fake.secondary_port, dashboard_port=fake.dashboard_port, **FAST),
+            on_progress=garble,
+        )
+    assert "stop" in fake.commands and fake.state == "STOPPED"
+
+
+def test_unparseable_program_state_is_not_the_end_of_a_program(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=50)
+
+    def garble(*_: object) -> None:
+        fake.state_reply = "OK"
+
+    with pytest.raises(RobotError, match=r"unrecognised answer 'OK' to 'programState'"):
+        send_programs(
+            ['def a():\n  textmsg("a")\nend\n', 'def b():\n  textmsg("b")\nend\n'],
+            "127.0.0.1",
+            SendOptions(
+                port=fake.secondary_port,
+                dashboard_port=fake.dashboard_port,
+                stop_timeout=0.3,
+                **FAST,
+            ),
+            on_progress=garble,
+        )
+    assert len(fake.programs) == 1  # the second one is not sent over a running first one
+
+
+def test_no_safety_information_at_all_is_unsafe(make_fake_ur: Any) -> None:
+    # neither safetystatus nor safetymode, and a secondary stream without robot mode data
+    fake = make_fake_ur(run_polls=1_000, safety_commands=[])
+    with pytest.raises(RobotError, match=r"no safety status from 127\.0\.0\.1.*counts as unsafe"):
+        send_programs(
+            ['def a():\n  textmsg("a")\nend\n'],
+            "127.0.0.1",
+            SendOptions(port=fake.secondary_port, dashboard_port=fake.dashboard_port, **FAST),
+        )
+    assert "stop" in fake.commands and fake.state == "STOPPED"
+
+
+@pytest.mark.parametrize("option", ["--port", "--dashboard-port"])
+@pytest.mark.parametrize("value", ["70000", "0", "-1"])
+def test_send_port_out_of_range_is_refused(
+    scripts: dict[str, Path], option: str, value: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    args = ["send", str(scripts["dry"]), "--host", "127.0.0.1", option, value]
+    code, _, err = run_cli(args, capsys)
+    assert code == 2 and "1<=x<=65535" in error_line(err)
+
+
+@pytest.mark.parametrize("port", [70000, 0, -1, True, 3.0])
+def test_library_ports_are_range_checked(port: object) -> None:
+    with pytest.raises(ParameterError, match="port must be a port number from 1 to 65535"):
+        send_programs(['def a():\n  textmsg("a")\nend\n'], "127.0.0.1", SendOptions(port=port))  # type: ignore[arg-type]
+    with pytest.raises(ParameterError, match="dashboard_port must be"):
+        send_programs(
+            ['def a():\n  textmsg("a")\nend\n'],
+            "127.0.0.1",
+            SendOptions(dashboard_port=port),  # type: ignore[arg-type]
+        )
+
+
+def test_ctrl_c_in_send_stops_and_exits_4(
+    scripts: dict[str, Path], make_fake_ur: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    fake = make_fake_ur(run_polls=1, program_polls={0: 1_000_000})  # the pen lift: brief
+    done = threading.Event()
+    # what Ctrl-C did before send (the default handler; SIG_IGN when pytest runs in the
+    # background of a shell without job control)
+    before = signal.getsignal(signal.SIGINT)
+
+    def ctrl_c_once_drawing() -> None:
+        # the handlers are in place once a program has arrived (after 30 s: press anyway,
+        # so that a regression fails instead of drawing for hours)
+        fake.program_arrived.wait(30)
+        if not done.is_set():
+            os.kill(os.getpid(), signal.SIGINT)
+
+    presser = threading.Thread(target=ctrl_c_once_drawing, daemon=True)
+    presser.start()
+    try:
+        code, _, err = run_cli(send_args(scripts["real"], fake, scripts["config"]), capsys)
+    finally:
+        done.set()
+        fake.program_arrived.set()  # a run that ended with no program: the presser need not wait
+        presser.join(5)
+    assert code == 4 and "interrupted by SIGINT" in err.strip().splitlines()[-1]
+    assert "stop" in fake.commands and fake.state == "STOPPED"
+    assert len(fake.programs) == 2 and fake.programs[1].startswith(b"def chitrakar_lift():")
+    # the handlers are put back: Ctrl-C does again what it did before send
+    assert signal.getsignal(signal.SIGINT) is before
+    assert set(fake.commands) <= QUERIES | {"stop"}
+
+
+def test_a_closed_connection_is_not_blamed_on_the_arms_power() -> None:
+    from fake_ur import FakeUR
+
+    from chitrakar.devices.send import SendOptions, send_programs
+    from chitrakar.errors import RobotError
+
+    class DroppingUR(FakeUR):
+        """Takes the program, then drops the connection; the dashboard stays up."""
+
+        def _program_arrived(self, conn: socket.socket, received: bytes) -> None:
+            with self.lock:
+                self.programs.append(received)
+            conn.shutdown(socket.SHUT_RDWR)
+
+    fake = DroppingUR(starts=False)
+    try:
+        with pytest.raises(RobotError) as error:
+            send_programs(
+                ["def p():\n  textmsg(1)\nend\n"],
+                "127.0.0.1",
+                SendOptions(
+                    port=fake.secondary_port,
+                    dashboard_port=fake.dashboard_port,
+                    poll_interval=0.01,
+                    start_timeout=0.3,
+                ),
+            )
+    finally:
+        fake.close()
+    message = str(error.value)
+    assert "connection to 127.0.0.1" in message and "was closed" in message
+    assert "powered on" not in message

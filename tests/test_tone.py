@@ -7,6 +7,7 @@ from chitrakar import tone
 from chitrakar.errors import ParameterError
 
 
+@pytest.mark.slow
 def test_cat_removes_a_colour_cast(astronaut: np.ndarray) -> None:
     import colour
 
@@ -72,6 +73,7 @@ def test_bad_parameters() -> None:
         tone.cat_greyscale(np.zeros((5, 5, 3)), cat="CAT99")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cat", ["CAT16", "CAT02"])
 def test_numpy_cat_matches_colour_science(cat: str, astronaut: np.ndarray) -> None:
     import colour
@@ -110,6 +112,7 @@ def test_adjust_levels() -> None:
         tone.adjust_levels(ramp, black=0.9, white=0.1)
 
 
+@pytest.mark.subprocess
 def test_cat_greyscale_is_the_same_bits_whatever_blas_threads_it_has() -> None:
     # BLAS splits a long dot product by its thread count: the illuminant's weighted mean was
     # one (w @ flat), so the tone's last bits, and with them the curve of a seed, followed the

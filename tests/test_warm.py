@@ -10,9 +10,9 @@ import time
 from pathlib import Path
 
 import pytest
+from _harness import run_cli as run
 
 from chitrakar import _cache, warm
-from chitrakar.cli import main
 
 
 @pytest.fixture(scope="module")
@@ -133,9 +133,10 @@ def test_stamps_are_stale_after_an_upgrade(cache: Path, monkeypatch: pytest.Monk
 def _hold_lock(directory: Path, ready: object, seconds: float) -> None:
     with warm._compile_lock(directory, 10.0):
         ready.set()  # type: ignore[attr-defined]
-        time.sleep(seconds)
+        time.sleep(seconds)  # the behaviour under test: a compiler that holds the lock a while
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork and flock")
 def test_a_second_compiler_waits_for_the_first(tmp_path: Path) -> None:
     context = multiprocessing.get_context("fork")
@@ -153,6 +154,7 @@ def test_a_second_compiler_waits_for_the_first(tmp_path: Path) -> None:
     assert holder.exitcode == 0
 
 
+@pytest.mark.subprocess
 def test_warm_up_loads_every_kernel_a_real_run_calls(tmp_path: Path) -> None:
     """After :func:`warm.warm`, a portrait compiles (or loads) no kernel of its own."""
     script = textwrap.dedent(
@@ -195,14 +197,6 @@ def test_warm_up_loads_every_kernel_a_real_run_calls(tmp_path: Path) -> None:
     assert "exact ok" in done.stdout and "raster ok" in done.stdout
 
 
-def run(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    with pytest.raises(SystemExit) as exit_info:
-        main(args)
-        raise SystemExit(0)
-    out, err = capsys.readouterr()
-    return int(exit_info.value.code or 0), out, err
-
-
 def test_warm_command_compiles_once_and_says_so(
     cache: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -215,6 +209,7 @@ def test_warm_command_compiles_once_and_says_so(
     assert code == 0 and out == "" and err == ""
 
 
+@pytest.mark.slow
 def test_portrait_announces_a_first_compile(
     cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

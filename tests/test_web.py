@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from _harness import wait_until
 from fake_ur import FakeUR
 from fastapi.testclient import TestClient
 from PIL import Image
@@ -80,18 +81,18 @@ def write_config(path: Path, fake: FakeUR) -> Path:
 
 
 def wait_robot(client: TestClient, states: set[str], timeout: float = 10.0) -> dict[str, Any]:
-    deadline = time.monotonic() + timeout
-    while True:
-        status = client.get("/api/robot").json()
-        if status["state"] in states or time.monotonic() > deadline:
-            return dict(status)
-        time.sleep(0.02)
+    seen: list[dict[str, Any]] = []
+
+    def reached() -> bool:
+        seen.append(client.get("/api/robot").json())
+        return seen[-1]["state"] in states
+
+    wait_until(reached, timeout, f"the robot's state to be one of {sorted(states)}")
+    return dict(seen[-1])
 
 
 def wait_first_program(fake: FakeUR, timeout: float = 5.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not fake.programs and time.monotonic() < deadline:
-        time.sleep(0.01)
+    wait_until(fake.program_arrived.is_set, timeout, "the first program at the robot")
 
 
 @pytest.fixture(scope="module")
@@ -133,6 +134,7 @@ def chosen_job(client: TestClient, done_job: dict[str, Any]) -> str:
     return str(done_job["id"])
 
 
+@pytest.mark.slow
 def test_progress_events_until_done(done_job: dict[str, Any]) -> None:
     events = done_job["events"]
     stages = [e["stage"] for e in events]
@@ -142,12 +144,14 @@ def test_progress_events_until_done(done_job: dict[str, Any]) -> None:
     assert any(e["message"] == "Drawing variant 2 of 2" for e in events)
 
 
+@pytest.mark.slow
 def test_jobs_list_answers_quickly_while_a_job_runs(done_job: dict[str, Any]) -> None:
     probes = [e["probe_s"] for e in done_job["events"] if "probe_s" in e]
     assert len(probes) >= 2  # measured at several stages of the running job
     assert max(probes) < 0.5, probes
 
 
+@pytest.mark.slow
 def test_variants_listed_with_scores(client: TestClient, done_job: dict[str, Any]) -> None:
     job = done_job["job"]
     assert [v["index"] for v in job["variants"]] == [1, 2]
@@ -186,6 +190,7 @@ def test_variants_listed_with_scores(client: TestClient, done_job: dict[str, Any
     assert sheet.status_code == 200 and sheet.content.startswith(b"\x89PNG")
 
 
+@pytest.mark.slow
 def test_choose_records_the_choice(client: TestClient, chosen_job: str, data_dir: Path) -> None:
     job = client.get(f"/api/jobs/{chosen_job}").json()
     assert job["chosen"] == 2
@@ -197,6 +202,7 @@ def test_choose_records_the_choice(client: TestClient, chosen_job: str, data_dir
     assert client.post(f"/api/jobs/{chosen_job}/choose", json={"variant": 7}).status_code == 404
 
 
+@pytest.mark.slow
 def test_plan_and_downloads(client: TestClient, chosen_job: str) -> None:
     base = f"/api/jobs/{chosen_job}/variants/2"
     plan = client.get(f"{base}/plan").json()
@@ -218,6 +224,7 @@ def test_plan_and_downloads(client: TestClient, chosen_job: str) -> None:
     assert curve["format"] == "chitrakar-curve" and curve["points"] == 1500
 
 
+@pytest.mark.slow
 def test_device_and_paper_choice(client: TestClient, chosen_job: str) -> None:
     import re
 
@@ -256,12 +263,13 @@ def test_device_and_paper_choice(client: TestClient, chosen_job: str) -> None:
     assert odd.status_code == 409 and "takes the papers" in odd.json()["detail"]
 
 
+@pytest.mark.slow
 def test_pause_play_and_resume_on_the_robot(
-    data_dir: Path, chosen_job: str, tmp_path: Path
+    data_dir: Path, chosen_job: str, tmp_path: Path, make_fake_ur: Any
 ) -> None:
     import json
 
-    fake = FakeUR(run_polls=3, program_polls={1: 10**9})  # the second runs until stopped
+    fake = make_fake_ur(run_polls=3, program_polls={1: 10**9})  # the second runs until stopped
     try:
         config = write_config(tmp_path / "robot.toml", fake)
         data = copy_of(data_dir, tmp_path)
@@ -269,18 +277,12 @@ def test_pause_play_and_resume_on_the_robot(
         with TestClient(app, base_url=LOCAL) as robot:
             assert robot.post("/api/robot/pause").status_code == 409  # nothing drawn yet
             robot.post("/api/robot/send", json={"job": chosen_job, "confirm": True})
-            deadline = time.monotonic() + 5
-            while len(fake.programs) < 2 and time.monotonic() < deadline:
-                time.sleep(0.01)
+            wait_until(lambda: len(fake.programs) >= 2, 5, "the second program at the robot")
             assert robot.post("/api/robot/pause").status_code == 200
-            deadline = time.monotonic() + 5
-            while not robot.get("/api/robot").json()["paused"] and time.monotonic() < deadline:
-                time.sleep(0.01)
+            wait_until(lambda: robot.get("/api/robot").json()["paused"], 5, "the Studio paused")
             assert fake.state == "PAUSED" and "pause" in fake.commands
             robot.post("/api/robot/play")
-            deadline = time.monotonic() + 5
-            while fake.state != "PLAYING" and time.monotonic() < deadline:
-                time.sleep(0.01)
+            wait_until(lambda: fake.state == "PLAYING", 5, "the robot playing again")
             assert "play" in fake.commands
             robot.post("/api/robot/stop")
             stopped = wait_robot(robot, {"stopped", "error", "done"})
@@ -316,6 +318,7 @@ def test_bad_photos_are_refused_with_the_reason(client: TestClient) -> None:
     assert len(client.get("/api/jobs").json()["jobs"]) == before
 
 
+@pytest.mark.slow
 def test_two_uploads_of_the_same_bomb_at_once_are_both_refused(client: TestClient) -> None:
     out = io.BytesIO()
     Image.new("L", (10_000, 10_100), 0).save(out, format="PNG")  # 96 KB declaring 101 Mpx
@@ -419,6 +422,7 @@ def test_malformed_json_is_said_so(client: TestClient) -> None:
     assert response.json()["detail"].startswith("Request: not valid JSON (")
 
 
+@pytest.mark.slow
 def test_bad_ids_are_not_found(client: TestClient, done_job: dict[str, Any]) -> None:
     job_id = done_job["id"]
     for path in (
@@ -440,6 +444,7 @@ def test_bad_ids_are_not_found(client: TestClient, done_job: dict[str, Any]) -> 
     assert client.get(f"/api/jobs/{job_id}/variants/one/plan").status_code == 422
 
 
+@pytest.mark.slow
 def test_photo_without_a_person_ends_in_an_error(client: TestClient, rocket_png: Path) -> None:
     response = upload(client, rocket_png.read_bytes(), "rocket.png")
     assert response.status_code == 201
@@ -454,6 +459,7 @@ def test_photo_without_a_person_ends_in_an_error(client: TestClient, rocket_png:
     assert job["variants"] == []
 
 
+@pytest.mark.slow
 def test_restart_keeps_jobs_and_choices(
     data_dir: Path, chosen_job: str, client: TestClient, tmp_path: Path
 ) -> None:
@@ -465,6 +471,7 @@ def test_restart_keeps_jobs_and_choices(
         assert again.get(f"/api/jobs/{chosen_job}/variants/2/download/urscript").is_success
 
 
+@pytest.mark.slow
 def test_a_job_cut_short_by_a_restart_says_so(tmp_path: Path, astronaut_bytes: bytes) -> None:
     with TestClient(create_app(tmp_path, max_jobs=1), base_url=LOCAL) as client:
         job = upload(client, astronaut_bytes).json()
@@ -481,6 +488,7 @@ def test_a_job_cut_short_by_a_restart_says_so(tmp_path: Path, astronaut_bytes: b
     assert json.loads(path.read_text())["state"] == "error"
 
 
+@pytest.mark.slow
 def test_a_job_can_be_cancelled_queued_or_running(
     tmp_path: Path, astronaut_bytes: bytes, capfd: pytest.CaptureFixture[str]
 ) -> None:
@@ -506,8 +514,17 @@ def test_a_job_can_be_cancelled_queued_or_running(
         assert app.state.store.running() == 0  # its process ended, the worker is free
         assert client.post(f"/api/jobs/{running['id']}/cancel", json={}).status_code == 409
         assert client.post(f"/api/jobs/{'0' * 32}/cancel", json={}).status_code == 404
-        time.sleep(0.5)  # the cancelled queued job never starts on the freed worker
+        # the cancelled queued job never starts on the freed worker: one queued after it
+        # starts (one worker, in order), and by then the worker has passed it by
+        later = upload(client, astronaut_bytes).json()
+        wait_until(
+            lambda: client.get(f"/api/jobs/{later['id']}").json()["state"] != "queued",
+            60,
+            "the job queued after it to start",
+        )
         assert client.get(f"/api/jobs/{queued['id']}").json()["error_type"] == "cancelled"
+        client.post(f"/api/jobs/{later['id']}/cancel", json={})
+        assert follow(client, later["id"])[-1]["error_type"] == "cancelled"
         assert app.state.store.running() == 0
         # the photo it was made from is kept (nothing the user made is lost); the half-made
         # variants and .tmp files its process left are not
@@ -516,6 +533,7 @@ def test_a_job_can_be_cancelled_queued_or_running(
     assert "Traceback" not in capfd.readouterr().err  # the deleted queued job was skipped
 
 
+@pytest.mark.slow
 def test_a_crashed_job_process_fails_only_its_job(tmp_path: Path, astronaut_bytes: bytes) -> None:
     app = create_app(tmp_path)
     with TestClient(app, base_url=LOCAL) as client:
@@ -592,10 +610,11 @@ def test_info_without_camera_or_robot(client: TestClient) -> None:
     assert response.status_code == 409 and "no robot is configured" in response.json()["detail"]
 
 
+@pytest.mark.slow
 def test_send_to_a_fake_robot(
-    data_dir: Path, chosen_job: str, tmp_path: Path, client: TestClient
+    data_dir: Path, chosen_job: str, tmp_path: Path, client: TestClient, make_fake_ur: Any
 ) -> None:
-    fake = FakeUR(run_polls=2)
+    fake = make_fake_ur(run_polls=2)
     try:
         config = write_config(tmp_path / "robot.toml", fake)
         app = create_app(copy_of(data_dir, tmp_path), config_path=config, robot_poll_interval=0.01)
@@ -617,8 +636,11 @@ def test_send_to_a_fake_robot(
         fake.close()
 
 
-def test_stop_stops_the_robot(data_dir: Path, chosen_job: str, tmp_path: Path) -> None:
-    fake = FakeUR(run_polls=2, program_polls={0: 10**9})  # the first runs until stopped
+@pytest.mark.slow
+def test_stop_stops_the_robot(
+    data_dir: Path, chosen_job: str, tmp_path: Path, make_fake_ur: Any
+) -> None:
+    fake = make_fake_ur(run_polls=2, program_polls={0: 10**9})  # the first runs until stopped
     try:
         config = write_config(tmp_path / "robot.toml", fake)
         app = create_app(copy_of(data_dir, tmp_path), config_path=config, robot_poll_interval=0.01)
@@ -637,8 +659,11 @@ def test_stop_stops_the_robot(data_dir: Path, chosen_job: str, tmp_path: Path) -
         fake.close()
 
 
-def test_shutdown_stops_a_drawing(data_dir: Path, chosen_job: str, tmp_path: Path) -> None:
-    fake = FakeUR(run_polls=2, program_polls={0: 10**9})
+@pytest.mark.slow
+def test_shutdown_stops_a_drawing(
+    data_dir: Path, chosen_job: str, tmp_path: Path, make_fake_ur: Any
+) -> None:
+    fake = make_fake_ur(run_polls=2, program_polls={0: 10**9})
     try:
         config = write_config(tmp_path / "robot.toml", fake)
         app = create_app(copy_of(data_dir, tmp_path), config_path=config, robot_poll_interval=0.01)
@@ -664,6 +689,7 @@ class _Snapshot(BaseHTTPRequestHandler):
         pass
 
 
+@pytest.mark.slow
 def test_take_photo_from_the_camera(tmp_path: Path, astronaut: np.ndarray) -> None:
     _Snapshot.frame = png(astronaut[::4, ::4])
     server = ThreadingHTTPServer(("127.0.0.1", 0), _Snapshot)
@@ -766,6 +792,7 @@ def test_gallery_says_a_faceless_likeness_is_the_tone() -> None:
     assert "landmarks" not in shown["likeness_meaning"]
 
 
+@pytest.mark.slow
 def test_the_pictures_are_drawn_at_the_size_the_server_plans(
     tmp_path: Path, astronaut_bytes: bytes
 ) -> None:
@@ -785,6 +812,7 @@ def test_the_pictures_are_drawn_at_the_size_the_server_plans(
     )
 
 
+@pytest.mark.slow
 def test_a_job_and_its_photo_can_be_deleted(tmp_path: Path, astronaut_bytes: bytes) -> None:
     app = create_app(tmp_path, max_jobs=1)
     with TestClient(app, base_url=LOCAL) as client:
