@@ -78,3 +78,59 @@ def test_readme_is_short_and_links_every_docs_page() -> None:
     assert (DOCS / "notes").resolve() in linked or any(
         p.resolve() in linked for p in DOCS.glob("notes/*")
     ), "the README does not link docs/notes/"
+
+
+# the package's own modules: a `name.attr` in the docs whose first part is one of these is code
+_CODE = re.compile(r"`((?:chitrakar\.)?[a-z_]+(?:\.[A-Za-z_][A-Za-z0-9_]*)+)(?:\(\))?`")
+_FILE_SUFFIXES = (
+    ".json",
+    ".png",
+    ".svg",
+    ".jpg",
+    ".py",
+    ".toml",
+    ".md",
+    ".script",
+    ".gcode",
+    ".js",
+)
+
+
+def _code_names(page: Path) -> list[str]:
+    import pkgutil
+
+    import chitrakar
+
+    tops = {info.name for info in pkgutil.iter_modules(chitrakar.__path__)}
+    names = []
+    for name in _CODE.findall(page.read_text(encoding="utf-8")):
+        bare = name.removeprefix("chitrakar.")
+        if bare.split(".")[0] in tops and not name.endswith(_FILE_SUFFIXES):
+            names.append(bare)
+    return names
+
+
+def _exists(dotted: str) -> bool:
+    import importlib
+
+    parts = f"chitrakar.{dotted}".split(".")
+    for cut in range(len(parts), 1, -1):
+        try:
+            obj: object = importlib.import_module(".".join(parts[:cut]))
+        except ImportError:
+            continue
+        for attr in parts[cut:]:
+            if not hasattr(obj, attr):
+                return False
+            obj = getattr(obj, attr)
+        return True
+    return False
+
+
+# the notes are dated logs: they name the code as it was then
+@pytest.mark.parametrize(
+    "page", [ROOT / "README.md", *sorted(DOCS.glob("*.md"))], ids=lambda p: p.name
+)
+def test_code_the_docs_name_exists(page: Path) -> None:
+    missing = sorted({name for name in _code_names(page) if not _exists(name)})
+    assert not missing, f"{page.name} names code that is not there (moved?): {missing}"
