@@ -55,13 +55,11 @@ TONE_MAPS = ("line", "linear")
 #: Where the points go: ``face`` spends them on the head (:mod:`chitrakar.person.importance`),
 #: ``none`` follows the tone alone.
 IMPORTANCE_MAPS = ("face", "none")
-#: Defaults of :func:`chitrakar.person.importance.portrait_darkness` (chosen by
-#: ``benchmarks/likeness.py``): how dark the clothes are drawn, how much darker the features.
+#: Defaults of :func:`chitrakar.person.importance.portrait_darkness`: how dark the clothes are
+#: drawn ...
 DEFAULT_BODY = 0.35
-#: (features: 2 until the tour's lift and refinement, benchmarks/likeness.py at 10,000 points on
-#: all 30 photos, 2 seeds: 0.75 with them 0.626 mean distance against 0.631 at 0.5, 0.658 at 2;
-#: with the head framing, 23 photos x 2 seeds, 0.5 is 0.01 better at 10,000 points (0.542 against
-#: 0.552) and 0.02 worse at 3,000 (0.663 against 0.642, 15/46 against 20/46 ranked first): kept)
+#: ... and how much darker the features (both chosen on the likeness benchmark:
+#: docs/decisions.md).
 DEFAULT_FEATURES = 0.75
 #: The drawing's long side and the pen's width on paper, in mm (as ``[drawing] size`` and
 #: ``[pen] width`` of the drawing configuration).
@@ -84,16 +82,14 @@ MAX_EFFORT = 100.0
 #: Crossing removal methods: the exact grid search, or the paper's raster method.
 UNCROSS_METHODS = ("exact", "raster")
 #: The darkness of the eyes' and lips' outline strokes (:func:`chitrakar.person.importance.
-#: contour_strokes`; chosen by ``benchmarks/likeness.py``: 30 photos x 2 seeds, 10,000 points,
-#: 0.626 -> 0.625 mean identity distance, 36 -> 38 of 60 first, landmark error 0.084 -> 0.075;
-#: 3,000 points 0.690 -> 0.674).
+#: contour_strokes`): they help most where points are few (docs/decisions.md).
 DEFAULT_OUTLINES = 1.0
-#: The default lift of the tour (:attr:`chitrakar.curve.records.CurveParams.lift`; chosen by
-#: ``benchmarks/likeness.py``: 0.3 and more were worse).
+#: The default lift of the tour (:attr:`chitrakar.curve.records.CurveParams.lift`; chosen on
+#: the likeness benchmark: docs/decisions.md).
 DEFAULT_LIFT = 0.1
 #: The default rounds of vertex moves after the tour
-#: (:attr:`chitrakar.curve.records.CurveParams.refine`; chosen by ``benchmarks/likeness.py``:
-#: 3 and 4 were worse).
+#: (:attr:`chitrakar.curve.records.CurveParams.refine`; chosen on the likeness benchmark:
+#: docs/decisions.md).
 DEFAULT_REFINE = 2
 
 
