@@ -112,8 +112,8 @@ class FramedSitter:
 #: The resolution rule: the working image is resampled (up as well as down from the photo's
 #: own size) so that the person region has at least this many pixels per point...
 PIXELS_PER_POINT = 2.0
-#: ... but the working image never has more pixels than this (about 100 bytes a working
-#: pixel pass through the stages: 6 Mpx stays within the 1 GB a run may take).
+#: ... but the working image never has more pixels than this (a run's memory stays bounded:
+#: docs/decisions.md).
 MAX_WORKING_PIXELS = 6_000_000
 #: Long side of the whole-photo preview kept for stages.png (faces and crop marked on it).
 PREVIEW_SIZE = 400
@@ -131,18 +131,15 @@ def _segmenter(params: PortraitParams) -> segment.Segmenter | str:
 #: The crops around a face of width w (``--frame``): (width, height, from above the face), in
 #: face widths. ``portrait`` (the default) is the head: 1.6 w x 2.0 w from 0.6 w above it, the
 #: face about 60 % of the drawing's width, at :data:`HEAD_FRAME_POINTS` points and more;
-#: ``shoulders`` (2.2 w x 2.75 w) takes in the shoulders. benchmarks/likeness.py (issue 12, 23
-#: photos x 2 seeds, 10,000 points): the head 0.554 mean identity distance, 40/46 ranked first;
-#: head and shoulders 0.583, 38/46; a still wider frame (3.2 w x 4 w) spent most of the points
-#: on clothes.
+#: ``shoulders`` (2.2 w x 2.75 w) takes in the shoulders. A bigger face is a better likeness
+#: (docs/decisions.md).
 FRAMINGS: dict[str, tuple[float, float, float]] = {
     "portrait": (1.6, 2.0, 0.6),
     "shoulders": (2.2, 2.75, 0.6),
 }
 #: ``portrait`` is the head frame from the second count of points up, the head-and-shoulders
 #: frame up to the first, and between them interpolated in log(points): with few points a face
-#: drawn large is a sparse line that detectors miss (at 3,000 points OpenCV's Haar cascade found
-#: 15/46 drawings with the head and shoulders, 8/46 with the head; the identity distance the same).
+#: drawn large is a sparse line that detectors miss (docs/decisions.md).
 HEAD_FRAME_POINTS = (3_000, 10_000)
 #: Crop only when the head-and-shoulders box is at most this share of the photo.
 FRAME_MAX_SHARE = 1.0

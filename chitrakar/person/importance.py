@@ -47,20 +47,14 @@ FACE_PERCENTILES = (2.0, 98.0)
 #: ... by at most this gain.
 MAX_FACE_GAIN = 2.5
 #: The stretched face darkness is raised to this power: skin lighter, eyes and brows kept, so
-#: the points go to the features. benchmarks/likeness.py's photos (22, 4 seeds each), powers 1.5 /
-#: 2 / 2.5 / 3 / 4: at 3,000 points mean distance 0.656 / 0.633 / 0.624 / 0.608 / 0.607, ranked
-#: first 28 / 39 / 53 / 50 / 44 of 88, dlib's HOG finds 36 / 46 / 59 / 63 / 59, Haar 33 / 36 /
-#: 34 / 40 / 35; at 10,000 points (no 4) 0.553 / 0.549 / 0.552 / 0.551, ranked first 77 / 73 /
-#: 72 / 73, HOG 73 / 77 / 77 / 76, Haar 56 / 61 / 68 / 66.
+#: the points go to the features (it matters most at few points: docs/decisions.md).
 FACE_GAMMA = 3.0
 #: Large dark areas (hair, a hat, a dark collar) are drawn no darker than this (features excepted).
 DARK_CAP = 0.6
 #: Feature outlines drawn as strokes into the darkness (when ``features`` > 0 and the pen's
 #: width is known): names from :data:`chitrakar.person.face_geometry.FEATURES`, each of
-#: its FaceMesh outline loops a closed stroke. benchmarks/likeness.py, 30 photos x 2 seeds,
-#: without / with them: 10,000 points 0.626 / 0.625 mean distance, 36 / 38 of 60 ranked first,
-#: Haar 32 / 34; 3,000 points 0.690 / 0.674, 13 / 16, Haar 13 / 17. Eyes and lips: the eyes
-#: alone 0.629 and 0.685; with the brows and nose too worse (12 photos: 0.593-0.595 / 0.580).
+#: its FaceMesh outline loops a closed stroke. The eyes and lips only: the eyes alone, or the
+#: brows and nose too, were worse (docs/decisions.md).
 CONTOURS = ("right_eye", "left_eye", "lips")
 #: Darkness of the outline strokes ... (``--outlines``, :data:`chitrakar.params.DEFAULT_OUTLINES`)
 CONTOUR_DARKNESS = DEFAULT_OUTLINES
