@@ -423,6 +423,6 @@ def _perturb(xy, neigh, tour, or_len, kicks, log_size, max_rev, use3, lk_depth):
     return kept, total
 
 
-#: Alternatives tried for the first step of a Lin-Kernighan chain (5 was measured: twice the
-#: time per kick for no better tour at equal time).
+#: Alternatives tried for the first step of a Lin-Kernighan chain (more cost time for no
+#: better tour: docs/decisions.md).
 _LK_BREADTH = 1

@@ -12,7 +12,7 @@ DEFAULT_NEIGHBOURS = 10
 LK_CANDIDATES = 5
 #: ... chosen among this many nearest points ...
 ALPHA_POOL = 16
-#: ... after this many Held-Karp subgradient steps (60 measured as good as 300 here).
+#: ... after this many Held-Karp subgradient steps (as good as more: docs/decisions.md).
 ASCENT_STEPS = 60
 #: The ascent aims at this share of a greedy tour's length (greedy tours are 14-20 % longer
 #: than optimal ones).

@@ -23,7 +23,7 @@ from .records import ScratchReport
 #: Sampling step along an edge when measuring its run over the background (pixels).
 SAMPLE_STEP = 0.25
 #: An edge whose run over the background is longer than this share of the long side is a
-#: scratch, and the repair tries to remove it (the issue's target: none over 2 %).
+#: scratch, and the repair tries to remove it (docs/decisions.md).
 SCRATCH_SHARE = 0.01
 #: Cost per pixel over the background, in pixels of ordinary length, during the repair.
 PENALTY = 50.0

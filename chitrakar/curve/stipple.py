@@ -41,9 +41,9 @@ def darkness(
 
 
 #: Line length per unit area of a tour through N stipples over area A, in units of sqrt(N / A),
-#: per stippler: measured on uniform density (10,000 and 3,000 points; 0.96 and 0.74 within 1 %).
-#: Evenly spaced (Voronoi) stipples are joined by edges about one spacing long; random ones by
-#: the shorter edges of a random tour (Beardwood-Halton-Hammersley: 0.7124 asymptotically).
+#: per stippler, as measured on uniform density (docs/decisions.md). Evenly spaced (Voronoi)
+#: stipples are joined by edges about one spacing long; random ones by the shorter edges of a
+#: random tour (Beardwood-Halton-Hammersley: 0.7124 asymptotically).
 LINE_PER_POINT = {"voronoi": 0.96, "probabilistic": 0.74}
 #: The darkest coverage the tone mapping aims for: the last few percent of a fully inked area cost
 #: many more points (coverage saturates), which is better spent elsewhere.
@@ -240,8 +240,7 @@ def voronoi_stipple(
     Pixels are assigned to their nearest point through a KD-tree, then, while points move
     little, by checking only the previous owner's 12 nearest points (a full KD-tree pass every
     8 iterations corrects any miss). Centroids are weighted sums by ``bincount``. Six
-    iterations (the default; the likeness score gains less than 0.005 after them) take 0.15 s
-    for 10,000 points on a 600 x 500 image.
+    iterations are the default (why, and what they cost: docs/decisions.md).
     """
     from scipy.spatial import cKDTree
 

@@ -31,8 +31,8 @@ from .records import TourInfo
 
 #: Flips in a Lin-Kernighan chain of the ``lk`` solver's kicks.
 LK_DEPTH = 25
-#: Edges in each move of the ``lk`` solver's first descent (sequential 4-opt; 5 is shorter
-#: still but takes three times as long).
+#: Edges in each move of the ``lk`` solver's first descent (sequential 4-opt; 5 is a little
+#: shorter, and slower: docs/decisions.md).
 LK_MOVE = 4
 #: Longest chain of non-improving moves that first descent follows.
 LK_CHAIN = 50
