@@ -40,8 +40,8 @@ from typing import BinaryIO
 from ._cache import configure, dist_version, kernel_key
 from ._version import __version__
 
-#: Seconds of compiling per stage choice measured on a 2-core machine (the estimate shown
-#: before the first compile; later estimates use the times the stamps record).
+#: Seconds of compiling per stage choice (the estimate shown before the first compile,
+#: docs/decisions.md; later estimates use the times the stamps record).
 DEFAULT_SECONDS = {
     "stipple-voronoi": 0.5,
     "tour-ils": 6.0,

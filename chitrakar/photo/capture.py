@@ -26,8 +26,8 @@ from PIL import Image, UnidentifiedImageError
 from ..errors import InputImageError
 from ..params import DEFAULT_MAX_SIZE, MIN_SIDE
 
-#: Photos declaring more pixels than this are refused before decoding: 80 Mpx (a 61 Mpx
-#: camera's full frame passes; decoding one costs at most 4 bytes a pixel, 320 MB, in uint8).
+#: Photos declaring more pixels than this are refused before decoding: a 61 Mpx camera's full
+#: frame passes, and a decode's memory stays bounded (docs/decisions.md).
 MAX_PIXELS = 80_000_000
 
 #: Public-domain photos that ship inside installed packages.

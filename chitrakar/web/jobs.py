@@ -78,13 +78,12 @@ FORM_OPTIONS: dict[str, Option] = {
 #: The Studio's own fields' labels (the portrait parameters' are in the table).
 LABELS = {"variants": "Variants"}
 #: Memory the Studio stays within (server, upload checks and job processes), MB, and what
-#: each part takes at most, the worst photo under the limits counted (a flat 79 Mpx RGBA PNG:
-#: 480 MB to decode). benchmarks/memory.py, 4 uploads of a 60 Mpx PNG at once: 1,326 MB in
-#: all (the server 556 MB, the largest job 513 MB).
+#: each part takes at most, the worst photo under the limits counted (the measurements:
+#: docs/decisions.md).
 MEMORY_BOUND_MB = 2560
-SERVER_MB = 300  # the server process itself, the pipeline and web stack loaded: 225-255 MB
-DECODE_MB = 500  # one upload check: a 60 Mpx PNG 300 MB, a 79 Mpx RGBA PNG 480 MB
-JOB_MB = 800  # one job process (prepare + variants, one worker): 513 MB on a 60 Mpx PNG
+SERVER_MB = 300  # the server process itself, the pipeline and web stack loaded
+DECODE_MB = 500  # one upload check
+JOB_MB = 800  # one job process (prepare + variants, one worker)
 #: Upload checks that decode at once; the others wait up to DECODE_WAIT_S ("busy, queued"),
 #: then get 503 "busy".
 DECODE_SLOTS = 1
@@ -258,7 +257,7 @@ def _release_freed_memory() -> None:
 
     glibc keeps what a thread freed in that thread's own malloc arena; uploads are decoded on
     the server's worker threads, so without this each of them would keep its largest decode
-    (measured: the server at 1,072 MB after 4 uploads of a 60 Mpx PNG, 1 decode at a time).
+    (measured: docs/decisions.md).
     """
     try:
         ctypes.CDLL(None).malloc_trim(0)
