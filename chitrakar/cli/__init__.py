@@ -46,11 +46,11 @@ def main(argv: list[str] | None = None) -> None:
     ``argv=None`` means this is the process's command (the console script). A command is
     short-lived and makes little cyclic garbage (a portrait run: about a thousand objects),
     while numba and scipy create some 120,000 long-lived objects at import that every pass
-    of the cyclic garbage collector walks again: 0.1 s of a 1.5 s portrait run in automatic
-    passes, and 0.15-0.2 s more for the interpreter's final one. So the collector is off for
-    the command (``serve``, which runs for long, turns it back on) and frozen at exit;
-    reference counting still frees everything else as usual. The cost: about 100 MB more
-    peak memory on the first run after an install, while numba compiles.
+    of the cyclic garbage collector walks again, in automatic passes and in the interpreter's
+    final one. So the collector is off for the command (``serve``, which runs for long, turns
+    it back on) and frozen at exit; reference counting still frees everything else as usual.
+    The cost: more peak memory on the first run after an install, while numba compiles (the
+    figures: docs/decisions.md).
     """
     if argv is None:
         gc.disable()

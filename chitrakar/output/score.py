@@ -177,12 +177,9 @@ class FaceLikeness:
         ``identity``) it is the recogniser's own verdict: it halves for every
         :data:`IDENTITY_HALF`. Without it, the landmark error: it halves for every
         :data:`LANDMARK_HALF`. Across photos and mappings the landmark error followed dlib's
-        distance (30 photos, two mappings: correlation 0.38), but not among the seeds of one
-        photo (``benchmarks/likeness.py --variants``: at 10,000 points its pick of 8 variants
-        was no better than a random one), so where the recogniser is installed it ranks. An
-        SSIM of the blurred face followed neither (it rose with the distance, and rated a
-        curve through the same points in random order highest: a blurred-tone score cannot
-        see a face).
+        distance, but not among the seeds of one photo, so where the recogniser is installed
+        it ranks. An SSIM of the blurred face followed neither: a blurred-tone score cannot see
+        a face (the measurements: docs/decisions.md).
         """
         if self.identity is not None:
             return float(0.5 ** (max(self.identity, 0.0) / IDENTITY_HALF))
@@ -246,8 +243,7 @@ def face_likeness(
     eyes = face_geometry.eye_distance(marks)
     # FaceMesh on the drawing, started (as MediaPipe starts it) from the face BlazeFace finds
     # on the photo: a crop made from the photo's own landmarks would align the drawing so well
-    # that FaceMesh returns an average face on any texture (measured: a curve through the
-    # same points in random order then scored 0.07 instead of 0.20)
+    # that FaceMesh returns an average face on any texture (measured: docs/decisions.md)
     found = face.detect_faces(photo_rgb) if faces is None else faces
     if not found:
         return FaceLikeness(10.0, 0.0, None, pen_px)

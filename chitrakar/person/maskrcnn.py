@@ -445,8 +445,7 @@ class MaskRCNNSegmenter:
     max_size : int
         The model sees the photo with its long side at this many pixels (shrunk, or enlarged
         by the model's own resize); the masks come back at the photo's size. Smaller is faster
-        and coarser: on 2 CPU cores a 1000 x 1000 photo takes about 2.5 s at 800, 1.5 s at 512
-        and 1 s at 256 (7.6 s at torchvision's own 1333), plus the masks of the people found.
+        and coarser (the times: docs/decisions.md).
     person_index : int, optional
         Always take person K, counted from 1 on the left (see :func:`select_person`).
     keep_threshold : float or None
