@@ -1,7 +1,8 @@
 """Shared fixtures: small real photos from installed packages, written in several formats; the
 CLI run in-process (``cli``); the fake UR controller and the fake GRBL (``make_fake_ur``,
-``make_fake_grbl``), closed after the test; the hostile-input cases' inputs (``scripts``, planned
-URScript; ``first_run`` / ``curve_dir``, a finished small portrait).
+``make_fake_grbl``), closed after the test; ``curve_json``, a portrait's curve for the plan, send
+and plot commands; the hostile-input cases' inputs (``scripts``, planned URScript; ``first_run``
+/ ``curve_dir``, a finished small portrait).
 
 Markers (registered in pyproject.toml): ``browser`` (a real Chromium), ``subprocess`` (spawns
 ``chitrakar`` or a Python that imports it), ``slow`` (more than a few seconds here); ``make
@@ -135,6 +136,29 @@ def compose_hard_photos(folder: Path, astronaut: np.ndarray) -> dict[str, Path]:
 def hard_photos(tmp_path_factory: pytest.TempPathFactory, astronaut: np.ndarray) -> dict[str, Path]:
     """:func:`compose_hard_photos`, once per session."""
     return compose_hard_photos(tmp_path_factory.mktemp("hard"), astronaut)
+
+
+@pytest.fixture(scope="session")
+def curve_json(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 3,000-point portrait's curve.json (seed 2), for the plan, send and plot commands' tests
+    (read, never changed: each test writes its files into its own folder)."""
+    out = tmp_path_factory.mktemp("curve")
+    main_args = [
+        "portrait",
+        "sample:camera",
+        "-o",
+        str(out),
+        "-n",
+        "3000",
+        "--seed",
+        "2",
+        "--max-size",
+        "400",
+        "--no-stages",
+        "-q",
+    ]
+    main(main_args)  # returns normally on success
+    return out / "curve.json"
 
 
 # -- the hostile-input cases' inputs: the scripts once per module, the portrait once --
