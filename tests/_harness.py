@@ -1,7 +1,8 @@
 """What the tests share that is not a fixture: running the CLI in-process (:func:`run_cli`;
 ``conftest.py``'s ``cli`` fixture is it with ``capsys`` bound), waiting on what happened, never
-on the clock (:func:`wait_until`), and the helpers of the hostile-input cases (one-line errors,
-small curves and scripts, ``chitrakar`` processes and their helpers, Studio job folders).
+on the clock (:func:`wait_until`), a camera that must fail in one line (:func:`fails`), and the
+helpers of the hostile-input cases (one-line errors, small curves and scripts, ``chitrakar``
+processes and their helpers, Studio job folders).
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ from fake_ur import FakeUR
 from PIL import Image
 
 from chitrakar.cli import main
+from chitrakar.errors import CameraError
+from chitrakar.photo import camera
 
 #: how often :func:`wait_until` looks again: short against any timeout given, long against a
 #: thread switch
@@ -275,3 +278,11 @@ def make_variant_folder(out: Path, files: list[str]) -> None:
         ],
     }
     (out / "variants.json").write_text(json.dumps(doc))
+
+
+def fails(spec: str, **kw: Any) -> CameraError:
+    with pytest.raises(CameraError) as info:
+        camera.grab_frame(spec, **kw)
+    message = str(info.value)
+    assert "\n" not in message
+    return info.value

@@ -1,8 +1,9 @@
 """Shared fixtures: small real photos from installed packages, written in several formats; the
 CLI run in-process (``cli``); the fake UR controller and the fake GRBL (``make_fake_ur``,
-``make_fake_grbl``), closed after the test; ``curve_json``, a portrait's curve for the plan, send
-and plot commands; the hostile-input cases' inputs (``scripts``, planned URScript; ``first_run``
-/ ``curve_dir``, a finished small portrait).
+``make_fake_grbl``), closed after the test; the fake camera (``server``, and
+``quiet_camera_environment``: no credentials from the environment); ``curve_json``, a
+portrait's curve for the plan, send and plot commands; the hostile-input cases' inputs
+(``scripts``, planned URScript; ``first_run`` / ``curve_dir``, a finished small portrait).
 
 Markers (registered in pyproject.toml): ``browser`` (a real Chromium), ``subprocess`` (spawns
 ``chitrakar`` or a Python that imports it), ``slow`` (more than a few seconds here); ``make
@@ -11,6 +12,7 @@ test-fast`` leaves all three out.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -19,11 +21,35 @@ import numpy as np
 import pytest
 import skimage.data
 from _harness import SMALL_PORTRAIT, run_cli, snapshot, wobbly_ring, write_curve
+from fake_camera import (
+    ASTRONAUT,
+    FRAMES,
+    GARBAGE,
+    LOGIN,
+    PASSWORD,
+    SNAP,
+    SNAP_PNG,
+    THUMBED,
+    CameraServer,
+    basic,
+    broken_off,
+    cut,
+    digest,
+    encode,
+    endless,
+    flaky,
+    foscam,
+    multipart,
+    slow,
+    stream,
+    trickle,
+)
 from fake_grbl import FakeGrbl
 from fake_ur import FakeUR
 from PIL import Image
 
 from chitrakar.cli import main
+from chitrakar.photo import _http, camera
 
 CliRun = Callable[[Sequence[str]], tuple[int, str, str]]
 
@@ -159,6 +185,69 @@ def curve_json(tmp_path_factory: pytest.TempPathFactory) -> Path:
     ]
     main(main_args)  # returns normally on success
     return out / "curve.json"
+
+
+# -- the fake camera (fake_camera.py) --
+
+
+@pytest.fixture
+def server() -> Iterator[CameraServer]:
+    """A :class:`fake_camera.CameraServer` on 127.0.0.1 with every route, shut down after the
+    test."""
+    srv = CameraServer()
+    srv.routes.update(
+        {
+            "/snap.jpg": lambda h: h.reply(SNAP),
+            "/snap.png": lambda h: h.reply(SNAP_PNG, "image/png"),
+            "/tiny.jpg": lambda h: h.reply(encode(ASTRONAUT[::32, ::32])),
+            "/basic.jpg": basic(PASSWORD),
+            "/reserved.jpg": basic("p@ss:w/rd?"),
+            "/digest.jpg": digest,
+            "/cgi-bin/CGIProxy.fcgi": foscam,
+            "/video.mjpg": multipart(stream(FRAMES)),
+            "/nolength.mjpg": multipart(stream(FRAMES, content_length=False)),
+            # the header's boundary has dashes, and the parts use it as the whole delimiter
+            "/dashes.mjpg": multipart(stream(FRAMES, "--myboundary"), "--myboundary"),
+            # RFC 2046: delimiter = "--" + boundary, here "----myboundary"
+            "/rfc.mjpg": multipart(stream(FRAMES, "----myboundary", False), '"--myboundary"'),
+            "/wrongboundary.mjpg": multipart(stream(FRAMES), "notused"),
+            "/noboundary.mjpg": multipart(stream(THUMBED, content_length=False), None),
+            "/thumbs.mjpg": multipart(stream(THUMBED, content_length=False)),
+            "/snapshot.cgi": multipart(stream(FRAMES)),  # named like a snapshot, is a stream
+            "/still.mjpg": lambda h: h.reply(SNAP),  # named like a stream, is a snapshot
+            "/short.mjpg": multipart(stream(FRAMES[:2])),
+            "/cut.mjpg": cut,
+            "/cutnolength.mjpg": multipart(stream(FRAMES[:1], content_length=False)[:-3000]),
+            "/lastnolength.mjpg": multipart(stream(FRAMES[:2], content_length=False)[:-2]),
+            "/eoi.mjpg": multipart(THUMBED[0], None),  # ends exactly with the frame's EOI
+            "/endless.mjpg": endless,
+            "/trickle.mjpg": trickle,
+            "/slow.jpg": slow,
+            "/flaky.jpg": flaky,
+            "/broken.jpg": lambda h: h.reply(b"<h1>oops</h1>", "text/html", status=500),
+            "/brokenoff.jpg": broken_off,
+            "/garbage.jpg": lambda h: h.reply(GARBAGE),
+            "/corrupt.jpg": lambda h: h.reply(SNAP[: len(SNAP) // 2]),
+            "/login.html": lambda h: h.reply(LOGIN, "text/html; charset=utf-8"),
+            "/empty.jpg": lambda h: h.reply(b""),
+        }
+    )
+    thread = threading.Thread(target=srv.serve_forever, kwargs={"poll_interval": 0.01})
+    thread.start()
+    yield srv
+    srv.release.set()
+    srv.shutdown()
+    srv.server_close()
+    thread.join()
+
+
+@pytest.fixture
+def quiet_camera_environment(monkeypatch: pytest.MonkeyPatch) -> None:
+    """No camera credentials from the environment, and short retry back-offs (the camera tests
+    use it: ``pytestmark``)."""
+    monkeypatch.delenv(camera.USER_ENV, raising=False)
+    monkeypatch.delenv(camera.PASSWORD_ENV, raising=False)
+    monkeypatch.setattr(_http, "_BACKOFF_S", 0.01)
 
 
 # -- the hostile-input cases' inputs: the scripts once per module, the portrait once --
