@@ -1,21 +1,24 @@
 """What the tests share that is not a fixture: running the CLI in-process (:func:`run_cli`;
 ``conftest.py``'s ``cli`` fixture is it with ``capsys`` bound), waiting on what happened, never
-on the clock (:func:`wait_until`), a camera that must fail in one line (:func:`fails`), and the
-helpers of the hostile-input cases (one-line errors, small curves and scripts, ``chitrakar``
-processes and their helpers, Studio job folders).
+on the clock (:func:`wait_until`), a camera that must fail in one line (:func:`fails`), the Studio
+through FastAPI's TestClient (:func:`upload`, :func:`follow`, :func:`copy_of`), and the helpers
+of the hostile-input cases (one-line errors, small curves and scripts, ``chitrakar`` processes
+and their helpers, Studio job folders).
 """
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pytest
@@ -25,6 +28,9 @@ from PIL import Image
 from chitrakar.cli import main
 from chitrakar.errors import CameraError
 from chitrakar.photo import camera
+
+if TYPE_CHECKING:
+    from fastapi.testclient import TestClient
 
 #: how often :func:`wait_until` looks again: short against any timeout given, long against a
 #: thread switch
@@ -286,3 +292,47 @@ def fails(spec: str, **kw: Any) -> CameraError:
     message = str(info.value)
     assert "\n" not in message
     return info.value
+
+
+# -- the Studio through FastAPI's TestClient --
+
+LOCAL = "http://127.0.0.1"
+# small portraits keep the suite fast: 2 variants of 1,500 points on a 300 px working image
+SMALL_JOB = {"points": "1500", "variants": "2", "max_size": "300"}
+
+
+def png(array: np.ndarray) -> bytes:
+    out = io.BytesIO()
+    Image.fromarray(array).save(out, format="PNG")
+    return out.getvalue()
+
+
+def upload(client: TestClient, photo: bytes, name: str = "me.png", **fields: str) -> Any:
+    return client.post(
+        "/api/jobs", files={"photo": (name, photo, "image/png")}, data={**SMALL_JOB, **fields}
+    )
+
+
+def follow(client: TestClient, job_id: str, *, probe: bool = False) -> list[dict[str, Any]]:
+    """Every job event until the stream ends; with ``probe``, time /api/jobs meanwhile."""
+    events: list[dict[str, Any]] = []
+    with client.stream("GET", f"/api/jobs/{job_id}/events") as response:
+        assert response.status_code == 200
+        assert response.headers["content-type"].startswith("text/event-stream")
+        for line in response.iter_lines():
+            if line.startswith("data: "):
+                event = json.loads(line.removeprefix("data: "))
+                if probe and event["state"] == "running":
+                    start = time.perf_counter()
+                    listed = client.get("/api/jobs")
+                    event["probe_s"] = time.perf_counter() - start
+                    assert listed.status_code == 200
+                events.append(event)
+    return events
+
+
+def copy_of(data_dir: Path, tmp_path: Path) -> Path:
+    """The module's data folder for a second server (the first one holds it: one per folder)."""
+    copy = tmp_path / "data-copy"
+    shutil.copytree(data_dir, copy, ignore=shutil.ignore_patterns("studio.lock"))
+    return copy

@@ -2,7 +2,8 @@
 CLI run in-process (``cli``); the fake UR controller and the fake GRBL (``make_fake_ur``,
 ``make_fake_grbl``), closed after the test; the fake camera (``server``, and
 ``quiet_camera_environment``: no credentials from the environment); ``curve_json``, a
-portrait's curve for the plan, send and plot commands; the hostile-input cases' inputs
+portrait's curve for the plan, send and plot commands; the Studio of a test module (``client``
+on ``data_dir``, with ``done_job`` and ``chosen_job``); the hostile-input cases' inputs
 (``scripts``, planned URScript; ``first_run`` / ``curve_dir``, a finished small portrait).
 
 Markers (registered in pyproject.toml): ``browser`` (a real Chromium), ``subprocess`` (spawns
@@ -15,12 +16,22 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pytest
 import skimage.data
-from _harness import SMALL_PORTRAIT, run_cli, snapshot, wobbly_ring, write_curve
+from _harness import (
+    LOCAL,
+    SMALL_PORTRAIT,
+    follow,
+    png,
+    run_cli,
+    snapshot,
+    upload,
+    wobbly_ring,
+    write_curve,
+)
 from fake_camera import (
     ASTRONAUT,
     FRAMES,
@@ -50,6 +61,9 @@ from PIL import Image
 
 from chitrakar.cli import main
 from chitrakar.photo import _http, camera
+
+if TYPE_CHECKING:
+    from fastapi.testclient import TestClient
 
 CliRun = Callable[[Sequence[str]], tuple[int, str, str]]
 
@@ -248,6 +262,54 @@ def quiet_camera_environment(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv(camera.USER_ENV, raising=False)
     monkeypatch.delenv(camera.PASSWORD_ENV, raising=False)
     monkeypatch.setattr(_http, "_BACKOFF_S", 0.01)
+
+
+# -- the Studio (test_web.py, test_web_robot.py): a server per module, with a finished job --
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The module's Studio data folder (held by ``client``'s server: ``copy_of`` it for another)."""
+    return tmp_path_factory.mktemp("studio")
+
+
+@pytest.fixture(scope="module")
+def client(data_dir: Path) -> Iterator[TestClient]:
+    """The module's Studio on ``data_dir``, through FastAPI's TestClient."""
+    from fastapi.testclient import TestClient
+
+    from chitrakar.web import create_app
+
+    with TestClient(create_app(data_dir), base_url=LOCAL) as client:
+        yield client
+
+
+@pytest.fixture(scope="module")
+def astronaut_bytes(astronaut: np.ndarray) -> bytes:
+    return png(astronaut)
+
+
+@pytest.fixture(scope="module")
+def done_job(client: TestClient, astronaut_bytes: bytes) -> dict[str, Any]:
+    """One finished job, with the events that showed its progress.
+
+    Its seed is fixed: on about 2 % of random seeds a 1,500-point drawing of this photo keeps
+    a scratch the repair could not remove (flagged, as test_store.py's
+    test_gallery_flags_a_variant_with_a_scratch checks), and the tests that use it assert none.
+    """
+    response = upload(client, astronaut_bytes, "astronaut.png", seed="2026")
+    assert response.status_code == 201, response.text
+    job = response.json()
+    assert job["state"] in ("queued", "running") and job["total"] == 2
+    events = follow(client, job["id"], probe=True)
+    return {"id": job["id"], "events": events, "job": client.get(f"/api/jobs/{job['id']}").json()}
+
+
+@pytest.fixture(scope="module")
+def chosen_job(client: TestClient, done_job: dict[str, Any]) -> str:
+    response = client.post(f"/api/jobs/{done_job['id']}/choose", json={"variant": 2})
+    assert response.status_code == 200, response.text
+    return str(done_job["id"])
 
 
 # -- the hostile-input cases' inputs: the scripts once per module, the portrait once --

@@ -1,10 +1,22 @@
-"""web/jobs.py: a job's process and the hints its errors come with."""
+"""web/jobs.py: a job's process and the hints its errors come with; an uploaded name made safe."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
+
+
+def test_an_uploaded_name_keeps_its_letters_in_any_script() -> None:
+    from chitrakar.web.jobs import safe_name
+
+    assert safe_name("पोर्ट्रेट «x».jpg") == "पोर्ट्रेट _x_.jpg"  # vowel signs are marks
+    assert safe_name("José Müller.png") == "José Müller.png"
+    assert safe_name("C:\\Users\\me\\../../etc/passwd") == "passwd"
+    assert safe_name("a\x00b<script>.png") == "a_b_script_.png"  # no controls, no markup
+    assert safe_name("\u202eevil.png") == "_evil.png"  # nor a right-to-left override
+    assert safe_name("...") == safe_name(None) == "photo"
+
 
 # hostile inputs (from the hostile passes)
 

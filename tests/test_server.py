@@ -1,7 +1,9 @@
-"""web/server.py: the Studio's listening socket, its ports and its request timeouts."""
+"""web/server.py: the Studio's listening socket, its ports and its request timeouts; the kernels
+compiled in the background when the cache is cold."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import socket
 import subprocess
@@ -15,6 +17,49 @@ import pytest
 from _harness import error_line, usage_error_line, wait_until
 
 from chitrakar.errors import ChitrakarError, ParameterError
+from chitrakar.web import StudioOptions, open_server
+
+
+def test_open_server_binds_a_free_port_and_says_where(tmp_path: Path) -> None:
+    bound = open_server(StudioOptions("127.0.0.1", 0, tmp_path / "data"))
+    try:
+        assert bound.port > 0 and bound.token is None
+        assert bound.announcement()[0] == f"Chitrakar Studio: http://127.0.0.1:{bound.port}/"
+        assert not any("token" in line for line in bound.announcement())
+        assert (tmp_path / "data" / "jobs").stat().st_mode & 0o077 == 0  # owner only
+        with pytest.raises(ChitrakarError, match=r"cannot listen on 127\.0\.0\.1"):
+            open_server(StudioOptions("127.0.0.1", bound.port, tmp_path / "data"))  # in use
+        remote = dataclasses.replace(bound, host="studio.example", token="abc")
+        lines = remote.announcement()
+        assert lines[0] == f"Chitrakar Studio: http://studio.example:{bound.port}/#token=abc"
+        assert lines[1].startswith("access token: abc")
+    finally:
+        bound.sock.close()
+
+
+def test_serve_compiles_in_the_background_only_when_the_cache_is_cold(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from chitrakar import _cache, warm
+    from chitrakar.web.server import start_warming
+
+    monkeypatch.setenv(_cache.CACHE_ENV, str(tmp_path / "numba"))
+    said: list[str] = []
+    process = start_warming(said.append)
+    assert process is not None and process.name == "chitrakar-warm"
+    try:
+        assert process.is_alive() or process.exitcode == 0
+        assert said and said[0].startswith("compiling kernels once (~")
+    finally:
+        process.terminate()
+        process.join(10)
+    # with the stamps there (written by a finished warm-up), nothing starts and nothing is said
+    stamps = tmp_path / "numba" / "chitrakar-stamps"
+    for component in warm.Choices().components():
+        warm._write_stamps(stamps, (component,), {})
+    said.clear()
+    assert start_warming(said.append) is None and said == []
+
 
 # hostile inputs (from the hostile passes)
 

@@ -1,4 +1,5 @@
-"""web/store.py: the Studio's job records and the job processes it runs."""
+"""web/store.py: the Studio's job records (what the gallery is shown of them) and the job
+processes it runs."""
 
 from __future__ import annotations
 
@@ -26,6 +27,49 @@ from _harness import (
 from PIL import Image
 
 from chitrakar.errors import OutputError
+
+
+def test_gallery_flags_a_variant_with_a_scratch() -> None:
+    from chitrakar.web import store
+
+    def variant(index: int, scratches: int, run: float) -> dict[str, Any]:
+        scratch = {"longest_background_px": run, "longest_background_share": run / 600}
+        return {
+            "index": index,
+            "seed": index,
+            "score": {"ssim": 0.8, "correlation": 0.9},
+            "length_px": 1000.0,
+            "points": 100,
+            "scratch": {**scratch, "scratches": scratches},
+        }
+
+    record = store._Record(
+        doc={"id": "x", "state": "done"},
+        variants={"variants": [variant(1, 0, 0.0), variant(2, 1, 122.0)], "base_seed": 1},
+    )
+    shown = store._public(record)["variants"]
+    assert [v["scratch"] for v in shown] == [False, True]
+    assert shown[1]["background_px"] == 122.0
+    # variants made before the scratch record existed show no flag
+    record.variants["variants"][0].pop("scratch")  # type: ignore[index]
+    assert store._public(record)["variants"][0]["scratch"] is False
+
+
+def test_gallery_says_a_faceless_likeness_is_the_tone() -> None:
+    from chitrakar.output import score
+    from chitrakar.web import store
+
+    # no face found (a blank photo, person detection off): the number is the tone's SSIM
+    faceless = {"index": 1, "seed": 1, "likeness": None, "length_px": 9.0, "points": 4}
+    faceless["score"] = {"ssim": 1.0, "correlation": None}
+    record = store._Record(
+        doc={"id": "x", "state": "done"}, variants={"variants": [faceless], "base_seed": 1}
+    )
+    shown = store._public(record)
+    assert shown["variants"][0]["ranked_by"] == "tone"
+    assert shown["likeness_meaning"] == score.RANKED_BY["tone"][1]
+    assert "landmarks" not in shown["likeness_meaning"]
+
 
 # hostile inputs (from the hostile passes)
 

@@ -1,137 +1,29 @@
 """Chitrakar Studio's API through FastAPI's TestClient: jobs and their progress, the choice,
-files, bad input, restarts, the token, the camera, and sending to a loopback fake robot."""
+files, bad input, restarts, cancelling and deleting, the token and the page. The robot's routes
+are tested in test_web_robot.py, the camera's in test_web_camera.py."""
 
 from __future__ import annotations
 
-import dataclasses
 import io
 import json
 import os
 import re
-import shutil
 import signal
 import threading
-import time
 from collections.abc import Iterator
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from _harness import wait_until
-from fake_ur import FakeUR
+from _harness import LOCAL, copy_of, follow, png, upload, wait_until
 from fastapi.testclient import TestClient
 from PIL import Image
 
-from chitrakar.errors import ChitrakarError
 from chitrakar.output import score
-from chitrakar.web import StudioOptions, access_token, create_app, is_local_host, open_server
+from chitrakar.web import access_token, create_app, is_local_host
 from chitrakar.web.jobs import MAX_UPLOAD_BYTES
 from chitrakar.web.routes.page import STATIC
-
-LOCAL = "http://127.0.0.1"
-# small portraits keep the suite fast: 2 variants of 1,500 points on a 300 px working image
-SMALL = {"points": "1500", "variants": "2", "max_size": "300"}
-
-
-def png(array: np.ndarray) -> bytes:
-    out = io.BytesIO()
-    Image.fromarray(array).save(out, format="PNG")
-    return out.getvalue()
-
-
-def upload(client: TestClient, photo: bytes, name: str = "me.png", **fields: str) -> Any:
-    return client.post(
-        "/api/jobs", files={"photo": (name, photo, "image/png")}, data={**SMALL, **fields}
-    )
-
-
-def follow(client: TestClient, job_id: str, *, probe: bool = False) -> list[dict[str, Any]]:
-    """Every job event until the stream ends; with ``probe``, time /api/jobs meanwhile."""
-    events: list[dict[str, Any]] = []
-    with client.stream("GET", f"/api/jobs/{job_id}/events") as response:
-        assert response.status_code == 200
-        assert response.headers["content-type"].startswith("text/event-stream")
-        for line in response.iter_lines():
-            if line.startswith("data: "):
-                event = json.loads(line.removeprefix("data: "))
-                if probe and event["state"] == "running":
-                    start = time.perf_counter()
-                    listed = client.get("/api/jobs")
-                    event["probe_s"] = time.perf_counter() - start
-                    assert listed.status_code == 200
-                events.append(event)
-    return events
-
-
-def copy_of(data_dir: Path, tmp_path: Path) -> Path:
-    """The module's data folder for a second server (the first one holds it: one per folder)."""
-    copy = tmp_path / "data-copy"
-    shutil.copytree(data_dir, copy, ignore=shutil.ignore_patterns("studio.lock"))
-    return copy
-
-
-def write_config(path: Path, fake: FakeUR) -> Path:
-    path.write_text(
-        f'[robot]\nhost = "127.0.0.1"\nport = {fake.secondary_port}\n'
-        f"dashboard_port = {fake.dashboard_port}\n"
-    )
-    return path
-
-
-def wait_robot(client: TestClient, states: set[str], timeout: float = 10.0) -> dict[str, Any]:
-    seen: list[dict[str, Any]] = []
-
-    def reached() -> bool:
-        seen.append(client.get("/api/robot").json())
-        return seen[-1]["state"] in states
-
-    wait_until(reached, timeout, f"the robot's state to be one of {sorted(states)}")
-    return dict(seen[-1])
-
-
-def wait_first_program(fake: FakeUR, timeout: float = 5.0) -> None:
-    wait_until(fake.program_arrived.is_set, timeout, "the first program at the robot")
-
-
-@pytest.fixture(scope="module")
-def data_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return tmp_path_factory.mktemp("studio")
-
-
-@pytest.fixture(scope="module")
-def client(data_dir: Path) -> Iterator[TestClient]:
-    with TestClient(create_app(data_dir), base_url=LOCAL) as client:
-        yield client
-
-
-@pytest.fixture(scope="module")
-def astronaut_bytes(astronaut: np.ndarray) -> bytes:
-    return png(astronaut)
-
-
-@pytest.fixture(scope="module")
-def done_job(client: TestClient, astronaut_bytes: bytes) -> dict[str, Any]:
-    """One finished job, with the events that showed its progress.
-
-    Its seed is fixed: on about 2 % of random seeds a 1,500-point drawing of this photo keeps
-    a scratch the repair could not remove (flagged, as test_gallery_flags_a_variant_with_a_scratch
-    checks), and the tests below assert none.
-    """
-    response = upload(client, astronaut_bytes, "astronaut.png", seed="2026")
-    assert response.status_code == 201, response.text
-    job = response.json()
-    assert job["state"] in ("queued", "running") and job["total"] == 2
-    events = follow(client, job["id"], probe=True)
-    return {"id": job["id"], "events": events, "job": client.get(f"/api/jobs/{job['id']}").json()}
-
-
-@pytest.fixture(scope="module")
-def chosen_job(client: TestClient, done_job: dict[str, Any]) -> str:
-    response = client.post(f"/api/jobs/{done_job['id']}/choose", json={"variant": 2})
-    assert response.status_code == 200, response.text
-    return str(done_job["id"])
 
 
 @pytest.mark.slow
@@ -261,44 +153,6 @@ def test_device_and_paper_choice(client: TestClient, chosen_job: str) -> None:
         assert bad.json()["detail"].count("\n") == 0
     odd = client.get(f"{base}/download/hpgl", params={"device": "hp7475a", "paper": "300x200mm"})
     assert odd.status_code == 409 and "takes the papers" in odd.json()["detail"]
-
-
-@pytest.mark.slow
-def test_pause_play_and_resume_on_the_robot(
-    data_dir: Path, chosen_job: str, tmp_path: Path, make_fake_ur: Any
-) -> None:
-    import json
-
-    fake = make_fake_ur(run_polls=3, program_polls={1: 10**9})  # the second runs until stopped
-    try:
-        config = write_config(tmp_path / "robot.toml", fake)
-        data = copy_of(data_dir, tmp_path)
-        app = create_app(data, config_path=config, robot_poll_interval=0.01)
-        with TestClient(app, base_url=LOCAL) as robot:
-            assert robot.post("/api/robot/pause").status_code == 409  # nothing drawn yet
-            robot.post("/api/robot/send", json={"job": chosen_job, "confirm": True})
-            wait_until(lambda: len(fake.programs) >= 2, 5, "the second program at the robot")
-            assert robot.post("/api/robot/pause").status_code == 200
-            wait_until(lambda: robot.get("/api/robot").json()["paused"], 5, "the Studio paused")
-            assert fake.state == "PAUSED" and "pause" in fake.commands
-            robot.post("/api/robot/play")
-            wait_until(lambda: fake.state == "PLAYING", 5, "the robot playing again")
-            assert "play" in fake.commands
-            robot.post("/api/robot/stop")
-            stopped = wait_robot(robot, {"stopped", "error", "done"})
-            assert stopped["state"] == "stopped" and stopped["completed"] == 1, stopped
-            state_file = data / "jobs" / chosen_job / "variant-02" / "draw.session.json"
-            saved = json.loads(state_file.read_text())
-            assert saved["status"] == "stopped" and saved["acknowledged"] == stopped["move"] > 0
-            fake.program_polls = {}
-            sent_before = len(fake.programs)
-            robot.post("/api/robot/send", json={"job": chosen_job, "confirm": True, "resume": True})
-            done = wait_robot(robot, {"done", "error"})
-            assert done["state"] == "done" and done["resumed"] is True, done
-            resumed = fake.programs[sent_before].decode()
-            assert f"resume at vertex {saved['acknowledged']}" in resumed
-    finally:
-        fake.close()
 
 
 def test_bad_photos_are_refused_with_the_reason(client: TestClient) -> None:
@@ -611,188 +465,6 @@ def test_info_without_camera_or_robot(client: TestClient) -> None:
 
 
 @pytest.mark.slow
-def test_send_to_a_fake_robot(
-    data_dir: Path, chosen_job: str, tmp_path: Path, client: TestClient, make_fake_ur: Any
-) -> None:
-    fake = make_fake_ur(run_polls=2)
-    try:
-        config = write_config(tmp_path / "robot.toml", fake)
-        app = create_app(copy_of(data_dir, tmp_path), config_path=config, robot_poll_interval=0.01)
-        with TestClient(app, base_url=LOCAL) as robot:
-            info = robot.get("/api/info").json()
-            assert info["robot"] == {"configured": True, "host": "127.0.0.1"}
-            refused = robot.post("/api/robot/send", json={"job": chosen_job})
-            assert refused.status_code == 422 and "confirm" in refused.json()["detail"]
-            status = robot.post("/api/robot/send", json={"job": chosen_job, "confirm": True})
-            assert status.status_code == 200, status.text
-            assert status.json()["variant"] == 2
-            done = wait_robot(robot, {"done", "error", "stopped"})
-            assert done["state"] == "done", done
-            script = client.get(f"/api/jobs/{chosen_job}/variants/2/download/urscript").text
-            assert b"".join(fake.programs) == script.encode()
-            assert done["completed"] == done["programs"] == len(fake.programs) >= 2
-            assert "stop" not in fake.commands
-    finally:
-        fake.close()
-
-
-@pytest.mark.slow
-def test_stop_stops_the_robot(
-    data_dir: Path, chosen_job: str, tmp_path: Path, make_fake_ur: Any
-) -> None:
-    fake = make_fake_ur(run_polls=2, program_polls={0: 10**9})  # the first runs until stopped
-    try:
-        config = write_config(tmp_path / "robot.toml", fake)
-        app = create_app(copy_of(data_dir, tmp_path), config_path=config, robot_poll_interval=0.01)
-        with TestClient(app, base_url=LOCAL) as robot:
-            robot.post("/api/robot/send", json={"job": chosen_job, "confirm": True})
-            wait_first_program(fake)
-            busy = robot.post("/api/robot/send", json={"job": chosen_job, "confirm": True})
-            assert busy.status_code == 409 and "already drawing" in busy.json()["detail"]
-            assert robot.post("/api/robot/stop").json()["state"] in ("stopping", "stopped")
-            status = wait_robot(robot, {"stopped", "error", "done"})
-            assert status["state"] == "stopped" and status["completed"] == 0, status
-            # stopped, then the pen lifted where it stood by a program of one move
-            assert "stop" in fake.commands and len(fake.programs) == 2
-            assert fake.programs[1].startswith(b"def chitrakar_lift():")
-    finally:
-        fake.close()
-
-
-@pytest.mark.slow
-def test_shutdown_stops_a_drawing(
-    data_dir: Path, chosen_job: str, tmp_path: Path, make_fake_ur: Any
-) -> None:
-    fake = make_fake_ur(run_polls=2, program_polls={0: 10**9})
-    try:
-        config = write_config(tmp_path / "robot.toml", fake)
-        app = create_app(copy_of(data_dir, tmp_path), config_path=config, robot_poll_interval=0.01)
-        with TestClient(app, base_url=LOCAL) as robot:
-            robot.post("/api/robot/send", json={"job": chosen_job, "confirm": True})
-            wait_first_program(fake)
-        assert "stop" in fake.commands  # the server went away: the robot must not draw on
-    finally:
-        fake.close()
-
-
-class _Snapshot(BaseHTTPRequestHandler):
-    frame = b""
-
-    def do_GET(self) -> None:
-        self.send_response(200)
-        self.send_header("Content-Type", "image/png")
-        self.send_header("Content-Length", str(len(self.frame)))
-        self.end_headers()
-        self.wfile.write(self.frame)
-
-    def log_message(self, format: str, *args: Any) -> None:
-        pass
-
-
-@pytest.mark.slow
-def test_take_photo_from_the_camera(tmp_path: Path, astronaut: np.ndarray) -> None:
-    _Snapshot.frame = png(astronaut[::4, ::4])
-    server = ThreadingHTTPServer(("127.0.0.1", 0), _Snapshot)
-    thread = threading.Thread(target=server.serve_forever, daemon=True)
-    thread.start()
-    try:
-        url = f"http://user:pw@127.0.0.1:{server.server_port}/snap.png"
-        with TestClient(create_app(tmp_path, camera=url), base_url=LOCAL) as client:
-            info = client.get("/api/info").json()
-            assert info["camera"] == f"http://127.0.0.1:{server.server_port}/snap.png"  # no pw
-            frame = client.post("/api/camera/capture")
-            assert frame.status_code == 200 and frame.headers["content-type"] == "image/png"
-            assert frame.content == _Snapshot.frame
-    finally:
-        server.shutdown()
-        server.server_close()
-        thread.join()
-
-
-def test_open_server_binds_a_free_port_and_says_where(tmp_path: Path) -> None:
-    bound = open_server(StudioOptions("127.0.0.1", 0, tmp_path / "data"))
-    try:
-        assert bound.port > 0 and bound.token is None
-        assert bound.announcement()[0] == f"Chitrakar Studio: http://127.0.0.1:{bound.port}/"
-        assert not any("token" in line for line in bound.announcement())
-        assert (tmp_path / "data" / "jobs").stat().st_mode & 0o077 == 0  # owner only
-        with pytest.raises(ChitrakarError, match=r"cannot listen on 127\.0\.0\.1"):
-            open_server(StudioOptions("127.0.0.1", bound.port, tmp_path / "data"))  # in use
-        remote = dataclasses.replace(bound, host="studio.example", token="abc")
-        lines = remote.announcement()
-        assert lines[0] == f"Chitrakar Studio: http://studio.example:{bound.port}/#token=abc"
-        assert lines[1].startswith("access token: abc")
-    finally:
-        bound.sock.close()
-
-
-def test_serve_compiles_in_the_background_only_when_the_cache_is_cold(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    from chitrakar import _cache, warm
-    from chitrakar.web.server import start_warming
-
-    monkeypatch.setenv(_cache.CACHE_ENV, str(tmp_path / "numba"))
-    said: list[str] = []
-    process = start_warming(said.append)
-    assert process is not None and process.name == "chitrakar-warm"
-    try:
-        assert process.is_alive() or process.exitcode == 0
-        assert said and said[0].startswith("compiling kernels once (~")
-    finally:
-        process.terminate()
-        process.join(10)
-    # with the stamps there (written by a finished warm-up), nothing starts and nothing is said
-    stamps = tmp_path / "numba" / "chitrakar-stamps"
-    for component in warm.Choices().components():
-        warm._write_stamps(stamps, (component,), {})
-    said.clear()
-    assert start_warming(said.append) is None and said == []
-
-
-def test_gallery_flags_a_variant_with_a_scratch() -> None:
-    from chitrakar.web import store
-
-    def variant(index: int, scratches: int, run: float) -> dict[str, Any]:
-        scratch = {"longest_background_px": run, "longest_background_share": run / 600}
-        return {
-            "index": index,
-            "seed": index,
-            "score": {"ssim": 0.8, "correlation": 0.9},
-            "length_px": 1000.0,
-            "points": 100,
-            "scratch": {**scratch, "scratches": scratches},
-        }
-
-    record = store._Record(
-        doc={"id": "x", "state": "done"},
-        variants={"variants": [variant(1, 0, 0.0), variant(2, 1, 122.0)], "base_seed": 1},
-    )
-    shown = store._public(record)["variants"]
-    assert [v["scratch"] for v in shown] == [False, True]
-    assert shown[1]["background_px"] == 122.0
-    # variants made before the scratch record existed show no flag
-    record.variants["variants"][0].pop("scratch")  # type: ignore[index]
-    assert store._public(record)["variants"][0]["scratch"] is False
-
-
-def test_gallery_says_a_faceless_likeness_is_the_tone() -> None:
-    from chitrakar.output import score
-    from chitrakar.web import store
-
-    # no face found (a blank photo, person detection off): the number is the tone's SSIM
-    faceless = {"index": 1, "seed": 1, "likeness": None, "length_px": 9.0, "points": 4}
-    faceless["score"] = {"ssim": 1.0, "correlation": None}
-    record = store._Record(
-        doc={"id": "x", "state": "done"}, variants={"variants": [faceless], "base_seed": 1}
-    )
-    shown = store._public(record)
-    assert shown["variants"][0]["ranked_by"] == "tone"
-    assert shown["likeness_meaning"] == score.RANKED_BY["tone"][1]
-    assert "landmarks" not in shown["likeness_meaning"]
-
-
-@pytest.mark.slow
 def test_the_pictures_are_drawn_at_the_size_the_server_plans(
     tmp_path: Path, astronaut_bytes: bytes
 ) -> None:
@@ -838,14 +510,3 @@ def test_a_job_and_its_photo_can_be_deleted(tmp_path: Path, astronaut_bytes: byt
     with TestClient(create_app(tmp_path), base_url=LOCAL) as client:
         assert client.get("/api/jobs").json()["jobs"] == []
     assert not left.exists()
-
-
-def test_an_uploaded_name_keeps_its_letters_in_any_script() -> None:
-    from chitrakar.web.jobs import safe_name
-
-    assert safe_name("पोर्ट्रेट «x».jpg") == "पोर्ट्रेट _x_.jpg"  # vowel signs are marks
-    assert safe_name("José Müller.png") == "José Müller.png"
-    assert safe_name("C:\\Users\\me\\../../etc/passwd") == "passwd"
-    assert safe_name("a\x00b<script>.png") == "a_b_script_.png"  # no controls, no markup
-    assert safe_name("\u202eevil.png") == "_evil.png"  # nor a right-to-left override
-    assert safe_name("...") == safe_name(None) == "photo"
