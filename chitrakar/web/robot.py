@@ -16,6 +16,7 @@ import threading
 import time
 import traceback
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -334,18 +335,18 @@ class RobotSender:
 
     def pause(self) -> dict[str, Any]:
         """Pause the drawing under way (the dashboard ``pause``) at the next poll."""
-        with self._lock:
-            if not self._active():
-                raise Conflict("nothing is being drawn")
-            self._control.pause()
-        return self.status()
+        return self._request(self._control.pause)
 
     def play(self) -> dict[str, Any]:
         """Continue a paused drawing (the dashboard ``play``) at the next poll."""
+        return self._request(self._control.play)
+
+    def _request(self, ask: Callable[[], None]) -> dict[str, Any]:
+        """Pass a request to the drawing under way (refused when nothing is drawn)."""
         with self._lock:
             if not self._active():
                 raise Conflict("nothing is being drawn")
-            self._control.play()
+            ask()
         return self.status()
 
     def close(self, timeout: float = 15.0) -> None:
