@@ -71,3 +71,33 @@ def test_a_gcode_profile_that_writes_what_plot_refuses_is_refused(tmp_path: Path
     request = DrawingRequest(fmt="gcode", gcode_profile="homing", gcode_config=profiles)
     with pytest.raises(ChitrakarError, match="'homing' writes what `chitrakar plot` refuses"):
         plan_file(_ring(), 400, 500, request)
+
+
+def test_the_studio_takes_the_devices_own_paper_and_plan_keeps_the_files(tmp_path: Path) -> None:
+    # a server configuration with a landscape A3 [paper]: choosing the AxiDraw V3 in the Studio
+    # draws on its own A4 portrait (an A3 would not fit its travel), as before the planning was
+    # shared; `plan -d axidraw-v3` keeps the file's paper, as it always did
+    config = tmp_path / "studio.toml"
+    config.write_text('[paper]\nsize = "a3"\norientation = "landscape"\n')
+    studio = request_config(DrawingRequest(device="axidraw-v3", device_paper=True), config)
+    assert (studio.paper.name, studio.paper.orientation) == ("a4", "portrait")
+    a5 = request_config(DrawingRequest(paper="a5", device_paper=True), config)
+    assert (a5.paper.name, a5.paper.orientation) == ("a5", "portrait")
+    cli = request_config(DrawingRequest(device="grbl-servo"), config)
+    assert (cli.paper.name, cli.paper.orientation) == ("a3", "landscape")
+
+
+def test_the_studio_plans_another_device_on_its_own_paper(tmp_path: Path) -> None:
+    from chitrakar.web import create_app
+    from chitrakar.web.forms import DrawingSetup
+
+    config = tmp_path / "studio.toml"
+    config.write_text('[paper]\nsize = "a3"\norientation = "landscape"\n')
+    studio = create_app(tmp_path / "data", config_path=config).state.studio
+    try:
+        chosen = studio.plans_for(DrawingSetup(device="axidraw-v3")).config
+        assert (chosen.paper.name, chosen.paper.orientation) == ("a4", "portrait")
+        hp = studio.plans_for(DrawingSetup(device="hp7475a", paper="a4")).config
+        assert (hp.paper.name, hp.paper.orientation) == ("a4", "portrait")
+    finally:
+        studio.close()

@@ -35,7 +35,9 @@ class DrawingRequest:
 
     ``paper`` is a page name (``a4``) or ``WxH`` with a unit, ``size`` and ``margin`` are lengths
     with a unit (``150mm``), ``fmt`` one of ``urscript``, ``svg``, ``gcode``, ``hpgl``;
-    ``gcode_config`` a file of more G-code profiles (vpype-gcode's format).
+    ``gcode_config`` a file of more G-code profiles (vpype-gcode's format). With
+    ``device_paper`` the page is the device's own unless ``paper`` / ``orientation`` name another
+    (the Studio's device choice); without it a configuration file's ``[paper]`` is kept (``plan``).
     """
 
     device: str | None = None
@@ -47,6 +49,7 @@ class DrawingRequest:
     gcode_profile: str | None = None
     gcode_config: Path | None = None
     dry_run: bool = False
+    device_paper: bool = False
 
 
 def request_config(request: DrawingRequest, config_path: Path | None = None) -> DrawingConfig:
@@ -67,6 +70,8 @@ def request_config(request: DrawingRequest, config_path: Path | None = None) -> 
             k: v for k, v in (("size", request.paper), ("orientation", request.orientation)) if v
         },
     }
+    if request.device_paper:  # "" is the device's own page
+        overrides["paper"] = {"size": request.paper or "", "orientation": request.orientation or ""}
     device = request.device
     configured = load_config(config_path).device.name
     if device is None and configured == "ur5" and request.fmt not in (None, "urscript"):

@@ -61,7 +61,9 @@ class Studio:
                 self.device_plans.pop(next(iter(self.device_plans)))
             try:
                 chosen = request_config(
-                    DrawingRequest(device=key[0], paper=paper, orientation=orientation),
+                    DrawingRequest(
+                        device=key[0], paper=paper, orientation=orientation, device_paper=True
+                    ),
                     self.config_path,
                 )
             except ConfigError as exc:
