@@ -20,6 +20,12 @@ from chitrakar.machine.urscript_reader import read_programs
 @pytest.fixture(scope="module")
 def drawing() -> tuple[config.DrawingConfig, list[Program], np.ndarray]:
     cfg = config.load_config(robot={"max_moves": 400})
+    programs, base = _emit(cfg)
+    return cfg, programs, base
+
+
+def _emit(cfg: config.DrawingConfig, *, dry_run: bool = False) -> tuple[list[Program], np.ndarray]:
+    """A 1000-vertex random walk as drawing programs (or a dry run), and its poses."""
     rng = np.random.default_rng(3)
     angle = np.cumsum(rng.normal(0, 0.8, 1000))
     xy = 0.25 + np.cumsum(np.column_stack([np.cos(angle), np.sin(angle)]) * 8e-4, axis=0) * 0.2
@@ -27,8 +33,9 @@ def drawing() -> tuple[config.DrawingConfig, list[Program], np.ndarray]:
     m = cfg.motion
     p = plan.plan_motion(xy, speed=m.speed, acceleration=m.acceleration, cornering=m.cornering)
     base = place.sheet_to_base(p.path, cfg.sheet)
-    programs = urscript.emit_programs(base, p, cfg, q_start=np.array([0, -1.5, 1.5, -1.5, -1.5, 0]))
-    return cfg, programs, np.round(base, 6)
+    q_start = np.array([0, -1.5, 1.5, -1.5, -1.5, 0])
+    programs = urscript.emit_programs(base, p, cfg, q_start=q_start, dry_run=dry_run)
+    return programs, np.round(base, 6)
 
 
 def _text(programs: list[Program]) -> str:
@@ -300,10 +307,31 @@ def test_a_resume_that_fails_its_check_sends_nothing(
         assert fake.programs == [] and fake.commands == []
     finally:
         fake.close()
-    # a dry run is not resumed
-    dry = read_programs("".join(p.text.replace("# lift", "") for p in programs))
+    # a dry run is not resumed (known by its poses: no touch-down, no lift)
+    dry = read_programs(_text(_emit(cfg, dry_run=True)[0]))
     with pytest.raises(session.SessionError, match="dry run"):
         session.resume_programs(dry, 537, cfg)
+
+
+def test_the_moves_are_known_by_their_place_not_by_their_comments(drawing) -> None:  # type: ignore[no-untyped-def]
+    # a hand edit of the comments (a script that passes its check, which ignores them) changes
+    # nothing the session sends: the touch-down and the lift are found by position; it used to
+    # fail resuming at vertex 0 with a KeyError, and took the comment-less script for a dry run
+    cfg, programs, _ = drawing
+    text = _text(programs)
+    edited = read_programs(
+        text.replace("# touch down", "# pen to paper").replace("# lift", "# pen up")
+    )
+    for vertex in (0, 1, 399, 400, 537):
+        again, j = session.resume_programs(edited, vertex, cfg)
+        first, k = session.resume_programs(programs, vertex, cfg)
+        assert j == k
+        assert [_strip(p) for p in again] == [_strip(p) for p in first]
+
+
+def _strip(program: Program) -> list[tuple[str, tuple[float, ...], float, float]]:
+    """What a program moves to, and how: its moves without their comments."""
+    return [(m.kind, tuple(m.target), m.a, m.v) for m in program.motions]
 
 
 #: A drawing of 13 moves in two programs, and the resume at vertex 10 and the lift program a

@@ -49,7 +49,7 @@ import numpy as np
 
 from ..errors import ChitrakarError, RobotError
 from ..machine.config import DrawingConfig
-from ..machine.urscript import LIFT, TOUCH_DOWN, Move, Program, Span, lift_program, resume_program
+from ..machine.urscript import Move, Program, Span, lift_program, resume_program
 from ..machine.urscript_check import check_script
 from .control import Requests
 from .send import SendOptions, SendReport, send_programs
@@ -163,19 +163,15 @@ def vertex_moves(programs: Sequence[Program]) -> dict[int, Move]:
     reaches each program's start vertex (vertex 0, and each seam)."""
     out: dict[int, Move] = {}
     for k, (span, program) in enumerate(zip(program_ranges(programs), programs, strict=True)):
-        down = [m for m in program.motions if m.comment == TOUCH_DOWN]
-        if down:
-            out.setdefault(span.first - 1, down[0])
+        down = program.touch_down()
+        if down is not None:
+            out.setdefault(span.first - 1, down)
         moves = [m for m in program.motions if m.kind == "movep"]
         if len(moves) != span.last - span.first + 1:
             raise SessionError(f"program {k + 1} does not have the moves it states")
         for i, move in enumerate(moves):
             out[span.first + i] = move
     return out
-
-
-def _lifts(program: Program) -> list[Move]:
-    return [m for m in program.motions if m.comment == LIFT]
 
 
 def resume_programs(
@@ -191,13 +187,17 @@ def resume_programs(
     total = ranges[-1].last
     if not 0 <= vertex < total:
         raise SessionError(f"cannot resume at vertex {vertex}: the drawing has 0..{total - 1}")
-    if not all(_lifts(program) for program in programs):
+    if not all(program.lift() is not None for program in programs):
         raise SessionError("a dry run (the pen never down) is not resumed: send it again")
     moves = vertex_moves(programs)
+    if vertex not in moves:
+        raise SessionError(f"cannot resume at vertex {vertex}: no move of the script reaches it")
     j = next(k for k, r in enumerate(ranges) if r.first <= vertex + 1 <= r.last)
     span = Span(j + 1, len(programs), vertex + 1, ranges[j].last, total)
     rest = [moves[i] for i in range(vertex + 1, span.last + 1)]
-    first = resume_program(moves[vertex], rest, _lifts(programs[j])[-1], span, config)
+    lift = programs[j].lift()
+    assert lift is not None  # every program has one (checked above)
+    first = resume_program(moves[vertex], rest, lift, span, config)
     return [first, *programs[j + 1 :]], j
 
 

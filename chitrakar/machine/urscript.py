@@ -134,6 +134,21 @@ class Program:
         """Drawing moves (``movep``)."""
         return sum(1 for m in self.motions if m.kind == "movep")
 
+    def touch_down(self) -> Move | None:
+        """The ``movel`` that lowers the pen onto the first vertex: the one just before the
+        first ``movep``, after the approach; None in a dry run (the pen stays above the paper).
+        Found by position, not by its comment, which a hand edit may change."""
+        first = next((i for i, m in enumerate(self.motions) if m.kind == "movep"), None)
+        before = [m for m in self.motions[:first] if m.kind == "movel"] if first else []
+        return before[-1] if len(before) >= 2 else None
+
+    def lift(self) -> Move | None:
+        """The ``movel`` that lifts the pen off the last vertex: the first after the last
+        ``movep``; None in a dry run. Found by position, as :meth:`touch_down`."""
+        drawing = [i for i, m in enumerate(self.motions) if m.kind == "movep"]
+        after = [m for m in self.motions[drawing[-1] + 1 :] if m.kind == "movel"] if drawing else []
+        return after[0] if after else None
+
     @property
     def seconds(self) -> float:
         """Planned time: :attr:`planned_s`, else the sum of :meth:`move_seconds` (a rough
