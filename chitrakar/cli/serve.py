@@ -8,7 +8,7 @@ from typing import Any
 
 import click
 
-from ._common import _not_empty, _Path, _verbosity, _warm_kernels
+from ._common import _config_option, _not_empty, _Path, _verbosity, _warm_kernels
 
 
 @click.command()
@@ -33,13 +33,7 @@ from ._common import _not_empty, _Path, _verbosity, _warm_kernels
     default=None,
     help="Where jobs are kept [default: ~/.local/share/chitrakar].",
 )
-@click.option(
-    "-c",
-    "--config",
-    "config_path",
-    type=_Path(dir_okay=False, path_type=Path),
-    help="Drawing configuration; its [robot] host enables 'Send to robot'.",
-)
+@_config_option("Drawing configuration; its [robot] host enables 'Send to robot'.")
 @click.option(
     "--token",
     envvar="CHITRAKAR_TOKEN",
