@@ -232,9 +232,12 @@ def test_the_token_page_takes_the_printed_address_and_says_a_wrong_token(tmp_pat
         expect(page.locator("#token-wrong")).to_be_visible()
         # the printed address pasted into the same tab: only the fragment changes
         page.goto(f"{base}#token=right-token")
+        # the page reloads and takes the token: wait for what only an accepted token gives
+        # (#main is visible by default, before the module has run)
+        expect(page.locator("#points option").first).to_be_attached()
         expect(page.locator("#main")).to_be_visible()
         expect(page.locator("#token-needed")).to_be_hidden()
-        assert "token" not in page.url  # kept out of the address bar
+        expect(page).not_to_have_url(re.compile("token"))  # kept out of the address bar
     assert problems == []
 
 
@@ -254,9 +257,10 @@ def test_a_failed_job_opened_again_still_says_why(
         assert "another photo" in hint
         # reopened (its photo fetched back into the form): the error and hint stay
         page.reload()
+        # the photo fetched back into the form (a blob), which must not clear the error
+        expect(page.locator("#photo-preview")).to_have_attribute("src", re.compile("^blob:"))
         expect(page.locator("#photo-preview")).to_be_visible()
         expect(page.locator("#error-text")).to_contain_text("No person found")
-        page.wait_for_timeout(500)  # the photo's fetch has finished by now
         expect(page.locator("#error")).to_be_visible()
         assert page.inner_text("#error-hint") == hint
         expect(page.locator("#delete-job")).to_be_visible()
