@@ -37,6 +37,26 @@ if TYPE_CHECKING:
 POLL_SECONDS = 0.005
 
 
+def names_something(dotted: str) -> bool:
+    """``dotted`` (``chitrakar.output.export.read_curve``) names a module or an attribute of one:
+    the longest prefix that imports, then attributes down to the last part (the docs' and the
+    docstrings' links are checked with it)."""
+    import importlib
+
+    parts = dotted.split(".")
+    for cut in range(len(parts), 0, -1):
+        try:
+            obj: object = importlib.import_module(".".join(parts[:cut]))
+        except ImportError:
+            continue
+        for attr in parts[cut:]:
+            if not hasattr(obj, attr):
+                return False
+            obj = getattr(obj, attr)
+        return True
+    return False
+
+
 def run_cli(args: Sequence[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
     """Run ``chitrakar *args`` in this process: its exit status, stdout and stderr."""
     with pytest.raises(SystemExit) as exit_info:

@@ -11,6 +11,7 @@ from pathlib import Path
 from types import ModuleType
 
 import pytest
+from _harness import names_something
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
@@ -110,27 +111,12 @@ def _code_names(page: Path) -> list[str]:
     return names
 
 
-def _exists(dotted: str) -> bool:
-    import importlib
-
-    parts = f"chitrakar.{dotted}".split(".")
-    for cut in range(len(parts), 1, -1):
-        try:
-            obj: object = importlib.import_module(".".join(parts[:cut]))
-        except ImportError:
-            continue
-        for attr in parts[cut:]:
-            if not hasattr(obj, attr):
-                return False
-            obj = getattr(obj, attr)
-        return True
-    return False
-
-
 # the notes are dated logs: they name the code as it was then
 @pytest.mark.parametrize(
     "page", [ROOT / "README.md", *sorted(DOCS.glob("*.md"))], ids=lambda p: p.name
 )
 def test_code_the_docs_name_exists(page: Path) -> None:
-    missing = sorted({name for name in _code_names(page) if not _exists(name)})
+    missing = sorted(
+        {name for name in _code_names(page) if not names_something(f"chitrakar.{name}")}
+    )
     assert not missing, f"{page.name} names code that is not there (moved?): {missing}"

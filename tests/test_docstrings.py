@@ -17,6 +17,7 @@ from pathlib import Path
 from types import ModuleType
 
 import pytest
+from _harness import names_something
 
 import chitrakar
 
@@ -81,28 +82,12 @@ def _walk(obj: object, names: list[str]) -> bool:
     return True
 
 
-def _resolve_dotted(name: str) -> bool:
-    parts = name.split(".")
-    for cut in range(len(parts), 0, -1):
-        try:
-            obj: object = importlib.import_module(".".join(parts[:cut]))
-        except ImportError:
-            continue
-        try:
-            for attr in parts[cut:]:
-                obj = getattr(obj, attr)
-        except AttributeError:
-            return False
-        return True
-    return False
-
-
 def _resolves(target: str, module: ModuleType, classes: list[str]) -> bool:
     target = target.lstrip("~!.").split("(")[0].strip()
     if "<" in target:  # "text <target>"
         target = target.split("<", 1)[1].rstrip(">").strip()
     if target.startswith(("chitrakar.", *(f"{o}." for o in _OUTSIDE))) or target in _OUTSIDE:
-        return _resolve_dotted(target)
+        return names_something(target)
     names = target.split(".")
     scopes: list[object] = [module]
     for cls in classes:  # the enclosing classes, innermost first
@@ -113,10 +98,10 @@ def _resolves(target: str, module: ModuleType, classes: list[str]) -> bool:
         return True
     package = module.__name__ if hasattr(module, "__path__") else module.__name__.rpartition(".")[0]
     while package:
-        if _resolve_dotted(f"{package}.{target}"):
+        if names_something(f"{package}.{target}"):
             return True
         package = package.rpartition(".")[0]
-    return _resolve_dotted(target)
+    return names_something(target)
 
 
 @pytest.mark.parametrize("name", _modules())
