@@ -4,9 +4,13 @@ Real sockets on ephemeral ports, one thread per connection. A program is "receiv
 bytes on a secondary connection end with ``end\\n``; it then runs for ``run_polls`` dashboard
 ``programState`` queries (polls, not wall time, so the tests are deterministic) and stops.
 
+Like a real controller it serves any number of clients at once, and a program that arrives on
+any secondary connection while another one runs replaces it (``replaced``, the event
+``program_replaced``: on an arm, a pen-down program abandoned where it stands).
+
 What it saw, for tests to wait on (``_harness.wait_until``): ``programs``, ``commands``,
-``connections``, ``polls`` (of the running program), and the event ``program_arrived`` (set by
-each program).
+``connections``, ``accepted`` (secondary connections), ``polls`` (of the running program), and
+the event ``program_arrived`` (set by each program).
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ import select
 import socket
 import struct
 import threading
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 GREETING = "Connected: Universal Robots Dashboard Server"
 
@@ -98,6 +102,16 @@ class FakeUR:
         A run length other than ``run_polls`` for those programs (0-based arrival order).
     stream_poses : with ``stream_state``, also stream the tool position: the running program's
         move targets in turn, evenly over its polls (``pose_index`` is the one reached).
+    greeting_gate : threading.Event, optional
+        Each secondary connection sends its greeting only once this is set (a client that
+        must wait for it cannot send its program before).
+    secondary_lost : (program, poll), optional
+        At that programState poll the secondary connection of the running program is closed
+        (its stream ends); the program runs on.
+
+    ``on_secondary_connect``, an attribute: a callable given the 0-based number of each
+    secondary connection as it is accepted, before its greeting (e.g. to have another client
+    start a program just then).
     """
 
     def __init__(
@@ -119,7 +133,15 @@ class FakeUR:
         dashboard_returns: bool = True,
         program_polls: dict[int, int] | None = None,
         stream_poses: bool = False,
+        greeting_gate: threading.Event | None = None,
+        secondary_lost: tuple[int, int] | None = None,
     ) -> None:
+        self.greeting_gate = greeting_gate
+        self.secondary_lost = secondary_lost
+        self.on_secondary_connect: Callable[[int], None] | None = None
+        self.accepted = 0  # secondary connections accepted
+        self.replaced: list[int] = []  # programs (arrival order) that replaced a running one
+        self.program_replaced = threading.Event()
         self.safety_reply = safety_reply
         self.state_reply = state_reply
         self.dashboard_lost = dashboard_lost
@@ -198,7 +220,16 @@ class FakeUR:
 
     def _serve_secondary(self, conn: socket.socket) -> None:
         received = bytearray()
+        with self._changed:
+            number = self.accepted
+            self.accepted += 1
+            self._changed.notify_all()
         try:
+            if self.on_secondary_connect is not None:
+                self.on_secondary_connect(number)
+            while self.greeting_gate is not None and not self.greeting_gate.wait(0.01):
+                if self._closing.is_set():
+                    return
             if self.greeting_delay:
                 readable, _, _ = select.select([conn], [], [], self.greeting_delay)
                 if readable:
@@ -231,6 +262,10 @@ class FakeUR:
     def _program_arrived(self, conn: socket.socket, received: bytes) -> None:
         with self.lock:
             index = len(self.programs)
+            if self.state in ("PLAYING", "PAUSED"):
+                # a real controller stops the running program and runs this one instead
+                self.replaced.append(index)
+                self.program_replaced.set()
             self.state_at_arrival.append(self.state)
             self.programs.append(received)
             self.program_arrived.set()
@@ -323,6 +358,8 @@ class FakeUR:
             if self.dashboard_lost == (index, self.polls):
                 self._drop, self.dashboard_down = True, not self.dashboard_returns
                 return ""
+            if self.secondary_lost == (index, self.polls) and self._current is not None:
+                self._current.shutdown(socket.SHUT_RDWR)  # its serving thread then closes it
             if self.protective_stop == (index, self.polls):
                 self.safety, self.state = "PROTECTIVE_STOP", "PAUSED"
             elif self.polls > self.program_polls.get(index, self.run_polls):
