@@ -454,15 +454,17 @@ def test_unparseable_program_state_is_not_the_end_of_a_program(make_fake_ur: Any
 
 
 def test_no_safety_information_at_all_is_unsafe(make_fake_ur: Any) -> None:
-    # neither safetystatus nor safetymode, and a secondary stream without robot mode data
+    # a dashboard that understands neither safetystatus nor safetymode, and a secondary stream
+    # without robot mode data: no safety state can be read, so nothing is sent (issue 27: the
+    # program used to be sent, and stopped only after start_timeout)
     fake = make_fake_ur(run_polls=1_000, safety_commands=[])
-    with pytest.raises(RobotError, match=r"no safety status from 127\.0\.0\.1.*counts as unsafe"):
-        send_programs(
-            ['def a():\n  textmsg("a")\nend\n'],
-            "127.0.0.1",
-            SendOptions(port=fake.secondary_port, dashboard_port=fake.dashboard_port, **FAST),
-        )
-    assert "stop" in fake.commands and fake.state == "STOPPED"
+    with pytest.raises(RobotError) as info:
+        send(fake)
+    message = str(info.value)
+    assert "the robot's safety state could not be read" in message, message
+    assert "understands neither safetystatus nor safetymode" in message
+    assert "nothing was sent" in message and "\n" not in message
+    assert fake.programs == [] and "stop" not in fake.commands
 
 
 @pytest.mark.parametrize("option", ["--port", "--dashboard-port"])
@@ -551,3 +553,219 @@ def test_a_closed_connection_is_not_blamed_on_the_arms_power() -> None:
     message = str(error.value)
     assert "connection to 127.0.0.1" in message and "was closed" in message
     assert "powered on" not in message
+
+
+# issue 27: one sender per robot, a known safety state, waits that a stop interrupts
+
+
+@pytest.fixture(autouse=True)
+def private_lock_folder(tmp_path_factory: pytest.TempPathFactory, monkeypatch: Any) -> None:
+    # the locks of this module's sends apart from those of anything else on the machine
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path_factory.getbasetemp()))
+
+
+def test_two_senders_on_one_robot_one_draws_the_other_is_refused(make_fake_ur: Any) -> None:
+    gate = threading.Event()  # greetings held back: both would have passed their checks
+    fake = make_fake_ur(greeting_gate=gate)
+    outcomes: dict[str, SendReport | RobotError] = {}
+
+    def sender(name: str) -> None:
+        try:
+            outcomes[name] = send(fake, timeout=5.0)
+        except RobotError as exc:
+            outcomes[name] = exc
+
+    threads = [threading.Thread(target=sender, args=(name,)) for name in ("a", "b")]
+    for thread in threads:
+        thread.start()
+    try:
+        wait_until(
+            lambda: fake.accepted >= 2 or any(isinstance(o, RobotError) for o in outcomes.values()),
+            10,
+            "a sender refused, or both connected to send",
+        )
+    finally:
+        gate.set()
+        for thread in threads:
+            thread.join(10)
+    refused = [o for o in outcomes.values() if isinstance(o, RobotError)]
+    drawn = [o for o in outcomes.values() if isinstance(o, SendReport)]
+    assert not fake.program_replaced.is_set() and fake.replaced == []
+    assert len(refused) == 1 and len(drawn) == 1, outcomes
+    assert drawn[0].completed == 2 and fake.programs == [p.encode() for p in PROGRAMS]
+    assert fake.state_at_arrival == ["STOPPED", "STOPPED"]
+    message = str(refused[0])
+    assert f"the robot at 127.0.0.1:{fake.dashboard_port} is in use by pid {os.getpid()}" in message
+    assert "nothing was sent" in message and "\n" not in message
+
+
+@pytest.mark.subprocess
+def test_a_sender_in_another_process_holds_the_robot_until_it_dies(make_fake_ur: Any) -> None:
+    fake = make_fake_ur()
+    holder = (
+        "import sys\n"
+        "from chitrakar.devices.send import controller_lock\n"
+        "held = controller_lock('127.0.0.1', int(sys.argv[1]))\n"
+        "print('held', flush=True)\n"
+        "sys.stdin.read()\n"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", holder, str(fake.dashboard_port)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None and proc.stdout.readline() == "held\n", proc.communicate()
+        t0 = time.monotonic()
+        with pytest.raises(RobotError) as info:
+            send(fake)
+        assert time.monotonic() - t0 < 0.5  # refused at once, not after a timeout
+        message = str(info.value)
+        assert f"in use by pid {proc.pid} (" in message and ", since " in message
+        assert fake.commands == [] and fake.programs == []
+        proc.kill()  # SIGKILL: nothing of the holder runs; the kernel lets go of its lock
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate()
+    assert send(fake).completed == 2
+
+
+def test_a_foreign_program_between_ours_is_not_sent_over(make_fake_ur: Any) -> None:
+    fake = make_fake_ur()
+    theirs = b'def theirs():\n  textmsg("someone else")\nend\n'
+
+    def another_client_starts_a_program(number: int) -> None:
+        if number != 1:  # 1: our second program's connection, its greeting not yet sent
+            return
+        with socket.create_connection(("127.0.0.1", fake.secondary_port), timeout=2) as other:
+            other.recv(4096)
+            other.sendall(theirs)
+            wait_until(lambda: len(fake.programs) == 2, 5, "the other client's program")
+
+    fake.on_secondary_connect = another_client_starts_a_program
+    with pytest.raises(RobotError) as info:
+        send(fake)
+    message = str(info.value)
+    assert fake.programs == [PROGRAMS[0].encode(), theirs] and fake.replaced == []
+    assert "a program this send did not start is running" in message
+    assert "program 2/2 was not sent" in message and "1 of 2 programs completed" in message
+    # it is not ours to stop: its sender watches it (stopping it would abandon its pen on paper)
+    assert "stop" not in fake.commands and fake.state == "PLAYING"
+
+
+def test_a_program_seen_only_in_a_lost_stream_has_not_ended(make_fake_ur: Any) -> None:
+    # the dashboard never shows scripts; the stream that showed this one running is cut
+    fake = make_fake_ur(
+        dashboard_shows_scripts=False, stream_state=True, run_polls=50, secondary_lost=(0, 3)
+    )
+    with pytest.raises(RobotError, match=r"cannot tell whether program 1/2 has ended"):
+        send(fake)
+    assert len(fake.programs) == 1 and fake.replaced == []
+    assert "stop" in fake.commands and fake.state == "STOPPED"
+
+
+def test_safety_seen_only_in_a_lost_stream_is_unsafe(make_fake_ur: Any) -> None:
+    # a dashboard without safetystatus or safetymode: the stream's flags are the only safety
+    # state, and its connection is cut mid-program
+    fake = make_fake_ur(safety_commands=[], stream_state=True, run_polls=50, secondary_lost=(0, 3))
+    with pytest.raises(
+        RobotError, match=r"safety state could not be read: .*closed its stream.*at program 1/2"
+    ):
+        send(fake)
+    assert len(fake.programs) == 1
+    assert "stop" in fake.commands and fake.state == "STOPPED"
+
+
+def test_a_stream_with_the_safety_flags_is_a_safety_state(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(safety_commands=[], stream_state=True)
+    assert send(fake).completed == 2
+
+
+@pytest.mark.parametrize("wait", ["connect", "dashboard greeting", "secondary greeting"])
+def test_a_stop_while_connecting_is_prompt(make_fake_ur: Any, wait: str) -> None:
+    with socket.socket() as server, socket.socket() as filler:
+        server.bind(("127.0.0.1", 0))
+        server.listen(0)
+        port = server.getsockname()[1]
+        if wait == "connect":
+            filler.connect(("127.0.0.1", port))  # the backlog is full: the next connect hangs
+        secondary, dashboard = port, port
+        if wait == "secondary greeting":
+            fake = make_fake_ur(greeting_gate=threading.Event())  # never greets
+            secondary, dashboard = fake.secondary_port, fake.dashboard_port
+        stop = threading.Event()
+        timer = threading.Timer(0.2, stop.set)
+        timer.start()
+        t0 = time.monotonic()
+        try:
+            report = send_programs(
+                PROGRAMS,
+                "127.0.0.1",
+                SendOptions(secondary, dashboard, timeout=5.0),
+                stop_event=stop,
+            )
+        finally:
+            timer.cancel()
+    assert report.stopped and report.programs == 0
+    assert time.monotonic() - t0 < 1.5
+
+
+def test_a_slow_name_lookup_is_bounded_and_interruptible(monkeypatch: Any) -> None:
+    release = threading.Event()
+    lookup = socket.getaddrinfo
+
+    def stuck_resolver(host: str, *args: Any, **kwargs: Any) -> Any:
+        if host == "robot.invalid":
+            release.wait(5)  # a resolver that takes its time (its own retries run to seconds)
+        return lookup(host, *args, **kwargs)
+
+    monkeypatch.setattr(socket, "getaddrinfo", stuck_resolver)
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(RobotError, match=r"'robot\.invalid' .*within 0\.3 s"):
+            send_programs(PROGRAMS, "robot.invalid", SendOptions(timeout=0.3))
+        assert time.monotonic() - t0 < 1.0
+        stop = threading.Event()
+        timer = threading.Timer(0.2, stop.set)
+        timer.start()
+        t0 = time.monotonic()
+        report = send_programs(PROGRAMS, "robot.invalid", SendOptions(timeout=5.0), stop_event=stop)
+        assert report.stopped and report.programs == 0 and time.monotonic() - t0 < 1.0
+    finally:
+        release.set()
+
+
+@pytest.mark.subprocess
+def test_sigterm_while_connecting_names_the_signal(scripts: dict[str, Path]) -> None:
+    with socket.socket() as silent:  # accepts the dashboard connection, never greets
+        silent.bind(("127.0.0.1", 0))
+        silent.listen(4)
+        silent.settimeout(60)
+        port = silent.getsockname()[1]
+        args = ["send", str(scripts["real"]), "-c", str(scripts["config"]), "--host", "127.0.0.1"]
+        args += ["--port", str(unused_port()), "--dashboard-port", str(port)]
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "chitrakar", *args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            conn, _ = silent.accept()  # send is connecting: its handlers are in place
+            with conn:
+                t0 = time.monotonic()
+                proc.send_signal(signal.SIGTERM)
+                _, err = proc.communicate(timeout=30)
+                took = time.monotonic() - t0
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+    last = err.strip().splitlines()[-1]
+    assert proc.returncode == 4, err
+    assert last == "chitrakar: error: drawing interrupted by SIGTERM before any program was sent"
+    assert took < 3.0  # not the 5 s the greeting may take

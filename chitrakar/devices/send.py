@@ -5,13 +5,22 @@ its stream of robot state is read) and its dashboard server (program state, safe
 ``stop``): the wire protocol is :mod:`chitrakar.devices.ur`; this module is the policy.
 
 Programs run strictly one after another, each sent only when the previous one has ended (a
-program sent while another runs replaces it). A safety stop ends the run with a
-:class:`~chitrakar.errors.RobotError` and leaves the robot as it is: nothing is ever resumed,
-unpaused or sent again automatically. An answer we cannot read (a safety status or program
-state we do not know) counts as unsafe. Any other failure once a program was sent (a lost
-connection, a timeout) sends ``stop`` on a fresh dashboard connection, retried for
-``SendOptions.stop_timeout`` seconds, and the error says whether the robot was stopped or may
-still be moving.
+program sent while another runs replaces it: on an arm, a pen-down program abandoned where it
+stands). So a send holds the controller's lock (:func:`controller_lock`) from before its first
+question to the controller until it returns: a second sender on this machine is refused at once,
+told who drives the robot. Senders elsewhere are not seen by that lock; before each program the
+dashboard (and the secondary stream) must say that nothing runs, so a program another sender has
+started is never sent over: the send ends with an error and leaves that program alone (it is not
+ours to stop). Before each program the robot's safety state must also be known (the dashboard's
+``safetystatus`` or ``safetymode``, or else the stream's robot mode data) and normal.
+
+A safety stop ends the run with a :class:`~chitrakar.errors.RobotError` and leaves the robot as
+it is: nothing is ever resumed, unpaused or sent again automatically. An answer we cannot read
+(a safety status or program state we do not know, a stream that has stopped) counts as unsafe.
+Any other failure once a program was sent (a lost connection, a timeout) sends ``stop`` on a
+fresh dashboard connection, retried for ``SendOptions.stop_timeout`` seconds, and the error
+says whether the robot was stopped or may still be moving. Every wait is bounded, and a stop
+asked for (``stop_event``) ends any of them within 50 ms, connecting included.
 """
 
 from __future__ import annotations
@@ -23,11 +32,13 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from ..errors import ParameterError, RobotError
+from .lock import Held, LockError, LockHeld, acquire
 from .ur import (
     ACTIVE_STATES,
     DASHBOARD_PORT,
     SAFE_STATES,
     SECONDARY_PORT,
+    Cancelled,
     Dashboard,
     Secondary,
     check_port,
@@ -82,6 +93,27 @@ class SendOptions:
         check_port(self.dashboard_port, "dashboard_port")
 
 
+def controller_lock(host: str, dashboard_port: int = DASHBOARD_PORT) -> Held:
+    """Take the lock :func:`send_programs` holds on the controller at ``host`` for a whole send.
+
+    One lock per dashboard server (a controller has one; programs can reach it over several
+    ports), named by ``host`` as given (``localhost`` and ``127.0.0.1`` are two names). The
+    thread holding it may send under it (a session holding it across its sends); any other
+    sender on this machine is refused until it is released
+    (:class:`~chitrakar.devices.lock.Held`), or its process ends.
+
+    Raises
+    ------
+    LockHeld
+        Another process or thread drives that robot (the message says who, since when).
+    LockError
+        The lock folder is not a private one of this user's.
+    """
+    return acquire(
+        f"ur-{host.strip().lower()}-{dashboard_port}", f"the robot at {host}:{dashboard_port}"
+    )
+
+
 @dataclass(frozen=True)
 class SendReport:
     """What :func:`send_programs` did."""
@@ -104,11 +136,13 @@ def send_programs(
 ) -> SendReport:
     """Run ``programs`` on the controller at ``host``, one after another, each to its end.
 
-    Before the first program the robot must be in a normal safety state with no program under
-    way. Then, for each program: connect to the secondary interface, read its greeting, send
-    the text, wait until the program runs (dashboard ``PLAYING``/``PAUSED``, or running in the
-    secondary stream), poll every ``poll_interval`` until it no longer runs, then the next. A
-    program paused on the teach pendant is waited for: only the pendant resumes it.
+    The controller's lock (:func:`controller_lock`) is held throughout. For each program:
+    connect to the secondary interface, read its greeting; check that the robot is in a normal
+    safety state and that no program is under way (for the first, none left running; for the
+    others, none of another sender's started since ours ended); send the text, wait until the
+    program runs (dashboard ``PLAYING``/``PAUSED``, or running in the secondary stream), poll
+    every ``poll_interval`` until it no longer runs, then the next. A program paused on the
+    teach pendant is waited for: only the pendant resumes it.
 
     Parameters
     ----------
@@ -141,15 +175,18 @@ def send_programs(
     Raises
     ------
     RobotError
-        The controller cannot be reached or does not answer within ``options.timeout`` (the
-        message names ``host:port``); a program is already running; a program did not start
-        within ``options.start_timeout``; the controller reported a runtime error; or the robot
-        left the normal safety state (protective stop, emergency stop...). On a safety stop the
-        robot is left as it is, to be cleared on the teach pendant; on the other errors, once a
-        program has been sent, ``stop`` is sent as a precaution (a late start must not move the arm
-        unattended) and the message ends by saying whether the robot was stopped, or that the
-        stop failed too and the arm may still be moving. An answer that cannot be read is an
-        error too (the robot's state is unknown).
+        Another sender on this machine drives the robot (refused at once, nothing sent: the
+        message names its pid); the controller cannot be reached or does not answer within
+        ``options.timeout`` (the message names ``host:port``); a program is already running,
+        or another sender's program started between two of ours; the robot's safety state
+        cannot be read; a program did not start within ``options.start_timeout``; the
+        controller reported a runtime error; or the robot left the normal safety state
+        (protective stop, emergency stop...). On a safety stop the robot is left as it is, to
+        be cleared on the teach pendant, and another sender's program is left to its sender;
+        on the other errors, once a program has been sent, ``stop`` is sent as a precaution (a
+        late start must not move the arm unattended) and the message ends by saying whether
+        the robot was stopped, or that the stop failed too and the arm may still be moving. An
+        answer that cannot be read is an error too (the robot's state is unknown).
     KeyboardInterrupt
         Re-raised after ``stop`` was sent, so the caller can exit with status 130. If the stop
         itself fails, a RobotError saying so is raised instead: the arm may still be moving.
@@ -174,8 +211,22 @@ def send_programs(
         return SendReport(programs=0, completed=0, stopped=False, seconds=0.0)
     run = _Run(data, host, options, expected, on_progress, stop_event, on_pose)
     try:
+        held = controller_lock(host, options.dashboard_port)
+    except LockHeld as exc:
+        raise RobotError(
+            f"{exc}; nothing was sent: wait until that drawing has ended, or stop it there"
+        ) from None
+    except LockError as exc:
+        raise RobotError(f"cannot take the robot's lock ({exc}); nothing was sent") from None
+    with held:
+        return _drive(run)
+
+
+def _drive(run: _Run) -> SendReport:
+    """Execute ``run``, and stop the robot as its ending calls for."""
+    try:
         run.execute()
-    except _StopRequested:
+    except Cancelled:
         if run.sent:
             run.stop_robot()
         return run.report(stopped=True)
@@ -184,7 +235,7 @@ def send_programs(
             run.stop_robot()
         raise
     except RobotError as exc:
-        if run.sent and not run.safety_stopped:
+        if run.sent and not run.hands_off:
             raise run.stopped_after(exc) from exc
         raise
     except Exception as exc:
@@ -204,10 +255,6 @@ def send_programs(
     finally:
         run.close()
     return run.report(stopped=False)
-
-
-class _StopRequested(Exception):
-    """stop_event was set; unwinds the polling loops to the stop in :func:`send_programs`."""
 
 
 def _encode_program(text: str, k: int) -> bytes:
@@ -251,7 +298,9 @@ class _Run:
         self.completed = 0
         self.durations: list[float] = []
         self.last_pose: tuple[int, tuple[float, float, float]] | None = None
-        self.safety_stopped = False
+        # a safety stop (cleared on the pendant, never by us) or another sender's program
+        # (its sender's to stop): no stop of ours after the error
+        self.hands_off = False
         self.dashboard: Dashboard | None = None
         # firmware without safetystatus answers "Could not understand"; then safetymode, then
         # (very old firmware) only the secondary stream's flags
@@ -266,33 +315,55 @@ class _Run:
         )
 
     def execute(self) -> None:
-        self.dashboard = Dashboard(self.host, self.options.dashboard_port, self.options.timeout)
-        self.check_safety(0, None, before=True)
-        answer, state = self.program_state()
-        if state in ACTIVE_STATES:
-            raise RobotError(
-                f"a program is already under way on the robot at {self.host} ({answer}); "
-                "stop it on the teach pendant, then send again"
-            )
+        self.dashboard = Dashboard(
+            self.host,
+            self.options.dashboard_port,
+            self.options.timeout,
+            cancelled=self.stop_requested,
+        )
+        self.check_safety(0, None)
+        self.check_idle(0, None)  # at once, before connecting to send
         for k, data in enumerate(self.data):
             self.check_stop()
             self.run_one(k, data)
             self.completed += 1
 
     def run_one(self, k: int, data: bytes) -> None:
-        secondary = Secondary(self.host, self.options.port, self.options.timeout)
+        secondary = Secondary(
+            self.host, self.options.port, self.options.timeout, cancelled=self.stop_requested
+        )
         try:
+            # the last look before sending, with the stream of this connection at hand
+            if self.safety_command is None:  # the stream's flags are the only safety state
+                self.wait(
+                    secondary,
+                    self.options.timeout,
+                    until=lambda: secondary.mode_seen or secondary.closed,
+                )
+            else:
+                secondary.pump(0.0)
+            self.check_safety(k, secondary)
+            self.check_idle(k, secondary)
             self.sent += 1  # counted before sendall: a half-sent program may still run
             secondary.send(data)
             sent_at = self.sent_at = time.monotonic()
-            started = False
+            started = shown = False  # running at all / shown running by the dashboard
             while True:
                 self.check_safety(k, secondary)
                 self.check_exception(k, secondary)
                 answer, state = self.program_state()
+                shown = shown or state in ACTIVE_STATES
                 if state in ACTIVE_STATES or secondary.running:
                     started = True
                 elif started or secondary.seen_running:
+                    if not shown and secondary.running is None:
+                        # only the stream ever showed it running, and the stream is gone
+                        raise RobotError(
+                            f"the stream of {secondary.where} ended while program "
+                            f"{k + 1}/{len(self.data)} ran, and the dashboard server does not "
+                            f"show it ({answer}): cannot tell whether program "
+                            f"{k + 1}/{len(self.data)} has ended, so nothing more is sent"
+                        )
                     # ended; a runtime exception may trail the state change by a package
                     secondary.pump(min(self.options.poll_interval, 0.1))
                     self.check_exception(k, secondary)
@@ -306,6 +377,36 @@ class _Run:
         finally:
             secondary.close()
 
+    def where(self, k: int) -> str:
+        """Where the run is, for a message about program ``k``."""
+        if not self.sent:
+            return "nothing was sent"
+        if self.sent == k:
+            return f"program {k + 1}/{len(self.data)} was not sent"
+        return f"at program {k + 1}/{len(self.data)}"
+
+    def check_idle(self, k: int, secondary: Secondary | None) -> None:
+        """No program runs: before the first, none left running; before another, the previous
+        one (ours) has ended and no other sender's has started since."""
+        answer, state = self.program_state()
+        if state not in ACTIVE_STATES:
+            if secondary is None or not secondary.running:
+                return
+            answer = f"robot mode data of {secondary.where}: a program is running"
+        if not self.sent:
+            raise RobotError(
+                f"a program is already under way on the robot at {self.host} ({answer}); "
+                "stop it on the teach pendant, then send again"
+            )
+        self.hands_off = True
+        n = len(self.data)
+        raise RobotError(
+            f"a program this send did not start is running on the robot at {self.host} "
+            f"({answer}) after program {k}/{n} ended: another sender is driving the robot, so "
+            f"program {k + 1}/{n} was not sent and that program was not stopped (it is not "
+            f"ours; {self.completed} of {n} programs completed)"
+        )
+
     def query(self, command: str) -> str:
         assert self.dashboard is not None
         return self.dashboard.query(command)
@@ -314,47 +415,49 @@ class _Run:
         answer = self.query("programState")
         return answer, parse_program_state(answer, self.host, self.options.dashboard_port)
 
-    def check_safety(self, k: int, secondary: Secondary | None, *, before: bool = False) -> None:
+    def check_safety(self, k: int, secondary: Secondary | None) -> None:
         if self.safety_command is not None:
             answer = self.query(self.safety_command)
             if answer.lower().startswith("could not understand"):
                 self.safety_command = (
                     "safetymode" if self.safety_command == "safetystatus" else None
                 )
-                self.check_safety(k, secondary, before=before)
+                self.check_safety(k, secondary)
                 return
             label, colon, status = answer.partition(":")
             status = status.strip().upper()
             if not (colon and label.strip().lower() in ("safetystatus", "safetymode") and status):
                 # not an answer we know: the robot's safety state is unknown, so it is unsafe
-                where = "nothing was sent" if before else f"at program {k + 1}/{len(self.data)}"
                 raise RobotError(
                     f"unrecognised answer {answer!r} to {self.safety_command!r} from the "
                     f"dashboard server at {self.host}:{self.options.dashboard_port}: the robot's "
-                    f"safety state is unknown, so it counts as unsafe ({where})"
+                    f"safety state is unknown, so it counts as unsafe ({self.where(k)})"
                 )
             if status not in SAFE_STATES:
-                raise self.safety_error(k, describe_safety(status), answer, before)
+                raise self.safety_error(k, describe_safety(status), answer)
         if secondary is not None and secondary.safety is not None:
-            raise self.safety_error(k, secondary.safety, "robot mode data", before)
-        if (
-            self.safety_command is None
-            and secondary is not None
-            and not secondary.mode_seen
-            and time.monotonic() - self.sent_at > self.options.start_timeout
-        ):
-            # neither dashboard command is understood and the stream says nothing either
+            raise self.safety_error(k, secondary.safety, "robot mode data")
+        if self.safety_command is None and secondary is not None:
+            # neither dashboard command is understood: the stream's flags, if fresh, are all
+            if not secondary.mode_seen:
+                stream = f"sent no robot mode data within {self.options.timeout:g} s"
+            elif secondary.closed:
+                stream = "closed its stream"
+            elif time.monotonic() - secondary.mode_at > self.options.timeout:
+                stream = f"has sent no robot mode data for {self.options.timeout:g} s"
+            else:
+                return
             raise RobotError(
-                f"no safety status from {self.host}: its dashboard server understands neither "
-                "safetystatus nor safetymode and its secondary interface sent no robot mode "
-                f"data within {self.options.start_timeout:g} s, so the robot counts as unsafe (at "
-                f"program {k + 1}/{len(self.data)})"
+                f"the robot's safety state could not be read: the dashboard server at "
+                f"{self.host}:{self.options.dashboard_port} understands neither safetystatus nor "
+                f"safetymode, and the secondary interface at {secondary.where} {stream}; the "
+                f"robot counts as unsafe ({self.where(k)})"
             )
 
-    def safety_error(self, k: int, what: str, answer: str, before: bool) -> RobotError:
-        self.safety_stopped = True
+    def safety_error(self, k: int, what: str, answer: str) -> RobotError:
+        self.hands_off = True
         n = len(self.data)
-        if before:
+        if not self.sent:
             return RobotError(
                 f"the robot is not ready to draw: {what} ({answer}); clear it on the teach "
                 "pendant, then send again"
@@ -414,18 +517,24 @@ class _Run:
         rest_chars = sum(len(d) for d in self.data[k + 1 :])
         return max(0.0, per_char * len(self.data[k]) - in_current) + per_char * rest_chars
 
-    def wait(self, secondary: Secondary, seconds: float) -> None:
+    def wait(
+        self, secondary: Secondary, seconds: float, until: Callable[[], bool] | None = None
+    ) -> None:
+        """Take in the stream for ``seconds``, or until ``until()``; Cancelled on a stop."""
         deadline = time.monotonic() + seconds
-        while True:
+        while until is None or not until():
             self.check_stop()
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return
             secondary.pump(min(remaining, _SLICE))
 
+    def stop_requested(self) -> bool:
+        return self.stop_event is not None and self.stop_event.is_set()
+
     def check_stop(self) -> None:
-        if self.stop_event is not None and self.stop_event.is_set():
-            raise _StopRequested
+        if self.stop_requested():
+            raise Cancelled
 
     def stop_robot(self) -> str:
         """Send ``stop`` on a fresh dashboard connection, retried for ``options.stop_timeout``.

@@ -18,18 +18,26 @@ As Universal Robots documents them:
   (``safetymode`` on firmware without it) and ``stop``.
 
 Every failure to connect, a timeout or an answer that is not the protocol's is a
-:class:`~chitrakar.errors.RobotError` naming ``host:port``.
+:class:`~chitrakar.errors.RobotError` naming ``host:port``. Every wait is bounded by its timeout
+(a name lookup too), and one given ``cancelled`` (connecting, a greeting, an answer) looks at it
+every 50 ms and raises :class:`Cancelled` once it is true: a stop asked for while the
+controller is slow to answer is not kept waiting for the timeout.
 """
 
 from __future__ import annotations
 
+import errno
+import ipaddress
 import math
+import os
 import select
 import socket
 import struct
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from types import TracebackType
+from typing import Any
 
 from ..errors import ParameterError, RobotError
 
@@ -51,12 +59,29 @@ ACTIVE_STATES = frozenset({"PLAYING", "PAUSED"})
 #: Every programState answer we understand; anything else is an error.
 PROGRAM_STATES = ACTIVE_STATES | {"STOPPED"}
 
+#: One ``getaddrinfo`` result: family, socket type, protocol, canonical name, address.
+_AddressInfo = tuple[socket.AddressFamily, socket.SocketKind, int, str, Any]
+_SLICE = 0.05  # s; a wait that can be cancelled looks at ``cancelled`` this often
 _MAX_PACKAGE = 1 << 20  # real packages are a few kB; more means this is not a UR controller
 _MAX_LINE = 1 << 16
 # Robot mode data, from the start of its sub-package: size (4), type (1), timestamp (8), then
 # one byte each: real robot connected, enabled, power on, emergency stopped, protective
 # stopped, program running, program paused (the same offsets on CB2 1.8, CB3 and e-Series).
 _EMERGENCY, _PROTECTIVE, _RUNNING, _PAUSED = 16, 17, 18, 19
+
+
+class Cancelled(Exception):
+    """A wait was cut short: its ``cancelled()`` became true (a stop was asked for)."""
+
+
+def _slice(remaining: float, cancelled: Callable[[], bool] | None) -> float:
+    """How long to wait now: all of ``remaining``, or a slice of it after looking at
+    ``cancelled`` (raising Cancelled if it is true)."""
+    if cancelled is None:
+        return remaining
+    if cancelled():
+        raise Cancelled
+    return min(remaining, _SLICE)
 
 
 def check_port(port: object, name: str = "port") -> int:
@@ -101,26 +126,108 @@ def check_seconds(**durations: float) -> None:
             raise ParameterError(f"{name} must be a positive number of seconds, got {value}")
 
 
-def _connect(host: str, port: int, timeout: float, what: str) -> socket.socket:
-    where = f"{host}:{port}"
+def _addresses(
+    host: str, port: int, timeout: float, deadline: float, cancelled: Callable[[], bool] | None
+) -> Sequence[_AddressInfo]:
+    """``getaddrinfo`` of ``host``: at once for an IP address; a name is looked up in a thread,
+    waited for until ``deadline`` (the system resolver's own retries can take many seconds)."""
     try:
-        sock = socket.create_connection((host, port), timeout=timeout)
+        ipaddress.ip_address(host)
+    except ValueError:
+        pass  # a name
+    else:
+        return socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    found: list[_AddressInfo] = []
+    failed: list[BaseException] = []
+    done = threading.Event()
+
+    def look_up() -> None:
+        try:
+            found.extend(socket.getaddrinfo(host, port, type=socket.SOCK_STREAM))
+        except (OSError, UnicodeError, ValueError) as exc:
+            failed.append(exc)
+        finally:
+            done.set()
+
+    threading.Thread(target=look_up, name="chitrakar-resolve", daemon=True).start()
+    while not done.is_set():
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            raise RobotError(
+                f"cannot resolve the robot's address {host!r} within {timeout:g} s: check the "
+                "name and the network, or give its IP address"
+            )
+        done.wait(_slice(remaining, cancelled))
+    if failed:
+        why = getattr(failed[0], "strerror", None) or failed[0]
+        raise RobotError(f"cannot resolve the robot's address {host!r}: {why}") from failed[0]
+    return found
+
+
+def _connect_one(
+    sock: socket.socket,
+    address: Any,
+    deadline: float,
+    cancelled: Callable[[], bool] | None,
+) -> None:
+    """Connect ``sock`` to ``address`` by ``deadline`` (TimeoutError), else an OSError."""
+    sock.setblocking(False)
+    code = sock.connect_ex(address)
+    if code not in (0, errno.EINPROGRESS, errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR):
+        raise OSError(code, os.strerror(code))
+    poller = select.poll()
+    poller.register(sock, select.POLLOUT)
+    while code != 0:
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            raise TimeoutError(errno.ETIMEDOUT, "timed out")
+        if poller.poll(math.ceil(_slice(remaining, cancelled) * 1000)):
+            code = sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR)
+            if code:
+                raise OSError(code, os.strerror(code))  # the subclass of its errno
+            return
+
+
+def _connect(
+    host: str,
+    port: int,
+    timeout: float,
+    what: str,
+    cancelled: Callable[[], bool] | None = None,
+) -> socket.socket:
+    where = f"{host}:{port}"
+    deadline = time.monotonic() + timeout
+    try:
+        addresses = _addresses(host, port, timeout, deadline, cancelled)
     except socket.gaierror as exc:
         raise RobotError(f"cannot resolve the robot's address {host!r}: {exc.strerror}") from exc
-    except ConnectionRefusedError as exc:
+    failure: OSError = TimeoutError(errno.ETIMEDOUT, "timed out")
+    for family, kind, proto, _, address in addresses:
+        sock = socket.socket(family, kind, proto)
+        try:
+            _connect_one(sock, address, deadline, cancelled)
+        except OSError as exc:
+            sock.close()
+            failure = exc
+            if isinstance(exc, TimeoutError):
+                break  # the time is up for the other addresses too
+            continue
+        except BaseException:
+            sock.close()
+            raise
+        sock.settimeout(timeout)
+        return sock
+    if isinstance(failure, ConnectionRefusedError):
         raise RobotError(
             f"{where} refused the connection to the {what}: is the controller on, and is this "
             "its address and port?"
-        ) from exc
-    except TimeoutError as exc:
+        ) from failure
+    if isinstance(failure, TimeoutError):
         raise RobotError(
             f"no answer from {where} ({what}) within {timeout:g} s: check the address and the "
             "network"
-        ) from exc
-    except OSError as exc:
-        raise RobotError(f"cannot reach {where} ({what}): {exc.strerror or exc}") from exc
-    sock.settimeout(timeout)
-    return sock
+        ) from failure
+    raise RobotError(f"cannot reach {where} ({what}): {failure.strerror or failure}") from failure
 
 
 def _recv_until(
@@ -133,15 +240,17 @@ def _recv_until(
     timed_out: Callable[[], RobotError],
     closed: Callable[[], RobotError],
     lost: Callable[[OSError], RobotError],
+    cancelled: Callable[[], bool] | None = None,
 ) -> None:
     """Receive into ``buf`` until ``complete()`` (which may raise on bad data), within
-    ``timeout`` seconds in all; the three callables make the error for each way it fails."""
+    ``timeout`` seconds in all (Cancelled once ``cancelled()``); the three callables make the
+    error for each way it fails."""
     deadline = time.monotonic() + timeout
     while not complete():
         remaining = deadline - time.monotonic()
         if remaining <= 0:
             raise timed_out()
-        sock.settimeout(remaining)
+        sock.settimeout(_slice(remaining, cancelled))
         try:
             chunk = sock.recv(chunk_size)
         except TimeoutError:
@@ -154,13 +263,20 @@ def _recv_until(
 
 
 class Dashboard:
-    """A connection to the dashboard server: greeting read, then one answer line per command."""
+    """A connection to the dashboard server: greeting read, then one answer line per command.
 
-    def __init__(self, host: str, port: int, timeout: float) -> None:
+    With ``cancelled``, connecting and waiting for a line raise :class:`Cancelled` once it is
+    true (the connection is then of no further use: an answer may be on its way).
+    """
+
+    def __init__(
+        self, host: str, port: int, timeout: float, *, cancelled: Callable[[], bool] | None = None
+    ) -> None:
         self.where = f"{host}:{port}"
         self._timeout = timeout
+        self._cancelled = cancelled
         self._buf = bytearray()
-        self._sock = _connect(host, port, timeout, "dashboard server")
+        self._sock = _connect(host, port, timeout, "dashboard server", cancelled)
         try:
             self.greeting = self._readline()
         except BaseException:
@@ -226,6 +342,7 @@ class Dashboard:
                 f"lost the connection to the dashboard server at {self.where}: "
                 f"{exc.strerror or exc}"
             ),
+            cancelled=self._cancelled,
         )
         line, _, rest = bytes(self._buf).partition(b"\n")
         self._buf = bytearray(rest)
@@ -240,22 +357,28 @@ class Secondary:
 
     ``running`` is the program flag of the latest robot mode data (None before any arrives),
     ``seen_running`` whether any since the program was sent said running, ``safety`` names a
-    protective or emergency stop the stream reports, ``exception`` a runtime exception.
+    protective or emergency stop the stream reports (as of ``mode_at``, the monotonic time of
+    the latest robot mode data), ``exception`` a runtime exception. With ``cancelled``,
+    connecting and waiting for the greeting raise :class:`Cancelled` once it is true.
     """
 
-    def __init__(self, host: str, port: int, timeout: float) -> None:
+    def __init__(
+        self, host: str, port: int, timeout: float, *, cancelled: Callable[[], bool] | None = None
+    ) -> None:
         self.where = f"{host}:{port}"
         self._timeout = timeout
+        self._cancelled = cancelled
         self._buf = bytearray()
         self._open = True
         self._parsing = True
         self.running: bool | None = None
         self.seen_running = False
         self.mode_seen = False  # any robot mode data at all (the stream's safety flags)
+        self.mode_at = -math.inf
         self.safety: str | None = None
         self.exception: str | None = None
         self.tcp: tuple[float, float, float] | None = None  # the latest tool position
-        self._sock = _connect(host, port, timeout, "secondary interface")
+        self._sock = _connect(host, port, timeout, "secondary interface", cancelled)
         try:
             self._read_greeting()
         except BaseException:
@@ -290,6 +413,7 @@ class Secondary:
             lost=lambda exc: RobotError(
                 f"lost the connection to {self.where} before its greeting: {exc.strerror or exc}"
             ),
+            cancelled=self._cancelled,
         )
         self._parse()
 
@@ -368,7 +492,7 @@ class Secondary:
                 self.tcp = (x, y, z)
             if kind == ROBOT_MODE_DATA and size > _PAUSED:
                 sub = body[offset : offset + size]
-                self.mode_seen = True
+                self.mode_seen, self.mode_at = True, time.monotonic()
                 self.running = bool(sub[_RUNNING] or sub[_PAUSED])
                 self.seen_running = self.seen_running or self.running
                 self.safety = (
