@@ -769,3 +769,29 @@ def test_sigterm_while_connecting_names_the_signal(scripts: dict[str, Path]) -> 
     assert proc.returncode == 4, err
     assert last == "chitrakar: error: drawing interrupted by SIGTERM before any program was sent"
     assert took < 3.0  # not the 5 s the greeting may take
+
+
+def test_cli_send_to_a_robot_in_use_exits_3_naming_its_holder(
+    scripts: dict[str, Path], make_fake_ur: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from chitrakar.devices.send import controller_lock
+
+    fake = make_fake_ur()
+    taken, done = threading.Event(), threading.Event()
+
+    def another_sender() -> None:  # e.g. the Studio of this process, drawing
+        with controller_lock("127.0.0.1", fake.dashboard_port):
+            taken.set()
+            done.wait(30)
+
+    holder = threading.Thread(target=another_sender)
+    holder.start()
+    try:
+        assert taken.wait(10)
+        code, _, err = run_cli(send_args(scripts["real"], fake, scripts["config"]), capsys)
+    finally:
+        done.set()
+        holder.join(10)
+    line = error_line(err)
+    assert code == 3 and f"is in use by pid {os.getpid()}" in line and "nothing was sent" in line
+    assert fake.commands == [] and fake.programs == []

@@ -63,7 +63,7 @@ class SendOptions:
     port, dashboard_port : int
         Secondary client interface and dashboard server ports.
     timeout : float
-        Seconds allowed for every connect, greeting, send and dashboard answer.
+        Seconds allowed for every name lookup, connect, greeting, send and dashboard answer.
     poll_interval : float
         Seconds between polls of the program and safety state.
     start_timeout : float
