@@ -685,19 +685,30 @@ def test_a_stream_with_the_safety_flags_is_a_safety_state(make_fake_ur: Any) -> 
     assert send(fake).completed == 2
 
 
-@pytest.mark.parametrize("wait", ["connect", "dashboard greeting", "secondary greeting"])
+@pytest.mark.parametrize(
+    "wait", ["connect", "dashboard greeting", "dashboard answer", "secondary greeting"]
+)
 def test_a_stop_while_connecting_is_prompt(make_fake_ur: Any, wait: str) -> None:
+    stop, finished = threading.Event(), threading.Event()
     with socket.socket() as server, socket.socket() as filler:
         server.bind(("127.0.0.1", 0))
         server.listen(0)
         port = server.getsockname()[1]
         if wait == "connect":
             filler.connect(("127.0.0.1", port))  # the backlog is full: the next connect hangs
+        if wait == "dashboard answer":  # greets, then never answers
+
+            def greet() -> None:
+                conn, _ = server.accept()
+                conn.sendall(b"Connected: Universal Robots Dashboard Server\n")
+                finished.wait(10)
+                conn.close()
+
+            threading.Thread(target=greet, daemon=True).start()
         secondary, dashboard = port, port
         if wait == "secondary greeting":
             fake = make_fake_ur(greeting_gate=threading.Event())  # never greets
             secondary, dashboard = fake.secondary_port, fake.dashboard_port
-        stop = threading.Event()
         timer = threading.Timer(0.2, stop.set)
         timer.start()
         t0 = time.monotonic()
@@ -710,6 +721,7 @@ def test_a_stop_while_connecting_is_prompt(make_fake_ur: Any, wait: str) -> None
             )
         finally:
             timer.cancel()
+            finished.set()
     assert report.stopped and report.programs == 0
     assert time.monotonic() - t0 < 1.5
 

@@ -61,6 +61,8 @@ _TAKEN_GUARD = threading.Lock()
 def _forget_in_child() -> None:
     # a forked child shares the parent's open lock files: closing its copies (never LOCK_UN,
     # which would release the parent's lock) leaves the lock to end with the parent
+    global _TAKEN_GUARD
+    _TAKEN_GUARD = threading.Lock()  # another thread may have held it at the fork
     for taken in _TAKEN.values():
         try:
             os.close(taken.fd)
