@@ -105,9 +105,12 @@ def test_a_forked_child_does_not_keep_the_lock() -> None:
         "import os, sys, time\n"
         "from chitrakar.devices.lock import acquire\n"
         "held = acquire('x', 'the thing')\n"
+        "ready, forked = os.pipe()\n"
         "if os.fork() == 0:\n"
+        "    os.write(forked, b'.')  # after the fork's hooks have run in the child\n"
         "    time.sleep(30)\n"
         "    os._exit(0)\n"
+        "os.read(ready, 1)\n"
         "print('held', flush=True)\n"
         "sys.stdin.read()\n"
     )
