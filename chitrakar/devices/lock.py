@@ -16,6 +16,7 @@ to any other thread.
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import hashlib
 import os
@@ -27,7 +28,6 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 
 from ..errors import DeviceError
 
@@ -136,22 +136,14 @@ def _command() -> str:
     return " ".join(argv).replace("\n", " ").replace("\t", " ")[:200]
 
 
-class Held:
+class Held(contextlib.AbstractContextManager["Held"]):
     """A lock held by this thread; :meth:`release` (or the end of a ``with`` block) lets go."""
 
     def __init__(self, path: str, taken: _Taken) -> None:
         self._path = path
         self._taken: _Taken | None = taken
 
-    def __enter__(self) -> Held:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, *exc_info: object) -> None:
         self.release()
 
     def release(self) -> None:

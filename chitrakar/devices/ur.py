@@ -262,7 +262,23 @@ def _recv_until(
         buf += chunk
 
 
-class Dashboard:
+class _Connection:
+    """A connection to one of the controller's servers, and the bytes it sent not yet used."""
+
+    def __init__(
+        self, host: str, port: int, timeout: float, what: str, cancelled: Callable[[], bool] | None
+    ) -> None:
+        self.where = f"{host}:{port}"
+        self._timeout = timeout
+        self._cancelled = cancelled
+        self._buf = bytearray()
+        self._sock = _connect(host, port, timeout, what, cancelled)
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+class Dashboard(_Connection):
     """A connection to the dashboard server: greeting read, then one answer line per command.
 
     With ``cancelled``, connecting and waiting for a line raise :class:`Cancelled` once it is
@@ -272,11 +288,7 @@ class Dashboard:
     def __init__(
         self, host: str, port: int, timeout: float, *, cancelled: Callable[[], bool] | None = None
     ) -> None:
-        self.where = f"{host}:{port}"
-        self._timeout = timeout
-        self._cancelled = cancelled
-        self._buf = bytearray()
-        self._sock = _connect(host, port, timeout, "dashboard server", cancelled)
+        super().__init__(host, port, timeout, "dashboard server", cancelled)
         try:
             self.greeting = self._readline()
         except BaseException:
@@ -348,11 +360,8 @@ class Dashboard:
         self._buf = bytearray(rest)
         return line.decode("ascii", errors="replace").strip()
 
-    def close(self) -> None:
-        self._sock.close()
 
-
-class Secondary:
+class Secondary(_Connection):
     """One connection to the secondary interface: the greeting, one program, then the stream.
 
     ``running`` is the program flag of the latest robot mode data (None before any arrives),
@@ -365,10 +374,7 @@ class Secondary:
     def __init__(
         self, host: str, port: int, timeout: float, *, cancelled: Callable[[], bool] | None = None
     ) -> None:
-        self.where = f"{host}:{port}"
-        self._timeout = timeout
-        self._cancelled = cancelled
-        self._buf = bytearray()
+        super().__init__(host, port, timeout, "secondary interface", cancelled)
         self._open = True
         self._parsing = True
         self.running: bool | None = None
@@ -378,7 +384,6 @@ class Secondary:
         self.safety: str | None = None
         self.exception: str | None = None
         self.tcp: tuple[float, float, float] | None = None  # the latest tool position
-        self._sock = _connect(host, port, timeout, "secondary interface", cancelled)
         try:
             self._read_greeting()
         except BaseException:
@@ -511,9 +516,6 @@ class Secondary:
             line, column = struct.unpack_from(">ii", body, 10)
             text = body[18:].decode("utf-8", errors="replace").strip()
             self.exception = f"line {line}, column {column}: {text}"
-
-    def close(self) -> None:
-        self._sock.close()
 
 
 def parse_program_state(answer: str, host: str, port: int) -> str:
