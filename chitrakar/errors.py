@@ -87,6 +87,10 @@ class SegmentationError(ChitrakarError):
     """The segmenter found no person, or could not run."""
 
 
+class NoFaceError(SegmentationError):
+    """The photo shows no face, and a portrait was asked for (a cup or a cat is not a sitter)."""
+
+
 class ParameterError(ChitrakarError):
     """A parameter is out of range or impossible for this image (``param`` says which)."""
 

@@ -22,6 +22,7 @@ from .curve.records import (
     CurveParams,
     timed,
 )
+from .errors import NoFaceError
 from .output.portrait import Portrait
 from .params import PortraitParams
 from .person import face_geometry, framing, segment
@@ -60,8 +61,15 @@ def prepare_portrait(
     params: PortraitParams,
     *,
     on_stage: Callable[[str], None] | None = None,
+    require_face: bool = False,
 ) -> Prepared:
-    """Load, segment, tone and build the stipple density (deterministic, no seed needed)."""
+    """Load, segment, tone and build the stipple density (deterministic, no seed needed).
+
+    ``require_face`` refuses a photo on which no face is found
+    (:func:`chitrakar.person.face.is_face`) with a :class:`~chitrakar.errors.NoFaceError`,
+    right after the framing and before the tone: what a booth and the ``portrait`` command
+    want, since a cup or a cat is not a portrait.
+    """
     params.validate()
     timings: dict[str, float] = {}
     with timed(timings, "load", on_stage):
@@ -73,6 +81,11 @@ def prepare_portrait(
     with timed(timings, "segment", on_stage):
         sitter = framing.frame_sitter(whole, params)
     photo, seg, marks = sitter.photo, sitter.segmentation, sitter.landmarks
+    if require_face and marks is None:
+        raise NoFaceError(
+            f"no face found on {whole.source}",
+            advice="take the photo again, or use {allow_no_face} to draw it anyway",
+        )
     with timed(timings, "tone", on_stage):
         toned = tone.tone_image(
             photo.rgb,

@@ -75,6 +75,7 @@ def make_variants(
     stages: bool = False,
     on_done: Callable[[int, int], None] | None = None,
     identity: bool | None = None,
+    require_face: bool = False,
 ) -> dict[str, Any]:
     """Generate ``count`` variants into ``outdir``; returns the ``variants.json`` document.
 
@@ -90,6 +91,8 @@ def make_variants(
         alike"); default: when the ``likeness`` extra is installed. FaceMesh's landmark error,
         the ranking without it, does not tell the seeds of one photo apart
         (:attr:`chitrakar.output.score.FaceLikeness.value`).
+    require_face : bool
+        Refuse a photo with no face (:func:`chitrakar.pipeline.prepare_portrait`).
     """
     if not 1 <= count <= MAX_VARIANTS:
         raise ParameterError(
@@ -99,7 +102,7 @@ def make_variants(
         raise ParameterError(f"workers must be at least 1, got {workers}", param="workers")
     params = params.with_seed()
     assert params.seed is not None
-    prepared = prepare_portrait(source, params)
+    prepared = prepare_portrait(source, params, require_face=require_face)
     if identity is None:
         identity = identity_available()
     if identity and prepared.landmarks is not None:

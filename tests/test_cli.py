@@ -454,3 +454,28 @@ def test_a_replaced_camera_pick_keeps_its_frame(
         json.loads((tmp_path / "cam-chosen-before" / "curve.json").read_text())["vertices"]
         == picked
     )
+
+
+def test_portrait_refuses_a_photo_without_a_face(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import json
+
+    import skimage.data
+
+    Image.fromarray(skimage.data.coffee()).save(tmp_path / "coffee.png")
+    args = ["portrait", str(tmp_path / "coffee.png"), "-n", "300", "--no-stages", "-q"]
+    code, _, err = run([*args, "-o", str(tmp_path / "refused")], capsys)
+    assert code == 2, err
+    assert "no face found on coffee.png" in err and "--allow-no-face" in err
+    assert not (tmp_path / "refused").exists()
+    # the same decision in people: the spoon's reflection is not a face
+    code, out, err = run(
+        ["people", str(tmp_path / "coffee.png"), "-o", str(tmp_path / "p.png")], capsys
+    )
+    assert code == 0, err
+    assert "0 face(s) in all" in out
+    code, _, err = run([*args, "-o", str(tmp_path / "drawn"), "--allow-no-face"], capsys)
+    assert code == 0, err
+    doc = json.loads((tmp_path / "drawn" / "curve.json").read_text())
+    assert doc["command"][-1] == "--allow-no-face"  # the replay draws it too

@@ -129,6 +129,24 @@ def test_no_face() -> None:
         assert face.face_landmarks(image / 255.0) is None
 
 
+def test_a_cup_or_a_cat_is_not_a_face(rgb: np.ndarray, monkeypatch: pytest.MonkeyPatch) -> None:
+    # BlazeFace, searched hard (shrunk copy, tiles), sees a face in the coffee's spoon and in
+    # one eye of the cat (0.53, 0.56); the one decision of what a face is says no to both
+    photos = [im / 255.0 for im in (skimage.data.coffee(), skimage.data.chelsea())]
+    confirm = face.is_face
+    with monkeypatch.context() as patched:
+        patched.setattr(face, "is_face", lambda image, found: True)
+        candidates = [face.search_faces(photo).faces for photo in photos]
+    assert all(candidates)  # what the detectors alone call faces
+    for photo, seen in zip(photos, candidates, strict=True):
+        assert not any(confirm(photo, f) for f in seen)
+        assert face.search_faces(photo).faces == []
+        assert face.search_faces(photo).first == []
+    found = face.search_faces(rgb)
+    assert len(found.faces) == 1 and found.first == found.faces
+    assert face.is_face(rgb, found.faces[0])
+
+
 def test_landmarks_on_the_face(rgb: np.ndarray, landmarker: face.FaceLandmarker) -> None:
     f = face.detect_faces(rgb)[0]
     points = landmarker(rgb, f)

@@ -112,6 +112,11 @@ def portrait_params(values: dict[str, Any]) -> PortraitParams:
     help="Worker processes for --variants [default: one per core].",
 )
 @click.option("--no-stages", is_flag=True, help="Skip the stages.png overview (faster).")
+@click.option(
+    "--allow-no-face",
+    is_flag=True,
+    help="Draw a photo on which no face is found (refused by default: it is not a portrait).",
+)
 @_verbosity
 def portrait(
     photo: str,
@@ -120,6 +125,7 @@ def portrait(
     workers: int | None,
     no_stages: bool,
     camera: str | None,
+    allow_no_face: bool,
     **options: Any,
 ) -> None:
     """Turn PHOTO into a verified Jordan-curve portrait.
@@ -160,7 +166,16 @@ def portrait(
                 # compiled here once, before the variant workers fork (they inherit the kernels)
                 _warm_kernels(choices, quiet)
             _portrait_run(
-                photo, params, outdir, variants, workers, no_stages, quiet, camera, helper
+                photo,
+                params,
+                outdir,
+                variants,
+                workers,
+                no_stages,
+                quiet,
+                camera,
+                helper,
+                require_face=not allow_no_face,
             )
         finally:
             if helper is not None:
@@ -177,6 +192,8 @@ def _portrait_run(
     quiet: bool,
     camera: str | None,
     helper: CurveWorker | None,
+    *,
+    require_face: bool,
 ) -> None:
     if camera is not None:
         outdir = outdir or Path("out") / (Path(photo).stem if photo else "camera")
@@ -189,7 +206,16 @@ def _portrait_run(
     replaced_pick = _chosen_before(outdir)
     try:
         doc, result, written = _portrait_into(
-            outdir, photo, camera, params, variants, workers, no_stages, quiet, helper
+            outdir,
+            photo,
+            camera,
+            params,
+            variants,
+            workers,
+            no_stages,
+            quiet,
+            helper,
+            require_face=require_face,
         )
     except BaseException:
         if replaced_pick is not None and replaced_pick[1] is not None:
@@ -224,6 +250,8 @@ def _portrait_into(
     no_stages: bool,
     quiet: bool,
     helper: CurveWorker | None,
+    *,
+    require_face: bool,
 ) -> tuple[Any, Any, Any]:
     """The run itself, into a staged folder swapped in for ``outdir``: the variants'
     document, or the portrait and the files written."""
@@ -243,11 +271,28 @@ def _portrait_into(
                 photo = str(Path(photo).resolve())
         if variants != 1:
             doc = _portrait_variants(
-                photo, source, params, variants, outdir, staging, workers, not no_stages, quiet
+                photo,
+                source,
+                params,
+                variants,
+                outdir,
+                staging,
+                workers,
+                not no_stages,
+                quiet,
+                require_face=require_face,
             )
         else:
             result, written = _portrait_single(
-                photo, source, params, outdir, staging, no_stages, quiet, helper
+                photo,
+                source,
+                params,
+                outdir,
+                staging,
+                no_stages,
+                quiet,
+                helper,
+                require_face=require_face,
             )
     return doc, result, written
 
@@ -313,6 +358,8 @@ def _portrait_single(
     no_stages: bool,
     quiet: bool,
     helper: CurveWorker | None,
+    *,
+    require_face: bool,
 ) -> tuple[Portrait, list[Path]]:
     from ..curve import draw_curve
     from ..pipeline import STAGES, portrait_into_folder, prepare_portrait
@@ -321,12 +368,14 @@ def _portrait_single(
     if helper is not None:
         helper.on_warm = lambda name: progress.note(f"compiling kernels: {name}")
     try:
-        prepared = prepare_portrait(source, params, on_stage=progress)
+        prepared = prepare_portrait(source, params, on_stage=progress, require_face=require_face)
         result, written = portrait_into_folder(
             prepared,
             params,
             staging,
-            command=lambda p: replay_command(photo, p.params, outdir, p.curve.tour_info.kicks),
+            command=lambda p: _replay(
+                photo, p.params, outdir, p.curve.tour_info.kicks, require_face
+            ),
             stages=not no_stages,
             drawer=helper or draw_curve,
             on_stage=progress,
@@ -334,6 +383,15 @@ def _portrait_single(
     finally:
         progress.close()
     return result, [outdir / p.name for p in written]
+
+
+def _replay(
+    photo: str, params: PortraitParams, outdir: Path, kicks: int, require_face: bool
+) -> list[str]:
+    """The recorded command (:func:`chitrakar.params.replay_command`), which must also draw
+    a photo without a face if this run did."""
+    argv = replay_command(photo, params, outdir, kicks)
+    return argv if require_face else [*argv, "--allow-no-face"]
 
 
 def _likeness_text(result: Portrait) -> str:
@@ -358,6 +416,8 @@ def _portrait_variants(
     workers: int | None,
     stages: bool,
     quiet: bool,
+    *,
+    require_face: bool,
 ) -> dict[str, Any]:
     from ..variants import make_variants
 
@@ -381,7 +441,8 @@ def _portrait_variants(
             stages=stages,
             on_done=done,
             # each variant's command names the folder it will be in once the run is done
-            command_for=lambda p, folder: replay_command(photo, p, outdir / folder.name, 0),
+            command_for=lambda p, folder: _replay(photo, p, outdir / folder.name, 0, require_face),
+            require_face=require_face,
         )
     finally:
         if bar is not None:

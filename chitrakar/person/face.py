@@ -351,7 +351,8 @@ class FaceSearch:
     Attributes
     ----------
     faces : list of Face
-        Every face the detectors find, merged (a face found twice is kept once), best first.
+        Every face the detectors find, merged (a face found twice is kept once), best first;
+        only detections :func:`is_face` confirms.
     first : list of Face
         What :func:`detect_faces` returns on the same photo (the short-range model's faces,
         else the full-range model's): the search's own first look, best first.
@@ -409,7 +410,21 @@ def search_faces(rgb: np.ndarray) -> FaceSearch:
                         )
                         shift = np.array([x, y], np.float64)
                         add(Face(box, found.score, (found.keypoints + shift) / scale))
+    # one decision of what a face is, for every caller: a detection FaceMesh also sees as one
+    faces = [f for f in faces if is_face(rgb, f)]
+    near = [f for f in near if any(f is g for g in faces)]
+    far = [f for f in far if any(f is g for g in faces)]
     return FaceSearch(sorted(faces, key=lambda f: -f.score), near or far)
+
+
+def is_face(rgb: np.ndarray, face: Face) -> bool:
+    """Whether a detection is a face: FaceMesh, run on the detection's crop, sees one there.
+
+    BlazeFace alone calls a spoon's reflection on scikit-image's coffee photo a face (score
+    0.53) and one eye of its cat (0.56); FaceMesh's face flag on those crops is 0.002 and 0.15,
+    and 1.000 on the bundled sitters' faces, so its own threshold (0.5) tells them apart.
+    """
+    return _shared_landmarker().presence(rgb, face) >= _PRESENCE_THRESHOLD
 
 
 def _box_iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:
@@ -509,6 +524,10 @@ class FaceLandmarker:
             if second.presence >= _PRESENCE_THRESHOLD:
                 result = second
         return result
+
+    def presence(self, rgb: np.ndarray, face: Face) -> float:
+        """The model's face flag on the detection's crop (one pass): how sure it is of a face."""
+        return self._pass(as_rgb(rgb), self.roi_from_face(face)).presence
 
     def __call__(self, rgb: np.ndarray, face: Face, *, z: bool = False) -> np.ndarray:
         """Landmarks of ``face`` in ``rgb``.

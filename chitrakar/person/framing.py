@@ -284,7 +284,10 @@ def frame_sitter(whole: capture.Photo, params: PortraitParams) -> FramedSitter:
         preview_box=whole.source_box,
     )
     # the same photo's pixels as step 1's (no crop, no resize): its detections are these
-    best = search.first if search is not None and work is whole else face.detect_faces(work.rgb)
+    if search is not None and work is whole:
+        best = search.first
+    else:
+        best = [f for f in face.detect_faces(work.rgb) if face.is_face(work.rgb, f)]
     sitter_face = best[0] if best else None
     marks = None if sitter_face is None else face.face_landmarks(work.rgb, sitter_face)
     return FramedSitter(work, seg, framing, sitter_face, marks)
