@@ -139,3 +139,99 @@ def test_shutdown_stops_a_drawing(
         assert "stop" in fake.commands  # the server went away: the robot must not draw on
     finally:
         fake.close()
+
+
+class EventReader:
+    """A page's ``/api/robot/events`` stream, read in a thread: the statuses it got, in order."""
+
+    def __init__(self, port: int) -> None:
+        import http.client
+        import json
+        import threading
+
+        self.statuses: list[dict[str, Any]] = []
+        self.ended_cleanly = threading.Event()
+        self._conn = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+        self._conn.request("GET", "/api/robot/events")
+        response = self._conn.getresponse()
+        assert response.status == 200, response.status
+        assert response.getheader("content-type", "").startswith("text/event-stream")
+
+        def read() -> None:
+            data: list[str] = []
+            try:
+                while line := response.readline():
+                    text = line.decode().rstrip("\n")
+                    if text.startswith("data: "):
+                        data.append(text[6:])
+                    elif not text and data:
+                        self.statuses.append(json.loads("".join(data)))
+                        data = []
+                response.read()  # raises IncompleteRead if the stream was cut, not ended
+                self.ended_cleanly.set()
+            except Exception:  # cut off: ended_cleanly stays unset
+                pass
+
+        self._thread = threading.Thread(target=read, daemon=True)
+        self._thread.start()
+
+    def states(self) -> list[str]:
+        return [s["state"] for s in self.statuses]
+
+    def close(self) -> None:
+        self._conn.close()
+
+
+@pytest.mark.slow
+def test_every_page_sees_the_same_robot_state_pushed(
+    data_dir: Path,
+    chosen_job: str,
+    tmp_path: Path,
+    make_fake_ur: Any,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import http.client
+    import json
+    import threading
+
+    from chitrakar.web import StudioOptions, open_server, server
+
+    monkeypatch.setattr(server, "GRACEFUL_SHUTDOWN_S", 3600)
+
+    fake = make_fake_ur(run_polls=3)
+    config = write_config(tmp_path / "robot.toml", fake)
+    bound = open_server(StudioOptions("127.0.0.1", 0, copy_of(data_dir, tmp_path), config))
+    thread = threading.Thread(target=bound.run, daemon=True)
+    thread.start()
+    readers: list[EventReader] = []
+    try:
+        wait_until(lambda: bound.server.started, 10, "the server")
+        readers = [EventReader(bound.port) for _ in range(2)]  # two tabs
+        for reader in readers:  # each gets the latest status at once: nothing drawn yet
+            wait_until(lambda r=reader: r.statuses, 10, "the first status on the stream")
+            assert reader.statuses[0]["state"] == "idle"
+        conn = http.client.HTTPConnection("127.0.0.1", bound.port, timeout=30)
+        body = json.dumps({"job": chosen_job, "confirm": True})
+        conn.request("POST", "/api/robot/send", body, {"Content-Type": "application/json"})
+        assert conn.getresponse().status == 200
+        conn.close()
+        for reader in readers:  # pushed, not polled: no page asked for the status again
+            wait_until(lambda r=reader: "done" in r.states(), 30, "'done' on every page's stream")
+        first, second = (r.statuses for r in readers)
+        assert first == second  # the same statuses in the same order on both tabs
+        assert first[1]["state"] == "sending" and first[-1]["move"] == first[-1]["moves"] > 0
+        moves = [s["move"] for s in first if s["state"] == "sending"]
+        assert moves == sorted(moves) and len(set(moves)) >= 2  # progress, as the arm went
+        # a shutdown with pages open ends their streams at once: uvicorn would wait its whole
+        # grace period for them (an hour here) before the app's shutdown stops the robot
+        bound.server.should_exit = True
+        thread.join(20)
+        assert not thread.is_alive(), "the open event streams held the shutdown"
+        for reader in readers:
+            wait_until(reader.ended_cleanly.is_set, 10, "the stream ended by the server")
+    finally:
+        bound.server.should_exit = True
+        for reader in readers:
+            reader.close()
+        thread.join(30)
+        fake.close()

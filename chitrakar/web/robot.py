@@ -30,6 +30,7 @@ from ..machine.job import DrawingJob
 from ..machine.request import check_format, plan_for
 from ..machine.urscript import Program
 from ..output.export import read_curve
+from .feed import StatusFeed
 from .jobs import Conflict
 
 #: Download formats: name -> (file suffix, media type).
@@ -193,6 +194,9 @@ class RobotSender:
         self._thread: threading.Thread | None = None
         self._control = SessionControl()
         self._status: dict[str, Any] = {"state": "idle"}
+        #: every change of :meth:`status`, pushed to every open page
+        self.feed = StatusFeed()
+        self.feed.publish(self.status())
 
     @property
     def configured(self) -> bool:
@@ -207,6 +211,10 @@ class RobotSender:
     def _set(self, **fields: Any) -> None:
         with self._lock:
             self._status.update({k: _plain(v) for k, v in fields.items()})
+        self._publish()
+
+    def _publish(self) -> None:
+        self.feed.publish(self.status())
 
     def start(
         self,
@@ -261,6 +269,7 @@ class RobotSender:
                 daemon=True,
             )
             self._thread.start()
+        self._publish()
         return self.status()
 
     def _run(
@@ -331,6 +340,7 @@ class RobotSender:
             if self._active():
                 self._control.stop()
                 self._status["state"] = "stopping"
+        self._publish()
         return self.status()
 
     def pause(self) -> dict[str, Any]:
@@ -350,8 +360,9 @@ class RobotSender:
         return self.status()
 
     def close(self, timeout: float = 15.0) -> None:
-        """Stop any drawing and wait for the sender to finish."""
+        """Stop any drawing and wait for the sender to finish; end the pages' streams."""
         self.stop()
         thread = self._thread
         if thread is not None:
             thread.join(timeout)
+        self.feed.close()

@@ -196,7 +196,20 @@ def open_server(options: StudioOptions, *, log_level: str = "warning") -> BoundS
         http=_HeaderDeadlineProtocol,
     )
     bound_port = int(sock.getsockname()[1])
-    return BoundServer(uvicorn.Server(config), sock, host, bound_port, token, data_dir)
+    return BoundServer(_StudioServer(config), sock, host, bound_port, token, data_dir)
+
+
+class _StudioServer(uvicorn.Server):
+    """uvicorn's server, which ends the pages' event streams as it starts to shut down.
+
+    uvicorn waits for open responses before the app's shutdown (which stops any drawing), and
+    an event stream never ends by itself: without this, every open page would hold the robot's
+    stop back by the whole grace period, and then be cut off mid-stream.
+    """
+
+    async def shutdown(self, sockets: list[socket.socket] | None = None) -> None:
+        self.config.app.state.studio.robot.feed.close()
+        await super().shutdown(sockets)
 
 
 def serve(options: StudioOptions, *, echo: Callable[[str], object] = print) -> None:

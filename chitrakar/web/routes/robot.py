@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
+from fastapi.responses import StreamingResponse
 
 from ...errors import ParameterError
 from ..forms import SendRequest
@@ -18,6 +19,17 @@ router = APIRouter()
 @router.get("/api/robot")
 def robot_status(studio: StudioDep) -> dict[str, Any]:
     return studio.robot.status()
+
+
+@router.get("/api/robot/events")
+def robot_events(studio: StudioDep, request: Request) -> StreamingResponse:
+    """The robot's status as server-sent events: the latest at once, then every change
+    (:mod:`chitrakar.web.feed`); every open page shows the same."""
+    return StreamingResponse(
+        studio.robot.feed.stream(request.is_disconnected),
+        media_type="text/event-stream",
+        headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"},
+    )
 
 
 @router.post("/api/robot/send")
