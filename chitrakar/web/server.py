@@ -22,6 +22,7 @@ from uvicorn.protocols.http.h11_impl import H11Protocol
 
 from ..errors import ChitrakarError, ParameterError
 from .app import create_app
+from .feed import StatusFeed
 from .guard import is_local_host
 
 DEFAULT_HOST = "127.0.0.1"
@@ -196,7 +197,9 @@ def open_server(options: StudioOptions, *, log_level: str = "warning") -> BoundS
         http=_HeaderDeadlineProtocol,
     )
     bound_port = int(sock.getsockname()[1])
-    return BoundServer(_StudioServer(config), sock, host, bound_port, token, data_dir)
+    return BoundServer(
+        _StudioServer(config, app.state.studio.robot.feed), sock, host, bound_port, token, data_dir
+    )
 
 
 class _StudioServer(uvicorn.Server):
@@ -207,8 +210,12 @@ class _StudioServer(uvicorn.Server):
     stop back by the whole grace period, and then be cut off mid-stream.
     """
 
+    def __init__(self, config: uvicorn.Config, feed: StatusFeed) -> None:
+        super().__init__(config)
+        self.feed = feed
+
     async def shutdown(self, sockets: list[socket.socket] | None = None) -> None:
-        self.config.app.state.studio.robot.feed.close()
+        self.feed.close()
         await super().shutdown(sockets)
 
 
