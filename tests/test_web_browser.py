@@ -292,3 +292,63 @@ def test_a_tab_shown_again_takes_the_choice_made_in_another(
         assert "✓ chosen" not in first.inner_text(".variant[data-variant='2']")
         first.evaluate("document.dispatchEvent(new Event('visibilitychange'))")
         expect(first.locator(".variant[data-variant='2']")).to_contain_text("✓ chosen")
+
+
+def _post(url: str, path: str, body: dict[str, Any]) -> int:
+    import http.client
+    import json
+    import urllib.parse
+
+    where = urllib.parse.urlsplit(url)
+    conn = http.client.HTTPConnection(where.hostname or "", where.port, timeout=30)
+    try:
+        conn.request("POST", path, json.dumps(body), {"Content-Type": "application/json"})
+        return conn.getresponse().status
+    finally:
+        conn.close()
+
+
+def test_the_display_follows_whatever_the_robot_draws(
+    data_dir: Path, chosen_job: str, tmp_path: Path, make_fake_ur: Any
+) -> None:
+    from _harness import copy_of
+
+    fake = make_fake_ur(run_polls=2, program_polls={0: 10**9})  # runs until stopped
+    config = tmp_path / "robot.toml"
+    config.write_text(
+        f'[robot]\nhost = "127.0.0.1"\nport = {fake.secondary_port}\n'
+        f"dashboard_port = {fake.dashboard_port}\n"
+    )
+    problems: list[str] = []
+    with serving(copy_of(data_dir, tmp_path), config_path=config) as bound, chromium() as browser:
+        screens = [
+            browser.new_page(viewport={"width": 1280, "height": 900}),  # the audience's
+            browser.new_page(viewport={"width": 820, "height": 1180}),  # a tablet's
+        ]
+        for screen in screens:
+            screen.on("pageerror", lambda exc: problems.append(f"page error: {exc}"))
+            screen.on(
+                "console",
+                lambda msg: (
+                    problems.append(f"console: {msg.text}") if msg.type == "error" else None
+                ),
+            )
+            screen.goto(bound.url + "display")
+            expect(screen.locator("#caption")).to_have_text("Waiting for the next portrait")
+        # the drawing is started elsewhere (the operator's page): the display follows it
+        assert _post(bound.url, "/api/robot/send", {"job": chosen_job, "confirm": True}) == 200
+        wait_until(fake.program_arrived.is_set, 10, "the first program at the robot")
+        for screen in screens:
+            expect(screen.locator("#caption")).to_contain_text("Drawing:")
+            expect(screen.locator("#sheet")).to_have_attribute("data-vertex", re.compile(r"^\d+$"))
+            box = screen.locator("#sheet").bounding_box()
+            assert box is not None and box["width"] > 300  # the sheet fills the screen
+        assert _post(bound.url, "/api/robot/pause", {}) == 200
+        for screen in screens:
+            expect(screen.locator("#caption")).to_contain_text("Paused at")
+        assert _post(bound.url, "/api/robot/stop", {}) == 200
+        for screen in screens:
+            expect(screen.locator("#caption")).to_contain_text("Stopped at")
+            expect(screen.locator("#caption")).to_contain_text("the pen is lifted")
+    fake.close()
+    assert problems == []

@@ -45,6 +45,12 @@ def index() -> FileResponse:
     return FileResponse(STATIC / "index.html", media_type="text/html; charset=utf-8")
 
 
+@router.get("/display", include_in_schema=False)
+def display() -> FileResponse:
+    """The sitter's and the audience's screen: the line as the robot draws it, fullscreen."""
+    return FileResponse(STATIC / "display.html", media_type="text/html; charset=utf-8")
+
+
 @router.get("/api/info")
 def info(studio: StudioDep) -> dict[str, Any]:
     """What this server offers: camera, robot, choices and limits."""
