@@ -235,3 +235,26 @@ def test_every_page_sees_the_same_robot_state_pushed(
             reader.close()
         thread.join(30)
         fake.close()
+
+
+def test_the_robot_is_probed_and_unreachable_is_said(tmp_path: Path, make_fake_ur: Any) -> None:
+    fake = make_fake_ur()
+    config = write_config(tmp_path / "robot.toml", fake)
+    app = create_app(tmp_path / "data", config_path=config, robot_probe_interval=0.05)
+    with TestClient(app, base_url=LOCAL) as studio:
+        wait_until(lambda: studio.get("/api/robot").json()["reachable"] is True, 10, "a probe")
+        status = studio.get("/api/robot").json()
+        assert status["state"] == "idle" and status["robot_mode"] == "RUNNING"
+        assert status["safety"] == "NORMAL" and status["probe_error"] is None
+        assert {"robotmode", "safetystatus"} <= set(fake.commands)
+        fake.close()  # the controller goes away: the probes say so, and why
+
+        def refused() -> bool:
+            status = studio.get("/api/robot").json()
+            return status["reachable"] is False and "refused" in status["probe_error"]
+
+        # (a probe caught mid-close says the connection was closed; the next, refused)
+        wait_until(refused, 10, "a probe refused")
+        status = studio.get("/api/robot").json()
+        assert status["state"] == "idle" and status["robot_mode"] is None
+        assert f"127.0.0.1:{fake.dashboard_port}" in status["probe_error"]

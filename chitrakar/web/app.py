@@ -35,7 +35,7 @@ from ..photo.camera import parse_camera
 from . import jobs
 from .guard import Guard
 from .jobs import Busy, Conflict, NotFound
-from .robot import PlanCache, RobotSender
+from .robot import PROBE_INTERVAL_S, PlanCache, RobotSender
 from .routes import camera, page, robot, variants
 from .routes import jobs as job_routes
 from .store import JobStore
@@ -66,6 +66,7 @@ def create_app(
     camera: str | None = None,
     max_jobs: int | None = None,
     robot_poll_interval: float = 0.2,
+    robot_probe_interval: float | None = PROBE_INTERVAL_S,
 ) -> FastAPI:
     """The Chitrakar Studio application.
 
@@ -86,6 +87,8 @@ def create_app(
         Jobs that may run at once (default: one per core).
     robot_poll_interval : float
         Seconds between the sender's status polls of the controller.
+    robot_probe_interval : float, optional
+        Seconds between probes of the idle robot's dashboard (None: never probed).
 
     Raises
     ------
@@ -107,6 +110,8 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        if robot_probe_interval is not None:
+            studio.robot.start_probing(robot_probe_interval)
         try:
             yield
         finally:

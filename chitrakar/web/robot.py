@@ -45,6 +45,8 @@ NO_ROBOT = (
     "no robot is configured: set [robot] host in the configuration file given to "
     "chitrakar serve --config"
 )
+#: Seconds between probes of an idle robot's dashboard (is it there, is it safe to draw).
+PROBE_INTERVAL_S = 3.0
 # vpype keeps its configuration in a process-wide manager and plotter.py silences its prints
 # by swapping sys.stdout: two plotter files must not be made at the same time
 _PLOTTER_LOCK = threading.Lock()
@@ -182,6 +184,13 @@ class RobotSender:
         ``[robot]`` host and ports; no host means no robot (every send is refused).
     poll_interval : float
         Seconds between the sender's status polls of the controller.
+
+    Notes
+    -----
+    While nothing is drawn, :meth:`start_probing` asks the controller's dashboard every few
+    seconds what it is doing (``robotmode``, ``safetystatus``), so the page says "unreachable"
+    when nothing answers rather than "ready": ``reachable`` (None until the first probe),
+    ``robot_mode``, ``safety`` and ``probe_error`` in :meth:`status`.
     """
 
     def __init__(self, config: DrawingConfig, *, poll_interval: float = 0.2) -> None:
@@ -194,6 +203,9 @@ class RobotSender:
         self._thread: threading.Thread | None = None
         self._control = SessionControl()
         self._status: dict[str, Any] = {"state": "idle"}
+        self._probe: dict[str, Any] = {"reachable": None}
+        self._closing = threading.Event()
+        self._prober: threading.Thread | None = None
         #: every change of :meth:`status`, pushed to every open page
         self.feed = StatusFeed()
         self.feed.publish(self.status())
@@ -205,8 +217,52 @@ class RobotSender:
     def status(self) -> dict[str, Any]:
         """What the robot is doing: ``state`` idle, sending, stopping, done, stopped or error."""
         with self._lock:
-            status = dict(self._status)
+            status = {**self._probe, **self._status}
         return {"configured": self.configured, "host": self.host or None, **status}
+
+    def start_probing(self, interval: float = PROBE_INTERVAL_S) -> None:
+        """Probe the robot now and then every ``interval`` seconds while nothing is drawn (in a
+        thread, until :meth:`close`); nothing when no robot is configured."""
+        if not self.configured or self._prober is not None:
+            return
+
+        def loop() -> None:
+            while not self._closing.is_set():
+                if not self._active():
+                    self.probe()
+                self._closing.wait(interval)
+
+        self._prober = threading.Thread(target=loop, name="chitrakar-probe", daemon=True)
+        self._prober.start()
+
+    def probe(self) -> dict[str, Any]:
+        """Ask the dashboard for the robot's mode and safety status once; the result is in
+        :meth:`status` (and pushed to the pages)."""
+        from ..devices.ur import Dashboard
+
+        found: dict[str, Any]
+        try:
+            with Dashboard(self.host, self.dashboard_port, timeout=2.0) as dashboard:
+                mode = dashboard.query("robotmode")
+                safety = dashboard.query("safetystatus")
+        except (OSError, ChitrakarError) as exc:  # the error names the address and the cause
+            found = {
+                "reachable": False,
+                "robot_mode": None,
+                "safety": None,
+                "probe_error": str(exc),
+            }
+        else:
+            found = {
+                "reachable": True,
+                "robot_mode": mode.partition(":")[2].strip() or mode,
+                "safety": safety.partition(":")[2].strip() or safety,
+                "probe_error": None,
+            }
+        with self._lock:
+            self._probe = found
+        self._publish()
+        return found
 
     def _set(self, **fields: Any) -> None:
         with self._lock:
@@ -361,6 +417,7 @@ class RobotSender:
 
     def close(self, timeout: float = 15.0) -> None:
         """Stop any drawing and wait for the sender to finish; end the pages' streams."""
+        self._closing.set()
         self.stop()
         thread = self._thread
         if thread is not None:
