@@ -314,6 +314,23 @@ def test_photo_without_a_person_ends_in_an_error(client: TestClient, rocket_png:
 
 
 @pytest.mark.slow
+def test_a_photo_without_a_face_is_refused_at_the_booth(client: TestClient, tmp_path: Path) -> None:
+    import skimage.data
+
+    from chitrakar.web.jobs import HINTS
+
+    # scikit-image's coffee cup: its spoon's reflection fools the face detector alone
+    response = upload(client, png(skimage.data.coffee()), "coffee.png")
+    assert response.status_code == 201
+    job = follow(client, response.json()["id"])[-1]
+    assert job["state"] == "error" and job["error_type"] == "NoFaceError", job
+    assert job["message"].startswith("No face found on"), job["message"]
+    assert "--" not in job["message"]  # no command-line advice on the page
+    assert job["hint"] == HINTS["NoFaceError"] and "again" in job["hint"]
+    assert job["variants"] == []
+
+
+@pytest.mark.slow
 def test_restart_keeps_jobs_and_choices(
     data_dir: Path, chosen_job: str, client: TestClient, tmp_path: Path
 ) -> None:

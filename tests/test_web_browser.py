@@ -352,3 +352,54 @@ def test_the_display_follows_whatever_the_robot_draws(
             expect(screen.locator("#caption")).to_contain_text("the pen is lifted")
     fake.close()
     assert problems == []
+
+
+@contextlib.contextmanager
+def chromium_with_camera(frames: Path) -> Iterator[Any]:
+    """Chromium whose camera shows ``frames`` (an MJPEG file), allowed without asking."""
+    with sync_api.sync_playwright() as playwright:
+        browser = playwright.chromium.launch(
+            executable_path=str(CHROMIUM),
+            headless=True,
+            args=[
+                *CHROMIUM_ARGS,
+                "--use-fake-ui-for-media-stream",
+                "--use-fake-device-for-media-stream",
+                f"--use-file-for-fake-video-capture={frames}",
+            ],
+        )
+        try:
+            yield browser
+        finally:
+            browser.close()
+
+
+def test_the_browsers_camera_takes_the_sitter(tmp_path: Path, astronaut: Any, studio: str) -> None:
+    import io
+
+    # the sitter in front of the tablet: the astronaut, as the camera's frames
+    frame = io.BytesIO()
+    Image.fromarray(astronaut).save(frame, format="JPEG", quality=90)
+    frames = tmp_path / "sitter.mjpeg"
+    frames.write_bytes(frame.getvalue() * 30)
+    problems: list[str] = []
+    with chromium_with_camera(frames) as browser:
+        page = browser.new_page(viewport={"width": 820, "height": 1180})  # a tablet
+        page.on("pageerror", lambda exc: problems.append(f"page error: {exc}"))
+        page.goto(studio)
+        page.click("#webcam-start")
+        expect(page.locator("#viewfinder")).to_be_visible()
+        expect(page.locator("#webcam")).to_have_js_property("videoWidth", 512)
+        page.click("#webcam-shoot")
+        expect(page.locator("#countdown")).to_have_text("3")  # time to sit still
+        expect(page.locator("#photo-preview")).to_be_visible(timeout=10_000)
+        expect(page.locator("#viewfinder")).to_be_hidden()
+        # each visitor's photo is named by when it was taken, not "camera.jpg"
+        expect(page.locator("#photo-name")).to_have_text(
+            re.compile(r"^camera-\d{4}-\d\d-\d\d-\d{6}\.jpg$")
+        )
+        expect(page.locator("#photo-preview")).to_have_js_property("naturalWidth", 512)
+        page.select_option("#points", "2000")
+        page.click("#generate")
+        expect(page.locator(".variant").first).to_be_visible(timeout=90_000)
+    assert problems == []

@@ -95,6 +95,7 @@ HINTS = {
         "Try another photo in which one person is clearly visible (head and shoulders, "
         "facing the camera), or tick 'No person detection' under More options."
     ),
+    "NoFaceError": "Take the photo again, facing the camera, or choose another photo.",
     "InputImageError": "Try another photo file (JPEG or PNG, at least 32 pixels a side).",
     "ParameterError": "Try fewer points or a larger working size.",
     "GeometryError": "Try more points.",
@@ -317,6 +318,7 @@ def run_job(
             workers=1,  # one process per job already; parallel jobs share the cores
             stages=False,
             on_done=lambda done, total: conn.send(("variant", done, total)),
+            require_face=True,  # a booth draws sitters: a cup or a cat is refused
         )
         conn.send(("done",))
     except MissingDependencyError as exc:

@@ -61,6 +61,85 @@ export function setupPhoto() {
   });
   $("change-photo").addEventListener("click", () => input.click());
   $("take-photo").addEventListener("click", takePhoto);
+  // the browser's own camera (a webcam, a tablet's front camera): where the page may use one
+  $("webcam-start").hidden = !(navigator.mediaDevices && navigator.mediaDevices.getUserMedia);
+  $("webcam-start").addEventListener("click", startWebcam);
+  $("webcam-shoot").addEventListener("click", shootWebcam);
+  $("webcam-cancel").addEventListener("click", stopWebcam);
+}
+
+// Seconds counted down before the browser's camera takes the photo (time to sit still).
+const COUNTDOWN_S = 3;
+let webcamStream = null;
+
+async function startWebcam() {
+  clearError();
+  if (!window.isSecureContext) {
+    showError(
+      "This browser lets a page use its camera only over https or on localhost.",
+      "Start the Studio with chitrakar serve --ssl-certfile CERT --ssl-keyfile KEY, or open it on this machine.",
+    );
+    return;
+  }
+  try {
+    webcamStream = await navigator.mediaDevices.getUserMedia({
+      video: { facingMode: "user", width: { ideal: 1280 }, height: { ideal: 960 } },
+      audio: false,
+    });
+  } catch (err) {
+    showError(`The camera could not be opened: ${err.message || err.name}`,
+      "Allow the camera for this page (the icon in the address bar), or choose a file.");
+    return;
+  }
+  $("webcam").srcObject = webcamStream;
+  $("viewfinder").hidden = false;
+  $("drop").hidden = true;
+  $("webcam-start").hidden = true;
+}
+
+export function stopWebcam() {
+  if (webcamStream) for (const track of webcamStream.getTracks()) track.stop();
+  webcamStream = null;
+  $("webcam").srcObject = null;
+  $("viewfinder").hidden = true;
+  $("countdown").hidden = true;
+  $("drop").hidden = false;
+  $("webcam-start").hidden = false;
+  $("webcam-shoot").disabled = false;
+}
+
+function tick(text) {
+  $("countdown").textContent = text;
+  return new Promise((resolve) => setTimeout(resolve, 1000));
+}
+
+async function shootWebcam() {
+  const video = $("webcam");
+  $("webcam-shoot").disabled = true;
+  $("countdown").hidden = false;
+  for (let k = COUNTDOWN_S; k > 0; k--) await tick(String(k));
+  $("countdown").hidden = true;
+  if (!webcamStream || !video.videoWidth) {
+    $("webcam-shoot").disabled = false;
+    showError("The camera gave no picture.", "Try again, or choose a file.");
+    return;
+  }
+  // the frame as the camera sees it (not mirrored like the viewfinder): the sitter drawn
+  // as others see them
+  const canvas = document.createElement("canvas");
+  canvas.width = video.videoWidth;
+  canvas.height = video.videoHeight;
+  canvas.getContext("2d").drawImage(video, 0, 0);
+  const blob = await new Promise((resolve) => canvas.toBlob(resolve, "image/jpeg", 0.92));
+  stopWebcam();
+  setPhoto(blob, `camera-${datedName()}.jpg`);
+}
+
+// 2026-12-24-1405: a camera photo's name says when it was taken (every visitor's is not "camera.jpg")
+export function datedName(when = new Date()) {
+  const two = (n) => String(n).padStart(2, "0");
+  return `${when.getFullYear()}-${two(when.getMonth() + 1)}-${two(when.getDate())}-` +
+    `${two(when.getHours())}${two(when.getMinutes())}${two(when.getSeconds())}`;
 }
 
 async function takePhoto() {
@@ -71,7 +150,7 @@ async function takePhoto() {
   try {
     const response = await api("/api/camera/capture", { method: "POST" });
     const blob = await response.blob();
-    setPhoto(blob, blob.type === "image/png" ? "camera.png" : "camera.jpg");
+    setPhoto(blob, `camera-${datedName()}.${blob.type === "image/png" ? "png" : "jpg"}`);
   } catch (err) {
     showError(err.message, "Check that the camera is on and reachable, then try again.");
   } finally {
