@@ -211,3 +211,40 @@ def head_and_shoulders_mask(
     shoulders = ((xs - cx) / (1.7 * fw)) ** 2 + ((ys - shoulders_cy) / (1.3 * fw)) ** 2 <= 1
     neck = (np.abs(xs - cx) <= 0.32 * fw) & (ys >= y1 - 0.2 * fh) & (ys <= shoulders_cy)
     return np.asarray(head | shoulders | neck, bool)
+
+
+def skin_mask(shape: tuple[int, ...], landmarks: np.ndarray) -> np.ndarray:
+    """The face's skin: inside FaceMesh's face oval, outside the eyes, brows, nose and lips.
+
+    Parameters
+    ----------
+    shape : tuple
+        The image's shape; only ``(H, W)`` is used.
+    landmarks : (468, 2) or (468, 3) float ndarray
+        FaceMesh landmarks in pixels.
+
+    Returns
+    -------
+    (H, W) bool ndarray
+    """
+    from skimage.draw import polygon
+
+    height, width = int(shape[0]), int(shape[1])
+    xy = np.asarray(landmarks, np.float64)[:, :2]
+    if xy.shape != (NUM_LANDMARKS, 2) or not np.isfinite(xy).all():
+        raise ValueError(f"expected {NUM_LANDMARKS} finite FaceMesh landmarks, got {xy.shape}")
+    mask = np.zeros((height, width), bool)
+    oval = xy[list(FACE_OVAL)]
+    rr, cc = polygon(oval[:, 1], oval[:, 0], (height, width))
+    mask[rr, cc] = True
+    for name in FEATURES:
+        for shape_xy in _feature_polygons(name, xy):
+            rr, cc = polygon(shape_xy[:, 1], shape_xy[:, 0], (height, width))
+            mask[rr, cc] = False
+    return mask
+
+
+def face_width(landmarks: np.ndarray) -> float:
+    """The face oval's width (its extent across, in pixels): the unit of the skin measures."""
+    oval = np.asarray(landmarks, np.float64)[list(FACE_OVAL), 0]
+    return float(oval.max() - oval.min())
