@@ -102,6 +102,34 @@ def test_progress_time_left_decreases(make_fake_ur: Any) -> None:
     assert 29.0 < left[0] <= 30.0 and 19.0 < left[-1] <= 20.0
 
 
+def test_the_time_left_holds_still_while_paused(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=2, program_polls={0: 10**9})  # runs until stopped
+    calls: list[tuple[int, int, float, float]] = []
+    stop = threading.Event()
+
+    def progress(*call: Any) -> None:
+        calls.append(call)
+        if len(calls) == 3:
+            fake.answer("pause")  # the pendant's pause (or the Studio's)
+        if len(calls) == 15:
+            stop.set()
+
+    send_programs(
+        PROGRAMS,
+        "127.0.0.1",
+        SendOptions(
+            port=fake.secondary_port, dashboard_port=fake.dashboard_port, poll_interval=0.01
+        ),
+        expected_seconds=[10.0, 20.0],
+        on_progress=progress,
+        stop_event=stop,
+    )
+    paused = calls[4:]  # from the second poll that saw PAUSED on (the pause began before it)
+    assert len(paused) >= 10
+    assert len({c[3] for c in paused}) == 1, [c[3] for c in paused]  # not one tick down
+    assert all(b[2] > a[2] for a, b in itertools.pairwise(paused))  # while the clock runs
+
+
 def test_progress_without_expected_times(make_fake_ur: Any) -> None:
     fake = make_fake_ur()
     calls: list[tuple[int, int, float, float]] = []

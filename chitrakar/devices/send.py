@@ -133,6 +133,7 @@ def send_programs(
     on_progress: Callable[[int, int, float, float], None] | None = None,
     stop_event: threading.Event | None = None,
     on_pose: Callable[[int, tuple[float, float, float]], None] | None = None,
+    program_numbers: tuple[int, int] | None = None,
 ) -> SendReport:
     """Run ``programs`` on the controller at ``host``, one after another, each to its end.
 
@@ -167,6 +168,10 @@ def send_programs(
     on_pose : callable, optional
         ``on_pose(index, (x, y, z))`` after each poll at which the secondary stream has
         reported the tool position (its cartesian info, metres in the base frame).
+    program_numbers : (int, int), optional
+        ``(programs before these, programs in the whole drawing)``: the messages number the
+        programs as the drawing does (a resumed drawing's first program sent is not "1/N").
+        Default ``(0, len(programs))``.
 
     Returns
     -------
@@ -209,7 +214,7 @@ def send_programs(
             raise ParameterError("expected_seconds must be finite and non-negative")
     if not data:
         return SendReport(programs=0, completed=0, stopped=False, seconds=0.0)
-    run = _Run(data, host, options, expected, on_progress, stop_event, on_pose)
+    run = _Run(data, host, options, expected, on_progress, stop_event, on_pose, program_numbers)
     try:
         held = controller_lock(host, options.dashboard_port)
     except LockHeld as exc:
@@ -284,8 +289,11 @@ class _Run:
         on_progress: Callable[[int, int, float, float], None] | None,
         stop_event: threading.Event | None,
         on_pose: Callable[[int, tuple[float, float, float]], None] | None,
+        program_numbers: tuple[int, int] | None = None,
     ) -> None:
         self.data = data
+        # messages number the programs in the whole drawing (a resumed one starts further on)
+        self.offset, self.total = program_numbers or (0, len(data))
         self.host = host
         self.options = options
         self.expected = expected
@@ -348,10 +356,16 @@ class _Run:
             secondary.send(data)
             sent_at = self.sent_at = time.monotonic()
             started = shown = False  # running at all / shown running by the dashboard
+            # seconds this program has spent paused: the time left holds still meanwhile
+            paused_for, polled_at, was_paused = 0.0, sent_at, False
             while True:
                 self.check_safety(k, secondary)
                 self.check_exception(k, secondary)
                 answer, state = self.program_state()
+                now = time.monotonic()
+                if was_paused:  # paused since the last poll
+                    paused_for += now - polled_at
+                polled_at, was_paused = now, state == "PAUSED"
                 shown = shown or state in ACTIVE_STATES
                 if state in ACTIVE_STATES or secondary.running:
                     started = True
@@ -360,9 +374,9 @@ class _Run:
                         # only the stream ever showed it running, and the stream is gone
                         raise RobotError(
                             f"the stream of {secondary.where} ended while program "
-                            f"{k + 1}/{len(self.data)} ran, and the dashboard server does not "
+                            f"{self.number(k)} ran, and the dashboard server does not "
                             f"show it ({answer}): cannot tell whether program "
-                            f"{k + 1}/{len(self.data)} has ended, so nothing more is sent"
+                            f"{self.number(k)} has ended, so nothing more is sent"
                         )
                     # ended; a runtime exception may trail the state change by a package
                     secondary.pump(min(self.options.poll_interval, 0.1))
@@ -370,7 +384,7 @@ class _Run:
                     break
                 elif time.monotonic() - sent_at > self.options.start_timeout:
                     raise RobotError(self.not_started(k, answer, secondary))
-                self.progress(k, time.monotonic() - sent_at)
+                self.progress(k, polled_at - sent_at - paused_for)
                 self.report_pose(k, secondary)
                 self.wait(secondary, self.options.poll_interval)
             self.durations.append(time.monotonic() - sent_at)
@@ -382,8 +396,8 @@ class _Run:
         if not self.sent:
             return "nothing was sent"
         if self.sent == k:
-            return f"program {k + 1}/{len(self.data)} was not sent"
-        return f"at program {k + 1}/{len(self.data)}"
+            return f"program {self.number(k)} was not sent"
+        return f"at program {self.number(k)}"
 
     def check_idle(self, k: int, secondary: Secondary | None) -> None:
         """No program runs: before the first, none left running; before another, the previous
@@ -399,12 +413,12 @@ class _Run:
                 "stop it on the teach pendant, then send again"
             )
         self.hands_off = True
-        n = len(self.data)
         raise RobotError(
             f"a program this send did not start is running on the robot at {self.host} "
-            f"({answer}) after program {k}/{n} ended: another sender is driving the robot, so "
-            f"program {k + 1}/{n} was not sent and that program was not stopped (it is not "
-            f"ours; {self.completed} of {n} programs completed)"
+            f"({answer}) after program {self.number(k - 1)} ended: another sender is driving "
+            f"the robot, so program {self.number(k)} was not sent and that program was not "
+            f"stopped (it is not ours; {self.offset + self.completed} of {self.total} programs "
+            "completed)"
         )
 
     def query(self, command: str) -> str:
@@ -456,22 +470,21 @@ class _Run:
 
     def safety_error(self, k: int, what: str, answer: str) -> RobotError:
         self.hands_off = True
-        n = len(self.data)
         if not self.sent:
             return RobotError(
                 f"the robot is not ready to draw: {what} ({answer}); clear it on the teach "
                 "pendant, then send again"
             )
         return RobotError(
-            f"{what} at program {k + 1}/{n} ({answer}): the robot will not resume by itself; "
-            f"clear it on the teach pendant and send again ({self.completed} of {n} programs "
-            "completed)"
+            f"{what} at program {self.number(k)} ({answer}): the robot will not resume by "
+            f"itself; clear it on the teach pendant and send again "
+            f"({self.offset + self.completed} of {self.total} programs completed)"
         )
 
     def check_exception(self, k: int, secondary: Secondary) -> None:
         if secondary.exception is not None:
             raise RobotError(
-                f"the controller aborted program {k + 1}/{len(self.data)} with a runtime error "
+                f"the controller aborted program {self.number(k)} with a runtime error "
                 f"at {secondary.exception}"
             )
 
@@ -484,12 +497,12 @@ class _Run:
             # not the arm's power: the connection the program went over is gone
             return (
                 f"the connection to {secondary.where} was closed after program "
-                f"{k + 1}/{len(self.data)} was sent, and the program did not start within "
+                f"{self.number(k)} was sent, and the program did not start within "
                 f"{self.options.start_timeout:g} s ({answer}; {mode}): check the network and the "
                 "controller's log on the teach pendant"
             )
         return (
-            f"the controller did not start program {k + 1}/{len(self.data)} within "
+            f"the controller did not start program {self.number(k)} within "
             f"{self.options.start_timeout:g} s ({answer}; {mode}): check that the arm is powered "
             "on with its brakes released and, on e-Series, in Remote Control, and read the log "
             "on the teach pendant"
@@ -500,6 +513,10 @@ class _Run:
             self.last_pose = (k, secondary.tcp)
             if self.on_pose is not None:
                 self.on_pose(k, secondary.tcp)
+
+    def number(self, k: int) -> str:
+        """Program ``k`` of this send as the messages name it: ``3/9`` in the whole drawing."""
+        return f"{self.offset + k + 1}/{self.total}"
 
     def progress(self, k: int, in_current: float) -> None:
         if self.on_progress is None:
