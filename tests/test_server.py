@@ -136,3 +136,51 @@ def test_serve_refuses_an_empty_host_and_no_jobs(tmp_path: Path) -> None:
             env={**os.environ, "XDG_DATA_HOME": str(tmp_path)},
         )
         usage_error_line(done.returncode, done.stderr.decode())
+
+
+def test_an_empty_token_is_refused_and_loopback_keeps_its_host_check(tmp_path: Path) -> None:
+    from fastapi.testclient import TestClient
+
+    from chitrakar.web import create_app
+
+    # an empty token turned authentication off, and with it the loopback Host check
+    for blank in ("", "  "):
+        with pytest.raises(ParameterError, match="must not be empty or blank"):
+            open_server(StudioOptions("127.0.0.1", 0, tmp_path / "data", token=blank))
+        with pytest.raises(ParameterError, match="must not be empty or blank"):
+            create_app(tmp_path / "app", token=blank)
+    # bound to loopback with a token: a page of another name (DNS rebinding) is refused
+    # even with the right token, and the loopback names are served
+    bound = open_server(StudioOptions("127.0.0.1", 0, tmp_path / "data", token="tok"))
+    try:
+        app = bound.server.config.app
+        good = {"Authorization": "Bearer tok"}
+        with TestClient(app, base_url="http://rebound.example") as rebound:
+            refused = rebound.post("/api/jobs", headers=good)
+            assert refused.status_code == 403 and "127.0.0.1" in refused.json()["detail"]
+            assert rebound.get("/api/info", headers=good).status_code == 403
+        with TestClient(app, base_url=f"http://localhost:{bound.port}") as local:
+            assert local.get("/api/info", headers=good).status_code == 200
+            assert local.get("/api/info").status_code == 401  # and the token still counts
+    finally:
+        bound.sock.close()
+    # not loopback: other names are served, with the token
+    remote = create_app(tmp_path / "remote", token="tok", local_only=False)
+    with TestClient(remote, base_url="http://studio.example") as client:
+        assert client.get("/api/info", headers={"Authorization": "Bearer tok"}).status_code == 200
+
+
+@pytest.mark.subprocess
+def test_serve_refuses_an_empty_token(tmp_path: Path) -> None:
+    for token in ("", " "):
+        # a subprocess: a server that starts (as it did) must not hold up the tests
+        try:
+            done = subprocess.run(
+                [sys.executable, "-m", "chitrakar", "serve", "--port", "0", "--token", token],
+                capture_output=True,
+                timeout=30,
+                env={**os.environ, "XDG_DATA_HOME": str(tmp_path)},
+            )
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"serve --token {token!r} started a server")
+        assert "--token" in usage_error_line(done.returncode, done.stderr.decode())

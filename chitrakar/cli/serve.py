@@ -38,6 +38,7 @@ from ._common import _config_option, _not_empty, _Path, _verbosity, _warm_kernel
     "--token",
     envvar="CHITRAKAR_TOKEN",
     default=None,
+    callback=_not_empty,
     help="Access token for /api [default: made up and printed for a non-local --host].",
 )
 @click.option(

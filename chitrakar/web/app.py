@@ -33,7 +33,7 @@ from ..errors import (
 from ..machine.config import load_config
 from ..photo.camera import parse_camera
 from . import jobs
-from .guard import Guard
+from .guard import Guard, check_token
 from .jobs import Busy, Conflict, NotFound
 from .robot import PlanCache, RobotSender
 from .routes import camera, page, robot, variants
@@ -66,6 +66,7 @@ def create_app(
     camera: str | None = None,
     max_jobs: int | None = None,
     robot_poll_interval: float = 0.2,
+    local_only: bool | None = None,
 ) -> FastAPI:
     """The Chitrakar Studio application.
 
@@ -78,22 +79,28 @@ def create_app(
         Drawing configuration overriding the packaged one
         (:func:`chitrakar.machine.config.load_config`); ``[robot] host`` enables "Send to robot".
     token : str, optional
-        Required on every ``/api`` request when given. Without one the app answers only
-        requests addressed to a loopback name.
+        Required on every ``/api`` request when given (never empty or blank). Without one the
+        app answers only requests addressed to a loopback name.
     camera : str, optional
         A camera (:func:`chitrakar.photo.camera.parse_camera`); enables "Take photo".
     max_jobs : int, optional
         Jobs that may run at once (default: one per core).
     robot_poll_interval : float
         Seconds between the sender's status polls of the controller.
+    local_only : bool, optional
+        Answer only requests addressed to a loopback name, token or not (a server bound to
+        loopback: DNS rebinding); default: when there is no token.
 
     Raises
     ------
+    ParameterError
+        An empty or blank ``token``.
     ConfigError
         The configuration file is missing or wrong (found now, not at the first drawing).
     CameraError
         The camera specification is malformed.
     """
+    check_token(token)
     config = load_config(config_path)
     studio = Studio(
         config=config,
@@ -123,7 +130,7 @@ def create_app(
     app.state.studio = studio
     app.state.store = studio.store
     app.state.robot = studio.robot
-    app.add_middleware(Guard, token=token)
+    app.add_middleware(Guard, token=token, local_only=local_only)
     app.add_exception_handler(ChitrakarError, _library_error)  # type: ignore[arg-type]
     app.add_exception_handler(RequestValidationError, _bad_request)  # type: ignore[arg-type]
     app.mount("/static", page.PageFiles(directory=page.STATIC), name="static")

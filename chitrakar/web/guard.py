@@ -1,8 +1,9 @@
 """The Studio's guard, in front of every route (pure ASGI): Host, token, origin and body checks,
 and the security headers.
 
-Without a token the app answers only requests addressed to a loopback name (127.0.0.1,
-localhost, ::1), which defeats DNS rebinding; with a token every ``/api`` request must carry it
+A server bound to loopback (and any app without a token) answers only requests addressed to a
+loopback name (127.0.0.1, localhost, ::1), which defeats DNS rebinding, token or not; with a
+token (never an empty one) every ``/api`` request must carry it
 (``Authorization: Bearer`` or ``?token=`` for EventSource and links); requests that change
 something must come from the page's own origin when a browser sends them; bodies are limited
 (photos to 25 MiB, refused with 413 before they are read when the length is announced, and as
@@ -22,6 +23,7 @@ from fastapi.responses import JSONResponse
 from starlette.datastructures import Headers, MutableHeaders
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from ..errors import ParameterError
 from .jobs import MAX_UPLOAD_BYTES
 
 #: Bodies other than photo uploads (JSON commands) are small.
@@ -65,6 +67,21 @@ def _is_loopback(name: str) -> bool:
         return False
 
 
+def check_token(token: str | None) -> str | None:
+    """``token``, unless it is empty or blank (which would let every request in).
+
+    Raises
+    ------
+    ParameterError
+        An empty or blank token.
+    """
+    if token is not None and not token.strip():
+        raise ParameterError(
+            "the access token must not be empty or blank (it would let every request in)"
+        )
+    return token
+
+
 def too_large(limit: int | None = None) -> HTTPException:
     """413 for a body over ``limit`` bytes: the photo upload's limit (None), or another's."""
     if limit is None or limit > MAX_BODY_BYTES:
@@ -75,11 +92,19 @@ def too_large(limit: int | None = None) -> HTTPException:
 
 
 class Guard:
-    """Host, token, origin and body-size checks, and security headers (pure ASGI)."""
+    """Host, token, origin and body-size checks, and security headers (pure ASGI).
 
-    def __init__(self, app: ASGIApp, *, token: str | None) -> None:
+    ``local_only`` (default: when there is no token) answers only requests addressed to a
+    loopback name, whatever the token; an empty or blank ``token`` is refused
+    (:func:`check_token`).
+    """
+
+    def __init__(
+        self, app: ASGIApp, *, token: str | None, local_only: bool | None = None
+    ) -> None:
         self.app = app
-        self.token = token
+        self.token = check_token(token)
+        self.local_only = token is None if local_only is None else local_only
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -105,7 +130,7 @@ class Guard:
         return MAX_BODY_BYTES
 
     def _check(self, scope: Scope, headers: Headers) -> tuple[int, str] | None:
-        if self.token is None and not _loopback_name(headers.get("host", "")):
+        if self.local_only and not _loopback_name(headers.get("host", "")):
             return 403, (
                 "this server answers only on 127.0.0.1 / localhost; to use it from other "
                 "machines, start it with --host and use the address with the token it prints"

@@ -22,7 +22,7 @@ from uvicorn.protocols.http.h11_impl import H11Protocol
 
 from ..errors import ChitrakarError, ParameterError
 from .app import create_app
-from .guard import is_local_host
+from .guard import check_token, is_local_host
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8000
@@ -82,8 +82,14 @@ def default_data_dir() -> Path:
 
 
 def access_token(host: str, token: str | None) -> str | None:
-    """The token to require: the one given, else a fresh one unless ``host`` is loopback."""
-    if token is None and not is_local_host(host):
+    """The token to require: the one given, else a fresh one unless ``host`` is loopback.
+
+    Raises
+    ------
+    ParameterError
+        An empty or blank ``token`` (it would let every request in).
+    """
+    if check_token(token) is None and not is_local_host(host):
         return secrets.token_urlsafe(24)
     return token
 
@@ -161,7 +167,7 @@ def open_server(options: StudioOptions, *, log_level: str = "warning") -> BoundS
     ChitrakarError
         The address cannot be bound (in use, not this machine's).
     ParameterError
-        ``port`` outside 0..65535.
+        ``port`` outside 0..65535, or an empty or blank token.
     ConfigError, CameraError
         As for :func:`chitrakar.web.create_app`.
     """
@@ -184,6 +190,8 @@ def open_server(options: StudioOptions, *, log_level: str = "warning") -> BoundS
             token=token,
             camera=options.camera,
             max_jobs=options.max_jobs,
+            # bound to loopback: only loopback names, token or not (DNS rebinding)
+            local_only=is_local_host(host),
         )
     except BaseException:
         sock.close()
