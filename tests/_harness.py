@@ -306,6 +306,36 @@ def make_variant_folder(out: Path, files: list[str]) -> None:
     (out / "variants.json").write_text(json.dumps(doc))
 
 
+def finished_job(data: Path, n: int, *, variants: int = 2, chosen: int | None = None) -> str:
+    """A finished Studio job made without the pipeline (its id): the 64 px photo of
+    :func:`write_job`, ``variants`` small curves (wobbly rings, each with its own vertex count,
+    so each plans differently), their ``variants.json``, and ``chosen/`` if ``chosen``."""
+    from chitrakar.output.variants_file import pick_variant
+
+    doc = job_doc(f"{n:032x}", state="done", stage="done", error=None, error_type=None)
+    job_id = write_job(data, n, {**doc, "done": variants, "total": variants})
+    folder = data / "jobs" / job_id
+    records = []
+    for k in range(1, variants + 1):
+        name = f"variant-{k:02d}"
+        (folder / name).mkdir()
+        ring = wobbly_ring(300 + 20 * k, 64)
+        curve = {"format": "chitrakar-curve", "version": 1, "width": 64, "height": 64}
+        curve |= {"seed": k, "source_box": [0, 0, 64, 64], "vertices": ring.tolist()}
+        (folder / name / "curve.json").write_text(json.dumps(curve))
+        (folder / name / "curve.svg").write_text('<svg xmlns="http://www.w3.org/2000/svg"/>')
+        files = [f"{name}/curve.json", f"{name}/curve.svg"]
+        records.append(
+            {"index": k, "seed": k, "length_px": 1.0, "points": len(ring), "score": None}
+            | {"dir": name, "files": files}
+        )
+    variants_doc = {"format": "chitrakar-variants", "chosen": None, "variants": records}
+    (folder / "variants.json").write_text(json.dumps(variants_doc))
+    if chosen is not None:
+        pick_variant(folder, chosen)
+    return job_id
+
+
 def fails(spec: str, **kw: Any) -> CameraError:
     with pytest.raises(CameraError) as info:
         camera.grab_frame(spec, **kw)

@@ -8,6 +8,7 @@ import json
 import logging
 import os
 import sys
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,7 @@ from _harness import (
     children,
     chitrakar_process,
     cpu_seconds,
+    finished_job,
     job_doc,
     process_ended,
     wait_until,
@@ -188,3 +190,76 @@ def test_the_job_queue_is_bounded(tmp_path: Path, astronaut: np.ndarray) -> None
         assert post().status_code == 201  # waits for the worker
         refused = post()
         assert refused.status_code == 503 and "waiting already" in refused.json()["detail"]
+
+
+def studio_client(data: Path) -> Any:
+    from fastapi.testclient import TestClient
+
+    from chitrakar.web import create_app
+
+    return TestClient(create_app(data), base_url="http://127.0.0.1")
+
+
+def test_a_late_framed_photo_does_not_make_a_deleted_job_again(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from chitrakar.web import framed
+
+    job = finished_job(tmp_path, 1)
+    folder = tmp_path / "jobs" / job
+    reading, go = threading.Event(), threading.Event()
+    load = framed.capture.load_image
+
+    def slow_load(*args: Any, **kwargs: Any) -> Any:  # the photo read, the crop not written
+        photo = load(*args, **kwargs)
+        reading.set()
+        go.wait(10)
+        return photo
+
+    monkeypatch.setattr(framed.capture, "load_image", slow_load)
+    answers: list[Any] = []
+    with studio_client(tmp_path) as client:
+        shown = threading.Thread(
+            target=lambda: answers.append(client.get(f"/api/jobs/{job}/framed.jpg"))
+        )
+        shown.start()
+        wait_until(reading.is_set, 10, "the framed photo to be made")
+        assert client.delete(f"/api/jobs/{job}").status_code == 200
+        go.set()
+        shown.join(10)
+        assert answers[0].status_code == 404, answers[0].status_code
+    # it wrote framed.jpg, the face crop, into a folder of the deleted job made again
+    assert not folder.exists() and sorted(p.name for p in (tmp_path / "jobs").iterdir()) == []
+
+
+def test_a_late_job_record_does_not_make_a_deleted_job_again(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from chitrakar.web import store as store_module
+    from chitrakar.web.store import JobStore
+
+    job = finished_job(tmp_path, 1)
+    store = JobStore(tmp_path)
+    writing, go = threading.Event(), threading.Event()
+    write = store_module.atomic_write
+
+    def slow_write(path: Path, *args: Any) -> Any:  # job.json read, not yet written
+        if path.name == "job.json":
+            writing.set()
+            go.wait(10)
+        return write(path, *args)
+
+    monkeypatch.setattr(store_module, "atomic_write", slow_write)
+    late = threading.Thread(target=lambda: store.update(job, stage="late"))
+    late.start()
+    wait_until(writing.is_set, 10, "the record to be written")
+    deleting = threading.Thread(target=store.delete, args=(job,))
+    deleting.start()
+    deleted = getattr(store, "_deleted", set())  # its tombstone, when there is one
+    wait_until(lambda: job in deleted or not deleting.is_alive(), 10, "the delete to begin")
+    go.set()
+    late.join(10)
+    deleting.join(10)
+    store.close()
+    assert not (tmp_path / "jobs" / job).exists()
+    assert [p.name for p in (tmp_path / "jobs").iterdir()] == []

@@ -460,7 +460,8 @@ def test_info_without_camera_or_robot(client: TestClient) -> None:
     assert info["defaults"]["points"] == 10_000 and info["defaults"]["variants"] == 6
     assert 10_000 in info["choices"]["points"]
     assert client.post("/api/camera/capture").status_code == 404
-    response = client.post("/api/robot/send", json={"job": "0" * 32, "confirm": True})
+    body = {"job": "0" * 32, "variant": 1, "plan": "0" * 16, "confirm": True}
+    response = client.post("/api/robot/send", json=body)
     assert response.status_code == 409 and "no robot is configured" in response.json()["detail"]
 
 

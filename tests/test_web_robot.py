@@ -4,11 +4,13 @@ when the server shuts down."""
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
-from _harness import LOCAL, copy_of, wait_until
+from _harness import LOCAL, copy_of, finished_job, wait_until
 from fake_ur import FakeUR
 from fastapi.testclient import TestClient
 
@@ -38,6 +40,13 @@ def wait_first_program(fake: FakeUR, timeout: float = 5.0) -> None:
     wait_until(fake.program_arrived.is_set, timeout, "the first program at the robot")
 
 
+def send(client: TestClient, job: str, variant: int, **extra: Any) -> Any:
+    """``POST /api/robot/send`` as the page sends it: the variant shown and its plan's digest."""
+    digest = client.get(f"/api/jobs/{job}/variants/{variant}/plan").json().get("digest")
+    body = {"job": job, "variant": variant, "plan": digest, "confirm": True, **extra}
+    return client.post("/api/robot/send", json=body)
+
+
 @pytest.mark.slow
 def test_pause_play_and_resume_on_the_robot(
     data_dir: Path, chosen_job: str, tmp_path: Path, make_fake_ur: Any
@@ -51,7 +60,7 @@ def test_pause_play_and_resume_on_the_robot(
         app = create_app(data, config_path=config, robot_poll_interval=0.01)
         with TestClient(app, base_url=LOCAL) as robot:
             assert robot.post("/api/robot/pause").status_code == 409  # nothing drawn yet
-            robot.post("/api/robot/send", json={"job": chosen_job, "confirm": True})
+            send(robot, chosen_job, 2)
             wait_until(lambda: len(fake.programs) >= 2, 5, "the second program at the robot")
             assert robot.post("/api/robot/pause").status_code == 200
             wait_until(lambda: robot.get("/api/robot").json()["paused"], 5, "the Studio paused")
@@ -67,7 +76,7 @@ def test_pause_play_and_resume_on_the_robot(
             assert saved["status"] == "stopped" and saved["acknowledged"] == stopped["move"] > 0
             fake.program_polls = {}
             sent_before = len(fake.programs)
-            robot.post("/api/robot/send", json={"job": chosen_job, "confirm": True, "resume": True})
+            send(robot, chosen_job, 2, resume=True)
             done = wait_robot(robot, {"done", "error"})
             assert done["state"] == "done" and done["resumed"] is True, done
             resumed = fake.programs[sent_before].decode()
@@ -87,9 +96,9 @@ def test_send_to_a_fake_robot(
         with TestClient(app, base_url=LOCAL) as robot:
             info = robot.get("/api/info").json()
             assert info["robot"] == {"configured": True, "host": "127.0.0.1"}
-            refused = robot.post("/api/robot/send", json={"job": chosen_job})
+            refused = send(robot, chosen_job, 2, confirm=False)
             assert refused.status_code == 422 and "confirm" in refused.json()["detail"]
-            status = robot.post("/api/robot/send", json={"job": chosen_job, "confirm": True})
+            status = send(robot, chosen_job, 2)
             assert status.status_code == 200, status.text
             assert status.json()["variant"] == 2
             done = wait_robot(robot, {"done", "error", "stopped"})
@@ -111,9 +120,9 @@ def test_stop_stops_the_robot(
         config = write_config(tmp_path / "robot.toml", fake)
         app = create_app(copy_of(data_dir, tmp_path), config_path=config, robot_poll_interval=0.01)
         with TestClient(app, base_url=LOCAL) as robot:
-            robot.post("/api/robot/send", json={"job": chosen_job, "confirm": True})
+            send(robot, chosen_job, 2)
             wait_first_program(fake)
-            busy = robot.post("/api/robot/send", json={"job": chosen_job, "confirm": True})
+            busy = send(robot, chosen_job, 2)
             assert busy.status_code == 409 and "already drawing" in busy.json()["detail"]
             assert robot.post("/api/robot/stop").json()["state"] in ("stopping", "stopped")
             status = wait_robot(robot, {"stopped", "error", "done"})
@@ -134,8 +143,160 @@ def test_shutdown_stops_a_drawing(
         config = write_config(tmp_path / "robot.toml", fake)
         app = create_app(copy_of(data_dir, tmp_path), config_path=config, robot_poll_interval=0.01)
         with TestClient(app, base_url=LOCAL) as robot:
-            robot.post("/api/robot/send", json={"job": chosen_job, "confirm": True})
+            send(robot, chosen_job, 2)
             wait_first_program(fake)
         assert "stop" in fake.commands  # the server went away: the robot must not draw on
     finally:
         fake.close()
+
+
+# hostile inputs (from the hostile passes)
+
+
+@pytest.fixture
+def drawn(tmp_path: Path, make_fake_ur: Any) -> Iterator[tuple[TestClient, FakeUR, str, Path]]:
+    """A Studio with a fake robot whose first program runs until stopped, and a finished job
+    (two variants, the first chosen) made without the pipeline."""
+    fake = make_fake_ur(run_polls=2, program_polls={0: 10**9})
+    config = write_config(tmp_path / "robot.toml", fake)
+    data = tmp_path / "data"
+    job = finished_job(data, 1, chosen=1)
+    app = create_app(data, config_path=config, robot_poll_interval=0.01)
+    with TestClient(app, base_url=LOCAL) as client:
+        yield client, fake, job, data / "jobs" / job
+        client.post("/api/robot/stop")
+        wait_robot(client, {"idle", "stopped", "error", "done"})
+
+
+def test_send_draws_the_variant_the_confirmation_named(
+    drawn: tuple[TestClient, FakeUR, str, Path],
+) -> None:
+    client, fake, job, _ = drawn
+    # tab A shows variant 1, chosen, and its plan; tab B chooses variant 2 meanwhile
+    shown = client.get(f"/api/jobs/{job}/variants/1/plan").json()["digest"]
+    other = client.get(f"/api/jobs/{job}/variants/2/plan").json()["digest"]
+    assert shown != other
+    assert client.post(f"/api/jobs/{job}/choose", json={"variant": 2}).status_code == 200
+    body = {"job": job, "variant": 1, "plan": shown, "confirm": True}
+    refused = client.post("/api/robot/send", json=body)
+    assert refused.status_code == 409, refused.text
+    assert "variant 1 is no longer the chosen one (variant 2 is" in refused.json()["detail"]
+    # the chosen variant, but not the plan that was shown
+    refused = client.post("/api/robot/send", json={**body, "variant": 2})
+    assert refused.status_code == 409 and "plan" in refused.json()["detail"]
+    # a page that names nothing is refused too
+    missing = client.post("/api/robot/send", json={"job": job, "confirm": True})
+    assert missing.status_code == 422
+    assert fake.programs == [] and client.get("/api/robot").json()["state"] == "idle"
+    started = client.post("/api/robot/send", json={**body, "variant": 2, "plan": other})
+    assert started.status_code == 200 and started.json()["variant"] == 2
+    wait_first_program(fake)
+    sent = client.get(f"/api/jobs/{job}/variants/2/download/urscript").text
+    assert fake.programs[0].decode() in sent  # variant 2's first program
+
+
+def test_only_json_true_confirms_a_drawing(drawn: tuple[TestClient, FakeUR, str, Path]) -> None:
+    client, fake, job, _ = drawn
+    digest = client.get(f"/api/jobs/{job}/variants/1/plan").json()["digest"]
+    body = {"job": job, "variant": 1, "plan": digest}
+    for confirm in ("yes", 1, "true", "1", None, [True]):
+        refused = client.post("/api/robot/send", json={**body, "confirm": confirm})
+        assert refused.status_code == 422, (confirm, refused.text)
+    assert client.post("/api/robot/send", json={**body, "variant": "1", "confirm": True}).is_error
+    assert client.post(f"/api/jobs/{job}/choose", json={"variant": "2"}).status_code == 422
+    assert fake.programs == [] and client.get("/api/robot").json()["state"] == "idle"
+    assert client.post("/api/robot/send", json={**body, "confirm": True}).status_code == 200
+
+
+def test_a_job_being_drawn_is_not_deleted(drawn: tuple[TestClient, FakeUR, str, Path]) -> None:
+    client, fake, job, folder = drawn
+    assert send(client, job, 1).status_code == 200
+    wait_first_program(fake)
+    refused = client.delete(f"/api/jobs/{job}")
+    assert refused.status_code == 409
+    assert f"the robot is drawing variant 1 of job {job[:8]}" in refused.json()["detail"]
+    assert (folder / "photo.png").is_file()
+    client.post("/api/robot/stop")
+    assert wait_robot(client, {"stopped", "error", "done"})["state"] == "stopped"
+    assert client.delete(f"/api/jobs/{job}").status_code == 200
+    assert not folder.exists()
+
+
+def test_a_delete_while_a_send_plans_wins(
+    drawn: tuple[TestClient, FakeUR, str, Path],
+) -> None:
+    client, fake, job, folder = drawn
+    digest = client.get(f"/api/jobs/{job}/variants/1/plan").json().get("digest")
+    studio = client.app.state.studio  # type: ignore[attr-defined]
+    planning, go = threading.Event(), threading.Event()
+    plan = studio.planned
+
+    def slow_plan(*args: Any, **kwargs: Any) -> Any:  # the send is planning when it comes
+        planning.set()
+        go.wait(10)
+        return plan(*args, **kwargs)
+
+    studio.planned = slow_plan
+    answers: list[Any] = []
+    body = {"job": job, "variant": 1, "plan": digest, "confirm": True}
+    sender = threading.Thread(
+        target=lambda: answers.append(client.post("/api/robot/send", json=body))
+    )
+    sender.start()
+    wait_until(planning.is_set, 10, "the send to plan")
+    deleted = client.delete(f"/api/jobs/{job}")
+    go.set()
+    sender.join(10)
+    # deleted while the send planned (it drew the deleted job): the delete is taken, and the
+    # send then finds no job; nothing is drawn, and nothing makes the folder again
+    assert deleted.status_code == 200
+    assert answers[0].status_code == 404, answers[0].text
+    assert client.get("/api/robot").json()["state"] == "idle" and fake.programs == []
+    assert not folder.exists()
+
+
+def test_a_delete_as_a_drawing_starts_waits_for_it(
+    drawn: tuple[TestClient, FakeUR, str, Path],
+) -> None:
+    client, fake, job, folder = drawn
+    studio = client.app.state.studio  # type: ignore[attr-defined]
+    starting, go = threading.Event(), threading.Event()
+    start = studio.robot.start
+
+    def slow_start(*args: Any, **kwargs: Any) -> Any:  # planned and checked, not yet started
+        starting.set()
+        go.wait(10)
+        return start(*args, **kwargs)
+
+    studio.robot.start = slow_start
+    lock, asked = getattr(studio, "_drawing_lock", threading.Lock()), threading.Event()
+
+    class Watched:  # the Studio's lock, saying when it is asked for while held (the delete)
+        def __enter__(self) -> None:
+            if lock.locked():
+                asked.set()
+            lock.acquire()
+
+        def __exit__(self, *exc: object) -> None:
+            lock.release()
+
+    studio._drawing_lock = Watched()
+    answers: dict[str, Any] = {}
+    sender = threading.Thread(target=lambda: answers.update(sent=send(client, job, 1)))
+    deleter = threading.Thread(
+        target=lambda: answers.update(deleted=client.delete(f"/api/jobs/{job}"))
+    )
+    sender.start()
+    wait_until(starting.is_set, 10, "the send to start the drawing")
+    deleter.start()
+    wait_until(lambda: asked.is_set() or not deleter.is_alive(), 10, "the delete to be asked")
+    go.set()
+    sender.join(10)
+    deleter.join(10)
+    # the delete came while the drawing started (it answered 200, and the robot drew the
+    # deleted job): it waits for the start, and is refused naming what is drawn
+    assert answers["sent"].status_code == 200
+    assert answers["deleted"].status_code == 409, answers["deleted"].text
+    assert "drawing variant 1" in answers["deleted"].json()["detail"]
+    assert (folder / "variants.json").is_file()
+    wait_first_program(fake)  # of the job that is still there

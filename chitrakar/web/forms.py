@@ -14,6 +14,8 @@ from .jobs import JobParams, label
 
 
 class ChooseRequest(BaseModel):
+    model_config = ConfigDict(strict=True)  # JSON's own types only: no "2" for 2
+
     variant: int
 
 
@@ -31,7 +33,15 @@ class DrawingSetup(BaseModel):
 
 
 class SendRequest(BaseModel):
+    """``POST /api/robot/send``: the job and the variant the confirmation named, the digest of
+    the plan it showed (:attr:`~chitrakar.web.robot.PlannedDrawing.digest`), and ``confirm``:
+    only JSON ``true`` confirms (strict: not ``"yes"``, not ``1``)."""
+
+    model_config = ConfigDict(strict=True)
+
     job: str
+    variant: int
+    plan: str
     confirm: bool = False
     resume: bool = False  # go on from the last acknowledged vertex of a stopped drawing
 

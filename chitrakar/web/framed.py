@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
-from .._fileio import atomic_write
 from ..output.export import read_curve
 from ..photo import capture
 
@@ -15,8 +15,9 @@ from ..photo import capture
 FRAMED_SIZE = 1200
 
 
-def write_framed_photo(photo: Path, curve_json: Path, target: Path) -> None:
-    """Write ``photo`` cropped to the curve's ``source_box`` as the JPEG ``target``.
+def framed_jpeg(photo: Path, curve_json: Path) -> bytes:
+    """``photo`` cropped to the curve's ``source_box``, as a JPEG (the store writes it as
+    ``framed.jpg``, unless the job was deleted meanwhile).
 
     The photo is read with :func:`chitrakar.photo.capture.load_image` (EXIF, transparency and
     all), as the portrait read it, at most :data:`FRAMED_SIZE` px on its long side.
@@ -26,4 +27,6 @@ def write_framed_photo(photo: Path, curve_json: Path, target: Path) -> None:
         str(photo), max_size=FRAMED_SIZE, crop=(box[0], box[1], box[2], box[3])
     )
     image = Image.fromarray(np.round(framed.rgb * 255).astype(np.uint8))
-    atomic_write(target, lambda f: image.save(f, format="JPEG", quality=88))
+    out = io.BytesIO()
+    image.save(out, format="JPEG", quality=88)
+    return out.getvalue()

@@ -99,9 +99,7 @@ class Guard:
     (:func:`check_token`).
     """
 
-    def __init__(
-        self, app: ASGIApp, *, token: str | None, local_only: bool | None = None
-    ) -> None:
+    def __init__(self, app: ASGIApp, *, token: str | None, local_only: bool | None = None) -> None:
         self.app = app
         self.token = check_token(token)
         self.local_only = token is None if local_only is None else local_only

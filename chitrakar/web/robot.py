@@ -11,6 +11,8 @@ unattended by the server that started it), lifting the pen where it stands.
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import math
 import threading
 import time
@@ -73,6 +75,17 @@ class PlannedDrawing:
         scale = self.job.placement.scale * 1000.0
         return round(self.width_px * scale, 1), round(self.height_px * scale, 1)
 
+    @functools.cached_property
+    def digest(self) -> str:
+        """What was planned, in 16 hex digits: of the robot's programs (what it is sent), or
+        of the planned path and times when there are none. ``Send to robot`` must name it."""
+        if self.job.programs:
+            return hashlib.sha256(self.job.script.encode()).hexdigest()[:16]
+        plan = self.job.plan
+        path = np.ascontiguousarray(plan.path, dtype=np.float64).tobytes()
+        times = np.ascontiguousarray(plan.times, dtype=np.float64).tobytes()
+        return hashlib.sha256(path + times).hexdigest()[:16]
+
     def summary(self) -> dict[str, Any]:
         """The time estimate and sizes (:meth:`DrawingJob.summary` plus the page's needs)."""
         out = {k: _plain(v) for k, v in self.job.summary().items()}
@@ -86,6 +99,7 @@ class PlannedDrawing:
             sheet_mm=[round(sheet.width * 1000, 1), round(sheet.height * 1000, 1)],
             reach_error=self.reach_error,
             robot_ok=self.reach_error is None,
+            digest=self.digest,
         )
         return out
 
@@ -323,6 +337,13 @@ class RobotSender:
 
     def _active(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
+
+    def drawing(self, job_id: str) -> int | None:
+        """The variant of job ``job_id`` being drawn (or stopped) now, None if none is."""
+        with self._lock:
+            if self._active() and self._status.get("job") == job_id:
+                return int(self._status["variant"])
+        return None
 
     def stop(self) -> dict[str, Any]:
         """Ask the drawing under way to stop (the dashboard ``stop``, then the pen lifted

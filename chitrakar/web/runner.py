@@ -23,6 +23,7 @@ from multiprocessing.process import BaseProcess
 from pathlib import Path
 from typing import Any, Protocol
 
+from ..errors import ChitrakarError
 from ..params import PortraitParams
 from .jobs import run_job
 
@@ -125,6 +126,12 @@ class JobRunner:
     def _run(self, job_id: str, params: PortraitParams) -> None:
         try:
             self._execute(job_id, params)
+        except ChitrakarError as exc:
+            # the server's own trouble in words (a full disk: OutputError), not a bug
+            try:
+                self._book.fail(job_id, str(exc), type(exc).__name__, finished=now())
+            except Exception:
+                traceback.print_exc()
         except Exception as exc:
             # never leave a job "running" with nobody watching it (disk full, no processes)
             traceback.print_exc()

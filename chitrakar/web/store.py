@@ -29,6 +29,7 @@ import math
 import os
 import re
 import shutil
+import stat
 import threading
 import uuid
 import weakref
@@ -36,12 +37,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .._fileio import atomic_write
-from ..errors import ChitrakarError, InputImageError, ParameterError
+from .._fileio import atomic_write, check_writable_dir
+from ..errors import ChitrakarError, InputImageError, OutputError, ParameterError
 from ..output.score import likeness_meaning
 from ..output.variants_file import read_variants, variant_likeness, variant_ranked_by
 from ..params import STUDIO_MAX_VARIANTS, PortraitParams
-from .framed import write_framed_photo
+from .framed import framed_jpeg
 from .jobs import (
     HINTS,
     MEDIA_TYPES,
@@ -65,6 +66,8 @@ MAX_QUEUED = 32
 #: The photo a job stores, as :meth:`JobStore.create` names it.
 PHOTO_NAME = re.compile(r"photo\.(" + "|".join(MEDIA_TYPES) + ")")
 STATES = frozenset({"queued", "running", "done", "error"})
+#: How long a cancel waits for the job's runner to record how it ended (s).
+CANCEL_WAIT_S = 30.0
 log = logging.getLogger("chitrakar.web")
 
 
@@ -102,8 +105,15 @@ class JobStore:
 
         self.size_mm = size_mm
         self.root = Path(data_dir).expanduser() / "jobs"
-        # photos of people: readable by their owner only (an existing folder keeps its mode)
-        self.root.mkdir(mode=0o700, parents=True, exist_ok=True)
+        try:
+            # photos of people: readable by their owner only (an existing folder keeps its mode)
+            self.root.mkdir(mode=0o700, parents=True, exist_ok=True)
+        except OSError as exc:  # read-only, no permission, part of the path a file
+            raise OutputError(
+                f"cannot make the Studio's data folder {self.root}: {exc.strerror or exc}"
+            ) from None
+        check_writable_dir(self.root)  # one that exists, read-only or full
+        self._real_root = self.root.resolve()
         # one server per data folder: a second one would take the first one's running jobs
         # for interrupted ones, and both would write their job.json files
         fd = hold_lock(
@@ -113,7 +123,10 @@ class JobStore:
         )
         self._unlock = weakref.finalize(self, os.close, fd)
         self._lock = threading.Lock()  # guards the records, briefly; never held during I/O
-        self._write_lock = threading.Lock()  # one job.json write at a time
+        self._changed = threading.Condition(self._lock)  # a record changed (cancel waits on it)
+        # one write into a job folder at a time, and none once its delete has begun
+        self._write_lock = threading.Lock()
+        self._deleted: set[str] = set()  # tombstones: late writers must not re-create these
         self._choose_lock = threading.Lock()  # pick_variant reads, then rewrites variants.json
         self._jobs: dict[str, _Record] = {}
         if max_jobs is not None and max_jobs < 1:
@@ -126,12 +139,23 @@ class JobStore:
     # -- reading --------------------------------------------------------------------------------
 
     def _load(self) -> None:
-        for left in self.root.glob(f"*{_DELETED}"):
-            shutil.rmtree(left, ignore_errors=True)  # a delete cut short: finish it
-        for folder in sorted(self.root.iterdir()):
-            if not (JOB_ID.fullmatch(folder.name) and (folder / "job.json").is_file()):
-                continue
+        try:
+            for left in self.root.glob(f"*{_DELETED}"):
+                shutil.rmtree(left, ignore_errors=True)  # a delete cut short: finish it
+            folders = sorted(self.root.iterdir())
+        except OSError as exc:
+            raise OutputError(f"cannot read {self.root}: {exc.strerror or exc}") from None
+        for folder in folders:
+            if not JOB_ID.fullmatch(folder.name):
+                continue  # not a job's folder (the server makes every name)
             path = folder / "job.json"
+            if folder.is_symlink() or not folder.is_dir():
+                log.warning("skipping job %s: %s is not a folder of its own", folder.name, folder)
+                continue
+            if path.is_symlink() or not path.is_file():
+                what = "missing" if not path.exists() else "not a regular file"
+                log.warning("skipping job %s: %s is %s", folder.name, path, what)
+                continue
             try:
                 doc = json.loads(path.read_text())
             except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -204,24 +228,79 @@ class JobStore:
         """The stored photo and its media type."""
         with self._lock:
             name = str(self._record(job_id).doc["photo"])
-        path = self.root / job_id / name
         # the name was checked when the job was read; the file must still be the job's own
-        if not PHOTO_NAME.fullmatch(name) or path.is_symlink() or not path.is_file():
+        if not PHOTO_NAME.fullmatch(name):
             raise NotFound("this job's photo is missing")
+        try:
+            path = self.own_file(job_id, self.root / job_id / name)
+        except NotFound:
+            raise NotFound("this job's photo is missing") from None
         return path, MEDIA_TYPES[name.rpartition(".")[2]]
 
-    def framed_photo(self, job_id: str) -> Path:
+    def framed_photo(self, job_id: str) -> bytes:
         """The photo as the curves frame it (their ``source_box``), to show beside them: made
-        once (:func:`~chitrakar.web.framed.write_framed_photo`) and kept as ``framed.jpg`` in
-        the job's folder."""
-        target = self.root / job_id / "framed.jpg"
-        if target.is_file():
-            return target
+        once (:func:`~chitrakar.web.framed.framed_jpeg`) and kept as ``framed.jpg`` in the
+        job's folder. Read without following a link (a tampered folder's ``framed.jpg`` linking
+        elsewhere is made again), and not written once the job is deleted.
+
+        Raises
+        ------
+        NotFound
+            No such job (deleted meanwhile too), or its photo or curve is missing.
+        Conflict
+            It has no variants yet.
+        """
+        target = self.folder(job_id) / "framed.jpg"
+        kept = self._read_own(job_id, target)
+        if kept is not None:
+            return kept
         variants = self._finished(job_id)
-        first = self.variant_dir(job_id, int(variants["variants"][0]["index"]))
+        first = self.variant_file(job_id, int(variants["variants"][0]["index"]), "curve.json")
         source, _ = self.photo(job_id)
-        write_framed_photo(source, first / "curve.json", target)
-        return target
+        try:
+            data = framed_jpeg(source, first)  # the slow part, outside every lock
+        except InputImageError:
+            self.folder(job_id)  # NotFound: deleted meanwhile, its photo with it
+            raise
+        self._write_file(job_id, "framed.jpg", data)
+        return data
+
+    def own_file(self, job_id: str, path: Path) -> Path:
+        """``path`` if it is a regular file of the job's own: not a link, and inside its folder
+        once every link on the way is followed (a tampered folder could link to any file of
+        the machine, or be a link itself); raises :class:`NotFound` otherwise."""
+        if path.is_symlink() or not path.is_file():
+            raise NotFound(f"{path.name}: no such file for this job")
+        try:
+            inside = Path(os.path.realpath(path)).relative_to(self._real_root).parts
+        except ValueError:
+            inside = ()
+        if not inside or inside[0] != job_id:
+            raise NotFound(f"{path.name}: no such file for this job")
+        return path
+
+    def _read_own(self, job_id: str, path: Path) -> bytes | None:
+        """The bytes of the job's own regular file ``path`` (opened without following a link
+        at its end, its folders checked as :meth:`own_file` does), None if there is none."""
+        try:
+            self.own_file(job_id, path)
+            fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | os.O_CLOEXEC)
+        except (NotFound, OSError):
+            return None
+        with os.fdopen(fd, "rb") as handle:
+            if not stat.S_ISREG(os.fstat(handle.fileno()).st_mode):
+                return None
+            return handle.read()
+
+    def _write_file(self, job_id: str, name: str, data: bytes) -> None:
+        """Write ``data`` as the job's file ``name``, unless the job was deleted meanwhile
+        (a late writer must not make its folder again); raises :class:`NotFound` then."""
+        with self._write_lock:
+            with self._lock:
+                gone = job_id in self._deleted or job_id not in self._jobs
+            if gone:
+                raise NotFound("this job was deleted")
+            atomic_write(self.root / job_id / name, lambda f: f.write(data))
 
     def _finished(self, job_id: str) -> dict[str, Any]:
         with self._lock:
@@ -243,9 +322,14 @@ class JobStore:
 
     def variant_file(self, job_id: str, index: int, name: str) -> Path:
         """A file of variant ``index``, which must be a regular file of its own (no link)."""
-        return own_file(self.variant_dir(job_id, index) / name)
+        return self.own_file(job_id, self.variant_dir(job_id, index) / name)
+
+    def job_file(self, job_id: str, name: str) -> Path:
+        """A file of the job's folder (``contact-sheet.png``), a regular one of its own."""
+        return self.own_file(job_id, self.folder(job_id) / name)
 
     def chosen(self, job_id: str) -> int | None:
+        """The variant chosen (None: none yet); raises :class:`NotFound` for no such job."""
         with self._lock:
             variants = self._record(job_id).variants
         return None if variants is None else variants.get("chosen")
@@ -264,10 +348,7 @@ class JobStore:
         if waiting >= self.max_queued:
             raise Busy(f"{waiting} jobs are waiting already; try again when some have finished")
         job_id = uuid.uuid4().hex
-        folder = self.root / job_id
-        folder.mkdir()
         photo_file = f"photo.{suffix}"
-        atomic_write(folder / photo_file, lambda f: f.write(photo))
         doc = {
             "format": JOB_FORMAT,
             "version": 1,
@@ -287,11 +368,24 @@ class JobStore:
             "finished": None,
             "seconds": None,
         }
-        with self._lock:
-            if self.runner.closing:
-                raise Conflict("the server is shutting down")
-            self._jobs[job_id] = _Record(doc)
-        self._save(job_id)
+        folder = self.root / job_id
+        try:
+            try:
+                folder.mkdir()
+            except OSError as exc:
+                raise OutputError(f"cannot make {folder}: {exc.strerror or exc}") from None
+            atomic_write(folder / photo_file, lambda f: f.write(photo))
+            with self._lock:
+                if self.runner.closing:
+                    raise Conflict("the server is shutting down")
+                self._jobs[job_id] = _Record(doc)
+            self._save(job_id)
+        except BaseException:
+            # a refused upload (a full disk) leaves nothing behind: no record, no folder
+            with self._lock:
+                self._jobs.pop(job_id, None)
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
         portrait = params.portrait_params()
         if self.size_mm is not None:
             portrait = dataclasses.replace(portrait, size_mm=self.size_mm)
@@ -301,8 +395,10 @@ class JobStore:
     def delete(self, job_id: str) -> None:
         """Remove a job that has ended, its photo and every file made from it.
 
-        The record goes first (nothing serves it any more), then the folder is renamed out
-        of the way in one step and removed; a removal cut short is finished at the next start.
+        The record goes first (nothing serves it any more) and a tombstone stays (a late
+        writer, :meth:`_save` or :meth:`framed_photo`, writes nothing and never makes the
+        folder again); then the folder is renamed out of the way in one step, between two
+        writes, and removed; a removal cut short is finished at the next start.
 
         Raises
         ------
@@ -316,35 +412,56 @@ class JobStore:
             if record.doc["state"] not in FINAL_STATES:
                 raise Conflict("the job is still running; cancel it first")
             del self._jobs[job_id]
+            self._deleted.add(job_id)
         folder = self.root / job_id
         doomed = self.root / f"{job_id}{_DELETED}"
-        try:
-            os.rename(folder, doomed)
-        except FileNotFoundError:
-            return  # gone already
+        with self._write_lock:  # a write under way ends first; those after it see the tombstone
+            try:
+                os.rename(folder, doomed)
+            except FileNotFoundError:
+                return  # gone already
         shutil.rmtree(doomed, ignore_errors=True)
 
     def cancel(self, job_id: str) -> dict[str, Any]:
         """Stop a queued or running job (its process is ended, its worker slot freed); the
-        job stays, as an error "cancelled", with its photo. Returns the job.
+        job stays, as an error "cancelled", with its photo. Returns the job once its end is
+        recorded (within :data:`CANCEL_WAIT_S`), so that what it says is so and a delete
+        after it is taken.
 
         Raises
         ------
         NotFound
             No such job.
         Conflict
-            The job has ended already.
+            The job has ended already, is finishing (its variants are all made), or finished
+            before it could be stopped.
         """
         with self._lock:
             record = self._record(job_id)
             if record.doc["state"] in FINAL_STATES:
                 raise Conflict(f"the job has ended already ({record.doc['state']})")
+            if record.doc["state"] == "running" and record.doc.get("stage") == "finishing":
+                raise Conflict(
+                    "the job is already finishing: its variants are all made, and it is "
+                    "done in a moment"
+                )
             record.cancelled = True
             queued = record.doc["state"] == "queued"
         # a job not started yet finds itself cancelled when its worker comes free
         if not self.runner.end(job_id) and queued:
             self.fail(job_id, "cancelled before it started", "cancelled", finished=now())
+        with self._changed:  # its runner records the end (a queued one's: at once, above)
+            self._changed.wait_for(lambda: self._ended(job_id), CANCEL_WAIT_S)
+            ended = self._jobs.get(job_id)
+            if ended is not None and ended.doc["state"] == "done":
+                ended.cancelled = False
+                raise Conflict("the job finished before it could be cancelled")
         return self.get(job_id)
+
+    def _ended(self, job_id: str) -> bool:
+        """The job's end is recorded, or it is gone (call with the lock held)."""
+        record = self._jobs.get(job_id)
+        return record is None or record.doc["state"] in FINAL_STATES
 
     def choose(self, job_id: str, index: int) -> dict[str, Any]:
         """Mark variant ``index`` as the chosen one
@@ -381,7 +498,9 @@ class JobStore:
         """The job's variants are written: read them, and end the job in state done."""
         variants = self._read_variants(self.root / job_id)
         with self._lock:
-            self._jobs[job_id].variants = variants
+            record = self._jobs.get(job_id)
+            if record is not None:
+                record.variants = variants
         self.update(job_id, state="done", stage="done", **fields)
 
     def clear_outputs(self, job_id: str, photo: str) -> None:
@@ -406,14 +525,19 @@ class JobStore:
         self.update(job_id, state="error", error=error, error_type=kind, **fields)
 
     def update(self, job_id: str, **fields: Any) -> None:
-        """Record the job's new fields and write its ``job.json``."""
+        """Record the job's new fields and write its ``job.json`` (a write that fails, on a
+        full disk, is logged: the record the server shows keeps them)."""
         with self._lock:
             record = self._jobs.get(job_id)
             if record is None:
                 return  # deleted meanwhile (cancelled while queued, then deleted)
             record.doc.update(fields)
             record.version += 1
-        self._save(job_id)
+            self._changed.notify_all()
+        try:
+            self._save(job_id)
+        except OutputError as exc:
+            log.warning("job %s: its job.json is not written: %s", job_id, exc)
 
     def _save(self, job_id: str) -> None:
         with self._write_lock:
@@ -421,7 +545,7 @@ class JobStore:
             with self._lock:
                 record = self._jobs.get(job_id)
                 if record is None:
-                    return  # deleted: its folder is gone, nothing to write
+                    return  # deleted (a tombstone): its folder is gone, nothing to write
                 text = json.dumps(record.doc, indent=1)
             atomic_write(self.root / job_id / "job.json", lambda f: f.write(text.encode()))
 
@@ -437,14 +561,6 @@ class JobStore:
         for job_id in waiting:
             self.fail(job_id, SHUT_DOWN_BEFORE, "interrupted")
         self._unlock()  # another server may use the data folder now
-
-
-def own_file(path: Path) -> Path:
-    """``path`` if it is a regular file and not a link (a tampered folder could hold a link
-    to any file of the machine); raises :class:`NotFound` otherwise."""
-    if path.is_symlink() or not path.is_file():
-        raise NotFound(f"{path.name}: no such file for this job")
-    return path
 
 
 def job_problem(doc: Any, job_id: str) -> str | None:

@@ -6,6 +6,7 @@ parameter typed :data:`StudioDep`.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
@@ -16,6 +17,7 @@ from ..errors import ConfigError, ParameterError
 from ..machine.config import DrawingConfig, device_presets
 from ..machine.request import DrawingRequest, request_config
 from .forms import DrawingSetup
+from .jobs import Conflict
 from .robot import PlanCache, PlannedDrawing, RobotSender
 from .store import JobStore
 
@@ -37,6 +39,62 @@ class Studio:
     plans: PlanCache
     device_names: list[str] = field(default_factory=lambda: list(device_presets()))
     device_plans: dict[tuple[str, str, str], PlanCache] = field(default_factory=dict)
+    # one at a time: a drawing started, a choice made, a job deleted (each checks the others)
+    _drawing_lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False)
+
+    def send(
+        self, job_id: str, variant: int, digest: str, *, resume: bool = False
+    ) -> dict[str, Any]:
+        """Draw variant ``variant`` of the job on the robot, if it is still the chosen one and
+        its plan is still the one whose ``digest`` the page showed; returns the robot's status.
+
+        Raises
+        ------
+        NotFound
+            No such job (deleted meanwhile) or variant.
+        Conflict
+            Another variant is chosen now (another tab chose it), the plan changed, no
+            variant is chosen, or the robot is busy (:meth:`RobotSender.start`).
+        """
+        drawing = self.planned(job_id, variant)  # outside the lock: it may take a second
+        with self._drawing_lock:
+            chosen = self.store.chosen(job_id)  # NotFound once deleted
+            if chosen is None:
+                raise Conflict("choose a variant first")
+            if chosen != variant:
+                raise Conflict(
+                    f"variant {variant} is no longer the chosen one (variant {chosen} is, "
+                    "chosen meanwhile, perhaps in another tab): look at it again before sending"
+                )
+            if drawing.digest != digest:
+                raise Conflict(
+                    f"the plan of variant {variant} is not the one shown (it changed): look "
+                    "at it again before sending"
+                )
+            state_file = self.store.variant_dir(job_id, variant) / "draw.session.json"
+            return self.robot.start(job_id, variant, drawing, state_file, resume=resume)
+
+    def choose(self, job_id: str, index: int) -> dict[str, Any]:
+        """Choose variant ``index`` of the job (:meth:`JobStore.choose`); returns the job."""
+        with self._drawing_lock:
+            return self.store.choose(job_id, index)
+
+    def delete(self, job_id: str) -> None:
+        """Delete the job (:meth:`JobStore.delete`) unless the robot is drawing it.
+
+        Raises
+        ------
+        Conflict
+            The robot is drawing (or stopping) one of its variants, or it is still running.
+        """
+        with self._drawing_lock:
+            variant = self.robot.drawing(job_id)
+            if variant is not None:
+                raise Conflict(
+                    f"the robot is drawing variant {variant} of job {job_id[:8]}; stop it first"
+                )
+            self.store.delete(job_id)
+        self.forget(job_id)
 
     def close(self) -> None:
         """Stop any drawing (it must not go on unattended by the server that started it),

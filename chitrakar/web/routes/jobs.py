@@ -8,13 +8,13 @@ from collections.abc import AsyncIterator
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Form
-from fastapi.responses import FileResponse, StreamingResponse
+from fastapi.responses import FileResponse, Response, StreamingResponse
 
 from .. import jobs
 from ..forms import JobForm, job_params
 from ..guard import too_large
-from ..jobs import Conflict, NotFound, check_photo, safe_name
-from ..store import FINAL_STATES, own_file
+from ..jobs import NotFound, check_photo, safe_name
+from ..store import FINAL_STATES
 from ..studio import StudioDep
 from . import IMMUTABLE
 
@@ -87,28 +87,27 @@ def job_photo(studio: StudioDep, job_id: str) -> FileResponse:
 
 
 @router.get("/api/jobs/{job_id}/framed.jpg")
-def framed_photo(studio: StudioDep, job_id: str) -> FileResponse:
+def framed_photo(studio: StudioDep, job_id: str) -> Response:
     """The photo cropped as the curves frame it (the head by default: ``frame_size``)."""
-    path = studio.store.framed_photo(job_id)
-    return FileResponse(path, media_type="image/jpeg", headers=IMMUTABLE)
+    data = studio.store.framed_photo(job_id)
+    return Response(data, media_type="image/jpeg", headers=IMMUTABLE)
 
 
 @router.get("/api/jobs/{job_id}/contact-sheet.png")
 def contact_sheet(studio: StudioDep, job_id: str) -> FileResponse:
-    path = studio.store.folder(job_id) / "contact-sheet.png"
-    if not path.is_file():
-        raise NotFound("this job has no contact sheet yet")
-    return FileResponse(own_file(path), media_type="image/png")
+    try:
+        path = studio.store.job_file(job_id, "contact-sheet.png")
+    except NotFound:
+        studio.store.get(job_id)  # no such job: say that
+        raise NotFound("this job has no contact sheet yet") from None
+    return FileResponse(path, media_type="image/png")
 
 
 @router.delete("/api/jobs/{job_id}")
 def delete_job(studio: StudioDep, job_id: str) -> dict[str, Any]:
-    """Delete a job that has ended, with its photo and every file made from it."""
-    status = studio.robot.status()
-    if status.get("job") == job_id and status.get("state") in ("sending", "stopping"):
-        raise Conflict("the robot is drawing this job; stop it first")
-    studio.store.delete(job_id)
-    studio.forget(job_id)
+    """Delete a job that has ended, with its photo and every file made from it (409 while it
+    runs or the robot draws it)."""
+    studio.delete(job_id)
     return {"deleted": job_id}
 
 

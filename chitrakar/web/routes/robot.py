@@ -22,19 +22,13 @@ def robot_status(studio: StudioDep) -> dict[str, Any]:
 
 @router.post("/api/robot/send")
 def robot_send(studio: StudioDep, body: SendRequest) -> dict[str, Any]:
-    """Draw the job's chosen variant on the robot (``confirm`` must be true)."""
-    store, robot = studio.store, studio.robot
-    if not robot.configured:
+    """Draw the variant the confirmation named, which must be the job's chosen one, planned as
+    it showed (``plan``: its plan's digest; ``confirm`` must be true); 409 otherwise."""
+    if not studio.robot.configured:
         raise Conflict(NO_ROBOT)
     if not body.confirm:
         raise ParameterError("sending needs confirm: true (the page asks first)")
-    chosen = store.chosen(body.job)
-    if chosen is None:
-        store.get(body.job)  # 404 for an unknown job
-        raise Conflict("choose a variant first")
-    state_file = store.variant_dir(body.job, chosen) / "draw.session.json"
-    drawing = studio.planned(body.job, chosen)
-    return robot.start(body.job, chosen, drawing, state_file, resume=body.resume)
+    return studio.send(body.job, body.variant, body.plan, resume=body.resume)
 
 
 @router.post("/api/robot/stop")

@@ -29,7 +29,7 @@ def variant_svg(studio: StudioDep, job_id: str, index: int) -> FileResponse:
 @router.post("/api/jobs/{job_id}/choose")
 def choose(studio: StudioDep, job_id: str, body: ChooseRequest) -> dict[str, Any]:
     """Choose the variant to draw (:func:`chitrakar.output.variants_file.pick_variant`)."""
-    return studio.store.choose(job_id, body.variant)
+    return studio.choose(job_id, body.variant)
 
 
 @router.get("/api/jobs/{job_id}/variants/{index}/plan")

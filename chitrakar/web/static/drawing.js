@@ -11,6 +11,8 @@ export async function loadPlan() {
   const index = state.selected;
   const base = `/api/jobs/${job.id}/variants/${index}`;
   updateDownloads();
+  state.plan = null; // another variant's plan must not be the one a confirmation names
+  $("send").disabled = true;
   $("plan-text").textContent = "Planning the drawing…";
   $("preview-play").disabled = true;
   try {

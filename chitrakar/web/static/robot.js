@@ -3,6 +3,7 @@
 import { $, state } from "./state.js";
 import { apiJson, postJson } from "./api.js";
 import { clearError, clock, minutes, showError } from "./words.js";
+import { renderChoice, renderGallery } from "./gallery.js";
 
 function renderRobot(status) {
   const badge = $("robot-badge");
@@ -72,6 +73,9 @@ export async function pollRobot() {
 export function askSend() {
   const plan = state.plan;
   if (!plan) return;
+  // what the confirmation names is what is sent: this variant, planned as shown (another tab
+  // may choose another meanwhile: the server then refuses, 409)
+  state.confirming = { job: state.job.id, variant: state.selected, plan: plan.digest };
   const [w, h] = plan.size_mm;
   $("confirm-text").textContent =
     `Variant ${state.selected}, ${w.toFixed(0)} × ${h.toFixed(0)} mm, planned ${minutes(plan.planned_s)} ` +
@@ -80,13 +84,32 @@ export function askSend() {
 }
 
 export async function send() {
+  const asked = state.confirming;
+  state.confirming = null;
+  if (asked) await sendVariant({ ...asked, confirm: true });
+}
+
+async function sendVariant(request) {
   clearError();
   try {
-    const status = await postJson("/api/robot/send", { job: state.job.id, confirm: true });
-    renderRobot(status);
+    renderRobot(await postJson("/api/robot/send", request));
     pollRobot();
   } catch (err) {
     showError(err.message);
+    if (err.status === 409 && state.job && state.job.id === request.job) refreshJob();
+  }
+}
+
+// Another tab chose another variant (or the plan changed): show the job as it is now.
+async function refreshJob() {
+  try {
+    const job = await apiJson(`/api/jobs/${state.job.id}`);
+    if (!state.job || state.job.id !== job.id) return;
+    state.job = job;
+    renderGallery();
+    renderChoice();
+  } catch (err) {
+    // the error shown already says what to do
   }
 }
 
@@ -101,13 +124,9 @@ export async function pauseRobot() {
 }
 
 export async function resumeRobot() {
-  clearError();
-  try {
-    renderRobot(await postJson("/api/robot/send", { job: state.job.id, confirm: true, resume: true }));
-    pollRobot();
-  } catch (err) {
-    showError(err.message);
-  }
+  if (!state.job || !state.plan) return;
+  const plan = state.plan.digest;
+  await sendVariant({ job: state.job.id, variant: state.selected, plan, confirm: true, resume: true });
 }
 
 export async function stopRobot() {

@@ -11,6 +11,7 @@ export const state = {
   job: null,
   selected: null, // variant index shown large
   plan: null,
+  confirming: null, // what the robot's confirmation named: { job, variant, plan digest }
   events: null,
   anim: null,
   robotTimer: null,
