@@ -263,3 +263,73 @@ def test_a_late_job_record_does_not_make_a_deleted_job_again(
     store.close()
     assert not (tmp_path / "jobs" / job).exists()
     assert [p.name for p in (tmp_path / "jobs").iterdir()] == []
+
+
+class LateRunner:
+    """A job runner that records a job's end a moment after it is ended, as the real one does
+    (its process must exit first), as ``outcome``: ``"cancelled"`` or ``"done"``."""
+
+    closing = False
+
+    def __init__(self, book: Any, outcome: str = "cancelled") -> None:
+        self.book, self.outcome = book, outcome
+
+    def submit(self, job_id: str, params: Any) -> None:
+        pass
+
+    def end(self, job_id: str) -> bool:
+        from chitrakar.web.runner import now
+
+        def record() -> None:
+            if self.outcome == "done":
+                self.book.update(job_id, state="done", stage="done", finished=now())
+            else:
+                self.book.fail(job_id, "cancelled", "cancelled", finished=now())
+
+        threading.Timer(0.2, record).start()
+        return True
+
+    def running(self) -> int:
+        return 0
+
+    def close(self) -> None:
+        pass
+
+
+def running_job(tmp_path: Path, outcome: str = "cancelled") -> tuple[Any, str]:
+    from chitrakar.web.jobs import JobParams
+    from chitrakar.web.store import JobStore
+
+    store = JobStore(tmp_path)
+    store.runner.close()
+    store.runner = LateRunner(store, outcome)  # type: ignore[assignment]
+    job = store.create(b"\x89PNG", "png", "me.png", (64, 64), JobParams(variants=2))["id"]
+    store.update(job, state="running", stage="variants", done=1)
+    return store, job
+
+
+def test_a_cancel_says_how_the_job_ended_and_a_delete_after_it_is_taken(
+    tmp_path: Path,
+) -> None:
+    from chitrakar.web.jobs import Conflict
+
+    store, job = running_job(tmp_path / "a")
+    cancelled = store.cancel(job)  # it answered 200 while the job still ran
+    assert cancelled["state"] == "error" and cancelled["error_type"] == "cancelled"
+    store.delete(job)  # it said "cancel it first"
+    assert not (tmp_path / "a" / "jobs" / job).exists()
+    store.close()
+    # finishing: the variants are all made; a cancel says so instead of answering 200
+    store, job = running_job(tmp_path / "b")
+    store.update(job, stage="finishing", done=2)
+    with pytest.raises(Conflict, match="already finishing"):
+        store.cancel(job)
+    assert store.get(job)["state"] == "running"
+    store.close()
+    # the job finished as it was cancelled: not a cancel that answered 200 on a done job
+    store, job = running_job(tmp_path / "c", outcome="done")
+    with pytest.raises(Conflict, match="finished before it could be cancelled"):
+        store.cancel(job)
+    assert store.get(job)["state"] == "done"
+    store.delete(job)
+    store.close()
