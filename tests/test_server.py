@@ -184,3 +184,32 @@ def test_serve_refuses_an_empty_token(tmp_path: Path) -> None:
         except subprocess.TimeoutExpired:
             pytest.fail(f"serve --token {token!r} started a server")
         assert "--token" in usage_error_line(done.returncode, done.stderr.decode())
+
+
+def test_serve_on_a_read_only_file_system_says_so(
+    tmp_path: Path,
+    cli: Callable[[list[str]], tuple[int, str, str]],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import errno
+
+    parent = tmp_path / "read-only"
+    parent.mkdir()
+    parent.chmod(0o500)
+    if os.access(parent, os.W_OK):
+        # root: the mode does not stop it; the answer of a read-only file system, then
+        make_folder = Path.mkdir
+
+        def read_only(self: Path, *args: object, **kwargs: object) -> None:
+            if self == parent or parent in self.parents:
+                raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(self))
+            make_folder(self, *args, **kwargs)  # type: ignore[arg-type]
+
+        monkeypatch.setattr(Path, "mkdir", read_only)
+    try:
+        code, _, err = cli(["serve", "--port", "0", "--data", str(parent / "new")])
+    finally:
+        parent.chmod(0o700)
+    line = usage_error_line(code, err)  # it was "internal error: OSError", exit 1
+    assert f"cannot make the Studio's data folder {parent / 'new' / 'jobs'}" in line
+    assert os.strerror(errno.EROFS) in line or os.strerror(errno.EACCES) in line
