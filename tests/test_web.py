@@ -511,3 +511,41 @@ def test_a_job_and_its_photo_can_be_deleted(tmp_path: Path, astronaut_bytes: byt
     with TestClient(create_app(tmp_path), base_url=LOCAL) as client:
         assert client.get("/api/jobs").json()["jobs"] == []
     assert not left.exists()
+
+
+# hostile inputs (from the hostile passes)
+
+
+@pytest.mark.parametrize("full", ["folder", "photo.png", "job.json"])
+def test_a_refused_upload_leaves_nothing_behind(
+    full: str, tmp_path: Path, astronaut_bytes: bytes, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import errno
+
+    from chitrakar.errors import OutputError
+    from chitrakar.web import store
+
+    jobs = tmp_path / "jobs"
+    no_space = OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    write, make_folder = store.atomic_write, Path.mkdir
+
+    def full_disk_write(path: Path, *args: Any) -> None:
+        if path.name == full:
+            raise OutputError(f"cannot write {path}: {no_space.strerror}")
+        write(path, *args)
+
+    def full_disk_folder(self: Path, *args: Any, **kwargs: Any) -> None:
+        if full == "folder" and self.parent == jobs:
+            raise no_space
+        make_folder(self, *args, **kwargs)
+
+    with TestClient(create_app(tmp_path), base_url=LOCAL) as client:
+        monkeypatch.setattr(store, "atomic_write", full_disk_write)
+        monkeypatch.setattr(Path, "mkdir", full_disk_folder)
+        response = upload(client, astronaut_bytes)
+        monkeypatch.undo()
+        assert response.status_code == 507, response.text
+        assert no_space.strerror in response.json()["detail"]
+        # no empty job folder, no job left queued for ever (or failed as "internal error")
+        assert client.get("/api/jobs").json()["jobs"] == []
+        assert list(jobs.iterdir()) == []
