@@ -333,3 +333,21 @@ def test_a_cancel_says_how_the_job_ended_and_a_delete_after_it_is_taken(
     assert store.get(job)["state"] == "done"
     store.delete(job)
     store.close()
+
+
+def test_a_job_json_that_is_a_folder_is_skipped_with_a_warning(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    from chitrakar.web.store import JobStore
+
+    good = write_job(tmp_path, 1)
+    folder = tmp_path / "jobs" / write_job(tmp_path, 2)
+    (folder / "job.json").unlink()
+    (folder / "job.json").mkdir()  # it was skipped without the warning the docs promise
+    (tmp_path / "jobs" / write_job(tmp_path, 3) / "job.json").unlink()
+    with caplog.at_level(logging.WARNING, "chitrakar.web"):
+        store = JobStore(tmp_path)
+    assert [j["id"] for j in store.list()] == [good]
+    store.close()
+    assert f"skipping job {2:032x}: {folder / 'job.json'} is not a regular file" in caplog.text
+    assert f"skipping job {3:032x}: " in caplog.text and "job.json is missing" in caplog.text
