@@ -549,3 +549,32 @@ def test_a_refused_upload_leaves_nothing_behind(
         # no empty job folder, no job left queued for ever (or failed as "internal error")
         assert client.get("/api/jobs").json()["jobs"] == []
         assert list(jobs.iterdir()) == []
+
+
+def test_a_photo_whose_decode_would_not_fit_is_refused_from_its_header(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from chitrakar.web import jobs
+
+    out = io.BytesIO()  # 4 KB of WebP declaring 40 Mpx: 650 MB to decode (three took 2.48 GB)
+    Image.new("RGB", (6400, 6250), "white").save(out, format="WEBP", lossless=True)
+    webp = out.getvalue()
+    assert len(webp) < 10_000
+
+    def decoded(*args: Any, **kwargs: Any) -> Any:
+        raise AssertionError("the photo was decoded")
+
+    monkeypatch.setattr(jobs, "photo_from_bytes", decoded)
+    with TestClient(create_app(tmp_path), base_url=LOCAL) as client:
+        for _ in range(3):
+            refused = upload(client, webp, "huge.webp")
+            assert refused.status_code == 413, refused.text
+            detail = refused.json()["detail"]
+            assert detail.startswith("huge.webp: this 6400 x 6250 px WEBP photo (40.0 Mpx)")
+            assert f"more than the {jobs.DECODE_MB} MB" in detail and "\n" not in detail
+        assert client.get("/api/jobs").json()["jobs"] == []
+    # what the check counts is what the decode takes: under the bound for the largest photo
+    # the decoder takes in any other format
+    pixels = jobs.capture.MAX_PIXELS
+    assert jobs.decode_megabytes(pixels, 1, "PNG") <= jobs.DECODE_MB
+    assert jobs.decode_megabytes(pixels // 2, 1, "WEBP") > jobs.DECODE_MB

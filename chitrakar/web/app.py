@@ -34,7 +34,7 @@ from ..machine.config import load_config
 from ..photo.camera import parse_camera
 from . import jobs
 from .guard import Guard, check_token
-from .jobs import Busy, Conflict, NotFound
+from .jobs import Busy, Conflict, NotFound, TooLarge
 from .robot import PlanCache, RobotSender
 from .routes import camera, page, robot, variants
 from .routes import jobs as job_routes
@@ -48,6 +48,7 @@ _STATUS: tuple[tuple[type[Exception], int], ...] = (
     (Conflict, 409),
     (Busy, 503),
     (OutputError, 507),
+    (TooLarge, 413),
     (InputImageError, 400),
     (ParameterError, 422),
     (ReachabilityError, 409),

@@ -15,6 +15,7 @@ import signal
 import threading
 import traceback
 import unicodedata
+import warnings
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -33,6 +34,7 @@ from ..params import (
     PortraitParams,
 )
 from ..params import label as table_label
+from ..photo import capture
 from ..photo.camera import photo_from_bytes
 
 #: The largest photo accepted, in bytes (checked before and while the upload is read).
@@ -89,6 +91,16 @@ JOB_MB = 800  # one job process (prepare + variants, one worker)
 DECODE_SLOTS = 1
 DECODE_WAIT_S = 60.0
 _DECODES = threading.BoundedSemaphore(DECODE_SLOTS)
+#: What decoding a photo takes at its peak, bytes a pixel its header declares, by format:
+#: Pillow's WebP decoder holds the whole picture several times over (16.1 bytes a pixel
+#: measured), the others at most 4.9 (RGBA PNG and TIFF; the measurements: docs/studio.md).
+#: A photo whose decode would not fit in :data:`DECODE_MB` is refused from its header, before
+#: a pixel is decoded.
+DECODE_BYTES_PER_PIXEL = {"WEBP": 17}
+DECODE_BYTES_OTHERWISE = 6
+#: The working size the upload check decodes at: it needs the decoder's errors, not pixels
+#: (a working image of 4,000 px would cost the check 600 MB more).
+CHECK_SIZE = MIN_SIDE
 #: What a person can do about each kind of error, shown under the message.
 HINTS = {
     "SegmentationError": (
@@ -127,6 +139,10 @@ class Conflict(ChitrakarError):
 
 class Busy(ChitrakarError):
     """No decoding slot came free in time, or too many jobs are waiting already (HTTP 503)."""
+
+
+class TooLarge(InputImageError):
+    """A photo whose decode would not fit in the Studio's memory bound (HTTP 413)."""
 
 
 def default_max_jobs() -> int:
@@ -213,24 +229,68 @@ def safe_name(filename: str | None) -> str:
     return cleaned or "photo"
 
 
+def decode_megabytes(width: int, height: int, fmt: str | None) -> float:
+    """What decoding a ``width`` x ``height`` photo of Pillow format ``fmt`` takes at its
+    peak, MB (:data:`DECODE_BYTES_PER_PIXEL`)."""
+    per_pixel = DECODE_BYTES_PER_PIXEL.get(fmt or "", DECODE_BYTES_OTHERWISE)
+    return width * height * per_pixel / 2**20
+
+
+def check_decode_size(data: bytes, label: str) -> None:
+    """Refuse, from its header, a photo whose decode would not fit in :data:`DECODE_MB` (a
+    38-byte WebP may declare 80 Mpx: 1.3 GB to decode); a header Pillow cannot read, or one
+    above :data:`~chitrakar.photo.capture.MAX_PIXELS`, is left to the decoder to refuse.
+
+    Raises
+    ------
+    TooLarge
+        Its decode would take more than :data:`DECODE_MB`.
+    """
+    # TODO(fileio): its estimate of the pixels a decode makes, once it is there; Pillow's
+    # header until then (Image.open reads no pixel)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(io.BytesIO(data)) as image:
+                (width, height), fmt = image.size, image.format
+    except Exception:  # not an image, damaged, a bomb: the decoder says which, in its words
+        return
+    if width * height > capture.MAX_PIXELS:
+        return
+    cost = decode_megabytes(width, height, fmt)
+    if cost > DECODE_MB:
+        per_pixel = DECODE_BYTES_PER_PIXEL.get(fmt or "", DECODE_BYTES_OTHERWISE)
+        most = DECODE_MB * 2**20 / per_pixel / 1e6
+        raise TooLarge(
+            f"{label}: this {width} x {height} px {fmt} photo ({width * height / 1e6:.1f} Mpx) "
+            f"would take about {cost:,.0f} MB to read, more than the {DECODE_MB} MB the Studio "
+            f"reads a photo in; use a smaller one (at most {most:.0f} Mpx as {fmt}), or a JPEG"
+        )
+
+
 def check_photo(data: bytes, label: str, *, max_size: int) -> tuple[str, tuple[int, int]]:
     """Check that ``data`` is a photo the pipeline can read; return its suffix and size.
 
     The type is decided by the content (Pillow identifies the format from its magic bytes),
-    never by the file name. The photo is decoded exactly as the job will decode it, so every
-    problem the job would meet (truncated, too small, a decompression bomb) is reported now,
-    with :mod:`chitrakar.photo.capture`'s own words.
+    never by the file name. The photo is decoded as the job will decode it (at the small
+    working size :data:`CHECK_SIZE`: the check needs the decoder's errors, not the pixels),
+    so every problem the job would meet (truncated, too small, a decompression bomb) is
+    reported now, with :mod:`chitrakar.photo.capture`'s own words; a photo whose decode would
+    not fit in the memory bound is refused from its header first (:func:`check_decode_size`).
 
     Raises
     ------
     InputImageError
         Empty, not an image, an image format we do not take, damaged, too small or above
         :data:`chitrakar.photo.capture.MAX_PIXELS`.
+    TooLarge
+        Its decode would take more than :data:`DECODE_MB`.
     Busy
         No decoding slot came free within :data:`DECODE_WAIT_S`.
     """
     if not data:
         raise InputImageError(f"{label}: file is empty (0 bytes)")
+    check_decode_size(data, label)
     # at most DECODE_SLOTS photos are decoded at once, whatever the number of uploads; the
     # decoder itself refuses a photo above its pixel limit from the header, before decoding
     if not _DECODES.acquire(timeout=DECODE_WAIT_S):
@@ -239,7 +299,7 @@ def check_photo(data: bytes, label: str, *, max_size: int) -> tuple[str, tuple[i
             "try again in a minute"
         )
     try:
-        photo = photo_from_bytes(data, label, max_size=max_size)
+        photo = photo_from_bytes(data, label, max_size=min(max_size, CHECK_SIZE))
     finally:
         _release_freed_memory()
         _DECODES.release()

@@ -30,7 +30,7 @@ export async function generate() {
     openJob(job);
   } catch (err) {
     $("progress").hidden = true;
-    const hints = { 400: "Try another photo file (JPEG or PNG).", 503: "Try again in a minute." };
+    const hints = { 400: "Try another photo file (JPEG or PNG).", 413: "Try a smaller photo, or a JPEG.", 503: "Try again in a minute." };
     showError(err.message, hints[err.status] || "");
   } finally {
     $("generate").disabled = false;
