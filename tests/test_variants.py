@@ -10,6 +10,7 @@ import pytest
 from _harness import (
     SMALL_PORTRAIT,
     chitrakar_process,
+    finished_job,
     make_variant_folder,
     newer_file,
     process_ended,
@@ -267,3 +268,40 @@ def test_pick_with_a_bad_variants_json_is_one_line(
     (tmp_path / "variants.json").write_text(text)
     code, _, err = run_cli(["pick", str(tmp_path), "1"], capsys)
     assert says in usage_error_line(code, err)
+
+
+class Killed(BaseException):
+    """A SIGKILL between two steps, as far as the files are concerned."""
+
+
+@pytest.mark.parametrize("cut", ["write_variants_json", "staged_folder"])
+def test_a_pick_cut_short_leaves_one_choice(
+    cut: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from chitrakar.output import outdir, variants_file
+    from chitrakar.web.store import JobStore
+
+    job = finished_job(tmp_path, 1, chosen=1)
+    folder = tmp_path / "jobs" / job
+
+    def killed(*args: object, **kwargs: object) -> None:
+        raise Killed
+
+    monkeypatch.setattr(variants_file if cut == "write_variants_json" else outdir, cut, killed)
+    with pytest.raises(Killed):
+        pick_variant(folder, 2)  # killed between writing the record and copying chosen/
+    monkeypatch.undo()
+
+    def held() -> int | None:  # the variant chosen/ holds a copy of
+        copy = (folder / "chosen" / "curve.json").read_bytes()
+        found = [
+            k for k in (1, 2) if (folder / f"variant-{k:02d}" / "curve.json").read_bytes() == copy
+        ]
+        return found[0] if len(found) == 1 else None
+
+    store = JobStore(tmp_path)  # the Studio reads the job back (a restart)
+    shown = store.chosen(job)
+    store.close()
+    recorded = json.loads((folder / "variants.json").read_text())["chosen"]
+    # it showed variant 1 chosen while chosen/ held variant 2
+    assert shown == recorded == held(), (shown, recorded, held())

@@ -2,7 +2,10 @@
 
 :func:`chitrakar.variants.make_variants` makes the variants and writes this record beside
 them; ``chitrakar pick`` and the Studio read it back (:func:`read_variants`) and mark the one
-chosen (:func:`pick_variant`).
+chosen (:func:`pick_variant`). The choice is ``variants.json``'s ``chosen``, the one source of
+truth; ``chosen/`` (a copy of that variant's files) follows it, and a reader that finds the
+two apart (a pick cut short between its two steps) makes ``chosen/`` follow it again
+(:func:`repair_choice`).
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ import dataclasses
 import json
 import math
 import re
+import shutil
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -171,10 +175,15 @@ def _inside(rel: str, folder: str) -> bool:
 
 
 def pick_variant(outdir: Path, index: int) -> Path:
-    """Mark variant ``index`` (1-based) as chosen: copy its files to ``OUTDIR/chosen/``.
+    """Mark variant ``index`` (1-based) as chosen: record it in ``variants.json``, then copy its
+    files to ``OUTDIR/chosen/``.
 
-    ``chosen/`` is replaced as a whole (:func:`chitrakar.output.outdir.staged_folder`), and under
-    ``OUTDIR``'s lock, so a pick during a run into the same folder is refused.
+    The record is written first (atomically): it is the choice. ``chosen/`` is then replaced as
+    a whole (made under a temporary name, then renamed:
+    :func:`chitrakar.output.outdir.staged_folder`); a pick killed between the two leaves the
+    new record and the old ``chosen/``, which :func:`repair_choice` (and the next pick) put
+    right. All of it under ``OUTDIR``'s lock, so a pick during a run into the same folder is
+    refused.
 
     Raises
     ------
@@ -182,28 +191,102 @@ def pick_variant(outdir: Path, index: int) -> Path:
         No such variant, or a damaged ``variants.json``; or a file it names is missing or is
         not a regular file inside ``OUTDIR`` (a link pointing elsewhere).
     """
-    from .outdir import folder_lock, staged_folder
+    from .outdir import folder_lock
 
     outdir = Path(outdir)
     with folder_lock(outdir):
         doc = read_variants(outdir)
-        by_index = {v["index"]: v for v in doc["variants"]}
-        if index not in by_index:
-            raise ParameterError(f"no variant {index}; {outdir} has 1..{len(by_index)}")
-        root = outdir.resolve()
-        sources = []
-        for rel in by_index[index]["files"]:
-            src = outdir / rel
-            real = src.resolve()
-            if root not in real.parents or src.is_symlink() or not src.is_file():
-                raise ParameterError(f"{src}: missing, or not a file of {outdir}")
-            sources.append(src)
-        with staged_folder(outdir / "chosen") as staging:
-            for src in sources:
-                atomic_write(staging / src.name, _copier(src))
+        sources = _variant_files(outdir, doc, index)  # refused before anything is written
         doc["chosen"] = index
         write_variants_json(outdir, doc)
+        _copy_chosen(outdir, sources)
     return outdir / "chosen"
+
+
+def repair_choice(outdir: Path, doc: dict[str, Any] | None = None) -> None:
+    """Make ``chosen/`` hold the variant ``variants.json`` chose (``doc``: that file, read
+    already), as a reader of both must see one choice.
+
+    A pick cut short between its two steps left ``chosen/`` holding another variant (or
+    none): it is copied again from the one the record names; a ``chosen/`` that no record
+    names (a first pick cut short by a version that copied first) is removed. Nothing is
+    written when the two agree, nor through a ``chosen`` that is a link.
+
+    Raises
+    ------
+    ParameterError
+        As :func:`read_variants`; or the chosen variant's files are missing (as
+        :func:`pick_variant`).
+    OutputError
+        ``chosen/`` needs repair and another run holds ``OUTDIR``'s lock, or it cannot be
+        written.
+    """
+    from .outdir import folder_lock
+
+    outdir = Path(outdir)
+    if _choice_kept(outdir, read_variants(outdir) if doc is None else doc):
+        return
+    with folder_lock(outdir):
+        doc = read_variants(outdir)  # again, now that no pick can change it
+        if not _choice_kept(outdir, doc):
+            if doc.get("chosen") is None:
+                _remove_chosen(outdir)
+            else:
+                _copy_chosen(outdir, _variant_files(outdir, doc, int(doc["chosen"])))
+
+
+def _variant_files(outdir: Path, doc: dict[str, Any], index: int) -> list[Path]:
+    """The files of variant ``index``, each a regular file inside ``outdir``."""
+    by_index = {v["index"]: v for v in doc["variants"]}
+    if index not in by_index:
+        raise ParameterError(f"no variant {index}; {outdir} has 1..{len(by_index)}")
+    root = outdir.resolve()
+    sources = []
+    for rel in by_index[index]["files"]:
+        src = outdir / rel
+        real = src.resolve()
+        if root not in real.parents or src.is_symlink() or not src.is_file():
+            raise ParameterError(f"{src}: missing, or not a file of {outdir}")
+        sources.append(src)
+    return sources
+
+
+def _copy_chosen(outdir: Path, sources: list[Path]) -> None:
+    """``chosen/`` replaced as a whole by copies of ``sources``."""
+    from .outdir import staged_folder
+
+    with staged_folder(outdir / "chosen") as staging:
+        for src in sources:
+            atomic_write(staging / src.name, _copier(src))
+
+
+def _remove_chosen(outdir: Path) -> None:
+    """``chosen/`` gone in one step (renamed aside, then removed)."""
+    from .._fileio import fresh_folder
+
+    aside = fresh_folder(outdir, prefix=".chosen.", suffix=".unchosen")
+    (outdir / "chosen").rename(aside / "chosen")
+    shutil.rmtree(aside, ignore_errors=True)
+
+
+def _choice_kept(outdir: Path, doc: dict[str, Any]) -> bool:
+    """``chosen/`` holds what the record chose: the chosen variant's files, byte for byte, or
+    nothing when none is chosen (a ``chosen`` that is a link is left alone: not ours)."""
+    folder = outdir / "chosen"
+    if folder.is_symlink():
+        return True
+    chosen = doc.get("chosen")
+    if chosen is None:
+        return not folder.exists()
+    variant = next(v for v in doc["variants"] if v["index"] == chosen)
+    for rel in variant["files"]:
+        src, copy = outdir / rel, folder / Path(rel).name
+        try:
+            if copy.is_symlink() or copy.read_bytes() != src.read_bytes():
+                return False
+        except OSError:
+            return False
+    return True
 
 
 def _copier(src: Path) -> Callable[[Any], object]:

@@ -40,7 +40,12 @@ from typing import Any
 from .._fileio import atomic_write, check_writable_dir
 from ..errors import ChitrakarError, InputImageError, OutputError, ParameterError
 from ..output.score import likeness_meaning
-from ..output.variants_file import read_variants, variant_likeness, variant_ranked_by
+from ..output.variants_file import (
+    read_variants,
+    repair_choice,
+    variant_likeness,
+    variant_ranked_by,
+)
 from ..params import STUDIO_MAX_VARIANTS, PortraitParams
 from .framed import framed_jpeg
 from .jobs import (
@@ -191,10 +196,15 @@ class JobStore:
         if not (folder / "variants.json").exists():
             return None  # not finished (yet)
         try:
-            return read_variants(folder)
+            variants = read_variants(folder)
         except ChitrakarError as exc:
             log.warning("job %s: its variants are not shown: %s", folder.name, exc)
             return None
+        try:  # variants.json is the choice; chosen/ follows it (a pick cut short: repaired)
+            repair_choice(folder, variants)
+        except ChitrakarError as exc:
+            log.warning("job %s: chosen/ is not the chosen variant's copy: %s", folder.name, exc)
+        return variants
 
     def _record(self, job_id: str) -> _Record:
         record = self._jobs.get(job_id) if JOB_ID.fullmatch(job_id or "") else None
