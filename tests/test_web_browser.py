@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from _harness import wait_until
+from _harness import finished_job, wait_until
 from fake_ur import FakeUR
 from PIL import Image
 
@@ -292,3 +292,43 @@ def test_a_tab_shown_again_takes_the_choice_made_in_another(
         assert "✓ chosen" not in first.inner_text(".variant[data-variant='2']")
         first.evaluate("document.dispatchEvent(new Event('visibilitychange'))")
         expect(first.locator(".variant[data-variant='2']")).to_contain_text("✓ chosen")
+
+
+def test_a_confirmation_sends_what_it_named_not_another_tabs_choice(
+    tmp_path: Path, robot: FakeUR
+) -> None:
+    import json
+    import urllib.request
+
+    config = tmp_path / "robot.toml"
+    config.write_text(
+        f'[robot]\nhost = "127.0.0.1"\nport = {robot.secondary_port}\n'
+        f"dashboard_port = {robot.dashboard_port}\n"
+    )
+    job = finished_job(tmp_path / "data", 1, chosen=1)  # no pipeline: two small rings
+    problems: list[str] = []
+    with serving(tmp_path / "data", config_path=config) as bound, chromium() as browser:
+        base = f"http://127.0.0.1:{bound.port}"
+        page = browser.new_page(viewport={"width": 1280, "height": 960})
+        page.on("pageerror", lambda exc: problems.append(f"page error: {exc}"))
+        page.goto(f"{base}/?job={job}")
+        expect(page.locator("#chosen-mark")).to_be_visible()
+        expect(page.locator("#plan-text")).to_contain_text("planned")
+        expect(page.locator("#send")).to_be_enabled()
+        page.click("#send")
+        expect(page.locator("#confirm-text")).to_contain_text("Variant 1")
+        # meanwhile another tab chooses variant 2
+        request = urllib.request.Request(
+            f"{base}/api/jobs/{job}/choose",
+            json.dumps({"variant": 2}).encode(),
+            {"Content-Type": "application/json"},
+        )
+        with urllib.request.urlopen(request, timeout=10) as answer:
+            assert json.loads(answer.read())["chosen"] == 2
+        page.click("#confirm-draw")
+        # refused, and the page shows the job as it is now; the robot drew nothing
+        expect(page.locator("#error-text")).to_contain_text("variant 1 is no longer the chosen")
+        expect(page.locator(".variant[data-variant='2']")).to_contain_text("✓ chosen")
+        expect(page.locator("#choose")).to_be_visible()  # variant 1, shown, is not chosen now
+        assert robot.programs == []
+    assert problems == []
