@@ -351,3 +351,28 @@ def test_a_job_json_that_is_a_folder_is_skipped_with_a_warning(
     store.close()
     assert f"skipping job {2:032x}: {folder / 'job.json'} is not a regular file" in caplog.text
     assert f"skipping job {3:032x}: " in caplog.text and "job.json is missing" in caplog.text
+
+
+def test_a_job_that_cannot_be_recorded_says_why_not_internal_error(tmp_path: Path) -> None:
+    from chitrakar.params import PortraitParams
+    from chitrakar.web.runner import JobRunner
+
+    class FullDisk:  # the job records, on a disk that is full
+        def __init__(self) -> None:
+            self.failed: list[tuple[str, str]] = []
+
+        def inputs(self, job_id: str) -> tuple[str, int]:
+            return "photo.png", 1
+
+        def update(self, job_id: str, **fields: Any) -> None:
+            raise OutputError("cannot write job.json: No space left on device")
+
+        def fail(self, job_id: str, error: str, kind: str, **fields: Any) -> None:
+            self.failed.append((error, kind))
+
+    book = FullDisk()
+    runner = JobRunner(tmp_path, 1, book, threading.Lock())  # type: ignore[arg-type]
+    runner.submit("0" * 32, PortraitParams())
+    runner.close()
+    # it was "internal error: OutputError: ..." with the hint "a bug in Chitrakar"
+    assert book.failed == [("cannot write job.json: No space left on device", "OutputError")]

@@ -25,6 +25,7 @@ from typing import Any, Protocol
 
 from ..errors import ChitrakarError
 from ..params import PortraitParams
+from .jobs import message as in_studio_words
 from .jobs import run_job
 
 SHUT_DOWN_BEFORE = "interrupted: the server shut down before this job started"
@@ -129,7 +130,7 @@ class JobRunner:
         except ChitrakarError as exc:
             # the server's own trouble in words (a full disk: OutputError), not a bug
             try:
-                self._book.fail(job_id, str(exc), type(exc).__name__, finished=now())
+                self._book.fail(job_id, in_studio_words(exc), type(exc).__name__, finished=now())
             except Exception:
                 traceback.print_exc()
         except Exception as exc:
