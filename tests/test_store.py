@@ -8,6 +8,7 @@ import json
 import logging
 import os
 import sys
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,7 @@ from _harness import (
     children,
     chitrakar_process,
     cpu_seconds,
+    finished_job,
     job_doc,
     process_ended,
     wait_until,
@@ -188,3 +190,189 @@ def test_the_job_queue_is_bounded(tmp_path: Path, astronaut: np.ndarray) -> None
         assert post().status_code == 201  # waits for the worker
         refused = post()
         assert refused.status_code == 503 and "waiting already" in refused.json()["detail"]
+
+
+def studio_client(data: Path) -> Any:
+    from fastapi.testclient import TestClient
+
+    from chitrakar.web import create_app
+
+    return TestClient(create_app(data), base_url="http://127.0.0.1")
+
+
+def test_a_late_framed_photo_does_not_make_a_deleted_job_again(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from chitrakar.web import framed
+
+    job = finished_job(tmp_path, 1)
+    folder = tmp_path / "jobs" / job
+    reading, go = threading.Event(), threading.Event()
+    load = framed.capture.load_image
+
+    def slow_load(*args: Any, **kwargs: Any) -> Any:  # the photo read, the crop not written
+        photo = load(*args, **kwargs)
+        reading.set()
+        go.wait(10)
+        return photo
+
+    monkeypatch.setattr(framed.capture, "load_image", slow_load)
+    answers: list[Any] = []
+    with studio_client(tmp_path) as client:
+        shown = threading.Thread(
+            target=lambda: answers.append(client.get(f"/api/jobs/{job}/framed.jpg"))
+        )
+        shown.start()
+        wait_until(reading.is_set, 10, "the framed photo to be made")
+        assert client.delete(f"/api/jobs/{job}").status_code == 200
+        go.set()
+        shown.join(10)
+        assert answers[0].status_code == 404, answers[0].status_code
+    # it wrote framed.jpg, the face crop, into a folder of the deleted job made again
+    assert not folder.exists() and sorted(p.name for p in (tmp_path / "jobs").iterdir()) == []
+
+
+def test_a_late_job_record_does_not_make_a_deleted_job_again(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from chitrakar.web import store as store_module
+    from chitrakar.web.store import JobStore
+
+    job = finished_job(tmp_path, 1)
+    store = JobStore(tmp_path)
+    writing, go = threading.Event(), threading.Event()
+    write = store_module.atomic_write
+
+    def slow_write(path: Path, *args: Any) -> Any:  # job.json read, not yet written
+        if path.name == "job.json":
+            writing.set()
+            go.wait(10)
+        return write(path, *args)
+
+    monkeypatch.setattr(store_module, "atomic_write", slow_write)
+    late = threading.Thread(target=lambda: store.update(job, stage="late"))
+    late.start()
+    wait_until(writing.is_set, 10, "the record to be written")
+    deleting = threading.Thread(target=store.delete, args=(job,))
+    deleting.start()
+    deleted = getattr(store, "_deleted", set())  # its tombstone, when there is one
+    wait_until(lambda: job in deleted or not deleting.is_alive(), 10, "the delete to begin")
+    go.set()
+    late.join(10)
+    deleting.join(10)
+    store.close()
+    assert not (tmp_path / "jobs" / job).exists()
+    assert [p.name for p in (tmp_path / "jobs").iterdir()] == []
+
+
+class LateRunner:
+    """A job runner that records a job's end a moment after it is ended, as the real one does
+    (its process must exit first), as ``outcome``: ``"cancelled"`` or ``"done"``."""
+
+    closing = False
+
+    def __init__(self, book: Any, outcome: str = "cancelled") -> None:
+        self.book, self.outcome = book, outcome
+
+    def submit(self, job_id: str, params: Any) -> None:
+        pass
+
+    def end(self, job_id: str) -> bool:
+        from chitrakar.web.runner import now
+
+        def record() -> None:
+            if self.outcome == "done":
+                self.book.update(job_id, state="done", stage="done", finished=now())
+            else:
+                self.book.fail(job_id, "cancelled", "cancelled", finished=now())
+
+        threading.Timer(0.2, record).start()
+        return True
+
+    def running(self) -> int:
+        return 0
+
+    def close(self) -> None:
+        pass
+
+
+def running_job(tmp_path: Path, outcome: str = "cancelled") -> tuple[Any, str]:
+    from chitrakar.web.jobs import JobParams
+    from chitrakar.web.store import JobStore
+
+    store = JobStore(tmp_path)
+    store.runner.close()
+    store.runner = LateRunner(store, outcome)  # type: ignore[assignment]
+    job = store.create(b"\x89PNG", "png", "me.png", (64, 64), JobParams(variants=2))["id"]
+    store.update(job, state="running", stage="variants", done=1)
+    return store, job
+
+
+def test_a_cancel_says_how_the_job_ended_and_a_delete_after_it_is_taken(
+    tmp_path: Path,
+) -> None:
+    from chitrakar.web.jobs import Conflict
+
+    store, job = running_job(tmp_path / "a")
+    cancelled = store.cancel(job)  # it answered 200 while the job still ran
+    assert cancelled["state"] == "error" and cancelled["error_type"] == "cancelled"
+    store.delete(job)  # it said "cancel it first"
+    assert not (tmp_path / "a" / "jobs" / job).exists()
+    store.close()
+    # finishing: the variants are all made; a cancel says so instead of answering 200
+    store, job = running_job(tmp_path / "b")
+    store.update(job, stage="finishing", done=2)
+    with pytest.raises(Conflict, match="already finishing"):
+        store.cancel(job)
+    assert store.get(job)["state"] == "running"
+    store.close()
+    # the job finished as it was cancelled: not a cancel that answered 200 on a done job
+    store, job = running_job(tmp_path / "c", outcome="done")
+    with pytest.raises(Conflict, match="finished before it could be cancelled"):
+        store.cancel(job)
+    assert store.get(job)["state"] == "done"
+    store.delete(job)
+    store.close()
+
+
+def test_a_job_json_that_is_a_folder_is_skipped_with_a_warning(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    from chitrakar.web.store import JobStore
+
+    good = write_job(tmp_path, 1)
+    folder = tmp_path / "jobs" / write_job(tmp_path, 2)
+    (folder / "job.json").unlink()
+    (folder / "job.json").mkdir()  # it was skipped without the warning the docs promise
+    (tmp_path / "jobs" / write_job(tmp_path, 3) / "job.json").unlink()
+    with caplog.at_level(logging.WARNING, "chitrakar.web"):
+        store = JobStore(tmp_path)
+    assert [j["id"] for j in store.list()] == [good]
+    store.close()
+    assert f"skipping job {2:032x}: {folder / 'job.json'} is not a regular file" in caplog.text
+    assert f"skipping job {3:032x}: " in caplog.text and "job.json is missing" in caplog.text
+
+
+def test_a_job_that_cannot_be_recorded_says_why_not_internal_error(tmp_path: Path) -> None:
+    from chitrakar.params import PortraitParams
+    from chitrakar.web.runner import JobRunner
+
+    class FullDisk:  # the job records, on a disk that is full
+        def __init__(self) -> None:
+            self.failed: list[tuple[str, str]] = []
+
+        def inputs(self, job_id: str) -> tuple[str, int]:
+            return "photo.png", 1
+
+        def update(self, job_id: str, **fields: Any) -> None:
+            raise OutputError("cannot write job.json: No space left on device")
+
+        def fail(self, job_id: str, error: str, kind: str, **fields: Any) -> None:
+            self.failed.append((error, kind))
+
+    book = FullDisk()
+    runner = JobRunner(tmp_path, 1, book, threading.Lock())  # type: ignore[arg-type]
+    runner.submit("0" * 32, PortraitParams())
+    runner.close()
+    # it was "internal error: OutputError: ..." with the hint "a bug in Chitrakar"
+    assert book.failed == [("cannot write job.json: No space left on device", "OutputError")]

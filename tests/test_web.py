@@ -456,9 +456,12 @@ def test_local_app_refuses_other_names_and_sites(client: TestClient, tmp_path: P
     assert page.headers["x-content-type-options"] == "nosniff"
     assert client.get("/static/style.css").status_code == 200
     assert '<script type="module" src="/static/main.js">' in page.text
-    # the page's ES modules: each one served as JavaScript (a module served otherwise is
-    # refused under nosniff), and every one of static/ imported from the entry
-    wanted, served = ["main.js"], set()
+    display = client.get("/display")  # the audience's screen: the other entry
+    assert display.status_code == 200
+    assert '<script type="module" src="/static/display.js">' in display.text
+    # the pages' ES modules: each one served as JavaScript (a module served otherwise is
+    # refused under nosniff), and every one of static/ imported from an entry
+    wanted, served = ["main.js", "display.js"], set()
     while wanted:
         name = wanted.pop()
         if name in served:
@@ -477,7 +480,8 @@ def test_info_without_camera_or_robot(client: TestClient) -> None:
     assert info["defaults"]["points"] == 10_000 and info["defaults"]["variants"] == 6
     assert 10_000 in info["choices"]["points"]
     assert client.post("/api/camera/capture").status_code == 404
-    response = client.post("/api/robot/send", json={"job": "0" * 32, "confirm": True})
+    body = {"job": "0" * 32, "variant": 1, "plan": "0" * 16, "confirm": True}
+    response = client.post("/api/robot/send", json=body)
     assert response.status_code == 409 and "no robot is configured" in response.json()["detail"]
 
 
@@ -527,3 +531,70 @@ def test_a_job_and_its_photo_can_be_deleted(tmp_path: Path, astronaut_bytes: byt
     with TestClient(create_app(tmp_path), base_url=LOCAL) as client:
         assert client.get("/api/jobs").json()["jobs"] == []
     assert not left.exists()
+
+
+# hostile inputs (from the hostile passes)
+
+
+@pytest.mark.parametrize("full", ["folder", "photo.png", "job.json"])
+def test_a_refused_upload_leaves_nothing_behind(
+    full: str, tmp_path: Path, astronaut_bytes: bytes, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import errno
+
+    from chitrakar.errors import OutputError
+    from chitrakar.web import store
+
+    jobs = tmp_path / "jobs"
+    no_space = OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    write, make_folder = store.atomic_write, Path.mkdir
+
+    def full_disk_write(path: Path, *args: Any) -> None:
+        if path.name == full:
+            raise OutputError(f"cannot write {path}: {no_space.strerror}")
+        write(path, *args)
+
+    def full_disk_folder(self: Path, *args: Any, **kwargs: Any) -> None:
+        if full == "folder" and self.parent == jobs:
+            raise no_space
+        make_folder(self, *args, **kwargs)
+
+    with TestClient(create_app(tmp_path), base_url=LOCAL) as client:
+        monkeypatch.setattr(store, "atomic_write", full_disk_write)
+        monkeypatch.setattr(Path, "mkdir", full_disk_folder)
+        response = upload(client, astronaut_bytes)
+        monkeypatch.undo()
+        assert response.status_code == 507, response.text
+        assert no_space.strerror in response.json()["detail"]
+        # no empty job folder, no job left queued for ever (or failed as "internal error")
+        assert client.get("/api/jobs").json()["jobs"] == []
+        assert list(jobs.iterdir()) == []
+
+
+def test_a_photo_whose_decode_would_not_fit_is_refused_from_its_header(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from chitrakar.web import jobs
+
+    out = io.BytesIO()  # 4 KB of WebP declaring 40 Mpx: 650 MB to decode (three took 2.48 GB)
+    Image.new("RGB", (6400, 6250), "white").save(out, format="WEBP", lossless=True)
+    webp = out.getvalue()
+    assert len(webp) < 10_000
+
+    def decoded(*args: Any, **kwargs: Any) -> Any:
+        raise AssertionError("the photo was decoded")
+
+    monkeypatch.setattr(jobs, "photo_from_bytes", decoded)
+    with TestClient(create_app(tmp_path), base_url=LOCAL) as client:
+        for _ in range(3):
+            refused = upload(client, webp, "huge.webp")
+            assert refused.status_code == 413, refused.text
+            detail = refused.json()["detail"]
+            assert detail.startswith("huge.webp: this 6400 x 6250 px WEBP photo (40.0 Mpx)")
+            assert f"more than the {jobs.DECODE_MB} MB" in detail and "\n" not in detail
+        assert client.get("/api/jobs").json()["jobs"] == []
+    # what the check counts is what the decode takes: under the bound for the largest photo
+    # the decoder takes in any other format
+    pixels = jobs.capture.MAX_PIXELS
+    assert jobs.decode_megabytes(pixels, 1, "PNG") <= jobs.DECODE_MB
+    assert jobs.decode_megabytes(pixels // 2, 1, "WEBP") > jobs.DECODE_MB

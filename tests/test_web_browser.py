@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from _harness import wait_until
+from _harness import finished_job, http_call, send_to_robot, wait_until
 from fake_ur import FakeUR
 from PIL import Image
 
@@ -294,20 +294,6 @@ def test_a_tab_shown_again_takes_the_choice_made_in_another(
         expect(first.locator(".variant[data-variant='2']")).to_contain_text("✓ chosen")
 
 
-def _post(url: str, path: str, body: dict[str, Any]) -> int:
-    import http.client
-    import json
-    import urllib.parse
-
-    where = urllib.parse.urlsplit(url)
-    conn = http.client.HTTPConnection(where.hostname or "", where.port, timeout=30)
-    try:
-        conn.request("POST", path, json.dumps(body), {"Content-Type": "application/json"})
-        return conn.getresponse().status
-    finally:
-        conn.close()
-
-
 def test_the_display_follows_whatever_the_robot_draws(
     data_dir: Path, chosen_job: str, tmp_path: Path, make_fake_ur: Any
 ) -> None:
@@ -336,17 +322,17 @@ def test_the_display_follows_whatever_the_robot_draws(
             screen.goto(bound.url + "display")
             expect(screen.locator("#caption")).to_have_text("Waiting for the next portrait")
         # the drawing is started elsewhere (the operator's page): the display follows it
-        assert _post(bound.url, "/api/robot/send", {"job": chosen_job, "confirm": True}) == 200
+        assert send_to_robot(bound.port, chosen_job, 2) == 200
         wait_until(fake.program_arrived.is_set, 10, "the first program at the robot")
         for screen in screens:
             expect(screen.locator("#caption")).to_contain_text("Drawing:")
             expect(screen.locator("#sheet")).to_have_attribute("data-vertex", re.compile(r"^\d+$"))
             box = screen.locator("#sheet").bounding_box()
             assert box is not None and box["width"] > 300  # the sheet fills the screen
-        assert _post(bound.url, "/api/robot/pause", {}) == 200
+        assert http_call(bound.port, "POST", "/api/robot/pause", {})[0] == 200
         for screen in screens:
             expect(screen.locator("#caption")).to_contain_text("Paused at")
-        assert _post(bound.url, "/api/robot/stop", {}) == 200
+        assert http_call(bound.port, "POST", "/api/robot/stop", {})[0] == 200
         for screen in screens:
             expect(screen.locator("#caption")).to_contain_text("Stopped at")
             expect(screen.locator("#caption")).to_contain_text("the pen is lifted")
@@ -402,4 +388,43 @@ def test_the_browsers_camera_takes_the_sitter(tmp_path: Path, astronaut: Any, st
         page.select_option("#points", "2000")
         page.click("#generate")
         expect(page.locator(".variant").first).to_be_visible(timeout=90_000)
+
+
+def test_a_confirmation_sends_what_it_named_not_another_tabs_choice(
+    tmp_path: Path, robot: FakeUR
+) -> None:
+    import json
+    import urllib.request
+
+    config = tmp_path / "robot.toml"
+    config.write_text(
+        f'[robot]\nhost = "127.0.0.1"\nport = {robot.secondary_port}\n'
+        f"dashboard_port = {robot.dashboard_port}\n"
+    )
+    job = finished_job(tmp_path / "data", 1, chosen=1)  # no pipeline: two small rings
+    problems: list[str] = []
+    with serving(tmp_path / "data", config_path=config) as bound, chromium() as browser:
+        base = f"http://127.0.0.1:{bound.port}"
+        page = browser.new_page(viewport={"width": 1280, "height": 960})
+        page.on("pageerror", lambda exc: problems.append(f"page error: {exc}"))
+        page.goto(f"{base}/?job={job}")
+        expect(page.locator("#chosen-mark")).to_be_visible()
+        expect(page.locator("#plan-text")).to_contain_text("planned")
+        expect(page.locator("#send")).to_be_enabled()
+        page.click("#send")
+        expect(page.locator("#confirm-text")).to_contain_text("Variant 1")
+        # meanwhile another tab chooses variant 2
+        request = urllib.request.Request(
+            f"{base}/api/jobs/{job}/choose",
+            json.dumps({"variant": 2}).encode(),
+            {"Content-Type": "application/json"},
+        )
+        with urllib.request.urlopen(request, timeout=10) as answer:
+            assert json.loads(answer.read())["chosen"] == 2
+        page.click("#confirm-draw")
+        # refused, and the page shows the job as it is now; the robot drew nothing
+        expect(page.locator("#error-text")).to_contain_text("variant 1 is no longer the chosen")
+        expect(page.locator(".variant[data-variant='2']")).to_contain_text("✓ chosen")
+        expect(page.locator("#choose")).to_be_visible()  # variant 1, shown, is not chosen now
+        assert robot.programs == []
     assert problems == []

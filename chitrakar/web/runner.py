@@ -23,7 +23,9 @@ from multiprocessing.process import BaseProcess
 from pathlib import Path
 from typing import Any, Protocol
 
+from ..errors import ChitrakarError
 from ..params import PortraitParams
+from .jobs import message as in_studio_words
 from .jobs import run_job
 
 SHUT_DOWN_BEFORE = "interrupted: the server shut down before this job started"
@@ -125,6 +127,12 @@ class JobRunner:
     def _run(self, job_id: str, params: PortraitParams) -> None:
         try:
             self._execute(job_id, params)
+        except ChitrakarError as exc:
+            # the server's own trouble in words (a full disk: OutputError), not a bug
+            try:
+                self._book.fail(job_id, in_studio_words(exc), type(exc).__name__, finished=now())
+            except Exception:
+                traceback.print_exc()
         except Exception as exc:
             # never leave a job "running" with nobody watching it (disk full, no processes)
             traceback.print_exc()
