@@ -5,6 +5,7 @@ import re
 import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -162,3 +163,133 @@ def test_silence_is_an_error_not_a_hang() -> None:
         os.close(slave)
     with pytest.raises(grbl.PlotterError, match="cannot open the serial port"):
         grbl.GrblPort("/dev/chitrakar-no-such-port")
+
+
+# hostile cases (issue 27): a GRBL that stalls, a door, an end that never comes, alarms
+
+
+def _stream_within(
+    seconds: float, port: grbl.GrblPort, lines: list[str], **options: Any
+) -> grbl.StreamReport | BaseException:
+    """stream_gcode's report or the error it raised, failing the test if it has not ended
+    within ``seconds`` (it would wait for ever)."""
+    outcome: list[grbl.StreamReport | BaseException] = []
+
+    def stream() -> None:
+        try:
+            outcome.append(grbl.stream_gcode(port, lines, **options))
+        except BaseException as exc:  # handed to the test
+            outcome.append(exc)
+
+    threading.Thread(target=stream, daemon=True).start()
+    wait_until(lambda: bool(outcome), seconds, "stream_gcode to end instead of waiting")
+    return outcome[0]
+
+
+def _plotter_error(outcome: grbl.StreamReport | BaseException) -> str:
+    assert isinstance(outcome, grbl.PlotterError), outcome
+    return str(outcome)
+
+
+def test_a_grbl_that_answers_status_but_never_ok_is_stopped(
+    make_fake_grbl: Callable[..., FakeGrbl],
+) -> None:
+    fake = make_fake_grbl(stall_after=40)  # the pen is down by then
+    port = grbl.GrblPort(fake.port, timeout=1.0)
+    message = _plotter_error(_stream_within(15, port, _gcode(), status_interval=0.05))
+    port.close()
+    assert "no progress" in message and "Idle" in message, message
+    assert "pen lifted" in message and "from line 3" not in message
+    assert fake.received[-1] == "M3 S0" and not fake.pen_down
+
+
+def test_an_open_safety_door_is_named_and_the_stream_ends(
+    make_fake_grbl: Callable[..., FakeGrbl],
+) -> None:
+    fake = make_fake_grbl(line_time=0.01)
+
+    def progress(done: int, total: int, status: grbl.Status | None) -> None:
+        if done == 60 and not fake.door_open:
+            fake.open_door()
+
+    port = grbl.GrblPort(fake.port, timeout=1.0)
+    outcome = _stream_within(15, port, _gcode(), on_progress=progress, status_interval=0.05)
+    port.close()
+    message = _plotter_error(outcome)
+    assert "Door:1" in message and "safety door is open" in message, message
+    # reset at rest (no alarm); GRBL takes no line with the door open, so none is sent
+    assert fake.resets == 2 and not fake.alarm
+    assert "pen-up was not sent" in message and "M3 S0" not in fake.received[60:]
+
+
+@pytest.mark.parametrize("never_idle", ["still", "creeping"])
+def test_a_plot_whose_end_never_comes_is_stopped(
+    make_fake_grbl: Callable[..., FakeGrbl], never_idle: str
+) -> None:
+    fake = make_fake_grbl(never_idle=never_idle)
+    # ending with short moves: what may still be planned is about a second of motion
+    lines = ["G21", "G90", "M3 S90", "G1 X1 Y1 F3000"]
+    lines += [f"G1 X{1 + 0.1 * k:.1f} Y1" for k in range(1, 20)]
+    port = grbl.GrblPort(fake.port, timeout=1.0)
+    started = time.monotonic()
+    message = _plotter_error(_stream_within(30, port, lines, status_interval=0.05))
+    port.close()
+    assert "did not become idle" in message and "Run" in message, message
+    if never_idle == "creeping":  # moving on and on: bounded by the motion that was planned
+        assert "planned motion" in message and time.monotonic() - started < 20
+    assert fake.received[-1] == "M3 S0" and not fake.pen_down
+
+
+def test_progress_is_not_taken_for_a_stall(make_fake_grbl: Callable[..., FakeGrbl]) -> None:
+    # each move longer than the timeout, a planner of two blocks, a dwell longer than the
+    # timeout: no ok for longer than the timeout while the machine moves or dwells
+    fake = make_fake_grbl(line_time=0.8, planner_blocks=2)
+    lines = ["G21", "G90", "M3 S90", "G4 P0.9"] + [f"G1 X{k} Y{k} F600" for k in range(1, 5)]
+    lines += ["M3 S0", "M2"]
+    port = grbl.GrblPort(fake.port, timeout=0.5)
+    outcome = _stream_within(30, port, lines, status_interval=0.05)
+    port.close()
+    assert isinstance(outcome, grbl.StreamReport), outcome
+    assert outcome.acknowledged == len(lines) and fake.received == lines
+
+
+def test_a_hard_limit_alarm_is_not_unlocked(make_fake_grbl: Callable[..., FakeGrbl]) -> None:
+    fake = make_fake_grbl(line_time=0.01)
+
+    def progress(done: int, total: int, status: grbl.Status | None) -> None:
+        if done == 60 and not fake.alarm:
+            fake.raise_alarm(1)
+
+    port = grbl.GrblPort(fake.port, timeout=1.0)
+    outcome = _stream_within(15, port, _gcode(), on_progress=progress, status_interval=0.05)
+    port.close()
+    message = _plotter_error(outcome)
+    assert "ALARM:1" in message and "hard limit" in message.lower(), message
+    assert fake.unlocks == 0 and fake.state == "Alarm"  # stays locked: $H or $X is the user's
+    assert "lift the pen by hand" in message and "$X" in message
+
+
+def test_an_alarm_at_the_start_is_refused_not_unlocked(
+    make_fake_grbl: Callable[..., FakeGrbl],
+) -> None:
+    fake = make_fake_grbl(alarm=True)  # GRBL with homing enabled, after power-up
+    port = grbl.GrblPort(fake.port, timeout=1.0)
+    message = _plotter_error(_stream_within(15, port, _gcode(), status_interval=0.05))
+    port.close()
+    assert "in alarm" in message and "'$H'|'$X' to unlock" in message, message
+    assert "nothing was sent" in message
+    assert fake.unlocks == 0 and fake.received == []
+
+
+def test_an_alarm_raised_by_our_own_reset_is_unlocked_and_said(
+    make_fake_grbl: Callable[..., FakeGrbl],
+) -> None:
+    lines = _gcode()
+    # a hold that never comes to rest within the timeout: the reset stops it moving
+    fake = make_fake_grbl(errors={lines[150]: 20}, hold_delay=60)
+    port = grbl.GrblPort(fake.port, timeout=0.5)
+    message = _plotter_error(_stream_within(15, port, lines, status_interval=0.05))
+    port.close()
+    assert "refused line 151" in message and "ALARM:3" in message, message
+    assert "unlocked it ($X)" in message and "home" in message
+    assert fake.unlocks == 1 and fake.received[-1] == "M3 S0"

@@ -395,8 +395,7 @@ def plot(
     if report.stopped:
         raise DrawingInterrupted(
             f"drawing interrupted by {caught[0] if caught else 'a stop request'} after "
-            f"{report.acknowledged:,} of {report.lines:,} lines; the plotter was stopped and "
-            "the pen lifted"
+            f"{report.acknowledged:,} of {report.lines:,} lines; {report.note}"
         )
     try:
         _say(f"done: {report.acknowledged:,} lines in {_minutes(report.seconds)} on {serial_port}")

@@ -11,15 +11,20 @@ Two layers, as GRBL documents its interface (``doc/markdown/interface.md`` of gr
 * :func:`stream_gcode`, the policy. GRBL's *character-counting* streaming: a line is sent as
   soon as the characters of all lines not yet answered, this one included, fit in GRBL's
   serial receive buffer (128 bytes), so the planner never starves and the buffer never
-  overflows. An ``error:N`` answer, a stop request or Ctrl-C stops the drawing the same way:
-  feed hold, wait until the machine has stopped, soft reset (the position is kept, since it
-  is not moving), then the pen-up command. The pen is never left down by a stop we make.
+  overflows. An ``error:N`` answer, an alarm, a stall, a stop request or Ctrl-C stops the
+  drawing the same way: feed hold, wait until the machine has stopped, soft reset (the
+  position is kept, since it is not moving), then the pen-up command. Where GRBL will not
+  take it (an alarm it was in already, a safety door open) the message says so and why.
 
-Every wait is bounded by a timeout; nothing is resumed automatically.
+Every wait is bounded, by progress rather than a total (see :func:`stream_gcode`); nothing is
+resumed and no alarm is unlocked automatically, except one our own reset raised, to lift the
+pen, and the message says so. The behaviour follows GRBL 1.1's source (gnea/grbl,
+``grbl/protocol.c``, ``serial.c``, ``report.c``, ``motion_control.c``).
 """
 
 from __future__ import annotations
 
+import math
 import re
 import time
 from collections import deque
@@ -31,8 +36,19 @@ from ..errors import DeviceError, ParameterError
 from ..machine.plotter import gcode_lines as gcode_lines  # what plot accepts: the dialect we write
 from .control import Requests
 
-#: GRBL's serial receive buffer (bytes); its own streaming example keeps one byte spare.
+#: GRBL's serial receive buffer (bytes, ``RX_BUFFER_SIZE`` in ``serial.h``); its own
+#: streaming example (``doc/script/stream.py``) keeps one byte spare.
 RX_BUFFER_SIZE = 128
+#: GRBL's line buffer (``LINE_BUFFER_SIZE`` in ``protocol.h``): a line of more characters, its
+#: newline included, overflows it (``error:11``).
+LINE_BUFFER_SIZE = 80
+#: GRBL's planner (``BLOCK_BUFFER_SIZE`` in ``planner.h``, 16 blocks on an ATmega328p): the
+#: motions it may still hold when it answers the last line.
+PLANNER_BLOCKS = 16
+#: GRBL's default acceleration and rapid rate (``$120 = 10 mm/s^2``, ``$110 = 500 mm/min``
+#: in ``defaults.h``): slower than any machine set up to draw, for the bound on the end.
+SLOW_ACCELERATION = 10.0  # mm/s^2
+SLOW_RAPID = 500.0  # mm/min
 SOFT_RESET = b"\x18"
 STATUS, HOLD, RESUME = b"?", b"!", b"~"
 #: A few of GRBL 1.1's error codes, to say what went wrong in words.
@@ -46,6 +62,35 @@ ERRORS = {
     22: "feed rate has not yet been set or is undefined",
     33: "motion command target is invalid",
 }
+#: GRBL 1.1's states and sub-states in words (``report_realtime_status`` in ``report.c``).
+STATES = {
+    ("Idle", None): "idle",
+    ("Run", None): "running",
+    ("Hold", 0): "a feed hold at rest: a hold button or a program pause",
+    ("Hold", 1): "a feed hold, still decelerating",
+    ("Door", 0): "the safety door was opened and is closed again; GRBL waits for a cycle start",
+    ("Door", 1): "the safety door is open; the machine has stopped",
+    ("Door", 2): "the safety door is open; the machine is stopping",
+    ("Door", 3): "the safety door is closed; GRBL is resuming",
+    ("Alarm", None): "in alarm",
+    ("Check", None): "check mode ($C): lines are parsed, nothing moves",
+    ("Home", None): "homing",
+    ("Jog", None): "jogging",
+    ("Sleep", None): "asleep ($SLP)",
+}
+#: GRBL 1.1's alarm codes (``doc/csv/alarm_codes_en_US.csv``).
+ALARMS = {
+    1: "hard limit triggered: the position is likely lost, home the machine",
+    2: "soft limit: a motion target exceeds the machine's travel",
+    3: "reset while in motion: the position is likely lost, home the machine",
+    4: "probe fail: the probe was not in its expected initial state",
+    5: "probe fail: no contact within the programmed travel",
+    6: "homing fail: the homing cycle was reset",
+    7: "homing fail: the safety door was opened during homing",
+    8: "homing fail: the pull-off did not clear the limit switch",
+    9: "homing fail: no limit switch found within the search distance",
+    10: "homing fail: the second dual-axis limit switch did not trigger",
+}
 _STATUS = re.compile(r"^<([A-Za-z]+)(?::(\d+))?(?:\|(.*))?>$")
 _GREETING = re.compile(r"^Grbl \S+")
 
@@ -58,11 +103,14 @@ class PlotterError(DeviceError):
 @dataclass(frozen=True)
 class Status:
     """One status report: ``state`` (Idle, Run, Hold, Alarm, ...), its sub-state (``Hold:0``
-    is a completed hold, ``Hold:1`` still decelerating) and the machine position (mm)."""
+    is a completed hold, ``Hold:1`` still decelerating), the machine position (mm) and, if
+    GRBL reports it (``$10`` with its buffer bit), ``buffer``: the planner blocks and
+    receive-buffer bytes free (``Bf:15,128``)."""
 
     state: str
     substate: int | None
     position: tuple[float, ...]
+    buffer: tuple[int, ...] = ()
 
     @classmethod
     def parse(cls, line: str) -> Status | None:
@@ -70,15 +118,18 @@ class Status:
         if not match:
             return None
         position: tuple[float, ...] = ()
+        buffer: tuple[int, ...] = ()
         for field in (match.group(3) or "").split("|"):
             key, _, value = field.partition(":")
-            if key in ("MPos", "WPos"):
-                try:
+            try:
+                if key in ("MPos", "WPos"):
                     position = tuple(float(v) for v in value.split(","))
-                except ValueError:
-                    position = ()
+                elif key == "Bf":
+                    buffer = tuple(int(v) for v in value.split(","))
+            except ValueError:
+                pass  # a garbled field: as if not reported
         sub = match.group(2)
-        return cls(match.group(1), int(sub) if sub is not None else None, position)
+        return cls(match.group(1), int(sub) if sub is not None else None, position, buffer)
 
 
 class GrblPort:
@@ -214,9 +265,10 @@ class StreamReport:
 
     lines: int  # lines to send
     acknowledged: int  # lines answered ``ok``
-    stopped: bool  # stopped by a request (the pen lifted)
+    stopped: bool  # stopped by a request
     seconds: float
     peak_buffer: int  # most bytes ever waiting in GRBL's receive buffer
+    note: str = ""  # after a stop, what it did: "the plotter was stopped and the pen lifted"
 
 
 def stream_gcode(
@@ -227,16 +279,25 @@ def stream_gcode(
     control: PlotControl | None = None,
     on_progress: Callable[[int, int, Status | None], None] | None = None,
     status_interval: float = 0.5,
-    finish_timeout: float = 3600.0,
 ) -> StreamReport:
     """Stream ``lines`` to GRBL with character counting, until the machine is idle again.
+
+    Every wait is bounded (the port's ``timeout``, T): while lines are unanswered, GRBL must
+    make progress (answer a line, or move: its reported position or planner changes) within
+    T plus the dwells (``G4 P``) among them; after the last answer it must report ``Idle``
+    with no T without moving, and within T plus twice :func:`planned_seconds` of the motion
+    that may still be queued. A stall is stopped as a stop request is, the message naming
+    GRBL's state (``Door:1 (the safety door is open ...)``, ``Hold:0``, ...). Only the
+    operator's own hold (``pause()``) waits for as long as it lasts.
 
     Parameters
     ----------
     port : GrblPort
-        The connection; :meth:`GrblPort.wake` is called first (soft reset and greeting).
+        The connection; :meth:`GrblPort.wake` is called first (soft reset and greeting), and
+        GRBL must then be ``Idle``: an alarm is never unlocked here (nothing is sent).
     lines : sequence of str
-        G-code lines without comments (:func:`gcode_lines`), each shorter than the buffer.
+        G-code lines without comments (:func:`gcode_lines`), each at most
+        ``LINE_BUFFER_SIZE - 1`` characters.
     pen_up : iterable of str
         What lifts the pen (the profile's ``line_end``), sent after any stop we make.
     control : PlotControl, optional
@@ -246,31 +307,43 @@ def stream_gcode(
         ``on_progress(acknowledged, total, status)`` after each answer and status report.
     status_interval : float
         Seconds between ``?`` status queries.
-    finish_timeout : float
-        Seconds allowed, after the last ``ok``, for the motion to end (state ``Idle``).
 
     Raises
     ------
     PlotterError
-        An ``error:N`` answer (the line and its number are named; the drawing is stopped and
-        the pen lifted first), an ``ALARM``, no answer within the port's timeout, or the
-        connection lost.
+        GRBL not idle after its reset (in alarm: named, with how to clear it), an
+        ``error:N`` answer (the line and its number are named), an ``ALARM``, no progress or
+        no answer in time, or the connection lost; after a stop that says what the stop did
+        (the pen lifted, or why it could not be).
     KeyboardInterrupt
         Re-raised after the same stop.
     """
     for k, text in enumerate(lines):
-        if len(text) + 1 >= RX_BUFFER_SIZE:
-            raise ParameterError(f"G-code line {k + 1} is longer than GRBL's receive buffer")
+        if len(text) + 1 > LINE_BUFFER_SIZE:
+            raise ParameterError(
+                f"G-code line {k + 1} is longer than GRBL's {LINE_BUFFER_SIZE}-byte line buffer"
+            )
     pen_up = [p for p in (s.strip() for s in pen_up) if p]
+    dwells = [_dwell_seconds(text) for text in lines]
+    # the motion GRBL may still have planned when it answers the last line, twice over
+    end_allowed = port.timeout + 2 * planned_seconds(lines)
     started = time.monotonic()
     port.wake()
-    pending: deque[int] = deque()  # lengths of the lines sent and not yet answered
-    sent = acked = peak = 0
+    ready = port.status()
+    if ready.state != "Idle":
+        raise PlotterError(_not_ready(port, ready))
+    pending: deque[int] = deque()  # the lines sent and not yet answered
+    sent = acked = peak = buffered = 0
     held = False
     status: Status | None = None  # the latest report
     fresh: Status | None = None  # the latest report since the latest answer
-    next_status = last_heard = last_ack = time.monotonic()
+    next_status = last_heard = last_progress = last_ack = time.monotonic()
     total = len(lines)
+
+    def stop(reason: str) -> PlotterError:
+        note = _stop_safely(port, pen_up)
+        return PlotterError(f"{reason}; {note} ({acked:,} of {total:,} lines done)")
+
     try:
         while acked < total or fresh is None or fresh.state != "Idle":
             if control is not None:
@@ -282,22 +355,41 @@ def stream_gcode(
                         port.write(RESUME)
                         held = control.paused = False
                     elif request == "stop":
-                        _stop_safely(port, pen_up)
-                        return StreamReport(total, acked, True, time.monotonic() - started, peak)
-            while sent < total and sum(pending) + len(lines[sent]) + 1 <= RX_BUFFER_SIZE - 1:
+                        note = _stop_safely(port, pen_up)
+                        seconds = time.monotonic() - started
+                        return StreamReport(total, acked, True, seconds, peak, note)
+            while sent < total and buffered + len(lines[sent]) + 1 <= RX_BUFFER_SIZE - 1:
                 port.write(lines[sent].encode("ascii") + b"\n")
-                pending.append(len(lines[sent]) + 1)
+                pending.append(sent)
+                buffered += len(lines[sent]) + 1
                 sent += 1
-                peak = max(peak, sum(pending))
+                peak = max(peak, buffered)
             now = time.monotonic()
             if now >= next_status:
                 port.write(STATUS)
                 next_status = now + status_interval
             if now - last_heard > port.timeout:
-                raise PlotterError(f"no answer from {port.where} within {port.timeout:g} s")
-            if acked == total and now - last_ack > finish_timeout:
-                raise PlotterError(
-                    f"the plotter did not become idle within {finish_timeout:g} s of the last line"
+                raise stop(f"no answer from {port.where} within {port.timeout:g} s")
+            if held:  # the operator's hold lasts as long as they like
+                last_progress = last_ack = now
+            elif acked < total:
+                allowed = port.timeout + sum(dwells[k] for k in pending)
+                if now - last_progress > allowed:
+                    raise stop(
+                        f"GRBL made no progress for {allowed:g} s with {len(pending)} lines "
+                        f"unanswered (from line {acked + 1} of {total:,}, "
+                        f"{lines[acked]!r}): it reports {_state_of(status)}"
+                    )
+            elif now - last_progress > port.timeout:
+                raise stop(
+                    "the plotter did not become idle after the last line: it reports "
+                    f"{_state_of(status)} and has not moved for {port.timeout:g} s"
+                )
+            elif now - last_ack > end_allowed:
+                raise stop(
+                    f"the plotter did not become idle within {end_allowed:.0f} s of the last "
+                    "line (twice the planned motion it could still have queued, plus the "
+                    f"timeout): it reports {_state_of(status)}"
                 )
             line = port.readline(min(status_interval, port.timeout))
             if line is None:
@@ -307,25 +399,29 @@ def stream_gcode(
                 if not pending:
                     port.messages.append(line)
                     continue
-                pending.popleft()
+                buffered -= len(lines[pending.popleft()]) + 1
                 acked += 1
                 fresh, last_ack = None, last_heard
+                last_progress = last_heard
                 if line.startswith("error:"):
                     k = acked - 1
-                    _stop_safely(port, pen_up)
+                    note = _stop_safely(port, pen_up)
                     raise PlotterError(
                         f"GRBL refused line {k + 1} of {total}, {lines[k]!r}: {_describe(line)}; "
-                        f"stopped and lifted the pen ({k} lines done)"
+                        f"{note} ({k} lines done)"
                     )
             elif (report := Status.parse(line)) is not None:
+                if status is None or (report.position, report.buffer) != (
+                    status.position,
+                    status.buffer,
+                ):
+                    last_progress = last_heard  # moving, or its planner draining
                 status = fresh = report
                 if status.state == "Alarm":
-                    _stop_safely(port, pen_up)
-                    raise PlotterError(f"GRBL is in alarm ({'; '.join(port.messages[-2:])})")
+                    raise stop(f"GRBL is in alarm ({_alarm_text(port)})")
             elif line.startswith("ALARM"):
                 port.messages.append(line)
-                _stop_safely(port, pen_up)
-                raise PlotterError(f"GRBL raised {line} after {acked} of {total} lines")
+                raise stop(f"GRBL raised {_alarm_text(port)} after {acked} of {total} lines")
             else:
                 port.messages.append(line)
             if on_progress is not None:
@@ -336,18 +432,158 @@ def stream_gcode(
     return StreamReport(total, acked, False, time.monotonic() - started, peak)
 
 
-def _stop_safely(port: GrblPort, pen_up: Sequence[str]) -> None:
-    """Feed hold, wait until stopped (``Hold:0``) or idle, soft reset, unlock if the reset
-    raised an alarm, then lift the pen."""
-    port.write(HOLD)
+def _state_of(status: Status | None) -> str:
+    """A status report's state in words: ``Door:1 (the safety door is open, ...)``."""
+    if status is None:
+        return "no status"
+    name = status.state + ("" if status.substate is None else f":{status.substate}")
+    meaning = STATES.get((status.state, status.substate)) or STATES.get((status.state, None))
+    return f"{name} ({meaning})" if meaning else name
+
+
+def _alarm_text(port: GrblPort, *, meaning: bool = True) -> str:
+    """The latest alarm GRBL reported (``ALARM:1 (hard limit ...)``, or only ``ALARM:1``
+    without ``meaning``), else its lock message."""
+    for message in reversed(port.messages):
+        if message.startswith("ALARM:"):
+            code = message.partition(":")[2].strip()
+            words = ALARMS.get(int(code)) if code.isdigit() and meaning else None
+            return f"{message} ({words})" if words else message
+    locks = [m for m in port.messages if m.startswith("[MSG:")]
+    return f"it says {locks[-1]}" if locks else "no alarm code reported"
+
+
+def _not_ready(port: GrblPort, status: Status) -> str:
+    """Why GRBL, just reset, cannot take a drawing: nothing is sent."""
+    if status.state == "Alarm":
+        return (
+            f"GRBL is in alarm after its reset ({_alarm_text(port)}); nothing was sent: "
+            "plot does not unlock it. Check the machine, then home it ($H) or unlock it ($X) "
+            f"from a serial terminal on {port.where}, and plot again"
+        )
+    advice = "close the safety door, " if status.state == "Door" else ""
+    return (
+        f"GRBL reports {_state_of(status)} after its reset, not Idle; nothing was sent: "
+        f"{advice}wait until it is idle and plot again"
+    )
+
+
+def _wait_at_rest(port: GrblPort) -> Status:
+    """Status reports until the machine is at rest (``Hold:0``, ``Door:0``/``Door:1``,
+    ``Idle``, ``Alarm``, ``Sleep``) or the port's timeout has passed: the last one."""
     deadline = time.monotonic() + port.timeout
-    while time.monotonic() < deadline:
+    while True:
         report = port.status()
-        if (report.state == "Hold" and report.substate == 0) or report.state in ("Idle", "Alarm"):
-            break
+        at_rest = (
+            report.state in ("Idle", "Alarm", "Sleep")
+            or (report.state == "Hold" and report.substate == 0)
+            or (report.state == "Door" and report.substate in (0, 1))
+        )
+        if at_rest or time.monotonic() >= deadline:
+            return report
         time.sleep(0.05)
-    port.wake()
-    if port.status().state == "Alarm":
-        port.command("$X")  # our own reset raised it: the position was held, unlock to lift
-    for line in pen_up:
-        port.command(line)
+
+
+def _stop_safely(port: GrblPort, pen_up: Sequence[str]) -> str:
+    """Feed hold, wait until at rest, soft reset, then lift the pen; what was done, in words.
+
+    Only an alarm our own reset raised (``ALARM:3``: the hold had not brought the machine to
+    rest in time, GRBL's ``mc_reset``) is unlocked, to lift the pen, and the result says so;
+    an alarm GRBL was in already (a hard limit) stays, and the pen is left to the operator.
+    GRBL takes no line in a safety door state, so none is sent then.
+    """
+    try:
+        port.write(HOLD)
+        before = _wait_at_rest(port)
+        seen = len(port.messages)
+        port.wake()
+        after = port.status()
+    except PlotterError as exc:
+        return f"the plotter could not be stopped cleanly ({exc}): the pen may still be down"
+    raised = [m for m in port.messages[seen:] if m.startswith("ALARM:")]
+    unlocked = ""
+    if after.state == "Alarm":
+        if before.state == "Alarm" or not raised:
+            return (
+                "the plotter was stopped, but GRBL stays in alarm "
+                f"({_alarm_text(port, meaning=False)}), which locks out G-code, so the pen was "
+                "not lifted: lift the pen by hand, then home ($H) or unlock ($X) the machine "
+                "from a serial terminal"
+            )
+        try:
+            port.command("$X")
+        except PlotterError as exc:
+            alarm = _alarm_text(port)
+            return f"the plotter was stopped; our reset raised {alarm} and $X failed ({exc})"
+        unlocked = (
+            f"; the machine was still moving, so our soft reset raised "
+            f"{_alarm_text(port, meaning=False)} (its position is likely lost): unlocked it "
+            "($X) to lift the pen; home the machine before the next plot"
+        )
+    elif after.state != "Idle":
+        return (
+            f"the plotter was stopped (soft reset), but GRBL reports {_state_of(after)} and "
+            "takes no line, so the pen-up was not sent: lift the pen by hand if it is down"
+        )
+    try:
+        for line in pen_up:
+            port.command(line)
+    except PlotterError as exc:
+        return f"the plotter was stopped, but the pen-up failed ({exc}): lift the pen by hand"
+    return "the plotter was stopped and the pen lifted" + unlocked
+
+
+_WORD = re.compile(r"([A-Za-z])\s*([-+]?(?:\d+\.?\d*|\.\d+))")
+
+
+def _dwell_seconds(line: str) -> float:
+    """The seconds a ``G4 Pn`` line dwells (GRBL 1.1 reads P in seconds), else 0."""
+    words = [(k.upper(), float(v)) for k, v in _WORD.findall(line)]
+    if ("G", 4.0) not in words:
+        return 0.0
+    return max((v for k, v in words if k == "P"), default=0.0)
+
+
+def planned_seconds(lines: Sequence[str], blocks: int = PLANNER_BLOCKS) -> float:
+    """An upper bound on the seconds of the last ``blocks`` motions of ``lines`` (what GRBL's
+    planner may still hold when it answers the last line): each driven from rest to rest at
+    GRBL's default acceleration and rapid rate (``SLOW_ACCELERATION``, ``SLOW_RAPID``: slower
+    than any machine set up to draw), along its line, or a whole circle for an arc.
+
+    >>> round(planned_seconds(["G21", "G1 X10 F600"]), 3)  # 10 mm at 10 mm/s
+    2.0
+    """
+    position = [0.0, 0.0, 0.0]
+    mode, absolute, scale, feed = 0, True, 1.0, SLOW_RAPID
+    times: list[float] = []
+    for line in lines:
+        words = [(k.upper(), float(v)) for k, v in _WORD.findall(line)]
+        codes = {v for k, v in words if k == "G"}
+        for code in codes:
+            if code in (0, 1, 2, 3):
+                mode = int(code)
+            absolute = {90.0: True, 91.0: False}.get(code, absolute)
+            scale = {20.0: 25.4, 21.0: 1.0}.get(code, scale)
+        feed = next((v * scale for k, v in words if k == "F"), feed)
+        axes = {k: v * scale for k, v in words if k in "XYZ"}
+        if not axes or codes & {4.0, 10.0, 28.0, 30.0, 92.0}:
+            continue  # no motion, or not one along its words
+        target = [
+            axes.get(key, position[i] if absolute else 0.0) + (0.0 if absolute else position[i])
+            for i, key in enumerate("XYZ")
+        ]
+        length = math.dist(target, position)
+        if mode in (2, 3):  # at most a whole circle of its radius
+            offsets = [v * scale for k, v in words if k in "IJKR"]
+            length = max(length, 2 * math.pi * math.hypot(*offsets)) if offsets else length
+        speed = (SLOW_RAPID if mode == 0 else min(feed, 1e9)) / 60.0  # mm/s
+        times.append(_rest_to_rest(length, max(speed, 1e-3), SLOW_ACCELERATION))
+        position = target
+    return sum(times[-blocks:]) if blocks > 0 else 0.0
+
+
+def _rest_to_rest(length: float, speed: float, acceleration: float) -> float:
+    """Seconds to drive ``length`` from rest to rest at ``speed`` and ``acceleration``."""
+    if length >= speed**2 / acceleration:
+        return length / speed + speed / acceleration  # trapezoid
+    return 2 * math.sqrt(length / acceleration)  # triangle
