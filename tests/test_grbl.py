@@ -5,11 +5,12 @@ import re
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from _harness import wait_until
+from _harness import usage_error_line, wait_until
 from fake_grbl import FakeGrbl
 
 from chitrakar.devices import grbl
@@ -293,3 +294,99 @@ def test_an_alarm_raised_by_our_own_reset_is_unlocked_and_said(
     assert "refused line 151" in message and "ALARM:3" in message, message
     assert "unlocked it ($X)" in message and "home" in message
     assert fake.unlocks == 1 and fake.received[-1] == "M3 S0"
+
+
+# hostile files (issue 27): checked whole, against what GRBL 1.1 takes, before the port opens
+
+_NOWHERE = ["--port", "/dev/chitrakar-none"]  # a refusal must come before opening it
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("G21\nM0\nG1 X1 Y1 F300\n", "line 2 'M0' is a program pause (M0)"),
+        ("G21\nM3 S90\nM1\nG1 X1 Y1 F300\n", "line 3 'M1' is an optional stop"),
+        ("G21\nG1 X1 Y1 F300\nM2\nG1 X2 Y2\nM2\n", "line 3 'M2' is a program end (M2), before"),
+        ("G21\nG1 X" + "1" * 124 + " Y1 F300\n", "is 136 characters long: GRBL's line buffer"),
+        ("G21\nG1 X1 Y0000000012.5 F300\n", "Y0000000012.5 has 10 digits before its point"),
+        ("G21\nG1 X1234567.89 Y1 F300\n", "GRBL would read X1234567.89 as X1234567.8"),
+        ("G21\nG1 X1 Y1 F300 !\n", "line 2 'G1 X1 Y1 F300 !' holds '!', GRBL's real-time feed"),
+        ("G21\nG1 X1 ~ Y1 F300\n", "real-time cycle start"),
+    ],
+)
+def test_plot_refuses_lines_grbl_would_refuse_or_stall_on(
+    tmp_path: Path, cli: Callable[[list[str]], tuple[int, str, str]], text: str, message: str
+) -> None:
+    target = tmp_path / "draw.gcode"
+    target.write_text(text)
+    line = usage_error_line(*cli(["plot", str(target), *_NOWHERE])[::2])
+    assert message in line, line
+
+
+def test_plot_refuses_a_file_over_its_size_limit(
+    tmp_path: Path, cli: Callable[[list[str]], tuple[int, str, str]], monkeypatch: Any
+) -> None:
+    huge = tmp_path / "huge.gcode"
+    with huge.open("wb") as file:
+        file.truncate(grbl.MAX_GCODE_BYTES + 1)  # sparse: refused by its size, not read
+    line = usage_error_line(*cli(["plot", str(huge), *_NOWHERE])[::2])
+    assert "larger than the 32 MiB plot reads" in line, line
+    monkeypatch.setattr(grbl, "MAX_GCODE_BYTES", 1000, raising=False)
+    body = "G1 X1 Y1 F300\n" * 100
+    big = tmp_path / "big.gcode"
+    big.write_text(body)
+    line = usage_error_line(*cli(["plot", str(big), *_NOWHERE])[::2])
+    assert "(1,400 bytes or more)" in line, line
+    _stdin(monkeypatch, body.encode())
+    line = usage_error_line(*cli(["plot", "-", *_NOWHERE])[::2])
+    assert "(1,001 bytes or more)" in line, line  # read no further than the limit
+
+
+@pytest.mark.parametrize(
+    "data",
+    [
+        b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR" + bytes(range(256)) * 4,
+        "G1 X1 Y1 F300\nG1 Xé Y\u4e2d\u6587\u202e\u200f F300\n".encode(),
+        b"G1 X1 Y1 F300\n\x1b[2J\x1b]0;owned\x07\n",
+    ],
+)
+def test_plot_never_echoes_binary_or_odd_input(
+    tmp_path: Path,
+    cli: Callable[[list[str]], tuple[int, str, str]],
+    monkeypatch: Any,
+    data: bytes,
+) -> None:
+    target = tmp_path / "odd.gcode"
+    target.write_bytes(data)
+    _stdin(monkeypatch, data)
+    for source in (str(target), "-"):
+        line = usage_error_line(*cli(["plot", source, *_NOWHERE])[::2])
+        # a short, escaped excerpt: ASCII, printable, nothing a terminal would act on
+        assert line.isascii() and line.isprintable() and len(line) < 300, line
+        if data.startswith(b"\x89PNG"):
+            assert "binary data, not a G-code text file" in line, line
+
+
+def _stdin(monkeypatch: Any, data: bytes) -> None:
+    import io
+    import sys
+
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(data), encoding="utf-8"))
+
+
+@pytest.mark.slow
+def test_plot_lifts_the_pen_of_a_file_that_ends_with_it_down(
+    tmp_path: Path, cli: Callable[[list[str]], tuple[int, str, str]], make_fake_grbl: Any
+) -> None:
+    servo = tmp_path / "servo.gcode"
+    servo.write_text("G21\nG90\nM3 S0\nG0 X1 Y1\nM3 S90\nG1 X2 Y2 F600\nG1 X3 Y1\nM2\n")
+    z_axis = tmp_path / "z.gcode"
+    z_axis.write_text("G21\nG90\nG0 Z5\nG0 X1 Y1\nG1 Z0 F300\nG1 X2 Y2 F600\n")
+    fake = make_fake_grbl(line_time=0.0)
+    code, out, err = cli(["plot", str(servo), "--port", fake.port])
+    assert code == 0, err
+    assert "ends with the pen down (its last pen command is 'M3 S90')" in out, out
+    assert fake.received[-3:] == ["M3 S0", "G4 P0.3", "M2"] and not fake.pen_down
+    code, out, err = cli(["plot", str(z_axis), "--port", fake.port, "--gcode-profile", "grbl_z"])
+    assert code == 0 and "'G1 Z0 F300'" in out, err
+    assert fake.received[-1] == "G0 Z5" and not fake.pen_down

@@ -293,6 +293,38 @@ def _send_session(
     return report, state
 
 
+def _read_gcode(gcode: Path) -> str:
+    """The text of the G-code file ``gcode`` ('-': standard input), read only from a regular
+    file and only up to :data:`~chitrakar.devices.grbl.MAX_GCODE_BYTES`, binary refused
+    (:func:`~chitrakar.devices.grbl.gcode_text`)."""
+    import os
+    import stat
+
+    from ..devices.grbl import MAX_GCODE_BYTES, check_gcode_size, gcode_text
+
+    name = str(gcode)
+    try:
+        if name == "-":
+            stdin = getattr(sys.stdin, "buffer", None)
+            if stdin is None:  # a text stream without its bytes
+                data = sys.stdin.read(MAX_GCODE_BYTES + 1).encode("utf-8", "surrogateescape")
+            else:
+                data = stdin.read(MAX_GCODE_BYTES + 1)
+        else:
+            _regular_file(gcode)
+            # not blocking: a FIFO put in its place since the check is refused, not waited on
+            flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0)
+            with os.fdopen(os.open(gcode, flags), "rb") as file:
+                info = os.fstat(file.fileno())
+                if not stat.S_ISREG(info.st_mode):
+                    raise ChitrakarError(f"{gcode}: not a regular file (a folder, pipe or device)")
+                check_gcode_size(info.st_size, name)
+                data = file.read(MAX_GCODE_BYTES + 1)
+    except OSError as exc:
+        raise ChitrakarError(f"{gcode}: cannot read ({exc.strerror or exc})") from None
+    return gcode_text(data, name)
+
+
 @click.command()
 @click.argument("gcode", type=_Path(dir_okay=False, allow_dash=True, path_type=Path))
 @click.option(
@@ -327,16 +359,12 @@ def plot(
     reset once the machine is at rest, and the pen lifted.
     """
 
+    from ..devices import grbl
     from ..devices.grbl import GrblPort, PlotControl, gcode_lines, stream_gcode
     from ..machine import plotter
 
-    from_stdin = str(gcode) == "-"
-    if not from_stdin:
-        _regular_file(gcode)
-    try:
-        text = sys.stdin.read() if from_stdin else gcode.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ChitrakarError(f"{gcode}: cannot read ({exc})") from None
+    # the whole file is checked before the port is opened: its size, its text, every line
+    text = _read_gcode(gcode)
     try:
         lines = gcode_lines(text)
     except ChitrakarError as exc:
@@ -362,6 +390,18 @@ def plot(
             f"{gcode} names the G-code profile {written!r} (its header); give the file that "
             "defines it with --gcode-config"
         ) from None
+    profile = gcode_profile or written or "grbl_servo"
+    try:
+        gcode_lines("\n".join(pen_up))
+    except ChitrakarError as exc:
+        raise ChitrakarError(f"G-code profile {profile!r}: its pen-up (line_end): {exc}") from None
+    left_down = grbl.pen_left_down(lines, pen_up)
+    if left_down is not None:
+        lines = grbl.lift_at_the_end(lines, pen_up)
+        _say(
+            f"{gcode} ends with the pen down (its last pen command is {left_down!r}): plot "
+            f"lifts it at the end ({'; '.join(pen_up)})"
+        )
     control = PlotControl()
     port = GrblPort(serial_port, baudrate=baud, timeout=timeout)
     bar = _progress_bar("line", len(lines))

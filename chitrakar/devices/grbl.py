@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..errors import DeviceError, ParameterError
+from ..machine.plotter import GRBL_LINE_CHARS
 from ..machine.plotter import gcode_lines as gcode_lines  # what plot accepts: the dialect we write
 from .control import Requests
 
@@ -41,7 +42,10 @@ from .control import Requests
 RX_BUFFER_SIZE = 128
 #: GRBL's line buffer (``LINE_BUFFER_SIZE`` in ``protocol.h``): a line of more characters, its
 #: newline included, overflows it (``error:11``).
-LINE_BUFFER_SIZE = 80
+LINE_BUFFER_SIZE = GRBL_LINE_CHARS + 1
+#: The largest G-code file ``plot`` reads (32 MiB: over a million lines, hours of drawing;
+#: the demo portrait's is 0.2 MB).
+MAX_GCODE_BYTES = 32 * 2**20
 #: GRBL's planner (``BLOCK_BUFFER_SIZE`` in ``planner.h``, 16 blocks on an ATmega328p): the
 #: motions it may still hold when it answers the last line.
 PLANNER_BLOCKS = 16
@@ -246,6 +250,64 @@ def _describe(answer: str) -> str:
     code = answer.partition(":")[2]
     meaning = ERRORS.get(int(code)) if code.isdigit() else None
     return f"{answer} ({meaning})" if meaning else answer
+
+
+def check_gcode_size(size: int, name: str) -> None:
+    """Refuse a G-code file of more than ``MAX_GCODE_BYTES`` (before reading it whole)."""
+    if size > MAX_GCODE_BYTES:
+        raise ParameterError(
+            f"{name}: larger than the {MAX_GCODE_BYTES // 2**20} MiB plot reads "
+            f"({size:,} bytes or more): not a drawing's G-code?"
+        )
+
+
+def gcode_text(data: bytes, name: str) -> str:
+    """The text of a G-code file's bytes (``name`` for the message), refusing what is not
+    text: a NUL byte or bytes that are not UTF-8 (comments may be UTF-8; lines must be ASCII,
+    :func:`gcode_lines`). The message shows a short escaped excerpt, never the raw bytes."""
+    check_gcode_size(len(data), name)
+    try:
+        if b"\0" in data:
+            raise UnicodeDecodeError("utf-8", data, data.index(b"\0"), 0, "NUL")
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ParameterError(
+            f"{name}: binary data, not a G-code text file (byte {exc.start:,}: "
+            f"{data[exc.start : exc.start + 1]!r}; it starts {data[:12]!r})"
+        ) from None
+
+
+def pen_left_down(lines: Sequence[str], pen_up: Sequence[str]) -> str | None:
+    """The line that leaves the pen down at the end of ``lines``, or None if they end with it
+    up (or never set it).
+
+    The pen is what ``pen_up`` sets: a Z axis (``G0 Z5``: up at or above 5) or a servo on
+    the spindle's S word (``M3 S0``: up at S0). The last line of ``lines`` that sets it
+    decides.
+
+    >>> pen_left_down(["M3 S90", "G1 X1 F300", "M3 S0", "M2"], ["M3 S0", "G4 P0.3"]) is None
+    True
+    >>> pen_left_down(["G0 Z5", "G1 Z0 F300", "G1 X1"], ["G0 Z5"])
+    'G1 Z0 F300'
+    """
+    pen = [(k.upper(), float(v)) for line in pen_up for k, v in _WORD.findall(line)]
+    key, up = next(((k, v) for k, v in pen if k in ("Z", "S")), (None, 0.0))
+    if key is None:
+        return None  # a pen-up that sets neither: nothing to compare with
+    for line in reversed(lines):
+        values = [float(v) for k, v in _WORD.findall(line) if k.upper() == key]
+        if values:
+            value = values[-1]
+            return None if (value >= up if key == "Z" else value == up) else line
+    return None
+
+
+def lift_at_the_end(lines: Sequence[str], pen_up: Sequence[str]) -> list[str]:
+    """``lines`` with ``pen_up`` before their closing program end (``M2``, ``M30``), if any."""
+    end = len(lines)
+    while end and re.fullmatch(r"[Mm]\s*0*(2|30)", lines[end - 1]):
+        end -= 1
+    return [*lines[:end], *pen_up, *lines[end:]]
 
 
 class PlotControl(Requests):

@@ -207,6 +207,52 @@ def gcode_file_profile(text: str) -> str | None:
 #: One line of G-code words (a letter and a number each, as GRBL reads them: ``G1 X1.5 Y-2``,
 #: ``G1X1.5``), or the program delimiter ``%``.
 _GCODE_LINE = re.compile(r"(?:[A-Za-z]\s*[-+]?(?:\d+\.?\d*|\.\d+)\s*)+|%")
+_GCODE_WORD = re.compile(r"([A-Za-z])\s*([-+]?)(\d*)(?:\.(\d*))?")
+#: GRBL 1.1's line buffer holds 79 characters, the newline the 80th (``LINE_BUFFER_SIZE`` in
+#: ``grbl/protocol.h``; a longer line is ``error:11``). Counted with spaces, which GRBL drops.
+GRBL_LINE_CHARS = 79
+#: GRBL reads the first 8 digits of a number and drops the rest (``MAX_INT_DIGITS`` in
+#: ``grbl/nuts_bolts.c``, ``read_float``).
+GRBL_DIGITS = 8
+#: Bytes GRBL acts on wherever they come, even inside a line (``serial.c``).
+_REALTIME = {"?": "status report", "!": "feed hold", "~": "cycle start", "\x18": "soft reset"}
+#: Program flow (``gcode.c``): M0 pauses until a cycle start, with the pen where it is; M1 is
+#: an optional stop, which GRBL ignores; M2 and M30 end the program (only as its last line).
+_PROGRAM_FLOW = {
+    0: "a program pause",
+    1: "an optional stop",
+    2: "a program end",
+    30: "a program end",
+}
+
+
+def _excerpt(raw: str) -> str:
+    """A line as a message shows it: short, and ASCII whatever it holds."""
+    return ascii(raw[:40]) + ("..." if len(raw) > 40 else "")
+
+
+def _grbl_reads(sign: str, whole: str, fraction: str) -> float:
+    """The value GRBL's ``read_float`` makes of a number: its first 8 digits, the integer
+    part's later ones as zeros, the fraction's dropped."""
+    kept = (whole + fraction)[:GRBL_DIGITS]
+    value = float(kept or "0") * 10.0 ** (len(whole) - len(kept))
+    return -value if sign == "-" else value
+
+
+def _number_problem(line: str) -> str | None:
+    """What GRBL would misread in the numbers of ``line``, or None."""
+    for match in _GCODE_WORD.finditer(line):
+        letter, sign, whole, fraction = match.groups(default="")
+        if not whole and not fraction:
+            continue
+        token = match.group(0).replace(" ", "")
+        if len(whole) > GRBL_DIGITS:
+            return f"{token} has {len(whole)} digits before its point"
+        written = float(f"{sign}{whole or '0'}.{fraction or '0'}")
+        read = _grbl_reads(sign, whole, fraction)
+        if abs(read - written) > 0.0005:  # half our files' 0.001 mm
+            return f"GRBL would read {token} as {letter}{read:.10g}"
+    return None
 
 
 def gcode_lines(text: str) -> list[str]:
@@ -216,25 +262,60 @@ def gcode_lines(text: str) -> list[str]:
     Raises
     ------
     ParameterError
-        A line is not G-code: a URScript program or any other text is refused before a byte
-        is sent, and so is a GRBL system command (``$...``), which would change the machine's
-        settings rather than draw.
+        A line is not G-code, or not one GRBL 1.1 takes as it is, each named with its line
+        number: a URScript program or any other text; a GRBL system command (``$...``),
+        which would change the machine's settings rather than draw; a real-time byte
+        (``?``, ``!``, ``~``, ``0x18``) in a line; a line longer than GRBL's line buffer
+        (``GRBL_LINE_CHARS``); a number with more digits than GRBL reads (``GRBL_DIGITS``);
+        a program pause or optional stop (``M0``, ``M1``), or a program end (``M2``,
+        ``M30``) before the last line.
     """
-    out = []
+    out: list[str] = []
+    flow: list[tuple[int, str, int]] = []  # the program-flow commands: line, text, code
+    last = 0  # the number of the last G-code line
     for number, raw in enumerate(text.splitlines(), start=1):
         line = re.sub(r"\([^)]*\)", "", raw.split(";", 1)[0]).strip()
         if not line:
             continue
+        where = f"line {number} {_excerpt(raw)}"
         if not line.isascii():
-            raise ParameterError(f"G-code line {number} {raw[:40]!r} is not ASCII")
+            raise ParameterError(f"G-code {where} is not ASCII")
         if line.startswith("$"):
             raise ParameterError(
-                f"line {number} {raw[:40]!r} is a GRBL system command, not a drawing move: "
+                f"{where} is a GRBL system command, not a drawing move: "
                 "plot sends G-code only (set the machine up with its own sender)"
             )
+        if realtime := next((c for c in _REALTIME if c in line), None):
+            raise ParameterError(
+                f"G-code {where} holds {realtime!r}, GRBL's real-time {_REALTIME[realtime]} "
+                "command, which GRBL acts on wherever it comes"
+            )
         if not _GCODE_LINE.fullmatch(line):
-            raise ParameterError(f"line {number} {raw[:40]!r} is not G-code: not a G-code file?")
+            raise ParameterError(f"{where} is not G-code: not a G-code file?")
+        if len(line) > GRBL_LINE_CHARS:
+            raise ParameterError(
+                f"G-code {where} is {len(line)} characters long: GRBL's line buffer holds "
+                f"{GRBL_LINE_CHARS} (LINE_BUFFER_SIZE: {GRBL_LINE_CHARS + 1} with the newline)"
+            )
+        if problem := _number_problem(line):
+            raise ParameterError(
+                f"G-code {where}: {problem}; GRBL reads {GRBL_DIGITS} digits of a number "
+                "(MAX_INT_DIGITS)"
+            )
+        codes = [int(v) for k, v in re.findall(r"([Mm])\s*0*(\d+)(?![\d.])", line)]
+        flow += [(number, raw, code) for code in codes if code in _PROGRAM_FLOW]
         out.append(line)
+        last = number
+    for number, raw, code in flow:
+        if code in (0, 1) or number != last:
+            why = {
+                0: "where GRBL would wait, the pen where it is, for a cycle start",
+                1: "which GRBL ignores",
+            }.get(code, "before the last line")
+            raise ParameterError(
+                f"G-code line {number} {_excerpt(raw)} is {_PROGRAM_FLOW[code]} (M{code}), "
+                f"{why}: take it out (plot streams a drawing through)"
+            )
     return out
 
 
