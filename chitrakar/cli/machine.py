@@ -341,7 +341,7 @@ def _read_gcode(gcode: Path) -> str:
     "[default: the one a file from `plan` names, else grbl_servo].",
     "G-code profile file with more dialects.",
 )
-@_timeout_option("Seconds to wait for answers.")
+@_timeout_option("Seconds to wait for an answer, or for progress while lines are unanswered.")
 @_verbosity
 def plot(
     gcode: Path,
@@ -353,10 +353,15 @@ def plot(
 ) -> None:
     """Draw a G-code file (from `plan -f gcode`; '-' for standard input) on a GRBL plotter.
 
-    Streams it over the serial port with GRBL's character-counting protocol and shows the
-    progress. Ctrl-Z holds the feed (and resumes it); Ctrl-C, SIGTERM and SIGHUP (exit
-    status 4), or an error answer or alarm from GRBL (exit status 3), stop: feed hold, soft
-    reset once the machine is at rest, and the pen lifted.
+    Before the port is opened the whole file is checked: at most 32 MiB of text, every line
+    one GRBL 1.1 takes as it is (no $ command, M0 or M1 pause, real-time byte, line over 79
+    characters or number over 8 digits; M2/M30 only last). A file that ends with the pen
+    down is lifted at the end, and plot says so. GRBL must be idle after its reset: an alarm
+    is named and never unlocked. Streams with GRBL's character-counting protocol and shows
+    the progress. Ctrl-Z holds the feed (and resumes it); Ctrl-C, SIGTERM and SIGHUP (exit
+    status 4), or an error answer, an alarm, or GRBL making no progress for --timeout
+    seconds (its state named: a safety door, a hold...; exit status 3), stop: feed hold,
+    soft reset once the machine is at rest, and the pen lifted, or the message says why not.
     """
 
     from ..devices import grbl
