@@ -346,9 +346,9 @@ def stream_gcode(
 
     Every wait is bounded (the port's ``timeout``, T): while lines are unanswered, GRBL must
     make progress (answer a line, or move: its reported position or planner changes) within
-    T plus the dwells (``G4 P``) among them; after the last answer it must report ``Idle``
-    with no T without moving, and within T plus twice :func:`planned_seconds` of the motion
-    that may still be queued. A stall is stopped as a stop request is, the message naming
+    T plus the dwells (``G4 P``) among them; after the last answer it must report ``Idle``,
+    never standing still for T meanwhile, within T plus twice :func:`planned_seconds` of the
+    motion it may still have queued. A stall is stopped as a stop request is, the message naming
     GRBL's state (``Door:1 (the safety door is open ...)``, ``Hold:0``, ...). Only the
     operator's own hold (``pause()``) waits for as long as it lasts.
 
