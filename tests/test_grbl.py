@@ -390,3 +390,28 @@ def test_plot_lifts_the_pen_of_a_file_that_ends_with_it_down(
     code, out, err = cli(["plot", str(z_axis), "--port", fake.port, "--gcode-profile", "grbl_z"])
     assert code == 0 and "'G1 Z0 F300'" in out, err
     assert fake.received[-1] == "G0 Z5" and not fake.pen_down
+
+
+def test_a_device_that_stops_reading_fails_the_write_not_hangs() -> None:
+    master, slave = os.openpty()  # nobody reads the master: the pty's buffer fills
+    try:
+        import tty
+
+        tty.setraw(slave)
+        port = grbl.GrblPort(os.ttyname(slave), timeout=0.3)
+        failed: list[BaseException] = []
+
+        def flood() -> None:
+            try:
+                for _ in range(1000):
+                    port.write(b"G1 X1 Y1 F300\n" * 100)
+            except grbl.PlotterError as exc:
+                failed.append(exc)
+
+        threading.Thread(target=flood, daemon=True).start()
+        wait_until(lambda: bool(failed), 10, "the write to fail instead of blocking")
+        assert "lost the connection" in str(failed[0])
+        port.close()
+    finally:
+        os.close(master)
+        os.close(slave)

@@ -156,7 +156,10 @@ class GrblPort:
             import serial  # pyserial
 
             try:
-                self._serial: Any = serial.Serial(port, baudrate=baudrate, timeout=0.05)
+                # a write is bounded too: a device that stops reading fills the OS buffer
+                self._serial: Any = serial.Serial(
+                    port, baudrate=baudrate, timeout=0.05, write_timeout=timeout
+                )
             except (serial.SerialException, OSError, ValueError) as exc:
                 raise PlotterError(f"cannot open the serial port {port}: {exc}") from None
             self.where = port
