@@ -5,10 +5,12 @@ import re
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
-from _harness import wait_until
+from _harness import usage_error_line, wait_until
 from fake_grbl import FakeGrbl
 
 from chitrakar.devices import grbl
@@ -162,3 +164,254 @@ def test_silence_is_an_error_not_a_hang() -> None:
         os.close(slave)
     with pytest.raises(grbl.PlotterError, match="cannot open the serial port"):
         grbl.GrblPort("/dev/chitrakar-no-such-port")
+
+
+# hostile cases (issue 27): a GRBL that stalls, a door, an end that never comes, alarms
+
+
+def _stream_within(
+    seconds: float, port: grbl.GrblPort, lines: list[str], **options: Any
+) -> grbl.StreamReport | BaseException:
+    """stream_gcode's report or the error it raised, failing the test if it has not ended
+    within ``seconds`` (it would wait for ever)."""
+    outcome: list[grbl.StreamReport | BaseException] = []
+
+    def stream() -> None:
+        try:
+            outcome.append(grbl.stream_gcode(port, lines, **options))
+        except BaseException as exc:  # handed to the test
+            outcome.append(exc)
+
+    threading.Thread(target=stream, daemon=True).start()
+    wait_until(lambda: bool(outcome), seconds, "stream_gcode to end instead of waiting")
+    return outcome[0]
+
+
+def _plotter_error(outcome: grbl.StreamReport | BaseException) -> str:
+    assert isinstance(outcome, grbl.PlotterError), outcome
+    return str(outcome)
+
+
+def test_a_grbl_that_answers_status_but_never_ok_is_stopped(
+    make_fake_grbl: Callable[..., FakeGrbl],
+) -> None:
+    fake = make_fake_grbl(stall_after=40)  # the pen is down by then
+    port = grbl.GrblPort(fake.port, timeout=1.0)
+    message = _plotter_error(_stream_within(15, port, _gcode(), status_interval=0.05))
+    port.close()
+    assert "no progress" in message and "Idle" in message, message
+    assert "pen lifted" in message and "from line 3" not in message
+    assert fake.received[-1] == "M3 S0" and not fake.pen_down
+
+
+def test_an_open_safety_door_is_named_and_the_stream_ends(
+    make_fake_grbl: Callable[..., FakeGrbl],
+) -> None:
+    fake = make_fake_grbl(line_time=0.01)
+
+    def progress(done: int, total: int, status: grbl.Status | None) -> None:
+        if done == 60 and not fake.door_open:
+            fake.open_door()
+
+    port = grbl.GrblPort(fake.port, timeout=1.0)
+    outcome = _stream_within(15, port, _gcode(), on_progress=progress, status_interval=0.05)
+    port.close()
+    message = _plotter_error(outcome)
+    assert "Door:1" in message and "safety door is open" in message, message
+    # reset at rest (no alarm); GRBL takes no line with the door open, so none is sent
+    assert fake.resets == 2 and not fake.alarm
+    assert "pen-up was not sent" in message and "M3 S0" not in fake.received[60:]
+
+
+@pytest.mark.parametrize("never_idle", ["still", "creeping"])
+def test_a_plot_whose_end_never_comes_is_stopped(
+    make_fake_grbl: Callable[..., FakeGrbl], never_idle: str
+) -> None:
+    fake = make_fake_grbl(never_idle=never_idle)
+    # ending with short moves: what may still be planned is about a second of motion
+    lines = ["G21", "G90", "M3 S90", "G1 X1 Y1 F3000"]
+    lines += [f"G1 X{1 + 0.1 * k:.1f} Y1" for k in range(1, 20)]
+    port = grbl.GrblPort(fake.port, timeout=1.0)
+    started = time.monotonic()
+    message = _plotter_error(_stream_within(30, port, lines, status_interval=0.05))
+    port.close()
+    assert "did not become idle" in message and "Run" in message, message
+    if never_idle == "creeping":  # moving on and on: bounded by the motion that was planned
+        assert "planned motion" in message and time.monotonic() - started < 20
+    assert fake.received[-1] == "M3 S0" and not fake.pen_down
+
+
+def test_progress_is_not_taken_for_a_stall(make_fake_grbl: Callable[..., FakeGrbl]) -> None:
+    # each move longer than the timeout, a planner of two blocks, a dwell longer than the
+    # timeout: no ok for longer than the timeout while the machine moves or dwells
+    fake = make_fake_grbl(line_time=0.8, planner_blocks=2)
+    lines = ["G21", "G90", "M3 S90", "G4 P0.9"] + [f"G1 X{k} Y{k} F600" for k in range(1, 5)]
+    lines += ["M3 S0", "M2"]
+    port = grbl.GrblPort(fake.port, timeout=0.5)
+    outcome = _stream_within(30, port, lines, status_interval=0.05)
+    port.close()
+    assert isinstance(outcome, grbl.StreamReport), outcome
+    assert outcome.acknowledged == len(lines) and fake.received == lines
+
+
+def test_a_hard_limit_alarm_is_not_unlocked(make_fake_grbl: Callable[..., FakeGrbl]) -> None:
+    fake = make_fake_grbl(line_time=0.01)
+
+    def progress(done: int, total: int, status: grbl.Status | None) -> None:
+        if done == 60 and not fake.alarm:
+            fake.raise_alarm(1)
+
+    port = grbl.GrblPort(fake.port, timeout=1.0)
+    outcome = _stream_within(15, port, _gcode(), on_progress=progress, status_interval=0.05)
+    port.close()
+    message = _plotter_error(outcome)
+    assert "ALARM:1" in message and "hard limit" in message.lower(), message
+    assert fake.unlocks == 0 and fake.state == "Alarm"  # stays locked: $H or $X is the user's
+    assert "lift the pen by hand" in message and "$X" in message
+
+
+def test_an_alarm_at_the_start_is_refused_not_unlocked(
+    make_fake_grbl: Callable[..., FakeGrbl],
+) -> None:
+    fake = make_fake_grbl(alarm=True)  # GRBL with homing enabled, after power-up
+    port = grbl.GrblPort(fake.port, timeout=1.0)
+    message = _plotter_error(_stream_within(15, port, _gcode(), status_interval=0.05))
+    port.close()
+    assert "in alarm" in message and "'$H'|'$X' to unlock" in message, message
+    assert "nothing was sent" in message
+    assert fake.unlocks == 0 and fake.received == []
+
+
+def test_an_alarm_raised_by_our_own_reset_is_unlocked_and_said(
+    make_fake_grbl: Callable[..., FakeGrbl],
+) -> None:
+    lines = _gcode()
+    # a hold that never comes to rest within the timeout: the reset stops it moving
+    fake = make_fake_grbl(errors={lines[150]: 20}, hold_delay=60)
+    port = grbl.GrblPort(fake.port, timeout=0.5)
+    message = _plotter_error(_stream_within(15, port, lines, status_interval=0.05))
+    port.close()
+    assert "refused line 151" in message and "ALARM:3" in message, message
+    assert "unlocked it ($X)" in message and "home" in message
+    assert fake.unlocks == 1 and fake.received[-1] == "M3 S0"
+
+
+# hostile files (issue 27): checked whole, against what GRBL 1.1 takes, before the port opens
+
+_NOWHERE = ["--port", "/dev/chitrakar-none"]  # a refusal must come before opening it
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("G21\nM0\nG1 X1 Y1 F300\n", "line 2 'M0' is a program pause (M0)"),
+        ("G21\nM3 S90\nM1\nG1 X1 Y1 F300\n", "line 3 'M1' is an optional stop"),
+        ("G21\nG1 X1 Y1 F300\nM2\nG1 X2 Y2\nM2\n", "line 3 'M2' is a program end (M2), before"),
+        ("G21\nG1 X" + "1" * 124 + " Y1 F300\n", "is 136 characters long: GRBL's line buffer"),
+        ("G21\nG1 X1 Y0000000012.5 F300\n", "Y0000000012.5 has 10 digits before its point"),
+        ("G21\nG1 X1234567.89 Y1 F300\n", "GRBL would read X1234567.89 as X1234567.8"),
+        ("G21\nG1 X1 Y1 F300 !\n", "line 2 'G1 X1 Y1 F300 !' holds '!', GRBL's real-time feed"),
+        ("G21\nG1 X1 ~ Y1 F300\n", "real-time cycle start"),
+    ],
+)
+def test_plot_refuses_lines_grbl_would_refuse_or_stall_on(
+    tmp_path: Path, cli: Callable[[list[str]], tuple[int, str, str]], text: str, message: str
+) -> None:
+    target = tmp_path / "draw.gcode"
+    target.write_text(text)
+    line = usage_error_line(*cli(["plot", str(target), *_NOWHERE])[::2])
+    assert message in line, line
+
+
+def test_plot_refuses_a_file_over_its_size_limit(
+    tmp_path: Path, cli: Callable[[list[str]], tuple[int, str, str]], monkeypatch: Any
+) -> None:
+    huge = tmp_path / "huge.gcode"
+    with huge.open("wb") as file:
+        file.truncate(grbl.MAX_GCODE_BYTES + 1)  # sparse: refused by its size, not read
+    line = usage_error_line(*cli(["plot", str(huge), *_NOWHERE])[::2])
+    assert "larger than the 32 MiB plot reads" in line, line
+    monkeypatch.setattr(grbl, "MAX_GCODE_BYTES", 1000, raising=False)
+    body = "G1 X1 Y1 F300\n" * 100
+    big = tmp_path / "big.gcode"
+    big.write_text(body)
+    line = usage_error_line(*cli(["plot", str(big), *_NOWHERE])[::2])
+    assert "(1,400 bytes or more)" in line, line
+    _stdin(monkeypatch, body.encode())
+    line = usage_error_line(*cli(["plot", "-", *_NOWHERE])[::2])
+    assert "(1,001 bytes or more)" in line, line  # read no further than the limit
+
+
+@pytest.mark.parametrize(
+    "data",
+    [
+        b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR" + bytes(range(256)) * 4,
+        "G1 X1 Y1 F300\nG1 Xé Y\u4e2d\u6587\u202e\u200f F300\n".encode(),
+        b"G1 X1 Y1 F300\n\x1b[2J\x1b]0;owned\x07\n",
+    ],
+)
+def test_plot_never_echoes_binary_or_odd_input(
+    tmp_path: Path,
+    cli: Callable[[list[str]], tuple[int, str, str]],
+    monkeypatch: Any,
+    data: bytes,
+) -> None:
+    target = tmp_path / "odd.gcode"
+    target.write_bytes(data)
+    _stdin(monkeypatch, data)
+    for source in (str(target), "-"):
+        line = usage_error_line(*cli(["plot", source, *_NOWHERE])[::2])
+        # a short, escaped excerpt: ASCII, printable, nothing a terminal would act on
+        assert line.isascii() and line.isprintable() and len(line) < 300, line
+        if data.startswith(b"\x89PNG"):
+            assert "binary data, not a G-code text file" in line, line
+
+
+def _stdin(monkeypatch: Any, data: bytes) -> None:
+    import io
+    import sys
+
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(data), encoding="utf-8"))
+
+
+@pytest.mark.slow
+def test_plot_lifts_the_pen_of_a_file_that_ends_with_it_down(
+    tmp_path: Path, cli: Callable[[list[str]], tuple[int, str, str]], make_fake_grbl: Any
+) -> None:
+    servo = tmp_path / "servo.gcode"
+    servo.write_text("G21\nG90\nM3 S0\nG0 X1 Y1\nM3 S90\nG1 X2 Y2 F600\nG1 X3 Y1\nM2\n")
+    z_axis = tmp_path / "z.gcode"
+    z_axis.write_text("G21\nG90\nG0 Z5\nG0 X1 Y1\nG1 Z0 F300\nG1 X2 Y2 F600\n")
+    fake = make_fake_grbl(line_time=0.0)
+    code, out, err = cli(["plot", str(servo), "--port", fake.port])
+    assert code == 0, err
+    assert "ends with the pen down (its last pen command is 'M3 S90')" in out, out
+    assert fake.received[-3:] == ["M3 S0", "G4 P0.3", "M2"] and not fake.pen_down
+    code, out, err = cli(["plot", str(z_axis), "--port", fake.port, "--gcode-profile", "grbl_z"])
+    assert code == 0 and "'G1 Z0 F300'" in out, err
+    assert fake.received[-1] == "G0 Z5" and not fake.pen_down
+
+
+def test_a_device_that_stops_reading_fails_the_write_not_hangs() -> None:
+    master, slave = os.openpty()  # nobody reads the master: the pty's buffer fills
+    try:
+        import tty
+
+        tty.setraw(slave)
+        port = grbl.GrblPort(os.ttyname(slave), timeout=0.3)
+        failed: list[BaseException] = []
+
+        def flood() -> None:
+            try:
+                for _ in range(1000):
+                    port.write(b"G1 X1 Y1 F300\n" * 100)
+            except grbl.PlotterError as exc:
+                failed.append(exc)
+
+        threading.Thread(target=flood, daemon=True).start()
+        wait_until(lambda: bool(failed), 10, "the write to fail instead of blocking")
+        assert "lost the connection" in str(failed[0])
+        port.close()
+    finally:
+        os.close(master)
+        os.close(slave)
