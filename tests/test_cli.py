@@ -479,3 +479,28 @@ def test_portrait_refuses_a_photo_without_a_face(
     assert code == 0, err
     doc = json.loads((tmp_path / "drawn" / "curve.json").read_text())
     assert doc["command"][-1] == "--allow-no-face"  # the replay draws it too
+
+
+def test_the_drawing_bar_shows_one_time_left(monkeypatch: pytest.MonkeyPatch) -> None:
+    import io
+
+    from chitrakar.cli import _common, machine
+
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    screen = Terminal()
+    monkeypatch.setattr(machine.sys, "stderr", screen)
+    monkeypatch.setitem(_common._VERBOSITY, "level", 1)
+    bar = machine._progress_bar("move")
+    assert bar is not None
+    for done in range(0, 400, 40):  # a rate, from which tqdm would estimate its own
+        bar.total, bar.n = 400, done
+        bar.set_description("program 2/9, ~3.1 min left")
+        bar.refresh()
+    bar.close()
+    shown = screen.getvalue().replace("\r", "\n").splitlines()
+    last = next(line for line in reversed(shown) if "moves" in line)
+    assert last.count("left") == 1 and "program 2/9, ~3.1 min left" in last, last
+    assert "<" not in last and "/s" not in last, last  # no tqdm estimate, no rate

@@ -198,13 +198,26 @@ def _catch_stop_signals(
     return restore
 
 
+#: The bars' layout: no rate and no tqdm estimate of the time left. The description says the
+#: planned time left, which holds still while paused; a second estimate from the rate so far
+#: would disagree with it (and run on while paused).
+_BAR_FORMAT = "{desc}{percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} {unit}s [{elapsed}]"
+
+
 def _progress_bar(unit: str, total: int | None = None) -> Any:
     """A tqdm bar on standard error (shown on a terminal only), or None with --quiet."""
     if _VERBOSITY["level"] <= 0:
         return None
     from tqdm import tqdm
 
-    return tqdm(total=total, unit=unit, file=sys.stderr, disable=None, leave=False)
+    return tqdm(
+        total=total,
+        unit=unit,
+        file=sys.stderr,
+        disable=None,
+        leave=False,
+        bar_format=_BAR_FORMAT,
+    )
 
 
 def _close_bar(bar: Any) -> None:
