@@ -11,6 +11,9 @@ each program).
 
 from __future__ import annotations
 
+import bisect
+import itertools
+import math
 import re
 import select
 import socket
@@ -52,7 +55,115 @@ def robot_state(
     return package(16, body)
 
 
-_MOVE_POSE = re.compile(rb"move[lp]\(p\[([^\]]+)\]")
+_MOVE = re.compile(
+    rb"(?P<kind>movej|movel|movep)\((?:p\[(?P<pose>[^\]]+)\]"
+    rb"|pose_add\(get_actual_tcp_pose\(\), p\[(?P<offset>[^\]]+)\]\)|\[[^\]]*\])"
+    rb"[^\n]*?v=(?P<v>[0-9.]+)(?:, r=(?P<r>[0-9.]+))?"
+)
+#: m/s: how fast the fake's tool goes on a joint move (its path is taken as a straight line)
+JOINT_MOVE_SPEED = 0.25
+
+Point = tuple[float, float, float]
+
+
+class ArmPath:
+    """Where an arm running one program is, by time, as a UR arm moves: from where it stands
+    along each move at its commanded speed (acceleration left out), a ``movep`` corner cut
+    by its blend radius (a chord between the points that far before and after it; within
+    the radius of the line, as a UR blend), a ``movel(pose_add(get_actual_tcp_pose(), ...))``
+    relative to where it is, and a ``movej`` straight to the pose the next move starts from.
+
+    ``duration`` is the program's seconds; :meth:`at` the tool position at a time,
+    :meth:`moves_done` how many ``movep`` targets it has reached by then.
+    """
+
+    def __init__(self, program: bytes, start: Point | None) -> None:
+        moves = list(_MOVE.finditer(program))
+        points: list[Point] = [] if start is None else [start]
+        speeds: list[float] = []  # of the segment ending at each point after the first
+        radii: list[float] = [0.0] * len(points)
+        drawing: list[bool] = [False] * len(points)  # reached by a movep
+        joint = False
+        for m in moves:
+            if m["kind"] == b"movej":
+                joint = True  # to the pose the next move starts from
+                continue
+            if m["offset"] is not None:
+                if not points:
+                    continue  # relative to a pose the fake does not know
+                dx, dy, dz = (float(v) for v in m["offset"].split(b",")[:3])
+                x, y, z = points[-1]
+                target: Point = (x + dx, y + dy, z + dz)
+            else:
+                target = tuple(float(v) for v in m["pose"].split(b",")[:3])  # type: ignore[assignment]
+            if joint and points:
+                # the joint move ends where this move starts: at the previous pose (the checker's
+                # rule: the movej puts the pen on the approach pose, which is this move's target)
+                points.append(target)
+                speeds.append(JOINT_MOVE_SPEED)
+                radii.append(0.0)
+                drawing.append(False)
+                joint = False
+                continue
+            joint = False
+            if not points:
+                points.append(target)
+                radii.append(0.0)
+                drawing.append(False)
+                continue
+            points.append(target)
+            speeds.append(max(float(m["v"]), 1e-3))
+            radii.append(float(m["r"]) if m["r"] is not None else 0.0)
+            drawing.append(m["kind"] == b"movep")
+        self.points = points
+        self.drawing = drawing
+        lengths = [math.dist(a, b) for a, b in itertools.pairwise(points)]
+        self.arc = [0.0, *itertools.accumulate(lengths)]
+        self.times = [
+            0.0,
+            *itertools.accumulate(d / v for d, v in zip(lengths, speeds, strict=True)),
+        ]
+        # a blend never reaches past half of either segment (the checker allows 0.45)
+        self.radii = [
+            0.0 if i in (0, len(points) - 1) else min(r, lengths[i - 1] / 2, lengths[i] / 2)
+            for i, r in enumerate(radii)
+        ]
+        self.duration = self.times[-1] if points else 0.0
+
+    def _on_line(self, s: float) -> Point:
+        i = min(max(bisect.bisect_right(self.arc, s) - 1, 0), len(self.points) - 2)
+        length = self.arc[i + 1] - self.arc[i]
+        f = 0.0 if length <= 0 else min(max((s - self.arc[i]) / length, 0.0), 1.0)
+        a, b = self.points[i], self.points[i + 1]
+        return (a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2]))
+
+    def at(self, t: float) -> Point | None:
+        """The tool position ``t`` seconds into the program (its end after ``duration``)."""
+        if not self.points:
+            return None
+        if len(self.points) == 1:
+            return self.points[0]
+        t = min(max(t, 0.0), self.duration)
+        i = min(max(bisect.bisect_right(self.times, t) - 1, 0), len(self.points) - 2)
+        span = self.times[i + 1] - self.times[i]
+        s = self.arc[i] + (0.0 if span <= 0 else (t - self.times[i]) / span) * (
+            self.arc[i + 1] - self.arc[i]
+        )
+        for k in (i, i + 1):  # the corner the arm may be cutting
+            r = self.radii[k]
+            if r > 0 and abs(s - self.arc[k]) < r:
+                a, b = self._on_line(self.arc[k] - r), self._on_line(self.arc[k] + r)
+                f = (s - self.arc[k] + r) / (2 * r)
+                return (
+                    a[0] + f * (b[0] - a[0]),
+                    a[1] + f * (b[1] - a[1]),
+                    a[2] + f * (b[2] - a[2]),
+                )
+        return self._on_line(s)
+
+    def moves_done(self, t: float) -> int:
+        """The ``movep`` moves whose target the arm has reached ``t`` seconds in."""
+        return sum(1 for k, d in enumerate(self.drawing) if d and self.times[k] <= t)
 
 
 def runtime_exception(line: int, column: int, text: str) -> bytes:
@@ -96,8 +207,10 @@ class FakeUR:
         controller unreachable), else it serves new connections as before.
     program_polls : {program index: polls}, optional
         A run length other than ``run_polls`` for those programs (0-based arrival order).
-    stream_poses : with ``stream_state``, also stream the tool position: the running program's
-        move targets in turn, evenly over its polls (``pose_index`` is the one reached).
+    stream_poses : with ``stream_state``, also stream the tool position as an arm moves
+        (:class:`ArmPath`): along each program's moves, travel included, between their
+        targets, over the program's polls; it stands where a stop left it. ``position`` is
+        where it is, :meth:`moves_done` the ``movep`` moves of a program it has completed.
     """
 
     def __init__(
@@ -127,9 +240,10 @@ class FakeUR:
         self.dashboard_down = False  # closes new dashboard connections unanswered
         self._drop = False  # the connection that asked is closed instead of answered
         self.stream_poses = stream_poses
-        self._poses: list[tuple[float, float, float]] = []
-        self.pose_index = 0
-        self.reached: dict[int, int] = {}  # program index -> the last move target streamed
+        self._arms: list[ArmPath] = []  # each program's path, in arrival order
+        self._arm_times: list[float] = []  # the seconds into it the arm has come
+        self.position: Point | None = None  # where the tool is (None before any program)
+        self._moving: int | None = None  # the program the arm follows (the last started)
         self.run_polls = run_polls
         self.program_polls = dict(program_polls or {})
         self.greeting_delay = greeting_delay
@@ -235,16 +349,14 @@ class FakeUR:
             self.programs.append(received)
             self.program_arrived.set()
             self._current = conn
-            self._poses = [
-                tuple(float(v) for v in m.split(b",")[:3])  # type: ignore[misc]
-                for m in _MOVE_POSE.findall(received)
-            ]
-            self.pose_index = 0
+            self._advance()  # the arm leaves the last program where it is
+            self._arms.append(ArmPath(received, self.position))
+            self._arm_times.append(0.0)
             if self.runtime_exception == (index, "arrival"):
                 conn.sendall(EXCEPTION)
                 return
             if self.starts:
-                self.state, self.polls = "PLAYING", 0
+                self.state, self.polls, self._moving = "PLAYING", 0, index
                 if self.stream_state:
                     conn.sendall(robot_state(running=True))
 
@@ -305,15 +417,29 @@ class FakeUR:
                 return "Failed to execute: stop"
             return f"Could not understand: '{command}'"
 
+    def _advance(self) -> None:
+        # with the lock held: the running program's time follows its polls (spread evenly
+        # over them), which stop counting at a stop, a pause or its end: the arm stays there
+        index = self._moving
+        if index is None:
+            return
+        polls = self.program_polls.get(index, self.run_polls)
+        arm = self._arms[index]
+        self._arm_times[index] = arm.duration * min(self.polls, polls) / max(polls, 1)
+        self.position = arm.at(self._arm_times[index]) or self.position
+
     def _tcp(self) -> tuple[float, float, float] | None:
-        # called with the lock held: the move target reached, evenly over the program's polls
-        if not (self.stream_poses and self._poses):
+        # called with the lock held
+        if not self.stream_poses:
             return None
-        polls = self.program_polls.get(len(self.programs) - 1, self.run_polls)
-        if self.state == "PLAYING" or self.state == "PAUSED":
-            self.pose_index = min(len(self._poses) - 1, self.polls * len(self._poses) // polls)
-        self.reached[len(self.programs) - 1] = self.pose_index
-        return self._poses[self.pose_index]
+        self._advance()
+        return self.position
+
+    def moves_done(self, index: int) -> int:
+        """The ``movep`` moves of program ``index`` (arrival order) the arm has completed."""
+        with self.lock:
+            self._advance()
+            return self._arms[index].moves_done(self._arm_times[index])
 
     def _program_state(self) -> str:
         # called with the lock held; each poll of a running program is one tick of it

@@ -213,20 +213,20 @@ def test_stop_mid_program_resumes_at_the_vertex_the_robot_reported(
         if p.move >= 550:
             control.stop()
 
-    # the controller streams the tool position: each program's targets over 40 polls
+    # the controller streams the tool position as the arm moves, each program over 40 polls
     fake = make_fake_ur(run_polls=40, stream_state=True, stream_poses=True)
     try:
         report, state = _run(fake, programs, cfg, state_file, control=control, on_progress=progress)
         first_run = [p.decode() for p in fake.programs]
-        # the vertex the fake arm was at when stopped: program 2's targets are 401..800, and
-        # its first two targets (the pose above the start and the touch-down) come first
-        reached = fake.reached[1] - 2 + 401
+        # the vertex the fake arm had passed when stopped: program 2 draws 401..800
+        reached = 400 + fake.moves_done(1)
     finally:
         fake.close()
     assert report.stopped and report.completed == 1
     k = json.loads(state_file.read_text())["acknowledged"]
     assert k == state.acknowledged
-    assert 550 <= k + 1 <= reached and k not in (400, 800)  # inside the second program
+    # inside the second program, exactly where the arm came to rest
+    assert 550 <= k + 1 and k == reached and k not in (400, 800)
     assert seen == sorted(seen)  # progress per move, forward only
     assert first_run[-1].startswith("def chitrakar_lift():")
     fake = make_fake_ur(run_polls=3)

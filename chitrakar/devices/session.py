@@ -6,10 +6,17 @@ this module's policy:
 * **State file** (``draw.script.session.json`` beside the script): the script's SHA-256, the
   programs and vertices in it, the programs completed and the **last vertex acknowledged**, and
   how the session ended. A vertex is acknowledged when the controller has run its program to
-  the end, or when the tool position the controller streams (its cartesian info, ten times a
-  second) has been seen at the next vertex (within twice the largest blend radius, or 1 mm).
-  It is rewritten atomically as it advances (at most twice a second, and after every
-  program), so a crash, a power cut or Ctrl-C leaves the last acknowledged vertex on disk.
+  the end, or when the arm has surely passed it: :class:`VertexTracker` follows the tool
+  position the controller streams (its cartesian info) along the line, in order, never
+  ahead of the arm, and after a stop reads where the arm came to rest. It is written
+  atomically once the controller has taken the first program (a send that fails before
+  leaves the state of an earlier session as it was), then as it advances (at most twice a
+  second, and after every program), so a crash, a power cut or Ctrl-C leaves the last
+  acknowledged vertex on disk. A state that cannot be written (a full disk) stops the
+  drawing as a stop does.
+* **One drawing per sheet**: a fresh send over an unfinished session (stopped, interrupted,
+  failed) is refused unless asked for (``new_sheet``): it would draw the whole line again
+  over the part already drawn.
 * **Pause / resume**: the dashboard's ``pause`` and ``play`` (the pen rests where it is; for a
   long break, stop instead).
 * **Stop**: the dashboard's ``stop``, then a one-move program that lifts the pen straight up
@@ -18,9 +25,9 @@ this module's policy:
 * **Resume** (``send --resume``): a program that lifts the pen where it stands, moves above the
   last acknowledged vertex, lowers the pen there, and continues along the same line; then the
   remaining programs. Every vertex is drawn once: those up to the acknowledged one before,
-  the rest after (what was drawn between the acknowledged vertex and the stop, at most a
-  segment or two when the position is streamed, is drawn again on the same line). A dry run
-  is not resumed.
+  the rest after (what was drawn between the acknowledged vertex and the stop, part of a
+  segment when the arm's rest was read, is drawn again on the same line). A dry run is not
+  resumed.
 * **Written and checked in one place**: the programs come as
   :class:`~chitrakar.machine.urscript.Program` records (the drawing's, from the emitter or read
   back from its file); the resume and lift programs are written by the same emitter
@@ -47,19 +54,36 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ChitrakarError, RobotError
+from ..errors import EXIT_DEVICE, ChitrakarError, DrawingInterrupted, OutputError, RobotError
 from ..machine.config import DrawingConfig
 from ..machine.urscript import Move, Program, Span, lift_program, resume_program
 from ..machine.urscript_check import check_script
 from .control import Requests
 from .send import SendOptions, SendReport, send_programs
-from .ur import dashboard_query
+from .ur import Secondary, dashboard_query
 
 STATE_FORMAT = "chitrakar-session"
 
 
 class SessionError(ChitrakarError):
     """The state file is missing, malformed, or belongs to another script."""
+
+
+class UnfinishedSession(SessionError):
+    """A fresh send over a session that did not finish: the sheet is partly drawn already."""
+
+    advice = "continue it with {resume}, or draw it all again on a fresh sheet with {new_sheet}"
+
+
+class StateNotSaved(DrawingInterrupted):
+    """The state file could not be written during a drawing (a full disk...): the drawing was
+    stopped as a stop does (exit status 4), the last state written kept on disk."""
+
+
+class FinishedStateNotSaved(ChitrakarError):
+    """The drawing finished but its state file could be neither written nor removed."""
+
+    exit_code = EXIT_DEVICE
 
 
 @dataclass(frozen=True)
@@ -144,6 +168,44 @@ def _check_fields(path: Path, state: SessionState) -> None:
         problem = "message must be text and updated a time"
     if problem is not None:
         raise SessionError(f"{path}: a damaged session state ({problem}); send the script anew")
+
+
+def check_new_drawing(state_file: Path, script_text: str) -> None:
+    """Refuse to start a drawing from its first vertex over an unfinished session.
+
+    Raises
+    ------
+    UnfinishedSession
+        ``state_file`` records a session that did not finish (stopped, failed, or cut off
+        while running), or cannot be read: its sheet may be partly drawn. The message says
+        where it stopped.
+    """
+    try:
+        previous = SessionState(**json.loads(state_file.read_text()))
+        _check_fields(state_file, previous)
+    except FileNotFoundError:
+        return
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, TypeError, SessionError):
+        raise UnfinishedSession(
+            f"{state_file}: an earlier session's state, damaged or not one of ours: that "
+            "drawing may be unfinished",
+            advice="if the sheet is fresh, draw it with {new_sheet}",
+        ) from None
+    if previous.status == "done" or previous.acknowledged >= previous.vertices:
+        return
+    how = _ENDED.get(previous.status, previous.status)
+    why = f" ({previous.message})" if previous.message else ""
+    where = f"{how} at vertex {previous.acknowledged:,} of {previous.vertices:,}{why}"
+    if previous.script_sha256 != script_digest(script_text):
+        raise UnfinishedSession(
+            f"{state_file}: a drawing of another version of this script is unfinished, {where}",
+            advice="if the sheet is fresh, draw it with {new_sheet}",
+        )
+    raise UnfinishedSession(f"{state_file}: this drawing is unfinished, {where}")
+
+
+#: How an unfinished session ended, by its status.
+_ENDED = {"running": "cut off while running", "paused": "cut off while paused"}
 
 
 def program_ranges(programs: Sequence[Program]) -> list[Span]:
@@ -231,10 +293,89 @@ class SessionControl(Requests):
         self.stop_event.set()
 
 
-def _targets(program: Program) -> np.ndarray:
-    """The positions (m) the ``movep`` moves of a program go to, in order."""
-    poses = [m.target[:3] for m in program.motions if m.kind == "movep"]
-    return np.array(poses, float).reshape(-1, 3)
+#: m: how far off its line the streamed tool position may be, beyond the blend radius at
+#: either end of the segment it is on, while the arm moves (its tracking error, the
+#: stream's rounding)...
+MOVING_SLACK = 0.5e-3
+#: ...and once it stands still after a stop (its repeatability).
+AT_REST_SLACK = 0.1e-3
+
+
+class VertexTracker:
+    """The last vertex a program has surely drawn, from the tool positions the arm reports.
+
+    The program draws the line ``points[0]`` (the vertex ``first`` it touches down on) to
+    ``points[m]``, each segment within ``radii`` (the blend radius at either of its ends) of
+    the arm; the arm goes along it forward only. A position is placed on the *earliest*
+    point of the line, from where the arm was last placed, that it lies within that distance
+    (and ``slack``) of. The point the arm really is at is such a point, so the place is never
+    ahead of it, however often the line comes back near itself (a tour passes within a
+    millimetre of itself constantly): at worst it is behind, and a resume draws a little
+    twice. A position near no point ahead (the pen up, travelling) places nothing.
+
+    :attr:`vertex` is the last vertex at or before the place: every vertex up to it drawn.
+
+    Examples
+    --------
+    A square's three sides from vertex 10, seen with a slack of 0.6 m: the position is
+    nearer the last side, but first within reach of the second (behind, never ahead)
+
+    >>> line = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0.0]])
+    >>> tracker = VertexTracker(line, np.zeros(4), first=10)
+    >>> tracker.see((0.5, 0.9, 0.0), slack=0.6)
+    11
+    >>> tracker.see((0.4, 1.0, 0.0), slack=0.6), tracker.see((0.9, 0.0, 0.0), slack=0.6)
+    (12, 12)
+    """
+
+    def __init__(self, points: np.ndarray, radii: np.ndarray, *, first: int) -> None:
+        self.points = np.asarray(points, float).reshape(-1, 3)
+        radii = np.asarray(radii, float)
+        self.reach = np.maximum(radii[:-1], radii[1:])  # of each segment
+        self.first = first
+        self.segment = 0  # the arm is on segment [segment, segment + 1]...
+        self.fraction = 0.0  # ...this far along it
+
+    @classmethod
+    def of_program(cls, program: Program, first: int) -> VertexTracker:
+        """The tracker of a drawing (or resume) program that starts at vertex ``first``: its
+        line from the pose it touches down on (the last ``movel`` before its first
+        ``movep``) through its ``movep`` targets."""
+        moves = [m for m in program.motions if m.kind in ("movel", "movep")]
+        draws = [i for i, m in enumerate(moves) if m.kind == "movep"]
+        line = moves[max(draws[0] - 1, 0) : draws[0]] + [moves[i] for i in draws] if draws else []
+        points = np.array([m.target[:3] for m in line], float).reshape(-1, 3)
+        radii = np.array([m.r or 0.0 if m.kind == "movep" else 0.0 for m in line])
+        return cls(points, radii, first=first)
+
+    @property
+    def vertex(self) -> int:
+        """The last vertex the arm has surely passed."""
+        return self.first + self.segment
+
+    def see(self, tcp: Sequence[float], slack: float = MOVING_SLACK) -> int:
+        """Place the tool position ``tcp`` (m) on the line; returns :attr:`vertex`."""
+        j = self.segment
+        if j >= len(self.points) - 1:
+            return self.vertex
+        p = self.points
+        start = p[j:-1].copy()
+        start[0] += self.fraction * (p[j + 1] - p[j])  # the arm is at least this far
+        ab = p[j + 1 :] - start
+        length2 = np.einsum("ij,ij->i", ab, ab)
+        q = np.asarray(tcp, float)[:3]
+        t = np.clip(np.einsum("ij,ij->i", q - start, ab) / np.maximum(length2, 1e-18), 0, 1)
+        off = np.linalg.norm(start + t[:, None] * ab - q, axis=1)
+        near = np.flatnonzero(off <= self.reach[j:] + slack)
+        if len(near):
+            k = int(near[0])
+            fraction = float(t[k])
+            if k == 0 and fraction < 1.0:  # of what was left of the segment
+                fraction = self.fraction + fraction * (1 - self.fraction)
+            self.segment, self.fraction = j + k, fraction
+            if fraction >= 1.0:  # at the segment's end: on the next one
+                self.segment, self.fraction = j + k + 1, 0.0
+        return self.vertex
 
 
 @dataclass(frozen=True)
@@ -288,6 +429,7 @@ def draw_session(
     state_file: Path,
     options: SendOptions | None = None,
     resume: bool | Resumption = False,
+    new_sheet: bool = False,
     control: SessionControl | None = None,
     on_progress: Callable[[MoveProgress], None] | None = None,
 ) -> tuple[SendReport, SessionState]:
@@ -297,15 +439,24 @@ def draw_session(
     ports). The time left is estimated from each program's planned seconds
     (:attr:`~chitrakar.machine.urscript.Program.seconds`). With ``resume``, continue the
     session in ``state_file`` from its last acknowledged vertex (``True``; or the
-    :func:`plan_resume` a caller has made already, which is not made again).
+    :func:`plan_resume` a caller has made already, which is not made again). Without it, a
+    session in ``state_file`` that did not finish is refused (:func:`check_new_drawing`)
+    unless ``new_sheet`` says the drawing starts again on a fresh sheet. The state file is
+    first written once the controller has taken the first program: a send that fails before
+    leaves it as it was.
 
     Raises
     ------
     SessionError
         ``resume`` without a state file for this script, or it is already done, or the
-        programs that would resume it fail :func:`chitrakar.machine.urscript_check.check_script`.
+        programs that would resume it fail :func:`chitrakar.machine.urscript_check.check_script`;
+        :class:`UnfinishedSession`: a fresh start over an unfinished session.
+    StateNotSaved
+        The state file could not be written (a full disk...): the robot was stopped and the
+        pen lifted where it stood, the last state written left on disk.
     RobotError
-        As :func:`chitrakar.devices.send.send_programs`; the state file is written first.
+        As :func:`chitrakar.devices.send.send_programs` (the state file is written first,
+        once the first program was taken), or the pen could not be lifted after a stop.
     """
     ranges = program_ranges(programs)
     total = ranges[-1].last
@@ -328,45 +479,36 @@ def draw_session(
             plan.programs,
             plan.seconds,
         )
+    elif not new_sheet:
+        check_new_drawing(state_file, script_text)
     # the vertex each sent program starts and ends at, and its moves' planned times
     last_vertex = [ranges[first + k].last for k in range(len(to_send))]
     first_vertex = [start_vertex, *last_vertex[:-1]]
     move_times = [program.move_seconds() for program in to_send]
     state = SessionState(digest, len(programs), total, 0, start_vertex, "running")
-    save_state(state_file, state)
     control = control or SessionControl()
-    # the robot's reported tool position, matched to the vertices of the program under way
-    targets = [_targets(program) for program in to_send]
-    cursor = [0] * len(to_send)
-    tracked: dict[int, int] = {}  # program index -> the vertex the arm was last seen at
-    tolerance = max(2 * config.motion.blend, 1e-3)
-    saved_at = time.monotonic()
+    # the robot's reported tool position, followed along the line of the program under way
+    trackers = [VertexTracker.of_program(p, v) for p, v in zip(to_send, first_vertex, strict=True)]
+    tracked: dict[int, int] = {}  # program index -> the move the arm is on
+    under_way = [-1]  # the index of the program of the latest progress (-1: none yet)
+    saver = _StateSaver(state_file, control)
 
     def acknowledge(vertex: int, *, force: bool = False) -> None:
-        nonlocal state, saved_at
+        nonlocal state
         if vertex > state.acknowledged:
             state = replace(state, acknowledged=vertex)
-        if force or time.monotonic() - saved_at > 0.5:
-            save_state(state_file, state)
-            saved_at = time.monotonic()
+        saver.save(state, force=force)
 
     def pose(index: int, tcp: tuple[float, float, float]) -> None:
-        xyz = targets[index]
-        if not len(xyz):
-            return
-        c = cursor[index]
-        window = xyz[c : c + 256]
-        distance = np.linalg.norm(window - np.asarray(tcp), axis=1)
-        j = int(np.argmin(distance))
-        if distance[j] <= tolerance:
-            cursor[index] = c + j
-            vertex = first_vertex[index] + 1 + c + j  # the movep target it is at
-            tracked[index] = vertex
-            # the arm is near ``vertex``: the one before it has certainly been drawn
-            acknowledge(vertex - 1)
+        vertex = trackers[index].see(tcp)
+        tracked[index] = min(vertex + 1, last_vertex[index])  # the move under way
+        acknowledge(vertex)
 
     def progress(index: int, count: int, elapsed: float, left: float) -> None:
         nonlocal state
+        if not saver.begun:  # the controller has taken the first program: the state is ours
+            saver.begin(state)
+        under_way[0] = index
         if index > 0 and state.completed < index:
             state = replace(state, completed=index)
             acknowledge(last_vertex[index - 1], force=True)
@@ -377,7 +519,7 @@ def draw_session(
             )
             control.paused = request == "pause" and not answer.lower().startswith("failed")
             state = replace(state, status="paused" if control.paused else "running")
-            save_state(state_file, state)
+            saver.save(state, force=True)
         if on_progress is not None:
             # send_programs' left = the rest of this program + the later ones, as planned
             in_program = max(0.0, expected[index] - (left - math.fsum(expected[index + 1 :])))
@@ -385,6 +527,13 @@ def draw_session(
             done = int(np.searchsorted(np.cumsum(times), in_program)) if len(times) else 0
             move = tracked.get(index, min(first_vertex[index] + done, last_vertex[index]))
             on_progress(MoveProgress(move, total, elapsed, left, index, count))
+
+    def at_rest(index: int) -> None:
+        # after our stop: where the arm came to rest makes the vertex exact
+        if 0 <= index < len(trackers) and index in tracked:
+            tcp = _pose_at_rest(host, options)
+            if tcp is not None:
+                acknowledge(trackers[index].see(tcp, AT_REST_SLACK))
 
     try:
         report = send_programs(
@@ -397,28 +546,104 @@ def draw_session(
             on_pose=pose,
         )
     except KeyboardInterrupt:
+        if not saver.begun:
+            raise  # nothing was taken: nothing of ours moved, the state is as it was
         # send_programs has stopped the program: lift the pen, keep the vertex
+        at_rest(under_way[0])
         state = replace(state, status="stopped", message="interrupted (Ctrl-C)")
-        save_state(state_file, state)
-        _lift(host, config, options)
+        saver.save(state, force=True)
+        _lift(host, config, options, state)
         raise
     except RobotError as exc:
-        state = replace(state, status="failed", message=str(exc))
-        save_state(state_file, state)
+        if saver.begun:
+            state = replace(state, status="failed", message=str(exc))
+            saver.save(state, force=True)
         raise
     acknowledged = last_vertex[report.completed - 1] if report.completed else start_vertex
     state = replace(
         state, completed=report.completed, acknowledged=max(acknowledged, state.acknowledged)
     )
     if report.stopped:
-        state = replace(state, status="stopped", message="stopped")
-        save_state(state_file, state)
-        if report.programs:  # nothing sent, nothing of ours moved: no lift either
-            _lift(host, config, options)
+        if report.programs:  # nothing sent, nothing of ours moved: no lift, the state as it was
+            if report.completed < report.programs:
+                at_rest(report.programs - 1)
+            message = "stopped" if saver.failure is None else "stopped: state not saved"
+            state = replace(state, status="stopped", message=message)
+            saver.save(state, force=True)
+            _lift(host, config, options, state)
+        if saver.failure is not None:
+            raise saver.stopped_by_failure(state)
     else:
         state = replace(state, status="done", acknowledged=total)
-        save_state(state_file, state)
+        saver.save(state, force=True)
+        if saver.failure is not None:
+            saver.forget_finished(state)
     return report, state
+
+
+class _StateSaver:
+    """Writes a session's state atomically (at most twice a second unless forced); a write
+    that fails (a full disk...) stops the drawing, and no write is tried after it but the
+    last."""
+
+    INTERVAL = 0.5  # s between writes of the acknowledged vertex as it advances
+
+    def __init__(self, path: Path, control: SessionControl) -> None:
+        self.path = path
+        self.control = control
+        self.begun = False  # nothing is written before the controller has taken a program
+        self.saved_at = -math.inf
+        self.on_disk: SessionState | None = None  # the last state written
+        self.failure: OutputError | None = None
+
+    def begin(self, state: SessionState) -> None:
+        self.begun = True
+        self.save(state, force=True)
+
+    def save(self, state: SessionState, *, force: bool = False) -> None:
+        if not self.begun:
+            return
+        if self.failure is not None and not (force and state.status != "running"):
+            return  # after a failure, only the last state is tried (the disk may have room)
+        if not force and time.monotonic() - self.saved_at <= self.INTERVAL:
+            return
+        try:
+            save_state(self.path, state)
+        except OSError as exc:  # atomic_write's own OutputError covers the usual errors
+            self._failed(OutputError(f"cannot write {self.path}: {exc.strerror or exc}"))
+        except OutputError as exc:
+            self._failed(exc)
+        else:
+            self.on_disk = state
+        self.saved_at = time.monotonic()
+
+    def _failed(self, exc: OutputError) -> None:
+        if self.failure is None:
+            self.failure = exc
+            self.control.stop()  # a drawing whose progress is not kept must not go on
+
+    def stopped_by_failure(self, state: SessionState) -> StateNotSaved:
+        kept = (
+            f"the state file keeps vertex {self.on_disk.acknowledged:,}, where a resume goes on"
+            if self.on_disk is not None
+            else "the state file is as it was before this send"
+        )
+        return StateNotSaved(
+            f"the drawing was stopped at vertex {state.acknowledged:,} of {state.vertices:,}: "
+            f"its session state could not be written ({self.failure}); the robot was stopped "
+            f"and the pen lifted; {kept}"
+        )
+
+    def forget_finished(self, state: SessionState) -> None:
+        """The drawing finished, but its state could not say so: remove the file (which
+        needs no room), so that nothing resumes a finished drawing."""
+        try:
+            self.path.unlink(missing_ok=True)
+        except OSError as exc:
+            raise FinishedStateNotSaved(
+                f"the drawing is finished, but {self.path} could be neither written "
+                f"({self.failure}) nor removed ({exc.strerror or exc}): do not resume it"
+            ) from None
 
 
 def _check_resumed(
@@ -433,15 +658,48 @@ def _check_resumed(
         raise SessionError(f"the resumed programs fail their check ({problems[0]}); not sent")
 
 
-def _lift(host: str, config: DrawingConfig, options: SendOptions) -> None:
+def _lift(host: str, config: DrawingConfig, options: SendOptions, state: SessionState) -> None:
     """After our stop: lift the pen straight up where it stands."""
+    stopped = f"the drawing was stopped at vertex {state.acknowledged:,} of {state.vertices:,}"
+    pen_down = "THE PEN MAY STILL BE ON THE PAPER: lift it by hand"
     program = lift_program(config).text
     problems = check_script(program, config)
     if problems:  # never expected: the session and the checker disagree
         raise RobotError(
-            f"stopped, but the lift program fails its check ({problems[0]}): lift it by hand"
+            f"{stopped}, but the lift program fails its check ({problems[0]}): {pen_down}"
         )
     try:
         send_programs([program], host, options)
     except RobotError as exc:
-        raise RobotError(f"stopped, but could not lift the pen ({exc}): lift it by hand") from exc
+        raise RobotError(f"{stopped}, but the pen could not be lifted ({exc}): {pen_down}") from exc
+
+
+#: s: how long the arm's rest is waited for after a stop, and the stream read at a time
+REST_WAIT = 2.0
+REST_GAP = 0.15
+#: m: two positions REST_GAP apart this close: the arm stands still
+REST_MOVE = 1e-5
+
+
+def _pose_at_rest(host: str, options: SendOptions) -> tuple[float, float, float] | None:
+    """The tool position once the arm stands still after a stop (two positions of the
+    stream, on a connection of its own, REST_GAP apart and within REST_MOVE); None when the
+    stream does not say so within REST_WAIT."""
+    deadline = time.monotonic() + REST_WAIT
+    try:
+        stream = Secondary(host, options.port, min(options.timeout, REST_WAIT))
+    except RobotError:
+        return None
+    try:
+        last: tuple[float, float, float] | None = None
+        while time.monotonic() < deadline:
+            stream.pump(REST_GAP)
+            now = stream.tcp
+            if now is None or now is last:  # nothing new came
+                continue
+            if last is not None and math.dist(now, last) <= REST_MOVE:
+                return now
+            last = now
+        return None
+    finally:
+        stream.close()
