@@ -210,7 +210,9 @@ class FakeUR:
     stream_poses : with ``stream_state``, also stream the tool position as an arm moves
         (:class:`ArmPath`): along each program's moves, travel included, between their
         targets, over the program's polls; it stands where a stop left it. ``position`` is
-        where it is, :meth:`moves_done` the ``movep`` moves of a program it has completed.
+        where it is, :meth:`moves_done` the ``movep`` moves of a program it has completed
+        (and with ``record_passed`` set, ``passed_at`` what it had completed at each position
+        streamed).
     """
 
     def __init__(
@@ -244,6 +246,9 @@ class FakeUR:
         self._arm_times: list[float] = []  # the seconds into it the arm has come
         self.position: Point | None = None  # where the tool is (None before any program)
         self._moving: int | None = None  # the program the arm follows (the last started)
+        self.record_passed = False  # an attribute: True fills passed_at
+        # each position streamed -> (program, its movep moves completed there)
+        self.passed_at: dict[Point, tuple[int, int]] = {}
         self.run_polls = run_polls
         self.program_polls = dict(program_polls or {})
         self.greeting_delay = greeting_delay
@@ -433,6 +438,9 @@ class FakeUR:
         if not self.stream_poses:
             return None
         self._advance()
+        if self.position is not None and self._moving is not None and self.record_passed:
+            arm, t = self._arms[self._moving], self._arm_times[self._moving]
+            self.passed_at[self.position] = (self._moving, arm.moves_done(t))
         return self.position
 
     def moves_done(self, index: int) -> int:

@@ -351,3 +351,167 @@ def test_resume_and_lift_programs_are_pinned_to_the_byte() -> None:
     lift = (PINNED / "lift.script").read_text()
     assert urscript.lift_program(cfg).text == lift
     assert check_script(resumed[0].text, cfg) == [] and check_script(lift, cfg) == []
+
+
+# hostile: the second pass (issue 27)
+
+
+@pytest.fixture(scope="module")
+def tour(curve_json: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[Program]]:
+    """A portrait's tour (3,000 stipples) planned for the robot, in three programs: the line
+    comes back within a millimetre of itself constantly, as every drawing's does."""
+    from chitrakar.cli import main
+
+    script = tmp_path_factory.mktemp("tour") / "draw.script"
+    main(["plan", str(curve_json), "-o", str(script), "-q"])
+    return script, read_programs(script.read_text())
+
+
+def _arm_samples(texts: list[str], first: list[int], hz: float = 5.0) -> list[list[Any]]:
+    """For each program, what an arm drawing it streams, sampled at ``hz`` as `send` polls:
+    (the vertex it has passed, its position), the fake arm's path (between the targets,
+    corners cut by their blends) from where the last program left it."""
+    from fake_ur import ArmPath
+
+    out, position = [], None
+    for text, start in zip(texts, first, strict=True):
+        arm = ArmPath(text.encode(), position)
+        times = np.arange(0.5 / hz, arm.duration, 1 / hz)
+        out.append([(start + arm.moves_done(t), arm.at(t)) for t in times])
+        position = arm.at(arm.duration)
+    return out
+
+
+def test_a_tour_that_passes_near_itself_is_never_acknowledged_ahead_of_the_arm(
+    tour, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:  # type: ignore[no-untyped-def]
+    """The positions an arm streams as it draws a tour, at 5 Hz, through the session: the
+    vertex acknowledged after each is never one the arm has not passed; stopped anywhere, the
+    rest read afterwards makes it exact, or one behind (stopped in a corner's blend, past the
+    vertex or not cannot be told). It used to take the nearest of the next 256 targets within
+    2 mm, which is often a later pass of the line: ahead of the arm."""
+    _, programs = tour
+    cfg = config.load_config()
+    samples = _arm_samples(
+        [p.text for p in programs], [r.first - 1 for r in session.program_ranges(programs)]
+    )
+    behind: list[int] = []
+    replay: dict[str, Any] = {}
+
+    def send(texts, host, options, *, on_progress, on_pose, expected_seconds, **kw):  # type: ignore[no-untyped-def]
+        for k, program in enumerate(samples):
+            for n, (truth, position) in enumerate(program):
+                on_pose(k, position)
+                # says what was acknowledged (the time left: no estimate beyond the start)
+                on_progress(k, len(texts), 0.0, sum(expected_seconds[k:]))
+                acknowledged = replay["move"] - 1
+                assert acknowledged <= truth, f"vertex {acknowledged} acknowledged at {truth}"
+                behind.append(truth - acknowledged)
+                if (k, n) == replay.get("stop"):
+                    replay["truth"], replay["rest"] = truth, position
+                    return session.SendReport(k + 1, k, True, 0.0)
+        return session.SendReport(len(texts), len(texts), False, 0.0)
+
+    def progress(p: session.MoveProgress) -> None:
+        replay["move"] = p.move
+
+    monkeypatch.setattr(session, "send_programs", send)
+    monkeypatch.setattr(session, "_lift", lambda *a, **kw: None)
+    monkeypatch.setattr(session, "_pose_at_rest", lambda *a: replay["rest"], raising=False)
+    state_file = tmp_path / "s.json"
+    _, state = session.draw_session(
+        programs, _text(programs), "127.0.0.1", cfg, state_file=state_file, on_progress=progress
+    )
+    assert state.status == "done" and len(behind) > 300
+    # behind, but not by much: the line's own near passes, not a lost arm
+    assert np.median(behind) <= 1 and np.percentile(behind, 90) <= 5
+    # stopped: where the arm came to rest, never ahead
+    stops = [
+        (k, int(f * len(program)))
+        for k, program in enumerate(samples)
+        for f in np.linspace(0.05, 0.95, 13)
+    ]
+    rest = []
+    for stop in stops:
+        replay["stop"] = stop
+        _, state = session.draw_session(
+            programs,
+            _text(programs),
+            "127.0.0.1",
+            cfg,
+            state_file=state_file,
+            new_sheet=True,
+            on_progress=progress,
+        )
+        assert state.status == "stopped" and state.acknowledged <= replay["truth"], stop
+        rest.append(replay["truth"] - state.acknowledged)
+    assert rest.count(0) >= 0.7 * len(stops) and rest.count(0) + rest.count(1) >= 0.95 * len(stops)
+
+
+def _executed(fake: FakeUR, vertices: np.ndarray) -> list[int]:
+    """The vertices the fake arm drew: each program's ``movep`` targets it reached, in order,
+    found among ``vertices`` (the drawing's, by position)."""
+    out = []
+    for index, text in enumerate(fake.programs):
+        moves = [m for p in read_programs(text.decode()) for m in p.motions if m.kind == "movep"]
+        for move in moves[: fake.moves_done(index)]:
+            hit = np.flatnonzero(np.all(np.abs(vertices - move.target[:3]) < 5e-7, axis=1))
+            out.append(int(hit[-1]))
+    return out
+
+
+def test_stopped_mid_tour_and_resumed_every_vertex_is_drawn(
+    tour, tmp_path: Path, make_fake_ur: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:  # type: ignore[no-untyped-def]
+    """End to end on 127.0.0.1: the fake arm streams where it is between the targets as it
+    draws a portrait's tour; the vertex acknowledged after each position is never ahead of
+    the arm there; stopped in the second program and resumed, the vertices the arm drew in
+    the two runs are every vertex of the drawing, none skipped (and none twice but the one a
+    corner's blend may hide). It used to acknowledge vertices ahead of the arm (a later pass
+    of the line near it), which the resume then skipped, and lagged behind at a stop."""
+    _, programs = tour
+    cfg = config.load_config()
+    ranges = session.program_ranges(programs)
+    moves = [m for p in programs for m in p.motions if m.kind == "movep"]
+    vertices = np.array([programs[0].touch_down().target[:3], *(m.target[:3] for m in moves)])
+    total = ranges[-1].last
+    state_file = tmp_path / "draw.script.session.json"
+    control = session.SessionControl()
+    fake = make_fake_ur(run_polls=60, stream_state=True, stream_poses=True)
+    fake.record_passed = True
+    last: list[tuple[float, float, float]] = []
+    ahead: list[tuple[int, int]] = []
+    send_programs = session.send_programs
+
+    def send(*args: Any, on_pose: Any = None, **kw: Any) -> Any:
+        def pose(index: int, tcp: tuple[float, float, float]) -> None:
+            on_pose(index, tcp)
+            last[:] = [tcp]  # what the next progress says was acknowledged at
+
+        return send_programs(*args, on_pose=pose if on_pose else None, **kw)
+
+    def progress(p: session.MoveProgress) -> None:
+        if last and last[0] in fake.passed_at:
+            index, done = fake.passed_at[last[0]]
+            if p.move - 1 > ranges[index].first - 1 + done:
+                ahead.append((p.move - 1, ranges[index].first - 1 + done))
+        if ahead or p.move >= ranges[1].first + 400:
+            control.stop()
+
+    monkeypatch.setattr(session, "send_programs", send)
+    report, state = _run(fake, programs, cfg, state_file, control=control, on_progress=progress)
+    passed = ranges[1].first - 1 + fake.moves_done(1)
+    first_run = _executed(fake, vertices)
+    fake.close()
+    assert not ahead, f"acknowledged vertex {ahead[0][0]} where the arm had passed {ahead[0][1]}"
+    assert report.stopped and report.completed == 1
+    assert len(fake.passed_at) > 60  # between the targets: not a target each
+    k = json.loads(state_file.read_text())["acknowledged"]
+    assert k == state.acknowledged and passed - 1 <= k <= passed  # where it came to rest
+
+    fake = make_fake_ur(run_polls=3)
+    _, state = _run(fake, programs, cfg, state_file, resume=True)
+    second_run = _executed(fake, vertices)
+    assert state.status == "done" and f"resume at vertex {k}," in fake.programs[0].decode()
+    assert set(first_run) | set(second_run) == set(range(1, total + 1))
+    assert len(set(first_run) & set(second_run)) <= 1

@@ -62,6 +62,12 @@ from ._common import (
     "lifted, moved above that vertex and lowered there.",
 )
 @click.option(
+    "--new-sheet",
+    is_flag=True,
+    help="Draw from the first vertex although the state file records an unfinished drawing "
+    "(stopped, interrupted or failed): on a fresh sheet.",
+)
+@click.option(
     "--state",
     "state_file",
     type=_Path(dir_okay=False, path_type=Path),
@@ -78,6 +84,7 @@ def send(
     dry_run: bool,
     poll_interval: float,
     resume: bool,
+    new_sheet: bool,
     state_file: Path | None,
 ) -> None:
     """Send a planned URScript file to the robot and wait until it has drawn it.
@@ -90,10 +97,12 @@ def send(
     server (port 29999). The drawing is a session: after every program (and as the arm is
     seen to reach them) its last acknowledged vertex is recorded in the state file. Ctrl-Z
     pauses the program (dashboard pause) and plays it again; Ctrl-C, SIGTERM and SIGHUP stop
-    the robot and lift the pen where it stands (exit status 4); then `send --resume`
-    continues from the last acknowledged vertex (its programs checked as well). A lost
-    connection reconnects to stop it, and says so if that failed. After a protective stop
-    nothing is resumed automatically.
+    the robot and lift the pen where it stands (exit status 4), and so does a state file
+    that cannot be written (a full disk); then `send --resume` continues from the last
+    acknowledged vertex (its programs checked as well). A drawing that did not finish is
+    not sent again from its start without --new-sheet. A lost connection reconnects to stop
+    it, and says so if that failed. After a protective stop nothing is resumed
+    automatically.
     """
     from ..machine.config import load_config
     from ..machine.urscript_check import inspect_script
@@ -119,6 +128,8 @@ def send(
         raise ChitrakarError("no robot host: give --host or set [robot] host in the config")
     if resume and checked.pen_up_only(config):
         raise ChitrakarError("a dry run is not resumed: send it again from the start")
+    if resume and new_sheet:
+        raise ParameterError("--resume and --new-sheet exclude each other: choose one")
     expected = [p.seconds for p in programs]
     resumed: Any = False
     if resume:
@@ -133,6 +144,10 @@ def send(
             f"programs to {host} (planned {_minutes(sum(left.seconds or [0.0]))} left)"
         )
     else:
+        if not new_sheet:
+            from ..devices import session
+
+            session.check_new_drawing(state_file or session.state_path(script), text)
         _say(f"sending {len(programs)} programs to {host} (planned {_minutes(sum(expected))})")
     # the command that continues this drawing: the options given here, so that it reaches
     # the same robot (a host given on the command line is not in any file)
@@ -153,7 +168,16 @@ def send(
         poll_interval=poll_interval,
     )
     report, state = _send_session(
-        script, text, programs, host, config, options, resumed, state_file, shlex.join(again)
+        script,
+        text,
+        programs,
+        host,
+        config,
+        options,
+        resumed,
+        state_file,
+        shlex.join(again),
+        new_sheet=new_sheet,
     )
     where = f"vertex {state.acknowledged:,} of {state.vertices:,}"
     try:
@@ -225,6 +249,8 @@ def _send_session(
     resume: Any,
     state_file: Path | None,
     resume_command: str,
+    *,
+    new_sheet: bool = False,
 ) -> Any:
     """Run :func:`chitrakar.devices.session.draw_session` with a progress bar over the moves,
     Ctrl-Z as pause / play, and any of STOP_SIGNALS as stop (the robot first, then the pen
@@ -234,7 +260,8 @@ def _send_session(
     Raises
     ------
     DrawingInterrupted
-        After a signal, once the robot was stopped (exit status 4).
+        After a signal, or a state file that could not be written, once the robot was
+        stopped (exit status 4).
     """
     import signal
 
@@ -273,9 +300,14 @@ def _send_session(
             state_file=state_file or session.state_path(script),
             options=options,
             resume=resume,
+            new_sheet=new_sheet,
             control=control,
             on_progress=progress,
         )
+    except session.StateNotSaved as exc:
+        raise DrawingInterrupted(
+            f"{exc}; once there is room, continue with: {resume_command}"
+        ) from None
     finally:
         restore_signals()
         _close_bar(bar)

@@ -355,27 +355,34 @@ class VertexTracker:
 
     def see(self, tcp: Sequence[float], slack: float = MOVING_SLACK) -> int:
         """Place the tool position ``tcp`` (m) on the line; returns :attr:`vertex`."""
-        j = self.segment
-        if j >= len(self.points) - 1:
-            return self.vertex
-        p = self.points
-        start = p[j:-1].copy()
-        start[0] += self.fraction * (p[j + 1] - p[j])  # the arm is at least this far
-        ab = p[j + 1 :] - start
-        length2 = np.einsum("ij,ij->i", ab, ab)
         q = np.asarray(tcp, float)[:3]
+        j, size = self.segment, 32
+        while j < len(self.points) - 1:  # the earliest segment near it, a chunk at a time
+            k, t = self._nearby(q, j, size, slack)
+            if k is not None:
+                if k == self.segment and t < 1.0:  # of what was left of the segment
+                    t = self.fraction + t * (1 - self.fraction)
+                self.segment, self.fraction = (k + 1, 0.0) if t >= 1.0 else (k, t)
+                break
+            j, size = j + size, size * 2
+        return self.vertex
+
+    def _nearby(self, q: np.ndarray, j: int, size: int, slack: float) -> tuple[int | None, float]:
+        """The first segment of ``j .. j + size`` within reach of ``q``, and where on it."""
+        p = self.points
+        start = p[j : j + size].copy()
+        end = p[j + 1 : j + size + 1]
+        start = start[: len(end)]
+        if j == self.segment:
+            start[0] += self.fraction * (end[0] - start[0])  # the arm is at least this far
+        ab = end - start
+        length2 = np.einsum("ij,ij->i", ab, ab)
         t = np.clip(np.einsum("ij,ij->i", q - start, ab) / np.maximum(length2, 1e-18), 0, 1)
         off = np.linalg.norm(start + t[:, None] * ab - q, axis=1)
-        near = np.flatnonzero(off <= self.reach[j:] + slack)
-        if len(near):
-            k = int(near[0])
-            fraction = float(t[k])
-            if k == 0 and fraction < 1.0:  # of what was left of the segment
-                fraction = self.fraction + fraction * (1 - self.fraction)
-            self.segment, self.fraction = j + k, fraction
-            if fraction >= 1.0:  # at the segment's end: on the next one
-                self.segment, self.fraction = j + k + 1, 0.0
-        return self.vertex
+        near = np.flatnonzero(off <= self.reach[j : j + len(end)] + slack)
+        if not len(near):
+            return None, 0.0
+        return j + int(near[0]), float(t[near[0]])
 
 
 @dataclass(frozen=True)
