@@ -158,6 +158,8 @@ def write_curve(path: Path, vertices: object, size: int = 300) -> Path:
 
 
 def send_args(script: Path, fake: FakeUR, cfg: Path, *extra: str) -> list[str]:
+    """``chitrakar send`` of ``script`` to ``fake``; each on a fresh sheet (``--new-sheet``: the
+    tests share the scripts, and one's stopped session must not refuse the next)."""
     return [
         "send",
         str(script),
@@ -171,6 +173,7 @@ def send_args(script: Path, fake: FakeUR, cfg: Path, *extra: str) -> list[str]:
         str(fake.dashboard_port),
         "--poll-interval",
         "0.01",
+        "--new-sheet",
         *extra,
     ]
 
