@@ -1,16 +1,19 @@
 from __future__ import annotations
 
 import json
-from dataclasses import asdict
+from collections.abc import Callable
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from _harness import usage_error_line
 from fake_ur import FakeUR
 
 from chitrakar.devices import session
 from chitrakar.devices.send import SendOptions
+from chitrakar.errors import RobotError
 from chitrakar.machine import config, place, plan, urscript
 from chitrakar.machine.urscript import Program
 from chitrakar.machine.urscript_check import check_script
@@ -515,3 +518,186 @@ def test_stopped_mid_tour_and_resumed_every_vertex_is_drawn(
     assert state.status == "done" and f"resume at vertex {k}," in fake.programs[0].decode()
     assert set(first_run) | set(second_run) == set(range(1, total + 1))
     assert len(set(first_run) & set(second_run)) <= 1
+
+
+def _unused_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_a_fresh_send_keeps_a_stopped_session_and_is_refused_over_it(
+    drawing, tmp_path: Path, make_fake_ur: Any
+) -> None:  # type: ignore[no-untyped-def]
+    """A stopped drawing's resume point survives a fresh send: refused without ``new_sheet``
+    (saying where it stopped), and with it kept until the controller takes the first program
+    (here: it cannot be reached). It used to be overwritten with vertex 0 at once."""
+    cfg, programs, _ = drawing
+    text = _text(programs)
+    state_file = tmp_path / "s.json"
+    session.save_state(
+        state_file, session.SessionState(session.script_digest(text), 3, 1000, 1, 537, "stopped")
+    )
+    before = state_file.read_bytes()
+    fake = make_fake_ur(run_polls=1)
+    with pytest.raises(session.UnfinishedSession) as refused:
+        _run(fake, programs, cfg, state_file)
+    assert "stopped at vertex 537 of 1,000" in str(refused.value)
+    assert fake.programs == [] and fake.commands == [] and state_file.read_bytes() == before
+    # asked for, but the controller cannot be reached: the state is the stopped one still
+    port = _unused_port()
+    for resume, new_sheet in ((False, True), (True, False)):
+        with pytest.raises(RobotError, match="refused"):
+            session.draw_session(
+                programs, text, "127.0.0.1", cfg, state_file=state_file,
+                options=SendOptions(port=port, dashboard_port=port, timeout=1.0),
+                resume=resume, new_sheet=new_sheet,
+            )  # fmt: skip
+        assert state_file.read_bytes() == before
+    # another version of the script, or a damaged state: refused as well (the sheet is drawn)
+    session.save_state(state_file, session.SessionState("0" * 64, 3, 1000, 1, 537, "failed"))
+    with pytest.raises(session.UnfinishedSession, match="another version of this script"):
+        _run(fake, programs, cfg, state_file)
+    state_file.write_text("{")
+    with pytest.raises(session.UnfinishedSession, match="damaged or not one of ours"):
+        _run(fake, programs, cfg, state_file)
+    # a finished one is not in the way; and new_sheet draws it all again
+    session.save_state(
+        state_file, session.SessionState(session.script_digest(text), 3, 1000, 3, 1000, "done")
+    )
+    _, state = _run(fake, programs, cfg, state_file)
+    assert state.status == "done" and len(fake.programs) == 3
+    session.save_state(state_file, replace(state, status="stopped", acknowledged=537))
+    _, state = _run(fake, programs, cfg, state_file, new_sheet=True)
+    assert state.status == "done" and len(fake.programs) == 6
+
+
+def _own_script(scripts: dict[str, Path], folder: Path) -> tuple[Path, Path]:
+    """A copy of the shared planned script (4 programs of at most 60 moves, 218 in all) and
+    its configuration in ``folder``: its session is this test's alone."""
+    script, config_file = folder / "draw.script", folder / "robot.toml"
+    script.write_text(scripts["real"].read_text())
+    config_file.write_text(scripts["config"].read_text())
+    return script, config_file
+
+
+def _send(script: Path, config_file: Path, fake: FakeUR, *extra: str) -> list[str]:
+    return [
+        "send", str(script), "-c", str(config_file), "--host", "127.0.0.1",
+        "--port", str(fake.secondary_port), "--dashboard-port", str(fake.dashboard_port),
+        "--poll-interval", "0.01", *extra,
+    ]  # fmt: skip
+
+
+def test_send_names_new_sheet_and_where_it_stopped(
+    scripts: dict[str, Path], tmp_path: Path, make_fake_ur: Any, cli: Any
+) -> None:
+    script, config_file = _own_script(scripts, tmp_path)
+    digest = session.script_digest(script.read_text())
+    state_file = session.state_path(script)
+    stopped = session.SessionState(digest, 4, 218, 1, 97, "stopped", "interrupted (Ctrl-C)")
+    session.save_state(state_file, stopped)
+    fake = make_fake_ur(run_polls=1)
+    code, out, err = cli(_send(script, config_file, fake))
+    line = usage_error_line(code, err)
+    assert "unfinished, stopped at vertex 97 of 218 (interrupted (Ctrl-C))" in line
+    assert "--resume" in line and "--new-sheet" in line and "sending" not in out + err
+    assert fake.programs == [] and json.loads(state_file.read_text())["acknowledged"] == 97
+    code, _, err = cli(_send(script, config_file, fake, "--resume", "--new-sheet"))
+    assert "exclude each other" in usage_error_line(code, err)
+    code, _, err = cli(_send(script, config_file, fake, "--new-sheet"))
+    assert code == 0, err
+    assert len(fake.programs) == 4 and json.loads(state_file.read_text())["status"] == "done"
+
+
+def _failing_state_writes(
+    monkeypatch: pytest.MonkeyPatch, path: Path, fails: Callable[[dict[str, Any]], bool]
+) -> None:
+    """Writes of ``path`` fail with ENOSPC, as on a full disk, from the first state that
+    ``fails`` (in the real atomic_write: the temp file removed, the file left as it was)."""
+    import errno
+    import io
+
+    from chitrakar import _fileio
+
+    real = _fileio.atomic_write
+    full = [False]
+
+    def atomic_write(target: Path, write: Any) -> None:
+        if Path(target) == path and not full[0]:
+            buffer = io.BytesIO()
+            write(buffer)
+            full[0] = fails(json.loads(buffer.getvalue()))
+        if Path(target) == path and full[0]:
+
+            def write(handle: Any) -> None:
+                raise OSError(errno.ENOSPC, "No space left on device")
+
+        return real(target, write)
+
+    monkeypatch.setattr(_fileio, "atomic_write", atomic_write)
+
+
+def test_a_full_disk_mid_drawing_stops_lifts_and_keeps_the_last_state(
+    scripts: dict[str, Path],
+    tmp_path: Path,
+    make_fake_ur: Any,
+    monkeypatch: pytest.MonkeyPatch,
+    cli: Any,
+) -> None:
+    """The state file cannot be written mid-drawing (ENOSPC): the drawing stops as a stop
+    does (stop, the pen lifted where it stands, exit 4 naming the vertex and the resume), and
+    the last state written stays on disk. It used to send stop without lifting the pen, exit
+    2 ("nothing was sent") and leave the state "running"."""
+    script, config_file = _own_script(scripts, tmp_path)
+    state_file = session.state_path(script)
+    # full once the second program is under way: the first one's end is the last written
+    _failing_state_writes(monkeypatch, state_file, lambda doc: doc["acknowledged"] > 60)
+    # the second program long enough for a write of its progress (at most two a second)
+    fake = make_fake_ur(run_polls=20, program_polls={1: 300}, stream_state=True, stream_poses=True)
+    code, _, err = cli(_send(script, config_file, fake))
+    line = err.strip().splitlines()[-1]
+    assert code == 4 and line.startswith("chitrakar: error: the drawing was stopped at vertex ")
+    assert "No space left on device" in line and "pen lifted" in line
+    assert "the state file keeps vertex 60," in line
+    assert f"continue with: chitrakar send {script} --resume" in line
+    assert "stop" in fake.commands and fake.programs[-1].startswith(b"def chitrakar_lift():")
+    assert len(fake.programs) == 3  # the first program, the second stopped, the lift
+    saved = json.loads(state_file.read_text())  # the last one written, whole
+    assert saved["acknowledged"] == 60 and saved["completed"] == 1
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+    # and it resumes from there, once there is room
+    monkeypatch.undo()
+    fake = make_fake_ur(run_polls=1)
+    code, _, err = cli(_send(script, config_file, fake, "--resume"))
+    assert code == 0, err
+    assert b"resume at vertex 60," in fake.programs[0]
+
+
+@pytest.mark.parametrize("how", ["stop", "Ctrl-C"])
+def test_a_refused_lift_says_where_it_stopped_and_that_the_pen_may_be_down(
+    drawing, tmp_path: Path, make_fake_ur: Any, how: str
+) -> None:  # type: ignore[no-untyped-def]
+    """After a stop or Ctrl-C, the controller refuses the program that lifts the pen: the
+    error says the drawing was stopped at vertex N and that the pen may still be on the
+    paper. It used to say "stopped, but could not lift the pen" and neither."""
+    cfg, programs, _ = drawing
+    control = session.SessionControl()
+    # the second program (the lift) is aborted by the controller as it arrives
+    fake = make_fake_ur(run_polls=5, program_polls={0: 10**9}, runtime_exception=(1, "arrival"))
+
+    def progress(p: session.MoveProgress) -> None:
+        if fake.polls >= 3:
+            if how == "Ctrl-C":
+                raise KeyboardInterrupt
+            control.stop()
+
+    with pytest.raises(RobotError) as refused:
+        _run(fake, programs, cfg, tmp_path / "s.json", control=control, on_progress=progress)
+    message = str(refused.value)
+    assert message.startswith("the drawing was stopped at vertex 0 of 1,000, but the pen could")
+    assert "THE PEN MAY STILL BE ON THE PAPER" in message and "runtime error" in message
+    assert "stop" in fake.commands and fake.programs[1].startswith(b"def chitrakar_lift():")
+    assert json.loads((tmp_path / "s.json").read_text())["status"] == "stopped"
