@@ -701,3 +701,24 @@ def test_a_refused_lift_says_where_it_stopped_and_that_the_pen_may_be_down(
     assert "THE PEN MAY STILL BE ON THE PAPER" in message and "runtime error" in message
     assert "stop" in fake.commands and fake.programs[1].startswith(b"def chitrakar_lift():")
     assert json.loads((tmp_path / "s.json").read_text())["status"] == "stopped"
+
+
+def test_a_full_disk_at_the_start_or_at_the_end_of_a_drawing(
+    drawing, tmp_path: Path, make_fake_ur: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:  # type: ignore[no-untyped-def]
+    """No room for the first state: stopped before the pen comes down, the state file as it
+    was. No room for the last one: the finished drawing's stale state file is removed, so
+    that nothing resumes it."""
+    cfg, programs, _ = drawing
+    state_file = tmp_path / "s.json"
+    _failing_state_writes(monkeypatch, state_file, lambda doc: True)
+    fake = make_fake_ur(run_polls=5)
+    with pytest.raises(session.StateNotSaved, match="nothing was drawn") as stopped:
+        _run(fake, programs, cfg, state_file)
+    assert not stopped.value.resumable and not state_file.exists()
+    assert "stop" in fake.commands and fake.programs[-1].startswith(b"def chitrakar_lift():")
+    monkeypatch.undo()
+    _failing_state_writes(monkeypatch, state_file, lambda doc: doc["status"] == "done")
+    fake = make_fake_ur(run_polls=1)
+    _, state = _run(fake, programs, cfg, state_file)
+    assert state.status == "done" and not state_file.exists()

@@ -305,9 +305,8 @@ def _send_session(
             on_progress=progress,
         )
     except session.StateNotSaved as exc:
-        raise DrawingInterrupted(
-            f"{exc}; once there is room, continue with: {resume_command}"
-        ) from None
+        then = f"continue with: {resume_command}" if exc.resumable else "send it again"
+        raise DrawingInterrupted(f"{exc}; once there is room, {then}") from None
     finally:
         restore_signals()
         _close_bar(bar)

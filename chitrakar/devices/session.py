@@ -20,7 +20,8 @@ this module's policy:
 * **Pause / resume**: the dashboard's ``pause`` and ``play`` (the pen rests where it is; for a
   long break, stop instead).
 * **Stop**: the dashboard's ``stop``, then a one-move program that lifts the pen straight up
-  from wherever it stopped (unless nothing had been sent yet). A safety stop is never
+  from wherever it stopped (unless nothing had been sent yet); a lift that fails says where
+  the drawing stopped and that the pen may still be on the paper. A safety stop is never
   followed by any motion of ours.
 * **Resume** (``send --resume``): a program that lifts the pen where it stands, moves above the
   last acknowledged vertex, lowers the pen there, and continues along the same line; then the
@@ -36,9 +37,9 @@ this module's policy:
   :func:`chitrakar.machine.urscript_check.check_script` (the resume and lift-only shapes it
   accepts, under the same TCP, speed, height and reach rules) before they are sent; the resumed
   poses are checked on the IK branch of the original script's joint move.
-* **Progress per move**: the move the arm was last seen at (or, before the stream has said,
-  an estimate from the planned time of each move: length / commanded speed), and the time
-  left.
+* **Progress per move**: the move after the last vertex acknowledged (or, before the stream
+  has said, an estimate from the planned time of each move: length / commanded speed), and the
+  time left.
 """
 
 from __future__ import annotations
@@ -77,7 +78,13 @@ class UnfinishedSession(SessionError):
 
 class StateNotSaved(DrawingInterrupted):
     """The state file could not be written during a drawing (a full disk...): the drawing was
-    stopped as a stop does (exit status 4), the last state written kept on disk."""
+    stopped as a stop does (exit status 4), the last state written kept on disk.
+    ``resumable``: this send wrote a state a resume goes on from (else it wrote none, and
+    the pen had not come down yet)."""
+
+    def __init__(self, message: str, *, resumable: bool = False) -> None:
+        super().__init__(message)
+        self.resumable = resumable
 
 
 class FinishedStateNotSaved(ChitrakarError):
@@ -633,12 +640,13 @@ class _StateSaver:
         kept = (
             f"the state file keeps vertex {self.on_disk.acknowledged:,}, where a resume goes on"
             if self.on_disk is not None
-            else "the state file is as it was before this send"
+            else "nothing was drawn, and the state file is as it was before"
         )
         return StateNotSaved(
             f"the drawing was stopped at vertex {state.acknowledged:,} of {state.vertices:,}: "
             f"its session state could not be written ({self.failure}); the robot was stopped "
-            f"and the pen lifted; {kept}"
+            f"and the pen lifted; {kept}",
+            resumable=self.on_disk is not None,
         )
 
     def forget_finished(self, state: SessionState) -> None:
