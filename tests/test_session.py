@@ -463,6 +463,7 @@ def _executed(fake: FakeUR, vertices: np.ndarray) -> list[int]:
     return out
 
 
+@pytest.mark.slow
 def test_stopped_mid_tour_and_resumed_every_vertex_is_drawn(
     tour, tmp_path: Path, make_fake_ur: Any, monkeypatch: pytest.MonkeyPatch
 ) -> None:  # type: ignore[no-untyped-def]
