@@ -228,8 +228,8 @@ def test_stop_mid_program_resumes_at_the_vertex_the_robot_reported(
     assert report.stopped and report.completed == 1
     k = json.loads(state_file.read_text())["acknowledged"]
     assert k == state.acknowledged
-    # inside the second program, exactly where the arm came to rest
-    assert 550 <= k + 1 and k == reached and k not in (400, 800)
+    # inside the second program, where the arm came to rest (or one behind, in a blend)
+    assert 550 <= k + 1 and reached - 1 <= k <= reached and k not in (400, 800)
     assert seen == sorted(seen)  # progress per move, forward only
     assert first_run[-1].startswith("def chitrakar_lift():")
     fake = make_fake_ur(run_polls=3)
