@@ -1,16 +1,19 @@
 from __future__ import annotations
 
 import json
-from dataclasses import asdict
+from collections.abc import Callable
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from _harness import usage_error_line
 from fake_ur import FakeUR
 
 from chitrakar.devices import session
 from chitrakar.devices.send import SendOptions
+from chitrakar.errors import RobotError
 from chitrakar.machine import config, place, plan, urscript
 from chitrakar.machine.urscript import Program
 from chitrakar.machine.urscript_check import check_script
@@ -213,20 +216,20 @@ def test_stop_mid_program_resumes_at_the_vertex_the_robot_reported(
         if p.move >= 550:
             control.stop()
 
-    # the controller streams the tool position: each program's targets over 40 polls
+    # the controller streams the tool position as the arm moves, each program over 40 polls
     fake = make_fake_ur(run_polls=40, stream_state=True, stream_poses=True)
     try:
         report, state = _run(fake, programs, cfg, state_file, control=control, on_progress=progress)
         first_run = [p.decode() for p in fake.programs]
-        # the vertex the fake arm was at when stopped: program 2's targets are 401..800, and
-        # its first two targets (the pose above the start and the touch-down) come first
-        reached = fake.reached[1] - 2 + 401
+        # the vertex the fake arm had passed when stopped: program 2 draws 401..800
+        reached = 400 + fake.moves_done(1)
     finally:
         fake.close()
     assert report.stopped and report.completed == 1
     k = json.loads(state_file.read_text())["acknowledged"]
     assert k == state.acknowledged
-    assert 550 <= k + 1 <= reached and k not in (400, 800)  # inside the second program
+    # inside the second program, where the arm came to rest (or one behind, in a blend)
+    assert 550 <= k + 1 and reached - 1 <= k <= reached and k not in (400, 800)
     assert seen == sorted(seen)  # progress per move, forward only
     assert first_run[-1].startswith("def chitrakar_lift():")
     fake = make_fake_ur(run_polls=3)
@@ -351,3 +354,372 @@ def test_resume_and_lift_programs_are_pinned_to_the_byte() -> None:
     lift = (PINNED / "lift.script").read_text()
     assert urscript.lift_program(cfg).text == lift
     assert check_script(resumed[0].text, cfg) == [] and check_script(lift, cfg) == []
+
+
+# hostile: the second pass (issue 27)
+
+
+@pytest.fixture(scope="module")
+def tour(curve_json: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[Program]]:
+    """A portrait's tour (3,000 stipples) planned for the robot, in three programs: the line
+    comes back within a millimetre of itself constantly, as every drawing's does."""
+    from chitrakar.cli import main
+
+    script = tmp_path_factory.mktemp("tour") / "draw.script"
+    main(["plan", str(curve_json), "-o", str(script), "-q"])
+    return script, read_programs(script.read_text())
+
+
+def _arm_samples(texts: list[str], first: list[int], hz: float = 5.0) -> list[list[Any]]:
+    """For each program, what an arm drawing it streams, sampled at ``hz`` as `send` polls:
+    (the vertex it has passed, its position), the fake arm's path (between the targets,
+    corners cut by their blends) from where the last program left it."""
+    from fake_ur import ArmPath
+
+    out, position = [], None
+    for text, start in zip(texts, first, strict=True):
+        arm = ArmPath(text.encode(), position)
+        times = np.arange(0.5 / hz, arm.duration, 1 / hz)
+        out.append([(start + arm.moves_done(t), arm.at(t)) for t in times])
+        position = arm.at(arm.duration)
+    return out
+
+
+def test_a_tour_that_passes_near_itself_is_never_acknowledged_ahead_of_the_arm(
+    tour, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:  # type: ignore[no-untyped-def]
+    """The positions an arm streams as it draws a tour, at 5 Hz, through the session: the
+    vertex acknowledged after each is never one the arm has not passed; stopped anywhere, the
+    rest read afterwards makes it exact, or one behind (stopped in a corner's blend, past the
+    vertex or not cannot be told). It used to take the nearest of the next 256 targets within
+    2 mm, which is often a later pass of the line: ahead of the arm."""
+    _, programs = tour
+    cfg = config.load_config()
+    samples = _arm_samples(
+        [p.text for p in programs], [r.first - 1 for r in session.program_ranges(programs)]
+    )
+    behind: list[int] = []
+    replay: dict[str, Any] = {}
+
+    def send(texts, host, options, *, on_progress, on_pose, expected_seconds, **kw):  # type: ignore[no-untyped-def]
+        for k, program in enumerate(samples):
+            for n, (truth, position) in enumerate(program):
+                on_pose(k, position)
+                # says what was acknowledged (the time left: no estimate beyond the start)
+                on_progress(k, len(texts), 0.0, sum(expected_seconds[k:]))
+                acknowledged = replay["move"] - 1
+                assert acknowledged <= truth, f"vertex {acknowledged} acknowledged at {truth}"
+                behind.append(truth - acknowledged)
+                if (k, n) == replay.get("stop"):
+                    replay["truth"], replay["rest"] = truth, position
+                    return session.SendReport(k + 1, k, True, 0.0)
+        return session.SendReport(len(texts), len(texts), False, 0.0)
+
+    def progress(p: session.MoveProgress) -> None:
+        replay["move"] = p.move
+
+    monkeypatch.setattr(session, "send_programs", send)
+    monkeypatch.setattr(session, "_lift", lambda *a, **kw: None)
+    monkeypatch.setattr(session, "_pose_at_rest", lambda *a: replay["rest"], raising=False)
+    state_file = tmp_path / "s.json"
+    _, state = session.draw_session(
+        programs, _text(programs), "127.0.0.1", cfg, state_file=state_file, on_progress=progress
+    )
+    assert state.status == "done" and len(behind) > 300
+    # behind, but not by much: the line's own near passes, not a lost arm
+    assert np.median(behind) <= 1 and np.percentile(behind, 90) <= 5
+    # stopped: where the arm came to rest, never ahead
+    stops = [
+        (k, int(f * len(program)))
+        for k, program in enumerate(samples)
+        for f in np.linspace(0.05, 0.95, 13)
+    ]
+    rest = []
+    for stop in stops:
+        replay["stop"] = stop
+        _, state = session.draw_session(
+            programs,
+            _text(programs),
+            "127.0.0.1",
+            cfg,
+            state_file=state_file,
+            new_sheet=True,
+            on_progress=progress,
+        )
+        assert state.status == "stopped" and state.acknowledged <= replay["truth"], stop
+        rest.append(replay["truth"] - state.acknowledged)
+    assert rest.count(0) >= 0.7 * len(stops) and rest.count(0) + rest.count(1) >= 0.95 * len(stops)
+
+
+def _executed(fake: FakeUR, vertices: np.ndarray) -> list[int]:
+    """The vertices the fake arm drew: each program's ``movep`` targets it reached, in order,
+    found among ``vertices`` (the drawing's, by position)."""
+    out = []
+    for index, text in enumerate(fake.programs):
+        moves = [m for p in read_programs(text.decode()) for m in p.motions if m.kind == "movep"]
+        for move in moves[: fake.moves_done(index)]:
+            hit = np.flatnonzero(np.all(np.abs(vertices - move.target[:3]) < 5e-7, axis=1))
+            out.append(int(hit[-1]))
+    return out
+
+
+@pytest.mark.slow
+def test_stopped_mid_tour_and_resumed_every_vertex_is_drawn(
+    tour, tmp_path: Path, make_fake_ur: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:  # type: ignore[no-untyped-def]
+    """End to end on 127.0.0.1: the fake arm streams where it is between the targets as it
+    draws a portrait's tour; the vertex acknowledged after each position is never ahead of
+    the arm there; stopped in the second program and resumed, the vertices the arm drew in
+    the two runs are every vertex of the drawing, none skipped (and none twice but the one a
+    corner's blend may hide). It used to acknowledge vertices ahead of the arm (a later pass
+    of the line near it), which the resume then skipped, and lagged behind at a stop."""
+    _, programs = tour
+    cfg = config.load_config()
+    ranges = session.program_ranges(programs)
+    moves = [m for p in programs for m in p.motions if m.kind == "movep"]
+    vertices = np.array([programs[0].touch_down().target[:3], *(m.target[:3] for m in moves)])
+    total = ranges[-1].last
+    state_file = tmp_path / "draw.script.session.json"
+    control = session.SessionControl()
+    fake = make_fake_ur(run_polls=60, stream_state=True, stream_poses=True)
+    fake.record_passed = True
+    last: list[tuple[float, float, float]] = []
+    ahead: list[tuple[int, int]] = []
+    send_programs = session.send_programs
+
+    def send(*args: Any, on_pose: Any = None, **kw: Any) -> Any:
+        def pose(index: int, tcp: tuple[float, float, float]) -> None:
+            on_pose(index, tcp)
+            last[:] = [tcp]  # what the next progress says was acknowledged at
+
+        return send_programs(*args, on_pose=pose if on_pose else None, **kw)
+
+    def progress(p: session.MoveProgress) -> None:
+        if last and last[0] in fake.passed_at:
+            index, done = fake.passed_at[last[0]]
+            if p.move - 1 > ranges[index].first - 1 + done:
+                ahead.append((p.move - 1, ranges[index].first - 1 + done))
+        if ahead or p.move >= ranges[1].first + 400:
+            control.stop()
+
+    monkeypatch.setattr(session, "send_programs", send)
+    report, state = _run(fake, programs, cfg, state_file, control=control, on_progress=progress)
+    passed = ranges[1].first - 1 + fake.moves_done(1)
+    first_run = _executed(fake, vertices)
+    fake.close()
+    assert not ahead, f"acknowledged vertex {ahead[0][0]} where the arm had passed {ahead[0][1]}"
+    assert report.stopped and report.completed == 1
+    assert len(fake.passed_at) > 60  # between the targets: not a target each
+    k = json.loads(state_file.read_text())["acknowledged"]
+    assert k == state.acknowledged and passed - 1 <= k <= passed  # where it came to rest
+
+    fake = make_fake_ur(run_polls=3)
+    _, state = _run(fake, programs, cfg, state_file, resume=True)
+    second_run = _executed(fake, vertices)
+    assert state.status == "done" and f"resume at vertex {k}," in fake.programs[0].decode()
+    assert set(first_run) | set(second_run) == set(range(1, total + 1))
+    assert len(set(first_run) & set(second_run)) <= 1
+
+
+def _unused_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_a_fresh_send_keeps_a_stopped_session_and_is_refused_over_it(
+    drawing, tmp_path: Path, make_fake_ur: Any
+) -> None:  # type: ignore[no-untyped-def]
+    """A stopped drawing's resume point survives a fresh send: refused without ``new_sheet``
+    (saying where it stopped), and with it kept until the controller takes the first program
+    (here: it cannot be reached). It used to be overwritten with vertex 0 at once."""
+    cfg, programs, _ = drawing
+    text = _text(programs)
+    state_file = tmp_path / "s.json"
+    session.save_state(
+        state_file, session.SessionState(session.script_digest(text), 3, 1000, 1, 537, "stopped")
+    )
+    before = state_file.read_bytes()
+    fake = make_fake_ur(run_polls=1)
+    with pytest.raises(session.UnfinishedSession) as refused:
+        _run(fake, programs, cfg, state_file)
+    assert "stopped at vertex 537 of 1,000" in str(refused.value)
+    assert fake.programs == [] and fake.commands == [] and state_file.read_bytes() == before
+    # asked for, but the controller cannot be reached: the state is the stopped one still
+    port = _unused_port()
+    for resume, new_sheet in ((False, True), (True, False)):
+        with pytest.raises(RobotError, match="refused"):
+            session.draw_session(
+                programs, text, "127.0.0.1", cfg, state_file=state_file,
+                options=SendOptions(port=port, dashboard_port=port, timeout=1.0),
+                resume=resume, new_sheet=new_sheet,
+            )  # fmt: skip
+        assert state_file.read_bytes() == before
+    # another version of the script, or a damaged state: refused as well (the sheet is drawn)
+    session.save_state(state_file, session.SessionState("0" * 64, 3, 1000, 1, 537, "failed"))
+    with pytest.raises(session.UnfinishedSession, match="another version of this script"):
+        _run(fake, programs, cfg, state_file)
+    state_file.write_text("{")
+    with pytest.raises(session.UnfinishedSession, match="damaged or not one of ours"):
+        _run(fake, programs, cfg, state_file)
+    # a finished one is not in the way; and new_sheet draws it all again
+    session.save_state(
+        state_file, session.SessionState(session.script_digest(text), 3, 1000, 3, 1000, "done")
+    )
+    _, state = _run(fake, programs, cfg, state_file)
+    assert state.status == "done" and len(fake.programs) == 3
+    session.save_state(state_file, replace(state, status="stopped", acknowledged=537))
+    _, state = _run(fake, programs, cfg, state_file, new_sheet=True)
+    assert state.status == "done" and len(fake.programs) == 6
+
+
+def _own_script(scripts: dict[str, Path], folder: Path) -> tuple[Path, Path]:
+    """A copy of the shared planned script (4 programs of at most 60 moves, 218 in all) and
+    its configuration in ``folder``: its session is this test's alone."""
+    script, config_file = folder / "draw.script", folder / "robot.toml"
+    script.write_text(scripts["real"].read_text())
+    config_file.write_text(scripts["config"].read_text())
+    return script, config_file
+
+
+def _send(script: Path, config_file: Path, fake: FakeUR, *extra: str) -> list[str]:
+    return [
+        "send", str(script), "-c", str(config_file), "--host", "127.0.0.1",
+        "--port", str(fake.secondary_port), "--dashboard-port", str(fake.dashboard_port),
+        "--poll-interval", "0.01", *extra,
+    ]  # fmt: skip
+
+
+def test_send_names_new_sheet_and_where_it_stopped(
+    scripts: dict[str, Path], tmp_path: Path, make_fake_ur: Any, cli: Any
+) -> None:
+    script, config_file = _own_script(scripts, tmp_path)
+    digest = session.script_digest(script.read_text())
+    state_file = session.state_path(script)
+    stopped = session.SessionState(digest, 4, 218, 1, 97, "stopped", "interrupted (Ctrl-C)")
+    session.save_state(state_file, stopped)
+    fake = make_fake_ur(run_polls=1)
+    code, out, err = cli(_send(script, config_file, fake))
+    line = usage_error_line(code, err)
+    assert "unfinished, stopped at vertex 97 of 218 (interrupted (Ctrl-C))" in line
+    assert "--resume" in line and "--new-sheet" in line and "sending" not in out + err
+    assert fake.programs == [] and json.loads(state_file.read_text())["acknowledged"] == 97
+    code, _, err = cli(_send(script, config_file, fake, "--resume", "--new-sheet"))
+    assert "exclude each other" in usage_error_line(code, err)
+    code, _, err = cli(_send(script, config_file, fake, "--new-sheet"))
+    assert code == 0, err
+    assert len(fake.programs) == 4 and json.loads(state_file.read_text())["status"] == "done"
+
+
+def _failing_state_writes(
+    monkeypatch: pytest.MonkeyPatch, path: Path, fails: Callable[[dict[str, Any]], bool]
+) -> None:
+    """Writes of ``path`` fail with ENOSPC, as on a full disk, from the first state that
+    ``fails`` (in the real atomic_write: the temp file removed, the file left as it was)."""
+    import errno
+    import io
+
+    from chitrakar import _fileio
+
+    real = _fileio.atomic_write
+    full = [False]
+
+    def atomic_write(target: Path, write: Any) -> None:
+        if Path(target) == path and not full[0]:
+            buffer = io.BytesIO()
+            write(buffer)
+            full[0] = fails(json.loads(buffer.getvalue()))
+        if Path(target) == path and full[0]:
+
+            def write(handle: Any) -> None:
+                raise OSError(errno.ENOSPC, "No space left on device")
+
+        return real(target, write)
+
+    monkeypatch.setattr(_fileio, "atomic_write", atomic_write)
+
+
+def test_a_full_disk_mid_drawing_stops_lifts_and_keeps_the_last_state(
+    scripts: dict[str, Path],
+    tmp_path: Path,
+    make_fake_ur: Any,
+    monkeypatch: pytest.MonkeyPatch,
+    cli: Any,
+) -> None:
+    """The state file cannot be written mid-drawing (ENOSPC): the drawing stops as a stop
+    does (stop, the pen lifted where it stands, exit 4 naming the vertex and the resume), and
+    the last state written stays on disk. It used to send stop without lifting the pen, exit
+    2 ("nothing was sent") and leave the state "running"."""
+    script, config_file = _own_script(scripts, tmp_path)
+    state_file = session.state_path(script)
+    # full once the second program is under way: the first one's end is the last written
+    _failing_state_writes(monkeypatch, state_file, lambda doc: doc["acknowledged"] > 60)
+    # the second program long enough for a write of its progress (at most two a second)
+    fake = make_fake_ur(run_polls=20, program_polls={1: 300}, stream_state=True, stream_poses=True)
+    code, _, err = cli(_send(script, config_file, fake))
+    line = err.strip().splitlines()[-1]
+    assert code == 4 and line.startswith("chitrakar: error: the drawing was stopped at vertex ")
+    assert "No space left on device" in line and "pen lifted" in line
+    assert "the state file keeps vertex 60," in line
+    assert f"continue with: chitrakar send {script} --resume" in line
+    assert "stop" in fake.commands and fake.programs[-1].startswith(b"def chitrakar_lift():")
+    assert len(fake.programs) == 3  # the first program, the second stopped, the lift
+    saved = json.loads(state_file.read_text())  # the last one written, whole
+    assert saved["acknowledged"] == 60 and saved["completed"] == 1
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+    # and it resumes from there, once there is room
+    monkeypatch.undo()
+    fake = make_fake_ur(run_polls=1)
+    code, _, err = cli(_send(script, config_file, fake, "--resume"))
+    assert code == 0, err
+    assert b"resume at vertex 60," in fake.programs[0]
+
+
+@pytest.mark.parametrize("how", ["stop", "Ctrl-C"])
+def test_a_refused_lift_says_where_it_stopped_and_that_the_pen_may_be_down(
+    drawing, tmp_path: Path, make_fake_ur: Any, how: str
+) -> None:  # type: ignore[no-untyped-def]
+    """After a stop or Ctrl-C, the controller refuses the program that lifts the pen: the
+    error says the drawing was stopped at vertex N and that the pen may still be on the
+    paper. It used to say "stopped, but could not lift the pen" and neither."""
+    cfg, programs, _ = drawing
+    control = session.SessionControl()
+    # the second program (the lift) is aborted by the controller as it arrives
+    fake = make_fake_ur(run_polls=5, program_polls={0: 10**9}, runtime_exception=(1, "arrival"))
+
+    def progress(p: session.MoveProgress) -> None:
+        if fake.polls >= 3:
+            if how == "Ctrl-C":
+                raise KeyboardInterrupt
+            control.stop()
+
+    with pytest.raises(RobotError) as refused:
+        _run(fake, programs, cfg, tmp_path / "s.json", control=control, on_progress=progress)
+    message = str(refused.value)
+    assert message.startswith("the drawing was stopped at vertex 0 of 1,000, but the pen could")
+    assert "THE PEN MAY STILL BE ON THE PAPER" in message and "runtime error" in message
+    assert "stop" in fake.commands and fake.programs[1].startswith(b"def chitrakar_lift():")
+    assert json.loads((tmp_path / "s.json").read_text())["status"] == "stopped"
+
+
+def test_a_full_disk_at_the_start_or_at_the_end_of_a_drawing(
+    drawing, tmp_path: Path, make_fake_ur: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:  # type: ignore[no-untyped-def]
+    """No room for the first state: stopped before the pen comes down, the state file as it
+    was. No room for the last one: the finished drawing's stale state file is removed, so
+    that nothing resumes it."""
+    cfg, programs, _ = drawing
+    state_file = tmp_path / "s.json"
+    _failing_state_writes(monkeypatch, state_file, lambda doc: True)
+    fake = make_fake_ur(run_polls=5)
+    with pytest.raises(session.StateNotSaved, match="nothing was drawn") as stopped:
+        _run(fake, programs, cfg, state_file)
+    assert not stopped.value.resumable and not state_file.exists()
+    assert "stop" in fake.commands and fake.programs[-1].startswith(b"def chitrakar_lift():")
+    monkeypatch.undo()
+    _failing_state_writes(monkeypatch, state_file, lambda doc: doc["status"] == "done")
+    fake = make_fake_ur(run_polls=1)
+    _, state = _run(fake, programs, cfg, state_file)
+    assert state.status == "done" and not state_file.exists()
