@@ -162,6 +162,7 @@ def test_no_person_suggests_segmenter_none(
             "500",
             "--segmenter",
             "none",
+            "--allow-no-face",
             "--no-stages",
         ],
         capsys,
@@ -417,7 +418,9 @@ def test_variants_of_a_flat_photo_can_be_picked(
     args = ["portrait", str(tmp_path / "flat.png"), "-o", str(out), "-n", "500", "--variants", "2"]
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)  # no numpy 0 / 0 on the terminal
-        code, said, err = run([*args, "--segmenter", "none", "--no-stages"], capsys)
+        code, said, err = run(
+            [*args, "--segmenter", "none", "--allow-no-face", "--no-stages"], capsys
+        )
     assert code == 0, err
     assert "highest likeness by the tone's SSIM" in said
     doc = json.loads((out / "variants.json").read_text())

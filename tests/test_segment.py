@@ -33,7 +33,8 @@ def test_mediapipe_on_grey_camera(mediapipe: segment.Segmenter) -> None:
 def test_no_person(mediapipe: segment.Segmenter) -> None:
     with pytest.raises(SegmentationError, match="segmenter none") as error:
         segment.segment_person(skimage.data.rocket() / 255.0, segmenter=mediapipe)
-    assert error.value.render(lambda name: f"--{name}").endswith("use --segmenter none to keep all")
+    rendered = error.value.render(lambda name: f"--{name}")
+    assert rendered.endswith("use --segmenter none --allow_no_face to draw the whole photo")
 
 
 def test_none_keeps_everything(astronaut: np.ndarray) -> None:

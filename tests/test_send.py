@@ -787,7 +787,7 @@ def test_sigterm_while_connecting_names_the_signal(scripts: dict[str, Path]) -> 
         silent.settimeout(60)
         port = silent.getsockname()[1]
         args = ["send", str(scripts["real"]), "-c", str(scripts["config"]), "--host", "127.0.0.1"]
-        args += ["--port", str(unused_port()), "--dashboard-port", str(port)]
+        args += ["--port", str(unused_port()), "--dashboard-port", str(port), "--new-sheet"]
         proc = subprocess.Popen(
             [sys.executable, "-m", "chitrakar", *args],
             stdout=subprocess.PIPE,

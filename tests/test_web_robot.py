@@ -159,6 +159,7 @@ class EventReader:
         import threading
 
         self.statuses: list[dict[str, Any]] = []
+        self.ids: list[int] = []  # each status's version (the event's id)
         self.ended_cleanly = threading.Event()
         self._conn = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
         self._conn.request("GET", "/api/robot/events")
@@ -171,7 +172,9 @@ class EventReader:
             try:
                 while line := response.readline():
                     text = line.decode().rstrip("\n")
-                    if text.startswith("data: "):
+                    if text.startswith("id: "):
+                        self.ids.append(int(text[4:]))
+                    elif text.startswith("data: "):
                         data.append(text[6:])
                     elif not text and data:
                         self.statuses.append(json.loads("".join(data)))
@@ -220,9 +223,15 @@ def test_every_page_sees_the_same_robot_state_pushed(
         assert send_to_robot(bound.port, chosen_job, 2) == 200
         for reader in readers:  # pushed, not polled: no page asked for the status again
             wait_until(lambda r=reader: "done" in r.states(), 30, "'done' on every page's stream")
-        first, second = (r.statuses for r in readers)
-        assert first == second  # the same statuses in the same order on both tabs
-        assert first[1]["state"] == "sending" and first[-1]["move"] == first[-1]["moves"] > 0
+        # one truth: a version is the same status on every tab; each tab gets them in order
+        # (the latest when several came at once: a page shows the state, not a log)
+        seen = [dict(zip(r.ids, r.statuses, strict=True)) for r in readers]
+        assert all(r.ids == sorted(set(r.ids)) for r in readers)
+        assert all(seen[0][v] == seen[1][v] for v in seen[0].keys() & seen[1].keys())
+        assert readers[0].ids[-1] == readers[1].ids[-1]  # both end on the latest
+        first = readers[0].statuses
+        assert "sending" in [s["state"] for s in first]
+        assert first[-1]["state"] == "done" and first[-1]["move"] == first[-1]["moves"] > 0
         moves = [s["move"] for s in first if s["state"] == "sending"]
         assert moves == sorted(moves) and len(set(moves)) >= 2  # progress, as the arm went
         # a shutdown with pages open ends their streams at once: uvicorn would wait its whole

@@ -60,7 +60,8 @@ from ..machine.config import DrawingConfig
 from ..machine.urscript import Move, Program, Span, lift_program, resume_program
 from ..machine.urscript_check import check_script
 from .control import Requests
-from .send import SendOptions, SendReport, send_programs
+from .lock import LockError, acquire
+from .send import SendOptions, SendReport, controller_lock, send_programs
 from .ur import Secondary, dashboard_query
 
 STATE_FORMAT = "chitrakar-session"
@@ -472,12 +473,53 @@ def draw_session(
         As :func:`chitrakar.devices.send.send_programs` (the state file is written first,
         once the first program was taken), or the pen could not be lifted after a stop.
     """
-    ranges = program_ranges(programs)
-    total = ranges[-1].last
-    digest = script_digest(script_text)
     options = options or SendOptions(
         port=config.robot.port, dashboard_port=config.robot.dashboard_port
     )
+    # one session per state file and one sender per robot, from the check of the state file
+    # to the lift after a stop: no other sender may take the robot between our stop and our
+    # lift (it would draw with our pen down), nor write this state file meanwhile
+    try:
+        session_lock = acquire(f"session-{state_file.resolve()}", f"the session in {state_file}")
+    except LockError as exc:
+        raise RobotError(f"{exc}; nothing was sent") from None
+    with session_lock:
+        try:
+            robot_lock = controller_lock(host, options.dashboard_port)
+        except LockError as exc:
+            raise RobotError(
+                f"{exc}; nothing was sent: wait until that drawing has ended, or stop it there"
+            ) from None
+        with robot_lock:
+            return _draw_session(
+                programs,
+                script_text,
+                host,
+                config,
+                state_file,
+                options,
+                resume,
+                new_sheet,
+                control,
+                on_progress,
+            )
+
+
+def _draw_session(
+    programs: Sequence[Program],
+    script_text: str,
+    host: str,
+    config: DrawingConfig,
+    state_file: Path,
+    options: SendOptions,
+    resume: bool | Resumption,
+    new_sheet: bool,
+    control: SessionControl | None,
+    on_progress: Callable[[MoveProgress], None] | None,
+) -> tuple[SendReport, SessionState]:
+    ranges = program_ranges(programs)
+    total = ranges[-1].last
+    digest = script_digest(script_text)
     expected = [program.seconds for program in programs]
     start_vertex, first = 0, 0
     to_send = list(programs)
@@ -540,7 +582,8 @@ def draw_session(
             times = move_times[index]
             done = int(np.searchsorted(np.cumsum(times), in_program)) if len(times) else 0
             move = tracked.get(index, min(first_vertex[index] + done, last_vertex[index]))
-            on_progress(MoveProgress(move, total, elapsed, left, index, count))
+            # programs numbered in the whole drawing, as send_programs' messages number them
+            on_progress(MoveProgress(move, total, elapsed, left, first + index, len(programs)))
 
     def at_rest(index: int) -> None:
         # after our stop: where the arm came to rest makes the vertex exact
@@ -558,6 +601,7 @@ def draw_session(
             on_progress=progress,
             stop_event=control.stop_event,
             on_pose=pose,
+            program_numbers=(first, len(programs)),
         )
     except KeyboardInterrupt:
         if not saver.begun:

@@ -2,6 +2,6 @@
 ``{param}`` fields, which each front end names its way)."""
 
 #: For a photo in which no person is found.
-KEEP_ALL = "use {segmenter} none to keep all"
+KEEP_ALL = "use {segmenter} none {allow_no_face} to draw the whole photo"
 #: For a person (``person``) that is not in the photo.
 SEE_PEOPLE = "see chitrakar people PHOTO"
