@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from _harness import usage_error_line
+from _harness import usage_error_line, wait_until
 from fake_ur import FakeUR
 
 from chitrakar.devices import session
@@ -105,12 +105,18 @@ def test_resume_after_a_stop_continues_the_same_line(
     assert [p.move for p in seen] == sorted(p.move for p in seen) and seen[-1].moves == 1000
 
     fake = make_fake_ur(run_polls=2)
+    resumed_progress: list[session.MoveProgress] = []
     try:
-        report, state = _run(fake, programs, cfg, state_file, resume=True)
+        report, state = _run(
+            fake, programs, cfg, state_file, resume=True, on_progress=resumed_progress.append
+        )
         second_run = [p.decode() for p in fake.programs]
     finally:
         fake.close()
     assert not report.stopped and state.status == "done" and state.acknowledged == 1000
+    # numbered in the whole drawing, as before the stop: the resumed program is still the 2nd
+    assert {p.programs for p in resumed_progress} == {len(programs)}
+    assert resumed_progress[0].program == 1 and seen[-1].program == 1
     # before: the programs acknowledged; after: the resumed ones. Together: every vertex
     # 1..1000 exactly once, in order
     before = _drawn_vertices(first_run[: saved["completed"]], base)
@@ -723,3 +729,36 @@ def test_a_full_disk_at_the_start_or_at_the_end_of_a_drawing(
     fake = make_fake_ur(run_polls=1)
     _, state = _run(fake, programs, cfg, state_file)
     assert state.status == "done" and not state_file.exists()
+
+
+def test_one_session_per_state_file_and_one_sender_per_robot(
+    drawing, tmp_path: Path, make_fake_ur: Any
+) -> None:  # type: ignore[no-untyped-def]
+    import threading
+
+    cfg, programs, _ = drawing
+    state_file = tmp_path / "draw.script.session.json"
+    fake = make_fake_ur(run_polls=2, program_polls={0: 10**9})  # the first runs until stopped
+    control = session.SessionControl()
+    outcome: list[object] = []
+    first = threading.Thread(
+        target=lambda: outcome.append(_run(fake, programs, cfg, state_file, control=control))
+    )
+    first.start()
+    try:
+        wait_until(fake.program_arrived.is_set, 10, "the first drawing's program")
+        # the same sheet's session, even to another robot, and the same robot for another
+        # sheet: both refused at once, nothing sent, the running session's state untouched
+        other = make_fake_ur()
+        with pytest.raises(RobotError, match=r"session in .* is in use"):
+            _run(other, programs, cfg, state_file, new_sheet=True)
+        with pytest.raises(RobotError, match=r"robot at 127\.0\.0\.1:.* is in use"):
+            _run(fake, programs, cfg, tmp_path / "other.session.json")
+        assert other.programs == [] and len(fake.programs) == 1
+        assert json.loads(state_file.read_text())["status"] == "running"
+    finally:
+        control.stop()
+        first.join(30)
+    report, _ = outcome[0]  # type: ignore[misc]
+    # its stop and its lift under the same lock: the lift came right after its own stop
+    assert report.stopped and fake.programs[-1].startswith(b"def chitrakar_lift():")
