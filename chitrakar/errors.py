@@ -2,7 +2,8 @@
 
 Exit statuses (``chitrakar --help`` and the README list them): 2 for usage and input errors
 (nothing was done), 3 for a robot, plotter, camera or network failure at run time, 4 for a
-drawing that was interrupted (Ctrl-C, SIGTERM, SIGHUP) and stopped.
+drawing that was interrupted (Ctrl-C, SIGTERM, SIGHUP) or could not keep its state, and
+stopped.
 """
 
 from __future__ import annotations

@@ -36,8 +36,9 @@ EXIT_STATUSES = [
     ),
     (
         "4",
-        "a drawing interrupted by Ctrl-C, SIGTERM or SIGHUP; `send` and `plot` stopped the"
-        " machine and lifted the pen first",
+        "a drawing interrupted by Ctrl-C, SIGTERM or SIGHUP, or stopped because its state file"
+        " could not be written (a full disk); `send` and `plot` stopped the machine and lifted"
+        " the pen first",
     ),
     (
         "130",

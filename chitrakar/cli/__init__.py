@@ -32,8 +32,9 @@ def cli() -> None:
          nothing was sent to a robot
       3  robot, camera or network failure (unreachable, connection lost, protective
          or emergency stop, program aborted by the controller; a plotter's too)
-      4  drawing interrupted by Ctrl-C, SIGTERM or SIGHUP (the robot or plotter was
-         stopped, the pen lifted)
+      4  drawing interrupted by Ctrl-C, SIGTERM or SIGHUP, or stopped because its
+         state file could not be written (the robot or plotter was stopped, the pen
+         lifted; --resume goes on)
       130  other commands interrupted by Ctrl-C
       1  internal error (a bug: please report it)
     """
