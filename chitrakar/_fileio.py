@@ -1,20 +1,27 @@
-"""Writing files so that a reader never sees half of one: temp file in the folder, then rename.
+"""Files in and out: writes a reader never sees half of, and reads that never hang or flood.
 
 Every output of chitrakar (curve.json, pictures, URScript, G-code, camera frames, job files) is
-written through :func:`atomic_write`; an interrupted run leaves the previous file intact.
+written through :func:`atomic_write` (a temp file in the folder, then a rename), so an
+interrupted run leaves the previous file intact; :func:`check_output_file` refuses, before the
+work, a target the rename would destroy instead of write (a device, a named pipe, a socket, a
+folder or a symbolic link). Every input file is read through :func:`read_input` (or opened with
+:func:`open_input`): regular files only, opened without blocking on a named pipe, and at most
+:data:`READ_LIMITS` bytes of each kind; JSON is parsed by :func:`load_json`.
 """
 
 from __future__ import annotations
 
 import errno
+import json
 import os
 import secrets
+import stat
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from .errors import OutputError
+from .errors import ChitrakarError, OutputError
 
 
 def atomic_write(path: Path, write: Callable[[BinaryIO], object]) -> None:
@@ -23,10 +30,13 @@ def atomic_write(path: Path, write: Callable[[BinaryIO], object]) -> None:
     Raises
     ------
     OutputError
-        The file cannot be written (no permission, disk full, read-only, not a folder); the
-        temp file is removed and ``path`` is left as it was.
+        ``path`` exists and is not a regular file (:func:`check_output_file`: the rename would
+        replace a device, a pipe or a link), or the file cannot be written (no permission,
+        disk full, read-only, not a folder); the temp file is removed and ``path`` is left as
+        it was.
     """
     path = Path(path)
+    check_output_file(path)  # the commands check first; this is the last line of defence
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = fresh_file(path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -130,3 +140,246 @@ def _fresh(
         except FileExistsError:
             continue
     raise FileExistsError(errno.EEXIST, "no new name is left", str(folder))
+
+
+def _kind_of(mode: int) -> str:
+    """What a file of ``st_mode`` ``mode`` is, in words, for a message."""
+    if stat.S_ISDIR(mode):
+        return "a folder"
+    if stat.S_ISFIFO(mode):
+        return "a named pipe (FIFO)"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        return "a device"
+    if stat.S_ISLNK(mode):
+        return "a symbolic link"
+    return "not a regular file"
+
+
+def check_output_file(path: Path) -> None:
+    """Refuse, before any work, a file target that writing would destroy rather than write.
+
+    A file is written by renaming a temp file over ``path`` (:func:`atomic_write`), which
+    replaces whatever has that name: a device (``/dev/null`` for root), a named pipe, a socket
+    or a symbolic link would be replaced by a regular file (a link's target left as it was).
+    So an existing ``path`` must be a regular file; a symbolic link is refused, not followed
+    (the file written would be somewhere else than the name given; docs/decisions.md). A
+    missing ``path`` is fine.
+
+    Raises
+    ------
+    OutputError
+        ``path`` exists and is a folder, a device, a named pipe, a socket or a symbolic link.
+    """
+    path = Path(path)
+    try:
+        mode = os.lstat(path).st_mode
+    except (FileNotFoundError, NotADirectoryError):
+        return  # a new file (or a path through a file, which the write reports)
+    except OSError as exc:
+        raise _output_error(path, exc) from None
+    if stat.S_ISREG(mode):
+        return
+    if stat.S_ISLNK(mode):
+        try:
+            target = os.readlink(path)
+        except OSError:
+            target = "?"
+        raise OutputError(
+            f"cannot write {path}: it is a symbolic link (to {target}); writing replaces the "
+            "link, so give the file it names, or another name",
+            "a symbolic link",
+        )
+    what = _kind_of(mode)
+    raise OutputError(
+        f"cannot write {path}: it is {what}, not a regular file; give the name of a file",
+        what,
+    )
+
+
+def check_output_dir(folder: Path) -> None:
+    """Refuse, before any work, an existing ``folder`` (to write files into) that is not a folder
+    (a symbolic link to one is followed).
+
+    Raises
+    ------
+    OutputError
+        ``folder`` exists and is a file, a device, a named pipe or a socket.
+    """
+    try:
+        mode = os.stat(folder).st_mode
+    except (FileNotFoundError, NotADirectoryError):
+        return
+    except OSError as exc:
+        raise OutputError(f"cannot write into {folder}: {exc.strerror or exc}") from None
+    if not stat.S_ISDIR(mode):
+        what = "a file" if stat.S_ISREG(mode) else _kind_of(mode)
+        raise OutputError(f"cannot write into {folder}: it is {what}, not a folder", what)
+
+
+MiB = 2**20
+
+#: The largest input of each kind read, in bytes (docs/decisions.md): a bound on what reading
+#: one file can cost, far above anything chitrakar writes.
+READ_LIMITS = {
+    # a curve.json of export.MAX_CURVE_VERTICES (2,000,000) vertices at ~40 bytes each: 80 MB
+    "curve": 128 * MiB,
+    # robot.toml and G-code profile files: a few KB
+    "config": 1 * MiB,
+    # an 80 Mpx photo stored uncompressed at 8 bytes a pixel (16-bit RGBA): 640 MB
+    "photo": 1024 * MiB,
+    # session states, job records, variants.json: a few KB
+    "state": 16 * MiB,
+    # URScript (~110 bytes a move) or G-code (~26 bytes a line) of the largest curve: 220 MB
+    "script": 256 * MiB,
+}
+
+
+def _size_text(size: int) -> str:
+    return f"{size / MiB:,.1f} MB" if size >= MiB else f"{size:,} bytes"
+
+
+def open_input(
+    path: Path,
+    kind: str,
+    *,
+    error: type[ChitrakarError] = ChitrakarError,
+    label: str | None = None,
+    missing: str = "no such file",
+) -> BinaryIO:
+    """``path`` opened for reading in binary, once it is known to be a regular file of at most
+    ``READ_LIMITS[kind]`` bytes.
+
+    It is opened without blocking (``O_NONBLOCK``: a named pipe with no writer would hold
+    ``open`` forever) and without becoming a controlling terminal, and checked on the open
+    descriptor (``fstat``), so what is checked is what is read. A symbolic link is followed:
+    the file it names is checked.
+
+    Parameters
+    ----------
+    path : path
+        The file.
+    kind : str
+        A key of :data:`READ_LIMITS`: ``"curve"``, ``"config"``, ``"photo"``, ``"state"`` or
+        ``"script"``.
+    error : ChitrakarError subclass
+        What is raised, with a one-line message starting with ``label`` (default ``path``).
+    missing : str
+        The message's end for a missing file.
+
+    Raises
+    ------
+    ChitrakarError
+        (``error``) Missing, not a regular file (a folder, a named pipe, a device, a socket),
+        larger than the limit, or unreadable (no permission).
+    """
+    limit = READ_LIMITS[kind]
+    label = str(path) if label is None else label
+    flags = (
+        os.O_RDONLY
+        | getattr(os, "O_NONBLOCK", 0)
+        | getattr(os, "O_NOCTTY", 0)
+        | getattr(os, "O_CLOEXEC", 0)
+        | getattr(os, "O_BINARY", 0)
+    )
+    try:
+        # a device is never opened (opening a serial port resets the board on it); what is
+        # opened is checked again on its descriptor, in case the name changed meanwhile
+        _check_regular(os.stat(path).st_mode, label, error)
+        fd = os.open(path, flags)
+    except (FileNotFoundError, NotADirectoryError):
+        raise error(f"{label}: {missing}") from None
+    except OSError as exc:
+        raise error(f"{label}: cannot read ({exc.strerror or exc})") from None
+    try:
+        info = os.fstat(fd)
+        _check_regular(info.st_mode, label, error)
+        if info.st_size > limit:
+            raise error(
+                f"{label}: {_size_text(info.st_size)}, larger than the {_size_text(limit)} "
+                f"a {kind} file may be"
+            )
+        if hasattr(os, "set_blocking"):
+            os.set_blocking(fd, True)  # a regular file: reads as usual from here
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def _check_regular(mode: int, label: str, error: type[ChitrakarError]) -> None:
+    if not stat.S_ISREG(mode):
+        raise error(f"{label}: is {_kind_of(mode)}, not a regular file")
+
+
+def read_input(
+    path: Path,
+    kind: str,
+    *,
+    error: type[ChitrakarError] = ChitrakarError,
+    label: str | None = None,
+    missing: str = "no such file",
+) -> bytes:
+    """The bytes of ``path``, checked and bounded as :func:`open_input` says (a file that grows
+    while it is read is cut at the limit and refused).
+
+    Raises
+    ------
+    ChitrakarError
+        (``error``) As :func:`open_input`, or reading failed.
+    """
+    label = str(path) if label is None else label
+    with open_input(path, kind, error=error, label=label, missing=missing) as handle:
+        return read_bounded(handle, kind, error=error, label=label)
+
+
+def read_bounded(
+    handle: BinaryIO, kind: str, *, error: type[ChitrakarError] = ChitrakarError, label: str
+) -> bytes:
+    """At most ``READ_LIMITS[kind]`` bytes from an open binary stream (standard input too):
+    more is refused after reading one byte past the limit, never all of it.
+
+    Raises
+    ------
+    ChitrakarError
+        (``error``) Longer than the limit, or reading failed.
+    """
+    limit = READ_LIMITS[kind]
+    try:
+        data = handle.read(limit + 1)
+    except OSError as exc:
+        raise error(f"{label}: cannot read ({exc.strerror or exc})") from None
+    if data is None:  # a non-blocking stream with nothing to read yet
+        raise error(f"{label}: nothing to read (a stream with no writer?)")
+    if len(data) > limit:
+        raise error(f"{label}: larger than the {_size_text(limit)} a {kind} file may be")
+    return bytes(data)
+
+
+def load_json(
+    data: bytes | str, label: str, *, error: type[ChitrakarError] = ChitrakarError, what: str
+) -> Any:
+    """The JSON document in ``data``, or one line saying why it is not one.
+
+    The one JSON parser of every input file: malformed JSON, text that is not UTF-8, numbers
+    of too many digits and nesting too deep for the parser (it recurses) are all one line
+    naming ``label`` and ``what`` was expected, never a traceback. Raw bytes of the input are
+    never in the message.
+
+    Raises
+    ------
+    ChitrakarError
+        (``error``) ``data`` is not a JSON document.
+    """
+    try:
+        return json.loads(data)
+    except RecursionError:
+        reason = "nested too deeply"
+    except UnicodeDecodeError:
+        reason = "not UTF-8 text"
+    except json.JSONDecodeError as exc:
+        reason = f"{exc.msg} at line {exc.lineno} column {exc.colno}"
+    except ValueError as exc:  # e.g. an integer of more digits than Python converts
+        reason = str(exc).split(";")[0][:120]
+    raise error(f"{label}: not a readable {what} ({reason})")

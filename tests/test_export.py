@@ -92,7 +92,7 @@ def test_read_curve_rejects_other_json(tmp_path: Path) -> None:
         export.read_curve(tmp_path / "x.json")
     with pytest.raises(InputImageError, match="no such file"):
         export.read_curve(tmp_path / "missing.json")
-    (tmp_path / "bad.json").write_text('{"format": "chitrakar-curve", "width": 10}')
+    (tmp_path / "bad.json").write_text('{"format": "chitrakar-curve", "version": 1, "width": 10}')
     with pytest.raises(InputImageError, match="'height' must be a whole number"):
         export.read_curve(tmp_path / "bad.json")
 

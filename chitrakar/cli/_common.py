@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import os
 import sys
 import threading
@@ -47,6 +48,27 @@ class _Path(click.Path):
         return super().convert(value, param, ctx)
 
 
+class _OutputPath(_Path):
+    """``_Path`` for what a command writes: an existing file target must be a regular file, an
+    existing folder target a folder (:func:`chitrakar._fileio.check_output_file`), refused when
+    the options are read, before any work; ``-`` (standard output, with ``allow_dash``) must be
+    open."""
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        from .._fileio import check_output_dir, check_output_file
+
+        path = super().convert(value, param, ctx)
+        if str(path) == "-" and self.allow_dash:
+            if sys.stdout is None:
+                self.fail("standard output is closed; give a file", param, ctx)
+            return path
+        try:
+            (check_output_dir if not self.file_okay else check_output_file)(Path(path))
+        except ChitrakarError as error:
+            self.fail(str(error), param, ctx)
+        return path
+
+
 def _not_empty(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
     if value is not None and not value.strip():
         raise click.BadParameter("must not be empty", ctx=ctx, param=param)
@@ -71,9 +93,9 @@ def _out_option(
     """``-o/--out``: the file (or with ``folder``, the folder) a command writes, as ``dest``;
     ``settings`` are click's (``default``, ``show_default``)."""
     kind = (
-        _Path(file_okay=False, path_type=Path)
+        _OutputPath(file_okay=False, path_type=Path)
         if folder
-        else _Path(dir_okay=False, allow_dash=allow_dash, path_type=Path)
+        else _OutputPath(dir_okay=False, allow_dash=allow_dash, path_type=Path)
     )
     return click.option("-o", "--out", dest, type=kind, help=help, **settings)
 
@@ -294,10 +316,12 @@ def _warm_kernels(choices: Choices, quiet: bool) -> float:
 
 def _load_curve(path: Path) -> CurveFile:
     """Read a curve.json given on the command line (``-``: standard input)."""
+    from ..errors import InputImageError
     from ..output.export import read_curve
 
-    text = sys.stdin.read() if str(path) == "-" else None
-    return read_curve(path, text=text, label=_curve_label(path))
+    label = _curve_label(path)
+    text = _stdin_bytes("curve", label, InputImageError) if str(path) == "-" else None
+    return read_curve(path, text=text, label=label)
 
 
 def _curve_label(path: Path) -> str:
@@ -305,12 +329,45 @@ def _curve_label(path: Path) -> str:
     return "standard input" if str(path) == "-" else str(path)
 
 
-def _check_writable(target: Path) -> None:
-    """Before the work: ``target`` (a file) can be written, or a one-line error."""
-    from .._fileio import check_writable_dir
+def _stdin_bytes(kind: str, label: str, error: type[ChitrakarError]) -> bytes:
+    """Standard input's bytes, at most ``READ_LIMITS[kind]``
+    (:func:`chitrakar._fileio.read_bounded`)."""
+    from .._fileio import read_bounded
 
-    if target.is_dir():
+    stream = sys.stdin
+    if stream is None:
+        raise error(f"{label}: closed, nothing to read")
+    raw = getattr(stream, "buffer", None)
+    if raw is None:  # a text stream (a test's StringIO)
+        raw = io.BytesIO(stream.read().encode("utf-8", "surrogateescape"))
+    return read_bounded(raw, kind, error=error, label=label)
+
+
+def _read_input_text(path: Path, kind: str) -> str:
+    """A text file given on the command line (``-``: standard input), read as
+    :func:`_read_script` reads a script, for a command that reads one (``plot``)."""
+    from ..errors import InputImageError
+
+    if str(path) == "-":
+        return _ascii(_stdin_bytes(kind, "standard input", InputImageError))
+    return _read_script(path, kind)
+
+
+def _ascii(data: bytes) -> str:
+    """The text of ``data``, every byte that is not ASCII as U+FFFD: for the checks to report,
+    and never a raw byte of the input in a message."""
+    return data.decode("ascii", errors="replace")
+
+
+def _check_writable(target: Path) -> None:
+    """Before the work: ``target`` (a file) can be written, or a one-line error: it is a
+    regular file or new (:func:`chitrakar._fileio.check_output_file`), in a folder that takes
+    files."""
+    from .._fileio import check_output_file, check_writable_dir
+
+    if target.is_dir() and not target.is_symlink():
         raise ChitrakarError(f"{target}: is a folder; give a file name")
+    check_output_file(target)
     check_writable_dir(target.parent)
 
 
@@ -320,27 +377,52 @@ def _write_text(path: Path, text: str) -> None:
     atomic_write(path, lambda f: f.write(text.encode("ascii", errors="strict")))
 
 
+def _write_stdout(text: str) -> None:
+    """``text`` on standard output, or a one-line error if it is closed or gone (a pipe whose
+    reader has ended): a closed standard output is not a bug."""
+    from ..errors import OutputError
+
+    stream = sys.stdout
+    if stream is None:
+        raise OutputError("cannot write to standard output: it is closed")
+    try:
+        stream.write(text)
+        stream.flush()
+    except (OSError, ValueError) as exc:  # ValueError: a closed file object
+        _discard_stdout()
+        reason = getattr(exc, "strerror", None) or str(exc)
+        raise OutputError(f"cannot write to standard output: {reason}") from None
+
+
+def _discard_stdout() -> None:
+    """Point standard output at /dev/null, so that the interpreter's own flush at exit does
+    not fail again (and print a traceback) on what could not be written."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
 def _minutes(seconds: float) -> str:
     return f"{seconds / 60:.1f} min" if seconds >= 60 else f"{seconds:.1f} s"
 
 
 def _regular_file(path: Path) -> None:
-    """Refuse what is not a regular file (reading a FIFO would wait for a writer)."""
+    """Refuse what is not a regular file (reading a FIFO would wait for a writer), never opening
+    a device (:func:`chitrakar._fileio.open_input`)."""
+    from .._fileio import open_input
     from ..errors import InputImageError
 
-    if not path.exists():
-        raise InputImageError(f"{path}: no such file")
-    if not path.is_file():
-        raise InputImageError(f"{path}: not a regular file (a folder, pipe or device)")
+    open_input(path, "script", error=InputImageError).close()
 
 
-def _read_script(path: Path) -> str:
-    """A URScript file's text (non-ASCII bytes as U+FFFD, for the check to report), refusing
-    what is not a regular file (reading a FIFO would wait for a writer)."""
+def _read_script(path: Path, kind: str = "script") -> str:
+    """A URScript (or G-code) file's text, non-ASCII bytes as U+FFFD (for the check to report):
+    a regular file of at most ``READ_LIMITS[kind]`` bytes, never waiting on a pipe
+    (:func:`chitrakar._fileio.read_input`)."""
+    from .._fileio import read_input
     from ..errors import InputImageError
 
-    _regular_file(path)
-    try:
-        return path.read_bytes().decode("ascii", errors="replace")
-    except OSError as exc:
-        raise InputImageError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    return _ascii(read_input(path, kind, error=InputImageError))

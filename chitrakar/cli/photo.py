@@ -9,6 +9,7 @@ import click
 
 from ..errors import ChitrakarError
 from ._common import (
+    _check_writable,
     _out_option,
     _say,
     _timeout_option,
@@ -37,6 +38,7 @@ def capture(camera_spec: str, out_path: Path, timeout: float, warmup: int) -> No
     """
     from ..photo.camera import redact, save_frame
 
+    _check_writable(out_path)
     saved = save_frame(camera_spec, out_path, timeout=timeout, warmup_frames=warmup)
     _say(f"frame from {redact(camera_spec)} -> {saved}")
 
@@ -65,6 +67,7 @@ def people(photo: str, out_path: Path | None, max_size: int) -> None:
         raise ChitrakarError(
             f"{target}: the picture is written as PNG, JPEG or WebP; name it .png, .jpg or .webp"
         )
+    _check_writable(target)  # before the work: the models take a while
     image = load_image(photo, max_size=max_size)
     # boxes are found on the working image; they are printed in the photo's own pixels
     sx0, sy0, sx1, sy1 = image.source_box

@@ -7,7 +7,6 @@ the same checks) and writes it.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import click
@@ -26,6 +25,7 @@ from ._common import (
     _read_script,
     _say,
     _verbosity,
+    _write_stdout,
     _write_text,
 )
 
@@ -125,8 +125,7 @@ def plan(
     )
     job, config, fmt, text = drawn.job, drawn.config, drawn.fmt, drawn.text
     if to_stdout:
-        sys.stdout.write(text)
-        sys.stdout.flush()
+        _write_stdout(text)
         where = "standard output"
     else:
         _write_text(target(fmt), text)
@@ -224,6 +223,8 @@ def timing_study(outdir: Path, config_path: Path | None, device: str | None) -> 
     from ..study import run_study, study_figure
 
     config = load_config(config_path, device={"name": device} if device else {})
+    for name in ("timing-study.png", "timing-study.json"):
+        _check_writable(outdir / name)  # before the study, which takes a while
     result = run_study(
         config, on_step=lambda n: _say(f"portrait with {n:,} points", err=True, level=2)
     )

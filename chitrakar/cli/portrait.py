@@ -17,6 +17,7 @@ from ._common import (
     _interrupt_on_termination,
     _length_mm,
     _load_curve,
+    _OutputPath,
     _Path,
     _say,
     _StageProgress,
@@ -87,7 +88,7 @@ def portrait_params(values: dict[str, Any]) -> PortraitParams:
     "-o",
     "--out",
     "outdir",
-    type=_Path(file_okay=False, path_type=Path),
+    type=_OutputPath(file_okay=False, path_type=Path),
     help="Output directory [default: out/<photo stem>].",
 )
 @click.option(
@@ -133,6 +134,10 @@ def portrait(
     """
     if camera is None and photo is None:
         raise ChitrakarError("give a PHOTO file (or sample:NAME), or --camera CAMERA")
+    from ..output.outdir import check_output_folder
+
+    outdir = _outdir_for(photo, camera, outdir)
+    check_output_folder(outdir)  # before the work (a first run compiles kernels for minutes)
     quiet = _VERBOSITY["level"] == 0  # no progress display, no summary
     from .. import warm
 
@@ -167,10 +172,21 @@ def portrait(
                 helper.close()
 
 
+def _outdir_for(photo: str | None, camera: str | None, outdir: Path | None) -> Path:
+    """The output folder: ``outdir`` if given, else ``out/<photo stem>`` (``out/camera``)."""
+    if outdir is not None:
+        return outdir
+    if camera is not None:
+        return Path("out") / (Path(photo).stem if photo else "camera")
+    assert photo is not None
+    stem = photo.removeprefix("sample:") if photo.startswith("sample:") else Path(photo).stem
+    return Path("out") / (stem or "portrait")
+
+
 def _portrait_run(
     photo: str | None,
     params: PortraitParams,
-    outdir: Path | None,
+    outdir: Path,
     variants: int,
     workers: int | None,
     no_stages: bool,
@@ -178,13 +194,7 @@ def _portrait_run(
     camera: str | None,
     helper: CurveWorker | None,
 ) -> None:
-    if camera is not None:
-        outdir = outdir or Path("out") / (Path(photo).stem if photo else "camera")
     assert photo is not None or camera is not None
-    if outdir is None:
-        assert photo is not None
-        stem = photo.removeprefix("sample:") if photo.startswith("sample:") else Path(photo).stem
-        outdir = Path("out") / (stem or "portrait")
     start = time.perf_counter()
     replaced_pick = _chosen_before(outdir)
     try:
@@ -256,14 +266,16 @@ def _chosen_before(outdir: Path) -> tuple[str, Path | None] | None:
     """How to make again the variant chosen in ``outdir`` (``pick``), which a run into it
     replaces: its recorded command, writing to a folder beside ``outdir`` (and the copy of
     its camera frame made for it, which the run replaces too); None if nothing was chosen."""
-    import json
     import shlex
 
-    from .._fileio import atomic_write
+    from .._fileio import atomic_write, load_json, read_input
 
+    chosen = outdir / "chosen" / "curve.json"
     try:
-        command = json.loads((outdir / "chosen" / "curve.json").read_text())["command"]
-    except (OSError, ValueError, KeyError, TypeError):
+        if not chosen.exists():
+            return None
+        command = load_json(read_input(chosen, "curve"), str(chosen), what="curve.json")["command"]
+    except (ChitrakarError, KeyError, TypeError):
         return None
     if not isinstance(command, list) or "-o" not in command[:-1] or len(command) < 3:
         return None
@@ -273,7 +285,7 @@ def _chosen_before(outdir: Path) -> tuple[str, Path | None] | None:
     if frame.is_file() and outdir.resolve() in frame.resolve().parents:
         # a camera frame kept in the folder: the new run writes its own over it
         kept = outdir.parent / f"{outdir.name}-chosen-before{frame.suffix}"
-        data = frame.read_bytes()
+        data = read_input(frame, "photo")
         atomic_write(kept, lambda f: f.write(data))
         again[2] = str(kept.resolve())
     return f"it is made again, vertex for vertex, by: {shlex.join(again)}", kept
@@ -421,8 +433,13 @@ def pick(outdir: Path, number: int) -> None:
 
     Copies its files to OUTDIR/chosen/ and records the choice in OUTDIR/variants.json.
     """
+    from .._fileio import open_input
+    from ..errors import ParameterError
     from ..output.variants_file import pick_variant
 
+    listed = outdir / "variants.json"
+    if listed.exists() or listed.is_symlink():  # a pipe or device would hold the read
+        open_input(listed, "state", error=ParameterError).close()
     chosen = pick_variant(outdir, number)
     _say(f"variant {number} chosen -> {chosen}/ (plan it: chitrakar plan {chosen}/curve.json)")
 
@@ -445,6 +462,9 @@ def score(curve_dir: Path, sigma: float | None) -> None:
     blurred line against the blurred tone.
     """
 
+    from PIL import Image
+
+    from .._fileio import open_input
     from ..errors import InputImageError, ParameterError
     from ..output.render import read_tone_png
     from ..output.score import tone_ssim
@@ -452,17 +472,20 @@ def score(curve_dir: Path, sigma: float | None) -> None:
     read = _load_curve(curve_dir / "curve.json")
     doc, vertices, width, height = read.doc, read.vertices, read.width, read.height
     tone_path = curve_dir / "tone.png"
-    if not tone_path.exists():
-        raise InputImageError(f"{tone_path}: no such file (made by chitrakar portrait)")
-    try:
-        tone_img, alpha = read_tone_png(tone_path)
-    except (OSError, ValueError) as exc:
-        raise InputImageError(f"{tone_path}: not a readable tone image ({exc})") from None
-    if tone_img.shape != (height, width):
-        raise InputImageError(
-            f"{tone_path}: {tone_img.shape[1]} x {tone_img.shape[0]} px, but the curve was made "
-            f"on a {width} x {height} px tone: not this curve's tone.png"
-        )
+    made = "no such file (made by chitrakar portrait)"
+    with open_input(tone_path, "photo", error=InputImageError, missing=made) as handle:
+        try:
+            with Image.open(handle) as header:  # the size, before any pixel is decoded
+                size = header.size
+            if size != (width, height):
+                raise InputImageError(
+                    f"{tone_path}: {size[0]} x {size[1]} px, but the curve was made on a "
+                    f"{width} x {height} px tone: not this curve's tone.png"
+                )
+            handle.seek(0)
+            tone_img, alpha = read_tone_png(handle)
+        except (OSError, ValueError, SyntaxError) as exc:
+            raise InputImageError(f"{tone_path}: not a readable tone image ({exc})") from None
     if sigma is not None and not 0 < sigma <= max(width, height):
         raise ParameterError(f"--sigma must be in (0, {max(width, height)}] px, got {sigma}")
     result = tone_ssim(vertices, tone_img, alpha, sigma_px=sigma)

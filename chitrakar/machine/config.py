@@ -38,6 +38,8 @@ MAX_JOINT_ACCELERATION = 1.4
 MAX_MOVES_LIMIT = 2500
 #: Upper bounds that catch unit mistakes (``pen_up = 1`` is one metre).
 MAX_PEN_UP = 0.1  # m
+#: The lowest pen lift: one that clears the paper for travel and dry runs (docs/decisions.md).
+MIN_PEN_UP = 0.0005  # m
 MAX_SMALL_LENGTH = 0.01  # m: cornering, blend, min_step, tolerance
 MIN_DRAWING_SIZE = 0.001  # m
 #: Bounds of a plotter's [device] limits, to catch unit mistakes (``speed = 3000``: a feed in
@@ -449,7 +451,7 @@ def _motion(m: dict[str, Any]) -> Motion:
         ),
         cornering=_mm(m["cornering"], "motion.cornering", 0.0, MAX_SMALL_LENGTH),
         blend=_mm(m["blend"], "motion.blend", 0.0, MAX_SMALL_LENGTH),
-        pen_up=_positive(pen_up, "motion.pen_up", MAX_PEN_UP, "mm", scale=1000.0),
+        pen_up=_bounded(pen_up, "motion.pen_up", MIN_PEN_UP, MAX_PEN_UP, "mm", scale=1000.0),
         approach_speed=speed("approach_speed"),
         travel_speed=speed("travel_speed"),
         joint_speed=_positive(
@@ -494,13 +496,17 @@ def default_document() -> dict[str, Any]:
 
 def read_toml(path: Path, label: str, *, missing: str = "no such file") -> dict[str, Any]:
     """The TOML document in ``path``; a :class:`ConfigError` starting with ``label`` if it is
-    missing, unreadable or not TOML."""
+    missing, not a regular file, larger than ``READ_LIMITS["config"]`` (1 MB), unreadable, not
+    UTF-8 or not TOML (:func:`chitrakar._fileio.read_input` reads it)."""
+    from .._fileio import read_input
+
+    data = read_input(Path(path), "config", error=ConfigError, label=label, missing=missing)
     try:
-        return tomllib.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{label}: {missing}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{label}: cannot read ({exc})") from None
+        return tomllib.loads(data.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ConfigError(f"{label}: not valid TOML (not UTF-8 text)") from None
+    except RecursionError:
+        raise ConfigError(f"{label}: not valid TOML (nested too deeply)") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{label}: not valid TOML ({exc})") from None
 

@@ -17,8 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from .._fileio import atomic_write
+from .._fileio import atomic_write, load_json, read_input
 from .._version import __version__
+from ..params import MAX_POINTS
 from .outdir import settled_path
 from .portrait import Portrait
 
@@ -114,6 +115,13 @@ def write_curve_json(portrait: Portrait, outdir: Path, command: list[str] | None
 #: smaller; this only keeps a damaged file from sizing a drawing to nothing).
 MAX_FRAME_PX = 100_000
 
+#: The most vertices a curve file may hold: twice the most points a portrait has
+#: (:data:`chitrakar.params.MAX_POINTS`), refused before the planner's work (docs/decisions.md).
+MAX_CURVE_VERTICES = 2 * MAX_POINTS
+
+#: The ``version`` values of ``curve.json`` this reads.
+CURVE_VERSIONS_READ = (CURVE_VERSION,)
+
 
 @dataclass(frozen=True)
 class CurveFile:
@@ -122,7 +130,8 @@ class CurveFile:
     Attributes
     ----------
     vertices : (N, 2) float64 ndarray
-        At least 3, all finite (not yet checked simple: the drawing planner does that).
+        3 to :data:`MAX_CURVE_VERTICES`, each inside the frame (not yet checked simple: the
+        drawing planner does that).
     width, height : int
         The working image's frame the vertices are in, 1 to :data:`MAX_FRAME_PX` px a side.
     doc : dict
@@ -138,14 +147,22 @@ class CurveFile:
     label: str
 
 
-def read_curve(path: Path | str, *, text: str | None = None, label: str | None = None) -> CurveFile:
+def read_curve(
+    path: Path | str, *, text: str | bytes | None = None, label: str | None = None
+) -> CurveFile:
     """Read a ``curve.json`` (the only reader of the format): parsed, format and geometry checked.
+
+    Strict: a known ``version`` (:data:`CURVE_VERSIONS_READ`), whole-number ``width`` and
+    ``height``, and ``vertices`` a list of at most :data:`MAX_CURVE_VERTICES` ``[x, y]`` pairs
+    of finite numbers (not strings, not booleans) inside the ``width`` x ``height`` frame. The
+    file is read as :func:`chitrakar._fileio.read_input` reads (a regular file of at most
+    ``READ_LIMITS["curve"]`` bytes) and parsed by :func:`chitrakar._fileio.load_json`.
 
     Parameters
     ----------
     path : path
         The file; with ``text`` given, only its name for messages.
-    text : str, optional
+    text : str or bytes, optional
         The file's content, already read (standard input).
     label : str, optional
         How messages name the file (default: ``path``).
@@ -153,28 +170,59 @@ def read_curve(path: Path | str, *, text: str | None = None, label: str | None =
     Raises
     ------
     InputImageError
-        No such file, not readable JSON, not a chitrakar curve, or a missing or malformed
-        ``width``, ``height`` or ``vertices``: one line naming the file.
+        No such file, not a regular file, too large, not readable JSON, not a chitrakar curve,
+        a version this does not read, or a missing or malformed ``width``, ``height`` or
+        ``vertices``: one line naming the file.
     """
     from ..errors import InputImageError
 
     label = str(path) if label is None else label
-    try:
-        doc = json.loads(Path(path).read_text() if text is None else text)
-    except FileNotFoundError:
-        raise InputImageError(f"{label}: no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputImageError(f"{label}: not a readable curve.json ({exc})") from None
+    if text is None:
+        text = read_input(Path(path), "curve", error=InputImageError, label=label)
+    data = text.encode("utf-8", "surrogateescape") if isinstance(text, str) else text
+    # every vertex is an array: more arrays than that many vertices is refused unparsed
+    if data.count(b"[") > MAX_CURVE_VERTICES + _OTHER_ARRAYS:
+        raise InputImageError(
+            f"{label}: more than {MAX_CURVE_VERTICES:,} vertices, the most a curve file may hold"
+        )
+    doc = load_json(data, label, error=InputImageError, what="curve.json")
     if not isinstance(doc, dict) or doc.get("format") != CURVE_FORMAT:
         raise InputImageError(f"{label}: not a chitrakar curve file (format {CURVE_FORMAT})")
+    _check_version(doc.get("version"), label)
     vertices, width, height = _curve_geometry(doc, label)
     return CurveFile(vertices, width, height, doc, label)
 
 
+#: Arrays a curve file holds beside its vertices (boxes, sizes, the command, ...), at most.
+_OTHER_ARRAYS = 10_000
+
+
+def _check_version(version: object, label: str) -> None:
+    from ..errors import InputImageError
+
+    read = ", ".join(str(v) for v in CURVE_VERSIONS_READ)
+    if isinstance(version, int) and not isinstance(version, bool):
+        if version in CURVE_VERSIONS_READ:
+            return
+        if version > max(CURVE_VERSIONS_READ):
+            raise InputImageError(
+                f"{label}: curve.json version {version} is newer than this chitrakar "
+                f"{__version__} reads (version {read}); update chitrakar"
+            )
+    raise InputImageError(
+        f"{label}: unknown curve.json version {_brief(version)} (this reads version {read})"
+    )
+
+
+def _brief(value: object) -> str:
+    """A value as a message shows it: escaped (no raw control characters), at most 60 long."""
+    text = ascii(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 def _curve_geometry(doc: dict[str, Any], label: str) -> tuple[np.ndarray, int, int]:
     """The checked vertices and frame of a curve.json document (see :func:`read_curve`)."""
-    from ..curve.records import as_vertices
-    from ..errors import GeometryError, InputImageError
+    from ..errors import InputImageError
 
     frame = []
     for key in ("width", "height"):
@@ -182,14 +230,60 @@ def _curve_geometry(doc: dict[str, Any], label: str) -> tuple[np.ndarray, int, i
         if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_FRAME_PX:
             raise InputImageError(
                 f"{label}: {key!r} must be a whole number of pixels in 1..{MAX_FRAME_PX:,}, "
-                f"got {value!r}"[:200]
+                f"got {_brief(value)}"
             )
         frame.append(value)
+    width, height = frame
     raw = doc.get("vertices")
+    if not isinstance(raw, list):
+        raise InputImageError(f"{label}: the curve's vertices are not a list of [x, y] numbers")
+    if len(raw) < 3:
+        raise InputImageError(
+            f"{label}: a closed curve needs at least 3 vertices, this one has {len(raw)}"
+        )
+    if len(raw) > MAX_CURVE_VERTICES:
+        raise InputImageError(
+            f"{label}: {len(raw):,} vertices, more than the {MAX_CURVE_VERTICES:,} a curve file "
+            "may hold"
+        )
+    numbers = (int, float)  # exactly: a bool is not a coordinate, nor is a string
+    if not all(
+        type(p) is list and len(p) == 2 and type(p[0]) in numbers and type(p[1]) in numbers
+        for p in raw
+    ):
+        k, pair = next(
+            (k, p)
+            for k, p in enumerate(raw)
+            if not (type(p) is list and len(p) == 2 and all(type(x) in numbers for x in p))
+        )
+        raise InputImageError(
+            f"{label}: vertex {k} of the curve is not an [x, y] pair of numbers: {_brief(pair)}"
+        )
     try:
-        if not isinstance(raw, list):
-            raise GeometryError("the curve's vertices are not a list of [x, y] numbers")
-        vertices = as_vertices(raw)
-    except GeometryError as exc:
-        raise InputImageError(f"{label}: {exc}") from None
-    return vertices, frame[0], frame[1]
+        vertices = np.asarray(raw, dtype=np.float64)
+        bad = ~np.isfinite(vertices).all(axis=1)
+        infinite = int(np.argmax(bad)) if bad.any() else None
+    except OverflowError:  # an integer beyond any float
+        infinite = next(k for k, p in enumerate(raw) if _huge(p))
+    if infinite is not None:
+        raise InputImageError(
+            f"{label}: vertex {infinite} of the curve is not finite: {_brief(raw[infinite])}"
+        )
+    x, y = vertices[:, 0], vertices[:, 1]
+    outside = (x < 0) | (x > width) | (y < 0) | (y > height)
+    if outside.any():
+        k = int(np.argmax(outside))
+        raise InputImageError(
+            f"{label}: vertex {k} at ({_brief(raw[k][0])}, {_brief(raw[k][1])}) px lies outside "
+            f"the curve's {width} x {height} px frame"
+        )
+    return vertices, width, height
+
+
+def _huge(pair: list[Any]) -> bool:
+    """An [x, y] pair holding an integer too large for a float."""
+    try:
+        np.asarray(pair, dtype=np.float64)
+    except OverflowError:
+        return True
+    return False

@@ -7,6 +7,7 @@ Plain arrays in, Pillow images out; the figures that need a whole portrait are i
 from __future__ import annotations
 
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 from PIL import Image, ImageDraw
@@ -75,7 +76,7 @@ def tone_png(tone: np.ndarray, alpha: np.ndarray) -> Image.Image:
     return Image.fromarray(np.dstack([grey, mask]), "LA")
 
 
-def read_tone_png(path: Path) -> tuple[np.ndarray, np.ndarray]:
+def read_tone_png(path: Path | BinaryIO) -> tuple[np.ndarray, np.ndarray]:
     """Inverse of :func:`tone_png`: ``(tone, alpha)`` as floats in [0, 1]."""
     with Image.open(path) as image:
         data = np.asarray(image.convert("LA"), np.float64) / 255.0

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.util
+import io
 import os
 import re
 from dataclasses import dataclass
@@ -23,6 +24,7 @@ from typing import BinaryIO
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
+from .._fileio import open_input
 from ..errors import InputImageError
 from ..params import DEFAULT_MAX_SIZE, MIN_SIDE
 
@@ -147,24 +149,86 @@ def _load_file(
     size: int | None,
     max_pixels: int,
 ) -> Photo:
-    if not path.exists():
-        raise InputImageError(f"{path}: no such file")
-    if path.is_dir():
-        raise InputImageError(f"{path}: is a directory, not an image file")
-    if not path.is_file():  # reading a FIFO would wait for a writer; a device has no size
-        raise InputImageError(f"{path}: not a regular file (a pipe, device or socket)")
-    if path.stat().st_size == 0:
-        raise InputImageError(f"{path}: file is empty (0 bytes)")
-    return decode_image(
-        path,
-        label,
-        max_size,
-        crop=crop,
-        size=size,
-        max_pixels=max_pixels,
-        shown=str(path),
-        what="image file",
-    )
+    # a regular file only (reading a FIFO would wait for a writer; a device has no end), opened
+    # without blocking and of at most READ_LIMITS["photo"] bytes
+    with open_input(path, "photo", error=InputImageError) as handle:
+        if os.fstat(handle.fileno()).st_size == 0:
+            raise InputImageError(f"{path}: file is empty (0 bytes)")
+        return decode_image(
+            handle,
+            label,
+            max_size,
+            crop=crop,
+            size=size,
+            max_pixels=max_pixels,
+            shown=str(path),
+            what="image file",
+        )
+
+
+#: The most memory one decode may take (bytes, above what the process holds already): a photo
+#: whose decode would take more is refused from its header (docs/decisions.md). With the
+#: ~80 MB a portrait run holds when it decodes, a run stays under 0.6 GB for any photo.
+MAX_DECODE_BYTES = 450 * 2**20
+
+#: Bytes a decode holds at its peak per pixel of the photo, for the formats that decode into
+#: buffers of their own beside Pillow's image (measured; docs/decisions.md): WebP's decoder
+#: keeps an RGBA canvas and a copy of the frame (and decodes no smaller), JPEG 2000's and
+#: AVIF's their planes, QOI and SGI the whole file.
+DECODE_BYTES_PER_PIXEL = {"WEBP": 16.5, "JPEG2000": 20.0, "AVIF": 10.0, "QOI": 7.5, "SGI": 6.5}
+#: The formats that decode straight into Pillow's image (1, 2 or 4 bytes a pixel by mode) with
+#: the reduction's strips beside it: at most 1.5 bytes a pixel more, measured. JPEG is counted
+#: at full size (a crop is read at full resolution); shrunk, it decodes at 1/2-1/8 scale.
+_DIRECT_FORMATS = frozenset(
+    {"JPEG", "MPO", "PNG", "TIFF", "BMP", "DIB", "PPM", "GIF", "TGA", "PCX"}
+)
+_STRIP_BYTES_PER_PIXEL = 1.5
+#: Any other format: counted as the costliest measured.
+_OTHER_BYTES_PER_PIXEL = max(DECODE_BYTES_PER_PIXEL.values())
+
+
+def _bytes_per_pixel(image: Image.Image) -> float:
+    """Peak bytes a decode of ``image`` (opened, not loaded) holds per pixel of it."""
+    fmt = image.format or ""
+    if fmt in DECODE_BYTES_PER_PIXEL:
+        return DECODE_BYTES_PER_PIXEL[fmt]
+    if fmt not in _DIRECT_FORMATS:
+        return _OTHER_BYTES_PER_PIXEL
+    mode = image.mode
+    stored = 1 if mode in ("1", "L", "P") else 2 if mode.startswith("I;16") else 4
+    return stored + _STRIP_BYTES_PER_PIXEL
+
+
+def decode_bytes(image: Image.Image) -> int:
+    """The memory decoding ``image`` (opened with :func:`PIL.Image.open`, not yet loaded) takes
+    at its peak, in bytes, as :func:`decode_image` decodes it at the most (a crop at full
+    resolution): its pixels times the bytes a pixel of its format and mode costs (measured,
+    docs/decisions.md). What a memory budget counts for a photo (the Studio's upload check);
+    :func:`decode_image` refuses a photo above :data:`MAX_DECODE_BYTES`.
+
+    Examples
+    --------
+    >>> decode_bytes(Image.new("L", (1000, 1000)))  # not from a file: counted as the costliest
+    20000000
+    """
+    width, height = image.size
+    return round(width * height * _bytes_per_pixel(image))
+
+
+def photo_decode_bytes(data: bytes | BinaryIO) -> int:
+    """:func:`decode_bytes` of the encoded photo ``data`` (its header alone is read).
+
+    Raises
+    ------
+    InputImageError
+        ``data`` is not an image Pillow recognises.
+    """
+    stream = io.BytesIO(data) if isinstance(data, bytes) else data
+    try:
+        with Image.open(stream) as image:
+            return decode_bytes(image)
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
+        raise InputImageError(f"not an image ({exc})") from None
 
 
 def decode_image(
@@ -259,6 +323,18 @@ def _decode(
         raise InputImageError(
             _too_large(shown, f"{width * height / 1e6:.1f} Mpx ({width} x {height} px)", max_pixels)
         )
+    if image.format is not None and (cost := decode_bytes(image)) > MAX_DECODE_BYTES:
+        per_pixel = _bytes_per_pixel(image)
+        raise InputImageError(
+            f"{shown}: a {width * height / 1e6:.1f} Mpx {image.format} image takes about "
+            f"{cost / 2**20:,.0f} MB to decode, more than the {MAX_DECODE_BYTES / 2**20:g} MB "
+            f"this allows ({image.format} {image.mode} up to "
+            f"{MAX_DECODE_BYTES / per_pixel / 1e6:.1f} Mpx); shrink it first"
+        )
+    if image.format == "PNG":
+        # Pillow reads a PNG's EXIF from the chunks after its pixels, decoding them: a damaged
+        # or cut-off file fails there, and is reported as what it is
+        _load(image, shown)
     try:
         orientation = int(image.getexif().get(0x0112, 1))
     except Exception as exc:  # Pillow raises assorted errors on malformed EXIF
@@ -288,7 +364,7 @@ def _decode(
     # JPEG can decode at 1/2, 1/4, 1/8 scale directly: far less memory and time
     if image.format == "JPEG" and scale < 0.5:
         image.draft("RGB", (max(1, int(width * scale) + 1), max(1, int(height * scale) + 1)))
-    image.load()
+    _load(image, shown)
     region = _stored_box(box, orientation, width, height)
     if region != (0.0, 0.0, float(width), float(height)):
         # the decoded image may be smaller than the source (JPEG draft): scale the box to it
@@ -306,6 +382,14 @@ def _decode(
         image = image.transpose(_TRANSPOSE[orientation])
     rgb = _to_rgb_float(image)
     return Photo(rgb=rgb, source=label, source_size=(shown_w, shown_h), source_box=box)
+
+
+def _load(image: Image.Image, shown: str) -> None:
+    """Decode ``image``'s pixels; a file cut short or damaged is one line saying so."""
+    try:
+        image.load()
+    except (OSError, SyntaxError, ValueError, EOFError) as exc:
+        raise InputImageError(f"{shown}: cannot read image: truncated or corrupt ({exc})") from None
 
 
 def _working_mode(image: Image.Image) -> str:
