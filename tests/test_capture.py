@@ -73,7 +73,7 @@ def test_samples(name: str) -> None:
 def test_bad_inputs(tmp_path: Path, astronaut: np.ndarray) -> None:
     cases = {}
     cases["no such file"] = tmp_path / "missing.png"
-    cases["directory"] = tmp_path
+    cases["is a folder"] = tmp_path
     (tmp_path / "notes.png").write_text("this is not an image\n")
     cases["not an image"] = tmp_path / "notes.png"
     (tmp_path / "empty.jpg").write_bytes(b"")
@@ -232,3 +232,73 @@ def test_a_fifo_is_not_called_empty(tmp_path: Path, capsys: pytest.CaptureFixtur
         code, _, err = run_cli(args, capsys)
         line = usage_error_line(code, err)
         assert "not a regular file" in line and "empty" not in line
+
+
+#: A 38-byte lossless WebP of 10,000 x 8,000 px of one colour (written by Pillow 13, method 0).
+WEBP_80_MPX = (
+    b'RIFF\x1e\x00\x00\x00WEBPVP8L\x11\x00\x00\x00/\x0f\xe7\xcf\x07\x07P\xbc"W\xab\xff'
+    b"\x81\x88\xe8\x7f\x00\x00"
+)
+
+
+@pytest.mark.subprocess
+def test_an_80_mpx_webp_is_refused_from_its_header(tmp_path: Path) -> None:
+    path = tmp_path / "flat.webp"
+    path.write_bytes(WEBP_80_MPX)
+    with Image.open(path) as image:
+        assert (image.format, image.size) == ("WEBP", (10_000, 8_000))
+    # WebP decodes whole, into buffers of its own beside Pillow's image: 1.3 GB here before
+    code, peak, err = _peak_mib(
+        "from chitrakar.cli import main; import sys\n"
+        f"sys.argv = ['chitrakar', 'portrait', {str(path)!r}, '-o', {str(tmp_path / 'out')!r}]; "
+        "main()",
+        tmp_path,
+    )
+    assert code == 2 and err.strip().splitlines() == [
+        f"chitrakar: error: {path}: a 80.0 Mpx WEBP image takes about 1,259 MB to decode, more "
+        "than the 450 MB this allows (WEBP RGB up to 28.6 Mpx); shrink it first"
+    ]
+    assert peak < 150, f"peak {peak:.0f} MiB"
+    assert not (tmp_path / "out").exists()
+
+
+def _png_header(mode: int, width: int = 10_000, height: int = 8_000) -> bytes:
+    """A PNG that declares ``width`` x ``height`` px of colour type ``mode`` and holds no
+    pixels: Pillow opens it (the header alone) as it opens the real photo."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        crc = zlib.crc32(kind + data) & 0xFFFFFFFF
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", crc)
+
+    header = struct.pack(">IIBBBBB", width, height, 8, mode, 0, 0, 0)
+    palette = chunk(b"PLTE", bytes(768)) if mode == 3 else b""
+    return (
+        b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + palette + chunk(b"IDAT", b"")
+        + chunk(b"IEND", b"")
+    )  # fmt: skip
+
+
+def test_the_decode_estimate_passes_what_decodes_in_place_and_caps_the_rest() -> None:
+    import io
+
+    # 80 Mpx of the formats decoded straight into Pillow's image, in every mode, pass (the
+    # measured peaks: 5.1 bytes a pixel at most, docs/decisions.md) ...
+    for mode in (6, 2, 0, 3):  # RGBA, RGB, L, P
+        with Image.open(io.BytesIO(_png_header(mode))) as image:
+            assert capture.decode_bytes(image) <= capture.MAX_DECODE_BYTES, image.mode
+    assert capture.photo_decode_bytes(_png_header(2)) == round(80e6 * 5.5)
+    # ... while a WebP is counted at its own cost, and refused beyond what fits
+    assert capture.photo_decode_bytes(WEBP_80_MPX) == round(80e6 * 16.5)
+    with pytest.raises(InputImageError, match="not an image"):
+        capture.photo_decode_bytes(b"not an image at all")
+
+
+def test_a_truncated_png_is_called_truncated(tmp_path: Path, astronaut: np.ndarray) -> None:
+    Image.fromarray(astronaut).save(tmp_path / "whole.png")
+    data = (tmp_path / "whole.png").read_bytes()
+    (tmp_path / "cut.png").write_bytes(data[: len(data) // 2])
+    with pytest.raises(InputImageError) as info:
+        capture.load_image(tmp_path / "cut.png")
+    assert "truncated or corrupt" in str(info.value) and "EXIF" not in str(info.value)

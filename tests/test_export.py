@@ -161,13 +161,25 @@ def curve_file(tmp_path: Path, curve_dir: Path, **changes: Any) -> Path:
     ("changes", "says"),
     [
         ({"vertices": "x"}, "not a list of [x, y] numbers"),
-        ({"vertices": [[1, "a"], [2, 3], [4, 5]]}, "not a list of [x, y] numbers"),
+        ({"vertices": [[1, "a"], [2, 3], [4, 5]]}, "vertex 0 of the curve is not an [x, y] pair"),
         ({"vertices": [[1, 2], [3, 4]]}, "needs at least 3 vertices"),
         ({"vertices": [[1, 2], [3, float("nan")], [5, 1]]}, "vertex 1 of the curve is not finite"),
         ({"width": -5}, "'width' must be a whole number"),
         ({"height": None}, "'height' must be a whole number"),
         ({"width": 10}, "lies outside the curve's 10 x"),
         ({"width": 100_000, "height": 100_000}, "the line would be"),
+        # strictly numbers: a string or a boolean is not a coordinate, even one numpy converts
+        ({"vertices": [["150", "5"], [2, 3], [4, 5]]}, "vertex 0 of the curve is not an [x, y]"),
+        ({"vertices": [[1, 2], [True, 3], [4, 5]]}, "vertex 1 of the curve is not an [x, y]"),
+        ({"vertices": [[1, 2], [3, 4, 5], [4, 5]]}, "vertex 1 of the curve is not an [x, y]"),
+        # absurd coordinates: refused as read, before any geometry (which warned on them)
+        ({"vertices": [[1e308, 5], [2, 3], [4, 5]]}, "vertex 0 at (1e+308, 5) px lies outside"),
+        ({"vertices": [[10**400, 5], [2, 3], [4, 5]]}, "vertex 0 of the curve is not finite"),
+        ({"vertices": [[-1e-300, 5], [2, 3], [4, 5]]}, "lies outside the curve's"),
+        # a version this reads, and a newer one says which versions are read
+        ({"version": 2}, "curve.json version 2 is newer than this chitrakar"),
+        ({"version": "1"}, "unknown curve.json version '1' (this reads version 1)"),
+        ({"version": True}, "unknown curve.json version True"),
     ],
 )
 def test_plan_refuses_a_malformed_curve_json(
@@ -181,3 +193,51 @@ def test_plan_refuses_a_malformed_curve_json(
     code, _, err = run_cli(["plan", str(path), "-f", "svg", "-o", str(tmp_path / "d.svg")], capsys)
     assert says in usage_error_line(code, err)
     assert not (tmp_path / "d.svg").exists()
+
+
+def _deep_json(depth: int = 100_000) -> str:
+    return "[" * depth + "]" * depth
+
+
+def test_json_nested_too_deep_is_one_line(
+    curve_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    target = tmp_path / "d.svg"
+    deep = tmp_path / "deep.json"
+    deep.write_text(_deep_json())
+    code, _, err = run_cli(["plan", str(deep), "-f", "svg", "-o", str(target)], capsys)
+    assert "deep.json: not a readable curve.json (nested too deeply)" in usage_error_line(code, err)
+    # a valid curve document with a deep value inside
+    doc = json.loads((curve_dir / "curve.json").read_text())
+    text = json.dumps(doc)[:-1] + ', "extra": ' + _deep_json() + "}"
+    deep.write_text(text)
+    code, _, err = run_cli(["plan", str(deep), "-f", "svg", "-o", str(target)], capsys)
+    assert "nested too deeply" in usage_error_line(code, err)
+    # the TOML configuration, read by the same kind of recursive parser
+    toml = tmp_path / "deep.toml"
+    toml.write_text("[drawing]\nsize = " + _deep_json() + "\n")
+    code, _, err = run_cli(["plan", str(curve_dir / "curve.json"), "-c", str(toml)], capsys)
+    assert "deep.toml: not valid TOML (nested too deeply)" in usage_error_line(code, err)
+    assert not target.exists()
+    # the chosen variant's curve a portrait run reads to say how to make it again
+    out = tmp_path / "run"
+    (out / "chosen").mkdir(parents=True)
+    (out / "chosen" / "curve.json").write_text(_deep_json())
+    code, _, err = run_cli(["portrait", str(tmp_path / "none.png"), "-o", str(out), "-q"], capsys)
+    assert "none.png: no such file" in usage_error_line(code, err)
+
+
+def test_a_curve_of_more_vertices_than_any_portrait_is_refused_unparsed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    many = export.MAX_CURVE_VERTICES + 1_000_000  # 3 million [x, y] pairs: an 18 MB file
+    path = tmp_path / "many.json"
+    head = '{"format": "chitrakar-curve", "version": 1, "width": 9, "height": 9, "vertices": ['
+    path.write_text(head + "[1,1]," * (many - 1) + "[1,1]]}")
+    code, _, err = run_cli(["plan", str(path), "-f", "svg", "-o", str(tmp_path / "d.svg")], capsys)
+    assert "more than 2,000,000 vertices" in usage_error_line(code, err)
+    # and the count itself, for a file just over the limit (here, of 3 vertices)
+    monkeypatch.setattr(export, "MAX_CURVE_VERTICES", 3)
+    path.write_text(head + "[1,1],[2,1],[1,2],[2,2]]}")
+    with pytest.raises(InputImageError, match="4 vertices, more than the 3 a curve file"):
+        export.read_curve(path)
