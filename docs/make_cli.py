@@ -63,22 +63,29 @@ them: [drawing](drawing.md) and [robot safety](robot-safety.md).
 ## Errors and exit statuses
 
 Bad input gives one line on stderr, `chitrakar: error: ...`, exit status 2, and no files
-(`CHITRAKAR_DEBUG=1` shows a traceback): a missing file, a directory, not an image, truncated,
-empty, smaller than 32 px, larger than 80 Mpx, N outside 3..1,000,000, more points than the
-(enlarged) image has dark pixels, neither a face nor a person found, a malformed
-configuration or camera URL, a port outside 1..65535. So do these user mistakes, found before
-the work starts where they can be: an output folder that cannot be written (a file in its
-path, read-only, no space for a probe block) or is busy; a number option that is NaN,
-infinite or out of range (`--effort` at most 100 kicks per point, `--workers` and
-`--max-jobs` at least 1); an empty `-o` or `serve --host`; a `curve.json` without at least 3
-finite vertices inside its declared frame, or whose line would come out under 10 mm across on
-paper; a `--gcode-config` that is not TOML of `[gwrite.NAME]` tables, or a `--gcode-profile`
+(`CHITRAKAR_DEBUG=1` shows a traceback): a missing file, a directory, not an image, truncated
+or corrupt, empty, smaller than 32 px, larger than 80 Mpx or than its decode may take (a WebP
+above 28.5 Mpx: it decodes whole), N outside 3..1,000,000, more points than the (enlarged)
+image has dark pixels, neither a face nor a person found, a malformed configuration or camera
+URL, a port outside 1..65535. So do these user mistakes, found before the work starts where
+they can be: an output folder that cannot be written (a file in its path, read-only, no space
+for a probe block) or is busy; an output that writing would replace rather than write (a
+device, a named pipe, a socket, a folder or a symbolic link where a file is written: the
+rename of the new file would put a regular file in its place; a link is refused, not
+followed); a number option that is NaN, infinite or out of range (`--effort` at most 100
+kicks per point, `--workers` and `--max-jobs` at least 1); an empty `-o` or `serve --host`;
+`-o -` with standard output closed; a `curve.json` of a version this does not read, without
+at least 3 and at most 2,000,000 vertices of two finite numbers inside its declared frame, or
+whose line would come out under 10 mm across on paper; JSON or TOML nested too deeply to
+parse; a `--gcode-config` that is not TOML of `[gwrite.NAME]` tables, or a `--gcode-profile`
 in neither it nor the packaged ones; a `variants.json` with a damaged field or a file outside
 its folder; a `tone.png` of another size than the curve's; a script without a `def ... end`
 program; a session state file (`send --resume`) that is damaged or does not match its
-script; a pipe or device where a file is expected (`plan -`, `plan -o -` and `plot -`
-excepted: there `-` is stdin or stdout). A disk that fills up during a run gives
-`cannot write ...: No space left on device` (exit 2), with the output folder untouched.
+script; a pipe or device where a file is read (`plan -`, `plan -o -` and `plot -` excepted:
+there `-` is stdin or stdout), or a file larger than its kind may be (a curve 128 MB, a
+configuration 1 MB, a photo 1 GB, a state file 16 MB, a script 256 MB: [decisions](decisions.md#files-in-and-out)).
+A disk that fills up during a run gives `cannot write ...: No space left on device` (exit 2),
+with the output folder untouched.
 
 {statuses}
 

@@ -256,7 +256,7 @@ def test_an_80_mpx_webp_is_refused_from_its_header(tmp_path: Path) -> None:
     )
     assert code == 2 and err.strip().splitlines() == [
         f"chitrakar: error: {path}: a 80.0 Mpx WEBP image takes about 1,259 MB to decode, more "
-        "than the 450 MB this allows (WEBP RGB up to 28.6 Mpx); shrink it first"
+        "than the 450 MB this allows (WEBP RGB up to 28.5 Mpx); shrink it first"
     ]
     assert peak < 150, f"peak {peak:.0f} MiB"
     assert not (tmp_path / "out").exists()

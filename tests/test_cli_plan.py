@@ -7,6 +7,7 @@ import io
 import json
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 from _harness import run_cli as run
@@ -235,3 +236,49 @@ def test_plan_checks_the_gcode_profile_before_the_work(
     code, _, err = cli(["plan", curve, "-f", "gcode", "--gcode-profile", "nope", *too_large])
     assert "unknown G-code profile 'nope'" in usage_error_line(code, err)
     assert not target.exists()
+
+
+@pytest.mark.subprocess
+def test_plan_to_a_closed_or_gone_standard_output_is_one_line(curve_json: Path) -> None:
+    import os
+    import subprocess
+    import sys
+
+    def plan(**streams: Any) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [sys.executable, "-m", "chitrakar", "plan", str(curve_json), "-f", "svg", "-o", "-"],
+            stderr=subprocess.PIPE, text=True, timeout=120, check=False, **streams,
+        )  # fmt: skip
+
+    # closed (`>&-`): refused with the options, before the work
+    done = plan(preexec_fn=lambda: os.close(1))
+    assert "standard output is closed" in usage_error_line(done.returncode, done.stderr)
+    # a pipe whose reader has gone: the write fails, as one line, not at the interpreter's exit
+    reader, writer = os.pipe()
+    os.close(reader)
+    try:
+        done = plan(stdout=writer)
+    finally:
+        os.close(writer)
+    line = usage_error_line(done.returncode, done.stderr)
+    assert "cannot write to standard output: Broken pipe" in line
+
+
+def test_plan_never_echoes_binary_standard_input(
+    curve_json: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    doc = json.loads(curve_json.read_text())
+    for data in (
+        bytes(range(256)) * 4,  # not JSON at all
+        b"\xff\xfe" + json.dumps(doc).encode(),  # not UTF-8
+        json.dumps({**doc, "width": "\x1b[2J\u202e\x9b"}).encode(),  # control characters
+        json.dumps({**doc, "version": "\x1b]0;title\x07"}).encode(),
+    ):
+        monkeypatch.setattr("sys.stdin", io.TextIOWrapper(io.BytesIO(data)))
+        code, _, err = run(["plan", "-", "-f", "svg", "-o", str(tmp_path / "d.svg")], capsys)
+        line = usage_error_line(code, err)
+        assert line.isascii() and line.isprintable(), line
+    assert not (tmp_path / "d.svg").exists()

@@ -211,3 +211,15 @@ def test_unknown_override_keys_are_named() -> None:
         config.load_config(motion={"sped": 0.1})
     with pytest.raises(ConfigError, match="unknown configuration section 'colour'"):
         config.load_config(colour={"x": 1})
+
+
+def test_a_pen_lift_must_clear_the_paper(tmp_path: Path) -> None:
+    # a lift of a tenth of a micrometre drags the pen (and makes a "dry run" draw): at least
+    # 0.5 mm (docs/decisions.md), a whole number of them as usual
+    path = tmp_path / "low.toml"
+    for low in ("0.0001mm", "0.4mm", "1e-9m"):
+        path.write_text(f'[motion]\npen_up = "{low}"\n')
+        with pytest.raises(ConfigError, match=r"motion.pen_up must be from 0.5 to 100 mm"):
+            config.load_config(path)
+    path.write_text('[motion]\npen_up = "0.5mm"\n')
+    assert config.load_config(path).motion.pen_up == pytest.approx(0.0005)

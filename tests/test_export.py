@@ -1,6 +1,9 @@
 from __future__ import annotations
 
+import io
 import json
+import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -241,3 +244,42 @@ def test_a_curve_of_more_vertices_than_any_portrait_is_refused_unparsed(
     path.write_text(head + "[1,1],[2,1],[1,2],[2,2]]}")
     with pytest.raises(InputImageError, match="4 vertices, more than the 3 a curve file"):
         export.read_curve(path)
+
+
+def test_atomic_write_replaces_no_device_pipe_or_link(tmp_path: Path) -> None:
+    from chitrakar.errors import OutputError
+
+    # the last line of defence, whatever a command checked before: a rename over a device (as
+    # root, /dev/null), a pipe or a link would replace it with a regular file
+    os.mkfifo(tmp_path / "fifo")
+    (tmp_path / "link").symlink_to("/dev/null")
+    (tmp_path / "folder").mkdir()
+    for name, says in (("fifo", "named pipe"), ("link", "symbolic link"), ("folder", "a folder")):
+        with pytest.raises(OutputError, match=says):
+            atomic_write(tmp_path / name, lambda f: f.write(b"x"))
+    assert (tmp_path / "fifo").is_fifo() and os.readlink(tmp_path / "link") == "/dev/null"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fifo", "folder", "link"]
+
+
+def test_read_input_takes_regular_files_within_their_size(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from chitrakar import _fileio
+
+    os.mkfifo(tmp_path / "fifo")  # opened without blocking: no writer is waited for
+    for path, says in (
+        (tmp_path / "fifo", "is a named pipe (FIFO), not a regular file"),
+        (Path("/dev/zero"), "is a device, not a regular file"),
+        (tmp_path, "is a folder, not a regular file"),
+        (tmp_path / "missing", "no such file"),
+    ):
+        with pytest.raises(InputImageError, match=re.escape(f"{path}: {says}")):
+            _fileio.read_input(path, "curve", error=InputImageError)
+    (tmp_path / "big").write_bytes(b"x" * 101)
+    monkeypatch.setitem(_fileio.READ_LIMITS, "curve", 100)
+    with pytest.raises(InputImageError, match="101 bytes, larger than the 100 bytes a curve"):
+        _fileio.read_input(tmp_path / "big", "curve", error=InputImageError)
+    assert _fileio.read_input(tmp_path / "big", "photo") == b"x" * 101
+    # a stream (standard input) is read one byte past the limit, never to its end
+    with pytest.raises(InputImageError, match="larger than the 100 bytes"):
+        _fileio.read_bounded(io.BytesIO(b"x" * 10**6), "curve", error=InputImageError, label="-")

@@ -18,6 +18,7 @@ from ._common import (
     _config_option,
     _gcode_options,
     _minutes,
+    _OutputPath,
     _Path,
     _read_script,
     _regular_file,
@@ -64,7 +65,7 @@ from ._common import (
 @click.option(
     "--state",
     "state_file",
-    type=_Path(dir_okay=False, path_type=Path),
+    type=_OutputPath(dir_okay=False, path_type=Path),  # read to resume, and written
     default=None,
     help="The session's state file [default: SCRIPT.session.json beside the script].",
 )

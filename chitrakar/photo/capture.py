@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import io
+import math
 import os
 import re
 from dataclasses import dataclass
@@ -324,12 +325,12 @@ def _decode(
             _too_large(shown, f"{width * height / 1e6:.1f} Mpx ({width} x {height} px)", max_pixels)
         )
     if image.format is not None and (cost := decode_bytes(image)) > MAX_DECODE_BYTES:
-        per_pixel = _bytes_per_pixel(image)
+        most = math.floor(MAX_DECODE_BYTES / _bytes_per_pixel(image) / 1e5) / 10  # Mpx
         raise InputImageError(
             f"{shown}: a {width * height / 1e6:.1f} Mpx {image.format} image takes about "
-            f"{cost / 2**20:,.0f} MB to decode, more than the {MAX_DECODE_BYTES / 2**20:g} MB "
-            f"this allows ({image.format} {image.mode} up to "
-            f"{MAX_DECODE_BYTES / per_pixel / 1e6:.1f} Mpx); shrink it first"
+            f"{math.ceil(cost / 2**20):,} MB to decode, more than the "
+            f"{MAX_DECODE_BYTES / 2**20:g} MB this allows ({image.format} {image.mode} up to "
+            f"{most:g} Mpx); shrink it first"
         )
     if image.format == "PNG":
         # Pillow reads a PNG's EXIF from the chunks after its pixels, decoding them: a damaged
