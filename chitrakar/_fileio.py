@@ -154,7 +154,7 @@ def _kind_of(mode: int) -> str:
         return "a device"
     if stat.S_ISLNK(mode):
         return "a symbolic link"
-    return "not a regular file"
+    return "a special file"
 
 
 def check_output_file(path: Path) -> None:
@@ -186,6 +186,8 @@ def check_output_file(path: Path) -> None:
             target = os.readlink(path)
         except OSError:
             target = "?"
+        if not target.isprintable():
+            target = ascii(target)  # a name's control characters are not printed raw
         raise OutputError(
             f"cannot write {path}: it is a symbolic link (to {target}); writing replaces the "
             "link, so give the file it names, or another name",
