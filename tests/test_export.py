@@ -164,7 +164,7 @@ def curve_file(tmp_path: Path, curve_dir: Path, **changes: Any) -> Path:
     ("changes", "says"),
     [
         ({"vertices": "x"}, "not a list of [x, y] numbers"),
-        ({"vertices": [[1, "a"], [2, 3], [4, 5]]}, "vertex 0 of the curve is not an [x, y] pair"),
+        ({"vertices": [[1, "a"], [2, 3], [4, 5]]}, "must be [x, y] pairs of numbers; vertex 0 is"),
         ({"vertices": [[1, 2], [3, 4]]}, "needs at least 3 vertices"),
         ({"vertices": [[1, 2], [3, float("nan")], [5, 1]]}, "vertex 1 of the curve is not finite"),
         ({"width": -5}, "'width' must be a whole number"),
@@ -172,9 +172,18 @@ def curve_file(tmp_path: Path, curve_dir: Path, **changes: Any) -> Path:
         ({"width": 10}, "lies outside the curve's 10 x"),
         ({"width": 100_000, "height": 100_000}, "the line would be"),
         # strictly numbers: a string or a boolean is not a coordinate, even one numpy converts
-        ({"vertices": [["150", "5"], [2, 3], [4, 5]]}, "vertex 0 of the curve is not an [x, y]"),
-        ({"vertices": [[1, 2], [True, 3], [4, 5]]}, "vertex 1 of the curve is not an [x, y]"),
-        ({"vertices": [[1, 2], [3, 4, 5], [4, 5]]}, "vertex 1 of the curve is not an [x, y]"),
+        (
+            {"vertices": [["150", "5"], [2, 3], [4, 5]]},
+            "[x, y] pairs of numbers; vertex 0 is ['150', '5']",
+        ),
+        (
+            {"vertices": [[1, 2], [True, 3], [4, 5]]},
+            "[x, y] pairs of numbers; vertex 1 is [True, 3]",
+        ),
+        (
+            {"vertices": [[1, 2], [3, 4, 5], [4, 5]]},
+            "[x, y] pairs of numbers; vertex 1 is [3, 4, 5]",
+        ),
         # absurd coordinates: refused as read, before any geometry (which warned on them)
         ({"vertices": [[1e308, 5], [2, 3], [4, 5]]}, "vertex 0 at (1e+308, 5) px lies outside"),
         ({"vertices": [[10**400, 5], [2, 3], [4, 5]]}, "vertex 0 of the curve is not finite"),

@@ -257,7 +257,8 @@ def _curve_geometry(doc: dict[str, Any], label: str) -> tuple[np.ndarray, int, i
             if not (type(p) is list and len(p) == 2 and all(type(x) in numbers for x in p))
         )
         raise InputImageError(
-            f"{label}: vertex {k} of the curve is not an [x, y] pair of numbers: {_brief(pair)}"
+            f"{label}: the curve's vertices must be [x, y] pairs of numbers; vertex {k} is "
+            f"{_brief(pair)}"
         )
     try:
         vertices = np.asarray(raw, dtype=np.float64)
