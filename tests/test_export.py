@@ -1,6 +1,9 @@
 from __future__ import annotations
 
+import io
 import json
+import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -92,7 +95,7 @@ def test_read_curve_rejects_other_json(tmp_path: Path) -> None:
         export.read_curve(tmp_path / "x.json")
     with pytest.raises(InputImageError, match="no such file"):
         export.read_curve(tmp_path / "missing.json")
-    (tmp_path / "bad.json").write_text('{"format": "chitrakar-curve", "width": 10}')
+    (tmp_path / "bad.json").write_text('{"format": "chitrakar-curve", "version": 1, "width": 10}')
     with pytest.raises(InputImageError, match="'height' must be a whole number"):
         export.read_curve(tmp_path / "bad.json")
 
@@ -161,13 +164,34 @@ def curve_file(tmp_path: Path, curve_dir: Path, **changes: Any) -> Path:
     ("changes", "says"),
     [
         ({"vertices": "x"}, "not a list of [x, y] numbers"),
-        ({"vertices": [[1, "a"], [2, 3], [4, 5]]}, "not a list of [x, y] numbers"),
+        ({"vertices": [[1, "a"], [2, 3], [4, 5]]}, "must be [x, y] pairs of numbers; vertex 0 is"),
         ({"vertices": [[1, 2], [3, 4]]}, "needs at least 3 vertices"),
         ({"vertices": [[1, 2], [3, float("nan")], [5, 1]]}, "vertex 1 of the curve is not finite"),
         ({"width": -5}, "'width' must be a whole number"),
         ({"height": None}, "'height' must be a whole number"),
         ({"width": 10}, "lies outside the curve's 10 x"),
         ({"width": 100_000, "height": 100_000}, "the line would be"),
+        # strictly numbers: a string or a boolean is not a coordinate, even one numpy converts
+        (
+            {"vertices": [["150", "5"], [2, 3], [4, 5]]},
+            "[x, y] pairs of numbers; vertex 0 is ['150', '5']",
+        ),
+        (
+            {"vertices": [[1, 2], [True, 3], [4, 5]]},
+            "[x, y] pairs of numbers; vertex 1 is [True, 3]",
+        ),
+        (
+            {"vertices": [[1, 2], [3, 4, 5], [4, 5]]},
+            "[x, y] pairs of numbers; vertex 1 is [3, 4, 5]",
+        ),
+        # absurd coordinates: refused as read, before any geometry (which warned on them)
+        ({"vertices": [[1e308, 5], [2, 3], [4, 5]]}, "vertex 0 at (1e+308, 5) px lies outside"),
+        ({"vertices": [[10**400, 5], [2, 3], [4, 5]]}, "vertex 0 of the curve is not finite"),
+        ({"vertices": [[-1e-300, 5], [2, 3], [4, 5]]}, "lies outside the curve's"),
+        # a version this reads, and a newer one says which versions are read
+        ({"version": 2}, "curve.json version 2 is newer than this chitrakar"),
+        ({"version": "1"}, "unknown curve.json version '1' (this reads version 1)"),
+        ({"version": True}, "unknown curve.json version True"),
     ],
 )
 def test_plan_refuses_a_malformed_curve_json(
@@ -181,3 +205,90 @@ def test_plan_refuses_a_malformed_curve_json(
     code, _, err = run_cli(["plan", str(path), "-f", "svg", "-o", str(tmp_path / "d.svg")], capsys)
     assert says in usage_error_line(code, err)
     assert not (tmp_path / "d.svg").exists()
+
+
+def _deep_json(depth: int = 100_000) -> str:
+    return "[" * depth + "]" * depth
+
+
+def test_json_nested_too_deep_is_one_line(
+    curve_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    target = tmp_path / "d.svg"
+    deep = tmp_path / "deep.json"
+    deep.write_text(_deep_json())
+    code, _, err = run_cli(["plan", str(deep), "-f", "svg", "-o", str(target)], capsys)
+    assert "deep.json: not a readable curve.json (nested too deeply)" in usage_error_line(code, err)
+    # a valid curve document with a deep value inside
+    doc = json.loads((curve_dir / "curve.json").read_text())
+    text = json.dumps(doc)[:-1] + ', "extra": ' + _deep_json() + "}"
+    deep.write_text(text)
+    code, _, err = run_cli(["plan", str(deep), "-f", "svg", "-o", str(target)], capsys)
+    assert "nested too deeply" in usage_error_line(code, err)
+    # the TOML configuration, read by the same kind of recursive parser
+    toml = tmp_path / "deep.toml"
+    toml.write_text("[drawing]\nsize = " + _deep_json() + "\n")
+    code, _, err = run_cli(["plan", str(curve_dir / "curve.json"), "-c", str(toml)], capsys)
+    assert "deep.toml: not valid TOML (nested too deeply)" in usage_error_line(code, err)
+    assert not target.exists()
+    # the chosen variant's curve a portrait run reads to say how to make it again
+    out = tmp_path / "run"
+    (out / "chosen").mkdir(parents=True)
+    (out / "chosen" / "curve.json").write_text(_deep_json())
+    code, _, err = run_cli(["portrait", str(tmp_path / "none.png"), "-o", str(out), "-q"], capsys)
+    assert "none.png: no such file" in usage_error_line(code, err)
+
+
+def test_a_curve_of_more_vertices_than_any_portrait_is_refused_unparsed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    many = export.MAX_CURVE_VERTICES + 1_000_000  # 3 million [x, y] pairs: an 18 MB file
+    path = tmp_path / "many.json"
+    head = '{"format": "chitrakar-curve", "version": 1, "width": 9, "height": 9, "vertices": ['
+    path.write_text(head + "[1,1]," * (many - 1) + "[1,1]]}")
+    code, _, err = run_cli(["plan", str(path), "-f", "svg", "-o", str(tmp_path / "d.svg")], capsys)
+    assert "more than 2,000,000 vertices" in usage_error_line(code, err)
+    # and the count itself, for a file just over the limit (here, of 3 vertices)
+    monkeypatch.setattr(export, "MAX_CURVE_VERTICES", 3)
+    path.write_text(head + "[1,1],[2,1],[1,2],[2,2]]}")
+    with pytest.raises(InputImageError, match="4 vertices, more than the 3 a curve file"):
+        export.read_curve(path)
+
+
+def test_atomic_write_replaces_no_device_pipe_or_link(tmp_path: Path) -> None:
+    from chitrakar.errors import OutputError
+
+    # the last line of defence, whatever a command checked before: a rename over a device (as
+    # root, /dev/null), a pipe or a link would replace it with a regular file
+    os.mkfifo(tmp_path / "fifo")
+    (tmp_path / "link").symlink_to("/dev/null")
+    (tmp_path / "folder").mkdir()
+    for name, says in (("fifo", "named pipe"), ("link", "symbolic link"), ("folder", "a folder")):
+        with pytest.raises(OutputError, match=says):
+            atomic_write(tmp_path / name, lambda f: f.write(b"x"))
+    assert (tmp_path / "fifo").is_fifo() and os.readlink(tmp_path / "link") == "/dev/null"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fifo", "folder", "link"]
+
+
+def test_read_input_takes_regular_files_within_their_size(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from chitrakar import _fileio
+
+    os.mkfifo(tmp_path / "fifo")  # opened without blocking: no writer is waited for
+    for path, says in (
+        (tmp_path / "fifo", "is a named pipe (FIFO), not a regular file"),
+        (Path("/dev/zero"), "is a device, not a regular file"),
+        (tmp_path, "is a folder, not a regular file"),
+        (tmp_path / "missing", "no such file"),
+    ):
+        with pytest.raises(InputImageError, match=re.escape(f"{path}: {says}")):
+            _fileio.read_input(path, "curve", error=InputImageError)
+    (tmp_path / "big").write_bytes(b"x" * 101)
+    monkeypatch.setitem(_fileio.READ_LIMITS, "curve", 100)
+    with pytest.raises(InputImageError, match="101 bytes, larger than the 100 bytes a curve"):
+        _fileio.read_input(tmp_path / "big", "curve", error=InputImageError)
+    assert _fileio.read_input(tmp_path / "big", "photo") == b"x" * 101
+    # a stream (standard input) is read one byte past the limit, never to its end
+    with pytest.raises(InputImageError, match="larger than the 100 bytes"):
+        _fileio.read_bounded(io.BytesIO(b"x" * 10**6), "curve", error=InputImageError, label="-")
