@@ -38,7 +38,9 @@ from pathlib import Path
 from typing import BinaryIO
 
 from ._cache import configure, dist_version, kernel_key
+from ._fileio import load_json, read_input
 from ._version import __version__
+from .errors import ChitrakarError
 
 #: Seconds of compiling per stage choice (the estimate shown before the first compile,
 #: docs/decisions.md; later estimates use the times the stamps record).
@@ -124,8 +126,8 @@ def estimate_seconds(components: tuple[str, ...]) -> float:
         recorded = []
         if directory is not None:
             for path in directory.glob(f"{component}-*.json"):
-                with contextlib.suppress(OSError, ValueError, KeyError, TypeError):
-                    doc = json.loads(path.read_text())
+                with contextlib.suppress(OSError, ValueError, KeyError, TypeError, ChitrakarError):
+                    doc = load_json(read_input(path, "state"), str(path), what="stamp")
                     recorded.append((path.stat().st_mtime, float(doc["seconds"])))
         total += max(recorded)[1] if recorded else DEFAULT_SECONDS.get(component, 5.0)
     return total

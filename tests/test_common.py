@@ -136,12 +136,23 @@ def _reader_args(case: str, bad: Path, folder: Path, scripts: dict[str, Path]) -
             str(bad),
         ],
         "portrait photo": ["portrait", str(bad), "-o", str(folder / "out")],
+        # the state beside the script, as send finds it without --state
+        "send's own state": [
+            "send",
+            str(folder / "d.script"),
+            "-c",
+            config,
+            "--host",
+            "127.0.0.1",
+            "--resume",
+        ],
     }[case]
 
 
 #: the file of the folder a case reads in it
 _IN_FOLDER = {"score curve.json": "curve.json", "score tone.png": "tone.png",
-              "pick variants.json": "variants.json"}  # fmt: skip
+              "pick variants.json": "variants.json",
+              "send's own state": "d.script.session.json"}  # fmt: skip
 
 
 @pytest.mark.subprocess
@@ -149,7 +160,8 @@ _IN_FOLDER = {"score curve.json": "curve.json", "score tone.png": "tone.png",
 @pytest.mark.parametrize(
     "case",
     ["plan curve", "plan --config", "plan --gcode-config", "check script", "score curve.json",
-     "score tone.png", "pick variants.json", "send --state", "portrait photo"],
+     "score tone.png", "pick variants.json", "send --state", "portrait photo",
+     "send's own state"],
 )  # fmt: skip
 def test_every_reader_refuses_a_pipe_or_device_at_once(
     case: str, bad: str, tmp_path: Path, scripts: dict[str, Path], curve_dir: Path
@@ -169,6 +181,8 @@ def test_every_reader_refuses_a_pipe_or_device_at_once(
     if case in _IN_FOLDER:
         if case == "score tone.png":
             shutil.copy(curve_dir / "curve.json", folder / "curve.json")
+        if case == "send's own state":
+            shutil.copy(scripts["real"], folder / "d.script")
         (folder / _IN_FOLDER[case]).symlink_to(path)
         path = folder / _IN_FOLDER[case]
 

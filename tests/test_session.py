@@ -747,6 +747,7 @@ def test_one_session_per_state_file_and_one_sender_per_robot(
     first.start()
     try:
         wait_until(fake.program_arrived.is_set, 10, "the first drawing's program")
+        wait_until(state_file.exists, 10, "its state written (once the program was taken)")
         # the same sheet's session, even to another robot, and the same robot for another
         # sheet: both refused at once, nothing sent, the running session's state untouched
         other = make_fake_ur()

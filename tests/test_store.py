@@ -147,7 +147,7 @@ def test_damaged_job_files_are_skipped_and_logged(
             assert client.get(f"/api/jobs/{good}/photo").status_code == 200
     logged = caplog.text
     assert "'created' is NoneType" in logged and "'done' is str" in logged
-    assert "not readable JSON" in logged and "is not a photo.<type> name" in logged
+    assert "not a readable job record" in logged and "is not a photo.<type> name" in logged
     assert "'seed' is missing" in logged
 
 

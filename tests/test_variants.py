@@ -256,7 +256,7 @@ def test_pick_is_refused_during_a_run_into_the_folder(
 @pytest.mark.parametrize(
     ("text", "says"),
     [
-        ("{not json", "cannot read"),
+        ("{not json", "not a readable variants.json"),
         ('{"format": "chitrakar-variants", "variants": [{"index": 1}]}', "'seed' is missing"),
         ('{"format": "chitrakar-variants", "variants": "x"}', "not a list of variants"),
         ("[]", "not a chitrakar variants file"),

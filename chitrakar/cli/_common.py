@@ -409,15 +409,6 @@ def _minutes(seconds: float) -> str:
     return f"{seconds / 60:.1f} min" if seconds >= 60 else f"{seconds:.1f} s"
 
 
-def _regular_file(path: Path) -> None:
-    """Refuse what is not a regular file (reading a FIFO would wait for a writer), never opening
-    a device (:func:`chitrakar._fileio.open_input`)."""
-    from .._fileio import open_input
-    from ..errors import InputImageError
-
-    open_input(path, "script", error=InputImageError).close()
-
-
 def _read_script(path: Path, kind: str = "script") -> str:
     """A URScript (or G-code) file's text, non-ASCII bytes as U+FFFD (for the check to report):
     a regular file of at most ``READ_LIMITS[kind]`` bytes, never waiting on a pipe

@@ -21,7 +21,6 @@ from ._common import (
     _OutputPath,
     _Path,
     _read_script,
-    _regular_file,
     _say,
     _timeout_option,
     _verbosity,
@@ -343,8 +342,8 @@ def _read_gcode(gcode: Path) -> str:
     file and only up to :data:`~chitrakar.devices.grbl.MAX_GCODE_BYTES`, binary refused
     (:func:`~chitrakar.devices.grbl.gcode_text`)."""
     import os
-    import stat
 
+    from .._fileio import open_input
     from ..devices.grbl import MAX_GCODE_BYTES, check_gcode_size, gcode_text
 
     name = str(gcode)
@@ -356,14 +355,9 @@ def _read_gcode(gcode: Path) -> str:
             else:
                 data = stdin.read(MAX_GCODE_BYTES + 1)
         else:
-            _regular_file(gcode)
-            # not blocking: a FIFO put in its place since the check is refused, not waited on
-            flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0)
-            with os.fdopen(os.open(gcode, flags), "rb") as file:
-                info = os.fstat(file.fileno())
-                if not stat.S_ISREG(info.st_mode):
-                    raise ChitrakarError(f"{gcode}: not a regular file (a folder, pipe or device)")
-                check_gcode_size(info.st_size, name)
+            # the one reader's checks: a regular file (never a pipe or a device), not blocking
+            with open_input(gcode, "script") as file:
+                check_gcode_size(os.fstat(file.fileno()).st_size, name)
                 data = file.read(MAX_GCODE_BYTES + 1)
     except OSError as exc:
         raise ChitrakarError(f"{gcode}: cannot read ({exc.strerror or exc})") from None

@@ -47,6 +47,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -55,6 +56,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._fileio import load_json, read_input
 from ..errors import EXIT_DEVICE, ChitrakarError, DrawingInterrupted, OutputError, RobotError
 from ..machine.config import DrawingConfig
 from ..machine.urscript import Move, Program, Span, lift_program, resume_program
@@ -133,12 +135,14 @@ def load_state(path: Path, script_text: str) -> SessionState:
     SessionError
         No state file, not one of ours, or made for another script.
     """
+    # a regular file of bounded size only (a pipe there would hang, a device flood memory)
+    data = read_input(
+        path, "state", error=SessionError, missing="no session to resume (send the script first)"
+    )
+    doc = load_json(data, str(path), error=SessionError, what="session state")
     try:
-        doc = json.loads(path.read_text())
         state = SessionState(**doc)
-    except FileNotFoundError:
-        raise SessionError(f"{path}: no session to resume (send the script first)") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, TypeError) as exc:
+    except TypeError as exc:
         raise SessionError(f"{path}: not a readable session state ({exc})") from None
     if state.format != STATE_FORMAT:
         raise SessionError(f"{path}: not a chitrakar session state")
@@ -188,12 +192,15 @@ def check_new_drawing(state_file: Path, script_text: str) -> None:
         while running), or cannot be read: its sheet may be partly drawn. The message says
         where it stopped.
     """
-    try:
-        previous = SessionState(**json.loads(state_file.read_text()))
-        _check_fields(state_file, previous)
-    except FileNotFoundError:
+    if not os.path.lexists(state_file):
         return
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, TypeError, SessionError):
+    try:
+        data = read_input(state_file, "state", error=SessionError)
+        previous = SessionState(
+            **load_json(data, str(state_file), error=SessionError, what="session state")
+        )
+        _check_fields(state_file, previous)
+    except (TypeError, SessionError):
         raise UnfinishedSession(
             f"{state_file}: an earlier session's state, damaged or not one of ours: that "
             "drawing may be unfinished",

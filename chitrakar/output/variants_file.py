@@ -13,15 +13,16 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import re
 import shutil
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .._fileio import atomic_write
+from .._fileio import atomic_write, load_json, read_input
 from .._version import __version__
-from ..errors import ParameterError
+from ..errors import ChitrakarError, ParameterError
 
 if TYPE_CHECKING:
     from ..params import PortraitParams
@@ -86,14 +87,13 @@ def write_variants_json(outdir: Path, doc: dict[str, Any]) -> None:
 def read_variants(outdir: Path) -> dict[str, Any]:
     """Load and check ``OUTDIR/variants.json`` (:func:`check_variants`)."""
     path = Path(outdir) / "variants.json"
-    try:
-        doc = json.loads(path.read_text())
-    except FileNotFoundError:
+    if not os.path.lexists(path):
         raise ParameterError(
             f"{path}: no such file", param="variants", advice="make variants with {variants} K"
-        ) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ParameterError(f"{path}: cannot read ({exc})") from None
+        )
+    # a regular file of bounded size only: a pipe planted there must not hang pick
+    data = read_input(path, "state", error=ParameterError)
+    doc = load_json(data, str(path), error=ParameterError, what="variants.json")
     check_variants(doc, str(path))
     return dict(doc)
 
@@ -282,13 +282,13 @@ def _choice_kept(outdir: Path, doc: dict[str, Any]) -> bool:
     for rel in variant["files"]:
         src, copy = outdir / rel, folder / Path(rel).name
         try:
-            if copy.is_symlink() or copy.read_bytes() != src.read_bytes():
+            if copy.is_symlink() or read_input(copy, "curve") != read_input(src, "curve"):
                 return False
-        except OSError:
+        except (OSError, ChitrakarError):
             return False
     return True
 
 
 def _copier(src: Path) -> Callable[[Any], object]:
-    data = src.read_bytes()
+    data = read_input(src, "curve")  # a variant's file, never a pipe or a device planted there
     return lambda handle: handle.write(data)

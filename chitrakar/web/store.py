@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .._fileio import atomic_write, check_writable_dir
+from .._fileio import atomic_write, check_writable_dir, load_json, read_input
 from ..errors import ChitrakarError, InputImageError, OutputError, ParameterError
 from ..output.score import likeness_meaning
 from ..output.variants_file import (
@@ -162,10 +162,10 @@ class JobStore:
                 log.warning("skipping job %s: %s is %s", folder.name, path, what)
                 continue
             try:
-                doc = json.loads(path.read_text())
-            except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+                doc = load_json(read_input(path, "state"), str(path), what="job record")
+            except ChitrakarError as exc:
                 # damaged by hand or by a disk: leave it alone, do not list it, say so
-                log.warning("skipping job %s: %s is not readable JSON (%s)", folder.name, path, exc)
+                log.warning("skipping job %s: %s", folder.name, exc)
                 continue
             problem = job_problem(doc, folder.name)
             if problem is not None:
