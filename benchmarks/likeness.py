@@ -43,6 +43,7 @@ import numpy as np
 from chitrakar import pipeline
 from chitrakar.output.render import render_drawing
 from chitrakar.output.score import FACE_SIDE, FaceLikeness, face_likeness
+from chitrakar.output.skin import skin_measures
 from chitrakar.params import DEFAULT_PEN_MM, DEFAULT_SIZE_MM
 from chitrakar.person import framing as frames
 
@@ -282,10 +283,11 @@ def main() -> None:
         return
     header = (
         "| config | points | identity distance (mean) | ranked first | HOG finds | Haar finds "
-        "| landmark error | seconds |"
+        "| landmark error | skin gap p99 (face widths, mean) | longest straight (face widths, "
+        "mean) | seconds |"
     )
     print(header)
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     if args.variants:
         for n in args.points:
             for name in args.configs:
@@ -308,7 +310,7 @@ def main() -> None:
                         portrait = pipeline.finish_portrait(prepared, params, score=False)
                     except Exception as error:  # counted as a drawing not recognised
                         print(f"# {photo} failed: {error}", file=sys.stderr)
-                        rows.append((np.nan, 0.0, False, False, np.nan, np.nan))
+                        rows.append((np.nan, 0.0, False, False, np.nan, np.nan, np.nan, np.nan))
                         continue
                     seconds = prep_s + time.perf_counter() - t1
                     rows.append((*judge(judges, portrait, prepared, person, gallery), seconds))
@@ -325,11 +327,12 @@ def table_row(label: str, n: int, rows: list[tuple[float, ...]]) -> str:
     """One row of the table: ``rows`` are :func:`judge`'s tuples, a time in seconds after
     them when they were timed."""
     a = np.array(rows, float)
-    seconds = f"{np.nanmean(a[:, 5]):.1f}" if a.shape[1] > 5 else "-"
+    seconds = f"{np.nanmean(a[:, 7]):.1f}" if a.shape[1] > 7 else "-"
     return (
         f"| {label} | {n:,} | {np.nanmean(a[:, 0]):.3f} | {int(np.nansum(a[:, 1]))}/{len(a)} "
         f"| {int(a[:, 2].sum())}/{len(a)} | {int(a[:, 3].sum())}/{len(a)} "
-        f"| {np.nanmedian(a[:, 4]):.3f} | {seconds} |"
+        f"| {np.nanmedian(a[:, 4]):.3f} | {np.nanmean(a[:, 5]):.3f} | {np.nanmean(a[:, 6]):.3f} "
+        f"| {seconds} |"
     )
 
 
@@ -390,15 +393,16 @@ def judge(
     gallery: list[tuple[str, np.ndarray]],
     *,
     face: FaceLikeness | None = None,
-) -> tuple[float, float, bool, bool, float]:
-    """(distance, ranked first, HOG finds, Haar finds, landmark error); the landmark error
-    from ``face`` when the caller has scored the drawing already (FaceMesh runs once)."""
+) -> tuple[float, float, bool, bool, float, float, float]:
+    """(distance, ranked first, HOG finds, Haar finds, landmark error, skin gap p99, longest
+    straight piece), the last two in face widths (:mod:`chitrakar.output.skin`); the landmark
+    error from ``face`` when the caller has scored the drawing already (FaceMesh runs once)."""
     photo = portrait.photo.rgb
     h, w = photo.shape[:2]
     pen = portrait.params.pen_px(w, h)
     view = face_view(judges, photo)
     if view is None:
-        return (np.nan, np.nan, False, False, np.nan)
+        return (np.nan, np.nan, False, False, np.nan, np.nan, np.nan)
     k, big_photo, big_shape = view
     drawing = _as_rgb(render_drawing(portrait.curve.vertices, w, h, pen_px=pen, scale=k))
     mine = judges.descriptor(drawing, big_shape)
@@ -415,7 +419,11 @@ def judge(
             portrait.curve.vertices, photo, prepared.landmarks, pen_px=pen, identity=False
         )
         error = ours.landmark_error
-    return (float(own), float(first), hog, haar, error)
+    gap = straight = np.nan
+    if prepared.landmarks is not None:
+        skin = skin_measures(np.asarray(portrait.curve.vertices), prepared.landmarks, photo.shape)
+        gap, straight = skin.gap_p99, skin.straight_max
+    return (float(own), float(first), hog, haar, error, gap, straight)
 
 
 if __name__ == "__main__":

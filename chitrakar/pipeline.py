@@ -186,6 +186,7 @@ def score_portrait(
     ``--variants`` asks for it, a single portrait does not.
     """
     from .output.score import face_likeness, tone_ssim
+    from .output.skin import skin_measures
 
     timings = dict(portrait.timings_s)
     tone_image, alpha = portrait.tone.tone, portrait.segmentation.alpha
@@ -196,8 +197,11 @@ def score_portrait(
             if portrait.face_box is None
             else tone_ssim(portrait.curve.vertices, tone_image, alpha, box=portrait.face_box)
         )
-        drawn = None
+        drawn = skin = None
         if portrait.landmarks is not None:
+            skin = skin_measures(
+                np.asarray(portrait.curve.vertices), portrait.landmarks, portrait.photo.rgb.shape
+            )
             w, h = portrait.photo.width, portrait.photo.height
             drawn = face_likeness(
                 portrait.curve.vertices,
@@ -207,7 +211,12 @@ def score_portrait(
                 identity=identity,
             )
     return dataclasses.replace(
-        portrait, tone_ssim=whole, face_ssim=face, face_likeness=drawn, timings_s=timings
+        portrait,
+        tone_ssim=whole,
+        face_ssim=face,
+        face_likeness=drawn,
+        skin=skin,
+        timings_s=timings,
     )
 
 

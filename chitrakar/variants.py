@@ -54,6 +54,7 @@ def _run_variant(
         "seed": portrait.seed,
         "score": None if portrait.tone_ssim is None else portrait.tone_ssim.as_dict(),
         "likeness": None if portrait.face_likeness is None else portrait.face_likeness.as_dict(),
+        "skin": None if portrait.skin is None else portrait.skin.as_dict(),
         "length_px": portrait.curve.length_px,
         "scratch": None if portrait.curve.scratch is None else portrait.curve.scratch.as_dict(),
         "points": len(portrait.curve.vertices),

@@ -45,6 +45,11 @@ def test_portrait_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert code == 0, err
     assert "1,500 vertices" in out and "simple: yes" in out and "seed 9" in out
     doc = json.loads((out_dir / "curve.json").read_text())
+    skin = doc["skin"]
+    assert (
+        f"skin: 99 % within {skin['gap_p99']:.3f}, longest straight "
+        f"{skin['straight_max']:.3f} face widths" in out
+    )
     # the summary line reports the longest edge and its longest run over the background
     scratch = doc["scratch"]
     assert f"longest edge {scratch['longest_edge_px']:.0f} px" in out

@@ -56,6 +56,10 @@ def test_curve_json_contract(written: tuple[Path, list[Path]]) -> None:
     assert doc["drawing"]["pen_px"] == pytest.approx(0.5 / 150 * 300)
     assert 0 < doc["drawing"]["ink"] < 10
     assert 0 < doc["likeness"]["value"] <= 1 and doc["likeness"]["landmark_error"] < 0.3
+    # the skin measures, in face widths (a 1,500-point line leaves gaps, and straight runs)
+    skin = doc["skin"]
+    assert 0 < skin["gap_p99"] < 0.5 and 0 < skin["straight_max"] < 1.0
+    assert 50 < skin["face_width_px"] < 240
     assert doc["seed"] == 5 and doc["params"]["seed"] == 5 and doc["params"]["points"] == 1500
     assert set(doc["timings_s"]) >= {"load", "segment", "tone", "stipple", "tour", "uncross"}
     assert doc["length_px"] == pytest.approx(geometry.tour_length(v))

@@ -415,7 +415,13 @@ def _likeness_text(result: Portrait) -> str:
     text = f"face likeness {face.value:.3f} (landmarks {face.landmark_error:.3f} eye distances"
     if face.identity is not None:
         text += f", identity distance {face.identity:.3f}"
-    return text + f", {result.params.pen_mm:g} mm pen)"
+    text += f", {result.params.pen_mm:g} mm pen)"
+    if result.skin is not None:
+        text += (
+            f", skin: 99 % within {result.skin.gap_p99:.3f}, longest straight "
+            f"{result.skin.straight_max:.3f} face widths"
+        )
+    return text
 
 
 def _portrait_variants(

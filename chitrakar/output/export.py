@@ -81,6 +81,7 @@ def curve_document(portrait: Portrait, command: list[str] | None = None) -> dict
         "face_box": None if portrait.face_box is None else list(portrait.face_box),
         "framing": None if portrait.framing is None else portrait.framing.as_dict(),
         "likeness": None if portrait.face_likeness is None else portrait.face_likeness.as_dict(),
+        "skin": None if portrait.skin is None else portrait.skin.as_dict(),
         "drawing": {
             "size_mm": portrait.params.size_mm,
             "pen_mm": portrait.params.pen_mm,

@@ -13,6 +13,7 @@ from ..person import segment
 from ..person.framing import Framing
 from ..photo import capture
 from .score import FaceLikeness, ToneSSIM
+from .skin import SkinMeasures
 
 
 @dataclass
@@ -39,6 +40,8 @@ class Portrait:
     #: The face as drawn (:func:`chitrakar.output.score.face_likeness`): what "most alike"
     #: ranks by.
     face_likeness: FaceLikeness | None = None
+    #: How the line covers the face's skin (:func:`chitrakar.output.skin.skin_measures`).
+    skin: SkinMeasures | None = None
     #: Drawn coverage per unit of target darkness
     #: (see :func:`chitrakar.curve.stipple.line_density`).
     ink: float | None = None

@@ -310,7 +310,13 @@ class JobStore:
                 gone = job_id in self._deleted or job_id not in self._jobs
             if gone:
                 raise NotFound("this job was deleted")
-            atomic_write(self.root / job_id / name, lambda f: f.write(data))
+            target = self.root / job_id / name
+            if target.is_symlink():
+                # a link planted in the job's own folder (the server makes none): the link goes,
+                # never what it points to; atomic_write refuses to replace one
+                log.warning("replacing the link %s in job %s with the file itself", name, job_id)
+                target.unlink()
+            atomic_write(target, lambda f: f.write(data))
 
     def _finished(self, job_id: str) -> dict[str, Any]:
         with self._lock:
