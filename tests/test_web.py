@@ -432,7 +432,7 @@ def test_token_required_for_a_non_local_app(tmp_path: Path) -> None:
             assert response.status_code == 401 and "token" in response.json()["detail"]
         assert client.get("/api/jobs?token=nope").status_code == 401
         good = {"Authorization": "Bearer s3cret-token"}
-        assert client.get("/api/jobs", headers=good).json() == {"jobs": []}
+        assert client.get("/api/jobs", headers=good).json()["jobs"] == []
         assert client.get("/api/jobs?token=s3cret-token").status_code == 200
         assert client.get("/api/robot").status_code == 401
     assert access_token("0.0.0.0", None) and access_token("192.168.1.20", None)

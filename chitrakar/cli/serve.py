@@ -53,12 +53,39 @@ from ._common import _config_option, _not_empty, _Path, _verbosity, _warm_kernel
     default=None,
     help="Portraits made at once [default: one per core].",
 )
+@click.option(
+    "--keep-days",
+    type=click.IntRange(min=1),
+    default=None,
+    metavar="D",
+    help=(
+        "Delete jobs (photo and curves) older than D days, at start and hourly; never one "
+        "being drawn or waiting for the robot [default: keep every job]."
+    ),
+)
+@click.option(
+    "--ssl-certfile",
+    type=_Path(dir_okay=False, path_type=Path),
+    default=None,
+    metavar="CERT",
+    help="Serve https with this certificate (PEM); needs --ssl-keyfile. A tablet's browser "
+    "lets the page use its camera only over https.",
+)
+@click.option(
+    "--ssl-keyfile",
+    type=_Path(dir_okay=False, path_type=Path),
+    default=None,
+    metavar="KEY",
+    help="The certificate's private key (PEM, no passphrase); needs --ssl-certfile.",
+)
 @_verbosity
 def serve(**options: Any) -> None:
     """Run Chitrakar Studio, the web app: photo in, choose a curve, preview, download or draw.
 
     Prints the address to open (with the access token in it for a non-local --host) and
-    serves until Ctrl-C, which also stops any drawing under way.
+    serves until Ctrl-C, which also stops any drawing under way. What the options need is
+    checked first: the certificate and key load, and OpenCV is installed for a --camera that
+    is a device index or RTSP (exit 2 otherwise).
     """
     from ..web import StudioOptions
     from ..web import serve as serve_studio

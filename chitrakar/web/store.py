@@ -3,7 +3,9 @@
 Layout of ``DATA/jobs/<id>/`` (``id`` is a server-made uuid4 hex, never a user's name)::
 
     photo.<ext>     the uploaded photo as it came (its type checked by content, not by name)
-    job.json        parameters, state, progress, times and error (format "chitrakar-job")
+    job.json        parameters, state, progress, times and error (format "chitrakar-job"),
+                    and the sitter's name or ticket (``name``, optional, changed with
+                    :meth:`JobStore.rename`)
     variant-NN/     what :func:`chitrakar.variants.make_variants` writes, with variants.json
     contact-sheet.png
     chosen/         the chosen variant's files; variants.json "chosen" records the choice
@@ -18,6 +20,11 @@ core); the others wait in state ``queued`` ("Busy, queued"). Upload checks decod
 back; a job that was still queued or running when the server stopped is marked as an error
 ("interrupted"), unless its variants had all been written. One server per data directory: a
 second one would take the first one's running jobs for interrupted.
+
+Jobs are listed a page at a time (:meth:`JobStore.page`), and those of a day or older than some
+days are found for deleting (:meth:`JobStore.created_on`, :meth:`JobStore.created_before`;
+:mod:`chitrakar.web.retention` deletes them). Every delete first asks :attr:`JobStore.held`
+whether the job must be kept now.
 """
 
 from __future__ import annotations
@@ -31,9 +38,12 @@ import re
 import shutil
 import stat
 import threading
+import unicodedata
 import uuid
 import weakref
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from datetime import date, datetime
 from pathlib import Path
 from typing import Any
 
@@ -73,6 +83,16 @@ PHOTO_NAME = re.compile(r"photo\.(" + "|".join(MEDIA_TYPES) + ")")
 STATES = frozenset({"queued", "running", "done", "error"})
 #: How long a cancel waits for the job's runner to record how it ended (s).
 CANCEL_WAIT_S = 30.0
+#: The longest name or ticket a job may be given (characters).
+NAME_MAX = 60
+#: A photo the page took with a camera (the Studio's, or the browser's), named by when:
+#: camera-2026-12-24-140509.jpg. Its job is named by that time unless given a name.
+CAMERA_PHOTO = re.compile(
+    r"camera-(\d{4}-\d\d-\d\d)-(\d\d)(\d\d)(\d\d)\.(?:" + "|".join(MEDIA_TYPES) + ")"
+)
+#: Why a job must be kept now (a reason in the Studio's words), or None when it may be
+#: deleted: :attr:`JobStore.held`.
+JobHold = Callable[[str], str | None]
 log = logging.getLogger("chitrakar.web")
 
 
@@ -101,6 +121,14 @@ class JobStore:
     size_mm : float, optional
         The size the server's drawings are planned at (its ``[drawing] size``): each job's
         pictures and likeness draw the pen to that scale (default: the portrait's own).
+
+    Attributes
+    ----------
+    held : JobHold
+        Asked before any job is deleted (a person's delete, "Delete this day's photos", the
+        retention of ``serve --keep-days``): the reason a job must be kept now, e.g. that it
+        waits in the robot's queue, or None. The robot's side sets it; by default no job is
+        held (:meth:`chitrakar.web.studio.Studio.delete` refuses a job being drawn besides).
     """
 
     def __init__(
@@ -138,6 +166,7 @@ class JobStore:
             raise ParameterError(f"max_jobs must be at least 1, got {max_jobs}")
         self.max_jobs = max_jobs or default_max_jobs()
         self.max_queued = MAX_QUEUED
+        self.held: JobHold = _never_held
         self.runner = JobRunner(self.root, self.max_jobs, self, self._lock)
         self._load()
 
@@ -228,11 +257,48 @@ class JobStore:
             record = self._record(job_id)
             return _public(record), record.version
 
+    def page(self, offset: int = 0, limit: int | None = None) -> dict[str, Any]:
+        """The jobs from ``offset`` on, newest first, at most ``limit`` of them (None: all),
+        with ``total``, the number of jobs there are."""
+        with self._lock:
+            newest = sorted(
+                self._jobs.items(), key=lambda item: (item[1].doc["created"], item[0]), reverse=True
+            )
+            end = None if limit is None else offset + limit
+            jobs = [_public(record) for _, record in newest[offset:end]]
+        return {"jobs": jobs, "total": len(newest), "offset": offset, "limit": limit}
+
+    def created_before(self, cutoff: datetime) -> list[str]:
+        """The jobs made before ``cutoff`` (an aware time), oldest first."""
+        return [job_id for job_id, made in self._created() if made < cutoff]
+
+    def created_on(self, day: date) -> list[str]:
+        """The jobs made on ``day`` by this machine's clock (its local time), oldest first."""
+        return [job_id for job_id, made in self._created() if made.astimezone().date() == day]
+
+    def _created(self) -> list[tuple[str, datetime]]:
+        with self._lock:
+            made = [(job_id, r.doc["created"]) for job_id, r in self._jobs.items()]
+        times = []
+        for job_id, text in made:
+            try:
+                when = datetime.fromisoformat(text)
+            except ValueError:
+                log.warning("job %s: its creation time %r is not a time", job_id, text[:40])
+                continue
+            times.append((job_id, when if when.tzinfo else when.astimezone()))
+        return sorted(times, key=lambda item: item[1])
+
+    def summary(self, job_id: str) -> dict[str, Any]:
+        """What a report of deleted jobs names of one: its id, name, photo and when it was made."""
+        with self._lock:
+            doc = self._record(job_id).doc
+            return {key: doc.get(key) for key in ("id", "name", "photo_name", "created")}
+
+    # after the methods whose annotations say list (here the name is this method)
     def list(self) -> list[dict[str, Any]]:
         """Every job, newest first."""
-        with self._lock:
-            jobs = [_public(r) for r in self._jobs.values()]
-        return sorted(jobs, key=lambda j: (j["created"], j["id"]), reverse=True)
+        return self.page(0, None)["jobs"]
 
     def photo(self, job_id: str) -> tuple[Path, str]:
         """The stored photo and its media type."""
@@ -347,10 +413,20 @@ class JobStore:
     # -- changing -------------------------------------------------------------------------------
 
     def create(
-        self, photo: bytes, suffix: str, name: str, size: tuple[int, int], params: JobParams
+        self,
+        photo: bytes,
+        suffix: str,
+        name: str,
+        size: tuple[int, int],
+        params: JobParams,
+        *,
+        sitter: str | None = None,
     ) -> dict[str, Any]:
-        """Store a checked photo as a new job and queue it; returns the job."""
+        """Store a checked photo (its file's name ``name``) as a new job and queue it; returns
+        the job. ``sitter`` is the sitter's name or ticket (:func:`clean_name`); without one,
+        a camera's photo (:data:`CAMERA_PHOTO`) names its job by when it was taken."""
         params.validate()
+        sitter = clean_name(sitter) or camera_name(name)
         if suffix not in MEDIA_TYPES:
             raise InputImageError(f"{name}: unsupported photo type {suffix!r}")
         with self._lock:  # checked before anything is written (so, give or take a race, bound)
@@ -366,6 +442,7 @@ class JobStore:
             "created": now(),
             "photo": photo_file,
             "photo_name": name,
+            "name": sitter,
             "photo_size": list(size),
             "params": params.as_dict(),
             "state": "queued",
@@ -415,8 +492,13 @@ class JobStore:
         NotFound
             No such job.
         Conflict
-            It is still queued or running (cancel it first).
+            It is still queued or running (cancel it first), or :attr:`held`.
         """
+        with self._lock:
+            self._record(job_id)
+        reason = self.held(job_id)  # outside the lock: it may ask the robot's side
+        if reason is not None:
+            raise Conflict(reason)
         with self._lock:
             record = self._record(job_id)
             if record.doc["state"] not in FINAL_STATES:
@@ -487,6 +569,23 @@ class JobStore:
                 record = self._record(job_id)
                 record.variants = variants
                 record.version += 1
+        return self.get(job_id)
+
+    def rename(self, job_id: str, name: str | None) -> dict[str, Any]:
+        """Give the job a name or ticket (:func:`clean_name`; None or blank: none); returns the
+        job. Any job may be renamed, running or not.
+
+        Raises
+        ------
+        NotFound
+            No such job.
+        ParameterError
+            The name is longer than :data:`NAME_MAX`.
+        """
+        cleaned = clean_name(name)
+        with self._lock:
+            self._record(job_id)
+        self.update(job_id, name=cleaned)
         return self.get(job_id)
 
     # -- what the runner tells (the JobBook) ---------------------------------------------------
@@ -573,6 +672,68 @@ class JobStore:
         self._unlock()  # another server may use the data folder now
 
 
+def _never_held(job_id: str) -> str | None:
+    return None
+
+
+def clean_name(name: str | None) -> str | None:
+    """A sitter's name or ticket as a job keeps it: NFC, controls and other invisible
+    characters as spaces, runs of spaces as one, trimmed; None when nothing is left.
+
+    Raises
+    ------
+    ParameterError
+        Longer than :data:`NAME_MAX` characters.
+
+    Examples
+    --------
+    >>> clean_name("  Ana\tMaría  ")
+    'Ana María'
+    >>> clean_name("   ") is None
+    True
+    """
+    if name is None:
+        return None
+    text = unicodedata.normalize("NFC", name)
+    text = "".join(" " if unicodedata.category(c)[0] in "CZ" else c for c in text)
+    text = " ".join(text.split())
+    if len(text) > NAME_MAX:
+        raise ParameterError(
+            f"a name or ticket is at most {NAME_MAX} characters, got {len(text)}", param="name"
+        )
+    return text or None
+
+
+def camera_photo_name(suffix: str, when: datetime | None = None) -> str:
+    """The file name of a photo a camera took at ``when`` (default: now, this machine's local
+    time), as :data:`CAMERA_PHOTO` reads it back.
+
+    Examples
+    --------
+    >>> camera_photo_name("jpg", datetime(2026, 12, 24, 14, 5, 9))
+    'camera-2026-12-24-140509.jpg'
+    """
+    return f"camera-{(when or datetime.now()):%Y-%m-%d-%H%M%S}.{suffix}"
+
+
+def camera_name(photo_name: str) -> str | None:
+    """The name a camera's photo gives its job: when it was taken (``camera 2026-12-24
+    14:05:09``), or None for another photo.
+
+    Examples
+    --------
+    >>> camera_name("camera-2026-12-24-140509.jpg")
+    'camera 2026-12-24 14:05:09'
+    >>> camera_name("me.png") is None
+    True
+    """
+    match = CAMERA_PHOTO.fullmatch(photo_name)
+    if match is None:
+        return None
+    day, hours, minutes, seconds = match.groups()
+    return f"camera {day} {hours}:{minutes}:{seconds}"
+
+
 def job_problem(doc: Any, job_id: str) -> str | None:
     """What is wrong with a ``job.json`` document read back from disk, or None.
 
@@ -591,6 +752,7 @@ def job_problem(doc: Any, job_id: str) -> str | None:
     kinds: dict[str, tuple[type, ...]] = {
         "created": (str,),
         "photo_name": (str,),
+        "name": (str, type(None)),  # none in a job.json older than names
         "params": (dict,),
         "total": (int,),
         "done": (int,),
@@ -633,6 +795,7 @@ def _public(record: _Record) -> dict[str, Any]:
             "error_type",
             "params",
             "photo_name",
+            "name",
             "photo_size",
             "started",
             "finished",

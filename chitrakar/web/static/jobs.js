@@ -1,11 +1,11 @@
 // Jobs: one made from the photo and the settings, followed live, cancelled, deleted, opened
-// again.
+// again, named; the page cleared for the next sitter.
 
 import { $, state } from "./state.js";
 import { api, apiJson, apiUrl, postJson } from "./api.js";
 import { clearError, showError } from "./words.js";
 import { fillForm } from "./form.js";
-import { clearPhoto, setPhoto } from "./photo.js";
+import { clearPhoto, setPhoto, stopWebcam } from "./photo.js";
 import { renderGallery, select } from "./gallery.js";
 import { stopAnimation } from "./preview.js";
 import { loadJobs, markCurrentJob } from "./history.js";
@@ -22,6 +22,7 @@ export async function generate() {
   form.append("segmenter", $("no-segmenter").checked ? "none" : "mediapipe");
   form.append("frame", $("frame").value);
   if ($("person").value) form.append("person", $("person").value);
+  if ($("sitter-name").value.trim()) form.append("name", $("sitter-name").value.trim());
   $("generate").disabled = true;
   showProgress({ state: "queued", message: "Uploading and checking the photo (queued while the server is busy)", done: 0, total: 1 });
   try {
@@ -62,6 +63,14 @@ export async function deleteJob() {
     showError(err.message);
     return;
   }
+  // its photo is gone from the server: not kept in the page to upload again
+  clearJob({ photo: true });
+  loadJobs();
+}
+
+// The job off the page (it stays on the server): its gallery, preview and progress, the
+// error, ?job= in the address; with photo, the photo too.
+export function clearJob({ photo = false } = {}) {
   if (state.events) {
     state.events.close();
     state.events = null;
@@ -70,14 +79,60 @@ export async function deleteJob() {
   state.job = null;
   state.selected = null;
   state.plan = null;
-  for (const id of ["gallery-card", "viewer", "progress", "delete-job"]) $(id).hidden = true;
+  state.confirming = null;
+  for (const id of ["gallery-card", "viewer", "progress", "delete-job", "save-name"]) $(id).hidden = true;
   clearError();
-  clearPhoto(); // its photo is gone from the server: not kept in the page to upload again
+  if (photo) clearPhoto();
   const query = new URLSearchParams(window.location.search);
   query.delete("job");
   const search = query.toString();
   history.replaceState(null, "", window.location.pathname + (search ? `?${search}` : ""));
-  loadJobs();
+  markCurrentJob();
+}
+
+// The next visitor finds the page as the first one did: no photo, gallery, name or address of
+// the last sitter's job (nothing is deleted: the job stays in the list and on the server).
+export function nextSitter() {
+  stopWebcam();
+  clearJob({ photo: true });
+  $("sitter-name").value = "";
+  $("day-report").hidden = true;
+  loadJobs(0);
+  window.scrollTo({ top: 0 });
+}
+
+// The buttons of the sitter's job: "Next sitter", and the name saved for the open job.
+export function setupJobs() {
+  $("next-sitter").addEventListener("click", nextSitter);
+  $("sitter-name").addEventListener("input", showJobName);
+  $("sitter-name").addEventListener("keydown", (event) => {
+    if (event.key === "Enter" && !$("save-name").hidden) renameJob();
+  });
+  $("save-name").addEventListener("click", renameJob);
+}
+
+// The open job's name or ticket, given or changed afterwards (the field shows the open job's).
+export function showJobName() {
+  const job = state.job;
+  $("save-name").hidden = !job || ($("sitter-name").value.trim() || null) === (job.name || null);
+}
+
+export async function renameJob() {
+  const job = state.job;
+  if (!job) return;
+  try {
+    const renamed = await apiJson(`/api/jobs/${job.id}`, {
+      method: "PATCH",
+      headers: { "Content-Type": "application/json" },
+      body: JSON.stringify({ name: $("sitter-name").value.trim() || null }),
+    });
+    if (state.job && state.job.id === renamed.id) state.job.name = renamed.name;
+    $("sitter-name").value = renamed.name || "";
+    showJobName();
+    loadJobs();
+  } catch (err) {
+    showError(err.message);
+  }
 }
 
 export async function cancelJob() {
@@ -109,6 +164,8 @@ export function openJob(job) {
   query.set("job", job.id);
   history.replaceState(null, "", `${window.location.pathname}?${query}`);
   fillForm(job.params);
+  $("sitter-name").value = job.name || "";
+  showJobName();
   if (state.photoJob !== job.id) restorePhoto(job);
   markCurrentJob();
   renderJob();

@@ -7,12 +7,12 @@ import { apiJson, readToken } from "./api.js";
 import { fillSelect, showError } from "./words.js";
 import { offers, setupForm } from "./form.js";
 import { setupPhoto } from "./photo.js";
-import { cancelJob, deleteJob, generate, openJob } from "./jobs.js";
+import { cancelJob, deleteJob, generate, openJob, setupJobs } from "./jobs.js";
 import { choose, renderChoice, renderGallery } from "./gallery.js";
 import { download, DRAWING_FORMATS, updateDownloads } from "./drawing.js";
 import { playPause, restart } from "./preview.js";
 import { askSend, pauseRobot, pollRobot, resumeRobot, send, stopRobot } from "./robot.js";
-import { loadJobs } from "./history.js";
+import { loadJobs, setupHistory } from "./history.js";
 
 async function start() {
   state.token = readToken();
@@ -59,6 +59,9 @@ async function start() {
   $("generate").addEventListener("click", generate);
   $("cancel-job").addEventListener("click", cancelJob);
   $("delete-job").addEventListener("click", deleteJob);
+  // the next sitter, the job's name, the list (paged; hidden in sitter view)
+  setupJobs();
+  setupHistory();
   $("choose").addEventListener("click", choose);
   $("preview-play").addEventListener("click", playPause);
   $("preview-restart").addEventListener("click", restart);

@@ -32,6 +32,7 @@ export function clearPhoto() {
   $("photo-preview").hidden = true;
   $("drop-text").hidden = false;
   $("photo-name").textContent = "";
+  $("photo-input").value = ""; // the next sitter's file is taken even if its name is the same
   $("change-photo").hidden = true;
   $("generate").disabled = true;
 }
@@ -62,10 +63,14 @@ export function setupPhoto() {
   $("change-photo").addEventListener("click", () => input.click());
   $("take-photo").addEventListener("click", takePhoto);
   // the browser's own camera (a webcam, a tablet's front camera): where the page may use one
-  $("webcam-start").hidden = !(navigator.mediaDevices && navigator.mediaDevices.getUserMedia);
+  $("webcam-start").hidden = !webcamOffered();
   $("webcam-start").addEventListener("click", startWebcam);
   $("webcam-shoot").addEventListener("click", shootWebcam);
   $("webcam-cancel").addEventListener("click", stopWebcam);
+}
+
+function webcamOffered() {
+  return Boolean(navigator.mediaDevices && navigator.mediaDevices.getUserMedia);
 }
 
 // Seconds counted down before the browser's camera takes the photo (time to sit still).
@@ -104,7 +109,7 @@ export function stopWebcam() {
   $("viewfinder").hidden = true;
   $("countdown").hidden = true;
   $("drop").hidden = false;
-  $("webcam-start").hidden = false;
+  $("webcam-start").hidden = !webcamOffered();
   $("webcam-shoot").disabled = false;
 }
 
@@ -119,7 +124,8 @@ async function shootWebcam() {
   $("countdown").hidden = false;
   for (let k = COUNTDOWN_S; k > 0; k--) await tick(String(k));
   $("countdown").hidden = true;
-  if (!webcamStream || !video.videoWidth) {
+  if (!webcamStream) return; // cancelled meanwhile (Cancel, or Next sitter)
+  if (!video.videoWidth) {
     $("webcam-shoot").disabled = false;
     showError("The camera gave no picture.", "Try again, or choose a file.");
     return;
@@ -150,7 +156,9 @@ async function takePhoto() {
   try {
     const response = await api("/api/camera/capture", { method: "POST" });
     const blob = await response.blob();
-    setPhoto(blob, `camera-${datedName()}.${blob.type === "image/png" ? "png" : "jpg"}`);
+    // named by the server's clock (the booth's), which names the job by it too
+    const given = /filename="([^"]+)"/.exec(response.headers.get("Content-Disposition") || "");
+    setPhoto(blob, given ? given[1] : `camera-${datedName()}.${blob.type === "image/png" ? "png" : "jpg"}`);
   } catch (err) {
     showError(err.message, "Check that the camera is on and reachable, then try again.");
   } finally {
