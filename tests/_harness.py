@@ -336,6 +336,25 @@ def finished_job(data: Path, n: int, *, variants: int = 2, chosen: int | None = 
     return job_id
 
 
+# -- Studio jobs of another day (the next sitter: the list's pages, retention) --
+
+
+def ago(days: float) -> str:
+    """A job record's time, ``days`` before now."""
+    from datetime import UTC, datetime, timedelta
+
+    when = datetime.now(UTC) - timedelta(days=days)
+    return when.isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+def made(data: Path, n: int, created: str, name: str | None = None) -> str:
+    """A finished job (no pipeline) made at ``created``."""
+    job = finished_job(data, n)
+    path = data / "jobs" / job / "job.json"
+    path.write_text(json.dumps({**json.loads(path.read_text()), "created": created, "name": name}))
+    return job
+
+
 def fails(spec: str, **kw: Any) -> CameraError:
     with pytest.raises(CameraError) as info:
         camera.grab_frame(spec, **kw)

@@ -213,3 +213,163 @@ def test_serve_on_a_read_only_file_system_says_so(
     line = usage_error_line(code, err)  # it was "internal error: OSError", exit 1
     assert f"cannot make the Studio's data folder {parent / 'new' / 'jobs'}" in line
     assert os.strerror(errno.EROFS) in line or os.strerror(errno.EACCES) in line
+
+
+# the booth (issue 28): https for a tablet's camera, the camera's support, retention
+
+
+def self_signed(folder: Path) -> tuple[Path, Path]:
+    """A certificate for 127.0.0.1 and its key, made here: with the ``cryptography`` package if
+    installed, else ``openssl req``; skips the test when neither is there."""
+    cert, key = folder / "cert.pem", folder / "key.pem"
+    try:
+        import datetime
+        import ipaddress
+
+        from cryptography import x509
+        from cryptography.hazmat.primitives import hashes, serialization
+        from cryptography.hazmat.primitives.asymmetric import ec
+        from cryptography.x509.oid import NameOID
+    except ImportError:
+        import shutil
+
+        if shutil.which("openssl") is None:
+            pytest.skip("needs the cryptography package or openssl to make a certificate")
+        subprocess.run(
+            [
+                *("openssl", "req", "-x509", "-newkey", "ec"),
+                *("-pkeyopt", "ec_paramgen_curve:P-256"),
+                *("-nodes", "-keyout", str(key), "-out", str(cert), "-days", "1"),
+                *("-subj", "/CN=127.0.0.1", "-addext", "subjectAltName=IP:127.0.0.1"),
+            ],
+            check=True,
+            capture_output=True,
+            timeout=60,
+        )
+        return cert, key
+    private = ec.generate_private_key(ec.SECP256R1())
+    name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "127.0.0.1")])
+    now = datetime.datetime.now(datetime.UTC)
+    made = (
+        x509.CertificateBuilder()
+        .subject_name(name)
+        .issuer_name(name)
+        .public_key(private.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(now - datetime.timedelta(minutes=5))
+        .not_valid_after(now + datetime.timedelta(days=1))
+        .add_extension(
+            x509.SubjectAlternativeName([x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]),
+            critical=False,
+        )
+        .sign(private, hashes.SHA256())
+    )
+    cert.write_bytes(made.public_bytes(serialization.Encoding.PEM))
+    key.write_bytes(
+        private.private_bytes(
+            serialization.Encoding.PEM,
+            serialization.PrivateFormat.PKCS8,
+            serialization.NoEncryption(),
+        )
+    )
+    return cert, key
+
+
+@pytest.mark.slow
+def test_serve_https_with_a_certificate_and_its_key(
+    tmp_path: Path, cli: Callable[[list[str]], tuple[int, str, str]]
+) -> None:
+    import ssl
+    import urllib.request
+
+    cert, key = self_signed(tmp_path)
+    options = StudioOptions("127.0.0.1", 0, tmp_path / "data", ssl_certfile=cert, ssl_keyfile=key)
+    bound = open_server(options)
+    thread = threading.Thread(target=bound.run, daemon=True)
+    thread.start()
+    try:
+        wait_until(lambda: bound.server.started, 10, "the server")
+        assert bound.url == f"https://127.0.0.1:{bound.port}/"
+        trusted = ssl.create_default_context(cafile=str(cert))
+        with urllib.request.urlopen(f"{bound.url}api/info", context=trusted, timeout=10) as got:
+            assert got.status == 200 and b"Chitrakar Studio" in got.read()
+    finally:
+        bound.server.should_exit = True
+        thread.join(10)
+    # both or neither, and files that load, checked at start: one line, exit 2, nothing served
+    (tmp_path / "other").mkdir()
+    _, other_key = self_signed(tmp_path / "other")
+    data = ["--port", "0", "--data", str(tmp_path / "data")]
+    for args, said in (
+        (["--ssl-certfile", str(cert)], "--ssl-certfile needs --ssl-keyfile too"),
+        (["--ssl-keyfile", str(key)], "--ssl-keyfile needs --ssl-certfile too"),
+        (["--ssl-certfile", str(key), "--ssl-keyfile", str(key)], "is not a certificate"),
+        (["--ssl-certfile", str(cert), "--ssl-keyfile", str(cert)], "is not a private key"),
+        (["--ssl-certfile", str(cert), "--ssl-keyfile", str(other_key)], "not the private key"),
+        (["--ssl-certfile", str(tmp_path / "no.pem"), "--ssl-keyfile", str(key)], "no.pem: No"),
+    ):
+        code, _, err = cli(["serve", *args, *data])
+        assert said in usage_error_line(code, err), (args, err)
+
+
+@pytest.mark.subprocess
+def test_serve_says_at_start_that_a_webcam_needs_opencv(tmp_path: Path) -> None:
+    # OpenCV made missing (sys.modules: None), whether or not this machine has it
+    program = (
+        "import sys; sys.modules['cv2'] = None; from chitrakar.cli import main; main(sys.argv[1:])"
+    )
+    for camera in ("0", "rtsp://127.0.0.1:9/stream"):
+        try:  # a subprocess: a server that starts (as it did) must not hold up the tests
+            done = subprocess.run(
+                [sys.executable, "-c", program, "serve", "--port", "0", "--camera", camera],
+                capture_output=True,
+                timeout=30,
+                env={**os.environ, "XDG_DATA_HOME": str(tmp_path)},
+            )
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"serve --camera {camera} started without OpenCV")
+        line = usage_error_line(done.returncode, done.stderr.decode())
+        assert "needs OpenCV" in line and "chitrakar[camera]" in line, line
+    assert not (tmp_path / "chitrakar").exists()  # refused before the data folder was made
+    # a snapshot camera needs nothing more
+    bound = open_server(
+        StudioOptions("127.0.0.1", 0, tmp_path / "data", camera="http://127.0.0.1:9/snap.jpg")
+    )
+    bound.sock.close()
+
+
+def test_serve_keep_days_deletes_old_jobs_at_start_and_every_hour(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from _harness import ago, made
+
+    from chitrakar.web import retention
+
+    data = tmp_path / "data"
+    old = made(data, 1, ago(8), "Asha")
+    recent = made(data, 2, ago(6))
+    monkeypatch.setattr(retention, "SWEEP_INTERVAL_S", 0.05)
+    said: list[str] = []
+    bound = open_server(StudioOptions("127.0.0.1", 0, data, keep_days=7), echo=said.append)
+    lines = bound.announcement()
+    assert "jobs are kept 7 days" in lines
+    assert "deleted 1 job older than 7 days (Asha)" in lines
+    assert not (data / "jobs" / old).exists() and (data / "jobs" / recent).exists()
+    store = bound.server.config.app.state.store
+    thread = threading.Thread(target=bound.run, daemon=True)
+    thread.start()
+    try:
+        wait_until(lambda: bound.server.started, 10, "the server")
+        store.update(recent, created=ago(7.5))  # a day later, as it were
+        wait_until(lambda: not (data / "jobs" / recent).exists(), 10, "the next sweep")
+        wait_until(lambda: said, 10, "the sweep's report")
+        assert said == ["deleted 1 job older than 7 days (me.png)"]
+    finally:
+        bound.server.should_exit = True
+        thread.join(10)
+    # without it every job is kept
+    kept = made(tmp_path / "kept", 1, ago(4000))
+    bound = open_server(StudioOptions("127.0.0.1", 0, tmp_path / "kept"))
+    assert not any(line.startswith(("deleted", "jobs are kept")) for line in bound.announcement())
+    bound.sock.close()
+    assert (tmp_path / "kept" / "jobs" / kept).exists()

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 from _harness import (
+    ago,
     alive,
     at_work,
     children,
@@ -22,6 +23,7 @@ from _harness import (
     cpu_seconds,
     finished_job,
     job_doc,
+    made,
     process_ended,
     wait_until,
     write_job,
@@ -376,3 +378,117 @@ def test_a_job_that_cannot_be_recorded_says_why_not_internal_error(tmp_path: Pat
     runner.close()
     # it was "internal error: OutputError: ..." with the hint "a bug in Chitrakar"
     assert book.failed == [("cannot write job.json: No space left on device", "OutputError")]
+
+
+# the next sitter (issue 28): a job's name or ticket, the list a page at a time, retention
+
+
+def test_a_job_keeps_a_name_or_ticket_given_then_or_later(tmp_path: Path) -> None:
+    from chitrakar.errors import ParameterError
+    from chitrakar.web.jobs import JobParams
+    from chitrakar.web.store import NAME_MAX, JobStore
+
+    store, job = running_job(tmp_path)
+
+    def create(name: str, sitter: str | None = None) -> dict[str, Any]:
+        return store.create(b"\x89PNG", "png", name, (64, 64), JobParams(), sitter=sitter)
+
+    named = create("me.png", "  Asha\tKapoor\u200b ")  # blanks and invisible characters tidied
+    assert named["name"] == "Asha Kapoor" and named["photo_name"] == "me.png"
+    assert json.loads((tmp_path / "jobs" / named["id"] / "job.json").read_text())["name"] == (
+        "Asha Kapoor"
+    )
+    # every visitor's camera photo was "camera.jpg": a camera's photo names its job by when
+    taken = create("camera-2026-12-24-140509.jpg")
+    assert taken["name"] == "camera 2026-12-24 14:05:09"
+    assert create("camera-2026-12-24-140509.jpg", "Ticket 7")["name"] == "Ticket 7"
+    assert create("me.png", " ")["name"] is None and store.get(job)["name"] is None
+    with pytest.raises(ParameterError, match=f"at most {NAME_MAX} characters"):
+        create("me.png", "x" * (NAME_MAX + 1))
+    # named afterwards (running or not), kept across a restart, and taken away again
+    assert store.rename(job, "Ticket 42")["name"] == "Ticket 42"
+    store.close()
+    again = JobStore(tmp_path)
+    assert again.get(job)["name"] == "Ticket 42"
+    assert again.rename(named["id"], None)["name"] is None
+    with pytest.raises(ParameterError):
+        again.rename(job, "x" * (NAME_MAX + 1))
+    assert again.get(job)["name"] == "Ticket 42"
+    again.close()
+
+
+def test_a_job_json_with_a_name_of_the_wrong_type_is_skipped(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    from chitrakar.web.store import JobStore
+
+    old = write_job(tmp_path, 1)  # written before names: none
+    write_job(tmp_path, 2, job_doc(f"{2:032x}", name=["not", "a", "name"]))
+    with caplog.at_level(logging.WARNING, "chitrakar.web"):
+        store = JobStore(tmp_path)
+    assert [(j["id"], j["name"]) for j in store.list()] == [(old, None)]
+    assert "'name' is list, not str or NoneType" in caplog.text
+    store.close()
+
+
+def test_the_list_comes_a_page_at_a_time_newest_first(tmp_path: Path) -> None:
+    from chitrakar.web.store import JobStore
+
+    jobs = [made(tmp_path, n, ago(10 - n)) for n in range(1, 6)]  # the last one newest
+    store = JobStore(tmp_path)
+    newest = jobs[::-1]
+    page = store.page(1, 2)
+    assert [j["id"] for j in page["jobs"]] == newest[1:3]
+    assert (page["total"], page["offset"], page["limit"]) == (5, 1, 2)
+    assert [j["id"] for j in store.page(4, 10)["jobs"]] == newest[4:]
+    assert store.page(5, 10)["jobs"] == [] and store.page(5, 10)["total"] == 5
+    assert [j["id"] for j in store.list()] == newest
+    store.close()
+
+
+def test_old_jobs_are_deleted_but_never_one_drawn_held_or_being_made(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from chitrakar.web import create_app
+    from chitrakar.web.retention import Retention
+
+    old = made(tmp_path, 1, ago(40), "Asha")
+    drawn = made(tmp_path, 2, ago(40))
+    held = made(tmp_path, 3, ago(31))
+    recent = made(tmp_path, 4, ago(29))
+    making = made(tmp_path, 5, ago(40))
+    app = create_app(tmp_path)
+    studio = app.state.studio
+    studio.store.update(making, state="running", stage="variants")  # its portrait under way
+    # the robot draws one of them; the robot's queue holds another (what it fills in)
+    monkeypatch.setattr(studio.robot, "drawing", lambda job_id: 1 if job_id == drawn else None)
+    studio.store.held = lambda job_id: "it waits for the robot" if job_id == held else None
+    said: list[str] = []
+    retention = Retention(studio, 30, report=said.append)
+    report = retention.sweep()
+    assert [j["id"] for j in report["deleted"]] == [old]
+    assert report["deleted"][0]["name"] == "Asha"
+    kept = {j["id"]: j["reason"] for j in report["kept"]}
+    assert kept.keys() == {drawn, held, making} and kept[held] == "it waits for the robot"
+    assert "the robot is drawing variant 1" in kept[drawn]
+    assert "still running" in kept[making]
+    assert said == [
+        "deleted 1 job older than 30 days (Asha); kept 3 for now (me.png, me.png, me.png: "
+        f"{report['kept'][0]['reason']})"
+    ]
+    assert not (tmp_path / "jobs" / old).exists()
+    assert {j["id"] for j in studio.store.list()} == {drawn, held, recent, making}
+    # a person's delete asks the same: a held job stays
+    from chitrakar.web.jobs import Conflict
+
+    with pytest.raises(Conflict, match="waits for the robot"):
+        studio.store.delete(held)
+    # once they are free, the next sweep takes them; nothing to say when nothing was done
+    studio.store.held = lambda job_id: None
+    monkeypatch.setattr(studio.robot, "drawing", lambda job_id: None)
+    studio.store.update(making, state="error", error="cancelled", error_type="cancelled")
+    assert {j["id"] for j in retention.sweep()["deleted"]} == {drawn, held, making}
+    said.clear()
+    assert retention.sweep() == {"deleted": [], "kept": []} and said == []
+    assert [j["id"] for j in studio.store.list()] == [recent]
+    studio.close()

@@ -4,6 +4,7 @@ are tested in test_web_robot.py, the camera's in test_web_camera.py."""
 
 from __future__ import annotations
 
+import datetime
 import io
 import json
 import os
@@ -16,7 +17,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from _harness import LOCAL, copy_of, follow, png, upload, wait_until
+from _harness import LOCAL, SMALL_JOB, ago, copy_of, follow, made, png, upload, wait_until
 from fastapi.testclient import TestClient
 from PIL import Image
 
@@ -531,6 +532,78 @@ def test_a_job_and_its_photo_can_be_deleted(tmp_path: Path, astronaut_bytes: byt
     with TestClient(create_app(tmp_path), base_url=LOCAL) as client:
         assert client.get("/api/jobs").json()["jobs"] == []
     assert not left.exists()
+
+
+# the next sitter (issue 28): names, the list's pages, the day's photos deleted
+
+
+def test_a_job_is_named_at_upload_and_renamed_later(tmp_path: Path, astronaut_bytes: bytes) -> None:
+    def post(name: str) -> Any:
+        photo = {"photo": ("me.png", astronaut_bytes, "image/png")}
+        return client.post("/api/jobs", files=photo, data={**SMALL_JOB, "name": name})
+
+    with TestClient(create_app(tmp_path, max_jobs=1), base_url=LOCAL) as client:
+        refused = post("x" * 61)  # refused before the photo is read or anything written
+        assert refused.status_code == 422 and "at most 60 characters" in refused.json()["detail"]
+        assert client.get("/api/jobs").json()["total"] == 0
+        job = post("  Asha ").json()
+        assert job["name"] == "Asha" and job["photo_name"] == "me.png"
+        client.post(f"/api/jobs/{job['id']}/cancel", json={})
+        renamed = client.patch(f"/api/jobs/{job['id']}", json={"name": "Ticket 42"})
+        assert renamed.status_code == 200 and renamed.json()["name"] == "Ticket 42"
+        assert client.get("/api/jobs").json()["jobs"][0]["name"] == "Ticket 42"
+        for bad in ({"name": 42}, {"nom": "x"}, {}, {"name": "y" * 61}):
+            assert client.patch(f"/api/jobs/{job['id']}", json=bad).status_code == 422, bad
+        assert client.patch(f"/api/jobs/{'0' * 32}", json={"name": "x"}).status_code == 404
+        assert client.patch(f"/api/jobs/{job['id']}", json={"name": None}).json()["name"] is None
+        assert json.loads((tmp_path / "jobs" / job["id"] / "job.json").read_text())["name"] is None
+
+
+def test_jobs_are_listed_a_page_at_a_time(tmp_path: Path) -> None:
+    jobs = [made(tmp_path, n, ago(30 - n), f"sitter {n}") for n in range(1, 26)]
+    with TestClient(create_app(tmp_path), base_url=LOCAL) as client:
+        first = client.get("/api/jobs").json()  # every visitor's photo, unpaged
+        assert (first["total"], first["offset"], first["limit"], len(first["jobs"])) == (
+            25,
+            0,
+            20,
+            20,
+        )
+        assert first["jobs"][0]["id"] == jobs[-1] and first["jobs"][0]["name"] == "sitter 25"
+        rest = client.get("/api/jobs?offset=20&limit=10").json()
+        assert [j["id"] for j in rest["jobs"]] == jobs[4::-1] and rest["total"] == 25
+        for bad in ("limit=0", "limit=101", "offset=-1", "limit=x"):
+            assert client.get(f"/api/jobs?{bad}").status_code == 422, bad
+
+
+def test_the_days_photos_are_deleted_except_those_drawn_or_held(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    today = [made(tmp_path, n, ago(0.0001 * n), f"sitter {n}") for n in range(1, 5)]
+    yesterday = made(tmp_path, 9, ago(1))
+    with TestClient(create_app(tmp_path), base_url=LOCAL) as client:
+        studio = client.app.state.studio  # type: ignore[attr-defined]
+        drawn, held = today[0], today[1]
+        monkeypatch.setattr(studio.robot, "drawing", lambda job_id: 2 if job_id == drawn else None)
+        studio.store.held = lambda job_id: "waiting for the robot" if job_id == held else None
+        for body in ({}, {"confirm": False}, {"confirm": "yes"}, {"confirm": True, "day": "x"}):
+            refused = client.post("/api/jobs/delete-day", json=body)
+            assert refused.status_code == 422, body
+        assert client.get("/api/jobs").json()["total"] == 5  # nothing deleted
+        done = client.post("/api/jobs/delete-day", json={"confirm": True}).json()
+        assert done["day"] == datetime.date.today().isoformat()
+        assert sorted(j["id"] for j in done["deleted"]) == sorted(today[2:])
+        assert {j["name"] for j in done["deleted"]} == {"sitter 3", "sitter 4"}
+        kept = {j["id"]: j["reason"] for j in done["kept"]}
+        assert kept[held] == "waiting for the robot" and "drawing variant 2" in kept[drawn]
+        for job in today[2:]:
+            assert not (tmp_path / "jobs" / job).exists()  # photo and curves
+        listed = {j["id"] for j in client.get("/api/jobs").json()["jobs"]}
+        assert listed == {drawn, held, yesterday}
+        # another day, by its date: yesterday's
+        day = datetime.date.today() - datetime.timedelta(days=1)
+        other = client.post("/api/jobs/delete-day", json={"confirm": True, "day": day.isoformat()})
+        assert [j["id"] for j in other.json()["deleted"]] == [yesterday]
 
 
 # hostile inputs (from the hostile passes)

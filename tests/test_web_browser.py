@@ -428,3 +428,72 @@ def test_a_confirmation_sends_what_it_named_not_another_tabs_choice(
         expect(page.locator("#choose")).to_be_visible()  # variant 1, shown, is not chosen now
         assert robot.programs == []
     assert problems == []
+
+
+def test_next_sitter_clears_the_page_and_the_list_names_each_sitter(
+    tmp_path: Path, astronaut_png: Path
+) -> None:
+    from _harness import ago, made
+
+    data = tmp_path / "data"
+    first = made(data, 1, ago(0.001), "Asha")  # the last visitor's portrait, finished
+    problems: list[str] = []
+    with serving(data) as bound, chromium() as browser:
+        page = browser.new_page(viewport={"width": 1280, "height": 960})
+        page.on("pageerror", lambda exc: problems.append(f"page error: {exc}"))
+        page.on(
+            "console",
+            lambda msg: problems.append(f"console: {msg.text}") if msg.type == "error" else None,
+        )
+        page.goto(f"{bound.url}?job={first}")
+        expect(page.locator(".variant")).to_have_count(2)
+        expect(page.locator("#sitter-name")).to_have_value("Asha")
+        expect(page.locator("#photo-preview")).to_be_visible()
+        page.click(".variant[data-variant='1']")
+        expect(page.locator("#viewer")).to_be_visible()
+        # the next visitor: nothing of the last one's on the screen or in the address
+        page.click("#next-sitter")
+        for gone in ("#gallery-card", "#viewer", "#photo-preview", "#error", "#progress"):
+            expect(page.locator(gone)).to_be_hidden()
+        expect(page.locator(".variant")).to_have_count(0)  # not kept, hidden, in the page
+        expect(page.locator("#drop-text")).to_be_visible()
+        expect(page.locator("#sitter-name")).to_have_value("")
+        expect(page.locator("#generate")).to_be_disabled()
+        assert "job=" not in page.url
+        expect(page.locator(".job")).to_have_count(1)  # nothing was deleted
+        # the second sitter, named, generated
+        page.set_input_files("#photo-input", str(astronaut_png))
+        page.fill("#sitter-name", "Ticket 42")
+        page.select_option("#points", "2000")
+        page.select_option("#variants", "2")
+        page.click("#more summary")
+        page.fill("#max-size", "300")
+        page.fill("#seed", "2026")
+        page.click("#generate")
+        expect(page.locator(".variant")).to_have_count(2, timeout=60_000)
+        expect(page).to_have_url(re.compile(r"\?job=[0-9a-f]{32}$"))
+        expect(page.locator(".job-name")).to_have_text(["Ticket 42", "Asha"])  # newest first
+        # named again afterwards
+        page.fill("#sitter-name", "Ticket 43")
+        page.click("#save-name")
+        expect(page.locator(".job-name").first).to_have_text("Ticket 43")
+        expect(page.locator("#save-name")).to_be_hidden()
+        # sitter view: the screen shows this job only, and stays so after a reload
+        page.check("#sitter-view")
+        expect(page.locator("#history")).to_be_hidden()
+        page.reload()
+        expect(page.locator(".variant")).to_have_count(2)
+        expect(page.locator("#sitter-view")).to_be_checked()
+        expect(page.locator("#history")).to_be_hidden()
+        page.uncheck("#sitter-view")
+        expect(page.locator(".job")).to_have_count(2)
+        # the end of the day: both portraits deleted, after a confirmation, and said so
+        page.once("dialog", lambda dialog: dialog.accept())
+        page.click("#delete-day")
+        expect(page.locator("#day-report")).to_contain_text("Deleted 2 portraits")
+        expect(page.locator("#day-report")).to_contain_text("Ticket 43")
+        expect(page.locator("#gallery-card")).to_be_hidden()
+        expect(page.locator("#history")).to_be_hidden()
+        assert "job=" not in page.url
+    assert problems == []
+    assert list((data / "jobs").iterdir()) == []

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import threading
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
@@ -9,7 +10,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from _harness import LOCAL, png
+from _harness import LOCAL, png, upload
 from fastapi.testclient import TestClient
 
 from chitrakar.web import create_app
@@ -43,6 +44,17 @@ def test_take_photo_from_the_camera(tmp_path: Path, astronaut: np.ndarray) -> No
             frame = client.post("/api/camera/capture")
             assert frame.status_code == 200 and frame.headers["content-type"] == "image/png"
             assert frame.content == _Snapshot.frame
+            # every camera job was "camera.jpg": the frame is named by when it was taken, and
+            # a job made from it is named by that time
+            named = re.fullmatch(
+                r'inline; filename="(camera-(\d{4}-\d\d-\d\d)-(\d\d)(\d\d)(\d\d)\.png)"',
+                frame.headers["content-disposition"],
+            )
+            assert named is not None, frame.headers["content-disposition"]
+            job = upload(client, frame.content, named[1]).json()
+            client.post(f"/api/jobs/{job['id']}/cancel", json={})
+            assert job["name"] == f"camera {named[2]} {named[3]}:{named[4]}:{named[5]}"
+            assert job["photo_name"] == named[1]
     finally:
         server.shutdown()
         server.server_close()

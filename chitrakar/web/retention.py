@@ -104,11 +104,15 @@ class Retention:
             self.report(describe(done, f"older than {days}"))
         return done
 
-    def start(self, interval: float = SWEEP_INTERVAL_S) -> None:
-        """Sweep every ``interval`` seconds from now on, until :meth:`stop`."""
+    def start(self, interval: float | None = None) -> None:
+        """Sweep every ``interval`` seconds (default :data:`SWEEP_INTERVAL_S`) from now on,
+        until :meth:`stop`."""
         self._stop.clear()
         self._thread = threading.Thread(
-            target=self._run, args=(interval,), name="chitrakar-retention", daemon=True
+            target=self._run,
+            args=(SWEEP_INTERVAL_S if interval is None else interval,),
+            name="chitrakar-retention",
+            daemon=True,
         )
         self._thread.start()
 

@@ -81,6 +81,10 @@ export function clearJob({ photo = false } = {}) {
   state.plan = null;
   state.confirming = null;
   for (const id of ["gallery-card", "viewer", "progress", "delete-job", "save-name"]) $(id).hidden = true;
+  // nothing of it left in the page, hidden or not: its curves, its framed photo
+  $("gallery").replaceChildren();
+  $("gallery-info").textContent = "";
+  for (const id of ["viewer-photo", "viewer-curve"]) $(id).removeAttribute("src");
   clearError();
   if (photo) clearPhoto();
   const query = new URLSearchParams(window.location.search);
