@@ -129,6 +129,8 @@ class JobStore:
         retention of ``serve --keep-days``): the reason a job must be kept now, e.g. that it
         waits in the robot's queue, or None. The robot's side sets it; by default no job is
         held (:meth:`chitrakar.web.studio.Studio.delete` refuses a job being drawn besides).
+        It is called without the store's lock, inside the Studio's drawing lock (which it must
+        not take again), and must answer quickly.
     """
 
     def __init__(
