@@ -69,7 +69,7 @@ export async function deleteJob() {
 }
 
 // The job off the page (it stays on the server): its gallery, preview and progress, the
-// error, ?job= in the address; with photo, the photo too.
+// error, ?job= in the address; with photo, the sitter's photo and name too.
 export function clearJob({ photo = false } = {}) {
   if (state.events) {
     state.events.close();
@@ -86,7 +86,10 @@ export function clearJob({ photo = false } = {}) {
   $("gallery-info").textContent = "";
   for (const id of ["viewer-photo", "viewer-curve"]) $(id).removeAttribute("src");
   clearError();
-  if (photo) clearPhoto();
+  if (photo) {
+    clearPhoto();
+    $("sitter-name").value = "";
+  }
   const query = new URLSearchParams(window.location.search);
   query.delete("job");
   const search = query.toString();
@@ -99,7 +102,6 @@ export function clearJob({ photo = false } = {}) {
 export function nextSitter() {
   stopWebcam();
   clearJob({ photo: true });
-  $("sitter-name").value = "";
   $("day-report").hidden = true;
   loadJobs(0);
   window.scrollTo({ top: 0 });
