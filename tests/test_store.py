@@ -403,6 +403,8 @@ def test_a_job_keeps_a_name_or_ticket_given_then_or_later(tmp_path: Path) -> Non
     assert taken["name"] == "camera 2026-12-24 14:05:09"
     assert create("camera-2026-12-24-140509.jpg", "Ticket 7")["name"] == "Ticket 7"
     assert create("me.png", " ")["name"] is None and store.get(job)["name"] is None
+    devanagari = "\u0915\u094d\u200d\u0937 \u0936\u094d\u200c\u0930"  # joiners kept
+    assert create("me.png", f"\u202e{devanagari}\n")["name"] == devanagari
     with pytest.raises(ParameterError, match=f"at most {NAME_MAX} characters"):
         create("me.png", "x" * (NAME_MAX + 1))
     # named afterwards (running or not), kept across a restart, and taken away again

@@ -90,6 +90,9 @@ NAME_MAX = 60
 CAMERA_PHOTO = re.compile(
     r"camera-(\d{4}-\d\d-\d\d)-(\d\d)(\d\d)(\d\d)\.(?:" + "|".join(MEDIA_TYPES) + ")"
 )
+#: Zero-width non-joiner and joiner: part of how Indic scripts and emoji are written (a name
+#: keeps them; other invisible characters are dropped).
+_JOINERS = frozenset("\u200c\u200d")
 #: Why a job must be kept now (a reason in the Studio's words), or None when it may be
 #: deleted: :attr:`JobStore.held`.
 JobHold = Callable[[str], str | None]
@@ -297,7 +300,7 @@ class JobStore:
             doc = self._record(job_id).doc
             return {key: doc.get(key) for key in ("id", "name", "photo_name", "created")}
 
-    # after the methods whose annotations say list (here the name is this method)
+    # after the methods annotated list[...]: from here on, in the class, the name is this method
     def list(self) -> list[dict[str, Any]]:
         """Every job, newest first."""
         return self.page(0, None)["jobs"]
@@ -679,8 +682,9 @@ def _never_held(job_id: str) -> str | None:
 
 
 def clean_name(name: str | None) -> str | None:
-    """A sitter's name or ticket as a job keeps it: NFC, controls and other invisible
-    characters as spaces, runs of spaces as one, trimmed; None when nothing is left.
+    """A sitter's name or ticket as a job keeps it: NFC, controls and separators as spaces,
+    invisible format characters dropped (but the joiners that Indic scripts and emoji are
+    written with), runs of spaces as one, trimmed; None when nothing is left.
 
     Raises
     ------
@@ -697,13 +701,20 @@ def clean_name(name: str | None) -> str | None:
     if name is None:
         return None
     text = unicodedata.normalize("NFC", name)
-    text = "".join(" " if unicodedata.category(c)[0] in "CZ" else c for c in text)
+    text = "".join(_name_character(c) for c in text)
     text = " ".join(text.split())
     if len(text) > NAME_MAX:
         raise ParameterError(
             f"a name or ticket is at most {NAME_MAX} characters, got {len(text)}", param="name"
         )
     return text or None
+
+
+def _name_character(c: str) -> str:
+    kind = unicodedata.category(c)
+    if kind == "Cf":
+        return c if c in _JOINERS else ""
+    return " " if kind[0] in "CZ" else c
 
 
 def camera_photo_name(suffix: str, when: datetime | None = None) -> str:
