@@ -4,7 +4,7 @@
 every :data:`SWEEP_INTERVAL_S` after (:class:`Retention`); "Delete this day's photos" deletes
 the jobs made today (``POST /api/jobs/delete-day``). Both go through
 :meth:`~chitrakar.web.studio.Studio.delete`, job by job: a job being drawn, one the robot's
-side holds (:attr:`~chitrakar.web.store.JobStore.held`: waiting in its queue) and one still
+side holds (:class:`~chitrakar.web.store.JobStore`'s ``held``: waiting in its queue) and one still
 being made are kept, and the report says which and why.
 """
 

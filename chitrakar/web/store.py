@@ -23,7 +23,7 @@ second one would take the first one's running jobs for interrupted.
 
 Jobs are listed a page at a time (:meth:`JobStore.page`), and those of a day or older than some
 days are found for deleting (:meth:`JobStore.created_on`, :meth:`JobStore.created_before`;
-:mod:`chitrakar.web.retention` deletes them). Every delete first asks :attr:`JobStore.held`
+:mod:`chitrakar.web.retention` deletes them). Every delete first asks the store's ``held``
 whether the job must be kept now.
 """
 
@@ -94,7 +94,7 @@ CAMERA_PHOTO = re.compile(
 #: keeps them; other invisible characters are dropped).
 _JOINERS = frozenset("\u200c\u200d")
 #: Why a job must be kept now (a reason in the Studio's words), or None when it may be
-#: deleted: :attr:`JobStore.held`.
+#: deleted: a :class:`JobStore`'s ``held``.
 JobHold = Callable[[str], str | None]
 log = logging.getLogger("chitrakar.web")
 
