@@ -295,6 +295,8 @@ class PortraitParams:
         choices=STIPPLERS,
         flag="--stippler",
         help="Weighted Voronoi (even, the best likeness) or the paper's probabilistic stippling.",
+        label="Stippler",
+        choice_labels=("Weighted Voronoi (even)", "Probabilistic (the paper's)"),
     )
     gamma: float = option(
         1.0,
@@ -329,6 +331,7 @@ class PortraitParams:
         rule="must be positive",
         flag="--contrast",
         help="Contrast around mid grey (1: unchanged).",
+        label="Contrast",
     )
     invert: bool = option(
         False, flag="--invert", help="Swap dark and light (for light ink on dark paper)."
@@ -341,6 +344,7 @@ class PortraitParams:
         rule="must be in (0, 1]",
         flag="--white-cutoff",
         help="No points where the tone is at least this light (e.g. 0.95).",
+        label="White cut-off",
     )
     features: float = option(
         DEFAULT_FEATURES,
@@ -373,6 +377,8 @@ class PortraitParams:
         flag="--importance",
         help="face: spend the points on the head (face tones stretched, dark hair capped, "
         "clothes drawn lighter); none: follow the tone alone.",
+        label="Importance",
+        choice_labels=("The face first", "The tone alone"),
     )
     body: float = option(
         DEFAULT_BODY,
@@ -391,6 +397,7 @@ class PortraitParams:
         flag="--size",
         length=True,
         help="Long side of the drawing on paper (e.g. 150mm, 6in).",
+        label="Size (mm)",
     )
     pen_mm: float = option(
         DEFAULT_PEN_MM,
@@ -400,6 +407,7 @@ class PortraitParams:
         flag="--pen",
         length=True,
         help="Width of the pen's line on paper (e.g. 0.5mm); the pictures draw it to scale.",
+        label="Pen (mm)",
     )
     solver: str = option(
         "ils",

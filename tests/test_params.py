@@ -298,6 +298,9 @@ def test_the_form_takes_the_tables_names_defaults_choices_and_labels() -> None:
     defaults = jobs.JobParams()
     for name in portrait_fields:
         row = OPTIONS[name]
+        if name == "size_mm":  # none given: the server's drawing size (its [drawing] size)
+            assert defaults.size_mm is None is form[name]["default"]
+            continue
         assert getattr(defaults, name) == row.default == form[name]["default"]
         assert form[name]["label"] == row.label
         if row.choices is not None:

@@ -45,6 +45,11 @@ MIN_DRAWING_SIZE = 0.001  # m
 MAX_PLOTTER_SPEED = 2.0  # m/s
 MAX_PLOTTER_ACCELERATION = 50.0  # m/s^2
 MAX_PEN_TIME = 10.0  # s, to lower or lift the pen
+#: A GRBL plotter's serial link (``[plotter]``): the baud rates a serial port may be opened at,
+#: the seconds GRBL may take to answer, and the pyserial URL schemes a port may be given as.
+BAUD_RANGE = (50, 4_000_000)
+PLOTTER_TIMEOUT_RANGE = (0.1, 120.0)
+SERIAL_URL_SCHEMES = ("socket", "rfc2217", "loop", "spy", "alt", "hwgrep", "cp2110")
 
 
 def _vector(value: object, size: int, name: str) -> tuple[float, ...]:
@@ -165,6 +170,22 @@ class Robot:
     port: int
     dashboard_port: int
     max_moves: int
+
+
+@dataclass(frozen=True)
+class PlotterPort:
+    """The GRBL pen plotter the Studio draws on (``[plotter]``): its serial port (a device
+    path or a pyserial URL such as ``socket://host:port``; ``""``: none), baud rate, the
+    device preset it is (its G-code dialect and limits) and the seconds GRBL has to answer."""
+
+    port: str = ""
+    baud: int = 115_200
+    device: str = "grbl-servo"
+    timeout: float = 5.0
+
+    @property
+    def configured(self) -> bool:
+        return bool(self.port)
 
 
 #: Keys a ``[device]`` table may set (a preset's, and ``name``).
@@ -342,6 +363,7 @@ class DrawingConfig:
     robot: Robot
     device: Device
     paper: Paper
+    plotter: PlotterPort = PlotterPort()
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> DrawingConfig:
@@ -362,6 +384,7 @@ class DrawingConfig:
                 orientation=_numbers(t["orientation"], 3, "tool.orientation"),  # type: ignore[arg-type]
             )
             robot = _robot(r)
+            plotter_port = _plotter_port(data.get("plotter", {}))
             device = _device(data.get("device", {}), sheet)
             p = data.get("paper", {})
             size, orientation = str(p.get("size", "")), str(p.get("orientation", ""))
@@ -404,7 +427,7 @@ class DrawingConfig:
                 f"{'paper' if device.is_plotter else 'sheet'} inside its "
                 f"{drawing.margin * 1000:.0f} mm margins ({usable * 1000:.0f} mm at most)"
             )
-        return cls(sheet, drawing, motion, tool, robot, device, paper)
+        return cls(sheet, drawing, motion, tool, robot, device, paper, plotter_port)
 
 
 def _sheet(s: dict[str, Any]) -> Sheet:
@@ -473,6 +496,57 @@ def _robot(r: dict[str, Any]) -> Robot:
         port=_integer(r["port"], "robot.port", 1, 65535),
         dashboard_port=_integer(r["dashboard_port"], "robot.dashboard_port", 1, 65535),
         max_moves=_integer(r["max_moves"], "robot.max_moves", 10, MAX_MOVES_LIMIT),
+    )
+
+
+def _plotter_port(p: Any) -> PlotterPort:
+    """``[plotter]``: the serial port checked for what can be told before it is opened (a
+    URL's scheme, a socket's host and port), the baud rate, the device (a G-code plotter)."""
+    if not isinstance(p, dict):
+        raise ConfigError("[plotter] must be a table")
+    default = PlotterPort()
+    port = p.get("port", default.port)
+    if not isinstance(port, str):
+        raise ConfigError(f"plotter.port: expected a serial port as a string, got {port!r}")
+    port = port.strip()
+    if not port.isprintable() or len(port) > 200:
+        raise ConfigError(f"plotter.port: not a serial port name or URL: {port[:60]!r}")
+    url = re.fullmatch(r"([A-Za-z][A-Za-z0-9+.-]*)://(.*)", port)
+    if url:
+        scheme, rest = url.group(1).lower(), url.group(2)
+        if scheme not in SERIAL_URL_SCHEMES:
+            raise ConfigError(
+                f"plotter.port: pyserial opens no {scheme}:// URL; give a device "
+                f"(/dev/ttyUSB0) or one of {', '.join(s + '://' for s in SERIAL_URL_SCHEMES)}"
+            )
+        if scheme in ("socket", "rfc2217"):
+            address = re.fullmatch(r"([^:/?#]+|\[[0-9A-Fa-f:.]+\]):(\d+)(?:[/?].*)?", rest)
+            if not address or not 1 <= int(address.group(2)) <= 65535:
+                raise ConfigError(
+                    f"plotter.port: {port!r} is not {scheme}://HOST:PORT (a port 1..65535)"
+                )
+    device = p.get("device", default.device)
+    presets = device_presets()
+    gcode_plotters = [
+        name
+        for name, preset in presets.items()
+        if preset.get("kind") == "plotter" and "gcode" in preset.get("formats", ())
+    ]
+    if device not in gcode_plotters:
+        raise ConfigError(
+            f"plotter.device: {device!r} is not a G-code plotter; "
+            f"one of {', '.join(gcode_plotters)}"
+        )
+    return PlotterPort(
+        port=port,
+        baud=_integer(p.get("baud", default.baud), "plotter.baud", *BAUD_RANGE),
+        device=device,
+        timeout=_bounded(
+            _number(p.get("timeout", default.timeout), "plotter.timeout", "s"),
+            "plotter.timeout",
+            *PLOTTER_TIMEOUT_RANGE,
+            "s",
+        ),
     )
 
 

@@ -35,6 +35,7 @@ from ..photo.camera import parse_camera
 from . import jobs
 from .guard import Guard, check_token
 from .jobs import Busy, Conflict, NotFound, TooLarge
+from .plotter import PlotterSender
 from .robot import PROBE_INTERVAL_S, PlanCache, RobotSender
 from .routes import camera, page, robot, variants
 from .routes import jobs as job_routes
@@ -79,7 +80,8 @@ def create_app(
         listed again, with their choices.
     config_path : Path, optional
         Drawing configuration overriding the packaged one
-        (:func:`chitrakar.machine.config.load_config`); ``[robot] host`` enables "Send to robot".
+        (:func:`chitrakar.machine.config.load_config`); ``[robot] host`` enables "Send to robot",
+        ``[plotter] port`` sending to a GRBL plotter (:mod:`chitrakar.web.plotter`).
     token : str, optional
         Required on every ``/api`` request when given (never empty or blank). Without one the
         app answers only requests addressed to a loopback name.
@@ -106,14 +108,16 @@ def create_app(
     """
     check_token(token)
     config = load_config(config_path)
+    robot_sender = RobotSender(config, poll_interval=robot_poll_interval)
     studio = Studio(
         config=config,
         config_path=config_path,
         camera=camera,
         camera_label=None if camera is None else parse_camera(camera).label,
         store=JobStore(Path(data_dir), max_jobs=max_jobs, size_mm=config.drawing.size * 1000.0),
-        robot=RobotSender(config, poll_interval=robot_poll_interval),
+        robot=robot_sender,
         plans=PlanCache(config),
+        plotter=PlotterSender(config, robot_sender.feed),  # one status for every page
     )
 
     @asynccontextmanager

@@ -33,9 +33,11 @@ class DrawingSetup(BaseModel):
 
 
 class SendRequest(BaseModel):
-    """``POST /api/robot/send``: the job and the variant the confirmation named, the digest of
+    """``POST /api/robot/send``: the job and the variant the confirmation named, the device,
+    paper and orientation it was planned for (none: the configured set-up) and the digest of
     the plan it showed (:attr:`~chitrakar.web.robot.PlannedDrawing.digest`), and ``confirm``:
-    only JSON ``true`` confirms (strict: not ``"yes"``, not ``1``)."""
+    only JSON ``true`` confirms (strict: not ``"yes"``, not ``1``). The device named is the
+    device that draws: the robot, or the Studio's plotter."""
 
     model_config = ConfigDict(strict=True)
 
@@ -44,6 +46,13 @@ class SendRequest(BaseModel):
     plan: str
     confirm: bool = False
     resume: bool = False  # go on from the last acknowledged vertex of a stopped drawing
+    device: str | None = None
+    paper: str | None = None
+    orientation: str | None = None
+
+    def setup(self) -> DrawingSetup:
+        """The set-up the confirmed plan was made for."""
+        return DrawingSetup(device=self.device, paper=self.paper, orientation=self.orientation)
 
 
 def _job_form() -> type[BaseModel]:

@@ -24,6 +24,7 @@ from typing import Any
 from PIL import Image
 
 from ..errors import ChitrakarError, InputImageError, MissingDependencyError, ParameterError
+from ..machine.config import DrawingConfig
 from ..params import (
     MIN_POINTS,
     MIN_SIDE,
@@ -79,6 +80,8 @@ FORM_OPTIONS: dict[str, Option] = {
 }
 #: The Studio's own fields' labels (the portrait parameters' are in the table).
 LABELS = {"variants": "Variants"}
+#: The steps of the form's fractional fields (the page's spinners; any value in range is taken).
+STEPS = {"contrast": 0.05, "white_cutoff": 0.01, "size_mm": 1.0, "pen_mm": 0.05}
 #: Memory the Studio stays within (server, upload checks and job processes), MB, and what
 #: each part takes at most, the worst photo under the limits counted (the measurements:
 #: docs/decisions.md).
@@ -157,7 +160,11 @@ def default_max_jobs() -> int:
 class JobParams:
     """What a person chooses for a job: how many variants, and the portrait parameters of
     :data:`FORM_OPTIONS` (with their defaults); the rest of :class:`PortraitParams` keeps its
-    default. The API's form fields are these (:data:`chitrakar.web.forms.JobForm`)."""
+    default. The API's form fields are these (:data:`chitrakar.web.forms.JobForm`).
+
+    ``size_mm`` None is the server's drawing size (its ``[drawing] size``), which the store
+    records in the job (:meth:`with_size`); the job's drawings are planned at its size.
+    """
 
     points: int = OPTIONS["points"].default
     variants: int = DEFAULT_VARIANTS
@@ -166,9 +173,25 @@ class JobParams:
     segmenter: str = OPTIONS["segmenter"].default
     frame: str = OPTIONS["frame"].default
     person: int | None = OPTIONS["person"].default
+    # More options: the artist's
+    stippler: str = OPTIONS["stippler"].default
+    contrast: float = OPTIONS["contrast"].default
+    white_cutoff: float = OPTIONS["white_cutoff"].default
+    importance: str = OPTIONS["importance"].default
+    size_mm: float | None = None
+    pen_mm: float = OPTIONS["pen_mm"].default
 
     def portrait_params(self) -> PortraitParams:
-        return PortraitParams(**{name: getattr(self, name) for name in FORM_OPTIONS})
+        chosen = {name: getattr(self, name) for name in FORM_OPTIONS}
+        if chosen["size_mm"] is None:  # not resolved (with_size): the table's default
+            del chosen["size_mm"]
+        return PortraitParams(**chosen)
+
+    def with_size(self, size_mm: float | None) -> JobParams:
+        """These parameters with ``size_mm`` as the size, unless one was chosen."""
+        if self.size_mm is not None or size_mm is None:
+            return self
+        return dataclasses.replace(self, size_mm=float(size_mm))
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -176,6 +199,8 @@ class JobParams:
     def validate(self) -> None:
         """Raise :class:`ParameterError` for values outside the web's or the library's range."""
         for name, row in FORM_OPTIONS.items():
+            if name == "size_mm" and self.size_mm is None:
+                continue  # the server's
             row.check(getattr(self, name))
         if not 1 <= self.variants <= STUDIO_MAX_VARIANTS:
             raise ParameterError(
@@ -183,6 +208,27 @@ class JobParams:
                 param="variants",
             )
         self.portrait_params().validate()
+
+
+def at_job_size(config: DrawingConfig, curve: dict[str, Any]) -> DrawingConfig:
+    """The configuration a job's curve is planned with: the server's, at the size the curve
+    was made for (its ``drawing.size_mm``: the job's "Size (mm)"); a curve that records none,
+    or one out of the table's range, is planned at the server's own size. Whether it fits the
+    sheet or paper is the placement's to say (:func:`chitrakar.machine.place.to_sheet`)."""
+    drawing = curve.get("drawing")
+    size = drawing.get("size_mm") if isinstance(drawing, dict) else None
+    row = OPTIONS["size_mm"]
+    if isinstance(size, bool) or not isinstance(size, int | float):
+        return config
+    try:
+        row.check(float(size))
+    except ParameterError:
+        return config
+    if abs(size / 1000.0 - config.drawing.size) < 1e-9:
+        return config
+    return dataclasses.replace(
+        config, drawing=dataclasses.replace(config.drawing, size=size / 1000.0)
+    )
 
 
 def label(name: str) -> str:
@@ -198,7 +244,9 @@ def message(error: ChitrakarError) -> str:
 
 def form_fields() -> dict[str, dict[str, Any]]:
     """The form's fields for the page: label, default, and choices (with their labels) or
-    limits, from the table (and the web's own limits and fields)."""
+    limits, from the table (and the web's own limits and fields). A fractional field also
+    has its ``step`` (:data:`STEPS`), ``unit`` and which of its bounds are excluded
+    (``open``: low, high); its ``min`` and ``max`` are the table's bounds."""
     fields: dict[str, dict[str, Any]] = {}
     defaults = JobParams()
     for spec in dataclasses.fields(JobParams):
@@ -212,7 +260,11 @@ def form_fields() -> dict[str, dict[str, Any]]:
         elif row.choices is not None:
             field_["choices"] = list(row.choices)
             field_["choice_labels"] = list(row.choice_labels or row.choices)
-        else:  # the form's fields are whole numbers: an open bound is the next one in
+        elif row.type is float:
+            field_["min"], field_["max"] = row.low, row.high
+            field_["open"] = [row.low_open, row.high_open]
+            field_["step"], field_["unit"] = STEPS[spec.name], row.unit
+        else:  # whole numbers: an open bound is the next one in
             low = None if row.low is None else int(row.low) + row.low_open
             high = None if row.high is None else int(row.high) - row.high_open
             field_["min"], field_["max"] = low, high

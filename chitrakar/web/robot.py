@@ -33,7 +33,7 @@ from ..machine.request import check_format, plan_for
 from ..machine.urscript import Program
 from ..output.export import read_curve
 from .feed import StatusFeed
-from .jobs import Conflict
+from .jobs import Conflict, at_job_size
 
 #: Download formats: name -> (file suffix, media type).
 FORMATS = {
@@ -179,14 +179,15 @@ class PlanCache:
     def _plan(self, curve_json: Path) -> PlannedDrawing:
         read = read_curve(curve_json, label=curve_json.name)
         curve = read.vertices, read.width, read.height
+        config = at_job_size(self.config, read.doc)  # the job's "Size (mm)"
         reach_error = None
         try:
-            job = plan_for(*curve, self.config, "urscript")  # the arm's reach checked
+            job = plan_for(*curve, config, "urscript")  # the arm's reach checked
         except ReachabilityError as exc:
             # a pose the arm cannot reach: the plotter files and the preview are still useful
             reach_error = str(exc)
-            job = plan_for(*curve, self.config, "svg")
-        return PlannedDrawing(job, read.width, read.height, self.config, reach_error)
+            job = plan_for(*curve, config, "svg")
+        return PlannedDrawing(job, read.width, read.height, config, reach_error)
 
 
 class RobotSender:
@@ -222,6 +223,9 @@ class RobotSender:
         self._prober: threading.Thread | None = None
         #: every change of :meth:`status`, pushed to every open page
         self.feed = StatusFeed()
+        #: whether the pushed status is the robot's (the Studio's plotter takes the feed while
+        #: it draws: :class:`chitrakar.web.plotter.PlotterSender`)
+        self.on_feed: Callable[[], bool] = lambda: True
         self.feed.publish(self.status())
 
     @property
@@ -232,7 +236,13 @@ class RobotSender:
         """What the robot is doing: ``state`` idle, sending, stopping, done, stopped or error."""
         with self._lock:
             status = {**self._probe, **self._status}
-        return {"configured": self.configured, "host": self.host or None, **status}
+        return {
+            "configured": self.configured,
+            "kind": "robot",
+            "device": self.config.robot.model,
+            "host": self.host or None,
+            **status,
+        }
 
     def start_probing(self, interval: float = PROBE_INTERVAL_S) -> None:
         """Probe the robot now and then every ``interval`` seconds while nothing is drawn (in a
@@ -284,7 +294,8 @@ class RobotSender:
         self._publish()
 
     def _publish(self) -> None:
-        self.feed.publish(self.status())
+        if self.on_feed():
+            self.feed.publish(self.status())
 
     def start(
         self,
@@ -402,6 +413,10 @@ class RobotSender:
 
     def _active(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
+
+    def drawing_now(self) -> bool:
+        """Whether a drawing is under way (or stopping)."""
+        return self._active()
 
     def drawing(self, job_id: str) -> int | None:
         """The variant of job ``job_id`` being drawn (or stopped) now, None if none is."""

@@ -22,7 +22,6 @@ second one would take the first one's running jobs for interrupted.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import math
@@ -99,8 +98,9 @@ class JobStore:
         Jobs that may run at once (default: :func:`default_max_jobs`, what fits in
         :data:`~chitrakar.web.jobs.MEMORY_BOUND_MB`, at most one per core).
     size_mm : float, optional
-        The size the server's drawings are planned at (its ``[drawing] size``): each job's
-        pictures and likeness draw the pen to that scale (default: the portrait's own).
+        The size the server's drawings are planned at (its ``[drawing] size``): a job that
+        chooses none is made at it, its pictures and likeness drawing the pen to that scale
+        (default: the portrait's own).
     """
 
     def __init__(
@@ -350,6 +350,7 @@ class JobStore:
         self, photo: bytes, suffix: str, name: str, size: tuple[int, int], params: JobParams
     ) -> dict[str, Any]:
         """Store a checked photo as a new job and queue it; returns the job."""
+        params = params.with_size(self.size_mm)  # none chosen: the server's, recorded
         params.validate()
         if suffix not in MEDIA_TYPES:
             raise InputImageError(f"{name}: unsupported photo type {suffix!r}")
@@ -396,10 +397,7 @@ class JobStore:
                 self._jobs.pop(job_id, None)
             shutil.rmtree(folder, ignore_errors=True)
             raise
-        portrait = params.portrait_params()
-        if self.size_mm is not None:
-            portrait = dataclasses.replace(portrait, size_mm=self.size_mm)
-        self.runner.submit(job_id, portrait)
+        self.runner.submit(job_id, params.portrait_params())
         return self.get(job_id)
 
     def delete(self, job_id: str) -> None:

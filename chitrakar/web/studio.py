@@ -18,12 +18,14 @@ from ..machine.config import DrawingConfig, device_presets
 from ..machine.request import DrawingRequest, request_config
 from .forms import DrawingSetup
 from .jobs import Conflict
-from .robot import PlanCache, PlannedDrawing, RobotSender
+from .plotter import PlotterSender
+from .robot import NO_ROBOT, PlanCache, PlannedDrawing, RobotSender
 from .store import JobStore
 
 #: Plans for other devices or papers than the configured ones: this many set-ups are kept.
 DEVICE_PLANS_KEPT = 8
 _CONFIGURED = DrawingSetup()
+NO_PLOTTER_TAIL = "a GRBL plotter is drawn on when [plotter] port is configured"
 
 
 @dataclass
@@ -37,26 +39,84 @@ class Studio:
     store: JobStore
     robot: RobotSender
     plans: PlanCache
+    plotter: PlotterSender
     device_names: list[str] = field(default_factory=lambda: list(device_presets()))
     device_plans: dict[tuple[str, str, str], PlanCache] = field(default_factory=dict)
     # one at a time: a drawing started, a choice made, a job deleted (each checks the others)
     _drawing_lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False)
 
+    def __post_init__(self) -> None:
+        # one status on the pages: the robot's, unless the plotter draws (or is all there is)
+        self.robot.on_feed = lambda: not self.plotter.holds_feed
+        if self.plotter.configured and not self.robot.configured:
+            self.plotter.take_feed()
+
+    def sender_for(self, setup: DrawingSetup = _CONFIGURED) -> RobotSender | PlotterSender:
+        """What draws a plan for ``setup``'s device (none named: the configured one): the robot
+        for the robot, the plotter for the plotter's own device; nothing else is drawn here.
+
+        Raises
+        ------
+        Conflict
+            That device is not one the Studio draws on (not configured, another plotter, a
+            plotter that takes files only).
+        """
+        name = setup.device or self.config.device.name
+        preset = device_presets().get(name)
+        if preset is None:
+            raise ParameterError(
+                f"no device {name[:30]!r}; choose from {', '.join(self.device_names)}"
+            )
+        if preset["kind"] == "robot":
+            if not self.robot.configured:
+                raise Conflict(NO_ROBOT)
+            return self.robot
+        label = preset.get("label", name)
+        if not self.plotter.configured:
+            raise Conflict(f"the Studio draws on no {label}: download its file ({NO_PLOTTER_TAIL})")
+        if name != self.plotter.device:
+            raise Conflict(
+                f"the Studio draws on no {label}: its plotter is the {self.plotter.device_label} "
+                f"at {self.plotter.port} (choose that device to send to it)"
+            )
+        return self.plotter
+
+    def status(self) -> dict[str, Any]:
+        """The status the pages show: the device drawing, or the one that drew last."""
+        return self.plotter.status() if self.plotter.holds_feed else self.robot.status()
+
+    def drawer(self) -> RobotSender | PlotterSender:
+        """Where a stop, pause or play goes: the device drawing now (else the one shown)."""
+        if self.plotter.drawing_now():
+            return self.plotter
+        if self.robot.drawing_now():
+            return self.robot
+        return self.plotter if self.plotter.holds_feed else self.robot
+
     def send(
-        self, job_id: str, variant: int, digest: str, *, resume: bool = False
+        self,
+        job_id: str,
+        variant: int,
+        digest: str,
+        *,
+        setup: DrawingSetup = _CONFIGURED,
+        resume: bool = False,
     ) -> dict[str, Any]:
-        """Draw variant ``variant`` of the job on the robot, if it is still the chosen one and
-        its plan is still the one whose ``digest`` the page showed; returns the robot's status.
+        """Draw variant ``variant`` of the job on the device of ``setup`` (the robot, or the
+        plotter), if it is still the chosen one and its plan for that device is still the one
+        whose ``digest`` the page showed; returns the device's status.
 
         Raises
         ------
         NotFound
             No such job (deleted meanwhile) or variant.
         Conflict
-            Another variant is chosen now (another tab chose it), the plan changed, no
-            variant is chosen, or the robot is busy (:meth:`RobotSender.start`).
+            The Studio does not draw on that device (:meth:`sender_for`), another variant is
+            chosen now (another tab chose it), the plan changed, no variant is chosen, or the
+            device is busy (:meth:`RobotSender.start`, :meth:`PlotterSender.start`).
         """
-        drawing = self.planned(job_id, variant)  # outside the lock: it may take a second
+        sender = self.sender_for(setup)
+        drawing = self.planned(job_id, variant, setup)  # outside the lock: it may take a second
         with self._drawing_lock:
             chosen = self.store.chosen(job_id)  # NotFound once deleted
             if chosen is None:
@@ -71,7 +131,16 @@ class Studio:
                     f"the plan of variant {variant} is not the one shown (it changed): look "
                     "at it again before sending"
                 )
+            if isinstance(sender, PlotterSender):
+                if self.robot.drawing_now():
+                    raise Conflict("the robot is drawing: one drawing at a time")
+                return sender.start(job_id, variant, drawing, resume=resume)
+            if self.plotter.drawing_now():
+                raise Conflict("the plotter is drawing: one drawing at a time")
+            if drawing.config.device.is_plotter:
+                raise Conflict(f"this drawing is planned for the {drawing.config.device.label}")
             state_file = self.store.variant_dir(job_id, variant) / "draw.session.json"
+            self.plotter.holds_feed = False  # the pages follow the robot from here
             return self.robot.start(job_id, variant, drawing, state_file, resume=resume)
 
     def choose(self, job_id: str, index: int) -> dict[str, Any]:
@@ -88,11 +157,13 @@ class Studio:
             The robot is drawing (or stopping) one of its variants, or it is still running.
         """
         with self._drawing_lock:
-            variant = self.robot.drawing(job_id)
-            if variant is not None:
-                raise Conflict(
-                    f"the robot is drawing variant {variant} of job {job_id[:8]}; stop it first"
-                )
+            for what, sender in (("robot", self.robot), ("plotter", self.plotter)):
+                variant = sender.drawing(job_id)
+                if variant is not None:
+                    raise Conflict(
+                        f"the {what} is drawing variant {variant} of job {job_id[:8]}; "
+                        "stop it first"
+                    )
             self.store.delete(job_id)
         self.forget(job_id)
 
@@ -100,13 +171,15 @@ class Studio:
         """Stop any drawing (it must not go on unattended by the server that started it),
         then end the jobs."""
         self.robot.close()
+        self.plotter.close()
         self.store.close()
 
     def plans_for(self, setup: DrawingSetup) -> PlanCache:
         """The plans for another device or paper than the configured ones (a few are kept)."""
         device, paper, orientation = setup.device, setup.paper, setup.orientation
-        if not setup.given():
-            return self.plans
+        configured = device == self.config.device.name and not (paper or orientation)
+        if not setup.given() or configured:
+            return self.plans  # the configured device on its configured paper (or sheet)
         if device is not None and device not in self.device_names:
             raise ParameterError(
                 f"no device {device[:30]!r}; choose from {', '.join(self.device_names)}"

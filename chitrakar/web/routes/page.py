@@ -61,6 +61,13 @@ def info(studio: StudioDep) -> dict[str, Any]:
         "version": __version__,
         "camera": studio.camera_label,
         "robot": {"configured": studio.robot.configured, "host": studio.robot.host or None},
+        # the GRBL plotter the Studio draws on: only its own device's plan is sent to it
+        "plotter": {
+            "configured": studio.plotter.configured,
+            "device": studio.plotter.device,
+            "label": studio.plotter.device_label,
+            "port": studio.plotter.port or None,
+        },
         "devices": [
             {"name": n, "label": d.get("label", n), "kind": d["kind"], "formats": d["formats"]}
             for n, d in device_presets().items()

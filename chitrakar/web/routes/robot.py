@@ -9,8 +9,6 @@ from fastapi.responses import StreamingResponse
 
 from ...errors import ParameterError
 from ..forms import SendRequest
-from ..jobs import Conflict
-from ..robot import NO_ROBOT
 from ..studio import StudioDep
 
 router = APIRouter()
@@ -18,7 +16,8 @@ router = APIRouter()
 
 @router.get("/api/robot")
 def robot_status(studio: StudioDep) -> dict[str, Any]:
-    return studio.robot.status()
+    """The drawing device's state and progress (the robot's, or the plotter's: ``kind``)."""
+    return studio.status()
 
 
 @router.get("/api/robot/events")
@@ -34,28 +33,30 @@ def robot_events(studio: StudioDep, request: Request) -> StreamingResponse:
 
 @router.post("/api/robot/send")
 def robot_send(studio: StudioDep, body: SendRequest) -> dict[str, Any]:
-    """Draw the variant the confirmation named, which must be the job's chosen one, planned as
-    it showed (``plan``: its plan's digest; ``confirm`` must be true); 409 otherwise."""
-    if not studio.robot.configured:
-        raise Conflict(NO_ROBOT)
+    """Draw the variant the confirmation named on the device it named (the robot, or the
+    plotter: ``device``, ``paper``, ``orientation``), which must be the job's chosen one,
+    planned for that device as it showed (``plan``: its plan's digest; ``confirm`` must be
+    true); 409 otherwise."""
+    studio.sender_for(body.setup())  # 409 for a device the Studio does not draw on
     if not body.confirm:
         raise ParameterError("sending needs confirm: true (the page asks first)")
-    return studio.send(body.job, body.variant, body.plan, resume=body.resume)
+    return studio.send(body.job, body.variant, body.plan, setup=body.setup(), resume=body.resume)
 
 
 @router.post("/api/robot/stop")
 def robot_stop(studio: StudioDep) -> dict[str, Any]:
-    """Stop the drawing under way (the dashboard ``stop``, then the pen lifted)."""
-    return studio.robot.stop()
+    """Stop the drawing under way (the robot: the dashboard ``stop``; the plotter: a feed
+    hold and a soft reset), then the pen lifted."""
+    return studio.drawer().stop()
 
 
 @router.post("/api/robot/pause")
 def robot_pause(studio: StudioDep) -> dict[str, Any]:
-    """Pause the drawing under way (the dashboard ``pause``)."""
-    return studio.robot.pause()
+    """Pause the drawing under way (the dashboard ``pause``; the plotter's feed hold)."""
+    return studio.drawer().pause()
 
 
 @router.post("/api/robot/play")
 def robot_play(studio: StudioDep) -> dict[str, Any]:
-    """Continue a paused drawing (the dashboard ``play``)."""
-    return studio.robot.play()
+    """Continue a paused drawing (the dashboard ``play``; the plotter's cycle start)."""
+    return studio.drawer().play()

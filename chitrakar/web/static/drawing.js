@@ -1,10 +1,76 @@
-// The chosen variant's drawing: its plan on the robot, and its files for the chosen device
-// and paper.
+// The chosen variant's drawing: its plan on the robot, its files for the chosen device and
+// paper, and what "Send" draws: the plan of the device shown, on that device (the robot, or
+// the Studio's plotter), never one device's plan on another.
 
 import { $, state } from "./state.js";
 import { api, apiJson, apiUrl } from "./api.js";
 import { clock, minutes, showError } from "./words.js";
 import { setupCanvas } from "./preview.js";
+
+function chosenDevice() {
+  return state.info.devices.find((d) => d.name === $("device").value);
+}
+
+// What "Send" would draw, and where: the plan of the device chosen, as shown, when the Studio
+// draws on that device; null otherwise.
+export function sendTarget() {
+  const info = state.info;
+  const device = chosenDevice();
+  const shown = state.devicePlan;
+  if (!info || !device || !shown || shown.query !== deviceQuery()) return null;
+  if (!state.job || shown.job !== state.job.id || shown.variant !== state.selected) return null;
+  if (device.kind === "robot") {
+    if (!info.robot.configured || !shown.plan.robot_ok) return null;
+    return { ...shown, kind: "robot", where: `the robot at ${info.robot.host}` };
+  }
+  if (info.plotter && info.plotter.configured && device.name === info.plotter.device) {
+    return { ...shown, kind: "plotter", where: `the ${info.plotter.label} at ${info.plotter.port}` };
+  }
+  return null;
+}
+
+// The Send button: which device it draws on, enabled when it can, and why not otherwise.
+export function updateSend() {
+  const info = state.info;
+  const device = chosenDevice();
+  const target = sendTarget();
+  const status = state.status || {};
+  const busy = status.state === "sending" || status.state === "stopping";
+  const plotter = device && device.kind !== "robot";
+  $("send").textContent = plotter ? "Send to plotter" : "Send to robot";
+  $("send").disabled = busy || !target;
+  // a device the Studio does not draw on: say which it does (the robot's own refusal, a
+  // point it cannot reach, is said with its plan)
+  const drawn = [];
+  if (info.robot.configured) drawn.push(`the robot at ${info.robot.host}`);
+  if (info.plotter && info.plotter.configured) drawn.push(`the ${info.plotter.label} at ${info.plotter.port}`);
+  const other = device && !(device.kind === "robot" && info.robot.configured) &&
+    !(info.plotter && info.plotter.configured && device.name === info.plotter.device);
+  $("send-note").textContent = other && drawn.length
+    ? `This Studio draws on ${drawn.join(" and ")}; choose it to send. The ${device.label}'s files are to download.`
+    : "";
+}
+
+// The plotter's progress in words (the robot's are in robot.js).
+export function plotterText(status, what) {
+  const elapsed = status.elapsed_s || 0;
+  const left = status.left_s;
+  const lines = `line ${(status.line || 0).toLocaleString()} of ${(status.lines || 0).toLocaleString()}`;
+  if (status.state === "sending" && !status.line && !status.grbl_state) {
+    return `Sending ${what} to the ${status.device_label}…`;
+  }
+  if (status.state === "sending") {
+    return `${status.paused ? "Paused (feed hold)" : "Drawing"} ${what} on the plotter: ${lines}, ` +
+      `${clock(elapsed)} elapsed` + (left == null ? "" : `, about ${clock(left)} left`);
+  }
+  if (status.state === "stopping") return "Stopping the plotter: feed hold, then the pen lifted…";
+  if (status.state === "done") return `Finished ${what}: ${lines} in ${clock(elapsed)}.`;
+  if (status.state === "stopped") {
+    return `Stopped after ${clock(elapsed)}, pen lifted (${lines}); a plotter drawing is not ` +
+      "resumed: send it again on a fresh sheet.";
+  }
+  return `The plotter reported a problem: ${status.error}`;
+}
 
 export async function loadPlan() {
   const job = state.job;
@@ -12,7 +78,7 @@ export async function loadPlan() {
   const base = `/api/jobs/${job.id}/variants/${index}`;
   updateDownloads();
   state.plan = null; // another variant's plan must not be the one a confirmation names
-  $("send").disabled = true;
+  updateSend();
   $("plan-text").textContent = "Planning the drawing…";
   $("preview-play").disabled = true;
   try {
@@ -20,8 +86,9 @@ export async function loadPlan() {
     if (state.job.id !== job.id || state.selected !== index) return;
     state.plan = plan;
     const [w, h] = plan.size_mm;
+    const pen = job.drawing && job.drawing.pen_mm ? ` with a ${job.drawing.pen_mm} mm pen` : "";
     $("plan-text").textContent =
-      `${w.toFixed(0)} × ${h.toFixed(0)} mm on the ${plan.sheet_mm[0]} × ${plan.sheet_mm[1]} mm sheet · ` +
+      `${w.toFixed(0)} × ${h.toFixed(0)} mm${pen} on the ${plan.sheet_mm[0]} × ${plan.sheet_mm[1]} mm sheet · ` +
       `${plan.path_length_m.toFixed(2)} m of line · planned ${minutes(plan.planned_s)} ` +
       `(stop-and-go would take ${minutes(plan.stop_and_go_s)})`;
     $("plan-warning").hidden = plan.robot_ok;
@@ -32,7 +99,7 @@ export async function loadPlan() {
     $("clock-total").textContent = clock(plan.preview.t[plan.preview.t.length - 1]);
     setupCanvas(plan);
     $("preview-play").disabled = false;
-    $("send").disabled = !plan.robot_ok;
+    updateSend();
   } catch (err) {
     $("plan-text").textContent = "";
     showError(err.message);
@@ -40,18 +107,16 @@ export async function loadPlan() {
 }
 
 // The downloads are for the chosen device and paper (the robot's plan drives the preview).
-function deviceQuery() {
-  const device = state.info.devices.find((d) => d.name === $("device").value);
+function deviceSetup() {
+  const device = chosenDevice();
   if (!device || device.kind === "robot") {
-    // the robot draws on its configured sheet
-    return new URLSearchParams({ device: $("device").value }).toString();
+    return { device: $("device").value }; // the robot draws on its configured sheet
   }
-  const params = new URLSearchParams({
-    device: device.name,
-    paper: $("paper").value,
-    orientation: $("orientation").value,
-  });
-  return params.toString();
+  return { device: device.name, paper: $("paper").value, orientation: $("orientation").value };
+}
+
+function deviceQuery() {
+  return new URLSearchParams(deviceSetup()).toString();
 }
 
 export async function updateDownloads() {
@@ -59,7 +124,8 @@ export async function updateDownloads() {
   const index = state.selected;
   if (!job || index == null) return;
   const base = `/api/jobs/${job.id}/variants/${index}`;
-  const device = state.info.devices.find((d) => d.name === $("device").value);
+  const device = chosenDevice();
+  const setup = deviceSetup();
   const query = deviceQuery();
   const links = DRAWING_FORMATS.map((fmt) => $(`dl-${fmt}`));
   for (const fmt of DRAWING_FORMATS) {
@@ -73,9 +139,14 @@ export async function updateDownloads() {
   $("dl-json").href = apiUrl(`${base}/download/json`);
   $("paper").disabled = $("orientation").disabled = device && device.kind === "robot";
   $("device-text").textContent = "";
+  // the plan a confirmation names is this one, for this device, once it is shown
+  state.devicePlan = null;
+  updateSend();
   try {
     const plan = await apiJson(`${base}/plan?${query}`);
     if (state.job.id !== job.id || state.selected !== index || deviceQuery() !== query) return;
+    state.devicePlan = { job: job.id, variant: index, query, setup, plan };
+    updateSend();
     const [w, h] = plan.size_mm;
     $("device-text").textContent =
       `On the ${plan.device_label}, ${plan.paper}: ${w.toFixed(0)} × ${h.toFixed(0)} mm, ` +

@@ -1,7 +1,28 @@
-// The job's settings: the form as the server's table has it, and a job's settings put back.
+// The job's settings: the form as the server's table has it, what it asks for, and a job's
+// settings put back.
 
-import { $ } from "./state.js";
+import { $, state } from "./state.js";
 import { fillSelect } from "./words.js";
+
+// The form's number inputs and select boxes by the table's names (the selects' choices and
+// every field's label, limits and default come from /api/info).
+const NUMBERS = {
+  max_size: "max-size",
+  seed: "seed",
+  person: "person",
+  contrast: "contrast",
+  white_cutoff: "white-cutoff",
+  size_mm: "size",
+  pen_mm: "pen",
+};
+const SELECTS = { frame: "frame", stippler: "stippler", importance: "importance" };
+
+// A field's default on the page: the table's; the size's is the server's drawing size.
+function fieldDefault(name, fields) {
+  const value = fields[name].default;
+  if (value == null && name === "size_mm" && state.info) return state.info.drawing.size_mm;
+  return value;
+}
 
 // The form's labels, choices, defaults and limits, as the server's table has them (/api/info).
 export function setupForm(fields) {
@@ -9,15 +30,44 @@ export function setupForm(fields) {
     const field = fields[span.dataset.field];
     if (field) span.textContent = field.label;
   }
-  const frame = fields.frame;
-  fillSelect($("frame"), frame.choices, frame.default,
-    (value) => frame.choice_labels[frame.choices.indexOf(value)]);
-  for (const [id, name] of [["max-size", "max_size"], ["seed", "seed"], ["person", "person"]]) {
+  for (const [name, id] of Object.entries(SELECTS)) {
     const field = fields[name];
-    if (field.min !== null) $(id).min = String(field.min);
-    if (field.max !== null && field.max <= Number.MAX_SAFE_INTEGER) $(id).max = String(field.max);
-    if (field.default !== null) $(id).value = String(field.default);
+    fillSelect($(id), field.choices, field.default,
+      (value) => field.choice_labels[field.choices.indexOf(value)]);
   }
+  for (const [name, id] of Object.entries(NUMBERS)) {
+    const field = fields[name];
+    const input = $(id);
+    // an excluded bound (contrast > 0) is one step in: the spinner never offers it
+    const [lowOpen, highOpen] = field.open || [false, false];
+    const step = field.step || 1;
+    input.step = String(step);
+    if (field.min !== null) input.min = String(lowOpen ? field.min + step : field.min);
+    if (field.max !== null && field.max <= Number.MAX_SAFE_INTEGER) {
+      input.max = String(highOpen ? field.max - step : field.max);
+    }
+    const value = fieldDefault(name, fields);
+    if (value !== null) input.value = String(value);
+  }
+  // any number of points up to the server's limit (the select above offers a few)
+  $("points-exact").min = String(fields.points.min);
+  $("points-exact").max = String(fields.points.max);
+  $("points-exact").placeholder = `as above (up to ${fields.points.max.toLocaleString()})`;
+}
+
+// What the form asks for, as the API's form fields: a field left empty is the server's
+// default (a fresh seed, the clearest person).
+export function formEntries() {
+  const entries = [
+    ["points", $("points-exact").value || $("points").value],
+    ["variants", $("variants").value],
+    ["segmenter", $("no-segmenter").checked ? "none" : "mediapipe"],
+  ];
+  for (const [name, id] of Object.entries(SELECTS)) entries.push([name, $(id).value]);
+  for (const [name, id] of Object.entries(NUMBERS)) {
+    if ($(id).value) entries.push([name, $(id).value]);
+  }
+  return entries;
 }
 
 // A job opened again (a reload, the list, ?job=) shows what it was made with: its settings in
@@ -28,8 +78,11 @@ export function offers(select, value) {
 
 export function fillForm(params) {
   if (!params) return;
-  const set = (id, value) => {
+  const fields = state.info ? state.info.fields : {};
+  const set = (id, name) => {
     const field = $(id);
+    // a job made before the page offered a field: the field's default
+    const value = name in params || !fields[name] ? params[name] : fieldDefault(name, fields);
     if (value == null) {
       field.value = "";
       return;
@@ -39,11 +92,11 @@ export function fillForm(params) {
     }
     field.value = String(value);
   };
-  set("points", params.points);
-  set("variants", params.variants);
-  set("max-size", params.max_size);
-  set("seed", params.seed);
-  set("frame", params.frame);
-  set("person", params.person);
+  // a count the select offers is chosen there; any other in the exact field
+  const listed = offers($("points"), params.points);
+  if (listed) set("points", "points");
+  $("points-exact").value = listed || params.points == null ? "" : String(params.points);
+  set("variants", "variants");
+  for (const [name, id] of Object.entries({ ...NUMBERS, ...SELECTS })) set(id, name);
   $("no-segmenter").checked = params.segmenter === "none";
 }

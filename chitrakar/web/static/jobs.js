@@ -4,7 +4,7 @@
 import { $, state } from "./state.js";
 import { api, apiJson, apiUrl, postJson } from "./api.js";
 import { clearError, showError } from "./words.js";
-import { fillForm } from "./form.js";
+import { fillForm, formEntries } from "./form.js";
 import { clearPhoto, setPhoto } from "./photo.js";
 import { renderGallery, select } from "./gallery.js";
 import { stopAnimation } from "./preview.js";
@@ -15,13 +15,7 @@ export async function generate() {
   clearError();
   const form = new FormData();
   form.append("photo", state.file, state.fileName || "photo");
-  form.append("points", $("points").value);
-  form.append("variants", $("variants").value);
-  if ($("max-size").value) form.append("max_size", $("max-size").value);
-  if ($("seed").value) form.append("seed", $("seed").value);
-  form.append("segmenter", $("no-segmenter").checked ? "none" : "mediapipe");
-  form.append("frame", $("frame").value);
-  if ($("person").value) form.append("person", $("person").value);
+  for (const [name, value] of formEntries()) form.append(name, value);
   $("generate").disabled = true;
   showProgress({ state: "queued", message: "Uploading and checking the photo (queued while the server is busy)", done: 0, total: 1 });
   try {

@@ -54,7 +54,7 @@ async function start() {
   $("max-mb").textContent = String(Math.round(info.limits.upload_bytes / 2 ** 20));
   $("take-photo").hidden = !info.camera;
   if (info.camera) $("take-photo").title = `from ${info.camera}`;
-  $("robot-panel").hidden = !info.robot.configured;
+  $("robot-panel").hidden = !(info.robot.configured || info.plotter.configured);
   setupPhoto();
   $("generate").addEventListener("click", generate);
   $("cancel-job").addEventListener("click", cancelJob);
@@ -91,7 +91,7 @@ async function start() {
   for (const fmt of [...DRAWING_FORMATS, "json"]) {
     $(`dl-${fmt}`).addEventListener("click", download);
   }
-  if (info.robot.configured) pollRobot();
+  if (info.robot.configured || info.plotter.configured) pollRobot();
   await loadJobs();
   const wanted = new URLSearchParams(window.location.search).get("job");
   if (wanted) {

@@ -4,9 +4,11 @@ import { $, state } from "./state.js";
 import { apiJson, postJson } from "./api.js";
 import { clearError, clock, minutes, showError } from "./words.js";
 import { renderChoice, renderGallery } from "./gallery.js";
+import { plotterText, sendTarget, updateSend } from "./drawing.js";
 
 function renderRobot(status) {
   const badge = $("robot-badge");
+  state.status = status;
   if (!status.configured) return;
   const words = {
     idle: "ready",
@@ -17,11 +19,13 @@ function renderRobot(status) {
     error: "error",
   };
   badge.hidden = false;
-  badge.textContent = `Robot ${status.host}: ${words[status.state] || status.state}`;
+  const device = status.kind === "plotter" ? `Plotter ${status.port}` : `Robot ${status.host}`;
+  badge.textContent = `${device}: ${words[status.state] || status.state}`;
   badge.dataset.state = status.state;
   const box = $("send-status");
   if (status.state === "idle") {
     box.hidden = true;
+    updateSend();
     return;
   }
   box.hidden = false;
@@ -29,15 +33,18 @@ function renderRobot(status) {
   $("stop").hidden = !active;
   $("pause").hidden = status.state !== "sending";
   $("pause").textContent = status.paused ? "▶ Play" : "Pause";
-  $("resume").hidden = !(status.state === "stopped" || status.state === "error") || status.job !== (state.job && state.job.id);
-  $("send").disabled = active || !(state.plan && state.plan.robot_ok);
+  $("resume").hidden = !(status.state === "stopped" || status.state === "error") ||
+    status.job !== (state.job && state.job.id) || status.resumable === false;
+  updateSend();
   const elapsed = status.elapsed_s || 0;
   const left = status.left_s;
   const share = status.state === "done" ? 1 : left == null ? 0 : elapsed / Math.max(elapsed + left, 1e-9);
   $("send-fill").style.width = `${Math.round(share * 100)}%`;
   const what = `variant ${status.variant} of job ${String(status.job).slice(0, 8)}`;
   let text;
-  if (status.state === "sending" && !status.program) {
+  if (status.kind === "plotter") {
+    text = plotterText(status, what);
+  } else if (status.state === "sending" && !status.program) {
     text = `Sending ${what} to the robot…`;
   } else if (status.state === "sending") {
     text = `${status.paused ? "Paused" : "Drawing"} ${what}: move ~${(status.move || 0).toLocaleString()} ` +
@@ -71,15 +78,19 @@ export async function pollRobot() {
 }
 
 export function askSend() {
-  const plan = state.plan;
-  if (!plan) return;
-  // what the confirmation names is what is sent: this variant, planned as shown (another tab
-  // may choose another meanwhile: the server then refuses, 409)
-  state.confirming = { job: state.job.id, variant: state.selected, plan: plan.digest };
+  const target = sendTarget();
+  if (!target) return;
+  const plan = target.plan;
+  // what the confirmation names is what is sent: this variant, planned as shown for the device
+  // shown (another tab may choose another meanwhile: the server then refuses, 409)
+  state.confirming = { job: state.job.id, variant: state.selected, plan: plan.digest, ...target.setup };
   const [w, h] = plan.size_mm;
+  const programs = target.kind === "robot"
+    ? ` (${plan.programs} program${plan.programs === 1 ? "" : "s"})` : "";
+  $("confirm-title").textContent = `Draw it on the ${target.kind}?`;
   $("confirm-text").textContent =
-    `Variant ${state.selected}, ${w.toFixed(0)} × ${h.toFixed(0)} mm, planned ${minutes(plan.planned_s)} ` +
-    `(${plan.programs} program${plan.programs === 1 ? "" : "s"}), on the robot at ${state.info.robot.host}.`;
+    `Variant ${state.selected}, ${w.toFixed(0)} × ${h.toFixed(0)} mm, planned ${minutes(plan.planned_s)}` +
+    `${programs}, on ${target.where}.`;
   $("confirm-send").showModal();
 }
 

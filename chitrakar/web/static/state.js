@@ -11,6 +11,8 @@ export const state = {
   job: null,
   selected: null, // variant index shown large
   plan: null,
+  devicePlan: null, // the plan for the device chosen, as shown: { job, variant, query, setup, plan }
+  status: null, // the drawing device's latest status (the robot's or the plotter's)
   confirming: null, // what the robot's confirmation named: { job, variant, plan digest }
   events: null,
   anim: null,
