@@ -211,3 +211,52 @@ def test_unknown_override_keys_are_named() -> None:
         config.load_config(motion={"sped": 0.1})
     with pytest.raises(ConfigError, match="unknown configuration section 'colour'"):
         config.load_config(colour={"x": 1})
+
+
+# the Studio's GRBL plotter ([plotter], issue 28)
+
+
+def test_the_plotter_section_names_a_port_a_baud_rate_and_a_gcode_plotter(tmp_path: Path) -> None:
+    assert config.load_config().plotter == config.PlotterPort()  # none by default
+    assert not config.load_config().plotter.configured
+    path = tmp_path / "plotter.toml"
+    path.write_text(
+        '[plotter]\nport = "socket://127.0.0.1:2323"\nbaud = 250000\ndevice = "grbl-z"\n'
+    )
+    plotter = config.load_config(path).plotter
+    assert (plotter.port, plotter.baud, plotter.device) == (
+        "socket://127.0.0.1:2323",
+        250000,
+        "grbl-z",
+    )
+    assert plotter.configured and plotter.timeout == 5.0
+    for port in ("/dev/ttyUSB0", "COM3", "rfc2217://plotter.local:4000", "socket://[::1]:23"):
+        assert config.load_config(plotter={"port": port}).plotter.port == port
+
+
+@pytest.mark.parametrize(
+    ("values", "message"),
+    [
+        ({"port": 3}, "plotter.port: expected a serial port as a string"),
+        ({"port": "http://plotter/"}, "pyserial opens no http:// URL"),
+        ({"port": "socket://plotter"}, "is not socket://HOST:PORT"),
+        ({"port": "socket://plotter:0"}, "is not socket://HOST:PORT"),
+        ({"port": "/dev/tty\nUSB0"}, "not a serial port name or URL"),
+        ({"baud": 0}, "plotter.baud must be from 50 to 4000000"),
+        ({"baud": "115200"}, "plotter.baud: expected a whole number"),
+        ({"device": "ur5"}, "plotter.device: 'ur5' is not a G-code plotter; one of grbl-servo"),
+        ({"device": "axidraw-v3"}, "not a G-code plotter"),
+        ({"timeout": 0}, "plotter.timeout must be from 0.1 to 120 s"),
+        ({"timeout": "5s"}, "plotter.timeout: expected a number of s"),
+    ],
+)
+def test_a_bad_plotter_value_is_refused_by_name(values: dict[str, object], message: str) -> None:
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        config.load_config(plotter=values)
+
+
+def test_an_unknown_plotter_key_is_named(tmp_path: Path) -> None:
+    path = tmp_path / "plotter.toml"
+    path.write_text('[plotter]\nserial = "/dev/ttyUSB0"\n')
+    with pytest.raises(ConfigError, match=re.escape("unknown key(s) in [plotter]: ['serial']")):
+        config.load_config(path)

@@ -18,6 +18,60 @@ def test_an_uploaded_name_keeps_its_letters_in_any_script() -> None:
     assert safe_name("...") == safe_name(None) == "photo"
 
 
+def test_the_artists_options_come_from_the_table_with_its_labels_and_ranges() -> None:
+    from chitrakar.params import OPTIONS, STUDIO_MAX_POINTS
+    from chitrakar.web import jobs
+
+    form = jobs.form_fields()
+    artist = ("stippler", "importance", "contrast", "white_cutoff", "size_mm", "pen_mm")
+    for name in artist:
+        row = OPTIONS[name]
+        assert form[name]["label"] == row.label is not None
+        if row.choices is not None:
+            assert form[name]["choices"] == list(row.choices)
+            assert len(form[name]["choice_labels"]) == len(row.choices)
+        else:
+            assert (form[name]["min"], form[name]["max"]) == (row.low, row.high)
+            assert form[name]["open"] == [row.low_open, row.high_open]
+    assert form["contrast"]["open"] == [True, False] and form["size_mm"]["unit"] == "mm"
+    assert form["points"]["max"] == STUDIO_MAX_POINTS
+    chosen = jobs.JobParams(
+        stippler="probabilistic",
+        importance="none",
+        contrast=1.3,
+        white_cutoff=0.95,
+        size_mm=120.0,
+        pen_mm=0.3,
+    )
+    chosen.validate()
+    portrait = chosen.portrait_params()
+    assert (portrait.stippler, portrait.importance) == ("probabilistic", "none")
+    assert (portrait.contrast, portrait.white_cutoff) == (1.3, 0.95)
+    assert (portrait.size_mm, portrait.pen_mm) == (120.0, 0.3)
+    assert chosen.as_dict()["contrast"] == 1.3  # what the job records
+    # no size chosen: the server's, recorded as chosen; a size chosen is kept
+    assert jobs.JobParams().with_size(100.0).size_mm == 100.0
+    assert chosen.with_size(100.0).size_mm == 120.0
+    assert jobs.JobParams().portrait_params().size_mm == OPTIONS["size_mm"].default
+
+
+def test_a_jobs_drawing_is_planned_at_its_size() -> None:
+    from chitrakar.machine.config import load_config
+    from chitrakar.web.jobs import at_job_size
+
+    config = load_config()
+    assert at_job_size(config, {"drawing": {"size_mm": 120.0}}).drawing.size == 0.12
+    assert at_job_size(config, {"drawing": {"size_mm": 150.0}}) is config
+    # a curve recording no size, or a damaged one: the server's own
+    for doc in (
+        {},
+        {"drawing": None},
+        {"drawing": {"size_mm": "big"}},
+        {"drawing": {"size_mm": 1}},
+    ):
+        assert at_job_size(config, doc) is config
+
+
 # hostile inputs (from the hostile passes)
 
 
@@ -45,3 +99,29 @@ def test_a_missing_mask_rcnn_is_not_the_photos_fault(tmp_path: Path, astronaut_p
     assert messages[-1][0] == "error" and kind == "MissingDependency"
     assert "pip install" in text
     assert "another photo" not in jobs.HINTS[kind] and "install" in jobs.HINTS[kind]
+
+
+def test_the_artists_options_are_refused_by_the_tables_rules_named_by_label() -> None:
+    from chitrakar.errors import ParameterError
+    from chitrakar.web import jobs
+
+    cases = {
+        "contrast": (0.0, "Contrast must be positive, got 0.0"),
+        "white_cutoff": (1.5, "White cut-off must be in (0, 1], got 1.5"),
+        "size_mm": (5.0, "Size (mm) must be between 10 mm and 5 m, got 5.0 mm"),
+        "pen_mm": (0.01, "Pen (mm) must be between 0.05 mm and a tenth of the size"),
+        "stippler": ("ink", "Stippler must be one of voronoi, probabilistic, got 'ink'"),
+        "importance": ("hair", "Importance must be one of face, none, got 'hair'"),
+        "points": (100_001, "Points must be between 3 and 100,000, got 100,001"),
+    }
+    for name, (value, said) in cases.items():
+        with pytest.raises(ParameterError) as info:
+            jobs.JobParams(**{name: value}).validate()
+        assert jobs.message(info.value).startswith(said), (name, jobs.message(info.value))
+    for value in (float("nan"), float("inf")):
+        with pytest.raises(ParameterError, match="finite"):
+            jobs.JobParams(contrast=value).validate()
+    # the pen against the size chosen (a tenth of it at most), the server's size resolved first
+    with pytest.raises(ParameterError):
+        jobs.JobParams(size_mm=100.0, pen_mm=12.0).validate()
+    jobs.JobParams(size_mm=200.0, pen_mm=12.0).validate()

@@ -598,3 +598,51 @@ def test_a_photo_whose_decode_would_not_fit_is_refused_from_its_header(
     pixels = jobs.capture.MAX_PIXELS
     assert jobs.decode_megabytes(pixels, 1, "PNG") <= jobs.DECODE_MB
     assert jobs.decode_megabytes(pixels // 2, 1, "WEBP") > jobs.DECODE_MB
+
+
+@pytest.mark.slow
+def test_a_job_records_the_artists_options_and_its_drawing_is_planned_at_its_size(
+    tmp_path: Path, astronaut_bytes: bytes
+) -> None:
+    chosen = {"contrast": "1.3", "pen_mm": "0.3", "size_mm": "120", "white_cutoff": "0.95"}
+    chosen |= {"stippler": "voronoi", "importance": "face"}
+    with TestClient(create_app(tmp_path / "data"), base_url=LOCAL) as studio:
+        job = upload(studio, astronaut_bytes, variants="1", **chosen).json()
+        assert follow(studio, job["id"])[-1]["state"] == "done"
+        shown = studio.get(f"/api/jobs/{job['id']}").json()
+        curve = studio.get(f"/api/jobs/{job['id']}/variants/1/download/json").json()
+        plan = studio.get(f"/api/jobs/{job['id']}/variants/1/plan").json()
+    record = json.loads((tmp_path / "data" / "jobs" / job["id"] / "job.json").read_text())
+    for params in (shown["params"], record["params"], curve["params"]):
+        assert params["contrast"] == 1.3 and params["white_cutoff"] == 0.95
+        assert params["size_mm"] == 120.0 and params["pen_mm"] == 0.3
+    assert shown["drawing"] == {"size_mm": 120.0, "pen_mm": 0.3}
+    assert curve["drawing"]["pen_px"] == pytest.approx(
+        0.3 / 120 * max(curve["width"], curve["height"])
+    )
+    # the plan is the job's size, not the server's 150 mm
+    assert max(plan["size_mm"]) == pytest.approx(120.0)
+
+
+def test_the_artists_options_are_refused_by_the_tables_rules(
+    client: TestClient, astronaut_bytes: bytes
+) -> None:
+    cases = {
+        "contrast": ("0", "Contrast must be positive"),
+        "white_cutoff": ("1.5", "White cut-off must be in (0, 1]"),
+        "size_mm": ("5", "Size (mm) must be between 10 mm and 5 m"),
+        "pen_mm": ("0.01", "Pen (mm) must be between 0.05 mm"),
+        "stippler": ("ink", "Stippler must be one of voronoi, probabilistic, got 'ink'"),
+        "importance": ("hair", "Importance must be one of face, none"),
+        "points": ("100001", "Points must be between 3 and 100,000"),
+    }
+    before = len(client.get("/api/jobs").json()["jobs"])
+    for field, (value, message) in cases.items():
+        response = upload(client, astronaut_bytes, **{field: value})
+        assert response.status_code == 422, (field, response.text)
+        assert message in response.json()["detail"], field
+    response = upload(client, astronaut_bytes, size_mm="100", pen_mm="12")  # a tenth at most
+    assert response.status_code == 422 and "Pen (mm)" in response.json()["detail"]
+    response = upload(client, astronaut_bytes, contrast="strong")
+    assert response.status_code == 422 and response.json()["detail"].startswith("Contrast:")
+    assert len(client.get("/api/jobs").json()["jobs"]) == before  # nothing made

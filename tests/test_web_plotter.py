@@ -1,0 +1,323 @@
+"""The Studio's GRBL plotter (web/plotter.py, through routes/robot.py) with FastAPI's TestClient:
+the chosen variant's G-code streamed to a fake GRBL on a pseudo-terminal (or, through a
+pyserial ``socket://`` URL, on a TCP port of 127.0.0.1), held, started again and stopped with
+the pen lifted; the device a send names is the device that draws, and one device's plan is
+never drawn on another."""
+
+from __future__ import annotations
+
+import os
+import select
+import socket
+import threading
+import tty
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from _harness import LOCAL, finished_job, wait_until
+from fake_grbl import FakeGrbl
+from fake_ur import FakeUR
+from fastapi.testclient import TestClient
+
+from chitrakar.devices.grbl import gcode_lines
+from chitrakar.web import create_app
+
+#: The set-up the page names for the plotter: its device, paper and orientation.
+PLOTTER = {"device": "grbl-servo", "paper": "a4", "orientation": "portrait"}
+
+
+def plotter_config(path: Path, port: str, robot: FakeUR | None = None) -> Path:
+    text = f'[plotter]\nport = "{port}"\ntimeout = 2.0\n'
+    if robot is not None:
+        text += (
+            f'[robot]\nhost = "127.0.0.1"\nport = {robot.secondary_port}\n'
+            f"dashboard_port = {robot.dashboard_port}\n"
+        )
+    path.write_text(text)
+    return path
+
+
+def plan_of(client: TestClient, job: str, variant: int, setup: dict[str, str]) -> dict[str, Any]:
+    answer = client.get(f"/api/jobs/{job}/variants/{variant}/plan", params=setup)
+    assert answer.status_code == 200, answer.text
+    return dict(answer.json())
+
+
+def send(client: TestClient, job: str, variant: int, setup: dict[str, str], **extra: Any) -> Any:
+    """``POST /api/robot/send`` as the page sends it: the device shown and its plan's digest."""
+    digest = plan_of(client, job, variant, setup)["digest"]
+    body = {"job": job, "variant": variant, "plan": digest, "confirm": True, **setup, **extra}
+    return client.post("/api/robot/send", json=body)
+
+
+def wait_plotter(client: TestClient, states: set[str], timeout: float = 20.0) -> dict[str, Any]:
+    seen: list[dict[str, Any]] = []
+
+    def reached() -> bool:
+        seen.append(client.get("/api/robot").json())
+        return seen[-1]["state"] in states
+
+    wait_until(reached, timeout, f"the plotter's state to be one of {sorted(states)}")
+    return dict(seen[-1])
+
+
+@pytest.fixture
+def job(tmp_path: Path) -> str:
+    """A finished job, variant 1 chosen (no pipeline: small rings)."""
+    return finished_job(tmp_path / "data", 1, chosen=1)
+
+
+@pytest.fixture
+def slow_grbl(make_fake_grbl: Callable[..., FakeGrbl]) -> FakeGrbl:
+    """A fake GRBL that takes 30 ms a line: a few seconds a drawing, time to hold and stop it."""
+    return make_fake_grbl(line_time=0.03)
+
+
+@pytest.fixture
+def plotting(tmp_path: Path, job: str, slow_grbl: FakeGrbl) -> Iterator[TestClient]:
+    config = plotter_config(tmp_path / "plotter.toml", slow_grbl.port)
+    with TestClient(create_app(tmp_path / "data", config_path=config), base_url=LOCAL) as client:
+        yield client
+
+
+class SocketBridge:
+    """A TCP port on 127.0.0.1 relaying bytes to and from a pty (the fake GRBL's port): the
+    plotter behind a serial-to-network bridge, reached with pyserial's ``socket://`` URL."""
+
+    def __init__(self, tty_path: str) -> None:
+        self.tty_path = tty_path
+        self.server = socket.create_server(("127.0.0.1", 0))
+        self.server.settimeout(0.05)
+        self.url = f"socket://127.0.0.1:{self.server.getsockname()[1]}"
+        self.connections = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._serve, daemon=True)
+        self._thread.start()
+
+    def _serve(self) -> None:
+        while not self._stop.is_set():
+            try:
+                conn, _ = self.server.accept()
+            except (TimeoutError, OSError):
+                continue
+            self.connections += 1
+            fd = os.open(self.tty_path, os.O_RDWR | os.O_NOCTTY)
+            tty.setraw(fd)
+            try:
+                while not self._stop.is_set():
+                    ready, _, _ = select.select([conn, fd], [], [], 0.05)
+                    if conn in ready:
+                        data = conn.recv(4096)
+                        if not data:
+                            break
+                        os.write(fd, data)
+                    if fd in ready:
+                        conn.sendall(os.read(fd, 4096))
+            finally:
+                os.close(fd)
+                conn.close()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2)
+        self.server.close()
+
+
+def test_the_plotter_draws_the_gcode_of_its_own_plan(
+    tmp_path: Path, job: str, make_fake_grbl: Callable[..., FakeGrbl]
+) -> None:
+    fake = make_fake_grbl()
+    config = plotter_config(tmp_path / "plotter.toml", fake.port)
+    with TestClient(create_app(tmp_path / "data", config_path=config), base_url=LOCAL) as client:
+        info = client.get("/api/info").json()
+        assert info["plotter"] == {
+            "configured": True,
+            "device": "grbl-servo",
+            "label": "GRBL pen plotter, servo pen lift",
+            "port": fake.port,
+        }
+        # no robot here: the pages follow the plotter from the start
+        idle = client.get("/api/robot").json()
+        assert idle["kind"] == "plotter" and idle["state"] == "idle" and idle["configured"]
+        started = send(client, job, 1, PLOTTER)
+        assert started.status_code == 200, started.text
+        assert started.json()["device"] == "grbl-servo" and started.json()["state"] == "sending"
+        done = wait_plotter(client, {"done", "error", "stopped"})
+        assert done["state"] == "done", done
+        # what `chitrakar plan -f gcode` writes for that set-up, every line once, in order
+        gcode = client.get(f"/api/jobs/{job}/variants/1/download/gcode", params=PLOTTER).text
+        assert fake.received == gcode_lines(gcode)
+        assert not fake.overflow and not fake.pen_down
+        assert done["line"] == done["lines"] == len(fake.received) and done["left_s"] == 0.0
+        assert done["move"] == done["moves"] > 100 and done["kind"] == "plotter"
+        # the pushed status says the same, and which device
+        _, pushed = client.app.state.studio.robot.feed.latest()  # type: ignore[attr-defined]
+        assert pushed["state"] == "done" and pushed["device_label"].startswith("GRBL pen plotter")
+
+
+def test_a_plotter_drawing_holds_starts_again_and_stops_with_the_pen_lifted(
+    plotting: TestClient, job: str, slow_grbl: FakeGrbl
+) -> None:
+    client, fake = plotting, slow_grbl
+    assert client.post("/api/robot/pause").status_code == 409  # nothing drawn yet
+    assert send(client, job, 1, PLOTTER).status_code == 200
+    wait_until(lambda: len(fake.received) >= 20, 10, "20 lines at the plotter")
+    progress = client.get("/api/robot").json()
+    assert progress["state"] == "sending" and 0 < progress["line"] < progress["lines"]
+    assert 0 < progress["left_s"] < progress["planned_s"]
+    # pause: a feed hold (!), nothing executed while held, the time left holds still
+    assert client.post("/api/robot/pause").status_code == 200
+    wait_until(fake.hold_at_rest.is_set, 10, "the hold to bring the plotter to rest")
+    wait_until(lambda: client.get("/api/robot").json()["paused"], 10, "the Studio paused")
+    held = client.get("/api/robot").json()
+    executed = len(fake.received)
+    asked = fake.status_queries
+    wait_until(lambda: fake.status_queries >= asked + 3, 10, "3 status reports while held")
+    still = client.get("/api/robot").json()
+    assert len(fake.received) == executed and still["left_s"] == held["left_s"]
+    assert fake.holds == 1 and fake.state == "Hold"
+    # play: a cycle start (~)
+    assert client.post("/api/robot/play").status_code == 200
+    wait_until(lambda: fake.resumes == 1, 10, "the cycle start")
+    wait_until(lambda: len(fake.received) > executed + 5, 10, "the drawing going on")
+    wait_until(lambda: not client.get("/api/robot").json()["paused"], 10, "the Studio playing")
+    # stop: hold, reset at rest, the profile's pen-up command; no alarm
+    stopping = client.post("/api/robot/stop").json()
+    assert stopping["state"] in ("stopping", "stopped")
+    stopped = wait_plotter(client, {"stopped", "done", "error"})
+    assert stopped["state"] == "stopped" and stopped["pen_up"] is True, stopped
+    assert "M3 S0" in fake.received[-2:] and not fake.pen_down and not fake.alarm
+    assert stopped["line"] < stopped["lines"] and stopped["resumable"] is False
+    # no resume for a plotter (stream_gcode keeps no record of the lines drawn: issue 30)
+    again = send(client, job, 1, PLOTTER, resume=True)
+    assert again.status_code == 409 and "cannot resume" in again.json()["detail"]
+
+
+def test_a_plotter_is_reached_through_a_pyserial_url(
+    tmp_path: Path, job: str, make_fake_grbl: Callable[..., FakeGrbl]
+) -> None:
+    fake = make_fake_grbl()
+    bridge = SocketBridge(fake.port)
+    try:
+        config = plotter_config(tmp_path / "plotter.toml", bridge.url)
+        app = create_app(tmp_path / "data", config_path=config)
+        with TestClient(app, base_url=LOCAL) as client:
+            assert client.get("/api/info").json()["plotter"]["port"] == bridge.url
+            assert send(client, job, 1, PLOTTER).status_code == 200
+            done = wait_plotter(client, {"done", "error", "stopped"})
+            assert done["state"] == "done", done
+            assert bridge.connections == 1 and len(fake.received) == done["lines"]
+    finally:
+        bridge.close()
+
+
+def test_an_unreachable_plotter_is_an_error_on_the_page_not_a_hang(
+    tmp_path: Path, job: str
+) -> None:
+    config = plotter_config(tmp_path / "plotter.toml", "/dev/chitrakar-no-such-port")
+    with TestClient(create_app(tmp_path / "data", config_path=config), base_url=LOCAL) as client:
+        assert send(client, job, 1, PLOTTER).status_code == 200
+        failed = wait_plotter(client, {"error", "done", "stopped"})
+        assert failed["state"] == "error"
+        assert (
+            "cannot open the plotter's serial port /dev/chitrakar-no-such-port" in failed["error"]
+        )
+
+
+def test_the_server_shutting_down_stops_the_plotter_with_the_pen_lifted(
+    tmp_path: Path, job: str, slow_grbl: FakeGrbl
+) -> None:
+    config = plotter_config(tmp_path / "plotter.toml", slow_grbl.port)
+    with TestClient(create_app(tmp_path / "data", config_path=config), base_url=LOCAL) as client:
+        assert send(client, job, 1, PLOTTER).status_code == 200
+        wait_until(lambda: len(slow_grbl.received) >= 10, 10, "10 lines at the plotter")
+        # and the job it draws is not deleted under it
+        busy = client.delete(f"/api/jobs/{job}")
+        assert busy.status_code == 409 and "plotter is drawing variant 1" in busy.json()["detail"]
+    assert "M3 S0" in slow_grbl.received[-2:] and not slow_grbl.pen_down
+    assert len(slow_grbl.received) < 100  # stopped, not drawn to the end
+
+
+# hostile inputs: one device's plan on another (issue 28)
+
+
+def test_the_device_a_send_names_is_the_device_that_draws(
+    tmp_path: Path,
+    job: str,
+    make_fake_grbl: Callable[..., FakeGrbl],
+    make_fake_ur: Callable[..., FakeUR],
+) -> None:
+    """The page showed the GRBL plotter and its plan: the robot must never draw the UR5's plan
+    for it (it did: the request named no device and the server drew its robot's plan), nor
+    the plotter a plan made for another device."""
+    fake, robot = make_fake_grbl(line_time=0.03), make_fake_ur(run_polls=2)
+    config = plotter_config(tmp_path / "both.toml", fake.port, robot)
+    app = create_app(tmp_path / "data", config_path=config, robot_probe_interval=0.02)
+    with TestClient(app, base_url=LOCAL) as client:
+        ur5 = plan_of(client, job, 1, {})["digest"]
+        grbl = plan_of(client, job, 1, PLOTTER)["digest"]
+        assert ur5 != grbl
+        body = {"job": job, "variant": 1, "confirm": True}
+        # the plotter named, the robot's plan confirmed: refused, nothing drawn anywhere
+        mixed = client.post("/api/robot/send", json={**body, **PLOTTER, "plan": ur5})
+        assert mixed.status_code == 409 and "not the one shown" in mixed.json()["detail"]
+        # the robot named (or no device: the configured one), the plotter's plan confirmed
+        for named in ({"device": "ur5"}, {}):
+            other = client.post("/api/robot/send", json={**body, **named, "plan": grbl})
+            assert other.status_code == 409, other.text
+        # a device the Studio does not draw on: its files are to download
+        for device, why in (("grbl-z", "its plotter is the GRBL pen plotter, servo"),
+                            ("axidraw-v3", "draws on no AxiDraw")):  # fmt: skip
+            setup = {**PLOTTER, "device": device}
+            refused = send(client, job, 1, setup)
+            assert refused.status_code == 409 and why in refused.json()["detail"], refused.text
+        assert fake.received == [] and robot.programs == []
+        # the plotter's plan on the plotter; meanwhile the robot's probes do not take the
+        # pages' status (one truth: the device drawing)
+        assert send(client, job, 1, PLOTTER).status_code == 200
+        probes = robot.commands.count("robotmode")
+        wait_until(lambda: robot.commands.count("robotmode") >= probes + 3, 10, "3 probes")
+        assert client.get("/api/robot").json()["kind"] == "plotter"
+        feed = client.app.state.studio.robot.feed  # type: ignore[attr-defined]
+        assert feed.latest()[1]["kind"] == "plotter"
+        busy = send(client, job, 1, {"device": "ur5"})
+        assert busy.status_code == 409 and "plotter is drawing" in busy.json()["detail"]
+        client.post("/api/robot/stop")  # the plotter's: the device drawing
+        assert wait_plotter(client, {"done", "error", "stopped"})["state"] == "stopped"
+        assert robot.programs == [] and "M3 S0" in fake.received[-2:]
+        # then the robot's plan on the robot: the pages follow the robot again
+        assert send(client, job, 1, {"device": "ur5"}).status_code == 200
+        assert client.get("/api/robot").json()["kind"] == "robot"
+        wait_until(lambda: robot.programs, 10, "the robot's first program")
+        client.post("/api/robot/stop")
+
+
+def test_a_send_to_a_plotter_that_is_not_configured_says_so(tmp_path: Path, job: str) -> None:
+    with TestClient(create_app(tmp_path / "data"), base_url=LOCAL) as client:
+        answer = send(client, job, 1, PLOTTER)
+        assert answer.status_code == 409 and "[plotter] port" in answer.json()["detail"]
+        info = client.get("/api/info").json()
+        assert info["plotter"]["configured"] is False and info["plotter"]["port"] is None
+        assert client.get("/api/robot").json()["kind"] == "robot"  # nothing configured
+
+
+def test_a_robot_never_draws_its_plan_for_the_plotter_the_page_showed(
+    tmp_path: Path, job: str, make_fake_ur: Callable[..., FakeUR]
+) -> None:
+    """With "GRBL pen plotter" chosen, "Send" drew the UR5's plan on the robot: the request
+    named no device, and the server sent the robot's plan whatever the page showed."""
+    robot = make_fake_ur(run_polls=2)
+    config = tmp_path / "robot.toml"
+    config.write_text(
+        f'[robot]\nhost = "127.0.0.1"\nport = {robot.secondary_port}\n'
+        f"dashboard_port = {robot.dashboard_port}\n"
+    )
+    with TestClient(create_app(tmp_path / "data", config_path=config), base_url=LOCAL) as client:
+        ur5 = plan_of(client, job, 1, {})["digest"]
+        body = {"job": job, "variant": 1, "plan": ur5, "confirm": True, **PLOTTER}
+        answer = client.post("/api/robot/send", json=body)
+        assert answer.status_code == 409, answer.text
+        assert "draws on no GRBL pen plotter" in answer.json()["detail"]
+        assert client.get("/api/robot").json()["state"] == "idle" and robot.programs == []
