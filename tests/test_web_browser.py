@@ -428,3 +428,110 @@ def test_a_confirmation_sends_what_it_named_not_another_tabs_choice(
         expect(page.locator("#choose")).to_be_visible()  # variant 1, shown, is not chosen now
         assert robot.programs == []
     assert problems == []
+
+
+# issue 28: the plotter chosen is the device that draws; the artist's options
+
+
+def test_the_plotter_chosen_on_the_page_draws_holds_and_stops_with_the_pen_lifted(
+    tmp_path: Path, make_fake_grbl: Any
+) -> None:
+    from fake_grbl import FakeGrbl
+
+    fake: FakeGrbl = make_fake_grbl(line_time=0.05)  # about 12 s a drawing: time to stop it
+    config = tmp_path / "plotter.toml"
+    config.write_text(f'[plotter]\nport = "{fake.port}"\ntimeout = 2.0\n')
+    job = finished_job(tmp_path / "data", 1, chosen=1)  # no pipeline: two small rings
+    problems: list[str] = []
+    with serving(tmp_path / "data", config_path=config) as bound, chromium() as browser:
+        page = browser.new_page(viewport={"width": 1280, "height": 960})
+        display = browser.new_page(viewport={"width": 1280, "height": 900})
+        for screen in (page, display):
+            screen.on("pageerror", lambda exc: problems.append(f"page error: {exc}"))
+        page.goto(f"{bound.url}?job={job}")
+        expect(page.locator("#chosen-mark")).to_be_visible()
+        expect(page.locator("#robot-badge")).to_have_text(f"Plotter {fake.port}: ready")
+        # the robot (the page's first device) is not drawn on here: the page says which is
+        expect(page.locator("#send")).to_be_disabled()
+        expect(page.locator("#send-note")).to_contain_text("draws on the GRBL pen plotter")
+        page.select_option("#device", "grbl-servo")
+        expect(page.locator("#send")).to_have_text("Send to plotter")
+        expect(page.locator("#send")).to_be_enabled()
+        expect(page.locator("#send-note")).to_have_text("")
+        page.click("#send")
+        expect(page.locator("#confirm-title")).to_have_text("Draw it on the plotter?")
+        confirm = page.inner_text("#confirm-text")
+        assert (
+            "Variant 1" in confirm and f"GRBL pen plotter, servo pen lift at {fake.port}" in confirm
+        )
+        display.goto(bound.url + "display")
+        page.click("#confirm-draw")
+        # progress: lines acknowledged of the total, and the time left
+        expect(page.locator("#send-text")).to_contain_text("Drawing variant 1")
+        expect(page.locator("#send-text")).to_contain_text(re.compile(r"line \d+ of \d+"))
+        expect(page.locator("#send-text")).to_contain_text("left")
+        expect(page.locator("#robot-badge")).to_have_text(f"Plotter {fake.port}: drawing")
+        expect(display.locator("#caption")).to_contain_text("Drawing:")  # the audience's too
+        page.click("#pause")  # a feed hold, then a cycle start
+        expect(page.locator("#send-text")).to_contain_text("Paused (feed hold) variant 1")
+        expect(page.locator("#pause")).to_have_text("▶ Play")
+        assert fake.holds == 1
+        page.click("#pause")
+        expect(page.locator("#send-text")).to_contain_text("Drawing variant 1")
+        wait_until(lambda: fake.resumes == 1, 10, "the cycle start at the plotter")
+        page.click("#stop")
+        expect(page.locator("#send-text")).to_contain_text("Stopped after")
+        expect(page.locator("#send-text")).to_contain_text("pen lifted")
+        expect(page.locator("#resume")).to_be_hidden()  # a plotter drawing is not resumed
+        # stopped at rest, then the profile's pen-up command: the pen is off the paper
+        assert "M3 S0" in fake.received[-2:] and not fake.pen_down and not fake.alarm
+        drawn = len(fake.received)
+        assert drawn < 200  # stopped, not drawn to the end
+    assert problems == []
+
+
+def test_the_artists_options_reach_the_job_and_its_curve(
+    tmp_path: Path, astronaut_png: Path
+) -> None:
+    problems: list[str] = []
+    with serving(tmp_path / "data") as bound, chromium() as browser:
+        page = browser.new_page(viewport={"width": 1280, "height": 960})
+        page.on("pageerror", lambda exc: problems.append(f"page error: {exc}"))
+        page.goto(bound.url)
+        page.set_input_files("#photo-input", str(astronaut_png))
+        page.wait_for_selector("#photo-preview", state="visible")
+        page.select_option("#variants", "1")
+        page.click("#more summary")
+        # the table's labels and the server's own size as the size's default
+        expect(page.locator("#artist-options")).to_contain_text("White cut-off")
+        expect(page.locator("#size")).to_have_value("150")
+        expect(page.locator("#points-exact")).to_have_attribute("max", "100000")
+        page.fill("#points-exact", "2500")  # any count up to the server's limit
+        page.fill("#max-size", "300")
+        page.fill("#seed", "2026")
+        page.fill("#contrast", "1.3")
+        page.fill("#pen", "0.3")
+        page.fill("#size", "120")
+        page.click("#generate")
+        expect(page.locator(".variant")).to_have_count(1, timeout=60_000)
+        job = page.url.split("job=")[1]
+        status, record = http_call(bound.port, "GET", f"/api/jobs/{job}")
+        assert status == 200
+        status, curve = http_call(bound.port, "GET", f"/api/jobs/{job}/variants/1/download/json")
+        assert status == 200
+        for params in (record["params"], curve["params"]):
+            assert params["contrast"] == 1.3 and params["pen_mm"] == 0.3
+            assert params["size_mm"] == 120.0 and params["points"] == 2500
+        assert curve["drawing"]["size_mm"] == 120.0 and curve["drawing"]["pen_mm"] == 0.3
+        # its drawing is planned at its size, with its pen
+        page.click(".variant[data-variant='1']")
+        page.click("#choose")
+        expect(page.locator("#plan-text")).to_contain_text("with a 0.3 mm pen")
+        expect(page.locator("#plan-text")).to_contain_text("120 mm")
+        # opened again, the form shows what it was made with
+        page.reload()
+        expect(page.locator("#contrast")).to_have_value("1.3")
+        expect(page.locator("#pen")).to_have_value("0.3")
+        expect(page.locator("#size")).to_have_value("120")
+        expect(page.locator("#points-exact")).to_have_value("2500")
+    assert problems == []
