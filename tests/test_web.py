@@ -65,6 +65,13 @@ def test_variants_listed_with_scores(client: TestClient, done_job: dict[str, Any
         "segmenter": "mediapipe",
         "frame": "portrait",
         "person": None,
+        # More options, untouched: the table's defaults, the size the server's (recorded)
+        "stippler": "voronoi",
+        "contrast": 1.0,
+        "white_cutoff": 1.0,
+        "importance": "face",
+        "size_mm": 150.0,
+        "pen_mm": 0.5,
     }
     listed = client.get("/api/jobs").json()["jobs"]
     assert done_job["id"] in [j["id"] for j in listed]

@@ -451,8 +451,13 @@ def test_the_plotter_chosen_on_the_page_draws_holds_and_stops_with_the_pen_lifte
         page.goto(f"{bound.url}?job={job}")
         expect(page.locator("#chosen-mark")).to_be_visible()
         expect(page.locator("#robot-badge")).to_have_text(f"Plotter {fake.port}: ready")
-        # the robot (the page's first device) is not drawn on here: the page says which is
+        # no robot here: the plotter is the device shown first; the robot's plan is not sent
+        # (the page says which device it draws on)
+        expect(page.locator("#device")).to_have_value("grbl-servo")
+        expect(page.locator("#send")).to_be_enabled()
+        page.select_option("#device", "ur5")
         expect(page.locator("#send")).to_be_disabled()
+        expect(page.locator("#send")).to_have_text("Send to robot")
         expect(page.locator("#send-note")).to_contain_text("draws on the GRBL pen plotter")
         page.select_option("#device", "grbl-servo")
         expect(page.locator("#send")).to_have_text("Send to plotter")

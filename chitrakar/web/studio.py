@@ -140,8 +140,11 @@ class Studio:
             if drawing.config.device.is_plotter:
                 raise Conflict(f"this drawing is planned for the {drawing.config.device.label}")
             state_file = self.store.variant_dir(job_id, variant) / "draw.session.json"
-            self.plotter.holds_feed = False  # the pages follow the robot from here
-            return self.robot.start(job_id, variant, drawing, state_file, resume=resume)
+            status = self.robot.start(job_id, variant, drawing, state_file, resume=resume)
+            if self.plotter.holds_feed:  # the pages follow the robot from here
+                self.plotter.holds_feed = False
+                self.robot.feed.publish(self.robot.status())
+            return status
 
     def choose(self, job_id: str, index: int) -> dict[str, Any]:
         """Choose variant ``index`` of the job (:meth:`JobStore.choose`); returns the job."""

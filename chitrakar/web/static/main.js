@@ -76,7 +76,9 @@ async function start() {
   $("stop").addEventListener("click", stopRobot);
   $("pause").addEventListener("click", pauseRobot);
   $("resume").addEventListener("click", resumeRobot);
-  fillSelect($("device"), info.devices.map((d) => d.name), info.device,
+  // the device shown first is one this Studio draws on: the plotter when it has no robot
+  const first = info.plotter.configured && !info.robot.configured ? info.plotter.device : info.device;
+  fillSelect($("device"), info.devices.map((d) => d.name), first,
     (n) => info.devices.find((d) => d.name === n).label);
   fillSelect($("paper"), info.papers, "a4", (p) => p.toUpperCase());
   for (const id of ["device", "paper", "orientation"]) {
