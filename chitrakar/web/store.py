@@ -29,7 +29,6 @@ whether the job must be kept now.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import math
@@ -122,8 +121,9 @@ class JobStore:
         Jobs that may run at once (default: :func:`default_max_jobs`, what fits in
         :data:`~chitrakar.web.jobs.MEMORY_BOUND_MB`, at most one per core).
     size_mm : float, optional
-        The size the server's drawings are planned at (its ``[drawing] size``): each job's
-        pictures and likeness draw the pen to that scale (default: the portrait's own).
+        The size the server's drawings are planned at (its ``[drawing] size``): a job that
+        chooses none is made at it, its pictures and likeness drawing the pen to that scale
+        (default: the portrait's own).
 
     Attributes
     ----------
@@ -436,6 +436,7 @@ class JobStore:
         """Store a checked photo (its file's name ``name``) as a new job and queue it; returns
         the job. ``sitter`` is the sitter's name or ticket (:func:`clean_name`); without one,
         a camera's photo (:data:`CAMERA_PHOTO`) names its job by when it was taken."""
+        params = params.with_size(self.size_mm)  # none chosen: the server's, recorded
         params.validate()
         sitter = clean_name(sitter) or camera_name(name)
         if suffix not in MEDIA_TYPES:
@@ -484,10 +485,7 @@ class JobStore:
                 self._jobs.pop(job_id, None)
             shutil.rmtree(folder, ignore_errors=True)
             raise
-        portrait = params.portrait_params()
-        if self.size_mm is not None:
-            portrait = dataclasses.replace(portrait, size_mm=self.size_mm)
-        self.runner.submit(job_id, portrait)
+        self.runner.submit(job_id, params.portrait_params())
         return self.get(job_id)
 
     def delete(self, job_id: str) -> None:

@@ -54,7 +54,7 @@ async function start() {
   $("max-mb").textContent = String(Math.round(info.limits.upload_bytes / 2 ** 20));
   $("take-photo").hidden = !info.camera;
   if (info.camera) $("take-photo").title = `from ${info.camera}`;
-  $("robot-panel").hidden = !info.robot.configured;
+  $("robot-panel").hidden = !(info.robot.configured || info.plotter.configured);
   setupPhoto();
   $("generate").addEventListener("click", generate);
   $("cancel-job").addEventListener("click", cancelJob);
@@ -79,7 +79,9 @@ async function start() {
   $("stop").addEventListener("click", stopRobot);
   $("pause").addEventListener("click", pauseRobot);
   $("resume").addEventListener("click", resumeRobot);
-  fillSelect($("device"), info.devices.map((d) => d.name), info.device,
+  // the device shown first is one this Studio draws on: the plotter when it has no robot
+  const first = info.plotter.configured && !info.robot.configured ? info.plotter.device : info.device;
+  fillSelect($("device"), info.devices.map((d) => d.name), first,
     (n) => info.devices.find((d) => d.name === n).label);
   fillSelect($("paper"), info.papers, "a4", (p) => p.toUpperCase());
   for (const id of ["device", "paper", "orientation"]) {
@@ -94,7 +96,7 @@ async function start() {
   for (const fmt of [...DRAWING_FORMATS, "json"]) {
     $(`dl-${fmt}`).addEventListener("click", download);
   }
-  if (info.robot.configured) pollRobot();
+  if (info.robot.configured || info.plotter.configured) pollRobot();
   await loadJobs();
   const wanted = new URLSearchParams(window.location.search).get("job");
   if (wanted) {
