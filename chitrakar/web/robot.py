@@ -6,7 +6,9 @@ URScript, and the sheet coordinates for the plotter files. Only one drawing is s
 :class:`RobotSender` runs :func:`chitrakar.devices.session.draw_session` in a thread (a state file
 per variant, so a stopped drawing can be resumed), keeps its progress for the page, pauses and
 plays it, and stops it when asked (or when the server shuts down: a drawing must not go on
-unattended by the server that started it), lifting the pen where it stands.
+unattended by the server that started it), lifting the pen where it stands. Its
+:class:`DrawingWatcher` (the Studio) is told when a drawing's first program reached the robot
+and how it ended, and adds the booth's book (:mod:`chitrakar.web.queue`) to the status.
 """
 
 from __future__ import annotations
@@ -18,15 +20,21 @@ import threading
 import time
 import traceback
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
-from ..devices.session import MoveProgress, SessionControl
-from ..errors import ChitrakarError, ConfigError, ReachabilityError
+from ..devices.session import (
+    MoveProgress,
+    Resumption,
+    SessionControl,
+    SessionState,
+    program_ranges,
+)
+from ..errors import ChitrakarError, ConfigError, ReachabilityError, RobotError
 from ..machine.config import DrawingConfig
 from ..machine.job import DrawingJob
 from ..machine.request import check_format, plan_for
@@ -34,6 +42,7 @@ from ..machine.urscript import Program
 from ..output.export import read_curve
 from .feed import StatusFeed
 from .jobs import Conflict
+from .queue import read_state
 
 #: Download formats: name -> (file suffix, media type).
 FORMATS = {
@@ -189,6 +198,76 @@ class PlanCache:
         return PlannedDrawing(job, read.width, read.height, self.config, reach_error)
 
 
+def seconds_left(programs: Sequence[Program], vertex: int) -> float:
+    """The planned seconds of a drawing from ``vertex`` (the last one drawn) to its end: the
+    programs after it, and the share of the one it is in that is still to draw."""
+    left = 0.0
+    for span, program in zip(program_ranges(programs), programs, strict=True):
+        if span.last > vertex:
+            to_draw = span.last - max(vertex, span.first - 1)
+            left += program.seconds * to_draw / (span.last - span.first + 1)
+    return left
+
+
+@dataclass(frozen=True)
+class Ending:
+    """How a drawing ended, for its :class:`DrawingWatcher`: ``state`` done, stopped or error;
+    its session as the state file holds it now (None: none, or not readable); whether a
+    program reached the controller (``sent``: ink may be on the sheet); and whether it was a
+    resume."""
+
+    job: str
+    variant: int
+    planned: PlannedDrawing
+    state_file: Path
+    state: str
+    session: SessionState | None
+    sent: bool
+    resumed: bool
+
+
+class DrawingWatcher(Protocol):
+    """What the sender tells the booth (:class:`~chitrakar.web.studio.Studio`), and what the
+    booth adds to the status every page is shown."""
+
+    def book_status(self) -> dict[str, Any]:
+        """The queue, the unfinished drawings, the sheet... (added to the status)."""
+        ...
+
+    def drawing_sent(self, job: str, variant: int) -> None:
+        """The first program of the drawing reached the controller (called once)."""
+        ...
+
+    def drawing_ended(self, ending: Ending) -> None:
+        """The drawing ended; called before the status says so."""
+        ...
+
+
+@dataclass
+class _Drawing:
+    """The drawing under way: what it is, and how its sent programs number in the whole."""
+
+    job: str
+    variant: int
+    planned: PlannedDrawing
+    state_file: Path
+    resumption: Resumption | None
+    control: SessionControl
+    offset: int  # original programs before the first one sent (a resume starts further on)
+    expected: list[float]  # the planned seconds of each program sent
+    sent: bool = False
+    last: tuple[int, float, float] | None = None  # (program, left, elapsed) at the last poll
+
+
+#: What ``error_kind`` says of a drawing that ended in an error: which side failed.
+ERROR_KINDS = {
+    "unreachable": "the robot never connected (nothing was sent)",
+    "refused": "the robot was reached but did not take the drawing (nothing was drawn)",
+    "robot": "the robot reported a problem during the drawing",
+    "studio": "the Studio failed (not the robot)",
+}
+
+
 class RobotSender:
     """Sends one drawing at a time to the configured robot, in a background thread.
 
@@ -205,6 +284,13 @@ class RobotSender:
     seconds what it is doing (``robotmode``, ``safetystatus``), so the page says "unreachable"
     when nothing answers rather than "ready": ``reachable`` (None until the first probe),
     ``robot_mode``, ``safety`` and ``probe_error`` in :meth:`status`.
+
+    The status numbers the programs of the whole drawing (``program`` of ``programs``, and
+    ``completed``), a resume's too: :class:`~chitrakar.devices.session.MoveProgress` numbers the
+    programs sent, which a resume starts further on. ``paused`` is true while the Studio has
+    paused the drawing, and while the robot holds it paused by other means (its pendant, another
+    dashboard client: the time left the sender reports then stands still), ``paused_by``
+    ``"studio"`` or ``"robot"``.
     """
 
     def __init__(self, config: DrawingConfig, *, poll_interval: float = 0.2) -> None:
@@ -215,11 +301,14 @@ class RobotSender:
         self.poll_interval = poll_interval
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
-        self._control = SessionControl()
+        self._drawing: _Drawing | None = None
+        self._running = False  # a drawing is under way (until its end is in the status)
         self._status: dict[str, Any] = {"state": "idle"}
         self._probe: dict[str, Any] = {"reachable": None}
         self._closing = threading.Event()
         self._prober: threading.Thread | None = None
+        #: told of each drawing's start and end; adds the booth's book to the status
+        self.watcher: DrawingWatcher | None = None
         #: every change of :meth:`status`, pushed to every open page
         self.feed = StatusFeed()
         self.feed.publish(self.status())
@@ -229,10 +318,14 @@ class RobotSender:
         return bool(self.host)
 
     def status(self) -> dict[str, Any]:
-        """What the robot is doing: ``state`` idle, sending, stopping, done, stopped or error."""
+        """What the robot is doing: ``state`` idle, sending, stopping, done, stopped or error,
+        with the probe's findings and the watcher's book."""
         with self._lock:
             status = {**self._probe, **self._status}
-        return {"configured": self.configured, "host": self.host or None, **status}
+        out = {"configured": self.configured, "host": self.host or None, **status}
+        if self.watcher is not None:
+            out.update(self.watcher.book_status())
+        return out
 
     def start_probing(self, interval: float = PROBE_INTERVAL_S) -> None:
         """Probe the robot now and then every ``interval`` seconds while nothing is drawn (in a
@@ -275,16 +368,32 @@ class RobotSender:
             }
         with self._lock:
             self._probe = found
-        self._publish()
+        self.publish()
         return found
 
     def _set(self, **fields: Any) -> None:
         with self._lock:
             self._status.update({k: _plain(v) for k, v in fields.items()})
-        self._publish()
+        self.publish()
 
-    def _publish(self) -> None:
+    def publish(self) -> None:
+        """Push the status as it is now to every page (the watcher's book changed, too)."""
         self.feed.publish(self.status())
+
+    def check_drawable(self, planned: PlannedDrawing) -> None:
+        """Refuse a drawing this robot cannot draw (:class:`Conflict`): no robot is
+        configured, it is planned for a plotter, or the arm cannot reach it."""
+        if not self.configured:
+            raise Conflict(NO_ROBOT)
+        if planned.config.device.is_plotter:
+            raise Conflict(f"this drawing is planned for the {planned.config.device.label}")
+        if planned.reach_error is not None:
+            raise Conflict(f"the robot cannot draw this: {planned.reach_error}")
+
+    def check_free(self) -> None:
+        """Refuse while a drawing is under way (:class:`Conflict`)."""
+        if self._active():
+            raise Conflict("the robot is already drawing: wait for it, or stop it first")
 
     def start(
         self,
@@ -293,147 +402,202 @@ class RobotSender:
         planned: PlannedDrawing,
         state_file: Path,
         *,
-        resume: bool = False,
+        resumption: Resumption | None = None,
     ) -> dict[str, Any]:
-        """Start drawing ``planned`` as a session kept in ``state_file`` (with ``resume``: go
-        on from its last acknowledged vertex); returns the status.
+        """Start drawing ``planned`` as a session kept in ``state_file`` (with ``resumption``,
+        :func:`~chitrakar.devices.session.plan_resume`'s: go on from its vertex); returns the
+        status.
 
         Raises
         ------
         Conflict
             No robot is configured, the robot cannot reach the drawing, or it is drawing.
         """
-        if not self.configured:
-            raise Conflict(NO_ROBOT)
-        if planned.config.device.is_plotter:
-            raise Conflict(f"this drawing is planned for the {planned.config.device.label}")
-        if planned.reach_error is not None:
-            raise Conflict(f"the robot cannot draw this: {planned.reach_error}")
+        self.check_drawable(planned)
         programs = planned.job.programs
-        expected = [p.seconds for p in programs]
+        expected = [p.seconds for p in programs] if resumption is None else resumption.seconds
+        vertices = program_ranges(programs)[-1].last
         with self._lock:
-            if self._thread is not None and self._thread.is_alive():
+            if self._running:
                 raise Conflict("the robot is already drawing: wait for it, or stop it first")
-            self._control = SessionControl()
+            drawing = _Drawing(
+                job_id,
+                variant,
+                planned,
+                state_file,
+                resumption,
+                SessionControl(),
+                0 if resumption is None else resumption.first,
+                list(expected),
+            )
+            self._drawing, self._running = drawing, True
             self._status = {
                 "state": "sending",
                 "paused": False,
-                "resumed": resume,
-                "move": 0,
-                "moves": 0,
+                "paused_by": None,
+                "resumed": resumption is not None,
+                "move": 0 if resumption is None else resumption.vertex,
+                "moves": vertices,
                 "job": job_id,
                 "variant": variant,
                 "program": 0,
                 "programs": len(programs),
-                "completed": 0,
+                "completed": drawing.offset,
                 "elapsed_s": 0.0,
-                "left_s": _plain(sum(expected)),
-                "planned_s": _plain(sum(expected)),
+                "left_s": _plain(math.fsum(expected)),
+                "planned_s": _plain(math.fsum(expected)),
                 "size_mm": list(planned.size_mm),
                 "error": None,
+                "error_kind": None,
             }
             self._thread = threading.Thread(
-                target=self._run,
-                args=(programs, self._control, state_file, resume),
-                name="chitrakar-send",
-                daemon=True,
+                target=self._run, args=(drawing,), name="chitrakar-send", daemon=True
             )
             self._thread.start()
-        self._publish()
+        self.publish()
         return self.status()
 
-    def _run(
-        self,
-        programs: list[Program],
-        control: SessionControl,
-        state_file: Path,
-        resume: bool,
-    ) -> None:
+    def _run(self, drawing: _Drawing) -> None:
         from ..devices.send import SendOptions
         from ..devices.session import draw_session
 
+        programs = drawing.planned.job.programs
         started = time.monotonic()
+        end: dict[str, Any] = {"paused": False, "paused_by": None}
         try:
             report, state = draw_session(
                 programs,
-                "".join(p.text for p in programs),
+                drawing.planned.job.script,
                 self.host,
                 self.config,
-                state_file=state_file,
+                state_file=drawing.state_file,
                 options=SendOptions(
                     port=self.port,
                     dashboard_port=self.dashboard_port,
                     poll_interval=self.poll_interval,
                 ),
-                resume=resume,
-                control=control,
-                on_progress=lambda p: self._progress(p, control),
+                resume=drawing.resumption or False,
+                control=drawing.control,
+                on_progress=lambda p: self._progress(drawing, p),
             )
-        except ChitrakarError as exc:
-            self._set(state="error", error=str(exc), elapsed_s=time.monotonic() - started)
+        except RobotError as exc:
+            if drawing.sent:
+                kind = "robot"
+            else:  # which side failed: is the robot there at all?
+                kind = "refused" if self.probe()["reachable"] else "unreachable"
+            end.update(state="error", error=str(exc), error_kind=kind)
+        except ChitrakarError as exc:  # the session's state file, the resumed programs' check
+            end.update(state="error", error=str(exc), error_kind="studio")
         except Exception as exc:
             traceback.print_exc()
-            self._set(
+            end.update(
                 state="error",
                 error=f"internal error: {type(exc).__name__}: {exc}",
-                elapsed_s=time.monotonic() - started,
+                error_kind="studio",
             )
         else:
-            self._set(
+            end.update(
                 state="stopped" if report.stopped else "done",
-                completed=report.completed,
+                completed=drawing.offset + report.completed,
                 elapsed_s=report.seconds,
-                left_s=0.0,
                 move=state.acknowledged,
                 moves=state.vertices,
-                paused=False,
             )
+        end.setdefault("elapsed_s", time.monotonic() - started)
+        session = read_state(drawing.state_file)
+        if end["state"] != "done" and session is not None:
+            end.update(
+                move=session.acknowledged,
+                left_s=seconds_left(programs, session.acknowledged),
+            )
+        elif end["state"] == "done":
+            end.update(left_s=0.0, completed=len(programs))
+        if self.watcher is not None:
+            ending = Ending(
+                drawing.job,
+                drawing.variant,
+                drawing.planned,
+                drawing.state_file,
+                end["state"],
+                session,
+                drawing.sent,
+                drawing.resumption is not None,
+            )
+            try:
+                self.watcher.drawing_ended(ending)
+            except Exception:  # the book not written (a full disk): the end is still said
+                traceback.print_exc()
+        with self._lock:
+            self._status.update({k: _plain(v) for k, v in end.items()})
+            self._running = False
+        self.publish()
 
-    def _progress(self, p: MoveProgress, control: SessionControl) -> None:
+    def _progress(self, drawing: _Drawing, p: MoveProgress) -> None:
+        if not drawing.sent:
+            drawing.sent = True
+            if self.watcher is not None:
+                self.watcher.drawing_sent(drawing.job, drawing.variant)
+        # held: the time left stands still between two polls of the same program (send_programs
+        # holds it while the controller says PAUSED), short of the later programs' planned
+        # time (where it also stands once a program takes longer than planned)
+        last, drawing.last = drawing.last, (p.program, p.left, p.elapsed)
+        held = (
+            last is not None
+            and last[0] == p.program
+            and p.elapsed > last[2]
+            and abs(p.left - last[1]) < 1e-6
+            and p.left > math.fsum(drawing.expected[p.program + 1 :]) + 1e-6
+        )
+        paused = drawing.control.paused or held
         self._set(
-            program=p.program + 1,
-            programs=p.programs,
+            program=drawing.offset + p.program + 1,
+            programs=len(drawing.planned.job.programs),
             elapsed_s=p.elapsed,
             left_s=p.left,
             move=p.move,
             moves=p.moves,
-            paused=control.paused,
+            paused=paused,
+            paused_by=("studio" if drawing.control.paused else "robot") if paused else None,
         )
 
     def _active(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
+        return self._running
+
+    def under_way(self) -> tuple[str, int] | None:
+        """The job and variant being drawn (or stopping) now, None if none is."""
+        with self._lock:
+            drawing = self._drawing
+            return (drawing.job, drawing.variant) if self._running and drawing else None
 
     def drawing(self, job_id: str) -> int | None:
         """The variant of job ``job_id`` being drawn (or stopped) now, None if none is."""
-        with self._lock:
-            if self._active() and self._status.get("job") == job_id:
-                return int(self._status["variant"])
-        return None
+        found = self.under_way()
+        return found[1] if found is not None and found[0] == job_id else None
 
     def stop(self) -> dict[str, Any]:
         """Ask the drawing under way to stop (the dashboard ``stop``, then the pen lifted
         where it stands); returns the status."""
         with self._lock:
-            if self._active():
-                self._control.stop()
+            if self._running and self._drawing is not None:
+                self._drawing.control.stop()
                 self._status["state"] = "stopping"
-        self._publish()
+        self.publish()
         return self.status()
 
     def pause(self) -> dict[str, Any]:
         """Pause the drawing under way (the dashboard ``pause``) at the next poll."""
-        return self._request(self._control.pause)
+        return self._request(lambda control: control.pause())
 
     def play(self) -> dict[str, Any]:
         """Continue a paused drawing (the dashboard ``play``) at the next poll."""
-        return self._request(self._control.play)
+        return self._request(lambda control: control.play())
 
-    def _request(self, ask: Callable[[], None]) -> dict[str, Any]:
+    def _request(self, ask: Callable[[SessionControl], None]) -> dict[str, Any]:
         """Pass a request to the drawing under way (refused when nothing is drawn)."""
         with self._lock:
-            if not self._active():
+            if not self._running or self._drawing is None:
                 raise Conflict("nothing is being drawn")
-            ask()
+            ask(self._drawing.control)
         return self.status()
 
     def close(self, timeout: float = 15.0) -> None:

@@ -1,11 +1,25 @@
-"""What the Studio's routes share: the configuration, the job store, the plans and the robot.
+"""What the Studio's routes share: the configuration, the job store, the plans, the robot and
+its book (the queue, the jobs drawn, the sheet, the unfinished drawings).
 
 One :class:`Studio` per application, kept in ``app.state.studio``; a route asks for it with a
 parameter typed :data:`StudioDep`.
+
+The booth's rules for the robot (each refusal a :class:`~chitrakar.web.jobs.Conflict`, 409):
+
+* a fresh drawing (from its first vertex) is refused over an unfinished drawing of the same
+  variant (naming the vertex it stopped at), of a job drawn already, or over a used sheet (the
+  last drawing's, finished or not, is on the robot), unless the request says ``new_sheet``:
+  the operator has put in a new sheet;
+* a resume needs something drawn (a vertex acknowledged) and the session's own plan;
+* while jobs wait in the queue, only the next one is drawn; "Sheet ready" draws it, on the
+  new sheet the operator has put in;
+* a job queued or being drawn is neither deleted nor chosen again.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -13,17 +27,21 @@ from typing import Annotated, Any
 
 from fastapi import Depends, Request
 
-from ..errors import ConfigError, ParameterError
+from ..devices.session import Resumption, SessionError, plan_resume, script_digest
+from ..errors import ChitrakarError, ConfigError, ParameterError
 from ..machine.config import DrawingConfig, device_presets
 from ..machine.request import DrawingRequest, request_config
 from .forms import DrawingSetup
-from .jobs import Conflict
-from .robot import PlanCache, PlannedDrawing, RobotSender
+from .jobs import Conflict, NotFound
+from .queue import STATE_NAME, Queued, RobotBook, Unfinished, read_state, unfinished_of
+from .robot import Ending, PlanCache, PlannedDrawing, RobotSender, seconds_left
+from .runner import now
 from .store import JobStore
 
 #: Plans for other devices or papers than the configured ones: this many set-ups are kept.
 DEVICE_PLANS_KEPT = 8
 _CONFIGURED = DrawingSetup()
+log = logging.getLogger("chitrakar.web")
 
 
 @dataclass
@@ -39,14 +57,138 @@ class Studio:
     plans: PlanCache
     device_names: list[str] = field(default_factory=lambda: list(device_presets()))
     device_plans: dict[tuple[str, str, str], PlanCache] = field(default_factory=dict)
-    # one at a time: a drawing started, a choice made, a job deleted (each checks the others)
+    # one at a time: a drawing started, a choice made, a job deleted or queued (each checks
+    # the others)
     _drawing_lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False)
+    #: the queue, the jobs drawn, the sheet on the robot (DATA/queue.json) and the drawings
+    #: left unfinished (their state files, read at start)
+    book: RobotBook = field(init=False, repr=False)
+    _planner: threading.Thread | None = field(default=None, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.book = RobotBook(self.store.root.parent / "queue.json")
+        self._read_sessions()
+        self.robot.watcher = self
+        self.robot.publish()
+
+    # -- the robot's book, at start and as drawings go --------------------------------------
+
+    def _read_sessions(self) -> None:
+        """Read every variant's session state: the jobs drawn, the drawings left unfinished
+        (their time left is planned in a thread); drop the queued jobs gone or chosen
+        otherwise."""
+        jobs = sorted({p.parent.parent.name for p in self.store.root.glob(f"*/*/{STATE_NAME}")})
+        for job_id in jobs:
+            try:
+                variants = [v["index"] for v in self.store.get(job_id)["variants"]]
+            except NotFound:
+                continue  # not a job the store lists (skipped as damaged)
+            for variant in variants:
+                try:
+                    path = self.store.variant_dir(job_id, variant) / STATE_NAME
+                except ChitrakarError:
+                    continue
+                self._read_session(job_id, variant, path)
+        wanted: dict[str, int | None] = {}
+        for entry in self.book.queue():
+            try:
+                wanted[entry.job] = self.store.chosen(entry.job)
+            except NotFound:
+                pass
+        for entry in self.book.keep(wanted):
+            log.warning(
+                "job %s left the drawing queue: it is gone, or variant %d is no longer chosen",
+                entry.job,
+                entry.variant,
+            )
+        sheet = self.book.sheet()
+        if sheet is not None and sheet["state"] == "drawing":  # the server stopped during it
+            self.book.set_sheet(sheet["job"], sheet["variant"], "unfinished")
+        if self.book.all_unfinished():
+            self._planner = threading.Thread(
+                target=self._plan_unfinished, name="chitrakar-unfinished", daemon=True
+            )
+            self._planner.start()
+
+    def _read_session(self, job_id: str, variant: int, path: Path) -> None:
+        if not path.exists():
+            return
+        state = read_state(path)
+        if state is None:  # damaged: the sheet may be drawn on; only a new sheet goes on
+            found = Unfinished(job_id, variant, "damaged", 0, 0, problem="its state is damaged")
+            self.book.set_unfinished(job_id, variant, found)
+        elif state.status == "done" and self.book.drawn(job_id) is None:
+            self.book.mark_drawn(job_id, variant, now())
+        else:
+            self.book.set_unfinished(job_id, variant, unfinished_of(job_id, variant, state))
+
+    def _plan_unfinished(self) -> None:
+        """The time left of each unfinished drawing read at start, and whether it can still be
+        resumed as planned now (one at a time: each plan keeps a core busy)."""
+        for found in self.book.all_unfinished():
+            if found.left_s is not None or found.problem is not None:
+                continue
+            try:
+                drawing = self.planned(found.job, found.variant)
+            except ChitrakarError as exc:
+                self.book.planned_left(found.job, found.variant, None, str(exc))
+                continue
+            state = read_state(self.store.variant_dir(found.job, found.variant) / STATE_NAME)
+            problem = None
+            if not drawing.job.programs:
+                problem = f"the robot cannot draw it now: {drawing.reach_error}"
+            elif state is None or state.script_sha256 != script_digest(drawing.job.script):
+                problem = "it was planned otherwise (the configuration changed since)"
+            left = seconds_left(drawing.job.programs, found.vertex) if problem is None else None
+            self.book.planned_left(found.job, found.variant, left, problem)
+            self.robot.publish()
+
+    def book_status(self) -> dict[str, Any]:
+        """The book as every page is shown it (added to the robot's status)."""
+        return self.book.public(self.robot.under_way())
+
+    def drawing_sent(self, job: str, variant: int) -> None:
+        """Its first program reached the robot: the sheet holds this drawing now."""
+        self.book.set_sheet(job, variant, "drawing")
+
+    def drawing_ended(self, ending: Ending) -> None:
+        """Mark the job drawn, or its drawing unfinished (where, and the time left)."""
+        job, variant, session = ending.job, ending.variant, ending.session
+        if session is not None and session.status == "done":
+            self.book.set_unfinished(job, variant, None)
+            self.book.mark_drawn(job, variant, now())
+            self.book.set_sheet(job, variant, "drawn")
+            return
+        if not ending.sent and not ending.resumed:
+            # nothing reached the robot: the state this attempt wrote records nothing drawn
+            if session is not None and session.acknowledged == 0 and session.completed == 0:
+                ending.state_file.unlink(missing_ok=True)
+            self.book.set_unfinished(job, variant, None)
+            return
+        found = unfinished_of(job, variant, session)
+        if found is not None:
+            left = seconds_left(ending.planned.job.programs, found.vertex)
+            found = dataclasses.replace(found, left_s=left)
+        self.book.set_unfinished(job, variant, found)
+        if ending.sent:
+            self.book.set_sheet(job, variant, "unfinished")
+
+    # -- drawing, queueing -------------------------------------------------------------------
 
     def send(
-        self, job_id: str, variant: int, digest: str, *, resume: bool = False
+        self,
+        job_id: str,
+        variant: int,
+        digest: str,
+        *,
+        resume: bool = False,
+        new_sheet: bool = False,
     ) -> dict[str, Any]:
         """Draw variant ``variant`` of the job on the robot, if it is still the chosen one and
         its plan is still the one whose ``digest`` the page showed; returns the robot's status.
+        With ``resume``, go on from where its unfinished drawing stopped; else draw it from the
+        start, which over a used sheet, a drawing of it left unfinished or a job drawn already
+        needs ``new_sheet`` (the operator's word that a new sheet is in).
 
         Raises
         ------
@@ -54,52 +196,266 @@ class Studio:
             No such job (deleted meanwhile) or variant.
         Conflict
             Another variant is chosen now (another tab chose it), the plan changed, no
-            variant is chosen, or the robot is busy (:meth:`RobotSender.start`).
+            variant is chosen, the robot is busy (:meth:`RobotSender.start`), the booth's
+            rules refuse it (see the module), or the resume cannot be made.
         """
         drawing = self.planned(job_id, variant)  # outside the lock: it may take a second
         with self._drawing_lock:
-            chosen = self.store.chosen(job_id)  # NotFound once deleted
-            if chosen is None:
-                raise Conflict("choose a variant first")
-            if chosen != variant:
-                raise Conflict(
-                    f"variant {variant} is no longer the chosen one (variant {chosen} is, "
-                    "chosen meanwhile, perhaps in another tab): look at it again before sending"
-                )
-            if drawing.digest != digest:
-                raise Conflict(
-                    f"the plan of variant {variant} is not the one shown (it changed): look "
-                    "at it again before sending"
-                )
-            state_file = self.store.variant_dir(job_id, variant) / "draw.session.json"
-            return self.robot.start(job_id, variant, drawing, state_file, resume=resume)
+            self._check_shown(job_id, variant, drawing, digest)
+            self.robot.check_drawable(drawing)
+            self.robot.check_free()
+            state_file = self._state_file(job_id, variant)
+            if resume:
+                resumption = self._resumption(job_id, variant, drawing, state_file)
+                return self._start(job_id, variant, drawing, state_file, resumption=resumption)
+            self._check_turn(job_id)
+            if not new_sheet:
+                self._check_fresh(job_id, variant)
+                self._check_sheet()
+            return self._start(job_id, variant, drawing, state_file, new_sheet=new_sheet)
 
-    def choose(self, job_id: str, index: int) -> dict[str, Any]:
-        """Choose variant ``index`` of the job (:meth:`JobStore.choose`); returns the job."""
-        with self._drawing_lock:
-            return self.store.choose(job_id, index)
-
-    def delete(self, job_id: str) -> None:
-        """Delete the job (:meth:`JobStore.delete`) unless the robot is drawing it.
+    def enqueue(
+        self, job_id: str, variant: int, digest: str, *, new_sheet: bool = False
+    ) -> dict[str, Any]:
+        """Queue the job's chosen variant for drawing (last); returns the robot's status. It is
+        drawn when its turn comes and the operator says "Sheet ready" (:meth:`sheet_ready`).
 
         Raises
         ------
         Conflict
-            The robot is drawing (or stopping) one of its variants, or it is still running.
+            As :meth:`send`; or the job is queued already or being drawn; or it was drawn
+            already, or a drawing of it is unfinished, without ``new_sheet``.
+        """
+        drawing = self.planned(job_id, variant)
+        with self._drawing_lock:
+            self._check_shown(job_id, variant, drawing, digest)
+            self.robot.check_drawable(drawing)
+            place = self.book.position(job_id)
+            if place is not None:
+                raise Conflict(f"job {job_id[:8]} is in the drawing queue already (number {place})")
+            if self.robot.drawing(job_id) is not None:
+                raise Conflict(f"the robot is drawing job {job_id[:8]} now")
+            if not new_sheet:
+                self._check_fresh(job_id, variant)
+            job = self.store.get(job_id)
+            name = str(job.get("name") or job.get("photo_name") or job_id[:8])
+            self.book.add(Queued(job_id, variant, drawing.digest, name, now()))
+        self.robot.publish()
+        return self.robot.status()
+
+    def leave_queue(self, job_id: str) -> dict[str, Any]:
+        """Take the job out of the drawing queue; returns the robot's status.
+
+        Raises
+        ------
+        NotFound
+            No such job, or it is not in the queue.
         """
         with self._drawing_lock:
-            variant = self.robot.drawing(job_id)
-            if variant is not None:
+            self.store.chosen(job_id)  # NotFound for no such job
+            if self.book.remove(job_id) is None:
+                raise NotFound(f"job {job_id[:8]} is not in the drawing queue")
+        self.robot.publish()
+        return self.robot.status()
+
+    def sheet_ready(self, job_id: str, variant: int) -> dict[str, Any]:
+        """The operator has put in a new sheet: draw the next job in the queue, which must be
+        ``job_id``'s ``variant`` (what the page showed as next); returns the robot's status.
+
+        Raises
+        ------
+        Conflict
+            Nothing waits, the next one is another, the robot is busy, or its plan changed
+            since it was queued (queue it again).
+        """
+        head = self._head(job_id, variant)
+        drawing = self.planned(job_id, variant)
+        with self._drawing_lock:
+            head = self._head(job_id, variant)
+            self.robot.check_drawable(drawing)
+            self.robot.check_free()
+            if self.store.chosen(job_id) != variant or drawing.digest != head.plan:
                 raise Conflict(
-                    f"the robot is drawing variant {variant} of job {job_id[:8]}; stop it first"
+                    f"the plan of job {job_id[:8]} changed since it was queued: take it out of "
+                    "the queue and queue it again"
                 )
+            state_file = self._state_file(job_id, variant)
+            return self._start(job_id, variant, drawing, state_file, new_sheet=True)
+
+    def _head(self, job_id: str, variant: int) -> Queued:
+        head = self.book.head()
+        if head is None:
+            raise Conflict("nothing waits in the drawing queue")
+        if (head.job, head.variant) != (job_id, variant):
+            raise Conflict(
+                f"the next in the queue is {head.name} (job {head.job[:8]}, variant "
+                f"{head.variant}), not job {job_id[:8]} variant {variant}: look again"
+            )
+        return head
+
+    def _start(
+        self,
+        job_id: str,
+        variant: int,
+        drawing: PlannedDrawing,
+        state_file: Path,
+        *,
+        resumption: Resumption | None = None,
+        new_sheet: bool = False,
+    ) -> dict[str, Any]:
+        """Start the drawing (checked: call with the drawing lock held)."""
+        if new_sheet:
+            # a new sheet is in: the earlier session's sheet is gone, this drawing starts anew
+            state_file.unlink(missing_ok=True)
+            self.book.set_unfinished(job_id, variant, None)
+            self.book.set_sheet(None)
+        self.robot.start(job_id, variant, drawing, state_file, resumption=resumption)
+        if self.book.remove(job_id) is not None:  # its turn came: it left the queue
+            self.robot.publish()
+        return self.robot.status()
+
+    def _check_shown(self, job_id: str, variant: int, drawing: PlannedDrawing, digest: str) -> None:
+        chosen = self.store.chosen(job_id)  # NotFound once deleted
+        if chosen is None:
+            raise Conflict("choose a variant first")
+        if chosen != variant:
+            raise Conflict(
+                f"variant {variant} is no longer the chosen one (variant {chosen} is, "
+                "chosen meanwhile, perhaps in another tab): look at it again before sending"
+            )
+        if drawing.digest != digest:
+            raise Conflict(
+                f"the plan of variant {variant} is not the one shown (it changed): look "
+                "at it again before sending"
+            )
+
+    def _check_turn(self, job_id: str) -> None:
+        """While jobs wait in the queue, only the next one is drawn from its start."""
+        queue = self.book.queue()
+        if queue and queue[0].job != job_id:
+            place = self.book.position(job_id)
+            ahead = len(queue) if place is None else place - 1
+            raise Conflict(
+                f"{ahead} portrait{'s' if ahead != 1 else ''} wait{'' if ahead != 1 else 's'} "
+                "in the drawing queue before this one: "
+                + ("queue it" if place is None else "wait for its turn")
+                + ", or take them out of the queue first"
+            )
+
+    def _check_fresh(self, job_id: str, variant: int) -> None:
+        """A drawing from the start of a variant left unfinished, or of a job drawn, needs the
+        operator's word that a new sheet is in."""
+        found = self.book.unfinished(job_id, variant)
+        if found is not None:
+            where = (
+                f"variant {variant} of job {job_id[:8]} was stopped at vertex "
+                f"{found.vertex:,} of {found.vertices:,}"
+                if found.vertices
+                else f"variant {variant} of job {job_id[:8]} has a damaged session state"
+            )
+            go_on = "resume it, or " if found.resumable else ""
+            raise Conflict(
+                f"{where}: {go_on}draw it again from the start on a new sheet (new_sheet: true)"
+            )
+        drawn = self.book.drawn(job_id)
+        if drawn is not None:
+            raise Conflict(
+                f"job {job_id[:8]} was drawn already (variant {drawn['variant']}, "
+                f"{drawn['at']}): to draw it again on a new sheet, say so (new_sheet: true)"
+            )
+
+    def _check_sheet(self) -> None:
+        """A drawing from the start over the sheet the last drawing used needs a new sheet."""
+        sheet = self.book.sheet()
+        if sheet is None:
+            return
+        whose = f"job {str(sheet['job'])[:8]}'s" if sheet.get("job") else "a deleted job's"
+        found = self.book.unfinished(str(sheet.get("job")), int(sheet.get("variant", 0)))
+        how = (
+            f"stopped at vertex {found.vertex:,} of {found.vertices:,}"
+            if found is not None and sheet["state"] != "drawn"
+            else "finished"
+            if sheet["state"] == "drawn"
+            else "unfinished"
+        )
+        raise Conflict(
+            f"the sheet on the robot has {whose} drawing on it ({how}): put in a new sheet and "
+            "say so (new_sheet: true)"
+        )
+
+    def _resumption(
+        self, job_id: str, variant: int, drawing: PlannedDrawing, state_file: Path
+    ) -> Resumption:
+        """What resuming the variant's unfinished drawing sends (checked), or why not."""
+        state = read_state(state_file)
+        if state is None or state.status == "done" or state.acknowledged >= state.vertices:
+            what = "finished" if state is not None else "none"
+            raise Conflict(
+                f"variant {variant} of job {job_id[:8]} has no drawing to resume ({what})"
+            )
+        if state.acknowledged == 0:
+            raise Conflict(
+                f"nothing of variant {variant} of job {job_id[:8]} was acknowledged as drawn "
+                "(it stopped at vertex 0): draw it from the start on a new sheet (new_sheet: true)"
+            )
+        try:
+            return plan_resume(drawing.job.programs, drawing.job.script, self.config, state_file)
+        except SessionError as exc:
+            raise Conflict(f"cannot resume: {exc}") from None
+
+    def _state_file(self, job_id: str, variant: int) -> Path:
+        return self.store.variant_dir(job_id, variant) / STATE_NAME
+
+    # -- choosing, deleting ------------------------------------------------------------------
+
+    def choose(self, job_id: str, index: int) -> dict[str, Any]:
+        """Choose variant ``index`` of the job (:meth:`JobStore.choose`); returns the job.
+
+        Raises
+        ------
+        Conflict
+            The job is in the drawing queue, or being drawn.
+        """
+        with self._drawing_lock:
+            self._check_in_use(job_id, "choose another variant")
+            return self.store.choose(job_id, index)
+
+    def delete(self, job_id: str) -> None:
+        """Delete the job (:meth:`JobStore.delete`) unless the robot is drawing it or it is
+        queued for drawing.
+
+        Raises
+        ------
+        Conflict
+            The robot is drawing (or stopping) one of its variants, it is in the drawing
+            queue, or it is still running.
+        """
+        with self._drawing_lock:
+            self._check_in_use(job_id, "delete it")
             self.store.delete(job_id)
+            self.book.forget(job_id)
         self.forget(job_id)
+        self.robot.publish()
+
+    def _check_in_use(self, job_id: str, what: str) -> None:
+        variant = self.robot.drawing(job_id)
+        if variant is not None:
+            raise Conflict(
+                f"the robot is drawing variant {variant} of job {job_id[:8]}; stop it first"
+            )
+        place = self.book.position(job_id)
+        if place is not None:
+            raise Conflict(
+                f"job {job_id[:8]} is in the drawing queue (number {place}): take it out of "
+                f"the queue to {what}"
+            )
 
     def close(self) -> None:
         """Stop any drawing (it must not go on unattended by the server that started it),
         then end the jobs."""
         self.robot.close()
+        if self._planner is not None:
+            self._planner.join(10)
         self.store.close()
 
     def plans_for(self, setup: DrawingSetup) -> PlanCache:

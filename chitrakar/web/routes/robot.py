@@ -1,4 +1,5 @@
-"""The robot: its state, and a chosen variant sent to it, stopped, paused and played."""
+"""The robot: its state, a chosen variant sent to it, stopped, paused and played, and the
+drawing queue (queued, taken out, and the next one drawn once the operator says "Sheet ready")."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ from typing import Any
 
 from fastapi import APIRouter, Request
 from fastapi.responses import StreamingResponse
+from pydantic import BaseModel, ConfigDict
 
 from ...errors import ParameterError
 from ..forms import SendRequest
@@ -14,6 +16,38 @@ from ..robot import NO_ROBOT
 from ..studio import StudioDep
 
 router = APIRouter()
+
+
+class DrawRequest(SendRequest):
+    """``POST /api/robot/send``: :class:`~chitrakar.web.forms.SendRequest`, and ``new_sheet``:
+    the operator has put in a new sheet (confirmed), so a drawing from the start is taken
+    over an unfinished one of the variant, a job drawn already, or a used sheet."""
+
+    new_sheet: bool = False
+
+
+class QueueRequest(BaseModel):
+    """``POST /api/robot/queue``: the job and its chosen variant as shown, the digest of its
+    plan, and ``new_sheet`` to queue a job drawn already or one whose drawing is unfinished
+    (to be drawn again from the start)."""
+
+    model_config = ConfigDict(strict=True)
+
+    job: str
+    variant: int
+    plan: str
+    new_sheet: bool = False
+
+
+class ReadyRequest(BaseModel):
+    """``POST /api/robot/ready``: the next job in the queue as the page shows it, and
+    ``confirm`` (only JSON ``true``): a new sheet is in, draw it."""
+
+    model_config = ConfigDict(strict=True)
+
+    job: str
+    variant: int
+    confirm: bool = False
 
 
 @router.get("/api/robot")
@@ -33,14 +67,39 @@ def robot_events(studio: StudioDep, request: Request) -> StreamingResponse:
 
 
 @router.post("/api/robot/send")
-def robot_send(studio: StudioDep, body: SendRequest) -> dict[str, Any]:
+def robot_send(studio: StudioDep, body: DrawRequest) -> dict[str, Any]:
     """Draw the variant the confirmation named, which must be the job's chosen one, planned as
-    it showed (``plan``: its plan's digest; ``confirm`` must be true); 409 otherwise."""
+    it showed (``plan``: its plan's digest; ``confirm`` must be true); 409 otherwise, and over
+    an unfinished drawing, a drawn job or a used sheet without ``new_sheet``."""
     if not studio.robot.configured:
         raise Conflict(NO_ROBOT)
     if not body.confirm:
         raise ParameterError("sending needs confirm: true (the page asks first)")
-    return studio.send(body.job, body.variant, body.plan, resume=body.resume)
+    return studio.send(
+        body.job, body.variant, body.plan, resume=body.resume, new_sheet=body.new_sheet
+    )
+
+
+@router.post("/api/robot/queue")
+def robot_queue(studio: StudioDep, body: QueueRequest) -> dict[str, Any]:
+    """Queue the job's chosen variant for drawing, last; returns the robot's status."""
+    if not studio.robot.configured:
+        raise Conflict(NO_ROBOT)
+    return studio.enqueue(body.job, body.variant, body.plan, new_sheet=body.new_sheet)
+
+
+@router.delete("/api/robot/queue/{job_id}")
+def robot_unqueue(studio: StudioDep, job_id: str) -> dict[str, Any]:
+    """Take the job out of the drawing queue (404 if it is not in it)."""
+    return studio.leave_queue(job_id)
+
+
+@router.post("/api/robot/ready")
+def robot_ready(studio: StudioDep, body: ReadyRequest) -> dict[str, Any]:
+    """A new sheet is in: draw the next job in the queue (which must be the one named)."""
+    if not body.confirm:
+        raise ParameterError("a new sheet needs confirm: true (the page asks first)")
+    return studio.sheet_ready(body.job, body.variant)
 
 
 @router.post("/api/robot/stop")
