@@ -4,6 +4,7 @@ when the server shuts down."""
 
 from __future__ import annotations
 
+import contextlib
 import threading
 from collections.abc import Iterator
 from pathlib import Path
@@ -413,3 +414,306 @@ def test_a_delete_as_a_drawing_starts_waits_for_it(
     assert "drawing variant 1" in answers["deleted"].json()["detail"]
     assert (folder / "variants.json").is_file()
     wait_first_program(fake)  # of the job that is still there
+
+
+# issue 28: a day at the booth (every sitter drawn once, in order; nothing drawn over a
+# half-finished sheet)
+
+
+def booth_config(path: Path, fake: FakeUR, max_moves: int = 100) -> Path:
+    """The fake robot's configuration with short programs (a ring of :func:`finished_job` is
+    drawn in three)."""
+    write_config(path, fake)
+    path.write_text(path.read_text() + f"max_moves = {max_moves}\n")
+    return path
+
+
+@contextlib.contextmanager
+def booth(data: Path, config: Path) -> Iterator[TestClient]:
+    """A Studio on ``data`` with the robot of ``config`` (a server start and, at the end of the
+    block, its shutdown)."""
+    app = create_app(data, config_path=config, robot_poll_interval=0.01)
+    with TestClient(app, base_url=LOCAL) as client:
+        yield client
+
+
+def spans(programs: list[bytes]) -> list[tuple[int, int]]:
+    """The vertices each drawing program states it draws (a lift states none)."""
+    import re
+
+    found = []
+    for program in programs:
+        match = re.search(rb"vertices (\d+)\.\.(\d+) of", program)
+        if match:
+            found.append((int(match[1]), int(match[2])))
+    return found
+
+
+def planned_spans(client: TestClient, job: str) -> list[tuple[int, int]]:
+    """The vertices of each program of the job's variant 1, as planned."""
+    script = client.get(f"/api/jobs/{job}/variants/1/download/urscript").text
+    return spans([p.encode() for p in script.split("end\n") if p.strip()])
+
+
+def stop_in_second_program(client: TestClient, fake: FakeUR, job: str) -> dict[str, Any]:
+    """Send the job's variant 1, stop it once its first program has run (vertex 100 drawn)."""
+    assert send(client, job, 1).status_code == 200
+    wait_until(lambda: len(fake.programs) >= 2, 10, "the second program at the robot")
+    client.post("/api/robot/stop")
+    stopped = wait_robot(client, {"stopped", "error", "done"})
+    assert stopped["state"] == "stopped", stopped
+    return stopped
+
+
+def test_a_fresh_send_over_an_unfinished_drawing_is_refused_naming_where_it_stopped(
+    tmp_path: Path, make_fake_ur: Any
+) -> None:
+    fake = make_fake_ur(run_polls=2, program_polls={1: 10**9})  # the second runs until stopped
+    config = booth_config(tmp_path / "robot.toml", fake)
+    job = finished_job(tmp_path / "data", 1, chosen=1)
+    state_file = tmp_path / "data" / "jobs" / job / "variant-01" / "draw.session.json"
+    with booth(tmp_path / "data", config) as client:
+        stopped = stop_in_second_program(client, fake, job)
+        # the bar and the time left say what is left, not 100 %
+        planned = planned_spans(client, job)
+        total = planned[-1][1]
+        assert len(planned) == 3 and planned[0] == (1, 100)
+        assert stopped["move"] == 100 and stopped["moves"] == total, stopped
+        assert 0 < stopped["left_s"] < stopped["planned_s"], stopped
+        assert stopped["completed"] == 1 and stopped["programs"] == 3
+        (unfinished,) = stopped["unfinished"]
+        assert unfinished["job"] == job and unfinished["variant"] == 1
+        assert unfinished["vertex"] == 100 and unfinished["vertices"] == total
+        assert unfinished["resumable"] is True and unfinished["left_s"] == stopped["left_s"]
+        assert stopped["jobs"][job] == {"state": "stopped", "vertex": 100, "vertices": total}
+        assert stopped["sheet"] == {"job": job, "variant": 1, "state": "unfinished"}
+        saved, sent = state_file.read_bytes(), len(fake.programs)
+        refused = send(client, job, 1)
+        assert refused.status_code == 409, refused.text
+        detail = refused.json()["detail"]
+        assert f"stopped at vertex 100 of {total}" in detail and "new_sheet" in detail
+        assert "resume it" in detail
+        assert len(fake.programs) == sent and state_file.read_bytes() == saved
+        # the operator has put in a new sheet: drawn again from its first vertex
+        assert send(client, job, 1, new_sheet=True).status_code == 200
+        done = wait_robot(client, {"done", "error", "stopped"})
+        assert done["state"] == "done", done
+        assert spans(fake.programs[sent:]) == planned
+        assert done["unfinished"] == [] and done["jobs"][job] == {"state": "drawn"}
+
+
+def test_a_drawing_is_resumed_after_a_server_restart_each_vertex_once(
+    tmp_path: Path, make_fake_ur: Any
+) -> None:
+    fake = make_fake_ur(run_polls=2, program_polls={1: 10**9})
+    config = booth_config(tmp_path / "robot.toml", fake)
+    data = tmp_path / "data"
+    job = finished_job(data, 1, chosen=1)
+    with booth(data, config) as client:
+        stop_in_second_program(client, fake, job)
+    # a new server: the state file says where the drawing stopped
+    fake.program_polls = {4: 10**9}  # the resumed drawing's second program runs until told
+    with booth(data, config) as client:
+        status = client.get("/api/robot").json()
+        assert status["state"] == "idle"
+        planned = planned_spans(client, job)
+        (unfinished,) = status["unfinished"]
+        assert (unfinished["job"], unfinished["vertex"]) == (job, 100)
+        assert unfinished["vertices"] == planned[-1][1]
+        assert status["jobs"][job]["state"] == "stopped"
+        assert status["sheet"] == {"job": job, "variant": 1, "state": "unfinished"}
+        wait_until(
+            lambda: client.get("/api/robot").json()["unfinished"][0]["left_s"],
+            20,
+            "the time left of the unfinished drawing, planned",
+        )
+        assert send(client, job, 1).status_code == 409  # a fresh send still refused
+        sent = len(fake.programs)
+        assert send(client, job, 1, resume=True).status_code == 200
+        wait_until(lambda: len(fake.programs) >= sent + 2, 10, "the resumed drawing's second")
+        # the programs are numbered in the whole drawing: the third of three is under way
+        wait_until(lambda: client.get("/api/robot").json()["program"] == 3, 10, "program 3 of 3")
+        status = client.get("/api/robot").json()
+        assert status["programs"] == 3 and status["completed"] == 2, status
+        fake.program_polls = {}
+        done = wait_robot(client, {"done", "error", "stopped"})
+        assert done["state"] == "done" and done["completed"] == done["programs"] == 3, done
+        assert f"resume at vertex {unfinished['vertex']}".encode() in fake.programs[sent]
+    # every vertex drawn once: the programs that ran to their end, and the resumed ones
+    ran = spans([fake.programs[0], *fake.programs[sent:]])
+    assert ran == planned, ran
+    with booth(data, config) as client:  # drawn, and so it stays
+        status = client.get("/api/robot").json()
+        assert status["jobs"][job] == {"state": "drawn"} and status["unfinished"] == []
+        assert status["drawn"][job]["variant"] == 1
+
+
+def test_a_resume_needs_something_drawn(tmp_path: Path, make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=2, program_polls={0: 10**9})  # stopped in its first program
+    config = booth_config(tmp_path / "robot.toml", fake)
+    job = finished_job(tmp_path / "data", 1, chosen=1)
+    with booth(tmp_path / "data", config) as client:
+        assert send(client, job, 1).status_code == 200
+        wait_first_program(fake)
+        client.post("/api/robot/stop")
+        stopped = wait_robot(client, {"stopped", "error", "done"})
+        assert stopped["move"] == 0 and stopped["unfinished"][0]["resumable"] is False
+        refused = send(client, job, 1, resume=True)
+        assert refused.status_code == 409 and "acknowledged" in refused.json()["detail"]
+        refused = send(client, job, 1)  # ink may be on the sheet all the same
+        assert refused.status_code == 409 and "stopped at vertex 0 of" in refused.json()["detail"]
+        assert "resume it" not in refused.json()["detail"]
+        assert len(fake.programs) == 2  # the first, and the lift
+
+
+def test_the_queue_keeps_its_order_across_a_restart_and_its_jobs(
+    tmp_path: Path, make_fake_ur: Any
+) -> None:
+    import json
+
+    fake = make_fake_ur(run_polls=2)
+    config = booth_config(tmp_path / "robot.toml", fake)
+    data = tmp_path / "data"
+    jobs = [finished_job(data, n, chosen=1) for n in (1, 2, 3)]
+    with booth(data, config) as client:
+        for job in (jobs[2], jobs[0], jobs[1]):
+            digest = client.get(f"/api/jobs/{job}/variants/1/plan").json()["digest"]
+            body = {"job": job, "variant": 1, "plan": digest}
+            queued = client.post("/api/robot/queue", json=body)
+            assert queued.status_code == 200, queued.text
+        again = client.post("/api/robot/queue", json={"job": jobs[0], "variant": 1, "plan": digest})
+        assert again.status_code == 409 and "already (number 2)" in again.json()["detail"]
+        status = client.get("/api/robot").json()
+        assert [q["job"] for q in status["queue"]] == [jobs[2], jobs[0], jobs[1]]
+        assert status["next"]["job"] == jobs[2] and status["jobs"][jobs[1]] == {
+            "state": "waiting",
+            "position": 3,
+        }
+        # a queued job is neither deleted nor chosen again
+        refused = client.delete(f"/api/jobs/{jobs[1]}")
+        assert refused.status_code == 409 and "drawing queue (number 3)" in refused.text
+        refused = client.post(f"/api/jobs/{jobs[1]}/choose", json={"variant": 2})
+        assert refused.status_code == 409 and "take it out of the queue" in refused.text
+        # only the next one is drawn from its start
+        refused = send(client, jobs[1], 1)
+        assert refused.status_code == 409 and "before this one" in refused.json()["detail"]
+    book = json.loads((data / "queue.json").read_text())
+    assert [q["job"] for q in book["queue"]] == [jobs[2], jobs[0], jobs[1]]
+    with booth(data, config) as client:
+        status = client.get("/api/robot").json()
+        assert [q["job"] for q in status["queue"]] == [jobs[2], jobs[0], jobs[1]]
+        assert [q["position"] for q in status["queue"]] == [1, 2, 3]
+        left = client.delete(f"/api/robot/queue/{jobs[0]}")
+        assert left.status_code == 200
+        assert [q["job"] for q in left.json()["queue"]] == [jobs[2], jobs[1]]
+        assert client.delete(f"/api/robot/queue/{jobs[0]}").status_code == 404
+        assert client.delete(f"/api/jobs/{jobs[0]}").status_code == 200  # out of the queue
+        assert fake.programs == []  # nothing drawn: nobody said "Sheet ready"
+
+
+def test_the_next_in_the_queue_waits_for_sheet_ready(tmp_path: Path, make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=2)
+    config = booth_config(tmp_path / "robot.toml", fake, max_moves=1000)  # one program each
+    data = tmp_path / "data"
+    first, second, third = (finished_job(data, n, chosen=1) for n in (1, 2, 3))
+    with booth(data, config) as client:
+        for job in (first, second):
+            digest = client.get(f"/api/jobs/{job}/variants/1/plan").json()["digest"]
+            body = {"job": job, "variant": 1, "plan": digest}
+            assert client.post("/api/robot/queue", json=body).status_code == 200
+        assert fake.programs == [] and client.get("/api/robot").json()["state"] == "idle"
+        ready = {"job": second, "variant": 1, "confirm": True}
+        refused = client.post("/api/robot/ready", json=ready)
+        assert refused.status_code == 409 and "the next in the queue is" in refused.text
+        assert client.post("/api/robot/ready", json={**ready, "confirm": "yes"}).status_code == 422
+        assert client.post("/api/robot/ready", json={**ready, "job": first}).status_code == 200
+        done = wait_robot(client, {"done", "error", "stopped"})
+        assert done["state"] == "done" and done["job"] == first, done
+        assert len(fake.programs) == 1
+        # the first is drawn; the second waits for the operator's new sheet
+        assert done["jobs"][first] == {"state": "drawn"} and done["next"]["job"] == second
+        assert [q["job"] for q in done["queue"]] == [second]
+        assert client.get("/api/robot").json()["state"] == "done" and len(fake.programs) == 1
+        assert client.post("/api/robot/ready", json=ready).status_code == 200
+        done = wait_robot(client, {"done", "error", "stopped"})
+        assert done["job"] == second and done["queue"] == [] and done["next"] is None
+        assert len(fake.programs) == 2
+        # a send of another job over the second one's finished sheet needs a new sheet
+        refused = send(client, third, 1)
+        assert refused.status_code == 409, refused.text
+        assert "the sheet on the robot has" in refused.json()["detail"]
+        assert "(finished)" in refused.json()["detail"]
+        # and a job drawn already is drawn again only on a new sheet
+        refused = send(client, first, 1, new_sheet=False)
+        assert refused.status_code == 409 and "drawn already" in refused.json()["detail"]
+        body = {"job": first, "variant": 1, "plan": digest}
+        refused = client.post("/api/robot/queue", json={**body, "plan": "x"})
+        assert refused.status_code == 409
+        assert send(client, third, 1, new_sheet=True).status_code == 200
+        assert wait_robot(client, {"done", "error", "stopped"})["state"] == "done"
+
+
+def test_which_side_failed_is_said(tmp_path: Path, make_fake_ur: Any) -> None:
+    data = tmp_path / "data"
+    job = finished_job(data, 1, chosen=1)
+    gone = make_fake_ur()
+    config = booth_config(tmp_path / "gone.toml", gone)
+    gone.close()  # nothing listens there
+    with booth(data, config) as client:
+        assert send(client, job, 1).status_code == 200
+        failed = wait_robot(client, {"error", "done", "stopped"})
+        assert failed["state"] == "error" and failed["error_kind"] == "unreachable", failed
+        assert failed["reachable"] is False and failed["unfinished"] == []
+        assert failed["sheet"] is None  # nothing drawn: the sheet is as it was
+    unsafe = make_fake_ur(safety="PROTECTIVE_STOP")
+    with booth(data, booth_config(tmp_path / "unsafe.toml", unsafe)) as client:
+        assert send(client, job, 1).status_code == 200
+        failed = wait_robot(client, {"error", "done", "stopped"})
+        assert failed["error_kind"] == "refused" and unsafe.programs == [], failed
+    stops = make_fake_ur(run_polls=5, protective_stop=(0, 2))
+    with booth(data, booth_config(tmp_path / "stops.toml", stops)) as client:
+        assert send(client, job, 1).status_code == 200
+        failed = wait_robot(client, {"error", "done", "stopped"})
+        assert failed["error_kind"] == "robot" and "protective" in failed["error"].lower()
+        assert failed["unfinished"][0]["status"] == "failed", failed
+
+
+def test_a_pause_holds_the_time_left_and_says_who_paused(tmp_path: Path, make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=2, program_polls={0: 10**9})
+    config = booth_config(tmp_path / "robot.toml", fake, max_moves=1000)
+    job = finished_job(tmp_path / "data", 1, chosen=1)
+    with booth(tmp_path / "data", config) as client:
+        assert send(client, job, 1).status_code == 200
+        wait_first_program(fake)
+        wait_until(lambda: client.get("/api/robot").json()["program"] == 1, 10, "program 1")
+        client.post("/api/robot/pause")
+        paused = wait_robot_until(client, lambda s: s["paused"], "the Studio's pause")
+        assert paused["paused_by"] == "studio"
+        # (the poll that paused it counts the time until then as drawing)
+        paused = wait_robot_until(
+            client, lambda s: s["elapsed_s"] > paused["elapsed_s"] + 0.1, "a poll while paused"
+        )
+        held = wait_robot_until(
+            client,
+            lambda s: s["elapsed_s"] > paused["elapsed_s"] + 0.3,
+            "time to pass while paused",
+        )
+        assert held["left_s"] == paused["left_s"] and held["paused"] is True
+        client.post("/api/robot/play")
+        wait_robot_until(client, lambda s: not s["paused"], "play")
+        fake.answer("pause")  # the teach pendant's pause: the Studio did not ask for it
+        paused = wait_robot_until(client, lambda s: s["paused"], "the robot's own pause")
+        assert paused["paused_by"] == "robot" and paused["state"] == "sending"
+        fake.answer("play")
+        wait_robot_until(client, lambda s: not s["paused"], "the robot playing again")
+
+
+def wait_robot_until(client: TestClient, ok: Any, what: str) -> dict[str, Any]:
+    seen: list[dict[str, Any]] = []
+
+    def reached() -> bool:
+        seen.append(client.get("/api/robot").json())
+        return bool(ok(seen[-1]))
+
+    wait_until(reached, 10, what)
+    return seen[-1]

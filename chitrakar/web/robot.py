@@ -552,6 +552,7 @@ class RobotSender:
         self._set(
             program=drawing.offset + p.program + 1,
             programs=len(drawing.planned.job.programs),
+            completed=drawing.offset + p.program,  # those before the one under way
             elapsed_s=p.elapsed,
             left_s=p.left,
             move=p.move,
