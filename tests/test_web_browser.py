@@ -191,10 +191,17 @@ def test_upload_generate_choose_preview_download_send_stop(
         # stopped, then the pen lifted where it stood
         assert "stop" in robot.commands and len(robot.programs) == 2
         assert robot.programs[1].startswith(b"def chitrakar_lift():")
-        # resume: from the last acknowledged vertex (here the start: no program finished)
-        page.click("#resume")
+        # nothing acknowledged (no program finished, no position streamed): no resume, but
+        # the pen may have touched the sheet: a new sheet, confirmed, and from the start
+        expect(page.locator("#send-text")).to_contain_text("at vertex 0 of")
+        expect(page.locator("#resume")).to_be_hidden()
+        expect(page.locator("#send")).to_be_hidden()
+        page.click("#new-sheet")
+        expect(page.locator("#confirm-warning")).to_contain_text("put in a new one")
+        page.click("#confirm-draw")
         expect(page.locator("#send-text")).to_contain_text("Finished variant 3")
-        assert b"resume at vertex 0" in robot.programs[2]
+        assert robot.programs[2].startswith(b"def chitrakar_001():")
+        expect(page.locator("#send")).to_have_text("Draw again on a new sheet…")
 
         # a reload finds the job again (its id is in the address), choice included
         page.reload()

@@ -230,8 +230,8 @@ class DrawingWatcher(Protocol):
     """What the sender tells the booth (:class:`~chitrakar.web.studio.Studio`), and what the
     booth adds to the status every page is shown."""
 
-    def book_status(self) -> dict[str, Any]:
-        """The queue, the unfinished drawings, the sheet... (added to the status)."""
+    def book_status(self, status: dict[str, Any]) -> dict[str, Any]:
+        """The queue, the unfinished drawings, the sheet... to add to the robot's ``status``."""
         ...
 
     def drawing_sent(self, job: str, variant: int) -> None:
@@ -324,7 +324,7 @@ class RobotSender:
             status = {**self._probe, **self._status}
         out = {"configured": self.configured, "host": self.host or None, **status}
         if self.watcher is not None:
-            out.update(self.watcher.book_status())
+            out.update(self.watcher.book_status(out))
         return out
 
     def start_probing(self, interval: float = PROBE_INTERVAL_S) -> None:

@@ -143,9 +143,25 @@ class Studio:
             self.book.planned_left(found.job, found.variant, left, problem)
             self.robot.publish()
 
-    def book_status(self) -> dict[str, Any]:
-        """The book as every page is shown it (added to the robot's status)."""
-        return self.book.public(self.robot.under_way())
+    def book_status(self, status: dict[str, Any]) -> dict[str, Any]:
+        """The book as every page is shown it, added to the robot's ``status``; ``names``: the
+        name of each job it mentions (the robot's latest drawing's too)."""
+        under_way = None
+        if status.get("state") in ("sending", "stopping"):
+            under_way = (str(status["job"]), int(status["variant"]))
+        book = self.book.public(under_way)
+        mentioned = {q["job"] for q in book["queue"]} | {u["job"] for u in book["unfinished"]}
+        mentioned |= {status.get("job"), (book["sheet"] or {}).get("job")}
+        book["names"] = {job: self._name(job) for job in mentioned if isinstance(job, str)}
+        return book
+
+    def _name(self, job_id: str) -> str:
+        """What the job is called on the page: its name, else its photo's."""
+        try:
+            job = self.store.get(job_id)
+        except NotFound:
+            return job_id[:8]
+        return str(job.get("name") or job.get("photo_name") or job_id[:8])
 
     def drawing_sent(self, job: str, variant: int) -> None:
         """Its first program reached the robot: the sheet holds this drawing now."""
@@ -237,9 +253,7 @@ class Studio:
                 raise Conflict(f"the robot is drawing job {job_id[:8]} now")
             if not new_sheet:
                 self._check_fresh(job_id, variant)
-            job = self.store.get(job_id)
-            name = str(job.get("name") or job.get("photo_name") or job_id[:8])
-            self.book.add(Queued(job_id, variant, drawing.digest, name, now()))
+            self.book.add(Queued(job_id, variant, drawing.digest, self._name(job_id), now()))
         self.robot.publish()
         return self.robot.status()
 

@@ -5,6 +5,7 @@ import { $, state } from "./state.js";
 import { api, apiJson, apiUrl } from "./api.js";
 import { clock, minutes, showError } from "./words.js";
 import { setupCanvas } from "./preview.js";
+import { renderRobotPanel } from "./robot.js";
 
 export async function loadPlan() {
   const job = state.job;
@@ -32,7 +33,7 @@ export async function loadPlan() {
     $("clock-total").textContent = clock(plan.preview.t[plan.preview.t.length - 1]);
     setupCanvas(plan);
     $("preview-play").disabled = false;
-    $("send").disabled = !plan.robot_ok;
+    renderRobotPanel(); // what the robot can do with it now
   } catch (err) {
     $("plan-text").textContent = "";
     showError(err.message);

@@ -11,7 +11,10 @@ import { cancelJob, deleteJob, generate, openJob } from "./jobs.js";
 import { choose, renderChoice, renderGallery } from "./gallery.js";
 import { download, DRAWING_FORMATS, updateDownloads } from "./drawing.js";
 import { playPause, restart } from "./preview.js";
-import { askSend, pauseRobot, pollRobot, resumeRobot, send, stopRobot } from "./robot.js";
+import {
+  askNewSheet, askResume, askSend, confirmed, leaveQueue, listenRobot, pauseRobot, queueJob,
+  sheetReady, stopRobot,
+} from "./robot.js";
 import { loadJobs } from "./history.js";
 
 async function start() {
@@ -71,11 +74,15 @@ async function start() {
   });
   $("send").addEventListener("click", askSend);
   $("confirm-send").addEventListener("close", () => {
-    if ($("confirm-send").returnValue === "draw") send();
+    if ($("confirm-send").returnValue === "draw") confirmed();
   });
   $("stop").addEventListener("click", stopRobot);
   $("pause").addEventListener("click", pauseRobot);
-  $("resume").addEventListener("click", resumeRobot);
+  $("resume").addEventListener("click", askResume);
+  $("new-sheet").addEventListener("click", askNewSheet);
+  $("queue-job").addEventListener("click", queueJob);
+  $("leave-queue").addEventListener("click", leaveQueue);
+  $("sheet-ready").addEventListener("click", sheetReady);
   fillSelect($("device"), info.devices.map((d) => d.name), info.device,
     (n) => info.devices.find((d) => d.name === n).label);
   fillSelect($("paper"), info.papers, "a4", (p) => p.toUpperCase());
@@ -91,7 +98,8 @@ async function start() {
   for (const fmt of [...DRAWING_FORMATS, "json"]) {
     $(`dl-${fmt}`).addEventListener("click", download);
   }
-  if (info.robot.configured) pollRobot();
+  // the robot's status is pushed (every tab shows the same); it is drawn on the job once open
+  if (info.robot.configured) listenRobot();
   await loadJobs();
   const wanted = new URLSearchParams(window.location.search).get("job");
   if (wanted) {

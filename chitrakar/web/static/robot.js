@@ -1,99 +1,337 @@
-// The robot: its state, and the chosen variant sent to it, paused, played, resumed and stopped.
+// The robot: its status, pushed to every page (/api/robot/events), so that every tab shows the
+// same; the chosen variant sent to it, queued, paused, played, resumed or drawn again on a new
+// sheet; and the booth's queue, whose next portrait waits for the operator's "Sheet ready".
 
 import { $, state } from "./state.js";
-import { apiJson, postJson } from "./api.js";
+import { apiJson, apiUrl, postJson } from "./api.js";
 import { clearError, clock, minutes, showError } from "./words.js";
 import { renderChoice, renderGallery } from "./gallery.js";
+import { openJob } from "./jobs.js";
 
-function renderRobot(status) {
-  const badge = $("robot-badge");
-  if (!status.configured) return;
-  const words = {
-    idle: "ready",
-    sending: "drawing",
-    stopping: "stopping",
-    done: "finished",
-    stopped: "stopped",
-    error: "error",
+const ACTIVE = new Set(["sending", "stopping"]);
+
+// what the page shows of the robot, from the latest status the server pushed
+export function listenRobot() {
+  const events = new EventSource(apiUrl("/api/robot/events"));
+  state.robotEvents = events;
+  events.addEventListener("robot", (event) => {
+    state.robot = JSON.parse(event.data);
+    renderRobot();
+  });
+  events.onerror = () => {
+    const badge = $("robot-badge");
+    badge.textContent = `Robot ${state.info.robot.host}: reconnecting to the Studio…`;
+    badge.dataset.state = "unreachable";
+    // EventSource tries again by itself, unless the server refused the stream
+    if (events.readyState === EventSource.CLOSED && state.robotEvents === events) {
+      setTimeout(listenRobot, 2000);
+    }
   };
-  badge.hidden = false;
-  badge.textContent = `Robot ${status.host}: ${words[status.state] || status.state}`;
-  badge.dataset.state = status.state;
-  const box = $("send-status");
-  if (status.state === "idle") {
-    box.hidden = true;
-    return;
+  new MutationObserver(markJobs).observe($("jobs"), { childList: true });
+}
+
+function renderRobot() {
+  const status = state.robot;
+  if (!status || !status.configured) return;
+  renderBadge(status);
+  renderRobotPanel();
+  renderBooth(status);
+  markJobs();
+}
+
+function name(job) {
+  const names = (state.robot && state.robot.names) || {};
+  return names[job] || String(job).slice(0, 8);
+}
+
+function renderBadge(status) {
+  const badge = $("robot-badge");
+  let words = { sending: status.paused ? "paused" : "drawing", stopping: "stopping" }[status.state];
+  let shown = status.state;
+  if (!words) {
+    // not drawing: what the latest probe found (never "ready" when nothing answers)
+    if (status.reachable === false) {
+      words = shown = "unreachable";
+    } else if (status.reachable == null) {
+      words = "checking…";
+      shown = "checking";
+    } else {
+      words = status.next ? "waiting for a new sheet" : "ready";
+      shown = "idle";
+    }
   }
-  box.hidden = false;
-  const active = status.state === "sending" || status.state === "stopping";
-  $("stop").hidden = !active;
-  $("pause").hidden = status.state !== "sending";
-  $("pause").textContent = status.paused ? "▶ Play" : "Pause";
-  $("resume").hidden = !(status.state === "stopped" || status.state === "error") || status.job !== (state.job && state.job.id);
-  $("send").disabled = active || !(state.plan && state.plan.robot_ok);
+  badge.hidden = false;
+  badge.textContent = `Robot ${status.host}: ${words}`;
+  badge.title = status.reachable === false ? status.probe_error || "" : "";
+  badge.dataset.state = shown;
+}
+
+function unfinishedOf(status, job, variant) {
+  return (status.unfinished || []).find((u) => u.job === job && u.variant === variant);
+}
+
+function vertexWords(vertex, vertices) {
+  const share = vertices ? ` (${Math.round((100 * vertex) / vertices)} %)` : "";
+  return `vertex ${vertex.toLocaleString()} of ${vertices.toLocaleString()}${share}`;
+}
+
+const FAILED = {
+  unreachable: (s) => `The robot at ${s.host} never connected, so nothing was drawn: ${s.error}`,
+  refused: (s) => `The robot was reached but did not take the drawing (nothing was drawn): ${s.error}`,
+  robot: (s) => `The robot reported a problem during the drawing: ${s.error}`,
+  studio: (s) => `The Studio failed (not the robot): ${s.error}`,
+};
+
+function failedWords(status) {
+  return (FAILED[status.error_kind] || FAILED.robot)(status);
+}
+
+// where an unfinished drawing stopped, what is left of it, and what can be done
+function stoppedWords(found, status, mine) {
+  if (!found.vertices) return `Its session state is damaged (${found.problem}): start again on a new sheet.`;
+  const after = mine && status.state === "stopped" ? `Stopped after ${clock(status.elapsed_s || 0)}, pen lifted, at` : "Stopped at";
+  const left = found.left_s != null ? `; about ${minutes(found.left_s)} left to draw` : "";
+  let text = `${after} ${vertexWords(found.vertex, found.vertices)}${left}.`;
+  if (found.status === "failed" && found.message && !(mine && status.state === "error")) text += ` It ended with: ${found.message}`;
+  if (found.status === "running" || found.status === "paused") text += " The server stopped while it drew.";
+  if (found.problem) text += ` It cannot be resumed: ${found.problem}. Start it again on a new sheet.`;
+  else if (!found.vertex) text += " Nothing of it was acknowledged as drawn, but the pen may have touched the sheet: start again on a new sheet.";
+  return text;
+}
+
+function progressWords(status, what) {
   const elapsed = status.elapsed_s || 0;
   const left = status.left_s;
-  const share = status.state === "done" ? 1 : left == null ? 0 : elapsed / Math.max(elapsed + left, 1e-9);
-  $("send-fill").style.width = `${Math.round(share * 100)}%`;
-  const what = `variant ${status.variant} of job ${String(status.job).slice(0, 8)}`;
-  let text;
-  if (status.state === "sending" && !status.program) {
-    text = `Sending ${what} to the robot…`;
-  } else if (status.state === "sending") {
-    text = `${status.paused ? "Paused" : "Drawing"} ${what}: move ~${(status.move || 0).toLocaleString()} ` +
-      `of ${(status.moves || 0).toLocaleString()}, program ${status.program} of ${status.programs}, ` +
-      `${clock(elapsed)} elapsed` + (left == null ? "" : `, about ${clock(left)} left`);
-  } else if (status.state === "stopping") {
-    text = "Stopping the robot…";
-  } else if (status.state === "done") {
-    text = `Finished ${what}: ${status.completed} of ${status.programs} programs in ${clock(elapsed)}.`;
-  } else if (status.state === "stopped") {
-    text = `Stopped after ${clock(elapsed)}, pen lifted (${status.completed} of ${status.programs} ` +
-      `programs completed, up to vertex ${(status.move || 0).toLocaleString()}).`;
-  } else {
-    text = `The robot reported a problem: ${status.error}`;
+  if (status.state === "stopping") return "Stopping the robot…";
+  if (!status.program) {
+    const from = status.resumed ? ` (resuming at vertex ${(status.move || 0).toLocaleString()})` : "";
+    return `Sending ${what} to the robot${from}…`;
   }
-  $("send-text").textContent = text;
-  box.classList.toggle("failed", status.state === "error");
+  const paused = status.paused_by === "robot" ? "Paused on the robot" : "Paused";
+  return `${status.paused ? paused : "Drawing"} ${what}: move ~${(status.move || 0).toLocaleString()} ` +
+    `of ${(status.moves || 0).toLocaleString()}, program ${status.program} of ${status.programs}, ` +
+    `${clock(elapsed)} elapsed` + (left == null ? "" : `, about ${clock(left)} left`) +
+    (status.paused ? " (the time left holds while paused)" : "");
 }
 
-export async function pollRobot() {
-  clearTimeout(state.robotTimer);
-  try {
-    const status = await apiJson("/api/robot");
-    renderRobot(status);
-    if (status.state === "sending" || status.state === "stopping") {
-      state.robotTimer = setTimeout(pollRobot, 500);
+// The robot's part of the open job's drawing: its progress or where it stopped, and what can
+// be done with it (called at each status, and once the job's plan is loaded).
+export function renderRobotPanel() {
+  const status = state.robot;
+  const job = state.job;
+  if (!status || !status.configured || !job || state.selected == null) return;
+  const variant = state.selected;
+  const active = ACTIVE.has(status.state);
+  const mine = status.job === job.id && status.variant === variant;
+  const found = unfinishedOf(status, job.id, variant);
+  const queue = status.queue || [];
+  const queued = queue.find((q) => q.job === job.id);
+  const drawn = (status.drawn || {})[job.id];
+  const robotOk = Boolean(state.plan && state.plan.robot_ok);
+  const what = `variant ${variant} of job ${job.id.slice(0, 8)}`;
+
+  let text = null;
+  let share = 0;
+  if (mine && active) {
+    text = progressWords(status, what);
+    share = status.moves ? (status.move || 0) / status.moves : 0;
+  } else if (found) {
+    text = (mine && status.state === "error" ? `${failedWords(status)} ` : "") + stoppedWords(found, status, mine);
+    share = found.vertices ? found.vertex / found.vertices : 0;
+  } else if (mine && status.state === "done") {
+    text = `Finished ${what}: ${status.completed} of ${status.programs} programs in ${clock(status.elapsed_s || 0)}.`;
+    share = 1;
+  } else if (mine && status.state === "error") {
+    text = failedWords(status);
+  } else if (drawn) {
+    text = `Drawn (variant ${drawn.variant}).`;
+    share = 1;
+  }
+  const box = $("send-status");
+  box.hidden = text == null;
+  box.classList.toggle("failed", mine && status.state === "error");
+  $("send-text").textContent = text || "";
+  $("send-fill").style.width = `${Math.round(Math.min(1, share) * 100)}%`;
+  $("pause").hidden = !(mine && status.state === "sending");
+  $("pause").textContent = status.paused ? "▶ Play" : "Pause";
+  $("stop").hidden = !(mine && active);
+  $("resume").hidden = !(found && found.resumable) || (mine && active);
+  $("new-sheet").hidden = !found || (mine && active);
+  $("resume").disabled = $("new-sheet").disabled = active || !robotOk;
+
+  // a half-drawn variant is resumed or started again on a new sheet, never just sent again;
+  // while others wait in the queue, this one is queued after them
+  const others = queue.length > 0 && !queued;
+  $("send").hidden = Boolean(found) || Boolean(queued) || others;
+  $("send").disabled = active || !robotOk;
+  $("send").textContent = drawn ? "Draw again on a new sheet…" : "Send to robot";
+  $("queue-job").hidden = Boolean(queued) || (mine && active);
+  $("queue-job").disabled = !robotOk;
+  $("queued").hidden = !queued && !others;
+  $("leave-queue").hidden = !queued;
+  if (queued) {
+    $("queued-text").textContent = `Waiting in the drawing queue: number ${queued.position} of ${queue.length}` +
+      (queued.position === 1 && !active ? ". It is next: put in a new sheet, then press “Sheet ready”." : ".");
+  } else if (others) {
+    $("queued-text").textContent = `${queue.length} portrait${queue.length === 1 ? " waits" : "s wait"} ` +
+      "in the drawing queue: queue this one to draw it after them.";
+  }
+}
+
+// "At the robot": the next portrait waiting for a new sheet, the queue, the unfinished drawings
+function renderBooth(status) {
+  const queue = status.queue || [];
+  const unfinished = status.unfinished || [];
+  $("booth").hidden = !queue.length && !unfinished.length;
+  $("booth-next").hidden = !status.next;
+  if (status.next) {
+    $("booth-next-text").textContent =
+      `Next: ${name(status.next.job)} (variant ${status.next.variant}). Take the last sheet out, ` +
+      "put in a new one, then:";
+  }
+  $("booth-queue").replaceChildren(...queue.map((q) => boothItem(
+    q.job, `${q.position}. ${name(q.job)}, variant ${q.variant}`, "waiting")));
+  $("booth-unfinished").replaceChildren(...unfinished.map((u) => boothItem(
+    u.job, `Stopped: ${name(u.job)}, variant ${u.variant}` +
+      (u.vertices ? ` at ${vertexWords(u.vertex, u.vertices)}` : ""), "stopped")));
+}
+
+function boothItem(job, words, kind) {
+  const item = document.createElement("li");
+  item.dataset.job = job;
+  item.dataset.state = kind;
+  const text = document.createElement("span");
+  text.textContent = words;
+  const open = document.createElement("button");
+  open.type = "button";
+  open.className = "link";
+  open.textContent = "Open";
+  open.addEventListener("click", async () => {
+    try {
+      openJob(await apiJson(`/api/jobs/${job}`));
+    } catch (err) {
+      showError(err.message);
     }
-  } catch (err) {
-    state.robotTimer = setTimeout(pollRobot, 2000);
+  });
+  item.append(text, " ", open);
+  return item;
+}
+
+// the job list says, of each job, where it is at the robot
+function markJobs() {
+  const jobs = (state.robot && state.robot.jobs) || {};
+  for (const item of document.querySelectorAll("#jobs .job")) {
+    const found = jobs[item.dataset.job];
+    let tag = item.querySelector(".robot-tag");
+    if (!found) {
+      if (tag) tag.remove();
+      continue;
+    }
+    if (!tag) {
+      tag = document.createElement("span");
+      tag.className = "robot-tag";
+      (item.querySelector(".job-text") || item).append(tag);
+    }
+    const words = {
+      waiting: `waiting, number ${found.position}`,
+      drawing: "drawing now",
+      drawn: "drawn",
+      stopped: `stopped at ${vertexWords(found.vertex || 0, found.vertices || 0)}`,
+    };
+    tag.textContent = words[found.state] || found.state;
+    tag.dataset.state = found.state;
   }
 }
 
-export function askSend() {
-  const plan = state.plan;
-  if (!plan) return;
-  // what the confirmation names is what is sent: this variant, planned as shown (another tab
-  // may choose another meanwhile: the server then refuses, 409)
-  state.confirming = { job: state.job.id, variant: state.selected, plan: plan.digest };
-  const [w, h] = plan.size_mm;
-  $("confirm-text").textContent =
-    `Variant ${state.selected}, ${w.toFixed(0)} × ${h.toFixed(0)} mm, planned ${minutes(plan.planned_s)} ` +
-    `(${plan.programs} program${plan.programs === 1 ? "" : "s"}), on the robot at ${state.info.robot.host}.`;
+function sheetWords(sheet) {
+  const whose = sheet.job ? `${name(sheet.job)}'s drawing` : "a deleted job's drawing";
+  const found = sheet.job && unfinishedOf(state.robot, sheet.job, sheet.variant);
+  const how = sheet.state === "drawn" ? "finished"
+    : found && found.vertices ? `stopped at ${vertexWords(found.vertex, found.vertices)}` : "unfinished";
+  return `The sheet on the robot has ${whose} on it (${how}).`;
+}
+
+function showConfirm({ title, text, warning, button, action }) {
+  state.confirming = action;
+  $("confirm-title").textContent = title;
+  $("confirm-text").textContent = text;
+  $("confirm-warning").hidden = !warning;
+  $("confirm-warning").textContent = warning || "";
+  $("confirm-draw").textContent = button;
   $("confirm-send").showModal();
 }
 
-export async function send() {
-  const asked = state.confirming;
+function shown() {
+  // what a confirmation names is what is sent: this variant, planned as shown (another tab
+  // may choose another meanwhile: the server then refuses, 409)
+  return { job: state.job.id, variant: state.selected, plan: state.plan.digest };
+}
+
+function planWords() {
+  const plan = state.plan;
+  const [w, h] = plan.size_mm;
+  return `Variant ${state.selected}, ${w.toFixed(0)} × ${h.toFixed(0)} mm, planned ${minutes(plan.planned_s)} ` +
+    `(${plan.programs} program${plan.programs === 1 ? "" : "s"}), on the robot at ${state.info.robot.host}.`;
+}
+
+export function askSend() {
+  if (!state.plan) return;
+  const status = state.robot || {};
+  const request = { ...shown(), confirm: true };
+  const drawn = (status.drawn || {})[state.job.id];
+  const warnings = [];
+  if (drawn) warnings.push(`This portrait was drawn already (variant ${drawn.variant}): draw it again on a new sheet?`);
+  if (status.sheet) warnings.push(`${sheetWords(status.sheet)} Take it out and put in a new sheet.`);
+  if (warnings.length) request.new_sheet = true; // what the operator confirms here
+  showConfirm({
+    title: warnings.length ? "Draw it on a new sheet?" : "Draw it on the robot?",
+    text: planWords(),
+    warning: warnings.join(" "),
+    button: warnings.length ? "The new sheet is in: draw" : "Draw",
+    action: () => sendVariant(request),
+  });
+}
+
+export function askNewSheet() {
+  const found = state.robot && unfinishedOf(state.robot, state.job.id, state.selected);
+  if (!state.plan || !found) return;
+  showConfirm({
+    title: "Start again on a new sheet?",
+    text: planWords(),
+    warning: (found.vertices ? `It stopped at ${vertexWords(found.vertex, found.vertices)}. ` : "") +
+      "Take that sheet out and put in a new one: the drawing starts again from its first vertex.",
+    button: "The new sheet is in: draw from the start",
+    action: () => sendVariant({ ...shown(), confirm: true, new_sheet: true }),
+  });
+}
+
+export function askResume() {
+  const status = state.robot;
+  const found = status && unfinishedOf(status, state.job.id, state.selected);
+  if (!state.plan || !found) return;
+  const sheet = status.sheet;
+  const elsewhere = !sheet || sheet.job !== found.job || sheet.variant !== found.variant;
+  showConfirm({
+    title: "Resume the drawing?",
+    text: `From ${vertexWords(found.vertex, found.vertices)}` +
+      (found.left_s != null ? `, about ${minutes(found.left_s)} left.` : "."),
+    warning: "Its half-drawn sheet must be in place, exactly where it was" +
+      (elsewhere ? ": another sheet has been on the robot since, put this one back first." : "."),
+    button: "Resume",
+    action: () => sendVariant({ ...shown(), confirm: true, resume: true }),
+  });
+}
+
+export function confirmed() {
+  const action = state.confirming;
   state.confirming = null;
-  if (asked) await sendVariant({ ...asked, confirm: true });
+  if (action) action();
 }
 
 async function sendVariant(request) {
   clearError();
   try {
-    renderRobot(await postJson("/api/robot/send", request));
-    pollRobot();
+    await postJson("/api/robot/send", request); // the stream then shows it, on every page
   } catch (err) {
     showError(err.message);
     if (err.status === 409 && state.job && state.job.id === request.job) refreshJob();
@@ -113,27 +351,55 @@ async function refreshJob() {
   }
 }
 
-export async function pauseRobot() {
+export async function queueJob() {
+  if (!state.plan) return;
+  const status = state.robot || {};
+  const request = shown();
+  const drawn = (status.drawn || {})[state.job.id];
+  const found = unfinishedOf(status, state.job.id, state.selected);
+  const post = () => robotCall(() => postJson("/api/robot/queue", request));
+  if (!drawn && !found) {
+    await post();
+    return;
+  }
+  request.new_sheet = true;
+  showConfirm({
+    title: "Queue it to draw it again?",
+    text: planWords(),
+    warning: found && found.vertices
+      ? `It stopped at ${vertexWords(found.vertex, found.vertices)}: queued, it is drawn again from its first vertex on a new sheet.`
+      : `This portrait was drawn already (variant ${drawn ? drawn.variant : state.selected}): queued, it is drawn again on a new sheet.`,
+    button: "Queue it",
+    action: post,
+  });
+}
+
+export function leaveQueue() {
+  if (state.job) robotCall(() => apiJson(`/api/robot/queue/${state.job.id}`, { method: "DELETE" }));
+}
+
+export function sheetReady() {
+  const next = state.robot && state.robot.next;
+  if (next) robotCall(() => postJson("/api/robot/ready", { job: next.job, variant: next.variant, confirm: true }));
+}
+
+export function pauseRobot() {
+  const paused = state.robot && state.robot.paused;
+  robotCall(() => postJson(paused ? "/api/robot/play" : "/api/robot/pause", {}));
+}
+
+export function stopRobot() {
+  robotCall(() => postJson("/api/robot/stop", {}), ". Use the robot's emergency stop if it is still moving.");
+}
+
+// a request to the robot or its queue; what it changed comes on the stream (a status answered
+// here may be older than one pushed meanwhile)
+async function robotCall(call, advice = "") {
+  clearError();
   try {
-    const status = await apiJson("/api/robot");
-    renderRobot(await postJson(status.paused ? "/api/robot/play" : "/api/robot/pause", {}));
-    pollRobot();
+    await call();
   } catch (err) {
-    showError(err.message);
+    showError(`${err.message}${advice}`);
   }
 }
 
-export async function resumeRobot() {
-  if (!state.job || !state.plan) return;
-  const plan = state.plan.digest;
-  await sendVariant({ job: state.job.id, variant: state.selected, plan, confirm: true, resume: true });
-}
-
-export async function stopRobot() {
-  try {
-    renderRobot(await postJson("/api/robot/stop", {}));
-    pollRobot();
-  } catch (err) {
-    showError(`${err.message}. Use the robot's emergency stop if it is still moving.`);
-  }
-}

@@ -11,8 +11,9 @@ export const state = {
   job: null,
   selected: null, // variant index shown large
   plan: null,
-  confirming: null, // what the robot's confirmation named: { job, variant, plan digest }
+  confirming: null, // what the robot's confirmation does once confirmed (it names what is sent)
   events: null,
   anim: null,
-  robotTimer: null,
+  robot: null, // the robot's latest status, pushed by the server (robot.js)
+  robotEvents: null,
 };
