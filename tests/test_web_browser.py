@@ -4,6 +4,7 @@ generate, gallery, choice, preview and a download, against the real server on a 
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
 import re
 import threading
@@ -434,4 +435,185 @@ def test_a_confirmation_sends_what_it_named_not_another_tabs_choice(
         expect(page.locator(".variant[data-variant='2']")).to_contain_text("✓ chosen")
         expect(page.locator("#choose")).to_be_visible()  # variant 1, shown, is not chosen now
         assert robot.programs == []
+    assert problems == []
+
+
+# issue 28: a day at the booth
+
+
+def booth_config(path: Path, fake: FakeUR, max_moves: int = 100) -> Path:
+    """The fake robot's configuration; short programs (a small ring is drawn in three)."""
+    path.write_text(
+        f'[robot]\nhost = "127.0.0.1"\nport = {fake.secondary_port}\n'
+        f"dashboard_port = {fake.dashboard_port}\nmax_moves = {max_moves}\n"
+    )
+    return path
+
+
+def sitter(data: Path, n: int, name: str) -> str:
+    """A finished job (two small rings, the first chosen) whose photo is called ``name``."""
+    import json
+
+    job = finished_job(data, n, chosen=1)
+    path = data / "jobs" / job / "job.json"
+    path.write_text(json.dumps({**json.loads(path.read_text()), "photo_name": name}))
+    return job
+
+
+def watched(browser: Any, problems: list[str], **options: Any) -> Any:
+    """A new page whose script errors and refused resources are kept in ``problems``."""
+    page = browser.new_page(viewport={"width": 1280, "height": 960}, **options)
+    page.on("pageerror", lambda exc: problems.append(f"page error: {exc}"))
+    page.on(
+        "console",
+        lambda msg: problems.append(f"console: {msg.text}") if msg.type == "error" else None,
+    )
+    return page
+
+
+def test_a_reload_or_a_restart_offers_resume_and_new_sheet_where_it_stopped(
+    tmp_path: Path, make_fake_ur: Any
+) -> None:
+    import re as regex
+
+    fake = make_fake_ur(run_polls=2, program_polls={1: 10**9})  # the second runs until stopped
+    config = booth_config(tmp_path / "robot.toml", fake)
+    data = tmp_path / "data"
+    job = sitter(data, 1, "anna.png")
+    problems: list[str] = []
+    with chromium() as browser:
+        with serving(data, config_path=config) as bound:
+            page = watched(browser, problems)
+            page.goto(f"{bound.url}?job={job}")
+            expect(page.locator("#robot-badge")).to_have_text("Robot 127.0.0.1: ready")
+            expect(page.locator("#send")).to_be_enabled()
+            page.click("#send")
+            page.click("#confirm-draw")
+            wait_until(lambda: len(fake.programs) >= 2, 20, "the second program at the robot")
+            expect(page.locator("#send-text")).to_contain_text("program 2 of 3")
+            page.click("#stop")
+            expect(page.locator("#send-text")).to_contain_text("Stopped after")
+            sent = len(fake.programs)
+            page.reload()  # the page forgets; the server does not
+            expect(page.locator("#resume")).to_be_visible()
+            expect(page.locator("#new-sheet")).to_be_visible()
+            expect(page.locator("#send")).to_be_hidden()  # never sent again from the start
+            stopped = page.locator("#send-text")
+            expect(stopped).to_contain_text(regex.compile(r"at vertex 100 of \d+ \(\d+ %\)"))
+            expect(stopped).to_contain_text("left to draw")
+            expect(page.locator("#send-fill")).not_to_have_attribute("style", "width: 100%;")
+            expect(page.locator(f".job[data-job='{job}'] .robot-tag")).to_have_text(
+                regex.compile(r"^stopped at vertex 100 of")
+            )
+            # the New sheet asks first; cancelled, nothing is sent
+            page.click("#new-sheet")
+            expect(page.locator("#confirm-send")).to_be_visible()
+            page.keyboard.press("Escape")
+            expect(page.locator("#confirm-send")).to_be_hidden()
+            assert len(fake.programs) == sent
+            page.close()  # before its server goes (its stream would try again)
+        fake.program_polls = {}
+        with serving(data, config_path=config) as bound:  # a restarted server
+            page = watched(browser, problems)
+            page.goto(f"{bound.url}?job={job}")
+            expect(page.locator("#send-text")).to_contain_text("Stopped at vertex 100 of")
+            expect(page.locator("#booth-unfinished")).to_contain_text("Stopped: anna.png")
+            expect(page.locator("#send")).to_be_hidden()
+            page.click("#resume")
+            expect(page.locator("#confirm-text")).to_contain_text("From vertex 100 of")
+            page.click("#confirm-draw")
+            expect(page.locator("#send-text")).to_contain_text("Finished variant 1")
+            expect(page.locator("#send-text")).to_contain_text("3 of 3 programs")
+            expect(page.locator(f".job[data-job='{job}'] .robot-tag")).to_have_text("drawn")
+    assert b"resume at vertex 100" in fake.programs[sent]
+    # each vertex once: the first program ran to its end, the resume and the rest after it
+    heads = [regex.search(rb"vertices (\d+)\.\.(\d+) of (\d+)", p) for p in fake.programs]
+    ran = [(int(m[1]), int(m[2])) for k, m in enumerate(heads) if m and (k == 0 or k >= sent)]
+    assert ran[0] == (1, 100) and ran[1][0] == 101 and ran[-1][1] == int(heads[0][3])
+    assert all(a[1] + 1 == b[0] for a, b in itertools.pairwise(ran)), ran
+    assert problems == []
+
+
+def test_a_second_tab_sees_the_same_robot_state(tmp_path: Path, make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=2, program_polls={1: 10**9})
+    config = booth_config(tmp_path / "robot.toml", fake)
+    data = tmp_path / "data"
+    job = sitter(data, 1, "anna.png")
+    problems: list[str] = []
+    with serving(data, config_path=config) as bound, chromium() as browser:
+        tabs = [watched(browser, problems) for _ in range(2)]
+        for tab in tabs:
+            tab.goto(f"{bound.url}?job={job}")
+            expect(tab.locator("#send")).to_be_enabled()
+        tabs[0].click("#send")
+        tabs[0].click("#confirm-draw")
+        wait_until(lambda: len(fake.programs) >= 2, 20, "the second program at the robot")
+        for tab in tabs:  # the other tab did nothing, and shows the same
+            expect(tab.locator("#robot-badge")).to_have_text("Robot 127.0.0.1: drawing")
+            expect(tab.locator("#send-text")).to_contain_text("program 2 of 3")
+            expect(tab.locator("#stop")).to_be_visible()
+        tabs[1].click("#stop")  # stopped from the other tab
+        for tab in tabs:
+            expect(tab.locator("#send-text")).to_contain_text("at vertex 100 of")
+            expect(tab.locator("#resume")).to_be_visible()
+            expect(tab.locator("#send")).to_be_hidden()
+    assert problems == []
+
+
+def test_a_queued_second_sitter_waits_for_sheet_ready(tmp_path: Path, make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=2)
+    config = booth_config(tmp_path / "robot.toml", fake, max_moves=1000)  # one program each
+    data = tmp_path / "data"
+    first, second = sitter(data, 1, "anna.png"), sitter(data, 2, "ravi.png")
+    problems: list[str] = []
+    with serving(data, config_path=config) as bound, chromium() as browser:
+        page = watched(browser, problems)
+        for job, place in ((first, 1), (second, 2)):
+            page.goto(f"{bound.url}?job={job}")
+            page.click("#queue-job")
+            expect(page.locator("#queued-text")).to_contain_text(f"number {place} of {place}")
+            expect(page.locator("#send")).to_be_hidden()  # in the queue: drawn in its turn
+        expect(page.locator("#booth-next-text")).to_contain_text("Next: anna.png")
+        expect(page.locator(f".job[data-job='{second}'] .robot-tag")).to_have_text(
+            "waiting, number 2"
+        )
+        # queued, it cannot be deleted
+        page.once("dialog", lambda dialog: dialog.accept())
+        page.click("#delete-job")
+        expect(page.locator("#error-text")).to_contain_text("in the drawing queue (number 2)")
+        problems.remove(  # that refusal, as the browser logs it
+            "console: Failed to load resource: the server responded with a status of 409 (Conflict)"
+        )
+        assert fake.programs == []  # nobody said "Sheet ready"
+        page.click("#sheet-ready")
+        expect(page.locator(f".job[data-job='{first}'] .robot-tag")).to_have_text("drawn")
+        # the first is drawn; the second waits for a new sheet, and nothing more is sent
+        expect(page.locator("#booth-next-text")).to_contain_text("Next: ravi.png")
+        expect(page.locator("#robot-badge")).to_have_text(
+            "Robot 127.0.0.1: waiting for a new sheet"
+        )
+        expect(page.locator("#queued-text")).to_contain_text("number 1 of 1. It is next")
+        assert len(fake.programs) == 1
+        page.click("#sheet-ready")
+        expect(page.locator(f".job[data-job='{second}'] .robot-tag")).to_have_text("drawn")
+        expect(page.locator("#booth")).to_be_hidden()  # nothing waits, nothing unfinished
+        expect(page.locator("#send")).to_have_text("Draw again on a new sheet…")
+        assert len(fake.programs) == 2
+    assert problems == []
+
+
+def test_an_unreachable_robot_is_said_so(tmp_path: Path, make_fake_ur: Any) -> None:
+    gone = make_fake_ur()
+    config = booth_config(tmp_path / "robot.toml", gone)
+    gone.close()  # nothing listens there
+    job = sitter(tmp_path / "data", 1, "anna.png")
+    problems: list[str] = []
+    with serving(tmp_path / "data", config_path=config) as bound, chromium() as browser:
+        page = watched(browser, problems)
+        page.goto(f"{bound.url}?job={job}")
+        expect(page.locator("#robot-badge")).to_have_text("Robot 127.0.0.1: unreachable")
+        page.click("#send")
+        page.click("#confirm-draw")
+        expect(page.locator("#send-text")).to_contain_text("never connected, so nothing was drawn")
+        expect(page.locator("#send")).to_be_visible()  # nothing drawn: it may be sent again
     assert problems == []
