@@ -717,3 +717,28 @@ def wait_robot_until(client: TestClient, ok: Any, what: str) -> dict[str, Any]:
 
     wait_until(reached, 10, what)
     return seen[-1]
+
+
+def test_a_damaged_or_stale_queue_file_is_said_and_skipped(
+    tmp_path: Path, make_fake_ur: Any, caplog: pytest.LogCaptureFixture
+) -> None:
+    import json
+
+    fake = make_fake_ur()
+    config = booth_config(tmp_path / "robot.toml", fake)
+    data = tmp_path / "data"
+    job = finished_job(data, 1, chosen=1)
+    book = data / "queue.json"
+    book.write_text("{not json")
+    with booth(data, config) as client:
+        assert client.get("/api/robot").json()["queue"] == []
+    assert "is not readable" in caplog.text
+    # a job that is gone, and one chosen otherwise since it was queued, leave the queue
+    entry = {"variant": 1, "plan": "0" * 16, "name": "me.png", "queued": "2026-01-01T00:00:00Z"}
+    doc = {"format": "chitrakar-robot-queue", "version": 1, "drawn": {}, "sheet": None}
+    doc["queue"] = [{**entry, "job": "f" * 32}, {**entry, "job": job, "variant": 2}]
+    book.write_text(json.dumps(doc))
+    with booth(data, config) as client:
+        assert client.get("/api/robot").json()["queue"] == []
+    assert json.loads(book.read_text())["queue"] == []
+    assert f"job {'f' * 32} left the drawing queue" in caplog.text

@@ -130,10 +130,10 @@ class Studio:
                 continue
             try:
                 drawing = self.planned(found.job, found.variant)
-            except ChitrakarError as exc:
+                state = read_state(self._state_file(found.job, found.variant))
+            except ChitrakarError as exc:  # deleted meanwhile, or it cannot be planned now
                 self.book.planned_left(found.job, found.variant, None, str(exc))
                 continue
-            state = read_state(self.store.variant_dir(found.job, found.variant) / STATE_NAME)
             problem = None
             if not drawing.job.programs:
                 problem = f"the robot cannot draw it now: {drawing.reach_error}"
