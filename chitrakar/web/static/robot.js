@@ -143,6 +143,8 @@ export function renderRobotPanel() {
     share = 1;
   } else if (mine && status.state === "error") {
     text = failedWords(status);
+  } else if (mine && status.state === "stopped") {
+    text = "Stopped before the robot took any of it: nothing was drawn.";
   } else if (drawn) {
     text = `Drawn (variant ${drawn.variant}).`;
     share = 1;
