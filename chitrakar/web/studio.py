@@ -67,8 +67,8 @@ class Studio:
 
     def __post_init__(self) -> None:
         self.book = RobotBook(self.store.root.parent / "queue.json")
-        self._read_sessions()
         self.robot.watcher = self
+        self._read_sessions()
         self.robot.publish()
 
     # -- the robot's book, at start and as drawings go --------------------------------------
