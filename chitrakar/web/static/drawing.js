@@ -6,8 +6,9 @@ import { $, state } from "./state.js";
 import { api, apiJson, apiUrl } from "./api.js";
 import { clock, minutes, showError } from "./words.js";
 import { setupCanvas } from "./preview.js";
+import { renderRobotPanel } from "./robot.js";
 
-function chosenDevice() {
+export function chosenDevice() {
   return state.info.devices.find((d) => d.name === $("device").value);
 }
 
@@ -29,18 +30,16 @@ export function sendTarget() {
   return null;
 }
 
-// The Send button: which device it draws on, enabled when it can, and why not otherwise.
+// The Send button belongs to the drawing panel (robot.js): drawn again when the plan or the
+// device shown changes.
 export function updateSend() {
+  renderRobotPanel();
+}
+
+// Under Send: when the device shown is one the Studio does not draw on, which ones it does.
+export function sendNote() {
   const info = state.info;
   const device = chosenDevice();
-  const target = sendTarget();
-  const status = state.status || {};
-  const busy = status.state === "sending" || status.state === "stopping";
-  const plotter = device && device.kind !== "robot";
-  $("send").textContent = plotter ? "Send to plotter" : "Send to robot";
-  $("send").disabled = busy || !target;
-  // a device the Studio does not draw on: say which it does (the robot's own refusal, a
-  // point it cannot reach, is said with its plan)
   const drawn = [];
   if (info.robot.configured) drawn.push(`the robot at ${info.robot.host}`);
   if (info.plotter && info.plotter.configured) drawn.push(`the ${info.plotter.label} at ${info.plotter.port}`);
@@ -99,7 +98,7 @@ export async function loadPlan() {
     $("clock-total").textContent = clock(plan.preview.t[plan.preview.t.length - 1]);
     setupCanvas(plan);
     $("preview-play").disabled = false;
-    updateSend();
+    renderRobotPanel(); // what the device shown can do with it now
   } catch (err) {
     $("plan-text").textContent = "";
     showError(err.message);

@@ -12,9 +12,10 @@ export const state = {
   selected: null, // variant index shown large
   plan: null,
   devicePlan: null, // the plan for the device chosen, as shown: { job, variant, query, setup, plan }
-  status: null, // the drawing device's latest status (the robot's or the plotter's)
-  confirming: null, // what the robot's confirmation named: { job, variant, plan digest }
+  status: null, // the drawing device's latest status (the robot's or the plotter's), pushed
+  confirming: null, // what the confirmation does once confirmed (it names what is sent)
   events: null,
   anim: null,
-  robotTimer: null,
+  robot: null, // the robot's latest status, pushed by the server (robot.js)
+  robotEvents: null,
 };
