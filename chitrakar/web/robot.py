@@ -552,19 +552,21 @@ class RobotSender:
         # held: the time left stands still between two polls of the same program (send_programs
         # holds it while the controller says PAUSED), short of the later programs' planned
         # time (where it also stands once a program takes longer than planned)
+        # (the session numbers the programs in the whole drawing; expected: the ones sent)
+        sent = p.program - drawing.offset
         last, drawing.last = drawing.last, (p.program, p.left, p.elapsed)
         held = (
             last is not None
             and last[0] == p.program
             and p.elapsed > last[2]
             and abs(p.left - last[1]) < 1e-6
-            and p.left > math.fsum(drawing.expected[p.program + 1 :]) + 1e-6
+            and p.left > math.fsum(drawing.expected[sent + 1 :]) + 1e-6
         )
         paused = drawing.control.paused or held
         self._set(
-            program=drawing.offset + p.program + 1,
-            programs=len(drawing.planned.job.programs),
-            completed=drawing.offset + p.program,  # those before the one under way
+            program=p.program + 1,
+            programs=p.programs,
+            completed=p.program,  # those before the one under way
             elapsed_s=p.elapsed,
             left_s=p.left,
             move=p.move,
