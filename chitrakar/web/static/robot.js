@@ -134,7 +134,11 @@ export function renderRobotPanel() {
   // the plotter
   const status = state.robot && state.robot.kind !== "plotter" ? state.robot : { configured: state.info.robot.configured };
   if (!status.configured) {
+    // no robot here: nothing to send to it (the note under Send says what this Studio draws on)
+    $("send").hidden = false;
+    $("send").textContent = "Send to robot";
     $("send").disabled = true;
+    for (const id of ["queue-job", "queued", "resume", "new-sheet", "send-status"]) $(id).hidden = true;
     return;
   }
   const variant = state.selected;
