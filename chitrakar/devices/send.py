@@ -215,16 +215,21 @@ def send_programs(
     if not data:
         return SendReport(programs=0, completed=0, stopped=False, seconds=0.0)
     run = _Run(data, host, options, expected, on_progress, stop_event, on_pose, program_numbers)
+    with hold_controller(host, options.dashboard_port):
+        return _drive(run)
+
+
+def hold_controller(host: str, dashboard_port: int = DASHBOARD_PORT) -> Held:
+    """:func:`controller_lock`, or a :class:`~chitrakar.errors.RobotError` saying who holds it
+    and that nothing was sent (what every sender says when the robot is in use)."""
     try:
-        held = controller_lock(host, options.dashboard_port)
+        return controller_lock(host, dashboard_port)
     except LockHeld as exc:
         raise RobotError(
             f"{exc}; nothing was sent: wait until that drawing has ended, or stop it there"
         ) from None
     except LockError as exc:
         raise RobotError(f"cannot take the robot's lock ({exc}); nothing was sent") from None
-    with held:
-        return _drive(run)
 
 
 def _drive(run: _Run) -> SendReport:

@@ -63,7 +63,7 @@ from ..machine.urscript import Move, Program, Span, lift_program, resume_program
 from ..machine.urscript_check import check_script
 from .control import Requests
 from .lock import LockError, acquire
-from .send import SendOptions, SendReport, controller_lock, send_programs
+from .send import SendOptions, SendReport, hold_controller, send_programs
 from .ur import Secondary, dashboard_query
 
 STATE_FORMAT = "chitrakar-session"
@@ -490,26 +490,19 @@ def draw_session(
         session_lock = acquire(f"session-{state_file.resolve()}", f"the session in {state_file}")
     except LockError as exc:
         raise RobotError(f"{exc}; nothing was sent") from None
-    with session_lock:
-        try:
-            robot_lock = controller_lock(host, options.dashboard_port)
-        except LockError as exc:
-            raise RobotError(
-                f"{exc}; nothing was sent: wait until that drawing has ended, or stop it there"
-            ) from None
-        with robot_lock:
-            return _draw_session(
-                programs,
-                script_text,
-                host,
-                config,
-                state_file,
-                options,
-                resume,
-                new_sheet,
-                control,
-                on_progress,
-            )
+    with session_lock, hold_controller(host, options.dashboard_port):
+        return _draw_session(
+            programs,
+            script_text,
+            host,
+            config,
+            state_file,
+            options,
+            resume,
+            new_sheet,
+            control,
+            on_progress,
+        )
 
 
 def _draw_session(
