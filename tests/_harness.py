@@ -429,6 +429,18 @@ def http_call(port: int, method: str, path: str, body: Any = None) -> tuple[int,
         conn.close()
 
 
+def spans(programs: list[bytes]) -> list[tuple[int, int]]:
+    """The vertices each drawing program states it draws (a lift states none)."""
+    import re
+
+    found = []
+    for program in programs:
+        match = re.search(rb"vertices (\d+)\.\.(\d+) of", program)
+        if match:
+            found.append((int(match[1]), int(match[2])))
+    return found
+
+
 def send_to_robot(port: int, job: str, variant: int, **extra: Any) -> int:
     """``POST /api/robot/send`` to a real Studio as its page sends it (the variant shown and its
     plan's digest); the status."""

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from _harness import finished_job, http_call, send_to_robot, wait_until
+from _harness import finished_job, http_call, send_to_robot, spans, wait_until
 from fake_ur import FakeUR
 from PIL import Image
 
@@ -797,3 +797,366 @@ def test_an_unreachable_robot_is_said_so(tmp_path: Path, make_fake_ur: Any) -> N
         expect(page.locator("#send-text")).to_contain_text("never connected, so nothing was drawn")
         expect(page.locator("#send")).to_be_visible()  # nothing drawn: it may be sent again
     assert problems == []
+
+
+# issue 28's "Done when": the booth's day, on the real ``chitrakar serve``
+
+
+class SnapshotCamera:
+    """An HTTP snapshot camera on 127.0.0.1 (:class:`fake_camera.CameraServer`): each request
+    for ``/snapshot.jpg`` gets the JPEG of whoever sits in front of it (``sitter``)."""
+
+    def __init__(self) -> None:
+        from fake_camera import CameraServer
+
+        self.server = CameraServer()
+        self.sitter = b""
+        self.server.routes["/snapshot.jpg"] = lambda h: h.reply(self.sitter)
+        self.url = self.server.url("/snapshot.jpg")
+        self._thread = threading.Thread(
+            target=self.server.serve_forever, kwargs={"poll_interval": 0.01}, daemon=True
+        )
+        self._thread.start()
+
+    def sit(self, photo: Any) -> None:
+        """The next photo taken: ``photo`` (an RGB or grey array)."""
+        from fake_camera import encode
+
+        self.sitter = encode(photo)
+
+    def close(self) -> None:
+        self.server.release.set()
+        self.server.shutdown()
+        self.server.server_close()
+        self._thread.join(10)
+
+
+class StudioProcess:
+    """``chitrakar serve`` as a process of its own on a fixed port, so that it can be killed
+    (SIGKILL: no shutdown of any kind) and started again on the same port and data folder."""
+
+    def __init__(self, data: Path, config: Path, camera: str, logs: Path) -> None:
+        import socket
+
+        with socket.socket() as sock:
+            sock.bind(("127.0.0.1", 0))
+            self.port = int(sock.getsockname()[1])
+        self.url = f"http://127.0.0.1:{self.port}/"
+        self.args = [
+            *("serve", "--host", "127.0.0.1", "--port", str(self.port)),
+            *("--data", str(data), "--config", str(config), "--camera", camera),
+        ]
+        self.logs = logs
+        self.starts = 0
+        self.proc: Any = None
+
+    def start(self) -> None:
+        import subprocess
+        import sys
+
+        from _harness import process_ended
+
+        self.starts += 1
+        out = (self.logs / f"serve-{self.starts}.log").open("wb")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "chitrakar", *self.args], stdout=out, stderr=subprocess.STDOUT
+        )
+        out.close()
+
+        def answers() -> bool:
+            try:
+                return http_call(self.port, "GET", "/api/info")[0] == 200
+            except OSError:
+                return False
+
+        wait_until(answers, 60, "chitrakar serve to answer", unless=process_ended(self.proc))
+
+    def kill(self) -> None:
+        import signal
+
+        self.proc.send_signal(signal.SIGKILL)
+        self.proc.wait(10)
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(20)
+            except Exception:
+                self.proc.kill()
+                self.proc.wait(10)
+
+    def log(self) -> str:
+        return "\n".join(p.read_text(errors="replace") for p in sorted(self.logs.glob("*.log")))
+
+
+def booth_sitters() -> list[Any]:
+    """Five different sitters (two of them grey or cropped) and a photo with nobody in it."""
+    import matplotlib.cbook
+    import numpy as np
+    import skimage.data
+
+    astronaut = np.asarray(skimage.data.astronaut())
+    with matplotlib.cbook.get_sample_data("grace_hopper.jpg") as file, Image.open(file) as image:
+        hopper = np.asarray(image.convert("RGB"))
+    return [
+        astronaut,
+        hopper,
+        np.asarray(skimage.data.camera()),  # grey
+        astronaut[:, ::-1][40:, 20:480],  # mirrored and cropped
+        hopper[60:, 40:-40],  # closer
+    ]
+
+
+def program_owner(program: bytes, scripts: dict[str, set[bytes]]) -> str | None:
+    """The job whose URScript holds every pose ``program`` draws through (None: a lift)."""
+    poses = set(re.findall(rb"movep\(p\[([^\]]+)\]", program))
+    if not poses:
+        return None
+    owners = [job for job, known in scripts.items() if poses <= known]
+    assert len(owners) == 1, (owners, program[:200])
+    return owners[0]
+
+
+def status_of(port: int) -> dict[str, Any]:
+    """``GET /api/robot`` of the Studio on ``port``."""
+    status, robot = http_call(port, "GET", "/api/robot")
+    assert status == 200, robot
+    return robot  # type: ignore[no-any-return]
+
+
+def clock_text(seconds: float) -> str:
+    """A time as the page's ``clock`` (words.js) says it: m:ss."""
+    s = max(0, int(seconds))
+    if s >= 3600:
+        return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+    return f"{s // 60}:{s % 60:02d}"
+
+
+def paused_stopped_killed_and_resumed(
+    studio: StudioProcess, fake: FakeUR, screens: tuple[Any, Any], display: Any, name: str
+) -> tuple[int, int]:
+    """The drawing under way (its second program held at the robot): paused (the time left
+    stands still), played, stopped, the server killed and started again, every page reloaded,
+    and resumed from the second tab. Returns the vertex it stopped at and the number of
+    programs the robot had received before the resume."""
+    page, tab = screens
+    port = studio.port
+    page.click("#pause")
+    for screen in screens:
+        expect(screen.locator("#send-text")).to_contain_text("Paused variant 1")
+    expect(display.locator("#caption")).to_contain_text("Paused at")
+    wait_until(lambda: fake.state == "PAUSED", 10, "the robot paused")
+    begun = status_of(port)
+    # the status goes on being pushed while paused (its elapsed time), the time left stands
+    wait_until(lambda: status_of(port)["elapsed_s"] > begun["elapsed_s"] + 0.5, 20, "a status")
+    paused = status_of(port)
+    left = f"about {clock_text(paused['left_s'])} left"
+    for screen in screens:
+        expect(screen.locator("#send-text")).to_contain_text(left)
+        expect(screen.locator("#robot-badge")).to_have_text("Robot 127.0.0.1: paused")
+    expect(display.locator("#caption")).to_contain_text(left)
+    wait_until(lambda: status_of(port)["elapsed_s"] > paused["elapsed_s"] + 1.5, 20, "a status")
+    later = status_of(port)
+    assert later["paused"] and later["paused_by"] == "studio", later
+    assert (later["move"], later["left_s"]) == (paused["move"], paused["left_s"]), (paused, later)
+    for screen in screens:  # after several more statuses
+        expect(screen.locator("#send-text")).to_contain_text(left)
+    expect(display.locator("#caption")).to_contain_text(left)
+    tab.click("#pause")  # Play, from the other tab
+    for screen in screens:
+        expect(screen.locator("#send-text")).to_contain_text("Drawing variant 1")
+    wait_until(lambda: status_of(port)["left_s"] < paused["left_s"], 20, "the time left to run")
+
+    page.click("#stop")
+    wait_until(lambda: status_of(port)["state"] == "stopped", 20, "the drawing stopped")
+    stopped = status_of(port)
+    where = f"vertex {stopped['move']:,} of {stopped['moves']:,}"
+    expect(page.locator("#send-text")).to_contain_text("Stopped after")
+    for screen in screens:
+        expect(screen.locator("#send-text")).to_contain_text(f"at {where}")
+        expect(screen.locator("#resume")).to_be_visible()
+    expect(display.locator("#caption")).to_contain_text("Stopped at")
+
+    studio.kill()  # no shutdown: what the Studio knows is what it had written
+    for screen in screens:
+        expect(screen.locator("#robot-badge")).to_have_text("Reconnecting to the Studio…")
+    expect(display.locator("#caption")).to_have_text("Reconnecting to the Studio…")
+    studio.start()
+    for screen in (*screens, display):
+        screen.reload()
+    for screen in screens:
+        expect(screen.locator("#send-text")).to_contain_text(f"Stopped at {where}")
+        expect(screen.locator("#booth-unfinished")).to_contain_text(f"Stopped: {name}")
+        expect(screen.locator("#resume")).to_be_visible()
+        expect(screen.locator("#send")).to_be_hidden()
+    expect(display.locator("#caption")).to_have_text("Waiting for the next portrait")
+    fake.program_polls = {}
+    before = len(fake.programs)
+    tab.click("#resume")
+    expect(tab.locator("#confirm-text")).to_contain_text(f"From {where}")
+    tab.click("#confirm-draw")
+    return int(stopped["move"]), before
+
+
+@pytest.mark.slow
+def test_a_day_at_the_booth_five_sitters_drawn_in_order_one_resumed_after_a_kill(
+    tmp_path: Path, make_fake_ur: Any
+) -> None:
+    import skimage.data
+
+    # the robot: short programs, each run for a few polls, one held at each drawing until the
+    # test lets it go (a checkpoint: every screen shows the same drawing under way)
+    fake = make_fake_ur(run_polls=3)
+    config = booth_config(tmp_path / "robot.toml", fake, max_moves=500)
+    camera = SnapshotCamera()
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    studio = StudioProcess(tmp_path / "data", config, camera.url, logs)
+    names = ["Asha", "Ravi", "Mei", "Tomas", "Noor"]
+    problems: list[str] = []
+    scripts: dict[str, set[bytes]] = {}
+    jobs: list[str] = []
+    try:
+        studio.start()
+        with chromium() as browser:
+            page, tab = watched(browser, problems), watched(browser, problems)
+            page.set_viewport_size({"width": 1280, "height": 900})
+            display = watched(browser, problems)
+            screens = (page, tab)
+
+            def same_everywhere(badge: str, caption: str) -> None:
+                for screen in screens:
+                    expect(screen.locator("#robot-badge")).to_have_text(f"Robot 127.0.0.1: {badge}")
+                expect(display.locator("#caption")).to_contain_text(caption)
+
+            page.goto(studio.url)
+            tab.goto(studio.url)
+            display.goto(studio.url + "display")
+            same_everywhere("ready", "Waiting for the next portrait")
+            expect(page.locator("#take-photo")).to_be_visible()
+            page.click("#more summary")
+
+            # -- the sitters: camera, variants, choice, queue; and a photo of nobody --
+            photos = booth_sitters()
+            for k, photo in enumerate([*photos[:3], None, *photos[3:]]):
+                page.click("#next-sitter")
+                expect(page.locator("#gallery-card")).to_be_hidden()
+                camera.sit(skimage.data.coffee() if photo is None else photo)
+                if photo is not None:
+                    page.fill("#sitter-name", names[len(jobs)])
+                page.click("#take-photo")
+                expect(page.locator("#photo-name")).to_have_text(
+                    re.compile(r"^camera-\d{4}-\d\d-\d\d-\d{6}\.jpg$")
+                )
+                page.select_option("#points", "2000")
+                page.select_option("#variants", "2")
+                page.fill("#max-size", "300")
+                page.fill("#seed", str(2026 + k))
+                page.click("#generate")
+                if photo is None:  # a cup of coffee: refused, nothing to choose or queue
+                    expect(page.locator("#error-text")).to_contain_text(
+                        "No face found", timeout=120_000
+                    )
+                    expect(page.locator("#gallery-card")).to_be_hidden()
+                    assert len(status_of(studio.port)["queue"]) == len(jobs)
+                    continue
+                expect(page.locator(".variant")).to_have_count(2, timeout=120_000)
+                expect(page.locator("#progress-text")).to_have_text("2 variants ready")
+                jobs.append(page.url.split("job=")[1])
+                page.click(".variant[data-variant='1']")
+                page.click("#choose")
+                expect(page.locator("#chosen-mark")).to_be_visible()
+                expect(page.locator("#queue-job")).to_be_enabled()
+                page.click("#queue-job")
+                place = len(jobs)
+                expect(page.locator("#queued-text")).to_contain_text(f"number {place} of {place}")
+                for screen in screens:
+                    expect(screen.locator("#booth-next-text")).to_contain_text("Next: Asha")
+            queue = status_of(studio.port)["queue"]
+            assert [q["job"] for q in queue] == jobs, queue
+            assert [q["name"] for q in queue] == names, queue
+            # the other tab, loaded before any of them was made, lists them as they are queued
+            for k, job in enumerate(jobs):
+                expect(tab.locator(f".job[data-job='{job}'] .robot-tag")).to_have_text(
+                    f"waiting, number {k + 1}"
+                )
+            same_everywhere("waiting for a new sheet", "Waiting for the next portrait")
+            assert fake.programs == []  # nobody said "Sheet ready"
+            for job in jobs:
+                status, script = http_call(
+                    studio.port, "GET", f"/api/jobs/{job}/variants/1/download/urscript"
+                )
+                assert status == 200
+                scripts[job] = set(re.findall(rb"movep\(p\[([^\]]+)\]", script.encode()))
+
+            # -- the robot draws them in the queue's order, each after "Sheet ready" --
+            stopped_at, resumed_from = 0, 0
+            for k, job in enumerate(jobs):
+                for screen in screens:  # both follow the portrait at the robot
+                    screen.goto(f"{studio.url}?job={job}")
+                    expect(screen.locator("#booth-next-text")).to_contain_text(f"Next: {names[k]}")
+                held = len(fake.programs) + (1 if k == 2 else 0)  # the third: its second
+                fake.program_polls = {held: 10**9}
+                (page if k % 2 == 0 else tab).click("#sheet-ready")
+                wait_until(
+                    lambda n=held: len(fake.programs) > n, 30, "the program held at the robot"
+                )
+                programs = status_of(studio.port)["programs"]
+                for screen in screens:
+                    expect(screen.locator("#send-text")).to_contain_text("Drawing variant 1")
+                    expect(screen.locator("#send-text")).to_contain_text(
+                        f"program {2 if k == 2 else 1} of {programs}"
+                    )
+                same_everywhere("drawing", "Drawing:")
+                if k == 2:
+                    stopped_at, resumed_from = paused_stopped_killed_and_resumed(
+                        studio, fake, screens, display, names[k]
+                    )
+                else:
+                    fake.program_polls = {}
+                for screen in screens:
+                    expect(screen.locator("#send-text")).to_contain_text("Finished variant 1")
+                    expect(screen.locator(f".job[data-job='{job}'] .robot-tag")).to_have_text(
+                        "drawn"
+                    )
+                expect(display.locator("#caption")).to_contain_text("Finished in")
+
+            for screen in screens:
+                screen.reload()
+                for job in jobs:
+                    expect(screen.locator(f".job[data-job='{job}'] .robot-tag")).to_have_text(
+                        "drawn"
+                    )
+                expect(screen.locator("#booth")).to_be_hidden()  # nothing waits, nothing left
+            robot = status_of(studio.port)
+            assert robot["queue"] == [] and robot["unfinished"] == [], robot
+            assert set(robot["drawn"]) == set(jobs), robot
+    except BaseException:
+        print(studio.log())
+        raise
+    finally:
+        studio.stop()
+        camera.close()
+
+    # the robot drew them in the queue's order, each drawing its own job's programs
+    owners = [program_owner(p, scripts) for p in fake.programs]
+    drawn_in = [job for job, _ in itertools.groupby(o for o in owners if o is not None)]
+    assert drawn_in == jobs, (drawn_in, jobs)
+    # the third resumed where it stopped: what it had drawn, then the rest, each vertex once
+    third = [k for k, o in enumerate(owners) if o == jobs[2]]
+    assert b"resume at vertex %d" % stopped_at in fake.programs[resumed_from]
+    held = third[1]  # stopped in it: its vertices were never acknowledged
+    completed = spans([fake.programs[k] for k in third if k < held])
+    resumed = spans([fake.programs[k] for k in third if k >= resumed_from])
+    ran = completed + resumed
+    total = int(re.search(rb"vertices \d+\.\.\d+ of (\d+)", fake.programs[third[0]])[1])
+    assert completed[-1][1] == stopped_at and resumed[0][0] == stopped_at + 1, ran
+    assert ran[0][0] == 1 and ran[-1][1] == total, ran
+    assert all(a[1] + 1 == b[0] for a, b in itertools.pairwise(ran)), ran
+    # the killed server's streams broke off and their reconnections were refused: nothing else
+    cut_off = re.compile(
+        "^console: Failed to load resource: "
+        r"net::ERR_(INCOMPLETE_CHUNKED_ENCODING|CONNECTION_REFUSED)$"
+    )
+    assert [p for p in problems if not cut_off.match(p)] == [], problems

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from _harness import LOCAL, copy_of, finished_job, send_to_robot, wait_until
+from _harness import LOCAL, copy_of, finished_job, send_to_robot, spans, wait_until
 from fake_ur import FakeUR
 from fastapi.testclient import TestClient
 
@@ -444,18 +444,6 @@ def booth(data: Path, config: Path) -> Iterator[TestClient]:
     app = create_app(data, config_path=config, robot_poll_interval=0.01)
     with TestClient(app, base_url=LOCAL) as client:
         yield client
-
-
-def spans(programs: list[bytes]) -> list[tuple[int, int]]:
-    """The vertices each drawing program states it draws (a lift states none)."""
-    import re
-
-    found = []
-    for program in programs:
-        match = re.search(rb"vertices (\d+)\.\.(\d+) of", program)
-        if match:
-            found.append((int(match[1]), int(match[2])))
-    return found
 
 
 def planned_spans(client: TestClient, job: str) -> list[tuple[int, int]]:

@@ -9,6 +9,7 @@ import { apiJson, apiUrl, postJson } from "./api.js";
 import { clearError, clock, minutes, showError } from "./words.js";
 import { renderChoice, renderGallery } from "./gallery.js";
 import { openJob } from "./jobs.js";
+import { loadJobs } from "./history.js";
 import { chosenDevice, plotterText, sendNote, sendTarget } from "./drawing.js";
 
 const ACTIVE = new Set(["sending", "stopping"]);
@@ -265,9 +266,23 @@ function boothItem(job, words, kind) {
   return item;
 }
 
+// A portrait queued from another tab or device is named under "At the robot": the list takes
+// it too (asked for once per job: one on an older page of the list is not fetched again).
+const listedFor = new Set();
+
+function listQueuedElsewhere(jobs) {
+  const shown = new Set([...document.querySelectorAll("#jobs .job")].map((item) => item.dataset.job));
+  const fresh = Object.entries(jobs).filter(([job, found]) =>
+    (found.state === "waiting" || found.state === "drawing") && !shown.has(job) && !listedFor.has(job));
+  if (!fresh.length) return;
+  for (const [job] of fresh) listedFor.add(job);
+  loadJobs();
+}
+
 // the job list says, of each job, where it is at the robot
 function markJobs() {
   const jobs = (state.robot && state.robot.jobs) || {};
+  listQueuedElsewhere(jobs);
   for (const item of document.querySelectorAll("#jobs .job")) {
     const found = jobs[item.dataset.job];
     let tag = item.querySelector(".robot-tag");
