@@ -990,7 +990,10 @@ def paused_stopped_killed_and_resumed(
         expect(screen.locator("#booth-unfinished")).to_contain_text(f"Stopped: {name}")
         expect(screen.locator("#resume")).to_be_visible()
         expect(screen.locator("#send")).to_be_hidden()
-    expect(display.locator("#caption")).to_have_text("Waiting for the next portrait")
+    # the display says a drawing waits to be resumed (not "waiting for the next portrait")
+    expect(display.locator("#caption")).to_have_text(
+        "A drawing was stopped: it goes on once the operator resumes it"
+    )
     fake.program_polls = {}
     before = len(fake.programs)
     tab.click("#resume")
@@ -1081,7 +1084,8 @@ def test_a_day_at_the_booth_five_sitters_drawn_in_order_one_resumed_after_a_kill
                 expect(tab.locator(f".job[data-job='{job}'] .robot-tag")).to_have_text(
                     f"waiting, number {k + 1}"
                 )
-            same_everywhere("waiting for a new sheet", "Waiting for the next portrait")
+            # the display names who is next (the first in the queue)
+            same_everywhere("waiting for a new sheet", f"Next: {names[0]}, once a new sheet is in")
             assert fake.programs == []  # nobody said "Sheet ready"
             for job in jobs:
                 status, script = http_call(

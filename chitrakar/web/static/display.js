@@ -15,7 +15,7 @@ function words(status) {
   const left = status.left_s == null ? "" : `, about ${clock(status.left_s)} left`;
   switch (status.state) {
     case "idle":
-      return status.reachable === false ? "The robot cannot be reached" : "Waiting for the next portrait";
+      return status.reachable === false ? "The robot cannot be reached" : waiting(status);
     case "sending":
       if (!status.program) return "Starting…";
       return status.paused ? `Paused at${what}${left}` : `Drawing:${what}${left}`;
@@ -28,6 +28,14 @@ function words(status) {
     default:
       return "The drawing stopped with a problem: ask the operator";
   }
+}
+
+// Nothing drawn now: who is next, or a drawing left unfinished the operator will resume.
+function waiting(status) {
+  const names = status.names || {};
+  if ((status.unfinished || []).length) return "A drawing was stopped: it goes on once the operator resumes it";
+  if (status.next) return `Next: ${names[status.next.job] || "the next portrait"}, once a new sheet is in`;
+  return "Waiting for the next portrait";
 }
 
 async function loadSheet(status) {
