@@ -448,3 +448,27 @@ def send_to_robot(port: int, job: str, variant: int, **extra: Any) -> int:
     assert status == 200, plan
     body = {"job": job, "variant": variant, "plan": plan["digest"], "confirm": True, **extra}
     return http_call(port, "POST", "/api/robot/send", body)[0]
+
+
+def robot_toml(fake: Any) -> str:
+    """The ``[robot]`` section of a drawing configuration for the fake UR ``fake``."""
+    return (
+        f'[robot]\nhost = "127.0.0.1"\nport = {fake.secondary_port}\n'
+        f"dashboard_port = {fake.dashboard_port}\n"
+    )
+
+
+def robot_config(path: Path, fake: Any, *, max_moves: int | None = None) -> Path:
+    """A drawing configuration at ``path`` whose ``[robot]`` is the fake UR controller ``fake``
+    on 127.0.0.1 (and, with ``max_moves``, programs of at most that many moves)."""
+    text = robot_toml(fake)
+    if max_moves is not None:
+        text += f"max_moves = {max_moves}\n"
+    path.write_text(text)
+    return path
+
+
+def booth_config(path: Path, fake: Any, max_moves: int = 100) -> Path:
+    """:func:`robot_config` with short programs (a ring of :func:`finished_job` is drawn in
+    three): the booth tests' robot."""
+    return robot_config(path, fake, max_moves=max_moves)

@@ -13,7 +13,15 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from _harness import finished_job, http_call, send_to_robot, spans, wait_until
+from _harness import (
+    booth_config,
+    finished_job,
+    http_call,
+    robot_config,
+    send_to_robot,
+    spans,
+    wait_until,
+)
 from fake_ur import FakeUR
 from PIL import Image
 
@@ -95,11 +103,7 @@ def robot(make_fake_ur: Any) -> FakeUR:
 @pytest.fixture
 def studio(tmp_path: Path, robot: FakeUR) -> Iterator[str]:
     """The real server (uvicorn) on 127.0.0.1 and a free port, in a thread, with the robot."""
-    config = tmp_path / "robot.toml"
-    config.write_text(
-        f'[robot]\nhost = "127.0.0.1"\nport = {robot.secondary_port}\n'
-        f"dashboard_port = {robot.dashboard_port}\n"
-    )
+    config = robot_config(tmp_path / "robot.toml", robot)
     with serving(tmp_path / "data", config_path=config) as bound:
         yield bound.url
 
@@ -308,11 +312,7 @@ def test_the_display_follows_whatever_the_robot_draws(
     from _harness import copy_of
 
     fake = make_fake_ur(run_polls=2, program_polls={0: 10**9})  # runs until stopped
-    config = tmp_path / "robot.toml"
-    config.write_text(
-        f'[robot]\nhost = "127.0.0.1"\nport = {fake.secondary_port}\n'
-        f"dashboard_port = {fake.dashboard_port}\n"
-    )
+    config = robot_config(tmp_path / "robot.toml", fake)
     problems: list[str] = []
     with serving(copy_of(data_dir, tmp_path), config_path=config) as bound, chromium() as browser:
         screens = [
@@ -404,11 +404,7 @@ def test_a_confirmation_sends_what_it_named_not_another_tabs_choice(
     import json
     import urllib.request
 
-    config = tmp_path / "robot.toml"
-    config.write_text(
-        f'[robot]\nhost = "127.0.0.1"\nport = {robot.secondary_port}\n'
-        f"dashboard_port = {robot.dashboard_port}\n"
-    )
+    config = robot_config(tmp_path / "robot.toml", robot)
     job = finished_job(tmp_path / "data", 1, chosen=1)  # no pipeline: two small rings
     problems: list[str] = []
     with serving(tmp_path / "data", config_path=config) as bound, chromium() as browser:
@@ -619,15 +615,6 @@ def test_the_artists_options_reach_the_job_and_its_curve(
 
 
 # issue 28: a day at the booth
-
-
-def booth_config(path: Path, fake: FakeUR, max_moves: int = 100) -> Path:
-    """The fake robot's configuration; short programs (a small ring is drawn in three)."""
-    path.write_text(
-        f'[robot]\nhost = "127.0.0.1"\nport = {fake.secondary_port}\n'
-        f"dashboard_port = {fake.dashboard_port}\nmax_moves = {max_moves}\n"
-    )
-    return path
 
 
 def sitter(data: Path, n: int, name: str) -> str:

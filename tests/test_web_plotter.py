@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from _harness import LOCAL, finished_job, wait_until
+from _harness import LOCAL, finished_job, robot_config, robot_toml, wait_until
 from fake_grbl import FakeGrbl
 from fake_ur import FakeUR
 from fastapi.testclient import TestClient
@@ -31,10 +31,7 @@ PLOTTER = {"device": "grbl-servo", "paper": "a4", "orientation": "portrait"}
 def plotter_config(path: Path, port: str, robot: FakeUR | None = None) -> Path:
     text = f'[plotter]\nport = "{port}"\ntimeout = 2.0\n'
     if robot is not None:
-        text += (
-            f'[robot]\nhost = "127.0.0.1"\nport = {robot.secondary_port}\n'
-            f"dashboard_port = {robot.dashboard_port}\n"
-        )
+        text += robot_toml(robot)
     path.write_text(text)
     return path
 
@@ -309,11 +306,7 @@ def test_a_robot_never_draws_its_plan_for_the_plotter_the_page_showed(
     """With "GRBL pen plotter" chosen, "Send" drew the UR5's plan on the robot: the request
     named no device, and the server sent the robot's plan whatever the page showed."""
     robot = make_fake_ur(run_polls=2)
-    config = tmp_path / "robot.toml"
-    config.write_text(
-        f'[robot]\nhost = "127.0.0.1"\nport = {robot.secondary_port}\n'
-        f"dashboard_port = {robot.dashboard_port}\n"
-    )
+    config = robot_config(tmp_path / "robot.toml", robot)
     with TestClient(create_app(tmp_path / "data", config_path=config), base_url=LOCAL) as client:
         ur5 = plan_of(client, job, 1, {})["digest"]
         body = {"job": job, "variant": 1, "plan": ur5, "confirm": True, **PLOTTER}

@@ -11,19 +11,20 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from _harness import LOCAL, copy_of, finished_job, send_to_robot, spans, wait_until
+from _harness import (
+    LOCAL,
+    booth_config,
+    copy_of,
+    finished_job,
+    robot_config,
+    send_to_robot,
+    spans,
+    wait_until,
+)
 from fake_ur import FakeUR
 from fastapi.testclient import TestClient
 
 from chitrakar.web import create_app
-
-
-def write_config(path: Path, fake: FakeUR) -> Path:
-    path.write_text(
-        f'[robot]\nhost = "127.0.0.1"\nport = {fake.secondary_port}\n'
-        f"dashboard_port = {fake.dashboard_port}\n"
-    )
-    return path
 
 
 def wait_robot(client: TestClient, states: set[str], timeout: float = 10.0) -> dict[str, Any]:
@@ -56,7 +57,7 @@ def test_pause_play_and_resume_on_the_robot(
 
     fake = make_fake_ur(run_polls=3, program_polls={1: 10**9})  # the second runs until stopped
     try:
-        config = write_config(tmp_path / "robot.toml", fake)
+        config = robot_config(tmp_path / "robot.toml", fake)
         data = copy_of(data_dir, tmp_path)
         app = create_app(data, config_path=config, robot_poll_interval=0.01)
         with TestClient(app, base_url=LOCAL) as robot:
@@ -92,7 +93,7 @@ def test_send_to_a_fake_robot(
 ) -> None:
     fake = make_fake_ur(run_polls=2)
     try:
-        config = write_config(tmp_path / "robot.toml", fake)
+        config = robot_config(tmp_path / "robot.toml", fake)
         app = create_app(copy_of(data_dir, tmp_path), config_path=config, robot_poll_interval=0.01)
         with TestClient(app, base_url=LOCAL) as robot:
             info = robot.get("/api/info").json()
@@ -118,7 +119,7 @@ def test_stop_stops_the_robot(
 ) -> None:
     fake = make_fake_ur(run_polls=2, program_polls={0: 10**9})  # the first runs until stopped
     try:
-        config = write_config(tmp_path / "robot.toml", fake)
+        config = robot_config(tmp_path / "robot.toml", fake)
         app = create_app(copy_of(data_dir, tmp_path), config_path=config, robot_poll_interval=0.01)
         with TestClient(app, base_url=LOCAL) as robot:
             send(robot, chosen_job, 2)
@@ -141,7 +142,7 @@ def test_shutdown_stops_a_drawing(
 ) -> None:
     fake = make_fake_ur(run_polls=2, program_polls={0: 10**9})
     try:
-        config = write_config(tmp_path / "robot.toml", fake)
+        config = robot_config(tmp_path / "robot.toml", fake)
         app = create_app(copy_of(data_dir, tmp_path), config_path=config, robot_poll_interval=0.01)
         with TestClient(app, base_url=LOCAL) as robot:
             send(robot, chosen_job, 2)
@@ -210,7 +211,7 @@ def test_every_page_sees_the_same_robot_state_pushed(
     monkeypatch.setattr(server, "GRACEFUL_SHUTDOWN_S", 3600)
 
     fake = make_fake_ur(run_polls=3)
-    config = write_config(tmp_path / "robot.toml", fake)
+    config = robot_config(tmp_path / "robot.toml", fake)
     bound = open_server(StudioOptions("127.0.0.1", 0, copy_of(data_dir, tmp_path), config))
     thread = threading.Thread(target=bound.run, daemon=True)
     thread.start()
@@ -252,7 +253,7 @@ def test_every_page_sees_the_same_robot_state_pushed(
 
 def test_the_robot_is_probed_and_unreachable_is_said(tmp_path: Path, make_fake_ur: Any) -> None:
     fake = make_fake_ur()
-    config = write_config(tmp_path / "robot.toml", fake)
+    config = robot_config(tmp_path / "robot.toml", fake)
     app = create_app(tmp_path / "data", config_path=config, robot_probe_interval=0.05)
     with TestClient(app, base_url=LOCAL) as studio:
         wait_until(lambda: studio.get("/api/robot").json()["reachable"] is True, 10, "a probe")
@@ -281,7 +282,7 @@ def drawn(tmp_path: Path, make_fake_ur: Any) -> Iterator[tuple[TestClient, FakeU
     """A Studio with a fake robot whose first program runs until stopped, and a finished job
     (two variants, the first chosen) made without the pipeline."""
     fake = make_fake_ur(run_polls=2, program_polls={0: 10**9})
-    config = write_config(tmp_path / "robot.toml", fake)
+    config = robot_config(tmp_path / "robot.toml", fake)
     data = tmp_path / "data"
     job = finished_job(data, 1, chosen=1)
     app = create_app(data, config_path=config, robot_poll_interval=0.01)
@@ -427,14 +428,6 @@ def test_a_delete_as_a_drawing_starts_waits_for_it(
 
 # issue 28: a day at the booth (every sitter drawn once, in order; nothing drawn over a
 # half-finished sheet)
-
-
-def booth_config(path: Path, fake: FakeUR, max_moves: int = 100) -> Path:
-    """The fake robot's configuration with short programs (a ring of :func:`finished_job` is
-    drawn in three)."""
-    write_config(path, fake)
-    path.write_text(path.read_text() + f"max_moves = {max_moves}\n")
-    return path
 
 
 @contextlib.contextmanager
