@@ -39,9 +39,12 @@ format: $(STAMP)
 
 # warm first: a pull that changed a kernel's source leaves the cache cold, and the tests that pin
 # a command's exact output would see the "compiling kernels once" line (a no-op when warm)
+# on every core (pytest-xdist): one file per worker at a time, so the browser file runs beside
+# the rest instead of after it; PYTEST_WORKERS=0 runs it in one process
+PYTEST_WORKERS ?= auto
 test: lint
 	$(BIN)/chitrakar warm --all --quiet
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile
 
 # the edit loop (at most a minute): no browser, no chitrakar processes, nothing slow; no lint
 test-fast: $(STAMP)
