@@ -8,6 +8,7 @@ the same checks) and writes it.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
@@ -29,12 +30,15 @@ from ._common import (
     _write_text,
 )
 
+if TYPE_CHECKING:
+    from ..machine.request import DrawingRequest, PlannedFile
+
 #: The file ``plan`` writes without --out: draw.script, draw.svg, ...
 SUFFIXES = {"urscript": ".script", "svg": ".svg", "gcode": ".gcode", "hpgl": ".hpgl"}
 
 
 @click.command()
-@click.argument("curve", type=_Path(dir_okay=False, allow_dash=True, path_type=Path))
+@click.argument("curve", type=_Path(allow_dash=True, path_type=Path))
 @_config_option("TOML file overriding the packaged device / paper / sheet / motion defaults.")
 @_out_option(
     "Output file, '-' for standard output [default: draw.script, draw.svg, ...].",
@@ -70,7 +74,40 @@ SUFFIXES = {"urscript": ".script", "svg": ".svg", "gcode": ".gcode", "hpgl": ".h
     "G-code dialect (grbl_servo, grbl_z, or one from --gcode-config) [default: the device's].",
     "G-code profile file with more dialects (vpype-gcode's format).",
 )
-@click.option("-s", "--size", default=None, help="Long side of the drawing, with a unit: 150mm.")
+@click.option(
+    "-s",
+    "--size",
+    default=None,
+    help="Long side of the drawing, with a unit: 150mm [default: the size the curve was made "
+    "for, its portrait --size].",
+)
+@click.option(
+    "--fit",
+    is_flag=True,
+    help="Scale the line to the largest that fits the paper inside the margin, centred "
+    "(instead of --size).",
+)
+@click.option(
+    "--pen",
+    default=None,
+    help="The pen's line width, with a unit: 0.3mm (the SVG's stroke width) [default: the pen "
+    "the curve was made for, its portrait --pen].",
+)
+@click.option(
+    "--speed-down",
+    default=None,
+    help="Pen-down (drawing) speed, with a unit: 50mm/s, 3000mm/min [default: the device's].",
+)
+@click.option(
+    "--speed-up",
+    default=None,
+    help="Pen-up (travel) speed, with a unit: 100mm/s [default: the device's].",
+)
+@click.option(
+    "--accel",
+    default=None,
+    help="Acceleration, with a unit: 500mm/s^2 [default: the device's].",
+)
 @click.option("--dry-run", is_flag=True, help="URScript that draws with the pen lifted by pen_up.")
 @_verbosity
 def plan(
@@ -85,20 +122,29 @@ def plan(
     gcode_profile: str | None,
     gcode_config: Path | None,
     size: str | None,
+    fit: bool,
+    pen: str | None,
+    speed_down: str | None,
+    speed_up: str | None,
+    accel: str | None,
     dry_run: bool,
 ) -> None:
-    """Plan how to draw CURVE (a curve.json, '-' for standard input): robot program or plotter
-    file, and the time the device takes.
+    """Plan how to draw CURVE (a curve.json, '-' for standard input, or a portrait's folder:
+    its chosen/curve.json or curve.json): robot program or plotter file, and the time the
+    device takes.
 
-    Places the curve on the sheet or paper (never cropping: a drawing that does not fit is
-    an error), simplifies it without creating a crossing, plans trapezoidal motion with
-    look-ahead at the device's own limits, and writes URScript for the UR5 (every pose
-    checked reachable, split into programs the controller accepts) or an SVG (mm) / G-code
-    (each segment's feed from the plan) / HPGL file.
+    Places the curve on the sheet or paper at the size and pen it was made for (or --size /
+    --fit, --pen; never cropping: a drawing that does not fit is an error that gives the
+    largest size that does), simplifies it without creating a crossing, plans trapezoidal
+    motion with look-ahead at the device's own limits (or --speed-down, --speed-up, --accel),
+    and writes URScript for the UR5 (every pose checked reachable, split into programs the
+    controller accepts) or an SVG (mm, stroked at the pen's width) / G-code (each segment's
+    feed from the plan) / HPGL file.
     """
 
-    from ..machine.request import DrawingRequest, plan_file
+    from ..machine.request import CurveDrawing, DrawingRequest, plan_file
 
+    curve = curve_in(curve)
     read = _load_curve(curve)
     request = DrawingRequest(
         device=device,
@@ -110,6 +156,11 @@ def plan(
         gcode_profile=gcode_profile,
         gcode_config=gcode_config,
         dry_run=dry_run,
+        pen=pen,
+        fit=fit,
+        speed_down=speed_down,
+        speed_up=speed_up,
+        accel=accel,
     )
     to_stdout = str(out_path) == "-"
 
@@ -121,9 +172,16 @@ def plan(
             _check_writable(target(fmt))
 
     drawn = plan_file(
-        read.vertices, read.width, read.height, request, config_path, before_work=check_output
+        read.vertices,
+        read.width,
+        read.height,
+        request,
+        config_path,
+        before_work=check_output,
+        curve=CurveDrawing(*read.drawing_mm),
     )
     job, config, fmt, text = drawn.job, drawn.config, drawn.fmt, drawn.text
+    _say(f"{read.label}: {drawing_choices(drawn, request)}", err=True)
     if to_stdout:
         _write_stdout(text)
         where = "standard output"
@@ -159,6 +217,58 @@ def plan(
         err=True,
         level=2,
     )
+
+
+def curve_in(path: Path) -> Path:
+    """The curve.json ``plan`` reads for ``path``: a portrait's folder holds it as
+    ``chosen/curve.json`` (the variant ``pick`` chose) or ``curve.json``; any other path is
+    the file itself."""
+    from ..errors import InputImageError
+
+    if str(path) == "-" or not path.is_dir():
+        return path
+    for candidate in (path / "chosen" / "curve.json", path / "curve.json"):
+        if candidate.exists():
+            return candidate
+    raise InputImageError(
+        f"{path} is a folder without a curve: neither {path / 'chosen' / 'curve.json'} nor "
+        f"{path / 'curve.json'} is there (pick a variant, or give the curve.json)"
+    )
+
+
+def drawing_choices(drawn: PlannedFile, request: DrawingRequest) -> str:
+    """The size, pen (and speeds, when the request sets any) a drawing was planned with and
+    where each came from, in words: ``size 150 mm (the curve's own), pen 0.5 mm (the curve's
+    own)``."""
+    placement, config, chosen = drawn.job.placement, drawn.config, drawn.chosen
+
+    def source(where: str) -> str:
+        return {
+            "the curve": "the curve's own",
+            "the default": "the default: the curve records none",
+        }.get(where, where if where.startswith("--") else f"from {where}")
+
+    if placement.fitted:
+        width, height = (v * 1000 for v in placement.line_size)
+        size = (
+            f"fitted inside the {config.drawing.margin * 1000:g} mm margin"
+            f" ({source(chosen.size_from)}): the line {width:.1f} x {height:.1f} mm, "
+            f"as --size {placement.size * 1000:.1f}mm"
+        )
+    else:
+        size = f"size {placement.size * 1000:g} mm ({source(chosen.size_from)})"
+    words = f"{size}, pen {config.drawing.pen * 1000:g} mm ({source(chosen.pen_from)})"
+    if request.speed_down or request.speed_up or request.accel:
+        d, m = config.device, config.motion
+        down, up, acc = (
+            (d.speed, d.travel_speed, d.acceleration)
+            if d.is_plotter
+            else (m.speed, m.travel_speed, m.acceleration)
+        )
+        words += (
+            f"; pen down {down * 1000:g} mm/s, pen up {up * 1000:g} mm/s, {acc * 1000:g} mm/s^2"
+        )
+    return words
 
 
 @click.command()

@@ -42,6 +42,8 @@ MAX_PEN_UP = 0.1  # m
 MIN_PEN_UP = 0.0005  # m
 MAX_SMALL_LENGTH = 0.01  # m: cornering, blend, min_step, tolerance
 MIN_DRAWING_SIZE = 0.001  # m
+#: The finest pen line a drawing states (``portrait --pen``'s own lower bound).
+MIN_PEN = 0.00005  # m
 #: Bounds of a plotter's [device] limits, to catch unit mistakes (``speed = 3000``: a feed in
 #: mm/min); the presets are far below them.
 MAX_PLOTTER_SPEED = 2.0  # m/s
@@ -140,11 +142,13 @@ class Sheet:
 
 @dataclass(frozen=True)
 class Drawing:
-    size: float
+    size: float  # the curve's frame, long side on paper (m)
     margin: float
     position: tuple[float, float] | None  # centre on the sheet (m); None = sheet centre
     min_step: float
     tolerance: float
+    pen: float = 0.0005  # the pen's line width (m): a plotter SVG's stroke width
+    fit: bool = False  # the line's bounding box as large as fits inside the margins, centred
 
 
 @dataclass(frozen=True)
@@ -419,16 +423,14 @@ class DrawingConfig:
                     f"drawing.position ({x * 1000:g}, {y * 1000:g}) mm is not on the {where} "
                     f"inside its {lo * 1000:g} mm margin (drawing.margin)"
                 )
-        # the long side can fit at most along the sheet's long side; placing the drawing checks
-        # its real width and height (place.to_sheet)
-        usable = max(sheet.width, sheet.height) - 2 * drawing.margin
-        if drawing.size > usable + 1e-12:
+        if min(sheet.width, sheet.height) <= 2 * drawing.margin:
             raise ConfigError(
-                f"drawing.size {drawing.size * 1000:.0f} mm does not fit the "
-                f"{sheet.width * 1000:.0f} x {sheet.height * 1000:.0f} mm "
-                f"{'paper' if device.is_plotter else 'sheet'} inside its "
-                f"{drawing.margin * 1000:.0f} mm margins ({usable * 1000:.0f} mm at most)"
+                f"drawing.margin {drawing.margin * 1000:g} mm leaves nothing of the "
+                f"{sheet.width * 1000:g} x {sheet.height * 1000:g} mm "
+                f"{'paper' if device.is_plotter else 'sheet'} to draw on"
             )
+        # whether drawing.size fits depends on the curve's frame: place.to_sheet says, with the
+        # largest size that fits
         return cls(sheet, drawing, motion, tool, robot, device, paper, plotter_port)
 
 
@@ -448,12 +450,21 @@ def _drawing(d: dict[str, Any]) -> Drawing:
     position = d.get("position", "center")
     if isinstance(position, str) and position != "center":
         raise ConfigError(f'drawing.position: expected "center" or [x, y], got {position!r}')
+    fit = d.get("fit", False)
+    if not isinstance(fit, bool):
+        raise ConfigError(f"drawing.fit: expected true or false, got {fit!r}")
+    if fit and position != "center":
+        raise ConfigError(
+            'drawing.fit centres the drawing inside the margins; drawing.position must be "center"'
+        )
     return Drawing(
         size=_mm(d["size"], "drawing.size", MIN_DRAWING_SIZE, 10.0),
         margin=_mm(d["margin"], "drawing.margin", 0.0, 10.0),
         position=None if position == "center" else _vector(position, 2, "drawing.position"),  # type: ignore[arg-type]
         min_step=_mm(d["min_step"], "drawing.min_step", 0.0, MAX_SMALL_LENGTH),
         tolerance=_mm(d["tolerance"], "drawing.tolerance", 0.0, MAX_SMALL_LENGTH),
+        pen=_mm(d.get("pen", "0.5mm"), "drawing.pen", MIN_PEN, MAX_SMALL_LENGTH),
+        fit=fit,
     )
 
 

@@ -19,7 +19,7 @@ from ..curve.geometry import is_simple_closed
 from ..curve.records import as_vertices
 from ..errors import GeometryError, ReachabilityError
 from .config import Device, DrawingConfig
-from .place import Placement, place, sheet_to_base
+from .place import Placement, largest_factor, place, sheet_to_base
 from .plan import MotionPlan, plan_motion, segment_times
 from .urscript import Program, emit_programs, program_spans
 from .urscript_check import check_script
@@ -62,6 +62,9 @@ class DrawingJob:
             "stop_and_go_s": self.plan.stop_and_go_time + self.total_time - self.plan.total_time,
             "line_bound_s": self.plan.line_bound_time,
             "scale_mm_per_px": self.placement.scale * 1000,
+            "long_side_mm": self.placement.size * 1000,  # the frame's: drawing.size, or fitted
+            "line_mm": [v * 1000 for v in self.placement.line_size],
+            "fit": self.placement.fitted,
             "merged_vertices": self.placement.merged,
             "simplified_vertices": self.placement.simplified,
             "ik_branch": self.branch,
@@ -154,14 +157,17 @@ def _simple_ring(vertices: object) -> np.ndarray:
     return v
 
 
-def check_fits_device(sheet_xy: np.ndarray, config: DrawingConfig) -> None:
+def check_fits_device(
+    sheet_xy: np.ndarray, config: DrawingConfig, *, placement: Placement | None = None
+) -> None:
     """Refuse a drawing the plotter cannot reach, naming the sizes (nothing is ever cropped).
 
     A device whose software turns a portrait page (``rotate``, the AxiDraw) needs the page
     inside its travel either way round; any other needs the drawing's extent, measured from
     the paper's lower-left corner (its origin), inside its work area. An HPGL plotter's
     ranges depend on the paper and how vpype turns it: :func:`chitrakar.machine.plotter.hpgl_text`
-    checks the file it writes instead.
+    checks the file it writes instead. With the ``placement`` the line came from, a drawing
+    outside the work area is refused with the largest ``drawing.size`` that fits there.
     """
     device, paper = config.device, config.paper
     aw, ah = device.area
@@ -179,12 +185,31 @@ def check_fits_device(sheet_xy: np.ndarray, config: DrawingConfig) -> None:
     lo, hi = sheet_xy.min(axis=0), sheet_xy.max(axis=0)
     if lo.min() < -1e-9 or hi[0] > aw + 1e-9 or hi[1] > ah + 1e-9:
         w, h = (hi - lo) * 1000
+        most = ""
+        if placement is not None and not placement.fitted:
+            most = f": {_largest_size(placement, config) * 1000:.1f} mm at most there"
         raise ReachabilityError(
             f"a {w:.0f} x {h:.0f} mm drawing on the {paper.label} page reaches "
             f"x {lo[0] * 1000:.0f}..{hi[0] * 1000:.0f} mm, y {lo[1] * 1000:.0f}..{hi[1] * 1000:.0f}"
-            f" mm, outside the {device.label}'s {aw * 1000:g} x {ah * 1000:g} mm work area",
-            advice="choose a smaller {size} or {paper}",
+            f" mm, outside the {device.label}'s {aw * 1000:g} x {ah * 1000:g} mm work area{most}",
+            advice="choose a smaller {size} or {paper}, or {fit} to fill what it reaches",
         )
+
+
+def _largest_size(placement: Placement, config: DrawingConfig) -> float:
+    """The largest ``drawing.size`` (metres, rounded down to 0.1 mm) at which the placed line
+    stays inside the device's work area and its frame inside the paper's margins."""
+    sheet, margin = config.sheet, config.drawing.margin
+    cx, cy = placement.centre
+    half_w, half_h = placement.frame[0] / 2, placement.frame[1] / 2
+    corners = np.array([[cx - half_w, cy - half_h], [cx + half_w, cy + half_h]])
+    k = min(
+        largest_factor(placement.sheet_xy, placement.centre, (0.0, 0.0, *config.device.area)),
+        largest_factor(
+            corners, placement.centre, (margin, margin, sheet.width - margin, sheet.height - margin)
+        ),
+    )
+    return float(np.floor(k * placement.size * 1e4) / 1e4)
 
 
 def travel_time(distance: float, device: Device) -> float:
@@ -207,7 +232,7 @@ def plan_plot(placement: Placement, config: DrawingConfig) -> DrawingJob:
         If the drawing is outside the device's work area (see :func:`check_fits_device`).
     """
     device = config.device
-    check_fits_device(placement.sheet_xy, config)
+    check_fits_device(placement.sheet_xy, config, placement=placement)
     plan = plan_motion(
         placement.sheet_xy,
         speed=device.speed,

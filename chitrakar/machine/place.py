@@ -9,6 +9,7 @@ curve touch itself, so the result is verified simple again (and left unsimplifie
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +34,48 @@ class Placement:
     merged: int  # vertices dropped as closer than min_step
     simplified: int  # vertices dropped by the simplification
     simplify_kept_simple: bool  # False if the simplified curve failed the check and was undone
+    size: float = 0.0  # the frame's long side on paper, metres (drawing.size, or as fitted)
+    fitted: bool = False  # scaled to fill the printable area (drawing.fit)
+    frame: tuple[float, float] = (0.0, 0.0)  # the frame's width and height on paper, metres
+
+    @property
+    def line_size(self) -> tuple[float, float]:
+        """The line's width and height on paper, metres."""
+        width, height = np.ptp(self.sheet_xy, axis=0)
+        return float(width), float(height)
+
+
+def printable_box(config: DrawingConfig) -> tuple[float, float, float, float]:
+    """The part of the sheet a drawing may cover, ``(x0, y0, x1, y1)`` metres: inside the
+    margin and, for a plotter that does not turn its page (a GRBL plotter), inside its work
+    area, measured from the paper's origin corner (:func:`chitrakar.machine.job.check_fits_device`
+    checks the same). An HPGL plotter's ranges are vpype's, checked on the file."""
+    sheet, margin, device = config.sheet, config.drawing.margin, config.device
+    x0, y0, x1, y1 = margin, margin, sheet.width - margin, sheet.height - margin
+    if device.is_plotter and not device.rotate and device.formats[0] != "hpgl":
+        x1, y1 = min(x1, device.area[0]), min(y1, device.area[1])
+    return x0, y0, x1, y1
+
+
+def largest_factor(
+    xy: np.ndarray, centre: tuple[float, float], box: tuple[float, float, float, float]
+) -> float:
+    """The largest ``k`` for which ``centre + k (xy - centre)`` lies inside ``box``
+    (``x0, y0, x1, y1``): how much larger a drawing of the points ``xy`` may be, scaled
+    about ``centre``; 0 if the centre is outside the box.
+
+    >>> largest_factor(np.array([[-1.0, -1.0], [1.0, 2.0]]), (0.0, 0.0), (-2, -2, 2, 2))
+    1.0
+    """
+    rel = np.asarray(xy, float) - np.asarray(centre, float)
+    k = math.inf
+    for axis, (lo, hi) in enumerate(((box[0], box[2]), (box[1], box[3]))):
+        c, top, bottom = centre[axis], rel[:, axis].max(), rel[:, axis].min()
+        if top > 0:
+            k = min(k, (hi - c) / top)
+        if bottom < 0:
+            k = min(k, (lo - c) / bottom)
+    return max(float(k), 0.0)
 
 
 def to_sheet(
@@ -42,14 +85,17 @@ def to_sheet(
 
     The frame (``width_px`` x ``height_px``, the portrait's picture) is what gets its long side
     at ``drawing.size``, so it must hold every vertex; and the line itself must come out at
-    least :data:`MIN_LINE_EXTENT` across on paper.
+    least :data:`MIN_LINE_EXTENT` across on paper. With ``drawing.fit`` the line's own bounding
+    box is scaled to the largest that fits the :func:`printable_box`, centred in it (the size
+    is then unused).
 
     Raises
     ------
     ParameterError
         A vertex outside the frame, or a line smaller than :data:`MIN_LINE_EXTENT`.
     ReachabilityError
-        The frame does not fit the sheet inside its margins.
+        The frame does not fit the sheet inside its margins (the message gives the largest
+        ``drawing.size`` that does).
     """
     sheet, drawing = config.sheet, config.drawing
     v = np.asarray(vertices_px, float)
@@ -62,18 +108,33 @@ def to_sheet(
             f"vertex {k} at ({v[k, 0]:g}, {v[k, 1]:g}) px lies outside the curve's "
             f"{width_px} x {height_px} px frame"
         )
-    scale = drawing.size / max(width_px, height_px)
+    if drawing.fit and len(v):
+        box = printable_box(config)
+        lo_px, hi_px = v.min(axis=0), v.max(axis=0)
+        room = np.array([box[2] - box[0], box[3] - box[1]])
+        with np.errstate(divide="ignore"):
+            scale = float(np.min(room / np.maximum(hi_px - lo_px, 0.0)))
+        cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
+        ox, oy = (lo_px + hi_px) / 2  # the line's centre goes to the box's
+    else:
+        scale = drawing.size / max(width_px, height_px)
+        cx, cy = drawing.position or (sheet.width / 2, sheet.height / 2)
+        ox, oy = width_px / 2, height_px / 2
     extent = float(np.ptp(v, axis=0).max()) * scale if len(v) else 0.0
     if extent < MIN_LINE_EXTENT:
-        raise ParameterError(
-            f"the line would be {extent * 1000:.3g} mm across on paper (drawing size "
-            f"{drawing.size * 1000:.3g} mm for its {width_px} x {height_px} px frame); "
-            f"it must be at least {MIN_LINE_EXTENT * 1000:g} mm"
+        asked = (
+            "fitted inside the margins"
+            if drawing.fit
+            else f"drawing size {drawing.size * 1000:.3g} mm"
         )
-    cx, cy = drawing.position or (sheet.width / 2, sheet.height / 2)
-    xy = np.column_stack(
-        [cx + (v[:, 0] - width_px / 2) * scale, cy - (v[:, 1] - height_px / 2) * scale]
-    )
+        raise ParameterError(
+            f"the line would be {extent * 1000:.3g} mm across on paper ({asked} for its "
+            f"{width_px} x {height_px} px frame); it must be at least "
+            f"{MIN_LINE_EXTENT * 1000:g} mm"
+        )
+    xy = np.column_stack([cx + (v[:, 0] - ox) * scale, cy - (v[:, 1] - oy) * scale])
+    if drawing.fit:
+        return xy, scale, (cx, cy)  # inside the box by construction
     lo = drawing.margin
     half_w, half_h = width_px * scale / 2, height_px * scale / 2
     if (
@@ -87,10 +148,15 @@ def to_sheet(
             if config.device.is_plotter
             else f"{sheet.width * 1000:.0f} x {sheet.height * 1000:.0f} mm sheet"
         )
+        corners = np.array([[cx - half_w, cy - half_h], [cx + half_w, cy + half_h]])
+        margins = (lo, lo, sheet.width - lo, sheet.height - lo)
+        most = math.floor(largest_factor(corners, (cx, cy), margins) * drawing.size * 1e4) / 10
         raise ReachabilityError(
             f"a {width_px * scale * 1000:.0f} x {height_px * scale * 1000:.0f} mm drawing centred "
             f"at ({cx * 1000:.0f}, {cy * 1000:.0f}) mm does not fit the {where} inside its "
-            f"{lo * 1000:.0f} mm margin (drawing.size, drawing.position, drawing.margin)"
+            f"{lo * 1000:g} mm margin: {most:.1f} mm at most there (drawing.size, "
+            "drawing.position, drawing.margin)",
+            advice="{fit} fills the page inside the margin",
         )
     return xy, scale, (cx, cy)
 
@@ -146,6 +212,9 @@ def place(
         merged=len(xy) - len(merged),
         simplified=len(merged) - len(simple) if kept else 0,
         simplify_kept_simple=kept,
+        size=scale * max(width_px, height_px),
+        fitted=config.drawing.fit,
+        frame=(scale * width_px, scale * height_px),
     )
 
 

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import ChitrakarError, ConfigError, ParameterError, ReachabilityError
-from .config import Paper, Sheet, read_toml
+from .config import Paper, Sheet, device_presets, read_toml
 from .plan import MotionPlan
 
 if TYPE_CHECKING:
@@ -37,7 +37,7 @@ def _quiet() -> Iterator[None]:
         yield
 
 
-def _document(sheet_xy: np.ndarray, sheet: Sheet) -> Any:
+def _document(sheet_xy: np.ndarray, sheet: Sheet, pen: float | None = None) -> Any:
     import vpype as vp
 
     mm = vp.convert_length("1mm")
@@ -46,15 +46,23 @@ def _document(sheet_xy: np.ndarray, sheet: Sheet) -> Any:
     doc = vp.Document()
     doc.add(vp.LineCollection([line]), 1)
     doc.layers[1].set_property(vp.METADATA_FIELD_COLOR, vp.Color("black"))  # not vpype's blue
+    if pen is not None:  # vpype's own pen width (CSS px), read back from stroke-width
+        doc.layers[1].set_property(vp.METADATA_FIELD_PEN_WIDTH, pen * 1000.0 * mm)
     doc.page_size = (sheet.width * 1000.0 * mm, sheet.height * 1000.0 * mm)
     return doc
 
 
-def svg_text(sheet_xy: np.ndarray, sheet: Sheet) -> str:
-    """SVG of the sheet in millimetres (width/height with units, viewBox in CSS px)."""
+def svg_text(sheet_xy: np.ndarray, sheet: Sheet, *, pen: float | None = None) -> str:
+    """SVG of the sheet in millimetres (width/height with units, viewBox in CSS px), the line
+    stroked at the ``pen`` width (metres) if given.
+
+    The pen width is the layer's ``stroke-width``, written in mm (``stroke-width="0.5mm"``):
+    vpype reads a layer's ``stroke-width`` as its pen width (its ``vp_pen_width`` property, in
+    CSS px, which ``vpype read FILE stat`` lists), Inkscape and browsers draw it to scale.
+    """
     import vpype as vp
 
-    doc = _document(sheet_xy, sheet)
+    doc = _document(sheet_xy, sheet, pen)
     out = io.StringIO()
     vp.write_svg(out, doc, page_size=doc.page_size, source_string="chitrakar", set_date=False)
     text = out.getvalue()
@@ -62,6 +70,13 @@ def svg_text(sheet_xy: np.ndarray, sheet: Sheet) -> str:
     head, rest = text.split("<metadata", 1) if "<metadata" in text else (text, "")
     head = re.sub(r'width="[^"]*"', f'width="{sheet.width * 1000:g}mm"', head, count=1)
     head = re.sub(r'height="[^"]*"', f'height="{sheet.height * 1000:g}mm"', head, count=1)
+    if pen is not None:  # the layer's pen width, as vpype wrote it in px: in mm
+        rest = re.sub(
+            r'(<g [^>]*)stroke-width="[^"]*"',
+            rf'\g<1>stroke-width="{pen * 1000:g}mm"',
+            rest,
+            count=1,
+        )
     return head + ("<metadata" + rest if rest else "")
 
 
@@ -390,7 +405,7 @@ def drawing_file(
         return job.script
     xy = job.placement.sheet_xy
     if fmt == "svg":
-        return svg_text(xy, config.sheet)
+        return svg_text(xy, config.sheet, pen=config.drawing.pen)
     if fmt == "hpgl":
         return hpgl_text(xy, config.paper, device=config.device.hpgl_device)
     if fmt != "gcode":
@@ -407,6 +422,13 @@ def drawing_file(
         f"{corner * 1000:g} mm; each F is the segment's planned peak speed\n"
         f"set the machine to the same: $120=$121={acc * 1000:g} $11={corner * 1000:g}"
     )
+    if limits and d.travel_speed != device_presets().get(d.name, {}).get("travel_speed"):
+        # G0 runs at GRBL's max rate, which caps every G1 feed too: the faster of the two
+        rate = max(d.travel_speed, d.speed) * 60_000
+        header += (
+            f"\npen-up moves (G0) planned at {d.travel_speed * 1000:g} mm/s: "
+            f"set $110=$111={rate:g} (mm/min)"
+        )
     profile = gcode_profile or d.gcode_profile
     text = gcode_text(job.plan, profile=profile, profiles=gcode_config, header=header)
     try:  # a file `plot` would refuse is not written (a profile's $H, a typo)

@@ -55,3 +55,36 @@ def parse_length(value: object, *, name: str = "length", bare_metres: bool = Fal
     if not math.isfinite(out):
         raise ConfigError(f"{name}: length must be finite, got {value!r}")
     return round(out, 12)
+
+
+#: A rate as people write one: a length with its unit, then per second (or minute), e.g.
+#: ``"50mm/s"``, ``"3000mm/min"``, ``"8.7in/s"``; an acceleration per second squared
+#: (``"500mm/s^2"``, ``"500mm/s2"``, ``"0.5m/s**2"``).
+_RATE = re.compile(
+    r"^\s*(?P<length>[^/\s][^/]*?)\s*/\s*(?P<per>s|sec|min)\s*(?P<power>\^2|\*\*2|2|²)?\s*$"
+)
+_PER_SECONDS = {"s": 1.0, "sec": 1.0, "min": 60.0}
+
+
+def parse_rate(value: object, *, name: str = "speed", squared: bool = False) -> float:
+    """A speed in m/s (or with ``squared`` an acceleration in m/s^2) from a length with its
+    unit over a time: ``"50mm/s"``, ``"3000mm/min"`` (a G-code feed), ``"500mm/s^2"``.
+
+    A bare number is refused (is ``50`` mm/s or m/s?), as :func:`parse_length` refuses one.
+
+    Examples
+    --------
+    >>> parse_rate("50mm/s"), parse_rate("3000mm/min"), parse_rate("500mm/s^2", squared=True)
+    (0.05, 0.05, 0.5)
+    """
+    unit, what = ("mm/s^2", "an acceleration") if squared else ("mm/s", "a speed")
+    text = str(value).strip() if isinstance(value, str) else None
+    match = _RATE.match(text) if text else None
+    if text is not None and _NUMBER.match(text):
+        raise ConfigError(f"{name}: {text} has no unit; write one, e.g. '{text}{unit}'")
+    if match is None or bool(match.group("power")) != squared:
+        raise ConfigError(f"{name}: cannot read {value!r} as {what} (try '50{unit}')")
+    length = parse_length(match.group("length"), name=name)
+    seconds = _PER_SECONDS[match.group("per")]
+    out = length / (seconds**2 if squared else seconds)
+    return round(out, 12)

@@ -147,6 +147,34 @@ class CurveFile:
     doc: dict[str, Any]
     label: str
 
+    @property
+    def drawing_mm(self) -> tuple[float | None, float | None]:
+        """The size and the pen (mm) the curve was made for (``drawing.size_mm`` and
+        ``pen_mm``: ``portrait --size`` and ``--pen``), each None where the file records none
+        or one ``portrait`` would not take (a damaged file is planned at the configured size).
+        """
+        from ..errors import ParameterError
+        from ..params import OPTIONS
+
+        drawing = self.doc.get("drawing")
+        record = drawing if isinstance(drawing, dict) else {}
+        out: list[float | None] = []
+        for key in ("size_mm", "pen_mm"):
+            value = record.get(key)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                out.append(None)
+                continue
+            try:
+                OPTIONS[key].check(float(value))
+            except ParameterError:
+                out.append(None)
+                continue
+            out.append(float(value))
+        size, pen = out
+        if size is not None and pen is not None and pen > 0.1 * size:
+            pen = None  # portrait's own rule: a pen of at most a tenth of the size
+        return size, pen
+
 
 def read_curve(
     path: Path | str, *, text: str | bytes | None = None, label: str | None = None
