@@ -181,13 +181,13 @@ def plan(
         curve=CurveDrawing(*read.drawing_mm),
     )
     job, config, fmt, text = drawn.job, drawn.config, drawn.fmt, drawn.text
-    _say(f"{read.label}: {drawing_choices(drawn, request)}", err=True)
     if to_stdout:
         _write_stdout(text)
         where = "standard output"
     else:
         _write_text(target(fmt), text)
         where = str(target(fmt))
+    _say(f"{read.label}: {drawing_choices(drawn, request)}", err=True)
     info = job.summary()
     if config.device.is_plotter:
         d = config.device

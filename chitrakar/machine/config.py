@@ -429,8 +429,16 @@ class DrawingConfig:
                 f"{sheet.width * 1000:g} x {sheet.height * 1000:g} mm "
                 f"{'paper' if device.is_plotter else 'sheet'} to draw on"
             )
-        # whether drawing.size fits depends on the curve's frame: place.to_sheet says, with the
-        # largest size that fits
+        # the long side can fit at most along the sheet's long side; placing the drawing checks
+        # its real width and height and says the largest size that fits (place.to_sheet)
+        usable = max(sheet.width, sheet.height) - 2 * drawing.margin
+        if not drawing.fit and drawing.size > usable + 1e-12:
+            raise ConfigError(
+                f"drawing.size {drawing.size * 1000:.0f} mm does not fit the "
+                f"{sheet.width * 1000:.0f} x {sheet.height * 1000:.0f} mm "
+                f"{'paper' if device.is_plotter else 'sheet'} inside its "
+                f"{drawing.margin * 1000:.0f} mm margins (its long side: {usable * 1000:.0f} mm)"
+            )
         return cls(sheet, drawing, motion, tool, robot, device, paper, plotter_port)
 
 

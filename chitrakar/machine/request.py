@@ -11,6 +11,7 @@ that order.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -88,14 +89,11 @@ def request_config(
     ConfigError
         The file, the device or a choice (paper, size, margin, pen, speed) is wrong.
     """
-    from .config import load_config
+    from .config import MIN_DRAWING_SIZE, load_config
+    from .units import parse_length
 
     choice = chosen(request, config_path, curve)
-    drawing = {
-        k: v
-        for k, v in (("size", choice.size), ("margin", request.margin), ("pen", choice.pen))
-        if v is not None
-    }
+    drawing = {k: v for k, v in (("margin", request.margin), ("pen", choice.pen)) if v is not None}
     overrides: dict[str, dict[str, object]] = {
         "drawing": {**drawing, **({"fit": True} if request.fit else {})},
         "paper": {
@@ -110,6 +108,16 @@ def request_config(
         device = FORMAT_DEVICES[request.fmt]  # the packaged robot does not draw a plotter file
     overrides["device"] = {"name": device or configured}
     config = load_config(config_path, **overrides)
+    if choice.size is not None:
+        # set after the configuration's own check, which knows no curve: placing it says
+        # whether this size fits, and the largest that does (place.to_sheet)
+        size = parse_length(choice.size, name="drawing.size")
+        if not MIN_DRAWING_SIZE <= size <= 10.0:
+            raise ConfigError(
+                f"drawing.size must be from {MIN_DRAWING_SIZE * 1000:g} to 10000 mm, "
+                f"got {size * 1000:g} mm"
+            )
+        config = dataclasses.replace(config, drawing=dataclasses.replace(config.drawing, size=size))
     speeds = _speeds(request)
     if not speeds:
         return config
@@ -117,7 +125,8 @@ def request_config(
     section = "device" if config.device.is_plotter else "motion"
     limits = {**overrides.get(section, {}), **{key: v for key, (v, _) in speeds.items()}}
     try:
-        return load_config(config_path, **{**overrides, section: limits})
+        faster = load_config(config_path, **{**overrides, section: limits})
+        return dataclasses.replace(faster, drawing=config.drawing)
     except ConfigError as exc:
         param = next((p for key, (_, p) in speeds.items() if f"{section}.{key} " in str(exc)), None)
         if param is None:

@@ -21,15 +21,22 @@ class ChooseRequest(BaseModel):
 
 class DrawingSetup(BaseModel):
     """The query of a variant's plan and files: the device, paper and orientation to plan for
-    (none given: the configured ones)."""
+    (none given: the configured ones), and the drawing's size and margin (lengths with a unit,
+    ``200mm``; none: the job's size, the configured margin) or ``fit`` (the largest that fits
+    the paper inside the margin)."""
 
     device: str | None = None
     paper: str | None = None
     orientation: str | None = None
+    # issue 30: the size on paper, like `plan -s/--margin/--fit`
+    size: str | None = None
+    margin: str | None = None
+    fit: bool = False
 
     def given(self) -> tuple[str, ...]:
         """The values given, in that order."""
-        return tuple(v for v in (self.device, self.paper, self.orientation) if v)
+        values = (self.device, self.paper, self.orientation, self.size, self.margin)
+        return tuple(v for v in values if v) + (("fit",) if self.fit else ())
 
 
 class SendRequest(BaseModel):
@@ -49,10 +56,20 @@ class SendRequest(BaseModel):
     device: str | None = None
     paper: str | None = None
     orientation: str | None = None
+    size: str | None = None
+    margin: str | None = None
+    fit: bool = False
 
     def setup(self) -> DrawingSetup:
         """The set-up the confirmed plan was made for."""
-        return DrawingSetup(device=self.device, paper=self.paper, orientation=self.orientation)
+        return DrawingSetup(
+            device=self.device,
+            paper=self.paper,
+            orientation=self.orientation,
+            size=self.size,
+            margin=self.margin,
+            fit=self.fit,
+        )
 
 
 def _job_form() -> type[BaseModel]:

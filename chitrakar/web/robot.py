@@ -13,6 +13,7 @@ and how it ended, and adds the booth's book (:mod:`chitrakar.web.queue`) to the 
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import math
@@ -108,6 +109,7 @@ class PlannedDrawing:
             paper=self.config.paper.label,
             formats=[*self.config.device.formats, "json"],
             size_mm=list(self.size_mm),
+            pen_mm=round(self.config.drawing.pen * 1000, 4),
             sheet_mm=[round(sheet.width * 1000, 1), round(sheet.height * 1000, 1)],
             reach_error=self.reach_error,
             robot_ok=self.reach_error is None,
@@ -150,8 +152,9 @@ class PlannedDrawing:
 class PlanCache:
     """Planned drawings of the most recently used variants."""
 
-    def __init__(self, config: DrawingConfig, *, size: int = 16) -> None:
+    def __init__(self, config: DrawingConfig, *, size: int = 16, job_size: bool = True) -> None:
         self.config = config
+        self.job_size = job_size  # plan at the job's own size (else the configuration's)
         self._size = size
         self._plans: OrderedDict[tuple[str, int], PlannedDrawing] = OrderedDict()
         self._lock = threading.Lock()
@@ -188,7 +191,13 @@ class PlanCache:
     def _plan(self, curve_json: Path) -> PlannedDrawing:
         read = read_curve(curve_json, label=curve_json.name)
         curve = read.vertices, read.width, read.height
-        config = at_job_size(self.config, read.doc)  # the job's "Size (mm)"
+        # the job's "Size (mm)" unless a size or fit was asked for; its pen for the SVG
+        config = at_job_size(self.config, read.doc) if self.job_size else self.config
+        pen = read.drawing_mm[1]
+        if pen is not None:
+            config = dataclasses.replace(
+                config, drawing=dataclasses.replace(config.drawing, pen=pen / 1000.0)
+            )
         reach_error = None
         try:
             job = plan_for(*curve, config, "urscript")  # the arm's reach checked

@@ -59,7 +59,7 @@ class Studio:
     plans: PlanCache
     plotter: PlotterSender
     device_names: list[str] = field(default_factory=lambda: list(device_presets()))
-    device_plans: dict[tuple[str, str, str], PlanCache] = field(default_factory=dict)
+    device_plans: dict[tuple[object, ...], PlanCache] = field(default_factory=dict)
     # one at a time: a drawing started, a choice made, a job deleted or queued (each checks
     # the others)
     _drawing_lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False)
@@ -540,7 +540,8 @@ class Studio:
     def plans_for(self, setup: DrawingSetup) -> PlanCache:
         """The plans for another device or paper than the configured ones (a few are kept)."""
         device, paper, orientation = setup.device, setup.paper, setup.orientation
-        configured = device == self.config.device.name and not (paper or orientation)
+        sized = (setup.size, setup.margin, setup.fit)  # issue 30: the size on paper
+        configured = device == self.config.device.name and not (paper or orientation or any(sized))
         if not setup.given() or configured:
             return self.plans  # the configured device on its configured paper (or sheet)
         if device is not None and device not in self.device_names:
@@ -549,21 +550,27 @@ class Studio:
             )
         if orientation not in (None, "portrait", "landscape"):
             raise ParameterError("orientation is portrait or landscape")
-        key = (device or self.config.device.name, paper or "", orientation or "")
+        key = (device or self.config.device.name, paper or "", orientation or "", *sized)
         if key not in self.device_plans:
             if len(self.device_plans) >= DEVICE_PLANS_KEPT:
                 self.device_plans.pop(next(iter(self.device_plans)))
             try:
                 chosen = request_config(
                     DrawingRequest(
-                        device=key[0], paper=paper, orientation=orientation, device_paper=True
+                        device=key[0],
+                        paper=paper,
+                        orientation=orientation,
+                        device_paper=True,
+                        size=setup.size,
+                        margin=setup.margin,
+                        fit=setup.fit,
                     ),
                     self.config_path,
                 )
             except ConfigError as exc:
                 # the server's own file was read at start: what fails here is the request's
-                raise ParameterError(str(exc), param="paper") from None
-            self.device_plans[key] = PlanCache(chosen)
+                raise ParameterError(str(exc), param=exc.param or "paper") from None
+            self.device_plans[key] = PlanCache(chosen, job_size=not (setup.size or setup.fit))
         return self.device_plans[key]
 
     def planned(self, job_id: str, index: int, setup: DrawingSetup = _CONFIGURED) -> PlannedDrawing:

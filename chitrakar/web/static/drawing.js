@@ -109,9 +109,23 @@ export async function loadPlan() {
 function deviceSetup() {
   const device = chosenDevice();
   if (!device || device.kind === "robot") {
-    return { device: $("device").value }; // the robot draws on its configured sheet
+    return { device: $("device").value, ...sizeSetup() }; // the robot draws on its configured sheet
   }
-  return { device: device.name, paper: $("paper").value, orientation: $("orientation").value };
+  return {
+    device: device.name, paper: $("paper").value, orientation: $("orientation").value,
+    ...sizeSetup(),
+  };
+}
+
+// The size on paper (none given: the job's size, the configured margin), or fit to the paper.
+function sizeSetup() {
+  const out = {};
+  const fit = $("draw-fit").checked;
+  $("draw-size").disabled = fit;
+  if (fit) out.fit = true;
+  else if ($("draw-size").value) out.size = `${$("draw-size").value}mm`;
+  if ($("draw-margin").value) out.margin = `${$("draw-margin").value}mm`;
+  return out;
 }
 
 function deviceQuery() {
@@ -146,7 +160,7 @@ export async function updateDownloads() {
     if (state.job.id !== job.id || state.selected !== index || deviceQuery() !== query) return;
     state.devicePlan = { job: job.id, variant: index, query, setup, plan };
     updateSend();
-    const [w, h] = plan.size_mm;
+    const [w, h] = plan.fit ? plan.line_mm : plan.size_mm; // fitted: the line fills the page
     $("device-text").textContent =
       `On the ${plan.device_label}, ${plan.paper}: ${w.toFixed(0)} × ${h.toFixed(0)} mm, ` +
       `planned ${minutes(plan.planned_s)}.`;

@@ -100,6 +100,9 @@ async function start() {
       updateDownloads();
     });
   }
+  for (const id of ["draw-size", "draw-margin", "draw-fit"]) {
+    $(id).addEventListener("change", updateDownloads); // the size on paper: a new plan
+  }
   for (const fmt of [...DRAWING_FORMATS, "json"]) {
     $(`dl-${fmt}`).addEventListener("click", download);
   }
