@@ -54,3 +54,100 @@ def test_merge_close_drops_near_duplicates() -> None:
     xy = np.array([[0, 0], [1e-5, 0], [1, 0], [1, 1], [1, 1 + 1e-6], [0, 1], [1e-6, 1e-6]], float)
     out = place.merge_close(xy, 1e-3)
     assert out.tolist() == [[0, 0], [1, 0], [1, 1], [0, 1]]
+
+
+def _portrait_ring(n: int = 600) -> tuple[np.ndarray, int, int]:
+    """A simple closed curve that does not fill its 400 x 520 px frame (a portrait's does not),
+    off its centre."""
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    r = 1 + 0.15 * np.sin(7 * t)
+    return np.column_stack([180 + 130 * r * np.cos(t), 280 + 190 * r * np.sin(t)]), 400, 520
+
+
+@pytest.mark.parametrize("paper", ["a5", "a4", "a3"])
+@pytest.mark.parametrize("orientation", ["portrait", "landscape"])
+@pytest.mark.parametrize("device", ["axidraw-v3-a3", "ur5"])
+def test_fit_fills_the_paper_inside_its_margins(paper: str, orientation: str, device: str) -> None:
+    vertices, w, h = _portrait_ring()
+    margin = 0.015
+    c = config.load_config(
+        device={"name": device},
+        paper={"size": paper, "orientation": orientation},
+        drawing={"fit": True, "margin": "15mm"},
+    )
+    placed = place.place(vertices, w, h, c)
+    lo, hi = placed.sheet_xy.min(axis=0), placed.sheet_xy.max(axis=0)
+    room = np.array([c.sheet.width, c.sheet.height]) - margin
+    # inside the margins, centred, and touching them (to 0.1 mm) on one axis at least
+    assert (lo >= margin - 1e-9).all() and (hi <= room + 1e-9).all()
+    assert (lo + hi) / 2 == pytest.approx([c.sheet.width / 2, c.sheet.height / 2], abs=1e-4)
+    touching = (np.abs(lo - margin) <= 1e-4) & (np.abs(hi - room) <= 1e-4)
+    assert touching.any(), (lo, hi, room)
+    assert placed.fitted and placed.size == pytest.approx(placed.scale * max(w, h))
+    assert placed.line_size == pytest.approx(tuple(hi - lo), abs=1e-4)  # simplified: within it
+
+
+def test_fit_stays_inside_a_plotters_work_area() -> None:
+    from chitrakar.machine.job import plan_drawing
+
+    # a GRBL plotter's 420 x 297 mm area does not hold an A3 portrait page's 420 mm height
+    vertices, w, h = _portrait_ring()
+    c = config.load_config(
+        device={"name": "grbl-servo"}, paper={"size": "a3"}, drawing={"fit": True}
+    )
+    placed = place.place(vertices, w, h, c)
+    hi = placed.sheet_xy.max(axis=0)
+    assert hi[1] == pytest.approx(0.297, abs=1e-4)  # the area's edge, not the paper's margin
+    plan_drawing(vertices, w, h, c)  # and the device check agrees
+
+
+def test_a_drawing_that_does_not_fit_is_refused_with_the_largest_size_that_does() -> None:
+    import re
+
+    from chitrakar.machine.job import plan_drawing
+
+    vertices, w, h = _portrait_ring()
+    for device, paper, margin in (("axidraw-v3-a3", "a3", "15mm"), ("ur5", "a5", "20mm")):
+        for size in ("380mm", "400mm"):
+            c = config.load_config(
+                device={"name": device}, paper={"size": paper}, drawing={"margin": margin}
+            )
+            c = _sized(c, size)
+            with pytest.raises(ReachabilityError, match="does not fit") as refused:
+                place.to_sheet(vertices, w, h, c)
+            found = re.search(r": ([0-9.]+) mm at most there", str(refused.value))
+            assert found, refused.value
+            most = float(found.group(1))
+            place.to_sheet(vertices, w, h, _sized(c, f"{most}mm"))  # that size fits
+            with pytest.raises(ReachabilityError):
+                place.to_sheet(vertices, w, h, _sized(c, f"{most + 0.1}mm"))  # and no more
+    # on a plotter whose work area is smaller than the paper: the largest inside both
+    c = config.load_config(device={"name": "grbl-servo"}, paper={"size": "a3"})
+    c = _sized(c, "330mm")
+    with pytest.raises(ReachabilityError, match="work area") as refused:
+        plan_drawing(vertices, w, h, c)
+    found = re.search(r": ([0-9.]+) mm at most there", str(refused.value))
+    assert found, refused.value
+    most = float(found.group(1))
+    plan_drawing(vertices, w, h, _sized(c, f"{most}mm"))
+    # the whole line's box is the bound: simplifying may drop its outermost vertex (by less
+    # than the 0.05 mm tolerance) at a size a little larger
+    with pytest.raises(ReachabilityError, match="work area"):
+        plan_drawing(vertices, w, h, _sized(c, f"{most + 0.3}mm"))
+
+
+def _sized(c: config.DrawingConfig, size: str) -> config.DrawingConfig:
+    import dataclasses
+
+    from chitrakar.machine.units import parse_length
+
+    return dataclasses.replace(c, drawing=dataclasses.replace(c.drawing, size=parse_length(size)))
+
+
+def test_fit_is_a_choice_of_its_own() -> None:
+    with pytest.raises(config.ConfigError, match=r"drawing\.position must be"):
+        config.load_config(drawing={"fit": True, "position": [0.2, 0.3]})
+    with pytest.raises(config.ConfigError, match=r"drawing\.fit: expected true or false"):
+        config.load_config(drawing={"fit": "yes"})
+    with pytest.raises(config.ConfigError, match="leaves nothing"):
+        config.load_config(paper={"size": "a5"}, drawing={"fit": True, "margin": "80mm"})

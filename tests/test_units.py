@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from chitrakar.errors import ConfigError
@@ -45,3 +47,23 @@ def test_lengths_are_vpypes() -> None:
     imported, values = json.loads(out.stdout)
     assert imported is False
     assert values == pytest.approx(expected[:7], rel=1e-12)
+
+
+def test_rates_with_units() -> None:
+    # the speeds of `plan --speed-down/--speed-up/--accel`: a length with its unit per time
+    assert units.parse_rate("50mm/s") == pytest.approx(0.05)
+    assert units.parse_rate("3000mm/min") == pytest.approx(0.05)  # a G-code feed
+    assert units.parse_rate(" 8.7 in / s ") == pytest.approx(0.22098)
+    assert units.parse_rate("500mm/s^2", squared=True) == pytest.approx(0.5)
+    assert units.parse_rate("0.5m/s2", squared=True) == pytest.approx(0.5)
+    refused = {
+        ("50", False): "50 has no unit; write one, e.g. '50mm/s'",
+        ("500", True): "500 has no unit; write one, e.g. '500mm/s^2'",
+        ("50mm", False): "cannot read '50mm' as a speed",
+        ("50mm/s^2", False): "as a speed",
+        ("50mm/s", True): "as an acceleration",
+        ("fast/s", False): "cannot read length",
+    }
+    for (text, squared), says in refused.items():
+        with pytest.raises(ConfigError, match=re.escape(says)):
+            units.parse_rate(text, squared=squared)

@@ -19,7 +19,7 @@ from ..curve.geometry import is_simple_closed
 from ..curve.records import as_vertices
 from ..errors import GeometryError, ReachabilityError
 from .config import Device, DrawingConfig
-from .place import Placement, largest_factor, place, sheet_to_base
+from .place import Placement, floor_tenth_mm, largest_factor, place, sheet_to_base
 from .plan import MotionPlan, plan_motion, segment_times
 from .urscript import Program, emit_programs, program_spans
 from .urscript_check import check_script
@@ -203,13 +203,15 @@ def _largest_size(placement: Placement, config: DrawingConfig) -> float:
     cx, cy = placement.centre
     half_w, half_h = placement.frame[0] / 2, placement.frame[1] / 2
     corners = np.array([[cx - half_w, cy - half_h], [cx + half_w, cy + half_h]])
+    x0, y0, x1, y1 = placement.line_box  # the whole line's, simplified or not
+    line = np.array([[x0, y0], [x1, y1]])
     k = min(
-        largest_factor(placement.sheet_xy, placement.centre, (0.0, 0.0, *config.device.area)),
+        largest_factor(line, placement.centre, (0.0, 0.0, *config.device.area)),
         largest_factor(
             corners, placement.centre, (margin, margin, sheet.width - margin, sheet.height - margin)
         ),
     )
-    return float(np.floor(k * placement.size * 1e4) / 1e4)
+    return floor_tenth_mm(k * placement.size)
 
 
 def travel_time(distance: float, device: Device) -> float:

@@ -37,12 +37,15 @@ class Placement:
     size: float = 0.0  # the frame's long side on paper, metres (drawing.size, or as fitted)
     fitted: bool = False  # scaled to fill the printable area (drawing.fit)
     frame: tuple[float, float] = (0.0, 0.0)  # the frame's width and height on paper, metres
+    # the line's bounding box on the sheet (x0, y0, x1, y1), before simplifying dropped any
+    # vertex: what a drawing of another size must keep inside the paper
+    line_box: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
     @property
     def line_size(self) -> tuple[float, float]:
         """The line's width and height on paper, metres."""
-        width, height = np.ptp(self.sheet_xy, axis=0)
-        return float(width), float(height)
+        x0, y0, x1, y1 = self.line_box
+        return x1 - x0, y1 - y0
 
 
 def printable_box(config: DrawingConfig) -> tuple[float, float, float, float]:
@@ -76,6 +79,16 @@ def largest_factor(
         if bottom < 0:
             k = min(k, (lo - c) / bottom)
     return max(float(k), 0.0)
+
+
+def floor_tenth_mm(length: float) -> float:
+    """``length`` (metres) rounded down to 0.1 mm, the rounding's own error forgiven: a size
+    said to fit must fit (the placement's checks allow 1e-12 m).
+
+    >>> round(floor_tenth_mm(0.1404 - 1e-15) * 1000, 6)
+    140.4
+    """
+    return math.floor(length * 1e4 + 1e-9) / 1e4
 
 
 def to_sheet(
@@ -150,7 +163,7 @@ def to_sheet(
         )
         corners = np.array([[cx - half_w, cy - half_h], [cx + half_w, cy + half_h]])
         margins = (lo, lo, sheet.width - lo, sheet.height - lo)
-        most = math.floor(largest_factor(corners, (cx, cy), margins) * drawing.size * 1e4) / 10
+        most = floor_tenth_mm(largest_factor(corners, (cx, cy), margins) * drawing.size) * 1000
         raise ReachabilityError(
             f"a {width_px * scale * 1000:.0f} x {height_px * scale * 1000:.0f} mm drawing centred "
             f"at ({cx * 1000:.0f}, {cy * 1000:.0f}) mm does not fit the {where} inside its "
@@ -215,6 +228,7 @@ def place(
         size=scale * max(width_px, height_px),
         fitted=config.drawing.fit,
         frame=(scale * width_px, scale * height_px),
+        line_box=(*map(float, xy.min(axis=0)), *map(float, xy.max(axis=0))),  # type: ignore[arg-type]
     )
 
 
