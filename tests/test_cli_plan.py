@@ -131,6 +131,151 @@ def test_plan_errors(curve_json: Path, tmp_path: Path, capsys: pytest.CaptureFix
     assert code == 2 and "does not fit" in err
 
 
+# issue 30: the size and pen the curve was made for, --fit, plan DIR, the speeds
+
+
+def _curve_made_for(source: Path, folder: Path, drawing: dict[str, Any] | None) -> Path:
+    """A copy of the curve file ``source`` recording ``drawing`` (None: no record)."""
+    doc = json.loads(source.read_text())
+    doc.pop("drawing", None)
+    if drawing is not None:
+        doc["drawing"] = drawing
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "curve.json").write_text(json.dumps(doc))
+    return folder / "curve.json"
+
+
+def _svg_line_mm(svg: Path) -> tuple[float, float]:
+    """The width and height of the SVG's line, mm (as vpype reads it)."""
+    import vpype as vp
+
+    doc = vp.read_svg(str(svg), quantization=0.01)[0]
+    x0, y0, x1, y1 = doc.bounds()
+    mm = vp.convert_length("1mm")
+    return (x1 - x0) / mm, (y1 - y0) / mm
+
+
+def test_plan_takes_the_size_and_pen_the_curve_was_made_for(
+    curve_json: Path, tmp_path: Path, cli: Callable[[list[str]], tuple[int, str, str]]
+) -> None:
+    curve = _curve_made_for(curve_json, tmp_path / "c", {"size_mm": 100.0, "pen_mm": 0.3})
+    svg = tmp_path / "d.svg"
+    code, _, err = cli(["plan", str(curve), "-f", "svg", "-o", str(svg)])
+    assert code == 0, err
+    assert "size 100 mm (the curve's own), pen 0.3 mm (the curve's own)" in err
+    assert 'stroke-width="0.3mm"' in svg.read_text()
+    made_for = _svg_line_mm(svg)
+    # told otherwise: the flags win, and say so
+    code, _, err = cli(["plan", str(curve), "-f", "svg", "-s", "150mm", "--pen", "0.5mm",
+                        "-o", str(svg)])  # fmt: skip
+    assert code == 0, err
+    assert "size 150 mm (--size), pen 0.5 mm (--pen)" in err
+    assert 'stroke-width="0.5mm"' in svg.read_text()
+    assert _svg_line_mm(svg) == pytest.approx(tuple(v * 1.5 for v in made_for), rel=1e-3)
+    # a configuration file that sets a size is told too; the pen stays the curve's
+    cfg = tmp_path / "booth.toml"
+    cfg.write_text('[drawing]\nsize = "120mm"\n')
+    code, _, err = cli(["plan", str(curve), "-c", str(cfg), "-f", "svg", "-o", str(svg)])
+    assert code == 0, err
+    assert f"size 120 mm (from {cfg}), pen 0.3 mm (the curve's own)" in err
+    # a curve that records none: the configuration's defaults, said as such
+    bare = _curve_made_for(curve_json, tmp_path / "bare", None)
+    code, _, err = cli(["plan", str(bare), "-f", "svg", "-o", str(svg)])
+    assert code == 0, err
+    assert "size 150 mm (the default: the curve records none)" in err
+
+
+def test_plan_fit_fills_the_paper_and_a_refusal_gives_the_largest_size(
+    curve_json: Path, tmp_path: Path, cli: Callable[[list[str]], tuple[int, str, str]]
+) -> None:
+    import re
+
+    svg = tmp_path / "d.svg"
+    a5 = ["plan", str(curve_json), "-f", "svg", "-p", "a5", "-m", "35mm", "-o", str(svg)]
+    code, _, err = cli(a5)
+    line = usage_error_line(code, err)
+    found = re.search(r"does not fit the a5 portrait .* margin: ([0-9.]+) mm at most there", line)
+    assert found and line.endswith("--fit fills the page inside the margin"), line
+    assert "150 mm is the size the curve was made for" in line
+    code, _, err = cli([*a5, "-s", f"{found.group(1)}mm"])  # the largest that fits does
+    assert code == 0, err
+    code, _, err = cli([*a5, "--fit"])
+    assert code == 0, err
+    width, height = _svg_line_mm(svg)
+    room = (148 - 70, 210 - 70)
+    assert width <= room[0] + 0.1 and height <= room[1] + 0.1
+    assert min(room[0] - width, room[1] - height) <= 0.1  # fills the margins to 0.1 mm
+    assert f"the line {width:.1f} x {height:.1f} mm" in err and "(--fit)" in err
+    code, _, err = cli([*a5, "--fit", "-s", "100mm"])
+    assert "give a size or fit, not both" in usage_error_line(code, err)
+
+
+def test_plan_reads_a_portraits_folder(
+    curve_json: Path, tmp_path: Path, cli: Callable[[list[str]], tuple[int, str, str]]
+) -> None:
+    folder = tmp_path / "me"
+    single = _curve_made_for(curve_json, folder, {"size_mm": 120.0, "pen_mm": 0.5})
+    svg = tmp_path / "d.svg"
+    code, _, err = cli(["plan", str(folder), "-f", "svg", "-o", str(svg)])
+    assert code == 0, err
+    assert err.startswith(f"{single}: size 120 mm")
+    chosen = _curve_made_for(curve_json, folder / "chosen", {"size_mm": 110.0, "pen_mm": 0.5})
+    code, _, err = cli(["plan", str(folder), "-f", "svg", "-o", str(svg)])
+    assert code == 0, err
+    assert err.startswith(f"{chosen}: size 110 mm")  # the variant pick chose comes first
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    code, _, err = cli(["plan", str(empty), "-f", "svg", "-o", str(svg)])
+    line = usage_error_line(code, err)
+    assert str(empty / "chosen" / "curve.json") in line and str(empty / "curve.json") in line
+
+
+def test_plan_speeds_change_the_time_the_feeds_and_the_robots_speeds(
+    curve_json: Path, tmp_path: Path, cli: Callable[[list[str]], tuple[int, str, str]]
+) -> None:
+    import re
+
+    def planned(out: str) -> float:
+        found = re.search(r"planned ([0-9.]+) (min|s)", out)
+        assert found, out
+        return float(found.group(1)) * (60 if found.group(2) == "min" else 1)
+
+    gcode = tmp_path / "d.gcode"
+    base = ["plan", str(curve_json), "-f", "gcode", "-o", str(gcode)]
+    code, out, err = cli(base)
+    assert code == 0, err
+    default_time, default_text = planned(out), gcode.read_text()
+    code, out, err = cli([*base, "--speed-down", "1500mm/min", "--accel", "250mm/s^2",
+                          "--speed-up", "80mm/s"])  # fmt: skip
+    assert code == 0, err
+    assert "pen down 25 mm/s, pen up 80 mm/s, 250 mm/s^2" in err
+    assert "look-ahead at 25 mm/s, 250 mm/s^2" in out and planned(out) > 1.2 * default_time
+    text = gcode.read_text()
+    feeds = [float(f) for f in re.findall(r"^G1 X\S+ Y\S+ F([0-9.]+)$", text, re.MULTILINE)]
+    assert max(feeds) <= 1500 and text != default_text
+    assert "$120=$121=250" in text and "pen-up moves (G0) planned at 80 mm/s" in text
+    # the robot: the URScript's speeds, within its limits
+    script = tmp_path / "d.script"
+    robot = ["plan", str(curve_json), "-o", str(script)]
+    code, out, err = cli([*robot, "--speed-down", "100mm/s", "--speed-up", "150mm/s"])
+    assert code == 0, err
+    text = script.read_text()
+    speeds = [float(v) for v in re.findall(r"movep\(.*v=([0-9.]+)", text)]
+    assert max(speeds) <= 0.1 and "v=0.1500)  # above the start" in text
+    for flag, value, says in (
+        ("--speed-down", "2m/s", "--speed-down: motion.speed must be from 0.001 to 1 m/s"),
+        ("--accel", "6m/s^2", "--accel: motion.acceleration must be more than 0 and at most 5"),
+        ("--speed-down", "50", "--speed-down: 50 has no unit; write one, e.g. '50mm/s'"),
+        ("--accel", "500mm/s", "--accel: cannot read '500mm/s' as an acceleration"),
+    ):
+        code, _, err = cli([*robot, flag, value])
+        assert says in usage_error_line(code, err), (flag, value)
+    code, _, err = cli([*base, "--speed-down", "3m/s"])
+    assert "--speed-down: device.speed must be more than 0 and at most 2 m/s" in usage_error_line(
+        code, err
+    )
+
+
 # hostile inputs (from the hostile passes)
 
 

@@ -296,3 +296,23 @@ def test_read_input_takes_regular_files_within_their_size(
     # a stream (standard input) is read one byte past the limit, never to its end
     with pytest.raises(InputImageError, match="larger than the 100 bytes"):
         _fileio.read_bounded(io.BytesIO(b"x" * 10**6), "curve", error=InputImageError, label="-")
+
+
+def test_the_size_and_pen_a_curve_was_made_for_are_read_back(tmp_path: Path) -> None:
+    from _harness import wobbly_ring, write_curve
+
+    path = write_curve(tmp_path / "curve.json", wobbly_ring())
+    doc = json.loads(path.read_text())
+    assert export.read_curve(path).drawing_mm == (None, None)  # a file that records none
+    cases = {
+        (400, 0.3): (400.0, 0.3),
+        (150.0, 0.5): (150.0, 0.5),
+        ("400", True): (None, None),  # not numbers
+        (5, 0.3): (None, 0.3),  # a size portrait refuses (10 mm to 5 m)
+        (100, 20): (100.0, None),  # a pen wider than a tenth of the size
+        (float("nan"), 0.01): (None, None),
+    }
+    for (size, pen), expected in cases.items():
+        doc["drawing"] = {"size_mm": size, "pen_mm": pen}
+        path.write_text(json.dumps(doc).replace("NaN", "null"))
+        assert export.read_curve(path).drawing_mm == expected, (size, pen)

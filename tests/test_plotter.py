@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import io
 import re
 from pathlib import Path
 
@@ -120,3 +121,90 @@ def test_hpgl_for_a_larger_plotter_or_an_error() -> None:
     big = np.array([[0.005, 0.05], [0.29, 0.05], [0.29, 0.37], [0.005, 0.37]])
     with pytest.raises(ReachabilityError, match=r"402.0 x 274.7 mm range on a3"):
         plotter.hpgl_text(big, a3)
+
+
+def test_the_svg_carries_the_pen_width() -> None:
+    import vpype as vp
+
+    xy, sheet = _star(), config.load_config().sheet
+    text = plotter.svg_text(xy, sheet, pen=0.0003)
+    layer = re.search(r"<g [^>]*>", text)
+    assert layer and 'stroke-width="0.3mm"' in layer.group(0)  # in mm, on the line's layer
+    # vpype reads a layer's stroke-width as its pen width (vp_pen_width, CSS px)
+    doc = vp.read_multilayer_svg(io.StringIO(text), quantization=0.01)
+    width = doc.layers[1].property(vp.METADATA_FIELD_PEN_WIDTH)
+    assert width == pytest.approx(vp.convert_length("0.3mm"), rel=1e-5)
+    assert 'stroke-width="' not in plotter.svg_text(xy, sheet)  # none given: none stated
+
+
+def _vpype(svg: Path, *pipeline: str) -> tuple[str, list[np.ndarray]]:
+    """``vpype read SVG PIPELINE... write OUT`` (the installed command) and ``stat`` of the
+    result: its output, and the lines of the result (metres-free: CSS px, as read)."""
+    import subprocess
+    import sys
+
+    import vpype as vp
+
+    command = Path(sys.executable).with_name("vpype")
+    out = svg.with_name(f"{svg.stem}-vpype.svg")
+    done = subprocess.run(
+        [str(command), "read", str(svg), *pipeline, "write", str(out), "stat"],
+        capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    doc = vp.read_multilayer_svg(str(out), quantization=0.01)
+    lines = [
+        np.column_stack([line.real, line.imag]) for layer in doc.layers.values() for line in layer
+    ]
+    return done.stdout, lines
+
+
+def _one_simple_ring(lines: list[np.ndarray]) -> bool:
+    import shapely
+
+    if len(lines) != 1 or not np.allclose(lines[0][0], lines[0][-1]):
+        return False
+    return bool(shapely.LinearRing(lines[0][:-1]).is_ring)
+
+
+#: The vpype pipeline docs/drawing.md recommends for a plan's SVG: no linesimplify (plan has
+#: simplified the line already, keeping it simple).
+VPYPE_RECIPE = ("linemerge", "linesort")
+
+
+@pytest.mark.subprocess
+def test_the_documented_vpype_recipe_keeps_one_simple_closed_line(
+    curve_json: Path, tmp_path: Path
+) -> None:
+    from chitrakar.machine.request import DrawingRequest, plan_file
+    from chitrakar.output.export import read_curve
+
+    read = read_curve(curve_json)
+    drawn = plan_file(
+        read.vertices, read.width, read.height, DrawingRequest(fmt="svg", pen="0.3mm")
+    )
+    svg = tmp_path / "draw.svg"
+    svg.write_text(drawn.text)
+    stat, lines = _vpype(svg, *VPYPE_RECIPE)
+    assert _one_simple_ring(lines)
+    assert "Path count: 1" in stat
+    # `vpype read ... stat` reports the pen width (CSS px: 0.3 mm is 1.134 px)
+    found = re.search(r"vp_pen_width: ([0-9.]+)", stat)
+    assert found and float(found.group(1)) == pytest.approx(0.3 * 96 / 25.4, rel=1e-4)
+
+
+@pytest.mark.subprocess
+def test_vpypes_default_linesimplify_can_make_a_simple_line_cross_itself(tmp_path: Path) -> None:
+    # docs/drawing.md warns of it: vpype's linesimplify (Douglas-Peucker, 0.05 mm) ignores the
+    # rest of the line; a vertex 0.04 mm off its neighbours' chord goes, and a strand that
+    # passed between them is crossed. (The demo portrait's A4 SVG: 4 crossing pairs.)
+    mm = 0.001
+    ring = np.array(
+        [[0, 0.04], [5, 0], [10, 0.04], [10, 10], [5.1, 10], [5.1, 0.02], [4.9, 0.02], [4.9, 10],
+         [0, 10]]
+    ) * mm + 0.05  # fmt: skip
+    assert _one_simple_ring([np.vstack([ring, ring[:1]])])
+    svg = tmp_path / "ring.svg"
+    svg.write_text(plotter.svg_text(ring, config.load_config(device={"name": "axidraw-v3"}).sheet))
+    assert _one_simple_ring(_vpype(svg, *VPYPE_RECIPE)[1])
+    assert not _one_simple_ring(_vpype(svg, "linemerge", "linesimplify")[1])

@@ -372,11 +372,13 @@ class DrawingConfig:
     plotter: PlotterPort = PlotterPort()
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> DrawingConfig:
+    def from_dict(cls, data: dict[str, Any], *, size_on_paper: bool = True) -> DrawingConfig:
         """Build and validate from a merged TOML document.
 
         Every key is checked (type, unit, range) and a bad one is named in the message, e.g.
-        ``motion.speed must be more than 0 and at most 1 m/s, got 50 m/s``.
+        ``motion.speed must be more than 0 and at most 1 m/s, got 50 m/s``; with
+        ``size_on_paper`` false, not whether ``drawing.size`` can fit the paper (a size that
+        replaces it is checked where the curve is placed).
         """
         names = ("sheet", "drawing", "motion", "tool", "robot")
         for name in names:
@@ -432,7 +434,7 @@ class DrawingConfig:
         # the long side can fit at most along the sheet's long side; placing the drawing checks
         # its real width and height and says the largest size that fits (place.to_sheet)
         usable = max(sheet.width, sheet.height) - 2 * drawing.margin
-        if not drawing.fit and drawing.size > usable + 1e-12:
+        if size_on_paper and not drawing.fit and drawing.size > usable + 1e-12:
             raise ConfigError(
                 f"drawing.size {drawing.size * 1000:.0f} mm does not fit the "
                 f"{sheet.width * 1000:.0f} x {sheet.height * 1000:.0f} mm "
@@ -604,8 +606,11 @@ def read_toml(path: Path, label: str, *, missing: str = "no such file") -> dict[
         raise ConfigError(f"{label}: not valid TOML ({exc})") from None
 
 
-def load_config(path: str | Path | None = None, **overrides: Any) -> DrawingConfig:
-    """Packaged defaults, then ``path`` (TOML), then ``overrides`` (``section={key: value}``).
+def load_config(
+    path: str | Path | None = None, *, size_on_paper: bool = True, **overrides: Any
+) -> DrawingConfig:
+    """Packaged defaults, then ``path`` (TOML), then ``overrides`` (``section={key: value}``);
+    ``size_on_paper`` as :meth:`DrawingConfig.from_dict`.
 
     Raises
     ------
@@ -634,4 +639,4 @@ def load_config(path: str | Path | None = None, **overrides: Any) -> DrawingConf
         if extra:
             raise ConfigError(f"unknown key(s) in [{section}]: {sorted(extra)}")
     data = _merge(data, {k: v for k, v in overrides.items() if v})
-    return DrawingConfig.from_dict(data)
+    return DrawingConfig.from_dict(data, size_on_paper=size_on_paper)

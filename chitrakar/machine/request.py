@@ -107,7 +107,9 @@ def request_config(
     if device is None and configured == "ur5" and request.fmt not in (None, "urscript"):
         device = FORMAT_DEVICES[request.fmt]  # the packaged robot does not draw a plotter file
     overrides["device"] = {"name": device or configured}
-    config = load_config(config_path, **overrides)
+    # a size of the request's or the curve's replaces the configuration's: not checked there
+    own_size = choice.size is not None
+    config = load_config(config_path, size_on_paper=not own_size, **overrides)
     if choice.size is not None:
         # set after the configuration's own check, which knows no curve: placing it says
         # whether this size fits, and the largest that does (place.to_sheet)
@@ -125,7 +127,9 @@ def request_config(
     section = "device" if config.device.is_plotter else "motion"
     limits = {**overrides.get(section, {}), **{key: v for key, (v, _) in speeds.items()}}
     try:
-        faster = load_config(config_path, **{**overrides, section: limits})
+        faster = load_config(
+            config_path, size_on_paper=not own_size, **{**overrides, section: limits}
+        )
         return dataclasses.replace(faster, drawing=config.drawing)
     except ConfigError as exc:
         param = next((p for key, (_, p) in speeds.items() if f"{section}.{key} " in str(exc)), None)
