@@ -163,6 +163,29 @@ def test_device_and_paper_choice(client: TestClient, chosen_job: str) -> None:
     assert odd.status_code == 409 and "takes the papers" in odd.json()["detail"]
 
 
+@pytest.mark.slow
+def test_size_margin_and_fit_choice(client: TestClient, chosen_job: str) -> None:
+    # issue 30: the Studio plans at a size, a margin, or fitted to the paper, as `plan` does
+    base = f"/api/jobs/{chosen_job}/variants/2"
+    a4 = {"device": "axidraw-v3", "paper": "a4"}
+    own = client.get(f"{base}/plan", params=a4).json()
+    assert max(own["size_mm"]) == pytest.approx(150.0) and own["fit"] is False  # the job's
+    small = client.get(f"{base}/plan", params={**a4, "size": "100mm"}).json()
+    assert max(small["size_mm"]) == pytest.approx(100.0)
+    fit = client.get(f"{base}/plan", params={**a4, "fit": "true", "margin": "15mm"}).json()
+    width, height = fit["line_mm"]
+    room = (210 - 30, 297 - 30)
+    assert fit["fit"] is True and width <= room[0] + 0.1 and height <= room[1] + 0.1
+    assert min(room[0] - width, room[1] - height) <= 0.1  # fills the margins to 0.1 mm
+    svg = client.get(f"{base}/download/svg", params={**a4, "fit": "true", "margin": "15mm"})
+    assert svg.status_code == 200 and 'stroke-width="0.5mm"' in svg.text  # the job's pen
+    assert svg.headers["content-disposition"].endswith('-02-axidraw-v3-a4-15mm-fit.svg"')
+    big = client.get(f"{base}/plan", params={**a4, "size": "400mm"})
+    assert 400 <= big.status_code < 500 and "mm at most there" in big.json()["detail"]
+    both = client.get(f"{base}/plan", params={**a4, "size": "100mm", "fit": "true"})
+    assert 400 <= both.status_code < 500 and "not both" in both.json()["detail"]
+
+
 def test_bad_photos_are_refused_with_the_reason(client: TestClient) -> None:
     before = len(client.get("/api/jobs").json()["jobs"])
     response = upload(client, b"this is not a photo at all", "notes.txt")
