@@ -28,6 +28,12 @@ with its position still or creeping; a reset clears it); :meth:`open_door` /
 reset, and stays in alarm after the reset). ``report_buffer`` adds the ``Bf:`` field
 (``$10`` with bit 2; GRBL's default ``$10=1`` reports only ``MPos``).
 
+What it did: ``motions``, each motion the machine executed as ``(from, to, pen_down)`` (a
+block cut short by a hold, an alarm or a reset ends where it stopped; the pen is the servo's
+``M3`` state, which GRBL changes only with the planner empty). :meth:`lose_port` cuts the
+serial line (the sender's port fails) while the machine goes on with what it had taken, and
+offers a new port (:attr:`port`) on the same machine, as a replugged cable would.
+
 What it saw, for tests to wait on (``_harness.wait_until``): ``received`` (the lines parsed,
 in order), ``status_queries`` (``?`` answered), ``holds`` / ``resumes`` / ``resets`` /
 ``unlocks``, and the event ``hold_at_rest`` (a status report said ``Hold:0``: the hold has
@@ -94,6 +100,7 @@ class FakeGrbl:
         self.status_queries = 0
         self.hold_at_rest = threading.Event()
         self.position = [0.0, 0.0, 0.0]
+        self.motions: list[tuple[tuple[float, ...], tuple[float, ...], bool]] = []
         self._rx = bytearray()
         self._planner: list[list[float]] = []  # targets of the queued motions
         self._block_start = 0.0  # when the head block started (or resumed)
@@ -123,19 +130,46 @@ class FakeGrbl:
         """A hard limit (``ALARM:1``): motion stops dead, the buffers are flushed, and GRBL
         takes nothing but ``?`` and a soft reset (``protocol_exec_rt_system``)."""
         with self._lock:
+            self._cut_short()
             self.state, self.alarm, self.critical = "Alarm", True, True
             self._planner.clear()
             self._dwell_until = None
             self._send(f"ALARM:{code}")
             self._send("[MSG:Reset to continue]")
 
+    def lose_port(self) -> None:
+        """The cable is pulled: the sender's port fails; the machine goes on with the lines it
+        had taken, and a new port (:attr:`port`) reaches it, as plugging the cable in again."""
+        with self._lock:
+            os.close(self.master)
+            os.close(self._slave)
+            self.master, slave = os.openpty()
+            tty.setraw(slave)
+            self._slave, self.port = slave, os.ttyname(slave)
+
+    def drawn(self) -> list[tuple[tuple[float, ...], tuple[float, ...]]]:
+        """The motions executed with the pen down (x, y only), in order."""
+        with self._lock:
+            return [(a[:2], b[:2]) for a, b, down in self.motions if down and a[:2] != b[:2]]
+
     # ----------------------------------------------------------------------------------------
+    def _cut_short(self) -> None:
+        """The head block stops where the machine is (a hold, an alarm, a reset)."""
+        if self.state == "Run" and self._planner:
+            here = self._now_position()
+            self.motions.append((tuple(self._block_from), tuple(here), self.pen_down))
+            self.position = here
+            self._block_from = list(here)
+
     def _enter_door(self) -> None:
         self.state, self.hold_since = "Door", time.monotonic()
         self._send("[MSG:Check Door]")
 
     def _send(self, text: str) -> None:
-        os.write(self.master, text.encode("ascii") + b"\r\n")
+        try:
+            os.write(self.master, text.encode("ascii") + b"\r\n")
+        except OSError:
+            pass  # the port is lost: GRBL's answers go nowhere
 
     def _at_rest(self) -> bool:
         return self.hold_since is None or time.monotonic() - self.hold_since > self.hold_delay
@@ -178,7 +212,7 @@ class FakeGrbl:
         elif char == b"!":
             if self.state in ("Run", "Idle") and not self.critical:
                 moving = self.state == "Run"
-                self.position = self._block_from = self._now_position()  # stops where it is
+                self._cut_short()  # stops where it is
                 self.state, self.hold_since = "Hold", time.monotonic() if moving else None
                 self.holds += 1
         elif char == b"~":
@@ -201,6 +235,7 @@ class FakeGrbl:
         self.resets += 1
         # mc_reset: a reset while moving loses the position and raises ALARM:3
         moving = self.state == "Run" or (self.state in ("Hold", "Door") and not self._at_rest())
+        self._cut_short()
         if moving and self.state != "Alarm":
             self._send("ALARM:3")
             self.state = "Alarm"
@@ -225,13 +260,17 @@ class FakeGrbl:
         import select
 
         while not self._stop.is_set():
-            ready, _, _ = select.select([self.master], [], [], 0.001)
+            master = self.master
+            try:
+                ready, _, _ = select.select([master], [], [], 0.001)
+            except (OSError, ValueError):
+                ready = []  # the port was swapped (lose_port) meanwhile
             with self._lock:
-                if ready:
+                if ready and master == self.master:
                     try:
                         data = os.read(self.master, 1024)
                     except OSError:
-                        return
+                        data = b""  # nobody at the other end (lost): the machine goes on
                     for byte in data:
                         char = bytes([byte])
                         if not self._realtime(char):
@@ -251,6 +290,7 @@ class FakeGrbl:
         if self.state != "Run":
             return
         while self._planner and now - self._block_start >= self.line_time:
+            self.motions.append((tuple(self._block_from), tuple(self._planner[0]), self.pen_down))
             self.position = self._planner.pop(0)
             self._block_from, self._block_start = list(self.position), now
         if not self._planner:

@@ -415,3 +415,134 @@ def test_a_device_that_stops_reading_fails_the_write_not_hangs() -> None:
     finally:
         os.close(master)
         os.close(slave)
+
+
+# plot --resume (issue 30): a session kept from the positions GRBL reports --------------------
+
+
+def _pen_down_segments(lines: list[str]) -> list[tuple[tuple[float, ...], tuple[float, ...]]]:
+    """The (x, y) segments a servo-pen file draws, in order."""
+    out = []
+    before: tuple[float, ...] | None = None
+    down = False
+    for line, state in zip(lines, grbl.trace_gcode(lines), strict=True):
+        if line.startswith("M3 S"):
+            down = line != "M3 S0"
+        here = state.position[:2]
+        if down and state.moved and before is not None and here != before:
+            out.append((before, here))
+        if None not in here:
+            before = here  # type: ignore[assignment]
+    return out
+
+
+def _assert_drawn_once(
+    drawn: list[tuple[tuple[float, ...], tuple[float, ...]]],
+    expected: list[tuple[tuple[float, ...], tuple[float, ...]]],
+    tol: float = 2e-3,
+) -> None:
+    """The motions drawn cover the file's drawn segments in order, each piece starting where
+    the one before ended (no gap) and going forward along its segment (nothing twice)."""
+    j, cursor = 0, np.asarray(expected[0][0])
+    for a, b in drawn:
+        a, b = np.asarray(a), np.asarray(b)
+        assert j < len(expected), f"drawn beyond the end: {a} -> {b}"
+        start, end = (np.asarray(p) for p in expected[j])
+        assert np.linalg.norm(a - cursor) <= tol, (
+            f"a gap or a repeat at segment {j}: {cursor} -> {a}"
+        )
+        along = end - start
+        t = float(np.dot(b - start, along) / np.dot(along, along))
+        off = np.linalg.norm(start + t * along - b)
+        t0 = float(np.dot(cursor - start, along) / np.dot(along, along))
+        assert off <= tol and t0 - 1e-6 <= t <= 1 + 1e-6, f"off segment {j}: {a} -> {b}"
+        if np.linalg.norm(b - end) <= tol:
+            j += 1
+            cursor = np.asarray(expected[j][0]) if j < len(expected) else end
+        else:
+            cursor = b
+    assert j == len(expected), f"drawn {j} of {len(expected)} segments"
+    length = sum(float(np.linalg.norm(np.subtract(b, a))) for a, b in drawn)
+    planned = sum(float(np.linalg.norm(np.subtract(b, a))) for a, b in expected)
+    assert abs(length - planned) <= 5 * tol, (length, planned)
+
+
+def _session_plot(fake: FakeGrbl, lines: list[str], text: str, state: Path, **kw: Any) -> Any:
+    from chitrakar.devices import plot_session
+
+    port = _port(fake)
+    try:
+        return plot_session.plot_session(
+            port,
+            lines,
+            text,
+            state_file=state,
+            pen_up=["M3 S0", "G4 P0.3"],
+            status_interval=0.03,
+            **kw,
+        )
+    finally:
+        port.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how", ["stop", "alarm", "port lost"])
+@pytest.mark.parametrize("at", [25, 70])
+def test_plot_resume_draws_every_line_once(
+    tmp_path: Path, make_fake_grbl: Callable[..., FakeGrbl], how: str, at: int
+) -> None:
+    from chitrakar.devices import session
+
+    text = plotter.gcode_text(
+        plan_motion(_points(90), speed=0.05, acceleration=0.5, cornering=1e-5), header="resume"
+    )
+    lines = grbl.lift_at_the_end(grbl.gcode_lines(text), ["M3 S0", "G4 P0.3"])
+    state = tmp_path / "drawing.gcode.session.json"
+    fake = make_fake_grbl(line_time=0.02)
+    control = grbl.PlotControl()
+
+    def interrupt(done: int, total: int, status: grbl.Status | None) -> None:
+        if len(fake.received) >= at and not interrupted:
+            interrupted.append(done)
+            if how == "stop":
+                control.stop()
+            elif how == "alarm":
+                fake.raise_alarm(1)
+            else:
+                fake.lose_port()
+
+    interrupted: list[int] = []
+    outcome: Any
+    try:
+        outcome = _session_plot(fake, lines, text, state, control=control, on_progress=interrupt)
+    except grbl.PlotterError as exc:
+        outcome = exc
+    assert interrupted, outcome
+    first = session.load_state(state, text, format=session.PLOT_FORMAT)
+    assert first.status == ("stopped" if how == "stop" else "failed"), first
+    assert 0 < first.acknowledged < len(lines)
+    # a plain plot over it is refused, before anything is sent
+    wait_until(lambda: fake.state in ("Idle", "Alarm"), 10, "the machine to come to rest")
+    received = len(fake.received)
+    with pytest.raises(session.UnfinishedSession, match=r"unfinished, .* at line"):
+        _session_plot(fake, lines, text, state)
+    assert len(fake.received) == received
+    if how == "alarm":
+        port = _port(fake)
+        port.command("$X")  # the operator unlocks it (plot never does)
+        port.close()
+    resumed: list[Any] = []
+    report, last = _session_plot(fake, lines, text, state, resume=True, on_resume=resumed.append)
+    assert not report.stopped and last.status == "done"
+    assert resumed and resumed[0].line >= first.acknowledged
+    _assert_drawn_once(fake.drawn(), _pen_down_segments(lines))
+    assert not fake.pen_down
+    with pytest.raises(session.SessionError, match="already finished"):
+        _session_plot(fake, lines, text, state, resume=True)
+
+
+def _points(n: int) -> np.ndarray:
+    rng = np.random.default_rng(5)
+    angle = np.sort(rng.uniform(0, 2 * np.pi, n))
+    radius = 0.05 * (1 + 0.2 * rng.uniform(-1, 1, n))
+    return np.column_stack([0.1 + radius * np.cos(angle), 0.15 + radius * np.sin(angle)])

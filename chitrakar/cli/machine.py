@@ -337,6 +337,19 @@ def _send_session(
     return report, state
 
 
+def _resumable(state_file: Path | None, text: str) -> bool:
+    """``state_file`` keeps an unfinished plot of ``text``: ``plot --resume`` goes on from it."""
+    from ..devices import session
+
+    if state_file is None:
+        return False
+    try:
+        state = session.load_state(state_file, text, format=session.PLOT_FORMAT)
+    except ChitrakarError:
+        return False
+    return state.status != "done" and state.acknowledged < state.vertices
+
+
 def _read_gcode(gcode: Path) -> str:
     """The text of the G-code file ``gcode`` ('-': standard input), read only from a regular
     file and only up to :data:`~chitrakar.devices.grbl.MAX_GCODE_BYTES`, binary refused
@@ -381,6 +394,26 @@ def _read_gcode(gcode: Path) -> str:
     "G-code profile file with more dialects.",
 )
 @_timeout_option("Seconds to wait for an answer, or for progress while lines are unanswered.")
+@click.option(
+    "--resume",
+    is_flag=True,
+    help="Continue the plot where it stopped (see --state): the pen is lifted, moved above "
+    "that point and lowered there.",
+)
+@click.option(
+    "--new-sheet",
+    is_flag=True,
+    help="Plot from the first line although the state file records an unfinished plot "
+    "(stopped, interrupted or failed): on a fresh sheet.",
+)
+@click.option(
+    "--state",
+    "state_file",
+    type=_OutputPath(dir_okay=False, path_type=Path),  # read to resume, and written
+    default=None,
+    help="The session's state file [default: GCODE.session.json beside the file; none for "
+    "standard input].",
+)
 @_verbosity
 def plot(
     gcode: Path,
@@ -389,6 +422,9 @@ def plot(
     gcode_profile: str | None,
     gcode_config: Path | None,
     timeout: float,
+    resume: bool,
+    new_sheet: bool,
+    state_file: Path | None,
 ) -> None:
     """Draw a G-code file (from `plan -f gcode`; '-' for standard input) on a GRBL plotter.
 
@@ -401,11 +437,24 @@ def plot(
     status 4), or an error answer, an alarm, or GRBL making no progress for --timeout
     seconds (its state named: a safety door, a hold...; exit status 3), stop: feed hold,
     soft reset once the machine is at rest, and the pen lifted, or the message says why not.
+
+    The plot is a session: the lines run to their end (read from the positions GRBL reports,
+    not from its `ok`, which only says a line was parsed) and, after a stop, the point where
+    the pen came to rest are kept in the state file. `plot --resume` then lifts the pen,
+    moves above that point, lowers the pen and goes on. A plot that did not finish is not
+    plotted again from its start without --new-sheet.
     """
 
-    from ..devices import grbl
-    from ..devices.grbl import GrblPort, PlotControl, gcode_lines, stream_gcode
+    from ..devices import grbl, plot_session, session
+    from ..devices.grbl import GrblPort, PlotControl, gcode_lines
     from ..machine import plotter
+
+    if resume and new_sheet:
+        raise ParameterError("--resume and --new-sheet exclude each other: choose one")
+    if state_file is None and str(gcode) != "-":
+        state_file = session.state_path(gcode)
+    if resume and state_file is None:
+        raise ParameterError("--resume of standard input needs the --state file of its plot")
 
     # the whole file is checked before the port is opened: its size, its text, every line
     text = _read_gcode(gcode)
@@ -469,19 +518,57 @@ def plot(
         caught.append(signal.Signals(signum).name)
         control.stop()  # feed hold, reset at rest, pen up: then stream_gcode returns
 
+    given: dict[str, object] = {"--baud": None if baud == 115_200 else baud}
+    given["--gcode-profile"] = gcode_profile
+    given |= {"--gcode-config": gcode_config, "--timeout": timeout, "--state": state_file}
+    again = ["chitrakar", "plot", str(gcode), "--port", serial_port, "--resume"]
+    again += [str(a) for k, v in given.items() if v is not None for a in (k, v)]
+
+    def resuming(plan: Any) -> None:
+        at = "" if plan.position is None else " at ({:.3f}, {:.3f}) mm".format(*plan.position)
+        _say(
+            f"resuming at line {plan.line + 1:,} of {len(lines):,}{at}: the pen lifted, "
+            "moved there and lowered"
+        )
+
+    if not resume and not new_sheet and state_file is not None:
+        session.check_new_drawing(state_file, text)  # before the port is opened
     restore_signals = _catch_stop_signals(on_signal, control.toggle)
     try:
-        report = stream_gcode(port, lines, pen_up=pen_up, control=control, on_progress=progress)
+        if state_file is None:
+            report = grbl.stream_gcode(
+                port, lines, pen_up=pen_up, control=control, on_progress=progress
+            )
+            done = report.acknowledged
+        else:
+            report, state = plot_session.plot_session(
+                port,
+                lines,
+                text,
+                state_file=state_file,
+                pen_up=pen_up,
+                resume=resume,
+                new_sheet=new_sheet,
+                control=control,
+                on_progress=progress,
+                on_resume=resuming,
+            )
+            done = state.acknowledged
+    except plot_session.PlotterError as exc:
+        if not _resumable(state_file, text):
+            raise
+        raise type(exc)(f"{exc}; continue with: {shlex.join(again)}") from None
     finally:
         restore_signals()
         port.close()
         _close_bar(bar)
     if report.stopped:
+        then = "" if state_file is None else f"; continue with: {shlex.join(again)}"
         raise DrawingInterrupted(
             f"drawing interrupted by {caught[0] if caught else 'a stop request'} after "
-            f"{report.acknowledged:,} of {report.lines:,} lines; {report.note}"
+            f"{done:,} of {len(lines):,} lines; {report.note}{then}"
         )
     try:
-        _say(f"done: {report.acknowledged:,} lines in {_minutes(report.seconds)} on {serial_port}")
+        _say(f"done: {len(lines):,} lines in {_minutes(report.seconds)} on {serial_port}")
     except OSError:
         pass  # the terminal has gone; the drawing is done

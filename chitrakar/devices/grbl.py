@@ -115,6 +115,10 @@ class Status:
     substate: int | None
     position: tuple[float, ...]
     buffer: tuple[int, ...] = ()
+    #: ``MPos`` (machine) or ``WPos`` (work: the G-code's coordinates), as ``$10`` chose
+    machine: bool = True
+    #: the work coordinate offset (``WCO:``), in the reports GRBL adds it to: WPos = MPos - WCO
+    offset: tuple[float, ...] = ()
 
     @classmethod
     def parse(cls, line: str) -> Status | None:
@@ -123,17 +127,23 @@ class Status:
             return None
         position: tuple[float, ...] = ()
         buffer: tuple[int, ...] = ()
+        offset: tuple[float, ...] = ()
+        machine = True
         for field in (match.group(3) or "").split("|"):
             key, _, value = field.partition(":")
             try:
                 if key in ("MPos", "WPos"):
                     position = tuple(float(v) for v in value.split(","))
+                    machine = key == "MPos"
                 elif key == "Bf":
                     buffer = tuple(int(v) for v in value.split(","))
+                elif key == "WCO":
+                    offset = tuple(float(v) for v in value.split(","))
             except ValueError:
                 pass  # a garbled field: as if not reported
         sub = match.group(2)
-        return cls(match.group(1), int(sub) if sub is not None else None, position, buffer)
+        substate = int(sub) if sub is not None else None
+        return cls(match.group(1), substate, position, buffer, machine, offset)
 
 
 class GrblPort:
@@ -293,15 +303,22 @@ def pen_left_down(lines: Sequence[str], pen_up: Sequence[str]) -> str | None:
     >>> pen_left_down(["G0 Z5", "G1 Z0 F300", "G1 X1"], ["G0 Z5"])
     'G1 Z0 F300'
     """
+    k = pen_down_line(lines, pen_up)
+    return None if k is None else lines[k]
+
+
+def pen_down_line(lines: Sequence[str], pen_up: Sequence[str]) -> int | None:
+    """The index of the line that leaves the pen down at the end of ``lines``, or None (see
+    :func:`pen_left_down`)."""
     pen = [(k.upper(), float(v)) for line in pen_up for k, v in _WORD.findall(line)]
     key, up = next(((k, v) for k, v in pen if k in ("Z", "S")), (None, 0.0))
     if key is None:
         return None  # a pen-up that sets neither: nothing to compare with
-    for line in reversed(lines):
-        values = [float(v) for k, v in _WORD.findall(line) if k.upper() == key]
+    for index in range(len(lines) - 1, -1, -1):
+        values = [float(v) for k, v in _WORD.findall(lines[index]) if k.upper() == key]
         if values:
             value = values[-1]
-            return None if (value >= up if key == "Z" else value == up) else line
+            return None if (value >= up if key == "Z" else value == up) else index
     return None
 
 
@@ -344,6 +361,7 @@ def stream_gcode(
     control: PlotControl | None = None,
     on_progress: Callable[[int, int, Status | None], None] | None = None,
     status_interval: float = 0.5,
+    on_rest: Callable[[Status], None] | None = None,
 ) -> StreamReport:
     """Stream ``lines`` to GRBL with character counting, until the machine is idle again.
 
@@ -372,6 +390,9 @@ def stream_gcode(
         ``on_progress(acknowledged, total, status)`` after each answer and status report.
     status_interval : float
         Seconds between ``?`` status queries.
+    on_rest : callable, optional
+        ``on_rest(status)`` after any stop, with the report that says the machine is at rest
+        (before the soft reset): where it stopped, on the line it was drawing.
 
     Raises
     ------
@@ -406,7 +427,7 @@ def stream_gcode(
     total = len(lines)
 
     def stop(reason: str) -> PlotterError:
-        note = _stop_safely(port, pen_up)
+        note = _stop_safely(port, pen_up, on_rest)
         return PlotterError(f"{reason}; {note} ({acked:,} of {total:,} lines done)")
 
     try:
@@ -420,7 +441,7 @@ def stream_gcode(
                         port.write(RESUME)
                         held = control.paused = False
                     elif request == "stop":
-                        note = _stop_safely(port, pen_up)
+                        note = _stop_safely(port, pen_up, on_rest)
                         seconds = time.monotonic() - started
                         return StreamReport(total, acked, True, seconds, peak, note)
             while sent < total and buffered + len(lines[sent]) + 1 <= RX_BUFFER_SIZE - 1:
@@ -470,7 +491,7 @@ def stream_gcode(
                 last_progress = last_heard
                 if line.startswith("error:"):
                     k = acked - 1
-                    note = _stop_safely(port, pen_up)
+                    note = _stop_safely(port, pen_up, on_rest)
                     raise PlotterError(
                         f"GRBL refused line {k + 1} of {total}, {lines[k]!r}: {_describe(line)}; "
                         f"{note} ({k} lines done)"
@@ -492,7 +513,7 @@ def stream_gcode(
             if on_progress is not None:
                 on_progress(acked, total, status)
     except KeyboardInterrupt:
-        _stop_safely(port, pen_up)
+        _stop_safely(port, pen_up, on_rest)
         raise
     return StreamReport(total, acked, False, time.monotonic() - started, peak)
 
@@ -539,17 +560,24 @@ def _wait_at_rest(port: GrblPort) -> Status:
     deadline = time.monotonic() + port.timeout
     while True:
         report = port.status()
-        at_rest = (
-            report.state in ("Idle", "Alarm", "Sleep")
-            or (report.state == "Hold" and report.substate == 0)
-            or (report.state == "Door" and report.substate in (0, 1))
-        )
-        if at_rest or time.monotonic() >= deadline:
+        if is_at_rest(report) or time.monotonic() >= deadline:
             return report
         time.sleep(0.05)
 
 
-def _stop_safely(port: GrblPort, pen_up: Sequence[str]) -> str:
+def is_at_rest(report: Status) -> bool:
+    """The machine stands still: ``Idle``, ``Alarm``, ``Sleep``, a completed hold
+    (``Hold:0``), or a safety door with the machine stopped (``Door:0``, ``Door:1``)."""
+    return (
+        report.state in ("Idle", "Alarm", "Sleep")
+        or (report.state == "Hold" and report.substate == 0)
+        or (report.state == "Door" and report.substate in (0, 1))
+    )
+
+
+def _stop_safely(
+    port: GrblPort, pen_up: Sequence[str], on_rest: Callable[[Status], None] | None = None
+) -> str:
     """Feed hold, wait until at rest, soft reset, then lift the pen; what was done, in words.
 
     Only an alarm our own reset raised (``ALARM:3``: the hold had not brought the machine to
@@ -560,6 +588,8 @@ def _stop_safely(port: GrblPort, pen_up: Sequence[str]) -> str:
     try:
         port.write(HOLD)
         before = _wait_at_rest(port)
+        if on_rest is not None:
+            on_rest(before)
         seen = len(port.messages)
         port.wake()
         after = port.status()
@@ -609,6 +639,52 @@ def _dwell_seconds(line: str) -> float:
     return max((v for k, v in words if k == "P"), default=0.0)
 
 
+@dataclass(frozen=True)
+class LineState:
+    """GRBL's modal state after one G-code line, as :func:`trace_gcode` follows it."""
+
+    mode: int  # the motion mode: 0, 1 (straight), 2, 3 (arcs)
+    absolute: bool  # G90 (else G91)
+    inches: bool  # G20 (else G21)
+    feed: float | None  # the F word in force, in the file's units per minute
+    #: mm, in the G-code's (work) coordinates; None for an axis no line has set yet
+    position: tuple[float | None, float | None, float | None]
+    moved: bool  # the line commands a motion to ``position``
+
+
+def trace_gcode(lines: Sequence[str]) -> list[LineState]:
+    """The modal state after each of ``lines`` (our dialect: G0-G3, G20/G21, G90/G91, F;
+    ``G4``, ``G10``, ``G28``, ``G30`` and ``G92`` move nothing along their words).
+
+    >>> [s.position[:2] for s in trace_gcode(["G21", "G0 X1", "G1 Y2 F600", "G91", "G1 X1"])]
+    [(None, None), (1.0, None), (1.0, 2.0), (1.0, 2.0), (2.0, 2.0)]
+    """
+    position: list[float | None] = [None, None, None]
+    mode, absolute, inches, feed = 0, True, False, None
+    out: list[LineState] = []
+    for line in lines:
+        words = [(k.upper(), float(v)) for k, v in _WORD.findall(line)]
+        codes = {v for k, v in words if k == "G"}
+        for code in codes:
+            if code in (0, 1, 2, 3):
+                mode = int(code)
+            absolute = {90.0: True, 91.0: False}.get(code, absolute)
+            inches = {20.0: True, 21.0: False}.get(code, inches)
+        feed = next((v for k, v in words if k == "F"), feed)
+        scale = 25.4 if inches else 1.0
+        axes = {k: v * scale for k, v in words if k in "XYZ"}
+        moved = bool(axes) and not codes & {4.0, 10.0, 28.0, 30.0, 92.0}
+        if moved:
+            for i, key in enumerate("XYZ"):
+                if key in axes:
+                    before = position[i]
+                    position[i] = axes[key] if absolute else (before or 0.0) + axes[key]
+        out.append(
+            LineState(mode, absolute, inches, feed, (position[0], position[1], position[2]), moved)
+        )
+    return out
+
+
 def planned_seconds(lines: Sequence[str], blocks: int = PLANNER_BLOCKS) -> float:
     """An upper bound on the seconds of the last ``blocks`` motions of ``lines`` (what GRBL's
     planner may still hold when it answers the last line): each driven from rest to rest at
@@ -618,32 +694,20 @@ def planned_seconds(lines: Sequence[str], blocks: int = PLANNER_BLOCKS) -> float
     >>> round(planned_seconds(["G21", "G1 X10 F600"]), 3)  # 10 mm at 10 mm/s
     2.0
     """
-    position = [0.0, 0.0, 0.0]
-    mode, absolute, scale, feed = 0, True, 1.0, SLOW_RAPID
+    before: tuple[float | None, ...] = (None, None, None)
     times: list[float] = []
-    for line in lines:
-        words = [(k.upper(), float(v)) for k, v in _WORD.findall(line)]
-        codes = {v for k, v in words if k == "G"}
-        for code in codes:
-            if code in (0, 1, 2, 3):
-                mode = int(code)
-            absolute = {90.0: True, 91.0: False}.get(code, absolute)
-            scale = {20.0: 25.4, 21.0: 1.0}.get(code, scale)
-        feed = next((v * scale for k, v in words if k == "F"), feed)
-        axes = {k: v * scale for k, v in words if k in "XYZ"}
-        if not axes or codes & {4.0, 10.0, 28.0, 30.0, 92.0}:
+    for line, state in zip(lines, trace_gcode(lines), strict=True):
+        origin, before = before, state.position
+        if not state.moved:
             continue  # no motion, or not one along its words
-        target = [
-            axes.get(key, position[i] if absolute else 0.0) + (0.0 if absolute else position[i])
-            for i, key in enumerate("XYZ")
-        ]
-        length = math.dist(target, position)
-        if mode in (2, 3):  # at most a whole circle of its radius
-            offsets = [v * scale for k, v in words if k in "IJKR"]
+        length = math.dist([v or 0.0 for v in state.position], [v or 0.0 for v in origin])
+        scale = 25.4 if state.inches else 1.0
+        if state.mode in (2, 3):  # at most a whole circle of its radius
+            offsets = [float(v) * scale for k, v in _WORD.findall(line) if k.upper() in "IJKR"]
             length = max(length, 2 * math.pi * math.hypot(*offsets)) if offsets else length
-        speed = (SLOW_RAPID if mode == 0 else min(feed, 1e9)) / 60.0  # mm/s
+        feed = SLOW_RAPID if state.feed is None else state.feed * scale
+        speed = (SLOW_RAPID if state.mode == 0 else min(feed, 1e9)) / 60.0  # mm/s
         times.append(_rest_to_rest(length, max(speed, 1e-3), SLOW_ACCELERATION))
-        position = target
     return sum(times[-blocks:]) if blocks > 0 else 0.0
 
 

@@ -67,6 +67,10 @@ from .send import SendOptions, SendReport, hold_controller, send_programs
 from .ur import Secondary, dashboard_query
 
 STATE_FORMAT = "chitrakar-session"
+#: A plotter's session (:mod:`chitrakar.devices.plot_session`): the same state, in G-code lines.
+PLOT_FORMAT = "chitrakar-plot-session"
+#: What a session counts in, by its format (for the messages).
+_COUNTS = {STATE_FORMAT: "vertex", PLOT_FORMAT: "line"}
 
 
 class SessionError(ChitrakarError):
@@ -98,7 +102,10 @@ class FinishedStateNotSaved(ChitrakarError):
 
 @dataclass(frozen=True)
 class SessionState:
-    """What the state file holds."""
+    """What the state file holds. A plotter's session (``format`` :data:`PLOT_FORMAT`) is
+    one program of ``vertices`` G-code lines, ``acknowledged`` of them surely run to their
+    end; ``position`` is where the pen came to rest on the next line (mm, x and y, None if
+    not known) and ``sent`` how many lines the controller may have taken."""
 
     script_sha256: str
     programs: int
@@ -109,6 +116,8 @@ class SessionState:
     message: str = ""
     updated: float = 0.0
     format: str = STATE_FORMAT
+    position: list[float] | None = None  # a plotter's only
+    sent: int = 0  # a plotter's only
 
 
 def state_path(script: Path) -> Path:
@@ -127,8 +136,9 @@ def save_state(path: Path, state: SessionState) -> None:
     atomic_write(path, lambda f: f.write(text.encode()))
 
 
-def load_state(path: Path, script_text: str) -> SessionState:
-    """Read the state of the session of ``script_text``.
+def load_state(path: Path, script_text: str, *, format: str = STATE_FORMAT) -> SessionState:
+    """Read the state of the session of ``script_text`` (a robot's, or with ``format`` a
+    plotter's).
 
     Raises
     ------
@@ -144,8 +154,8 @@ def load_state(path: Path, script_text: str) -> SessionState:
         state = SessionState(**doc)
     except TypeError as exc:
         raise SessionError(f"{path}: not a readable session state ({exc})") from None
-    if state.format != STATE_FORMAT:
-        raise SessionError(f"{path}: not a chitrakar session state")
+    if state.format != format:
+        raise SessionError(f"{path}: not a chitrakar {_KINDS[format]} session state")
     if state.script_sha256 != script_digest(script_text):
         raise SessionError(f"{path}: made for another version of the script; send it anew")
     _check_fields(path, state)
@@ -154,6 +164,8 @@ def load_state(path: Path, script_text: str) -> SessionState:
 
 #: The states a session can be in (:attr:`SessionState.status`).
 STATUSES = ("running", "paused", "stopped", "done", "failed")
+#: Whose session a format is, for the messages.
+_KINDS = {STATE_FORMAT: "robot", PLOT_FORMAT: "plotter"}
 
 
 def _check_fields(path: Path, state: SessionState) -> None:
@@ -178,6 +190,15 @@ def _check_fields(path: Path, state: SessionState) -> None:
         or not (isinstance(state.updated, (int, float)))
     ):
         problem = "message must be text and updated a time"
+    elif not whole(state.sent) or not (
+        state.position is None
+        or (
+            isinstance(state.position, list)
+            and len(state.position) == 2
+            and all(isinstance(v, (int, float)) and math.isfinite(v) for v in state.position)
+        )
+    ):
+        problem = "sent must be a whole number and position two numbers or null"
     if problem is not None:
         raise SessionError(f"{path}: a damaged session state ({problem}); send the script anew")
 
@@ -210,7 +231,8 @@ def check_new_drawing(state_file: Path, script_text: str) -> None:
         return
     how = _ENDED.get(previous.status, previous.status)
     why = f" ({previous.message})" if previous.message else ""
-    where = f"{how} at vertex {previous.acknowledged:,} of {previous.vertices:,}{why}"
+    count = _COUNTS.get(previous.format, "vertex")
+    where = f"{how} at {count} {previous.acknowledged:,} of {previous.vertices:,}{why}"
     if previous.script_sha256 != script_digest(script_text):
         raise UnfinishedSession(
             f"{state_file}: a drawing of another version of this script is unfinished, {where}",
@@ -547,7 +569,7 @@ def _draw_session(
     trackers = [VertexTracker.of_program(p, v) for p, v in zip(to_send, first_vertex, strict=True)]
     tracked: dict[int, int] = {}  # program index -> the move the arm is on
     under_way = [-1]  # the index of the program of the latest progress (-1: none yet)
-    saver = _StateSaver(state_file, control)
+    saver = StateSaver(state_file, control.stop)
 
     def acknowledge(vertex: int, *, force: bool = False) -> None:
         nonlocal state
@@ -639,16 +661,16 @@ def _draw_session(
     return report, state
 
 
-class _StateSaver:
+class StateSaver:
     """Writes a session's state atomically (at most twice a second unless forced); a write
-    that fails (a full disk...) stops the drawing, and no write is tried after it but the
-    last."""
+    that fails (a full disk...) calls ``stop`` (the drawing must not go on), and no write is
+    tried after it but the last."""
 
     INTERVAL = 0.5  # s between writes of the acknowledged vertex as it advances
 
-    def __init__(self, path: Path, control: SessionControl) -> None:
+    def __init__(self, path: Path, stop: Callable[[], None]) -> None:
         self.path = path
-        self.control = control
+        self.stop = stop
         self.begun = False  # nothing is written before the controller has taken a program
         self.saved_at = -math.inf
         self.on_disk: SessionState | None = None  # the last state written
@@ -678,7 +700,7 @@ class _StateSaver:
     def _failed(self, exc: OutputError) -> None:
         if self.failure is None:
             self.failure = exc
-            self.control.stop()  # a drawing whose progress is not kept must not go on
+            self.stop()  # a drawing whose progress is not kept must not go on
 
     def stopped_by_failure(self, state: SessionState) -> StateNotSaved:
         kept = (
