@@ -546,3 +546,170 @@ def _points(n: int) -> np.ndarray:
     angle = np.sort(rng.uniform(0, 2 * np.pi, n))
     radius = 0.05 * (1 + 0.2 * rng.uniform(-1, 1, n))
     return np.column_stack([0.1 + radius * np.cos(angle), 0.15 + radius * np.sin(angle)])
+
+
+# against GRBL 1.1 itself: its firmware compiled with its simulator (tests/grbl_sim.py) ------
+
+
+@pytest.fixture()
+def grbl_simulator(tmp_path: Path) -> Any:
+    import grbl_sim
+
+    tree = grbl_sim.source()
+    if tree is None:
+        pytest.skip(grbl_sim.skip_reason())
+    sim = grbl_sim.GrblSim(grbl_sim.build(tree), tmp_path)
+    try:
+        port = grbl.GrblPort(sim.port, timeout=30.0)
+        port.wake()
+        # a pen plotter's rates (GRBL's defaults, 500 mm/min and 10 mm/s^2, are a mill's)
+        for setting in ("$110=6000", "$111=6000", "$120=500", "$121=500"):
+            port.command(setting)
+        port.close()
+        yield sim
+    finally:
+        sim.close()
+
+
+def _sim_status(sim: Any) -> grbl.Status:
+    port = grbl.GrblPort(sim.port, timeout=30.0)
+    try:
+        return port.status()
+    finally:
+        port.close()
+
+
+@pytest.mark.slow
+@pytest.mark.subprocess
+def test_plot_a_portrait_and_resume_it_after_a_kill_on_grbl_itself(
+    tmp_path: Path, cli: Callable[[list[str]], tuple[int, str, str]], grbl_simulator: Any
+) -> None:
+    import signal
+    import subprocess
+    import sys
+
+    from chitrakar.devices import session
+
+    sim = grbl_simulator
+    code, _, err = cli(
+        [
+            "portrait",
+            "sample:camera",
+            "-o",
+            str(tmp_path / "p"),
+            "-n",
+            "150",
+            "--seed",
+            "1",
+            "--max-size",
+            "200",
+            "--no-stages",
+            "-q",
+        ]
+    )
+    assert code == 0, err
+    drawing = tmp_path / "drawing.gcode"
+    code, _, err = cli(
+        ["plan", str(tmp_path / "p" / "curve.json"), "-f", "gcode", "-o", str(drawing), "-q"]
+    )
+    assert code == 0, err
+    text = drawing.read_text()
+    lines = grbl.lift_at_the_end(grbl.gcode_lines(text), plotter.pen_up_lines())
+    # to the end (a timeout for a simulator that runs slower than real time on a shared machine)
+    code, out, err = cli(["plot", str(drawing), "--port", sim.port, "--timeout", "60"])
+    assert code == 0, err
+    assert "done:" in out and _sim_status(sim).state == "Idle"
+    assert sim.holds_sent == 0  # no hold: none was sent, and GRBL made none of its own
+    # again on a new sheet, the sender killed (SIGKILL) mid-plot: GRBL runs on with what it took
+    state_file = session.state_path(drawing)
+    plot = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "chitrakar",
+            "plot",
+            str(drawing),
+            "--port",
+            sim.port,
+            "--timeout",
+            "60",
+            "--new-sheet",
+            "-q",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    try:
+
+        def drawn_a_third() -> bool:
+            try:
+                state = session.load_state(state_file, text, format=session.PLOT_FORMAT)
+            except session.SessionError:
+                return False
+            return state.status == "running" and state.acknowledged >= len(lines) // 3
+
+        wait_until(drawn_a_third, 600, "a third of the plot drawn")
+    finally:
+        plot.send_signal(signal.SIGKILL)
+        plot.wait(timeout=30)
+    killed = session.load_state(state_file, text, format=session.PLOT_FORMAT)
+    wait_until(lambda: _sim_status(sim).state == "Idle", 120, "GRBL to finish what it took")
+    rest = _sim_status(sim)
+    code, out, err = cli(["plot", str(drawing), "--port", sim.port, "--timeout", "60"])
+    assert code == 2 and "unfinished" in err, err  # a plain plot is refused
+    code, out, err = cli(["plot", str(drawing), "--port", sim.port, "--timeout", "60", "--resume"])
+    assert code == 0, err
+    found = re.search(r"resuming at line ([\d,]+) of", out)
+    assert found, out
+    line = int(found.group(1).replace(",", "")) - 1
+    assert killed.acknowledged <= line <= killed.sent
+    # it went on from where GRBL stood: the end of the last line it had run
+    before = grbl.trace_gcode(lines)[line - 1].position[:2]
+    offset = rest.offset or (0.0, 0.0)
+    stood = (rest.position[0] - offset[0], rest.position[1] - offset[1])
+    assert np.allclose(before, stood, atol=0.01), (before, stood)
+    assert sim.holds_sent == 0
+
+
+@pytest.mark.slow
+def test_plot_resume_on_the_command_line(
+    tmp_path: Path, cli: Callable[[list[str]], tuple[int, str, str]], make_fake_grbl: Any
+) -> None:
+    text = plotter.gcode_text(
+        plan_motion(_points(60), speed=0.05, acceleration=0.5, cornering=1e-5), header="cli"
+    )
+    drawing = tmp_path / "drawing.gcode"
+    drawing.write_text(text)
+    fake = make_fake_grbl(line_time=0.02)
+
+    def alarm_at_30() -> None:
+        wait_until(lambda: len(fake.received) >= 30, 30, "30 lines taken")
+        fake.raise_alarm(1)
+
+    threading.Thread(target=alarm_at_30, daemon=True).start()
+    code, out, err = cli(["plot", str(drawing), "--port", fake.port])
+    assert code == 3 and "ALARM:1" in err, err
+    assert f"continue with: chitrakar plot {drawing} --port {fake.port} --resume" in err, err
+    assert (tmp_path / "drawing.gcode.session.json").is_file()
+    received = len(fake.received)
+    code, out, err = cli(["plot", str(drawing), "--port", fake.port])
+    assert code == 2 and "this drawing is unfinished, failed at line" in err, err
+    assert "--resume" in err and "--new-sheet" in err and len(fake.received) == received
+    code, _, err = cli(["plot", str(drawing), "--port", fake.port, "--resume", "--new-sheet"])
+    assert code == 2 and "exclude each other" in err, err
+    code, _, err = cli(["plot", "-", "--port", fake.port, "--resume"])
+    assert code == 2 and "--state" in err, err
+    code, _, err = cli(["plot", str(drawing), "--port", fake.port, "--resume"])
+    assert code == 3 and "in alarm" in err, err  # the operator unlocks it, never plot
+    port = _port(fake)
+    port.command("$X")
+    port.close()
+    code, out, err = cli(["plot", str(drawing), "--port", fake.port, "--resume"])
+    assert code == 0, err
+    assert re.search(r"resuming at line \d+ of [\d,]+ at \([\d.]+, [\d.]+\) mm", out), out
+    lines = grbl.lift_at_the_end(grbl.gcode_lines(text), plotter.pen_up_lines())
+    _assert_drawn_once(fake.drawn(), _pen_down_segments(lines))
+    code, _, err = cli(["plot", str(drawing), "--port", fake.port, "--resume"])
+    assert code == 2 and "already finished" in err, err
+    code, out, err = cli(["plot", str(drawing), "--port", fake.port])  # a finished one: again
+    assert code == 0, err
