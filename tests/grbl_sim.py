@@ -38,6 +38,7 @@ import shutil
 import subprocess
 import tempfile
 import threading
+import time
 import tty
 from pathlib import Path
 
@@ -151,6 +152,9 @@ class GrblSim:
         os.close(stdin)
         os.close(sim_slave)
         self.holds_sent = 0  # feed holds '!' the sender wrote (a hold GRBL reports, explained)
+        #: what went each way, timed (``>`` to GRBL), to see what happened when a test fails
+        self.transcript_file = workdir / "serial.log"
+        self._transcript = open(self.transcript_file, "w", buffering=1)
         self._stop = threading.Event()
         self._relay = threading.Thread(target=self._run, daemon=True)
         self._relay.start()
@@ -167,6 +171,8 @@ class GrblSim:
                     data = os.read(fd, 4096)
                     if data:
                         os.write(ends[fd], data)
+                        way = ">" if fd == self._master else "<"
+                        self._transcript.write(f"{time.monotonic():.3f} {way} {data!r}\n")
                         if fd == self._master:
                             self.holds_sent += data.count(b"!")
                 except OSError:
@@ -184,6 +190,7 @@ class GrblSim:
         self.kill()
         self._stop.set()
         self._relay.join(timeout=2)
+        self._transcript.close()
         for fd in (self._master, self._slave, self._sim_master):
             try:
                 os.close(fd)
