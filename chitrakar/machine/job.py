@@ -76,8 +76,12 @@ def plan_drawing(
     *,
     dry_run: bool = False,
     check_reach: bool = True,
+    motion_only: bool = False,
 ) -> DrawingJob:
     """Place, plan, check reachability, emit and check URScript for one curve.
+
+    ``motion_only`` stops after the motion plan: a robot's job then has no programs (nothing
+    is emitted or checked; ``chitrakar animate`` needs the timing alone).
 
     Raises
     ------
@@ -102,6 +106,8 @@ def plan_drawing(
         blend=m.blend,
     )
     base_path = sheet_to_base(plan.path, config.sheet)
+    if motion_only:
+        return DrawingJob(placement, plan, base_path, [], None, "not checked", config.device)
     lift = config.sheet.axes[2] * m.pen_up
     height = m.pen_up if dry_run else 0.0
     joints: np.ndarray | None = None
