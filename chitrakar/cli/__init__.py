@@ -1,7 +1,8 @@
 """The ``chitrakar`` command line: a thin layer that parses options and calls the library.
 
 One module per command group: :mod:`.portrait` (portrait, pick, score), :mod:`.photo`
-(capture, people), :mod:`.plan` (plan, check, timing-study), :mod:`.machine` (send, plot),
+(capture, people), :mod:`.plan` (plan, check, timing-study), :mod:`.animate` (animate),
+:mod:`.machine` (send, plot),
 :mod:`.serve` (serve, warm); :mod:`._common` holds what they share.
 """
 
@@ -16,7 +17,7 @@ import click
 from .._version import __version__
 from ..errors import EXIT_USAGE, ChitrakarError
 from ..params import flag
-from . import machine, photo, plan, portrait, serve
+from . import animate, machine, photo, plan, portrait, serve
 from ._common import _VERBOSITY
 
 
@@ -121,6 +122,7 @@ for command in (
     photo.people,
     plan.plan,
     plan.check,
+    animate.animate,
     machine.send,
     machine.plot,
     plan.timing_study,

@@ -96,14 +96,15 @@ class Timeline:
 
 
 def timeline_from_plan(
-    plan: MotionPlan, placement: Placement, width: int, height: int, *, pen_px: float
+    plan: MotionPlan, placement: Placement, width: int, height: int, *, pen_mm: float
 ) -> Timeline:
     """The planned motion as a :class:`Timeline` in the curve's pixel frame.
 
     ``plan.path`` is on the sheet (metres, y up), placed by ``placement`` from a ``width`` x
     ``height`` px frame (:func:`chitrakar.machine.place.to_sheet`); this is that placing undone,
-    with the time at which the plan reaches each vertex (the sum of ``plan.times`` before it).
-    Only the plan's public ``path`` and ``times`` are read.
+    with the time at which the plan reaches each vertex (the sum of ``plan.times`` before it),
+    and a ``pen_mm`` pen at the scale the drawing was placed at. Only the plan's public
+    ``path`` and ``times`` are read.
     """
     (cx, cy), scale = placement.centre, placement.scale
     sheet = np.asarray(plan.path, float)[:, :2]
@@ -111,7 +112,39 @@ def timeline_from_plan(
         [(sheet[:, 0] - cx) / scale + width / 2, height / 2 - (sheet[:, 1] - cy) / scale]
     )
     times = np.concatenate([[0.0], np.cumsum(np.asarray(plan.times, float))])
-    return Timeline(path, times, width, height, pen_px)
+    return Timeline(path, times, width, height, pen_mm / 1000.0 / scale)
+
+
+def drawn_with(doc: dict[str, Any]) -> tuple[float, float]:
+    """The size and pen (mm) a curve was made for: its ``drawing`` record (``curve.json``),
+    else its ``params``, else the portrait's defaults.
+
+    Raises
+    ------
+    ChitrakarError
+        A size or pen out of :class:`chitrakar.params.PortraitParams`' ranges.
+    """
+    from ..params import PortraitParams
+
+    drawing = doc.get("drawing") if isinstance(doc.get("drawing"), dict) else None
+    params = doc.get("params") if isinstance(doc.get("params"), dict) else None
+    record = drawing or params or {}
+
+    def number(key: str, default: float) -> float:
+        value = record.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            return default
+        return float(value)
+
+    drawn = PortraitParams(
+        size_mm=number("size_mm", PortraitParams.size_mm),
+        pen_mm=number("pen_mm", PortraitParams.pen_mm),
+    )
+    try:
+        drawn.validate()
+    except ChitrakarError as exc:
+        raise ChitrakarError(f"the curve's drawing record is not one: {exc.render()}") from None
+    return drawn.size_mm, drawn.pen_mm
 
 
 @dataclass(frozen=True)
@@ -244,7 +277,8 @@ def animation_frames(timeline: Timeline, settings: AnimationSettings) -> Iterato
         elif (box := pen.draw_to(t)) is not None:
             # only the box the new piece touched is reduced; and only the line's own pixels
             # take ink (a piece's round end never reaches past the still picture's line)
-            fine = canvas.crop(tuple(v * _SS for v in box)).reduce(_SS)
+            x0, y0, x1, y1 = box
+            fine = canvas.crop((x0 * _SS, y0 * _SS, x1 * _SS, y1 * _SS)).reduce(_SS)
             frame.paste(ImageChops.lighter(fine, full.crop(box)), box[:2])
         if clock is not None:
             clock.show(t, total)
@@ -294,8 +328,8 @@ class _Pen:
         if j < last and times[j + 1] > times[j]:
             share = (t - times[j]) / (times[j + 1] - times[j])
             points = np.vstack([points, path[j] + share * (path[j + 1] - path[j])])
-        if len(points) < 2:
-            return None
+        if (points == points[0]).all():
+            return None  # the pen has not moved: no dot before it does
         self._draw.line(points.ravel().tolist(), fill=0, width=self._width, joint="curve")
         if self._width > 2:  # the round pen where this piece meets the previous one
             (x, y), r = points[0], (self._width - 1) / 2
@@ -443,7 +477,7 @@ def _staged(path: Path) -> Iterator[tuple[BinaryIO, Path]]:
         fd, tmp = fresh_file(path.parent, prefix=f".{path.name}.", suffix=".tmp")
     except OSError as exc:
         raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
-    handle = os.fdopen(fd, "wb")
+    handle: BinaryIO = os.fdopen(fd, "wb")
     try:
         yield handle, tmp
         if handle.closed:
@@ -494,12 +528,11 @@ def _write_gif(
     for k, (frame, delay) in enumerate(zip(frames, delays, strict=True)):
         params: dict[str, Any] = {"duration": delay * 10, "disposal": 1}
         if previous is None:
-            box: tuple[int, int, int, int] | None = (0, 0, w, h)
+            box = (0, 0, w, h)
             part = frame.point(_NOT_TRANSPARENT)
         else:
-            box = ImageChops.difference(previous, frame).getbbox()
-            if box is None:
-                box = (0, 0, 1, 1)  # nothing changed: one transparent pixel carries the delay
+            # nothing changed: one transparent pixel carries the delay
+            box = ImageChops.difference(previous, frame).getbbox() or (0, 0, 1, 1)
             part = frame.crop(box).point(_NOT_TRANSPARENT)
             same = ImageChops.difference(previous.crop(box), frame.crop(box))
             part.paste(_TRANSPARENT, mask=same.point(_UNCHANGED, "1"))
@@ -520,35 +553,51 @@ def _write_mp4(
     settings: AnimationSettings,
     on_frame: Callable[[int], None] | None,
 ) -> None:
+    """H.264 by the ffmpeg of the imageio-ffmpeg wheel, the raw frames piped in (its own
+    writer leaves its pipes open); ffmpeg's messages go to a file, never filling a pipe."""
+    import subprocess
+    import tempfile
+    from fractions import Fraction
+
     import imageio_ffmpeg
 
-    writer = imageio_ffmpeg.write_frames(
-        str(tmp),
-        size,
-        pix_fmt_in="gray",
-        fps=settings.fps,
-        quality=7,
-        macro_block_size=1,  # the frame is even both ways already: never resized
-        ffmpeg_log_level="error",
+    w, h = size
+    command = [
+        imageio_ffmpeg.get_ffmpeg_exe(),
+        *("-hide_banner", "-nostdin", "-loglevel", "error", "-y"),
+        *("-f", "rawvideo", "-pix_fmt", "gray", "-s", f"{w}x{h}"),
+        *("-r", str(Fraction(settings.fps).limit_denominator(1001)), "-i", "pipe:0", "-an"),
         # ultrafast: a third of veryfast's time here, twice its size (1.4 MB for 20 s of a
-        # 10,000-point portrait at 1080 px)
-        output_params=["-f", "mp4", "-movflags", "+faststart", "-preset", "ultrafast"],
-    )
-    writer.send(None)
-    try:
-        for k, frame in enumerate(frames):
-            writer.send(frame.tobytes())
-            if on_frame is not None:
-                on_frame(k)
-    except (OSError, RuntimeError) as exc:
-        writer.close()
-        raise OutputError(f"cannot write {path}: ffmpeg stopped ({_first_line(exc)})") from None
-    try:
-        writer.close()
-    except (OSError, RuntimeError) as exc:
-        raise OutputError(f"cannot write {path}: ffmpeg failed ({_first_line(exc)})") from None
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip()
-    return text.splitlines()[0] if text else type(exc).__name__
+        # 10,000-point portrait at 1080 px); 4:2:0 for every player
+        *("-c:v", "libx264", "-preset", "ultrafast", "-crf", "15", "-pix_fmt", "yuv420p"),
+        *("-movflags", "+faststart", "-f", "mp4", str(tmp)),
+    ]
+    with tempfile.TemporaryFile() as said:
+        # a session of its own: Ctrl-C reaches this process, which stops ffmpeg itself
+        ffmpeg = subprocess.Popen(
+            command,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.DEVNULL,
+            stderr=said,
+            start_new_session=True,
+        )
+        assert ffmpeg.stdin is not None
+        try:
+            try:
+                for k, frame in enumerate(frames):
+                    ffmpeg.stdin.write(frame.tobytes())
+                    if on_frame is not None:
+                        on_frame(k)
+            finally:
+                ffmpeg.stdin.close()
+        except BrokenPipeError:
+            pass  # ffmpeg ended early: its status and message say why, below
+        except BaseException:
+            ffmpeg.kill()
+            ffmpeg.wait()
+            raise
+        if ffmpeg.wait() != 0:
+            said.seek(0)
+            message = said.read().decode("utf-8", "replace").strip()
+            first = message.splitlines()[0] if message else f"exit status {ffmpeg.returncode}"
+            raise OutputError(f"cannot write {path}: ffmpeg failed ({first})")

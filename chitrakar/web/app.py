@@ -15,7 +15,7 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
 
-from fastapi import FastAPI, Request
+from fastapi import APIRouter, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
@@ -37,13 +37,20 @@ from .guard import Guard, check_token
 from .jobs import Busy, Conflict, NotFound, TooLarge
 from .plotter import PlotterSender
 from .robot import PROBE_INTERVAL_S, PlanCache, RobotSender
-from .routes import camera, page, robot, variants
+from .routes import camera, page, robot, timelapse, variants
 from .routes import jobs as job_routes
 from .store import JobStore
 from .studio import Studio
 
 #: Every router, in the order their routes are listed.
-ROUTERS = (page.router, job_routes.router, variants.router, robot.router, camera.router)
+ROUTERS: tuple[APIRouter, ...] = (
+    page.router,
+    job_routes.router,
+    variants.router,
+    timelapse.router,  # a variant's time-lapse (issue 30)
+    robot.router,
+    camera.router,
+)
 _STATUS: tuple[tuple[type[Exception], int], ...] = (
     (NotFound, 404),
     (Conflict, 409),
