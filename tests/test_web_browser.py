@@ -25,7 +25,7 @@ from _harness import (
 from fake_ur import FakeUR
 from PIL import Image
 
-from chitrakar.output import score
+from chitrakar.output import animate, score
 from chitrakar.web import StudioOptions, open_server
 
 CHROMIUM = Path("/usr/bin/chromium")
@@ -170,6 +170,19 @@ def test_upload_generate_choose_preview_download_send_stop(
         saved = tmp_path / download.suggested_filename
         download.save_as(saved)
         assert saved.read_text().splitlines()[0] == "def chitrakar_001():"
+        # the time-lapse of the drawing on this device (timelapse.js), made when asked for
+        with page.expect_download(timeout=120_000) as lapse_info:
+            page.click("#dl-timelapse-gif")
+        lapse = tmp_path / lapse_info.value.suggested_filename
+        lapse_info.value.save_as(lapse)
+        assert lapse.name.endswith("-03-timelapse-ur5.gif")
+        with Image.open(lapse) as gif:
+            assert gif.n_frames == 600  # 20 s at 30 fps
+        mp4 = page.locator("#dl-timelapse-mp4")
+        if animate.encoder_available("mp4"):  # the video extra
+            expect(mp4).to_be_visible()
+        else:
+            expect(mp4).to_be_hidden()
 
         # send to the robot: a confirmation first, then progress, then Stop
         page.click("#send")

@@ -114,7 +114,7 @@ function deviceSetup() {
   return { device: device.name, paper: $("paper").value, orientation: $("orientation").value };
 }
 
-function deviceQuery() {
+export function deviceQuery() {
   return new URLSearchParams(deviceSetup()).toString();
 }
 

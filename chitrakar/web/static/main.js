@@ -16,6 +16,7 @@ import {
   sheetReady, stopRobot,
 } from "./robot.js";
 import { loadJobs, setupHistory } from "./history.js";
+import { offerTimelapse } from "./timelapse.js";
 
 async function start() {
   state.token = readToken();
@@ -103,6 +104,7 @@ async function start() {
   for (const fmt of [...DRAWING_FORMATS, "json"]) {
     $(`dl-${fmt}`).addEventListener("click", download);
   }
+  offerTimelapse(); // "Download time-lapse" (timelapse.js)
   // the drawing device's status is pushed (every tab shows the same); drawn on the job once open
   if (info.robot.configured || info.plotter.configured) listenRobot();
   await loadJobs();
