@@ -1,7 +1,8 @@
 """The Studio's routes, one :class:`fastapi.APIRouter` per area: the page and what the server
 offers (:mod:`~chitrakar.web.routes.page`), jobs and their photos
 (:mod:`~chitrakar.web.routes.jobs`), variants, the choice and their drawings
-(:mod:`~chitrakar.web.routes.variants`), the robot (:mod:`~chitrakar.web.routes.robot`) and the
+(:mod:`~chitrakar.web.routes.variants`), their time-lapses
+(:mod:`~chitrakar.web.routes.timelapse`), the robot (:mod:`~chitrakar.web.routes.robot`) and the
 camera (:mod:`~chitrakar.web.routes.camera`).
 
 Routes that do real work are plain ``def`` functions, which FastAPI runs in its thread pool,
