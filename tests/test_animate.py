@@ -400,3 +400,44 @@ def test_an_output_that_is_a_link_is_refused(tmp_path: Path) -> None:
             tmp_path / "t.gif", ring_timeline(), AnimationSettings(duration_s=1, **SMALL)
         )
     assert (tmp_path / "elsewhere.gif").read_bytes() == b"x"
+
+
+def test_animate_reads_a_curve_from_standard_input(
+    cli: Any, curve_json: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import io
+
+    monkeypatch.setattr("sys.stdin", io.StringIO(curve_json.read_text()))
+    out = tmp_path / "t.gif"
+    code, _, err = cli(["animate", "-", "-o", str(out), "--duration", "1", "--fps", "10", "-q"])
+    assert code == 0, err
+    with Image.open(out) as gif:
+        assert gif.n_frames == 10
+
+
+def test_animate_refuses_settings_out_of_range_naming_the_flag(
+    cli: Any, curve_json: Path, tmp_path: Path
+) -> None:
+    for flag, value, says in (
+        ("--fps", "60", "--fps must be between 1 and 50, got 60"),
+        ("--resolution", "20", "--resolution must be between 64 and 4096 px"),
+        ("--duration", "nan", "--duration"),
+    ):
+        code, _, err = cli(["animate", str(curve_json), "-o", str(tmp_path / "t.gif"), flag, value])
+        assert code == 2 and says in err and len(err.strip().splitlines()) == 1, err
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("suffix", [".gif", ".mp4"])
+def test_an_interrupted_write_of_either_format_leaves_nothing(tmp_path: Path, suffix: str) -> None:
+    if suffix == ".mp4":
+        pytest.importorskip("imageio_ffmpeg", reason="MP4 needs the video extra")
+
+    def stop(k: int) -> None:
+        if k == 3:
+            raise KeyboardInterrupt
+
+    settings = AnimationSettings(duration_s=1, fps=10, **SMALL)
+    with pytest.raises(KeyboardInterrupt):
+        write_animation(tmp_path / f"t{suffix}", ring_timeline(), settings, on_frame=stop)
+    assert not list(tmp_path.iterdir())
