@@ -234,7 +234,8 @@ def clock_text(seconds: float, total: float) -> str:
 
 
 def animation_frames(timeline: Timeline, settings: AnimationSettings) -> Iterator[Image.Image]:
-    """The time-lapse's frames, greyscale (``"L"``), each made when it is asked for.
+    """The time-lapse's frames, greyscale (``"L"``), each made when it is asked for (one image,
+    changed in place: copy a frame to keep it).
 
     Frame ``k`` of the ``n`` drawing frames shows the line as far as the pen has got at the
     planned time ``k / (n - 1)`` of the whole (the first: nothing yet; the pen's place inside
@@ -249,9 +250,10 @@ def animation_frames(timeline: Timeline, settings: AnimationSettings) -> Iterato
     --------
     >>> square = np.array([[10, 10], [90, 10], [90, 90], [10, 90], [10, 10]], float)
     >>> line = Timeline(square, np.arange(5.0), 100, 100, pen_px=2.0)
-    >>> frames = list(animation_frames(line, AnimationSettings(duration_s=2, fps=10)))
-    >>> len(frames), frames[0].size
-    (20, (1080, 1118))
+    >>> settings = AnimationSettings(duration_s=2, fps=10, long_side_px=100)
+    >>> sizes = [frame.size for frame in animation_frames(line, settings)]
+    >>> len(sizes), sizes[0]  # the drawing's 100 x 100 px and the clock's strip
+    (20, (100, 124))
     """
     layout = frame_layout(timeline, settings)
     w, h = layout.drawing_size
