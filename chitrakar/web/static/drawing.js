@@ -128,7 +128,7 @@ function sizeSetup() {
   return out;
 }
 
-function deviceQuery() {
+export function deviceQuery() {
   return new URLSearchParams(deviceSetup()).toString();
 }
 
