@@ -16,7 +16,7 @@ import click
 from .._version import __version__
 from ..errors import EXIT_USAGE, ChitrakarError
 from ..params import flag
-from . import machine, photo, plan, portrait, serve
+from . import batch, machine, photo, plan, portrait, serve
 from ._common import _VERBOSITY
 
 
@@ -117,6 +117,7 @@ for command in (
     portrait.portrait,
     portrait.pick,
     portrait.score,
+    batch.batch,
     photo.capture,
     photo.people,
     plan.plan,
