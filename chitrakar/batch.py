@@ -573,38 +573,69 @@ def _init_local(choices: Choices, parent_pid: int) -> None:
 def _on_this_machine(
     jobs: Sequence[PhotoJob], workers: int | None
 ) -> Generator[PhotoOutcome, None, None]:
-    """Each job's outcome, as it ends, from a pool of forked processes."""
-    import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    """Each job's outcome, as it ends, from a pool of forked processes.
+
+    A worker process that dies (killed, out of memory) breaks the pool: every photo not yet
+    made goes to a fresh pool, as a cluster's scheduler does, and a photo whose worker was
+    lost :data:`LOST_WORKER_ATTEMPTS` times fails.
+    """
+    from concurrent.futures import FIRST_COMPLETED, wait
+    from concurrent.futures.process import BrokenProcessPool
 
     from . import pipeline  # noqa: F401  (imported once here: the workers inherit it)
-    from .worker import prepare_die_with_parent
 
     if workers is not None and workers < 1:
         raise ParameterError(f"jobs must be at least 1, got {workers}", param="jobs")
-    count = max(1, min(len(jobs), workers or default_jobs()))
+    count = workers or default_jobs()
     choices = Choices(jobs[0].params.stippler, jobs[0].params.solver, jobs[0].params.uncross)
+    lost = [0] * len(jobs)
+    left = list(range(len(jobs)))
+    while left:
+        pool = _local_pool(max(1, min(len(left), count)), choices)
+        try:
+            pending = {pool.submit(make_photo, jobs[i]): i for i in left}
+            left = []
+            while pending:
+                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    i = pending.pop(future)
+                    try:
+                        outcome = future.result()
+                    except BrokenProcessPool as error:
+                        lost[i] += 1
+                        if lost[i] < LOST_WORKER_ATTEMPTS:
+                            left.append(i)
+                            continue
+                        outcome = PhotoOutcome(
+                            jobs[i].photo,
+                            jobs[i].folder,
+                            "failed",
+                            error=f"its worker process was lost {lost[i]} times ({error})",
+                        )
+                    yield outcome
+        finally:
+            _stop(pool)
+        left.sort()
+
+
+#: How many times a photo's local worker process may be lost before the photo fails (as
+#: Dask's ``distributed.scheduler.allowed-failures``, 3, lets a cluster's workers).
+LOST_WORKER_ATTEMPTS = 4
+
+
+def _local_pool(count: int, choices: Choices) -> Any:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from .worker import prepare_die_with_parent
+
     prepare_die_with_parent()
-    pool = ProcessPoolExecutor(
+    return ProcessPoolExecutor(
         count,
         mp_context=multiprocessing.get_context("fork"),
         initializer=_init_local,
         initargs=(choices, os.getpid()),
     )
-    try:
-        pending = {pool.submit(make_photo, job): job for job in jobs}
-        while pending:
-            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                job = pending.pop(future)
-                try:
-                    yield future.result()
-                except Exception as error:  # the worker process died (killed, out of memory)
-                    yield PhotoOutcome(
-                        job.photo, job.folder, "failed", error=f"worker process lost: {error}"
-                    )
-    finally:
-        _stop(pool)
 
 
 def _stop(pool: Any) -> None:
