@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from _harness import children, process_ended, usage_error_line, wait_until
+from _harness import children, usage_error_line, wait_until
 from PIL import Image
 
 from chitrakar import batch
@@ -88,9 +88,11 @@ def test_each_batch_curve_is_the_portrait_curve_of_the_same_seed(
 
 
 def test_a_failed_photo_is_listed_and_the_batch_goes_on(
-    cli: Any, photos: Path, rocket_png: Path, tmp_path: Path
+    cli: Any, photos: Path, tmp_path: Path
 ) -> None:
     out = tmp_path / "out"
+    rocket_png = tmp_path / "broken.png"
+    rocket_png.write_bytes(b"\x89PNG not really")
     code, _, err = cli(
         ["batch", str(rocket_png), str(photos / "astronaut.png"), "-o", str(out), *SMALL]
     )
@@ -106,7 +108,7 @@ def test_a_failed_photo_is_listed_and_the_batch_goes_on(
     assert rows[str(rocket_png)]["status"] == "failed" and rows[str(rocket_png)]["error"]
     assert rows[str(rocket_png)]["points"] == ""
     assert rows[str(photos / "astronaut.png")]["status"] == "done"
-    assert (out / "astronaut" / "curve.json").is_file() and not (out / "rocket").exists()
+    assert (out / "astronaut" / "curve.json").is_file() and not (out / "broken").exists()
 
 
 def test_a_rerun_skips_finished_folders_and_redoes_changed_ones(
@@ -206,37 +208,51 @@ def dask_cluster(tmp_path: Path) -> Iterator[tuple[str, dict[str, subprocess.Pop
 
     dask = [sys.executable, "-m", "dask"]
     info = tmp_path / "scheduler.json"
-    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.PIPE}
-    procs = [
-        subprocess.Popen(
-            [*dask, "scheduler", "--host", "127.0.0.1", "--port", str(_free_port()),
-             "--no-dashboard", "--scheduler-file", str(info)], **quiet,
-        )
-    ]  # fmt: skip
+    procs: list[subprocess.Popen[bytes]] = []
+    logs = []
+
+    def start(name: str, *args: str) -> subprocess.Popen[bytes]:
+        logs.append(open(tmp_path / f"{name}.log", "wb"))
+        procs.append(subprocess.Popen([*dask, *args], stdout=logs[-1], stderr=logs[-1]))
+        return procs[-1]
+
+    def ended(proc: subprocess.Popen[bytes], name: str) -> Any:
+        def reason() -> str | None:
+            if proc.poll() is None:
+                return None
+            log = (tmp_path / f"{name}.log").read_text(errors="replace")
+            return f"dask {name} ended (exit status {proc.returncode}: {log[-2000:]})"
+
+        return reason
+
     workers: dict[str, subprocess.Popen[bytes]] = {}
     try:
-        wait_until(info.exists, 120, "the scheduler's file", unless=process_ended(procs[0]))
+        scheduler = start(
+            "scheduler", "scheduler", "--host", "127.0.0.1", "--port", str(_free_port()),
+            "--no-dashboard", "--scheduler-file", str(info),
+        )  # fmt: skip
+        wait_until(info.exists, 120, "the scheduler's file", unless=ended(scheduler, "scheduler"))
         for name in ("w1", "w2"):
-            workers[name] = subprocess.Popen(
-                [*dask, "worker", "--scheduler-file", str(info), "--nthreads", "1",
-                 "--no-nanny", "--no-dashboard", "--name", name, "--host", "127.0.0.1",
-                 "--local-directory", str(tmp_path / name)], **quiet,
+            workers[name] = start(
+                name, "worker", "--scheduler-file", str(info), "--nthreads", "1", "--no-nanny",
+                "--no-dashboard", "--name", name, "--host", "127.0.0.1",
+                "--local-directory", str(tmp_path / name),
             )  # fmt: skip
-            procs.append(workers[name])
         address = json.loads(info.read_text())["address"]
         with Client(address, timeout=60) as client:
             client.wait_for_workers(2, timeout=180)
         yield address, workers
     finally:
-        for proc in reversed(procs):
+        for proc in reversed(procs):  # the workers first, while their scheduler answers
             if proc.poll() is None:
                 proc.terminate()
-        for proc in procs:
             try:
-                proc.wait(timeout=30)
+                proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
+        for log in logs:
+            log.close()
 
 
 @pytest.mark.subprocess
