@@ -10,12 +10,13 @@ likeness, error), rewritten atomically as each one ends.
   :func:`make_photo` in a process pool on this machine (forked workers that import and load
   the kernels once each: :func:`chitrakar.warm.warm`), or on a Dask cluster (``scheduler=``;
   the ``cluster`` extra), whose workers load the kernels when they join (a worker plugin).
-* **Who writes.** Workers never write into ``OUT``: a job carries the photo (its bytes, for a
-  cluster whose workers may not see this machine's files), the worker makes the portrait in a
-  temporary folder of its own and returns the files' bytes, and this process writes each
-  photo's folder as a whole (:func:`chitrakar.output.outdir.staged_folder`). So a worker lost
-  mid-photo leaves nothing behind, the scheduler runs its photos again elsewhere, and no
-  shared file system is needed.
+* **Who writes.** Each photo's folder is written as a whole
+  (:func:`chitrakar.output.outdir.staged_folder`: nothing of a photo is in ``OUT`` until all
+  of it is). A local worker writes it itself. A cluster's workers never write into ``OUT``
+  (they may not see this machine's files): the job carries the photo's bytes, the worker
+  makes the portrait in a temporary folder of its own and returns the files' bytes, and this
+  process writes the folder. So no shared file system is needed, and a worker lost
+  mid-photo leaves nothing behind while the scheduler runs its photo again elsewhere.
 * **Failures and reruns.** A photo that fails (no face, unreadable) is reported and the batch
   goes on; a photo whose folder is finished with the same options (and seed, when one is
   given) is skipped (:func:`finished_outcome`).
@@ -72,6 +73,9 @@ class PhotoJob:
         Refuse a photo with no face (as ``portrait`` without ``--allow-no-face``).
     data : bytes, optional
         The photo file's bytes, for a worker that may not see ``path`` (a cluster).
+    write : bool
+        The worker writes ``folder`` itself (it sees this machine's files: a local worker),
+        instead of returning the files' bytes.
     """
 
     photo: str
@@ -82,6 +86,7 @@ class PhotoJob:
     stages: bool = True
     require_face: bool = True
     data: bytes | None = None
+    write: bool = False
 
 
 @dataclass(frozen=True)
@@ -97,6 +102,8 @@ class PhotoOutcome:
     likeness: float | None = None
     error: str | None = None
     files: dict[str, bytes] = field(default_factory=dict, repr=False)
+    #: The worker wrote the folder itself (:attr:`PhotoJob.write`).
+    written: bool = False
 
     def row(self) -> dict[str, Any]:
         """The summary's row (:data:`COLUMNS`)."""
@@ -233,30 +240,18 @@ def make_photo(job: PhotoJob) -> PhotoOutcome:
     start = time.perf_counter()
     ensure_warm(Choices(job.params.stippler, job.params.solver, job.params.uncross))
     try:
-        with tempfile.TemporaryDirectory(prefix="chitrakar-batch-") as tmp:
-            work = Path(tmp) / "out"
-            work.mkdir()
-            source = job.path
-            if job.data is not None:
-                # the worker reads a copy of the photo under its own name (curve.json's
-                # "source"); the path it records is the one the client knows (below)
-                source = str(Path(tmp) / Path(job.path).name)
-                Path(source).write_bytes(job.data)
-            points, likeness = _make_into(job, source, work)
-            files = {
-                p.relative_to(work).as_posix(): p.read_bytes()
-                for p in sorted(work.rglob("*"))
-                if p.is_file()
-            }
+        if job.write:
+            from .output.outdir import staged_folder
+
+            with staged_folder(Path(job.folder)) as staging:
+                points, likeness = _make_into(job, job.path, staging)
+            files: dict[str, bytes] = {}
+        else:
+            points, likeness, files = _make_files(job)
     except ChitrakarError as error:
         return _failed(job, start, error.render(flag))
     except Exception as error:  # a bug: reported for this photo, the others go on
         return _failed(job, start, f"internal error: {type(error).__name__}: {error}")
-    if job.data is not None:
-        files = {
-            k: _source_path_as(v, job.path) if k.endswith("curve.json") else v
-            for k, v in files.items()
-        }
     return PhotoOutcome(
         job.photo,
         job.folder,
@@ -265,7 +260,35 @@ def make_photo(job: PhotoJob) -> PhotoOutcome:
         points=points,
         likeness=likeness,
         files=files,
+        written=job.write,
     )
+
+
+def _make_files(job: PhotoJob) -> tuple[int, float | None, dict[str, bytes]]:
+    """``job`` made in a temporary folder (in memory where there is one: ``/dev/shm``):
+    its points, likeness and files."""
+    scratch = "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
+    with tempfile.TemporaryDirectory(prefix="chitrakar-batch-", dir=scratch) as tmp:
+        work = Path(tmp) / "out"
+        work.mkdir()
+        source = job.path
+        if job.data is not None:
+            # the worker reads a copy of the photo under its own name (curve.json's
+            # "source"); the path it records is the one the client knows (below)
+            source = str(Path(tmp) / Path(job.path).name)
+            Path(source).write_bytes(job.data)
+        points, likeness = _make_into(job, source, work)
+        files = {
+            p.relative_to(work).as_posix(): p.read_bytes()
+            for p in sorted(work.rglob("*"))
+            if p.is_file()
+        }
+    if job.data is not None:
+        files = {
+            k: _source_path_as(v, job.path) if k.endswith("curve.json") else v
+            for k, v in files.items()
+        }
+    return points, likeness, files
 
 
 def _failed(job: PhotoJob, start: float, message: str) -> PhotoOutcome:
@@ -413,7 +436,7 @@ def _likeness(face: object) -> float | None:
 def write_photo_folder(outcome: PhotoOutcome) -> PhotoOutcome:
     """Write a ``done`` outcome's files into its folder, all at once; the outcome (``failed``
     with the reason if the folder cannot be written)."""
-    if outcome.status != "done":
+    if outcome.status != "done" or outcome.written:
         return outcome
     from .output.outdir import staged_folder
 
@@ -555,8 +578,9 @@ def default_jobs() -> int:
 
 
 def _init_local(choices: Choices, parent_pid: int) -> None:
-    """A local worker's start: end with the batch, load the kernels once, then keep the
-    collector away from the long-lived objects numba and scipy made (chitrakar.cli.main)."""
+    """A local worker's start: end with the batch, have the kernels (inherited from the
+    parent, loaded by it), then keep the collector away from the long-lived objects numba and
+    scipy made (chitrakar.cli.main)."""
     import gc
     import signal
 
@@ -588,12 +612,16 @@ def _on_this_machine(
         raise ParameterError(f"jobs must be at least 1, got {workers}", param="jobs")
     count = workers or default_jobs()
     choices = Choices(jobs[0].params.stippler, jobs[0].params.solver, jobs[0].params.uncross)
+    # loaded here once, before the workers fork: each inherits them (no load of its own)
+    ensure_warm(choices)
     lost = [0] * len(jobs)
+    # a local worker sees OUT: it writes the photo's folder itself (no copy through a pipe)
+    local = [dataclasses.replace(job, write=True) for job in jobs]
     left = list(range(len(jobs)))
     while left:
         pool = _local_pool(max(1, min(len(left), count)), choices)
         try:
-            pending = {pool.submit(make_photo, jobs[i]): i for i in left}
+            pending = {pool.submit(make_photo, local[i]): i for i in left}
             left = []
             while pending:
                 finished, _ = wait(pending, return_when=FIRST_COMPLETED)
