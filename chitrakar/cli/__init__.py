@@ -17,7 +17,7 @@ import click
 from .._version import __version__
 from ..errors import EXIT_USAGE, ChitrakarError
 from ..params import flag
-from . import animate, machine, photo, plan, portrait, serve
+from . import animate, batch, machine, photo, plan, portrait, serve
 from ._common import _VERBOSITY
 
 
@@ -118,6 +118,7 @@ for command in (
     portrait.portrait,
     portrait.pick,
     portrait.score,
+    batch.batch,
     photo.capture,
     photo.people,
     plan.plan,
