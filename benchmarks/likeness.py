@@ -50,6 +50,9 @@ from chitrakar.person import framing as frames
 #: The configurations compared: name -> (PortraitParams overrides, framing constants or None).
 CONFIGS: dict[str, tuple[dict[str, object], tuple[float, float, float, float] | None]] = {
     "default": ({}, None),
+    # issue 29's looks (--style): the skin as light as its tone, or with a floor of line
+    "open": ({"style": "open"}, None),
+    "engraved": ({"style": "engraved"}, None),
     # issue 12's defaults before the head framing: head and shoulders at every point count
     "shoulders": ({"frame": "shoulders"}, None),
     # the defaults before the tour's lift and refinement and the outline strokes (issue 12)
@@ -242,6 +245,13 @@ def main() -> None:
     parser.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
     parser.add_argument("--per-photo", action="store_true", help="a row per photo too")
     parser.add_argument(
+        "--subset",
+        type=int,
+        default=0,
+        metavar="K",
+        help="draw K of the photos, spread over the manifest (the gallery keeps them all)",
+    )
+    parser.add_argument(
         "--ceiling", action="store_true", help="where the likeness is lost (halftone comparison)"
     )
     parser.add_argument(
@@ -273,6 +283,8 @@ def main() -> None:
         gallery.append((person, judges.descriptor(rgb, shape)))
         kept.append((photo, person))
     people = sorted({p for p, _ in gallery})
+    if 0 < args.subset < len(kept):
+        kept = [kept[int(i)] for i in np.linspace(0, len(kept) - 1, args.subset).round()]
     print(
         f"# {time.strftime('%Y-%m-%d')}, {len(kept)} photos of {len(people)} people; "
         f"{args.seeds} seed(s); pen {DEFAULT_PEN_MM} mm on {DEFAULT_SIZE_MM:g} mm"

@@ -61,6 +61,18 @@ DEFAULT_BODY = 0.35
 #: ... and how much darker the features (both chosen on the likeness benchmark:
 #: docs/decisions.md).
 DEFAULT_FEATURES = 0.75
+#: The portrait's looks (``--style``): ``open`` draws the skin as light as its tone (long
+#: strokes cross it), ``engraved`` keeps a floor of line on the face oval's skin (its stipples
+#: at most :data:`DEFAULT_SKIN_SPACING` face widths apart), ``auto`` is open below
+#: :data:`ENGRAVED_FROM_POINTS` points and engraved from there
+#: (:meth:`PortraitParams.resolved_style`; the benchmark behind it: docs/benchmarks.md).
+STYLES = ("auto", "open", "engraved")
+#: The styles a resolved portrait has (``auto`` is resolved before anything is drawn).
+DRAWN_STYLES = ("open", "engraved")
+#: ``auto`` is engraved from this many points on.
+ENGRAVED_FROM_POINTS = 30_000
+#: The engraved style's floor: the skin's stipple spacing at most this many face widths.
+DEFAULT_SKIN_SPACING = 0.04
 #: The drawing's long side and the pen's width on paper, in mm (as ``[drawing] size`` and
 #: ``[pen] width`` of the drawing configuration).
 DEFAULT_SIZE_MM = 150.0
@@ -388,6 +400,28 @@ class PortraitParams:
         flag="--body",
         help="With --importance face: how dark the clothes are drawn (0..1 of their tone).",
     )
+    #: The portrait's looks (:data:`STYLES`; :meth:`resolved_style`).
+    style: str = option(
+        "auto",
+        choices=STYLES,
+        flag="--style",
+        help="open: the skin as light as its tone; engraved: a floor of line on the face's "
+        f"skin (no long bare strokes); auto: open below {ENGRAVED_FROM_POINTS:,} points, "
+        "engraved from there.",
+        label="Style",
+        choice_labels=("By the points", "Open skin", "Engraved skin"),
+    )
+    skin_spacing: float = option(
+        DEFAULT_SKIN_SPACING,
+        low=0.0,
+        low_open=True,
+        high=1.0,
+        rule="must be in (0, 1] face widths",
+        flag="--skin-spacing",
+        metavar="FACE_WIDTHS",
+        help="With --style engraved: the skin's stipples at most this far apart, in face "
+        "widths (smaller: a darker skin).",
+    )
     size_mm: float = option(
         DEFAULT_SIZE_MM,
         low=10.0,
@@ -476,8 +510,27 @@ class PortraitParams:
             raise ParameterError(
                 f"black must be below white, got {self.black} and {self.white}", param="black"
             )
+        if self.style == "engraved" and self.tone_map != "line":
+            raise ParameterError(
+                "style engraved needs the line tone map (--tone-map line)", param="style"
+            )
         if self.pen_mm > 0.1 * self.size_mm:
             raise OPTIONS["pen_mm"].error(self.pen_mm)
+
+    def resolved_style(self) -> str:
+        """The style drawn (:data:`DRAWN_STYLES`): ``auto`` is engraved from
+        :data:`ENGRAVED_FROM_POINTS` points on (with the line tone map, which the floor
+        needs), open below."""
+        if self.style != "auto":
+            return self.style
+        engraved = self.points >= ENGRAVED_FROM_POINTS and self.tone_map == "line"
+        return "engraved" if engraved else "open"
+
+    def with_style(self) -> PortraitParams:
+        """The same parameters with the style resolved (``auto`` replaced by the style drawn),
+        so that ``curve.json`` and the replay command say what was drawn."""
+        style = self.resolved_style()
+        return self if style == self.style else dataclasses.replace(self, style=style)
 
     def pen_px(self, width: int, height: int) -> float:
         """The pen's width in pixels of a ``width`` x ``height`` working image."""

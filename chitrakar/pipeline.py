@@ -27,7 +27,7 @@ from .output.portrait import Portrait
 from .params import PortraitParams
 from .person import face_geometry, framing, segment
 from .person.framing import Framing
-from .person.importance import portrait_darkness
+from .person.importance import face_oval_mask, portrait_darkness
 from .photo import capture
 
 #: Stage names in pipeline order (progress displays count these).
@@ -54,6 +54,12 @@ class Prepared:
     #: Drawn coverage per unit of target darkness (``tone_map="line"``; see ``line_density``).
     ink: float | None = None
     framing: Framing | None = None
+    #: The style the density draws (:meth:`PortraitParams.resolved_style`), the darkness it
+    #: was made from and the face oval the engraved style's floor holds in
+    #: (:func:`restyle_portrait` makes another style's density from them).
+    style: str = "open"
+    target: np.ndarray | None = None
+    floor_mask: np.ndarray | None = None
 
 
 def prepare_portrait(
@@ -124,16 +130,61 @@ def prepare_portrait(
                 pen_px=pen_px,
                 outlines=params.outlines,
             )
-    ink = None
-    if params.tone_map == "line":
-        pen = params.pen_px(photo.width, photo.height)
-        density, ink = stipple.line_density(dark, params.points, pen, stippler=params.stippler)
-    else:
-        density = dark
+    floor_mask = None
+    if marks is not None:  # the face oval, where the engraved style keeps a floor of line
+        floor_mask = face_oval_mask(dark.shape, marks) & (seg.alpha > 0)
+    style = params.resolved_style()
+    density, ink = _tone_map(dark, params, style, photo, marks, floor_mask)
     face_box = None if sitter.face is None else sitter.face.box
     return Prepared(
-        photo, seg, toned, density, timings, face_box, features, marks, ink, sitter.framing
+        photo,
+        seg,
+        toned,
+        density,
+        timings,
+        face_box,
+        features,
+        marks,
+        ink,
+        sitter.framing,
+        style=style,
+        target=dark,
+        floor_mask=floor_mask,
     )
+
+
+def _tone_map(
+    dark: np.ndarray,
+    params: PortraitParams,
+    style: str,
+    photo: capture.Photo,
+    landmarks: np.ndarray | None,
+    floor_mask: np.ndarray | None,
+) -> tuple[np.ndarray, float | None]:
+    """The stipple density and ink scale that draw ``dark`` in ``style``: engraved adds
+    ``1 / (skin_spacing face widths)`` to the density's square root in the face oval, then
+    solves the ink scale again (:func:`chitrakar.curve.stipple.line_density`)."""
+    if params.tone_map != "line":
+        return dark, None
+    pen = params.pen_px(photo.width, photo.height)
+    floor = 0.0
+    if style == "engraved" and landmarks is not None:
+        floor = 1.0 / (params.skin_spacing * max(face_geometry.face_width(landmarks), 1.0))
+    return stipple.line_density(
+        dark, params.points, pen, stippler=params.stippler, floor=floor, floor_mask=floor_mask
+    )
+
+
+def restyle_portrait(prepared: Prepared, params: PortraitParams) -> Prepared:
+    """``prepared`` with the density of ``params``' style (itself when it has it already):
+    the variants of one photo share the framing and tone, not the looks."""
+    style = params.resolved_style()
+    if style == prepared.style or prepared.target is None:
+        return prepared
+    density, ink = _tone_map(
+        prepared.target, params, style, prepared.photo, prepared.landmarks, prepared.floor_mask
+    )
+    return dataclasses.replace(prepared, density=density, ink=ink, style=style)
 
 
 def finish_portrait(
@@ -153,8 +204,9 @@ def finish_portrait(
     while the pictures are written); ``identity`` adds dlib's identity distance to it
     (:func:`score_portrait`).
     """
-    params = params.with_seed()
+    params = params.with_seed().with_style()
     params.validate()
+    prepared = restyle_portrait(prepared, params)
     person = None if params.segmenter == "none" else prepared.segmentation.mask
     curve = drawer(prepared.tone.tone, prepared.density, CurveParams.of(params), on_stage, person)
     portrait = Portrait(

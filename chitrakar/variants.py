@@ -2,8 +2,11 @@
 
 Segmentation and tone are computed once; each variant is the rest of the pipeline with its own
 seed (``seed``, ``seed + 1``, ...), so that ``chitrakar portrait PHOTO --seed S_k`` with the same
-options regenerates variant k exactly. Variants run in parallel worker processes (one per
-core), each writing its own ``variant-NN/`` directory; the parent writes ``variants.json``
+options regenerates variant k exactly. With the style ``auto`` (the default) the variants are
+spread over the looks (:func:`variant_styles`: the first in the style ``auto`` draws at this
+point count, then the others in turn), so the sitter chooses between looks, not only seeds;
+an explicit ``--style`` keeps every variant in it. Variants run in parallel worker processes
+(one per core), each writing its own ``variant-NN/`` directory; the parent writes ``variants.json``
 and ``contact-sheet.png`` (numbered thumbnails with their likeness scores).
 """
 
@@ -21,19 +24,37 @@ from .errors import ParameterError
 from .output.pictures import contact_sheet
 from .output.score import identity_available, prepare_identity
 from .output.variants_file import variant_ranked_by, variants_document, write_variants_json
-from .params import MAX_VARIANTS, PortraitParams
-from .pipeline import Prepared, portrait_into_folder, prepare_portrait
+from .params import DRAWN_STYLES, MAX_VARIANTS, PortraitParams
+from .pipeline import Prepared, portrait_into_folder, prepare_portrait, restyle_portrait
 from .worker import die_with_parent, prepare_die_with_parent
 
 if TYPE_CHECKING:
     from .photo.capture import Photo
 
 
-# set in each worker process by _init_worker: the shared, seed-independent inputs
-_PREPARED: Prepared | None = None
+# set in each worker process by _init_worker: the shared, seed-independent inputs, by style
+_PREPARED: dict[str, Prepared] | None = None
 
 
-def _init_worker(prepared: Prepared, parent_pid: int | None = None) -> None:
+def variant_styles(params: PortraitParams, count: int) -> list[str]:
+    """The style of each of ``count`` variants: all in ``params.style`` when it is explicit;
+    for ``auto``, the style it resolves to first, then the others in turn.
+
+    Examples
+    --------
+    >>> variant_styles(PortraitParams(), 3)
+    ['open', 'engraved', 'open']
+    >>> variant_styles(PortraitParams(style="engraved"), 2)
+    ['engraved', 'engraved']
+    """
+    if params.style != "auto" or params.tone_map != "line":  # the floor needs the line tone map
+        return [params.resolved_style()] * count
+    first = params.resolved_style()
+    order = [first, *(s for s in DRAWN_STYLES if s != first)]
+    return [order[k % len(order)] for k in range(count)]
+
+
+def _init_worker(prepared: dict[str, Prepared], parent_pid: int | None = None) -> None:
     global _PREPARED
     if parent_pid is not None:
         die_with_parent(parent_pid)  # a pool worker must not outlive a killed run
@@ -47,11 +68,17 @@ def _run_variant(
     assert _PREPARED is not None
     folder = Path(outdir) / f"variant-{index:02d}"
     portrait, written = portrait_into_folder(
-        _PREPARED, params, folder, command=lambda _: command, stages=stages, identity=identity
+        _PREPARED[params.style],
+        params,
+        folder,
+        command=lambda _: command,
+        stages=stages,
+        identity=identity,
     )
     return {
         "index": index,
         "seed": portrait.seed,
+        "style": portrait.params.style,
         "score": None if portrait.tone_ssim is None else portrait.tone_ssim.as_dict(),
         "likeness": None if portrait.face_likeness is None else portrait.face_likeness.as_dict(),
         "skin": None if portrait.skin is None else portrait.skin.as_dict(),
@@ -110,14 +137,19 @@ def make_variants(
         # dlib's models and the photo's face, once here: forked workers inherit them
         prepare_identity(prepared.photo.rgb, prepared.landmarks)
     jobs = []
+    styles = variant_styles(params, count)
+    by_style = {
+        style: restyle_portrait(prepared, dataclasses.replace(params, style=style))
+        for style in dict.fromkeys(styles)
+    }
     for k in range(count):
-        vparams = dataclasses.replace(params, seed=params.seed + k)
+        vparams = dataclasses.replace(params, seed=params.seed + k, style=styles[k])
         folder = outdir / f"variant-{k + 1:02d}"
         jobs.append((k + 1, vparams, str(outdir), command_for(vparams, folder), stages, identity))
     workers = max(1, min(count, workers or os.cpu_count() or 1))
     results: list[dict[str, Any]] = []
     if workers == 1:
-        _init_worker(prepared)
+        _init_worker(by_style)
         for job in jobs:
             results.append(_run_variant(job))
             if on_done:
@@ -125,7 +157,7 @@ def make_variants(
     else:
         prepare_die_with_parent()  # in this process, before the workers are forked
         with ProcessPoolExecutor(
-            workers, initializer=_init_worker, initargs=(prepared, os.getpid())
+            workers, initializer=_init_worker, initargs=(by_style, os.getpid())
         ) as pool:
             for result in pool.map(_run_variant, jobs):
                 results.append(result)
@@ -137,6 +169,7 @@ def make_variants(
         prepared.photo.height,
         [r["likeness"] or r["score"] for r in results],
         pen_px=params.pen_px(prepared.photo.width, prepared.photo.height),
+        styles=[r["style"] for r in results],
         label=f"drawn as a {params.pen_mm:g} mm pen draws it, {params.size_mm:g} mm long side"
         + _likeness_legend(results),
     )

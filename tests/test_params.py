@@ -56,6 +56,8 @@ BAD = {
     "lift": (-0.1, "lift must be in [0, 10], got -0.1"),
     "refine": (101, "refine must be between 0 and 100 rounds, got 101"),
     "outlines": (1.5, "outlines must be in [0, 1], got 1.5"),
+    "style": ("etched", "style must be one of auto, open, engraved, got 'etched'"),
+    "skin_spacing": (0.0, "skin spacing must be in (0, 1] face widths, got 0.0"),
 }
 
 #: Every parameter the command line sets away from its default.
@@ -80,6 +82,8 @@ ODD = PortraitParams(
     tone_map="linear",
     importance="none",
     body=0.2,
+    style="open",
+    skin_spacing=0.05,
     size_mm=152.4,
     pen_mm=0.3,
     solver="lk",
@@ -122,7 +126,8 @@ def test_the_record_in_curve_json_keeps_its_fields_and_defaults() -> None:
         "feather_px": 4.0, "cat": "CAT16", "sigma": 1.0, "laplace_radius": 1, "enhance": "add",
         "enhance_weight": 1.0, "stippler": "voronoi", "gamma": 1.0, "black": 0.0, "white": 1.0,
         "contrast": 1.0, "invert": False, "white_cutoff": 1.0, "features": 0.75,
-        "outlines": 1.0, "tone_map": "line", "importance": "face", "body": 0.35, "size_mm": 150.0,
+        "outlines": 1.0, "tone_map": "line", "importance": "face", "body": 0.35, "style": "auto",
+        "skin_spacing": 0.04, "size_mm": 150.0,
         "pen_mm": 0.5, "solver": "ils", "effort": 0.6, "time_budget": None,
         "uncross": "exact", "raster_connectivity": 8, "lift": 0.1, "refine": 2,
     }  # fmt: skip
@@ -151,6 +156,21 @@ def test_the_checks_across_parameters() -> None:
         PortraitParams(size_mm=10.0, pen_mm=2.0).validate()
     assert error.value.param == "pen_mm"
     PortraitParams(size_mm=20.0, pen_mm=2.0, black=0.5, white=0.6).validate()
+
+
+def test_the_style_auto_is_engraved_from_its_point_count_and_resolves_before_drawing() -> None:
+    below = PortraitParams(points=params.ENGRAVED_FROM_POINTS - 1)
+    at = PortraitParams(points=params.ENGRAVED_FROM_POINTS)
+    assert below.style == at.style == "auto"
+    assert (below.resolved_style(), at.resolved_style()) == ("open", "engraved")
+    assert at.with_style().style == "engraved" and below.with_style().style == "open"
+    # the floor needs the line tone map: auto draws the paper's linear map open
+    assert dataclasses.replace(at, tone_map="linear").resolved_style() == "open"
+    for style in ("open", "engraved"):  # an explicit style is kept at any count
+        assert PortraitParams(points=3_000, style=style).with_style().style == style
+    with pytest.raises(ParameterError, match="style engraved needs the line tone map") as error:
+        PortraitParams(style="engraved", tone_map="linear").validate()
+    assert error.value.param == "style"
 
 
 def test_the_stages_take_their_vocabularies_from_the_table() -> None:
@@ -261,7 +281,7 @@ def test_a_time_budget_replays_as_the_kicks_it_did() -> None:
 
 def test_the_replay_command_gives_what_it_gave_before_the_table() -> None:
     # the same flags and values as the hand-written command had (the order is the table's),
-    # and --lift, --refine and --outlines, which came later
+    # and --lift, --refine, --outlines, --style and --skin-spacing, which came later
     def pairs(argv: list[str]) -> set[tuple[str, ...]]:
         out, k = set(), 5
         while k < len(argv):
@@ -278,7 +298,8 @@ def test_the_replay_command_gives_what_it_gave_before_the_table() -> None:
         "--enhance add --enhance-weight 1.0 --gamma 1.0 --black 0.0 --white 1.0 --contrast 1.0 "
         "--white-cutoff 1.0 --features 0.75 --importance face --body 0.35 --tone-map line "
         "--size 200mm --pen 0.3mm --max-size 1000 --solver ils --effort 0.6 --uncross exact "
-        "--person 2 --weights w.pth --invert --lift 0.1 --refine 2 --outlines 1.0"
+        "--person 2 --weights w.pth --invert --lift 0.1 --refine 2 --outlines 1.0 "
+        "--style auto --skin-spacing 0.04"
     ).split()
     odd = PortraitParams(seed=5, person=2, weights="w.pth", invert=True, size_mm=200, pen_mm=0.3)
     argv = replay_command("x.png", odd, Path("out/x"), 0)

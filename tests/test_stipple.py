@@ -135,3 +135,59 @@ def test_line_density_sums_to_the_budget_and_handles_edges() -> None:
         stipple.line_density(dark, 100, float("nan"))
     with pytest.raises(ParameterError, match="unknown stippler"):
         stipple.line_density(dark, 100, 1.0, stippler="hexagons")
+
+
+# -- the engraved style's floor (issue 29) ------------------------------------------------------
+
+
+def _face_and_oval() -> tuple[np.ndarray, np.ndarray]:
+    """A light "skin" square (with a white highlight) inside an oval, darker hair beside it."""
+    dark = np.zeros((80, 80))
+    dark[10:70, 10:70] = 0.03
+    dark[30:35, 30:35] = 0.0  # a highlight on the skin: white, yet still skin
+    dark[10:70, 60:70] = 0.5
+    oval = np.zeros(dark.shape, bool)
+    oval[15:65, 15:55] = True
+    return dark, oval
+
+
+def test_the_floor_raises_the_density_in_its_mask_only_and_keeps_the_budget() -> None:
+    dark, oval = _face_and_oval()
+    n, pen, floor = 1500, 1.5, 0.2
+    open_density, open_ink = stipple.line_density(dark, n, pen)
+    floored, ink = stipple.line_density(dark, n, pen, floor=floor, floor_mask=oval)
+    assert floored.sum() == pytest.approx(n) and open_density.sum() == pytest.approx(n)
+    # the ink scale is solved again: the floor takes points, so the line's own ink is lower
+    assert 0 < ink < open_ink
+    # sqrt(density) = sqrt(line density at the new ink) + floor in the oval, as asked
+    line = pen * stipple.LINE_PER_POINT["voronoi"]
+    root = -np.log1p(-np.minimum(ink * dark, stipple.MAX_COVERAGE)) / line
+    expected = (root + floor * oval) ** 2
+    assert np.allclose(floored, expected * n / expected.sum())
+    assert np.allclose(floored, expected, rtol=2e-3)  # the histogram's count is near exact
+    # more points in the oval (the highlight too), fewer outside it; none off the person
+    assert floored[oval].sum() > open_density[oval].sum()
+    assert floored[32, 32] > 0 == open_density[32, 32]
+    assert (floored[~oval] <= open_density[~oval] + 1e-12).all()
+    assert (floored[(dark == 0) & ~oval] == 0).all()
+
+
+def test_no_floor_is_the_open_density_bit_for_bit() -> None:
+    dark, oval = _face_and_oval()
+    plain = stipple.line_density(dark, 1500, 1.5)
+    for floor, mask in ((0.0, oval), (0.2, None), (0.2, np.zeros_like(oval))):
+        again = stipple.line_density(dark, 1500, 1.5, floor=floor, floor_mask=mask)
+        assert again[1] == plain[1] and np.array_equal(again[0], plain[0])
+
+
+def test_a_soft_floor_edge_and_a_floor_beyond_the_budget() -> None:
+    dark, oval = _face_and_oval()
+    soft = oval * 0.5  # half the floor: between no floor and the whole floor
+    half, _ = stipple.line_density(dark, 1500, 1.5, floor=0.2, floor_mask=soft)
+    whole, _ = stipple.line_density(dark, 1500, 1.5, floor=0.2, floor_mask=oval)
+    none, _ = stipple.line_density(dark, 1500, 1.5)
+    assert none[oval].sum() < half[oval].sum() < whole[oval].sum()
+    # a floor that alone needs more points than the budget: no ink beyond it, the count holds
+    density, ink = stipple.line_density(dark, 50, 1.5, floor=1.0, floor_mask=oval)
+    assert ink == 0.0 and density.sum() == pytest.approx(50)
+    assert np.allclose(density[oval], density[oval][0]) and (density[~oval] == 0).all()

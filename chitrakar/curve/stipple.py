@@ -57,6 +57,8 @@ def line_density(
     *,
     stippler: str = "voronoi",
     max_coverage: float = MAX_COVERAGE,
+    floor: float = 0.0,
+    floor_mask: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float]:
     """Stipple density for a line drawing whose ink follows ``darkness``.
 
@@ -81,6 +83,13 @@ def line_density(
         Which stippler will place the points (its tours have different edge lengths).
     max_coverage : float
         Coverage targets are capped here (saturation).
+    floor : float
+        Added to the square root of the density inside ``floor_mask`` (points^0.5 per px:
+        1 / the largest stipple spacing there, in px), before the ink scale is solved, so
+        that area is never drawn sparser than that (the engraved style's skin). 0: no floor.
+    floor_mask : (H, W) bool or float ndarray, optional
+        Where the floor holds (darkness 0 included), or its share of the floor in [0, 1]
+        at each pixel (in 1/64 steps: a soft edge); None: nowhere.
 
     Returns
     -------
@@ -106,6 +115,8 @@ def line_density(
         raise ParameterError(f"unknown stippler {stippler!r}; choose from {sorted(LINE_PER_POINT)}")
     dark = np.clip(np.nan_to_num(darkness, nan=0.0), 0.0, 1.0)
     line = pen_px * LINE_PER_POINT[stippler]
+    if floor_mask is not None and floor > 0 and np.any(floor_mask):
+        return _floored_line_density(dark, n_points, line, max_coverage, floor, floor_mask)
     values = dark[dark > 0]
     if not len(values):
         return np.zeros_like(dark), 0.0
@@ -129,6 +140,55 @@ def line_density(
     ink = 0.5 * (lo + hi)
     density = (np.log1p(-np.minimum(ink * dark, max_coverage)) / line) ** 2
     # beyond saturation the points are spread in proportion: darker than asked, never fewer
+    density *= n_points / max(float(density.sum()), 1e-300)
+    return density, ink
+
+
+def _floored_line_density(
+    dark: np.ndarray,
+    n_points: int,
+    line: float,
+    max_coverage: float,
+    floor: float,
+    floor_mask: np.ndarray,
+) -> tuple[np.ndarray, float]:
+    """:func:`line_density` with ``sqrt(density) = sqrt(line density) + floor x weight``
+    (``floor_mask``'s weight): the ink scale solved on a histogram of the darkness per weight
+    step (at weight 0 darkness 0 draws nothing; above it, it still gets the floor)."""
+    # the mask's weights in 1/64 steps: one histogram per step (a boolean mask is one)
+    weight = np.round(np.clip(np.asarray(floor_mask, np.float64), 0.0, 1.0) * 64.0) / 64.0
+    bins = np.linspace(0.0, 1.0, 4097)
+    centres = 0.5 * (bins[:-1] + bins[1:])
+    groups = []  # (levels, counts, added sqrt density) of each part
+    for step in np.unique(weight):
+        values = dark[weight == step]
+        counts, _ = np.histogram(values[values > 0], bins=bins)
+        # darkness 0 draws nothing without the floor; with it, it still gets the floor
+        levels = np.concatenate([[0.0], centres])
+        counts = np.concatenate([[np.count_nonzero(values == 0) if step > 0 else 0], counts])
+        keep = counts > 0
+        groups.append((levels[keep], counts[keep], float(floor * step)))
+    positive = [lv[lv > 0].min() for lv, _, _ in groups if np.any(lv > 0)]
+
+    def points_at(ink: float) -> float:
+        total = 0.0
+        for levels, counts, added in groups:
+            root = -np.log1p(-np.minimum(ink * levels, max_coverage)) / line + added
+            total += float((counts * root**2).sum())
+        return total
+
+    lo, hi = 0.0, 1.0
+    if points_at(0.0) >= n_points or not positive:
+        hi = 0.0  # the floor alone takes the budget: no ink beyond it
+    else:
+        while points_at(hi) < n_points and hi * min(positive) < max_coverage:
+            lo, hi = hi, hi * 2.0
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if points_at(mid) < n_points else (lo, mid)
+    ink = 0.5 * (lo + hi)
+    root = -np.log1p(-np.minimum(ink * dark, max_coverage)) / line + floor * weight
+    density = root**2
     density *= n_points / max(float(density.sum()), 1e-300)
     return density, ink
 

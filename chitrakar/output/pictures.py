@@ -227,11 +227,13 @@ def contact_sheet(
     thumb_height: int = 360,
     pen_px: float = 1.0,
     label: str | None = None,
+    styles: list[str] | None = None,
 ) -> Image.Image:
     """Numbered thumbnails of the curves with their likeness scores, in a grid.
 
     ``pen_px`` is the pen's width in working-image pixels: the thumbnails draw the line to
-    scale, so the choice is made on what the pen will draw; ``label`` is said under the grid.
+    scale, so the choice is made on what the pen will draw; ``label`` is said under the grid;
+    ``styles`` names each curve's look beside its number (``--style``).
     """
     n = len(curves)
     columns = min(n, 4 if n > 6 else max(1, n))
@@ -256,7 +258,8 @@ def contact_sheet(
         thumb = thumb.convert("RGB")
         sheet.paste(thumb, (x, y + label_h))
         value = None if score is None else score.get("value", score.get("ssim"))
-        text = f"{k + 1}" + (f"   likeness {value:.3f}" if value is not None else "")
+        text = f"{k + 1}" + (f"  {styles[k]}" if styles else "")
+        text += f"   likeness {value:.3f}" if value is not None else ""
         draw.text((x, y + 6), text, fill="black", font=font)
         draw.rectangle([x - 1, y + label_h - 1, x + tw, y + label_h + th], outline=(200, 200, 200))
     return sheet

@@ -180,6 +180,8 @@ class JobParams:
     importance: str = OPTIONS["importance"].default
     size_mm: float | None = None
     pen_mm: float = OPTIONS["pen_mm"].default
+    # the looks (issue 29): auto spreads the variants over the styles
+    style: str = OPTIONS["style"].default
 
     def portrait_params(self) -> PortraitParams:
         chosen = {name: getattr(self, name) for name in FORM_OPTIONS}

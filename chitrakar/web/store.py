@@ -849,6 +849,8 @@ def _public(record: _Record) -> dict[str, Any]:
             "background_px": (v.get("scratch") or {}).get("longest_background_px"),
             "background_share": (v.get("scratch") or {}).get("longest_background_share"),
             "scratch": bool((v.get("scratch") or {}).get("scratches", 0)),
+            # the variant's looks (issue 29; None in files from before the styles)
+            "style": v.get("style"),
         }
         for v in listed
     ]

@@ -16,6 +16,8 @@ const NUMBERS = {
   pen_mm: "pen",
 };
 const SELECTS = { frame: "frame", stippler: "stippler", importance: "importance" };
+// the looks (issue 29): the style's select, filled and sent like the others
+SELECTS.style = "style";
 
 // A field's default on the page: the table's; the size's is the server's drawing size.
 function fieldDefault(name, fields) {

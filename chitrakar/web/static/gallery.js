@@ -48,6 +48,8 @@ export function renderGallery() {
         `(${(100 * v.background_share).toFixed(1)} % of the long side) over the background`;
       card.classList.add("has-scratch");
     }
+    // the looks (issue 29): the sitter chooses between styles, not only seeds
+    if (v.style) addTag(v.style, "style-tag");
     if (tags.childElementCount) card.append(tags);
     card.addEventListener("click", () => select(v.index));
     gallery.append(card);
