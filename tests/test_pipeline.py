@@ -396,3 +396,52 @@ def test_the_demo_curve_is_the_same_vertex_for_vertex(demo_curve: dict[str, Any]
         assert hashlib.sha256(json.dumps(again["vertices"]).encode()).hexdigest() == digest
         pytest.skip(f"no pinned demo curve for machine {machine} (its curve: {digest[:8]}...)")
     assert digest == DEMO_VERTICES_SHA256[machine]
+
+
+# -- the looks (issue 29): --style ---------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_the_style_is_drawn_recorded_and_replays_exactly(
+    tmp_path: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import json
+
+    from _harness import run_cli
+
+    from chitrakar import pipeline
+
+    small = ["-n", "1500", "--max-size", "300", "--seed", "3", "-q", "--no-stages"]
+    curves = {}
+    for style in ("auto", "engraved"):
+        code, _, err = run_cli(
+            ["portrait", "sample:astronaut", "-o", str(tmp_path / style), "--style", style, *small],
+            capsys,
+        )
+        assert code == 0, err
+        curves[style] = json.loads((tmp_path / style / "curve.json").read_text())
+    # auto is resolved before drawing: the record and the replay say the style drawn
+    drawn = {s: c["params"]["style"] for s, c in curves.items()}
+    assert drawn == {"auto": "open", "engraved": "engraved"}
+    for c in curves.values():
+        command = c["command"]
+        assert command[command.index("--style") + 1] == c["params"]["style"]
+    # engraved keeps a floor of line on the skin: its widest gap is smaller
+    assert curves["engraved"]["skin"]["gap_p99"] < curves["auto"]["skin"]["gap_p99"]
+    assert curves["engraved"]["vertices"] != curves["auto"]["vertices"]
+    # the engraved curve's own command draws it again, vertex for vertex
+    argv = curves["engraved"]["command"][1:]
+    argv[argv.index("-o") + 1] = str(tmp_path / "again")
+    code, _, err = run_cli([*argv, "-q", "--no-stages"], capsys)
+    assert code == 0, err
+    again = json.loads((tmp_path / "again" / "curve.json").read_text())
+    assert again["vertices"] == curves["engraved"]["vertices"]
+    # a style's density made from another style's preparation is the one it makes itself
+    base = PortraitParams(points=1500, max_size=300, seed=3, style="open")
+    prepared = pipeline.prepare_portrait("sample:astronaut", base)
+    engraved = dataclasses.replace(base, style="engraved")
+    restyled = pipeline.restyle_portrait(prepared, engraved)
+    direct = pipeline.prepare_portrait("sample:astronaut", engraved)
+    assert restyled.style == direct.style == "engraved"
+    assert np.array_equal(restyled.density, direct.density) and restyled.ink == direct.ink
+    assert pipeline.restyle_portrait(prepared, base) is prepared

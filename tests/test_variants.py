@@ -190,6 +190,45 @@ def test_contact_sheet_says_what_its_likeness_is_and_wraps_a_long_label() -> Non
     assert long.width == short.width and long.height == short.height + 34  # two lines, not cut
 
 
+@pytest.mark.slow
+def test_variants_spread_over_the_styles_each_labelled_and_replayed(variants_dir: Path) -> None:
+    # the default style (auto) spreads the variants: the style auto draws at 1,500 points
+    # first, then the other in turn; each variant records and replays its own style
+    doc = json.loads((variants_dir / "variants.json").read_text())
+    assert doc["params"]["style"] == "auto"
+    assert [v["style"] for v in doc["variants"]] == ["open", "engraved", "open", "engraved"]
+    for v in doc["variants"]:
+        curve = json.loads((variants_dir / v["dir"] / "curve.json").read_text())
+        command = curve["command"]
+        assert curve["params"]["style"] == v["style"] == command[command.index("--style") + 1]
+
+
+def test_an_explicit_style_keeps_every_variant_in_it() -> None:
+    from chitrakar.params import ENGRAVED_FROM_POINTS, PortraitParams
+    from chitrakar.variants import variant_styles
+
+    assert variant_styles(PortraitParams(style="open"), 4) == ["open"] * 4
+    dense = PortraitParams(points=ENGRAVED_FROM_POINTS)  # auto engraved first where it is default
+    assert variant_styles(dense, 3) == ["engraved", "open", "engraved"]
+    # the paper's linear tone map has no floor: auto keeps every variant open
+    assert variant_styles(PortraitParams(tone_map="linear"), 2) == ["open", "open"]
+
+
+def test_the_contact_sheet_names_each_variants_style() -> None:
+    from chitrakar.output.pictures import contact_sheet
+
+    square = np.array([[10.0, 10.0], [90.0, 10.0], [90.0, 90.0], [10.0, 90.0]])
+    plain = contact_sheet([square] * 2, 100, 100, [None] * 2, thumb_height=120)
+    named = contact_sheet(
+        [square] * 2, 100, 100, [None] * 2, thumb_height=120, styles=["open", "engraved"]
+    )
+    assert named.size == plain.size
+    a, b = np.asarray(plain), np.asarray(named)
+    changed = np.nonzero((a != b).any(axis=2))
+    # only the labels above the thumbnails differ (the drawings are the same)
+    assert changed[0].size and changed[0].max() < 12 + 34
+
+
 # hostile inputs (from the hostile passes)
 
 
