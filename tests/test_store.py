@@ -59,6 +59,22 @@ def test_gallery_flags_a_variant_with_a_scratch() -> None:
     assert store._public(record)["variants"][0]["scratch"] is False
 
 
+def test_gallery_names_each_variants_style() -> None:
+    from chitrakar.web import store
+
+    def variant(index: int, style: str) -> dict[str, Any]:
+        return {"index": index, "seed": index, "score": None, "length_px": 1.0, "points": 100,
+                "style": style}  # fmt: skip
+
+    listed = [variant(1, "open"), variant(2, "engraved")]
+    record = store._Record(
+        doc={"id": "x", "state": "done"}, variants={"variants": listed, "base_seed": 1}
+    )
+    assert [v["style"] for v in store._public(record)["variants"]] == ["open", "engraved"]
+    listed[0].pop("style")  # variants made before the styles: none named
+    assert store._public(record)["variants"][0]["style"] is None
+
+
 def test_gallery_says_a_faceless_likeness_is_the_tone() -> None:
     from chitrakar.output import score
     from chitrakar.web import store
