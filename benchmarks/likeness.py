@@ -13,8 +13,8 @@ so the face is at least 256 px wide) and judged by stock face models that no one
   drawing: their error in inter-ocular distances).
 
 Baseline in the same run: ``paper``, the paper's mapping (density = darkness, no face
-importance, no feature emphasis) with the previous, wider framing. Needs the ``likeness``
-extra (``pip install -e '.[likeness]'``) and OpenCV (``opencv-python-headless<5``).
+importance, no feature emphasis) with the previous, wider framing. Needs OpenCV
+(``pip install -e '.[bench]'``; dlib is a default dependency).
 
 Usage::
 
@@ -347,12 +347,14 @@ def most_alike(
     """K variants (seeds 0..K-1) a photo, judged: all of them, and the one "most alike" picks
     (:attr:`chitrakar.output.score.FaceLikeness.value`) without dlib (the least FaceMesh
     landmark error, which :func:`judge` measures) and with it (the library's own identity
-    distance, computed apart from the judge's). The pick with dlib is chosen by the recogniser
-    that judges it: an upper bound for what a different recogniser would see."""
+    distance with dlib's 5-point landmarks, computed apart from the judge's, which uses the
+    68-point ones), and by the judge's own distance: the best a pick by this recogniser can
+    do, and what the 68-point predictor would have picked."""
     overrides, frame = CONFIGS[name]
     every: list[tuple[float, ...]] = []
     by_marks: list[tuple[float, ...]] = []
     by_dlib: list[tuple[float, ...]] = []
+    by_judge: list[tuple[float, ...]] = []
     for photo, person in kept:
         with framing(frame):
             base = pipeline.PortraitParams(points=n, **overrides)  # type: ignore[arg-type]
@@ -377,10 +379,13 @@ def most_alike(
         errors = np.array([r[4] for r in rows], float)
         by_marks.append(rows[int(np.nanargmin(errors))] if np.isfinite(errors).any() else rows[0])
         by_dlib.append(rows[int(np.nanargmax(dlib))] if np.isfinite(dlib).any() else rows[0])
+        judged = np.array([r[0] for r in rows], float)
+        by_judge.append(rows[int(np.nanargmin(judged))] if np.isfinite(judged).any() else rows[0])
     for label, picked in (
         (f"{name}, every variant", every),
-        (f"{name}, most alike by landmarks (no dlib)", by_marks),
-        (f"{name}, most alike by dlib (the likeness extra)", by_dlib),
+        (f"{name}, most alike by landmarks (the fallback without dlib)", by_marks),
+        (f"{name}, most alike by dlib, 5 landmarks (the default install)", by_dlib),
+        (f"{name}, most alike by the judge itself (dlib, 68 landmarks: a bound)", by_judge),
     ):
         print(table_row(label, n, picked), flush=True)
 

@@ -129,8 +129,8 @@ def test_face_likeness_ranks_by_the_recogniser_when_it_has_one() -> None:
 
 
 def test_identity_finds_the_photo_face_once_and_knows_the_better_drawing() -> None:
-    pytest.importorskip("dlib")
-    pytest.importorskip("face_recognition_models")
+    # dlib is a default dependency: this runs wherever chitrakar is installed
+    assert score.identity_available()
     base = PortraitParams(points=3000, seed=1, max_size=400)
     drawn = make_portrait("sample:grace_hopper", base, score=False)
     assert drawn.landmarks is not None
@@ -192,3 +192,29 @@ def test_score_refuses_an_unrelated_tone_image(
     (tmp_path / "tone.png").write_text("not a picture")
     code, _, err = run_cli(["score", str(tmp_path)], capsys)
     assert "not a readable tone image" in usage_error_line(code, err)
+
+
+def test_a_dlib_that_does_not_load_falls_back_to_the_landmarks(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # a dlib that is found but fails to import (a wheel whose shared library does not load on
+    # this machine): "most alike" must rank by the landmarks, as stated, not fail the run
+    import sys
+
+    (tmp_path / "dlib.py").write_text(
+        "raise ImportError('libdlib.so: cannot open shared object file')\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "dlib", raising=False)
+    monkeypatch.setattr(score, "_AVAILABLE", None, raising=False)
+    monkeypatch.setattr(score, "_DLIB", None)
+    assert not score.identity_available()
+    drawn = make_portrait(
+        "sample:grace_hopper", PortraitParams(points=600, seed=1, max_size=240), score=False
+    )
+    assert drawn.landmarks is not None
+    assert not score.prepare_identity(drawn.photo.rgb, drawn.landmarks)
+    face = score.face_likeness(
+        drawn.curve.vertices, drawn.photo.rgb, drawn.landmarks, pen_px=2.0, identity=True
+    )
+    assert face.identity is None and face.ranked_by == "landmarks"

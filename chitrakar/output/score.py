@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -159,7 +160,7 @@ class FaceLikeness:
         FaceMesh's own face-presence score on the drawing, in [0, 1].
     identity : float or None
         dlib's ResNet face-descriptor distance between the drawing and the photo (< 0.6: the
-        same person), when ``dlib`` is installed (``pip install 'chitrakar[likeness]'``).
+        same person); None where dlib cannot be imported (:func:`identity_available`).
     pen_px : float
         The pen's width the drawing was rendered with (working-image pixels).
     """
@@ -173,7 +174,7 @@ class FaceLikeness:
     def value(self) -> float:
         """One number to rank drawings of one photo by, in (0, 1] (higher: more alike).
 
-        With dlib's identity distance (the ``likeness`` extra; :func:`face_likeness` with
+        With dlib's identity distance (a default dependency; :func:`face_likeness` with
         ``identity``) it is the recogniser's own verdict: it halves for every
         :data:`IDENTITY_HALF`. Without it, the landmark error: it halves for every
         :data:`LANDMARK_HALF`. Across photos and mappings the landmark error followed dlib's
@@ -223,7 +224,7 @@ def face_likeness(
     pen_px : float
         The pen's width in the photo's pixels.
     identity : bool
-        Also compute dlib's identity distance when dlib is installed.
+        Also compute dlib's identity distance when dlib imports.
     faces : list of chitrakar.person.face.Face, optional
         BlazeFace's detections on ``photo_rgb``, when the caller has them (else found here).
 
@@ -308,14 +309,29 @@ def _resize(rgb: np.ndarray, height: int, width: int) -> np.ndarray:
 
 
 def identity_available() -> bool:
-    """Whether dlib's face recogniser is installed (the ``likeness`` extra)."""
-    import importlib.util
+    """Whether dlib's face recogniser can be used: dlib and its model files import (a default
+    dependency; where a platform has no wheel, or its shared library does not load, the
+    landmarks rank instead: :attr:`FaceLikeness.value`)."""
+    global _AVAILABLE
+    if _AVAILABLE is None:
+        try:
+            import dlib  # noqa: F401
+            import face_recognition_models as frm
 
-    return all(importlib.util.find_spec(m) for m in ("dlib", "face_recognition_models"))
+            _AVAILABLE = all(
+                Path(path).is_file()
+                for path in (
+                    frm.pose_predictor_five_point_model_location(),
+                    frm.face_recognition_model_location(),
+                )
+            )
+        except (ImportError, OSError, AttributeError):  # no wheel, a library that fails to load
+            _AVAILABLE = False
+    return _AVAILABLE
 
 
 def _identity(drawing_rgb: np.ndarray, photo_rgb: np.ndarray) -> float | None:
-    """dlib's descriptor distance, landmarks (68 points) found on the photo; None without dlib."""
+    """dlib's descriptor distance, landmarks (5 points) found on the photo; None without dlib."""
     if not identity_available():
         return None
     _detector, _predictor, recogniser = _dlib_models()
@@ -349,6 +365,12 @@ def _photo_face(photo_rgb: np.ndarray) -> tuple[Any, np.ndarray] | None:
 
 
 def _dlib_models() -> tuple[Any, Any, Any]:
+    """dlib's HOG face detector, its 5-point landmark predictor and its ResNet recogniser.
+
+    The 5-point predictor, not face_recognition_models' default 68-point one: its training
+    data is dlib's own CC0 set (the 68-point model's, iBUG 300-W, excludes commercial use:
+    chitrakar/models/NOTICE), it loads in a twentieth of the time, and the recogniser only
+    aligns the face by 5 points anyway (its picks measured: docs/decisions.md)."""
     global _DLIB
     if _DLIB is None:
         import dlib
@@ -356,11 +378,12 @@ def _dlib_models() -> tuple[Any, Any, Any]:
 
         _DLIB = (
             dlib.get_frontal_face_detector(),
-            dlib.shape_predictor(frm.pose_predictor_model_location()),
+            dlib.shape_predictor(frm.pose_predictor_five_point_model_location()),
             dlib.face_recognition_model_v1(frm.face_recognition_model_location()),
         )
     return _DLIB
 
 
 _DLIB: tuple[Any, Any, Any] | None = None
+_AVAILABLE: bool | None = None
 _PHOTO_FACE: tuple[Any, tuple[Any, np.ndarray] | None] | None = None

@@ -838,7 +838,7 @@ def _public(record: _Record) -> dict[str, Any]:
             "index": v["index"],
             "seed": v["seed"],
             "likeness": variant_likeness(v),
-            # what that number follows: "identity" (dlib, the likeness extra), "landmarks" or
+            # what that number follows: "identity" (dlib), "landmarks" or
             # "tone" (no face found)
             "ranked_by": variant_ranked_by(v),
             "correlation": None if v.get("score") is None else v["score"].get("correlation"),
