@@ -180,8 +180,8 @@ def score_portrait(
 ) -> Portrait:
     """``portrait`` with its likeness scores: to the tone, and of the face as drawn.
 
-    ``identity`` also measures dlib's identity distance when the ``likeness`` extra is
-    installed (about 0.1 s a drawing once the photo's face is known, 0.8 s the first time),
+    ``identity`` also measures dlib's identity distance when dlib imports
+    (about 0.1 s a drawing once the photo's face is known, 0.8 s the first time),
     and then it ranks the drawing (:attr:`chitrakar.output.score.FaceLikeness.value`):
     ``--variants`` asks for it, a single portrait does not.
     """
@@ -262,6 +262,7 @@ def portrait_into_folder(
     drawer: CurveDrawer = draw_curve,
     on_stage: Callable[[str], None] | None = None,
     identity: bool = False,
+    draw_time: dict[str, object] | None = None,
 ) -> tuple[Portrait, list[Path]]:
     """Finish ``prepared`` with ``params`` and write the portrait into ``folder``.
 
@@ -270,6 +271,7 @@ def portrait_into_folder(
     (:func:`chitrakar.output.pictures.write_pictures`) written while the likeness is scored
     (:func:`score_portrait`, ``identity`` as there), then ``curve.json`` with the scores and
     ``command(portrait)`` as its replay command; ``on_stage`` hears ``"write"`` before it.
+    ``draw_time`` is recorded with it (:attr:`chitrakar.output.portrait.Portrait.draw_time`).
 
     Returns
     -------
@@ -282,6 +284,7 @@ def portrait_into_folder(
     from .output.pictures import write_pictures
 
     portrait = finish_portrait(prepared, params, on_stage=on_stage, drawer=drawer, score=False)
+    portrait = dataclasses.replace(portrait, draw_time=draw_time)
     replay = command(portrait)
     # the pictures do not show the score: write them while it is computed
     with ThreadPoolExecutor(max_workers=1) as pool:

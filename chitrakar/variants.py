@@ -26,6 +26,7 @@ from .pipeline import Prepared, portrait_into_folder, prepare_portrait
 from .worker import die_with_parent, prepare_die_with_parent
 
 if TYPE_CHECKING:
+    from .machine.config import DrawingConfig
     from .photo.capture import Photo
 
 
@@ -41,13 +42,19 @@ def _init_worker(prepared: Prepared, parent_pid: int | None = None) -> None:
 
 
 def _run_variant(
-    job: tuple[int, PortraitParams, str, list[str], bool, bool],
+    job: tuple[int, PortraitParams, str, list[str], bool, bool, dict[str, Any] | None],
 ) -> dict[str, Any]:
-    index, params, outdir, command, stages, identity = job
+    index, params, outdir, command, stages, identity, draw_time = job
     assert _PREPARED is not None
     folder = Path(outdir) / f"variant-{index:02d}"
     portrait, written = portrait_into_folder(
-        _PREPARED, params, folder, command=lambda _: command, stages=stages, identity=identity
+        _PREPARED,
+        params,
+        folder,
+        command=lambda _: command,
+        stages=stages,
+        identity=identity,
+        draw_time=draw_time,
     )
     return {
         "index": index,
@@ -77,6 +84,7 @@ def make_variants(
     on_done: Callable[[int, int], None] | None = None,
     identity: bool | None = None,
     require_face: bool = False,
+    draw_time: tuple[float, DrawingConfig] | None = None,
 ) -> dict[str, Any]:
     """Generate ``count`` variants into ``outdir``; returns the ``variants.json`` document.
 
@@ -89,11 +97,15 @@ def make_variants(
         Worker processes (default: the number of cores).
     identity : bool, optional
         Score each variant with dlib's identity distance, which then ranks them ("most
-        alike"); default: when the ``likeness`` extra is installed. FaceMesh's landmark error,
+        alike"); default: when dlib imports (a default dependency). FaceMesh's landmark error,
         the ranking without it, does not tell the seeds of one photo apart
         (:attr:`chitrakar.output.score.FaceLikeness.value`).
     require_face : bool
         Refuse a photo with no face (:func:`chitrakar.pipeline.prepare_portrait`).
+    draw_time : (float, DrawingConfig), optional
+        Seconds and the device: the points are chosen so that the first variant's curve plans
+        to that time (:func:`chitrakar.drawtime.size_to_time`), instead of ``params.points``;
+        ``variants.json`` and each ``curve.json`` record it (``draw_time``).
     """
     if not 1 <= count <= MAX_VARIANTS:
         raise ParameterError(
@@ -103,7 +115,16 @@ def make_variants(
         raise ParameterError(f"workers must be at least 1, got {workers}", param="workers")
     params = params.with_seed()
     assert params.seed is not None
-    prepared = prepare_portrait(source, params, require_face=require_face)
+    sized: dict[str, Any] | None = None
+    if draw_time is not None:
+        from .drawtime import size_to_time
+
+        sizing = size_to_time(source, params, *draw_time, require_face=require_face)
+        params = dataclasses.replace(params, points=sizing.points, seed=sizing.seed)
+        prepared, sized = sizing.prepared, sizing.as_dict()
+    else:
+        prepared = prepare_portrait(source, params, require_face=require_face)
+    assert params.seed is not None
     if identity is None:
         identity = identity_available()
     if identity and prepared.landmarks is not None:
@@ -113,7 +134,8 @@ def make_variants(
     for k in range(count):
         vparams = dataclasses.replace(params, seed=params.seed + k)
         folder = outdir / f"variant-{k + 1:02d}"
-        jobs.append((k + 1, vparams, str(outdir), command_for(vparams, folder), stages, identity))
+        command = command_for(vparams, folder)
+        jobs.append((k + 1, vparams, str(outdir), command, stages, identity, sized))
     workers = max(1, min(count, workers or os.cpu_count() or 1))
     results: list[dict[str, Any]] = []
     if workers == 1:
@@ -142,6 +164,11 @@ def make_variants(
     )
     atomic_write(outdir / "contact-sheet.png", lambda f: sheet.save(f, format="PNG"))
     doc = variants_document(prepared.photo.source, params, prepared.framing, results)
+    if sized is not None:
+        doc["draw_time"] = sized
+    # what "most alike" followed: dlib's identity distance, or its stated fallbacks
+    ranked = {variant_ranked_by(r) for r in results}
+    doc["ranked_by"] = ranked.pop() if len(ranked) == 1 else None
     write_variants_json(outdir, doc)
     return doc
 

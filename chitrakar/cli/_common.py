@@ -39,6 +39,29 @@ class _Seconds(click.ParamType):
 SECONDS = _Seconds()
 
 
+class _Duration(click.ParamType):
+    """A duration with its unit, in seconds: ``5min``, ``300s``, ``1.5h`` (a bare number is
+    seconds, as :class:`_Seconds` takes it)."""
+
+    name = "duration"
+
+    def convert(
+        self, value: Any, param: click.Parameter | None, ctx: click.Context | None
+    ) -> float:
+        from ..drawtime import parse_duration
+        from ..errors import ParameterError
+
+        if isinstance(value, float):
+            return value
+        try:
+            return parse_duration(value)
+        except ParameterError as error:
+            self.fail(str(error), param, ctx)
+
+
+DURATION = _Duration()
+
+
 class _Path(click.Path):
     """``click.Path`` that refuses an empty value (``Path("")`` would be the current folder)."""
 

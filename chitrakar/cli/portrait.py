@@ -13,6 +13,7 @@ from ..errors import ChitrakarError
 from ..params import OPTIONS, Option, PortraitParams, flag, replay_command
 from ._common import (
     _VERBOSITY,
+    DURATION,
     SECONDS,
     _interrupt_on_termination,
     _length_mm,
@@ -27,6 +28,7 @@ from ._common import (
 
 if TYPE_CHECKING:
     from ..curve.records import ScratchReport
+    from ..machine.config import DrawingConfig
     from ..output.portrait import Portrait
     from ..photo.capture import Photo
     from ..worker import CurveWorker
@@ -118,6 +120,27 @@ def portrait_params(values: dict[str, Any]) -> PortraitParams:
     is_flag=True,
     help="Draw a photo on which no face is found (refused by default: it is not a portrait).",
 )
+@click.option(
+    "--draw-time",
+    type=DURATION,
+    default=None,
+    help="Choose the points so that the drawing plans to this time on the device "
+    "(5min, 300s; within 10 % under it) instead of --points.",
+)
+@click.option(
+    "-d",
+    "--device",
+    default=None,
+    metavar="NAME",
+    help="The device --draw-time plans for, as plan's -d [default: [device] name].",
+)
+@click.option(
+    "-c",
+    "--config",
+    "config_path",
+    type=_Path(dir_okay=False, path_type=Path),
+    help="Drawing configuration (TOML) --draw-time plans with, as plan's -c.",
+)
 @_verbosity
 def portrait(
     photo: str,
@@ -127,6 +150,9 @@ def portrait(
     no_stages: bool,
     camera: str | None,
     allow_no_face: bool,
+    draw_time: float | None,
+    device: str | None,
+    config_path: Path | None,
     **options: Any,
 ) -> None:
     """Turn PHOTO into a verified Jordan-curve portrait.
@@ -140,6 +166,7 @@ def portrait(
     """
     if camera is None and photo is None:
         raise ChitrakarError("give a PHOTO file (or sample:NAME), or --camera CAMERA")
+    sizing = _draw_time_choice(draw_time, device, config_path, options)
     from ..output.outdir import check_output_folder
 
     outdir = _outdir_for(photo, camera, outdir)
@@ -181,10 +208,34 @@ def portrait(
                 camera,
                 helper,
                 require_face=not allow_no_face,
+                sizing=sizing,
             )
         finally:
             if helper is not None:
                 helper.close()
+
+
+def _draw_time_choice(
+    draw_time: float | None,
+    device: str | None,
+    config_path: Path | None,
+    options: dict[str, Any],
+) -> tuple[float, DrawingConfig] | None:
+    """``--draw-time``'s seconds and the configuration it plans with (the portrait's own long
+    side, as ``plan`` would draw it), checked before any work; None without it."""
+    if draw_time is None:
+        if device is not None or config_path is not None:
+            raise click.UsageError("--device and --config are for --draw-time")
+        return None
+    source = click.get_current_context().get_parameter_source("points")
+    if source is not None and source.name not in ("DEFAULT", "DEFAULT_MAP"):
+        raise click.UsageError(
+            "--draw-time chooses the number of points; give it or --points, not both"
+        )
+    from ..machine.request import DrawingRequest, request_config
+
+    size = f"{options['size_mm']:g}mm"
+    return draw_time, request_config(DrawingRequest(device=device, size=size), config_path)
 
 
 def _outdir_for(photo: str | None, camera: str | None, outdir: Path | None) -> Path:
@@ -210,6 +261,7 @@ def _portrait_run(
     helper: CurveWorker | None,
     *,
     require_face: bool,
+    sizing: tuple[float, DrawingConfig] | None = None,
 ) -> None:
     assert photo is not None or camera is not None
     start = time.perf_counter()
@@ -226,6 +278,7 @@ def _portrait_run(
             quiet,
             helper,
             require_face=require_face,
+            sizing=sizing,
         )
     except BaseException:
         if replaced_pick is not None and replaced_pick[1] is not None:
@@ -238,6 +291,10 @@ def _portrait_run(
     if variants != 1:
         _report_variants(doc, params, variants, outdir, elapsed)
         return
+    if result.draw_time is not None:
+        from ..drawtime import describe
+
+        _say(describe(result.draw_time))
     names = ", ".join(p.name for p in written)
     for stage, seconds in result.timings_s.items():
         _say(f"  {stage}: {seconds:.2f} s", err=True, level=2)
@@ -262,6 +319,7 @@ def _portrait_into(
     helper: CurveWorker | None,
     *,
     require_face: bool,
+    sizing: tuple[float, DrawingConfig] | None = None,
 ) -> tuple[Any, Any, Any]:
     """The run itself, into a staged folder swapped in for ``outdir``: the variants'
     document, or the portrait and the files written."""
@@ -291,6 +349,7 @@ def _portrait_into(
                 not no_stages,
                 quiet,
                 require_face=require_face,
+                sizing=sizing,
             )
         else:
             result, written = _portrait_single(
@@ -303,6 +362,7 @@ def _portrait_into(
                 quiet,
                 helper,
                 require_face=require_face,
+                sizing=sizing,
             )
     return doc, result, written
 
@@ -372,6 +432,7 @@ def _portrait_single(
     helper: CurveWorker | None,
     *,
     require_face: bool,
+    sizing: tuple[float, DrawingConfig] | None = None,
 ) -> tuple[Portrait, list[Path]]:
     from ..curve import draw_curve
     from ..pipeline import STAGES, portrait_into_folder, prepare_portrait
@@ -379,8 +440,23 @@ def _portrait_single(
     progress = _StageProgress(not quiet, len(STAGES) + 1)
     if helper is not None:
         helper.on_warm = lambda name: progress.note(f"compiling kernels: {name}")
+    drawer: Any = helper or draw_curve
+    draw_time = None
     try:
-        prepared = prepare_portrait(source, params, on_stage=progress, require_face=require_face)
+        if sizing is not None:
+            from ..drawtime import minutes, size_to_time
+
+            def tried(points: int, planned: float) -> None:
+                progress.note(f"sizing: {points:,} points plan to {minutes(planned)}")
+
+            sized = size_to_time(source, params, *sizing, require_face=require_face, on_try=tried)
+            prepared, draw_time = sized.prepared, sized.as_dict()
+            params = sized.portrait.params
+            drawer = lambda *_: sized.portrait.curve  # noqa: E731  (drawn and planned already)
+        else:
+            prepared = prepare_portrait(
+                source, params, on_stage=progress, require_face=require_face
+            )
         result, written = portrait_into_folder(
             prepared,
             params,
@@ -389,8 +465,9 @@ def _portrait_single(
                 photo, p.params, outdir, p.curve.tour_info.kicks, require_face
             ),
             stages=not no_stages,
-            drawer=helper or draw_curve,
+            drawer=drawer,
             on_stage=progress,
+            draw_time=draw_time,
         )
     finally:
         progress.close()
@@ -436,6 +513,7 @@ def _portrait_variants(
     quiet: bool,
     *,
     require_face: bool,
+    sizing: tuple[float, DrawingConfig] | None = None,
 ) -> dict[str, Any]:
     from ..variants import make_variants
 
@@ -461,6 +539,7 @@ def _portrait_variants(
             # each variant's command names the folder it will be in once the run is done
             command_for=lambda p, folder: _replay(photo, p, outdir / folder.name, 0, require_face),
             require_face=require_face,
+            draw_time=sizing,
         )
     finally:
         if bar is not None:
@@ -481,8 +560,13 @@ def _report_variants(
         )
     best = max(doc["variants"], key=lambda v: variant_likeness(v) or 0.0)
     by = RANKED_BY.get(str(variant_ranked_by(best)))
+    points = doc["params"]["points"]
+    if doc.get("draw_time"):
+        from ..drawtime import describe
+
+        _say(f"{describe(doc['draw_time'])}, for seed {doc['draw_time']['seed']}")
     _say(
-        f"{count} variants, {params.points:,} vertices each, all simple, "
+        f"{count} variants, {points:,} vertices each, all simple, "
         f"{elapsed:.1f} s -> {outdir}/contact-sheet.png, variants.json "
         f"(highest likeness{'' if by is None else ' by ' + by[0]}: {best['index']}; "
         f"choose with: chitrakar pick {outdir} N)"

@@ -82,6 +82,8 @@ def curve_document(portrait: Portrait, command: list[str] | None = None) -> dict
         "framing": None if portrait.framing is None else portrait.framing.as_dict(),
         "likeness": None if portrait.face_likeness is None else portrait.face_likeness.as_dict(),
         "skin": None if portrait.skin is None else portrait.skin.as_dict(),
+        # --draw-time: the time asked, the points chosen and the planned time (null: --points)
+        "draw_time": portrait.draw_time,
         "drawing": {
             "size_mm": portrait.params.size_mm,
             "pen_mm": portrait.params.pen_mm,

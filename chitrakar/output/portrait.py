@@ -46,6 +46,9 @@ class Portrait:
     #: (see :func:`chitrakar.curve.stipple.line_density`).
     ink: float | None = None
     framing: Framing | None = None
+    #: The asked drawing time and the points chosen for it
+    #: (:meth:`chitrakar.drawtime.SizedDrawing.as_dict`; None: the points were given).
+    draw_time: dict[str, object] | None = None
 
     @property
     def seed(self) -> int:
