@@ -101,6 +101,54 @@ def test_a_missing_mask_rcnn_is_not_the_photos_fault(tmp_path: Path, astronaut_p
     assert "another photo" not in jobs.HINTS[kind] and "install" in jobs.HINTS[kind]
 
 
+
+def test_how_long_can_you_sit_is_a_field_and_is_planned_on_the_servers_device() -> None:
+    from chitrakar.errors import ParameterError
+    from chitrakar.machine.config import load_config
+    from chitrakar.web import jobs
+
+    field = jobs.form_fields()["draw_time_min"]
+    assert field["label"] == "How long can you sit? (min)" and field["default"] is None
+    assert (field["min"], field["max"], field["unit"]) == (*jobs.DRAW_TIME_MIN, "min")
+    config = load_config(None, device={"name": "axidraw-v3"})
+    assert jobs.JobParams().sizing(config) is None  # no time: the points decide
+    seconds, planned = jobs.JobParams(draw_time_min=5.0, size_mm=120.0).sizing(config) or (0, 0)
+    assert seconds == 300.0 and planned.device.name == "axidraw-v3"
+    assert planned.drawing.size == pytest.approx(0.12)  # planned at the job's own size
+    for wrong in (0.1, 61.0):
+        with pytest.raises(ParameterError) as error:
+            jobs.JobParams(draw_time_min=wrong).validate()
+        assert jobs.message(error.value).startswith("How long can you sit? (min) must be")
+
+
+@pytest.mark.slow
+def test_a_job_with_a_draw_time_chooses_its_points(tmp_path: Path, astronaut_png: Path) -> None:
+    import json
+    import multiprocessing
+
+    from chitrakar.machine.config import load_config
+    from chitrakar.web import jobs
+
+    folder = tmp_path / "job"
+    folder.mkdir()
+    (folder / "photo.png").write_bytes(astronaut_png.read_bytes())
+    reader, writer = multiprocessing.Pipe(duplex=False)
+    chosen = jobs.JobParams(variants=2, max_size=300, seed=4, draw_time_min=1.5)
+    sizing = chosen.sizing(load_config(None))
+    jobs.run_job(str(folder), "photo.png", chosen.portrait_params(), 2, writer, sizing=sizing)
+    messages = []
+    while True:
+        try:
+            messages.append(reader.recv())
+        except EOFError:
+            break
+    assert messages[-1] == ("done",), messages
+    assert ("stage", "sizing") in messages
+    doc = json.loads((folder / "variants.json").read_text())
+    record = doc["draw_time"]
+    assert record["fits"] and 81.0 <= record["planned_s"] <= 90.0, record
+    assert doc["params"]["points"] == record["points"] != chosen.points
+
 def test_the_artists_options_are_refused_by_the_tables_rules_named_by_label() -> None:
     from chitrakar.errors import ParameterError
     from chitrakar.web import jobs

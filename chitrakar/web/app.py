@@ -114,7 +114,12 @@ def create_app(
         config_path=config_path,
         camera=camera,
         camera_label=None if camera is None else parse_camera(camera).label,
-        store=JobStore(Path(data_dir), max_jobs=max_jobs, size_mm=config.drawing.size * 1000.0),
+        store=JobStore(
+            Path(data_dir),
+            max_jobs=max_jobs,
+            size_mm=config.drawing.size * 1000.0,
+            draw_config=config,
+        ),
         robot=robot_sender,
         plans=PlanCache(config),
         plotter=PlotterSender(config, robot_sender.feed),  # one status for every page

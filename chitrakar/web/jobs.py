@@ -79,7 +79,10 @@ FORM_OPTIONS: dict[str, Option] = {
     ),
 }
 #: The Studio's own fields' labels (the portrait parameters' are in the table).
-LABELS = {"variants": "Variants"}
+LABELS = {"variants": "Variants", "draw_time_min": "How long can you sit? (min)"}
+#: The times the form's "How long can you sit?" may ask for, minutes (the sizing refuses a
+#: time the device cannot fill, naming its range: :func:`chitrakar.drawtime.size_to_time`).
+DRAW_TIME_MIN = (0.5, 60.0)
 #: The steps of the form's fractional fields (the page's spinners; any value in range is taken).
 STEPS = {"contrast": 0.05, "white_cutoff": 0.01, "size_mm": 1.0, "pen_mm": 0.05}
 #: Memory the Studio stays within (server, upload checks and job processes), MB, and what
@@ -168,6 +171,9 @@ class JobParams:
 
     points: int = OPTIONS["points"].default
     variants: int = DEFAULT_VARIANTS
+    #: "How long can you sit?": the points are chosen so the drawing plans to it on the
+    #: server's device (``--draw-time``), and ``points`` is not used; None: ``points``.
+    draw_time_min: float | None = None
     max_size: int = OPTIONS["max_size"].default
     seed: int | None = OPTIONS["seed"].default
     segmenter: str = OPTIONS["segmenter"].default
@@ -207,7 +213,22 @@ class JobParams:
                 f"variants must be between 1 and {STUDIO_MAX_VARIANTS}, got {self.variants}",
                 param="variants",
             )
+        low, high = DRAW_TIME_MIN
+        if self.draw_time_min is not None and not low <= self.draw_time_min <= high:
+            raise ParameterError(
+                f"draw time min must be between {low:g} and {high:g} minutes, "
+                f"got {self.draw_time_min:g}",
+                param="draw_time_min",
+            )
         self.portrait_params().validate()
+
+    def sizing(self, config: DrawingConfig | None) -> tuple[float, DrawingConfig] | None:
+        """The draw time in seconds and the configuration it is planned with (``config`` at
+        the job's size), for :func:`chitrakar.variants.make_variants`; None without one."""
+        if self.draw_time_min is None or config is None:
+            return None
+        size = {"drawing": {"size_mm": self.size_mm}}
+        return self.draw_time_min * 60.0, at_job_size(config, size)
 
 
 def at_job_size(config: DrawingConfig, curve: dict[str, Any]) -> DrawingConfig:
@@ -255,7 +276,10 @@ def form_fields() -> dict[str, dict[str, Any]]:
             "label": label(spec.name),
             "default": getattr(defaults, spec.name),
         }
-        if row is None:  # variants
+        if spec.name == "draw_time_min":
+            field_["min"], field_["max"] = DRAW_TIME_MIN
+            field_["open"], field_["step"], field_["unit"] = [False, False], 0.5, "min"
+        elif row is None:  # variants
             field_["min"], field_["max"] = 1, STUDIO_MAX_VARIANTS
         elif row.choices is not None:
             field_["choices"] = list(row.choices)
@@ -385,8 +409,11 @@ def run_job(
     count: int,
     conn: Connection,
     parent_pid: int | None = None,
+    sizing: tuple[float, DrawingConfig] | None = None,
 ) -> None:
-    """Entry point of a job process: make the variants, reporting progress over ``conn``.
+    """Entry point of a job process: make the variants, reporting progress over ``conn``;
+    with ``sizing`` (seconds and the device's configuration) their points are chosen for
+    that drawing time first (:func:`chitrakar.drawtime.size_to_time`).
 
     Messages: ``("stage", name)``, ``("variant", done, total)``, then ``("done",)`` or
     ``("error", kind, message)`` where ``kind`` is the error class's name or ``"internal"``.
@@ -410,6 +437,8 @@ def run_job(
         conn.send(("stage", "preparing"))
         # loads the kernels, or waits for the server's background compile of them
         warm.warm(warm.Choices(params.stippler, params.solver, params.uncross))
+        if sizing is not None:
+            conn.send(("stage", "sizing"))
         announced = False
 
         def command_for(p: PortraitParams, variant_dir: Path) -> list[str]:
@@ -431,6 +460,7 @@ def run_job(
             stages=False,
             on_done=lambda done, total: conn.send(("variant", done, total)),
             require_face=True,  # a booth draws sitters: a cup or a cat is refused
+            draw_time=sizing,
         )
         conn.send(("done",))
     except MissingDependencyError as exc:
@@ -460,6 +490,7 @@ def _describe(doc: dict[str, Any]) -> str:
     return {
         "starting": "Starting a worker",
         "preparing": "Reading the photo, finding the person, computing the tone",
+        "sizing": "Choosing the number of points for the time you have",
         "variants": f"Drawing variant {min(done + 1, total)} of {total}",
         "finishing": "Making the contact sheet",
     }.get(str(stage), str(stage))

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from ..errors import ChitrakarError
+from ..machine.config import DrawingConfig
 from ..params import PortraitParams
 from .jobs import message as in_studio_words
 from .jobs import run_job
@@ -91,9 +92,14 @@ class JobRunner:
         """True once :meth:`close` began (read it with the lock held)."""
         return self._closing
 
-    def submit(self, job_id: str, params: PortraitParams) -> None:
-        """Queue the job; it runs when a worker is free."""
-        self._pool.submit(self._run, job_id, params)
+    def submit(
+        self,
+        job_id: str,
+        params: PortraitParams,
+        sizing: tuple[float, DrawingConfig] | None = None,
+    ) -> None:
+        """Queue the job; it runs when a worker is free (``sizing``: :func:`run_job`'s)."""
+        self._pool.submit(self._run, job_id, params, sizing)
 
     def process(self, job_id: str) -> BaseProcess | None:
         """The job's process while it runs."""
@@ -124,9 +130,11 @@ class JobRunner:
             _terminate(process)
         self._pool.shutdown(wait=True)
 
-    def _run(self, job_id: str, params: PortraitParams) -> None:
+    def _run(
+        self, job_id: str, params: PortraitParams, sizing: tuple[float, DrawingConfig] | None
+    ) -> None:
         try:
-            self._execute(job_id, params)
+            self._execute(job_id, params, sizing)
         except ChitrakarError as exc:
             # the server's own trouble in words (a full disk: OutputError), not a bug
             try:
@@ -142,7 +150,9 @@ class JobRunner:
             except Exception:
                 traceback.print_exc()
 
-    def _execute(self, job_id: str, params: PortraitParams) -> None:
+    def _execute(
+        self, job_id: str, params: PortraitParams, sizing: tuple[float, DrawingConfig] | None
+    ) -> None:
         ctx = multiprocessing.get_context("spawn")
         with self._lock:
             inputs = None if self._closing else self._book.inputs(job_id)
@@ -152,7 +162,7 @@ class JobRunner:
         reader, writer = ctx.Pipe(duplex=False)
         process = ctx.Process(
             target=run_job,
-            args=(str(self.root / job_id), photo, params, count, writer, os.getpid()),
+            args=(str(self.root / job_id), photo, params, count, writer, os.getpid(), sizing),
             name=f"chitrakar-job-{job_id[:8]}",
             daemon=True,  # ended with the server if it exits without closing the store
         )

@@ -48,6 +48,7 @@ from typing import Any
 
 from .._fileio import atomic_write, check_writable_dir, load_json, read_input
 from ..errors import ChitrakarError, InputImageError, OutputError, ParameterError
+from ..machine.config import DrawingConfig
 from ..output.score import likeness_meaning
 from ..output.variants_file import (
     read_variants,
@@ -137,11 +138,18 @@ class JobStore:
     """
 
     def __init__(
-        self, data_dir: Path, *, max_jobs: int | None = None, size_mm: float | None = None
+        self,
+        data_dir: Path,
+        *,
+        max_jobs: int | None = None,
+        size_mm: float | None = None,
+        draw_config: DrawingConfig | None = None,
     ) -> None:
         from ..output.outdir import hold_lock
 
         self.size_mm = size_mm
+        # the device a job's "How long can you sit?" is planned for (JobParams.sizing)
+        self.draw_config = draw_config
         self.root = Path(data_dir).expanduser() / "jobs"
         try:
             # photos of people: readable by their owner only (an existing folder keeps its mode)
@@ -485,7 +493,7 @@ class JobStore:
                 self._jobs.pop(job_id, None)
             shutil.rmtree(folder, ignore_errors=True)
             raise
-        self.runner.submit(job_id, params.portrait_params())
+        self.runner.submit(job_id, params.portrait_params(), params.sizing(self.draw_config))
         return self.get(job_id)
 
     def delete(self, job_id: str) -> None:
@@ -824,6 +832,8 @@ def _public(record: _Record) -> dict[str, Any]:
     variants = record.variants
     out["chosen"] = None if variants is None else variants.get("chosen")
     out["base_seed"] = None if variants is None else variants.get("base_seed")
+    # "How long can you sit?": the time asked, the points chosen, the planned time
+    out["draw_time"] = None if variants is None else variants.get("draw_time")
     listed = (variants or {}).get("variants", [])
     # the pen and size the gallery's pictures are drawn with (the portrait's parameters)
     drawn = (variants or {}).get("params") or {}

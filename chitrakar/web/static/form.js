@@ -25,7 +25,15 @@ function fieldDefault(name, fields) {
 }
 
 // The form's labels, choices, defaults and limits, as the server's table has them (/api/info).
+// A time chosen decides the points: the points fields are not asked then.
+function pointsByTime() {
+  const timed = Boolean($("draw-time").value);
+  $("points").disabled = timed;
+  $("points-exact").disabled = timed;
+}
+
 export function setupForm(fields) {
+  $("draw-time").addEventListener("change", pointsByTime);
   for (const span of document.querySelectorAll("[data-field]")) {
     const field = fields[span.dataset.field];
     if (field) span.textContent = field.label;
@@ -63,6 +71,8 @@ export function formEntries() {
     ["variants", $("variants").value],
     ["segmenter", $("no-segmenter").checked ? "none" : "mediapipe"],
   ];
+  // the sitter's time chooses the points (the server plans the drawing on its device)
+  if ($("draw-time").value) entries.push(["draw_time_min", $("draw-time").value]);
   for (const [name, id] of Object.entries(SELECTS)) entries.push([name, $(id).value]);
   for (const [name, id] of Object.entries(NUMBERS)) {
     if ($(id).value) entries.push([name, $(id).value]);
@@ -97,6 +107,8 @@ export function fillForm(params) {
   if (listed) set("points", "points");
   $("points-exact").value = listed || params.points == null ? "" : String(params.points);
   set("variants", "variants");
+  $("draw-time").value = offers($("draw-time"), params.draw_time_min) ? String(params.draw_time_min) : "";
+  pointsByTime();
   for (const [name, id] of Object.entries({ ...NUMBERS, ...SELECTS })) set(id, name);
   $("no-segmenter").checked = params.segmenter === "none";
 }

@@ -53,11 +53,15 @@ export function renderGallery() {
     gallery.append(card);
   }
   const p = job.params;
+  // with "How long can you sit?" the points were chosen for the time: the curves' own count
+  const points = job.variants.length ? job.variants[0].points : p.points;
   $("gallery-info").textContent =
-    `${job.photo_name}: ${plural(job.variants.length, "curve")} of ${p.points.toLocaleString()} points, ` +
+    `${job.photo_name}: ${plural(job.variants.length, "curve")} of ${points.toLocaleString()} points, ` +
     `seeds ${job.base_seed}…, made in ${job.seconds ?? "?"} s. ` +
     `Each curve is drawn as a ${job.drawing.pen_mm} mm pen draws it on a ` +
     `${job.drawing.size_mm} mm portrait. ` +
+    (job.draw_time ? `Points chosen to plan to ${(job.draw_time.planned_s / 60).toFixed(1)} min ` +
+      `on the ${job.draw_time.device} (asked ${(job.draw_time.asked_s / 60).toFixed(1)} min). ` : "") +
     (job.likeness_meaning ? `Likeness: ${job.likeness_meaning}.` : "");
 }
 
