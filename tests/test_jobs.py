@@ -101,7 +101,6 @@ def test_a_missing_mask_rcnn_is_not_the_photos_fault(tmp_path: Path, astronaut_p
     assert "another photo" not in jobs.HINTS[kind] and "install" in jobs.HINTS[kind]
 
 
-
 def test_how_long_can_you_sit_is_a_field_and_is_planned_on_the_servers_device() -> None:
     from chitrakar.errors import ParameterError
     from chitrakar.machine.config import load_config
@@ -148,6 +147,7 @@ def test_a_job_with_a_draw_time_chooses_its_points(tmp_path: Path, astronaut_png
     record = doc["draw_time"]
     assert record["fits"] and 81.0 <= record["planned_s"] <= 90.0, record
     assert doc["params"]["points"] == record["points"] != chosen.points
+
 
 def test_the_artists_options_are_refused_by_the_tables_rules_named_by_label() -> None:
     from chitrakar.errors import ParameterError
