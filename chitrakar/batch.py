@@ -377,7 +377,9 @@ def finished_outcome(job: PhotoJob, *, seed_given: bool) -> PhotoOutcome | None:
         return None
     if not isinstance(doc, dict):
         return None
-    wanted = json.loads(json.dumps(dataclasses.asdict(job.params)))
+    # a curve.json records the style drawn (auto resolved); variants.json the style asked for
+    params = job.params.with_style() if single else job.params
+    wanted = json.loads(json.dumps(dataclasses.asdict(params)))
     recorded = doc.get("params")
     if not isinstance(recorded, dict):
         return None

@@ -512,7 +512,7 @@ class PortraitParams:
             )
         if self.style == "engraved" and self.tone_map != "line":
             raise ParameterError(
-                "style engraved needs the line tone map (--tone-map line)", param="style"
+                "style engraved needs the line tone map (tone_map line)", param="style"
             )
         if self.pen_mm > 0.1 * self.size_mm:
             raise OPTIONS["pen_mm"].error(self.pen_mm)

@@ -1,26 +1,19 @@
 """GRBL 1.1's own firmware, compiled with its simulator (grbl-sim), on a pseudo-terminal.
 
-Not vendored (GRBL and grbl-sim are GPLv3; CI has no GitHub): the tests that use it build it
-from a source tree named by ``CHITRAKAR_GRBL_SOURCE``, a checkout of gnea/grbl with grbl/grbl-sim
-cloned into its ``grbl/`` folder (``git clone https://github.com/gnea/grbl; git clone
-https://github.com/grbl/grbl-sim grbl/grbl/grbl-sim``), and are skipped with that reason when it
-is not set. The tree is copied, so it is never changed; the build (about 10 s) is cached under
-the system's temporary folder by the tree's path and modification times.
+Not vendored and not built here (GRBL and grbl-sim are GPLv3 and their code is not ours to
+commit): the tests that use it run the simulator's executable named by ``CHITRAKAR_GRBL_SIM``
+(``grbl_sim.exe``, built by whoever runs the tests from gnea/grbl and grbl/grbl-sim), and are
+skipped with that reason when it is not set.
 
-Two changes to the simulator, made to the copy, neither to GRBL itself:
-
-* ``-fcommon`` in the Makefile's COMPILE line (GCC 10 made ``-fno-common`` the default, and
-  grbl-sim defines its globals in headers).
-* Its serial input (``platform_poll_stdin`` in ``platform_LINUX.c``): it called ``getchar()``
-  when ``select()`` said stdin was readable, so a burst of bytes went into stdio's buffer, where
-  ``select()`` no longer sees them: each byte came one input late (the symptom: a plot stalled
-  with "no answer", GRBL answering only when the next status query arrived). It also set the
-  terminal's modes twice per poll, and it polls at each simulated character time of 115,200
-  baud (about 240,000 times a simulated second): three system calls each made the simulator run
-  several times slower than real time on a loaded machine. The replacement reads what is there
-  with one non-blocking ``read()``, hands it out a byte at a time, and after an empty read
-  skips the next 256 polls (about 1 ms of simulated time: 11 characters at 115,200 baud, well
-  within GRBL's 128-byte receive buffer, so nothing is lost).
+What running it here found (issue 30; the plot that stalled with "no answer from PORT within
+5 s" after 17-27 blocks): the fault was the simulator's, not the sender's. grbl-sim's serial
+input (``platform_poll_stdin``) called ``getchar()`` when ``select()`` said stdin was readable,
+so a burst of bytes went into stdio's buffer, where ``select()`` no longer sees them: each byte
+came one input late, and GRBL answered a line only when the next status query arrived. An
+executable whose input is read with a plain non-blocking ``read()`` plots to the end. It also
+polls its input at every simulated character time (about 240,000 times a simulated second), so
+one built for a slower simulated clock (GRBL computes its timers and baud rate from ``F_CPU``)
+keeps up with real time on a shared machine; the tests allow for one that runs slower.
 
 :class:`GrblSim` runs the simulator with a pty for its stdin and stdout (line-buffered: a pipe
 would hold its answers in stdio's buffer) and relays that pty to a second one, whose slave is
@@ -30,100 +23,34 @@ writes before each answer; the executed blocks go to :attr:`GrblSim.blocks_file`
 
 from __future__ import annotations
 
-import hashlib
 import os
-import re
 import select
-import shutil
 import subprocess
-import tempfile
 import threading
 import time
 import tty
 from pathlib import Path
 
-ENV = "CHITRAKAR_GRBL_SOURCE"
-#: Hz: the simulated processor's clock. The simulator steps every cycle of it in software, so
-#: at the ATmega328p's 16 MHz it falls behind real time on a shared machine; GRBL computes its
-#: timers and baud rate from F_CPU, so at 2 MHz it keeps the same motions (step rates to 250
-#: kHz, 8 cycles a step at the least) with 8 times less to simulate.
-CLOCK = 2_000_000
-
-_POLL = re.compile(r"uint8_t platform_poll_stdin\(\) \{.*?\n\}", re.S)
-_POLL_BY_READ = """uint8_t platform_poll_stdin() {
-  /* chitrakar's test: one non-blocking read() of what is there (stdin is O_NONBLOCK), not
-     getchar() under select() (a byte late) nor termios calls at every poll (slow) */
-  static uint8_t buf[256];
-  static int len = 0, pos = 0, idle = 0;
-  if (pos < len) { return buf[pos++]; }
-  if (idle > 0) { idle--; return 0; }
-  int n = read(STDIN_FILENO, buf, sizeof buf);
-  if (n <= 0) { idle = 256; return 0; }
-  len = n; pos = 1;
-  return buf[0];
-}"""
+ENV = "CHITRAKAR_GRBL_SIM"
 
 
-def source() -> Path | None:
-    """The GRBL source tree named by ``CHITRAKAR_GRBL_SOURCE``, if it holds grbl-sim."""
+def executable() -> Path | None:
+    """The simulator's executable named by ``CHITRAKAR_GRBL_SIM``, if it is one."""
     value = os.environ.get(ENV, "")
     if not value:
         return None
-    tree = Path(value)
-    return tree if (tree / "grbl" / "grbl-sim" / "Makefile").is_file() else None
+    exe = Path(value)
+    return exe if exe.is_file() and os.access(exe, os.X_OK) else None
 
 
 def skip_reason() -> str:
     value = os.environ.get(ENV, "")
     if not value:
         return (
-            f"GRBL's simulator is not built here: set {ENV} to a checkout of gnea/grbl with "
-            "grbl/grbl-sim cloned into grbl/grbl/grbl-sim (not vendored: GPLv3, and CI has no "
-            "GitHub)"
+            f"GRBL's simulator is not here: set {ENV} to a grbl_sim.exe built from gnea/grbl "
+            "and grbl/grbl-sim (GPLv3: neither vendored nor built by the tests)"
         )
-    return f"{ENV}={value} does not hold grbl/grbl-sim/Makefile"
-
-
-def build(tree: Path, clock: int = CLOCK) -> Path:
-    """The simulator's executable, built from a patched copy of ``tree`` for a ``clock`` Hz
-    processor (cached)."""
-    stamp = hashlib.sha256(str(clock).encode())
-    for path in sorted((tree / "grbl").rglob("*")):
-        if path.is_file() and path.suffix in (".c", ".h", "") and ".git" not in path.parts:
-            stamp.update(f"{path.relative_to(tree)}:{path.stat().st_mtime_ns}".encode())
-    stamp.update(_POLL_BY_READ.encode())
-    where = Path(tempfile.gettempdir()) / f"chitrakar-grbl-sim-{stamp.hexdigest()[:16]}"
-    exe = where / "grbl" / "grbl-sim" / "grbl_sim.exe"
-    if exe.is_file():
-        return exe
-    work = Path(tempfile.mkdtemp(prefix="chitrakar-grbl-sim-build-"))
-    shutil.copytree(tree / "grbl", work / "grbl", ignore=shutil.ignore_patterns(".git", "*.o"))
-    sim = work / "grbl" / "grbl-sim"
-    platform = sim / "platform_LINUX.c"
-    text, count = _POLL.subn(_POLL_BY_READ, platform.read_text())
-    if count != 1:
-        raise RuntimeError(f"{platform}: platform_poll_stdin not found to patch")
-    platform.write_text(
-        text.replace("#include <stdio.h>", "#include <stdio.h>\n#include <unistd.h>", 1)
-    )
-    compile_line = (
-        "COMPILE=$(CC) -Wall $(FLAGS) -fcommon -DF_CPU=$(CLOCK) -include config.h -I. "
-        "-DPLAT_$(PLATFORM)"
-    )
-    done = subprocess.run(
-        ["make", "-s", "main", compile_line, f"CLOCK={clock}"],
-        cwd=sim,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    if done.returncode != 0 or not (sim / "grbl_sim.exe").is_file():
-        raise RuntimeError(f"grbl-sim did not build: {done.stderr[-2000:]}")
-    try:
-        work.rename(where)
-    except OSError:  # another test built it meanwhile
-        shutil.rmtree(work, ignore_errors=True)
-    return exe
+    return f"{ENV}={value} is not an executable file"
 
 
 class GrblSim:

@@ -555,10 +555,10 @@ def _points(n: int) -> np.ndarray:
 def grbl_simulator(tmp_path: Path) -> Any:
     import grbl_sim
 
-    tree = grbl_sim.source()
-    if tree is None:
+    exe = grbl_sim.executable()
+    if exe is None:
         pytest.skip(grbl_sim.skip_reason())
-    sim = grbl_sim.GrblSim(grbl_sim.build(tree), tmp_path)
+    sim = grbl_sim.GrblSim(exe, tmp_path)
     try:
         port = grbl.GrblPort(sim.port, timeout=30.0)
         port.wake()

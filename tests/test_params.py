@@ -314,7 +314,8 @@ def test_the_form_takes_the_tables_names_defaults_choices_and_labels() -> None:
     from chitrakar.web import jobs
 
     form = jobs.form_fields()
-    portrait_fields = [name for name in form if name != "variants"]
+    # the Studio's own fields: how many variants, and the sitting time that chooses the points
+    portrait_fields = [name for name in form if name not in ("variants", "draw_time_min")]
     assert set(portrait_fields) == {name for name, row in OPTIONS.items() if row.label}
     defaults = jobs.JobParams()
     for name in portrait_fields:

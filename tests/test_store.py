@@ -292,7 +292,7 @@ class LateRunner:
     def __init__(self, book: Any, outcome: str = "cancelled") -> None:
         self.book, self.outcome = book, outcome
 
-    def submit(self, job_id: str, params: Any) -> None:
+    def submit(self, job_id: str, params: Any, sizing: Any = None) -> None:
         pass
 
     def end(self, job_id: str) -> bool:

@@ -73,6 +73,8 @@ def test_variants_listed_with_scores(client: TestClient, done_job: dict[str, Any
         "importance": "face",
         "size_mm": 150.0,
         "pen_mm": 0.5,
+        "style": "auto",  # the looks: the variants spread over them
+        "draw_time_min": None,  # the points given, not a sitting time
     }
     listed = client.get("/api/jobs").json()["jobs"]
     assert done_job["id"] in [j["id"] for j in listed]

@@ -362,6 +362,7 @@ def stream_gcode(
     on_progress: Callable[[int, int, Status | None], None] | None = None,
     status_interval: float = 0.5,
     on_rest: Callable[[Status], None] | None = None,
+    wake: bool = True,
 ) -> StreamReport:
     """Stream ``lines`` to GRBL with character counting, until the machine is idle again.
 
@@ -393,6 +394,9 @@ def stream_gcode(
     on_rest : callable, optional
         ``on_rest(status)`` after any stop, with the report that says the machine is at rest
         (before the soft reset): where it stopped, on the line it was drawing.
+    wake : bool
+        Soft-reset GRBL and wait for its greeting first (:meth:`GrblPort.wake`); False when the
+        caller has just done so (a plot session reads where the machine stands after it).
 
     Raises
     ------
@@ -414,7 +418,8 @@ def stream_gcode(
     # the motion GRBL may still have planned when it answers the last line, twice over
     end_allowed = port.timeout + 2 * planned_seconds(lines)
     started = time.monotonic()
-    port.wake()
+    if wake:
+        port.wake()
     ready = port.status()
     if ready.state != "Idle":
         raise PlotterError(_not_ready(port, ready))

@@ -393,6 +393,7 @@ def _plot_session(
             on_progress=progress,
             status_interval=status_interval,
             on_rest=at_rest,
+            wake=False,  # woken above, where the machine stands was read
         )
     except KeyboardInterrupt:
         if saver.begun:
