@@ -6,7 +6,8 @@ import pytest
 from chitrakar.errors import ConfigError, ReachabilityError
 from chitrakar.machine import config
 from chitrakar.machine.job import plan_drawing, travel_time
-from chitrakar.machine.plan import integrated_time, sample_trajectory
+from chitrakar.machine.plan import integrated_time, plan_motion, sample_trajectory
+from chitrakar.machine.urscript import touch_seconds
 
 PLOTTERS = [n for n, d in config.device_presets().items() if d["kind"] == "plotter"]
 
@@ -65,6 +66,30 @@ def test_each_device_gets_its_own_time() -> None:
     assert times["hp7475a"] < times["axidraw-v3"] < times["grbl-servo"]
     robot = plan_drawing(*curve, config.load_config(), check_reach=False)
     assert robot.total_time not in times.values()
+
+
+def test_the_robot_plan_stops_at_every_seam_and_its_bound_has_the_same_lifts() -> None:
+    # every program but the last ends with a blend radius of 0 and lifts the pen: the arm comes
+    # to rest there, so the plan must too (it went through at full corner speed, and
+    # under-timed every seam); the line bound printed beside the plan has the same touch-downs
+    # and lifts (it had none, so the two did not compare, as stop-and-go always did)
+    cfg = config.load_config(robot={"max_moves": 100})
+    job = plan_drawing(*_portrait_like(), cfg, check_reach=False)
+    plan = job.plan
+    seams = [p.span.last for p in job.programs[:-1] if p.span is not None]
+    assert len(seams) == 3 and plan.stops == tuple(seams)
+    assert (plan.junction[seams] == 0).all() and (plan.junction[1:-1] == 0).sum() == 3
+    assert integrated_time(plan, dt=1e-4) == pytest.approx(plan.total_time, rel=1e-3)
+    summary = job.summary()
+    lifts = summary["planned_s"] - summary["drawing_s"]
+    assert lifts == pytest.approx(2 * len(job.programs) * touch_seconds(cfg.motion))
+    assert summary["line_bound_s"] == pytest.approx(plan.line_bound_time + lifts)
+    assert plan.line_bound_time <= plan.total_time
+    unstopped = plan_motion(
+        plan.path, speed=plan.speed, acceleration=plan.acceleration, closed=False,
+        cornering=cfg.motion.cornering, blend=cfg.motion.blend,
+    )  # fmt: skip
+    assert plan.line_bound_time > unstopped.line_bound_time  # the bound rests at the seams too
 
 
 def test_a_drawing_too_large_for_a4_is_refused() -> None:

@@ -58,12 +58,13 @@ def test_plan_beats_stop_and_go_and_matches_numerical_integration() -> None:
 
 
 def test_blend_arcs_cap_corner_speeds() -> None:
-    # a right-angle corner between 1 mm strokes: the blend is 0.45 mm, and the arc it drives
-    # has radius r / tan(45 deg) = 0.45 mm, so the corner is taken at sqrt(a * 0.45 mm)
+    # a right-angle corner between 1 mm strokes: the blend is 0.49 mm, and the arc it drives
+    # has radius r / tan(45 deg) = 0.49 mm, so the corner is taken at sqrt(a * 0.49 mm)
     corner = np.array([[0.0, 0.0], [1e-3, 0.0], [1e-3, 1e-3]])
     grbl = plan.junction_limits(corner, 0.25, 1.2, 2e-3)
     capped = plan.junction_limits(corner, 0.25, 1.2, 2e-3, blend=1e-3)
-    assert capped[1] == pytest.approx(np.sqrt(1.2 * 0.45e-3))
+    assert plan.BLEND_FRACTION == 0.49
+    assert capped[1] == pytest.approx(np.sqrt(1.2 * 0.49e-3))
     assert capped[1] < grbl[1]  # 2 mm of deviation alone would allow more
     # a right angle on long strokes: the 1 mm blend drives a 1 mm arc, wider than the 0.2 mm
     # deviation's 0.48 mm one, so the deviation is the tighter limit and the cap changes nothing

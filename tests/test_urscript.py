@@ -58,7 +58,9 @@ def test_chunks_structure_and_moves(setup) -> None:  # type: ignore[no-untyped-d
         assert approach.split("p[")[1].split(", ")[:3] == [*xy, lifted]
         assert lift.split("p[")[1].split(", ")[:3] == [*xy, lifted]
         assert touch.split("p[")[1].split(", ")[:2] == xy and touch.endswith("# touch down")
-    touch_s = cfg.motion.pen_up / cfg.motion.approach_speed
+    # each touch-down and lift from rest to rest: the cruise plus the time to reach its speed
+    touch_s = cfg.motion.pen_up / cfg.motion.approach_speed + cfg.motion.approach_speed / 0.5
+    assert urscript.touch_seconds(cfg.motion) == pytest.approx(touch_s)
     assert sum(q.planned_s for q in programs) == pytest.approx(
         p.total_time + 2 * touch_s * len(programs)
     )
@@ -80,7 +82,7 @@ def test_blends_are_bounded_and_never_overlap(setup) -> None:  # type: ignore[no
     assert max(radii) <= cfg.motion.blend + 1e-12
     r = urscript.blend_radii(base, cfg.motion.blend)
     lengths = np.linalg.norm(np.diff(base, axis=0), axis=1)
-    assert (r[1:-1] <= 0.45 * np.minimum(lengths[:-1], lengths[1:]) + 1e-12).all()
+    assert (r[1:-1] <= 0.49 * np.minimum(lengths[:-1], lengths[1:]) + 1e-12).all()
     assert (r[1:-1] + r[2:] <= lengths[1:] + 1e-12).all()
 
 
@@ -92,7 +94,7 @@ def test_checker_rejects_overlapping_blends_and_out_of_sheet(setup) -> None:  # 
     i = next(k for k, ln in enumerate(lines) if "movep" in ln and "r=0.0000" in ln and k > 10)
     lines[i] = re.sub(r"r=[0-9.]+\)", "r=0.050000)", lines[i])
     problems = urscript_check.check_script("\n".join(lines) + "\n", cfg, kinematics=False)
-    assert any("exceeds 0.45" in p.message for p in problems)
+    assert any("exceeds 0.49" in p.message for p in problems)
     assert any("overlaps" in p.message for p in problems)
     far = re.sub(r"movep\(p\[[0-9.-]+,", "movep(p[1.900000,", text, count=1)
     far_problems = urscript_check.check_script(far, cfg, kinematics=False)

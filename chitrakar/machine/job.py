@@ -21,7 +21,7 @@ from ..errors import GeometryError, ReachabilityError
 from .config import Device, DrawingConfig
 from .place import Placement, floor_tenth_mm, largest_factor, place, sheet_to_base
 from .plan import MotionPlan, plan_motion, segment_times
-from .urscript import Program, emit_programs, program_spans
+from .urscript import Program, emit_programs, program_spans, touch_seconds
 from .urscript_check import check_script
 
 
@@ -60,7 +60,9 @@ class DrawingJob:
             "drawing_s": self.plan.total_time,
             # the same pen lifts, travel and approach as planned_s, so the two compare
             "stop_and_go_s": self.plan.stop_and_go_time + self.total_time - self.plan.total_time,
-            "line_bound_s": self.plan.line_bound_time,
+            # the same too: the least time of the line, plus what no motion of these
+            # programs avoids (the touch-downs, lifts and travel)
+            "line_bound_s": self.plan.line_bound_time + self.total_time - self.plan.total_time,
             "scale_mm_per_px": self.placement.scale * 1000,
             "long_side_mm": self.placement.size * 1000,  # the frame's: drawing.size, or fitted
             "line_mm": [v * 1000 for v in self.placement.line_size],
@@ -101,12 +103,15 @@ def plan_drawing(
     if config.device.is_plotter:
         return plan_plot(placement, config)
     m = config.motion
+    # every program but the last ends with a blend radius of 0 and a lift: the arm stops there
+    seams = [last for _, last in program_spans(len(placement.sheet_xy), config.robot.max_moves)]
     plan = plan_motion(
         placement.sheet_xy,
         speed=m.speed,
         acceleration=m.acceleration,
         cornering=m.cornering,
         blend=m.blend,
+        stops=seams[:-1],
     )
     base_path = sheet_to_base(plan.path, config.sheet)
     if motion_only:
@@ -122,7 +127,7 @@ def plan_drawing(
         # every pose the programs command: each program goes down at its first point and up
         # at its last (urscript), the touch-downs and lifts timed at the approach speed
         drawn = base_path + config.sheet.axes[2] * height
-        touch = m.pen_up / m.approach_speed
+        touch = touch_seconds(m)
         pieces = [base_path[:1] + lift]
         spans: list[np.ndarray] = []
         for first, last in program_spans(len(base_path) - 1, config.robot.max_moves):

@@ -13,10 +13,14 @@ strokes (about 1 mm, turning 60 degrees on median) it often does not. With ``ble
 largest blend radius the program may command, also at most ``BLEND_FRACTION`` x the shorter
 neighbouring segment) each corner speed is also capped by the arc that blend actually drives,
 of radius ``r / tan(turn / 2)``: the plan then times the motion the program commands.
+``stops`` are vertices where the motion comes to rest although the path goes on (the seams
+between the robot's programs, where the pen is lifted): their speed is 0, in the plan and in
+the line bound alike.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,6 +44,8 @@ class MotionPlan:
         Duration of each segment.
     speed, acceleration : float
         The limits planned with.
+    stops : tuple of int
+        Inner vertices where the motion comes to rest (speed 0), besides both ends.
     """
 
     path: np.ndarray
@@ -49,6 +55,7 @@ class MotionPlan:
     times: np.ndarray
     speed: float
     acceleration: float
+    stops: tuple[int, ...] = ()
 
     @property
     def total_time(self) -> float:
@@ -71,9 +78,11 @@ class MotionPlan:
         Every corner rounded by the widest circular arc that fits in half of each neighbouring
         segment (a wider one would cut across the neighbouring corners), taken at the speed
         where its centripetal acceleration is the limit; no planner that follows the path can
-        be faster. See :func:`line_bound_limits`.
+        be faster. It comes to rest at the plan's :attr:`stops` too. See
+        :func:`line_bound_limits`.
         """
         limit = line_bound_limits(self.path, self.speed, self.acceleration)
+        limit[list(self.stops)] = 0.0
         _, _, times = _profile(self.lengths, limit, self.speed, self.acceleration)
         return float(times.sum())
 
@@ -125,8 +134,11 @@ def peak_speeds(
     return np.minimum(vmax, np.sqrt(np.maximum(acc * lengths + (v0**2 + v1**2) / 2, 0.0)))
 
 
-#: Blend radii are at most this share of the shorter neighbouring segment (never overlap).
-BLEND_FRACTION = 0.45
+#: Blend radii are at most this share of the shorter neighbouring segment: two blends never
+#: overlap (UR's rule) and at least 2 % of every segment is left straight between them. The
+#: widest arc inside the half-segments (the line bound) is 0.5; it was 0.45, 2.6 % slower on
+#: the demo portrait (docs/notes/2026-12-22-drawing-time.md).
+BLEND_FRACTION = 0.49
 
 
 def blend_radii(path: np.ndarray, limit: float) -> np.ndarray:
@@ -169,6 +181,7 @@ def plan_motion(
     cornering: float,
     blend: float | None = None,
     closed: bool = True,
+    stops: Sequence[int] = (),
 ) -> MotionPlan:
     """Plan the fastest motion along ``path`` within the limits.
 
@@ -185,6 +198,9 @@ def plan_motion(
         of those blends (see the module docstring). None: junction deviation only (GRBL).
     closed : bool
         Append the first vertex at the end (a closed curve returns to its start).
+    stops : sequence of int
+        Inner vertices (indices into the path as travelled) where the motion must come to
+        rest: a robot program ends there with a blend radius of 0 and lifts the pen.
 
     Examples
     --------
@@ -199,8 +215,12 @@ def plan_motion(
         pts = np.vstack([pts, pts[:1]])
     lengths = np.linalg.norm(np.diff(pts, axis=0), axis=1)
     limit = junction_limits(pts, speed, acceleration, cornering, blend)
+    rests = tuple(sorted({int(i) for i in stops}))
+    if rests and (rests[0] < 0 or rests[-1] >= len(pts)):
+        raise ValueError(f"stops must be vertices of the path (0..{len(pts) - 1})")
+    limit[list(rests)] = 0.0
     v, peak, times = _profile(lengths, limit, speed, acceleration)
-    return MotionPlan(pts, lengths, v, peak, times, speed, acceleration)
+    return MotionPlan(pts, lengths, v, peak, times, speed, acceleration, rests)
 
 
 def _profile(

@@ -8,8 +8,9 @@ pen straight up again; the first program moves the joints to the configuration c
 reachability check before that. Every drawing move is ``movep`` (constant tool speed with a
 circular blend) to a pen-tip pose in the base frame, in SI units, with the fixed tool
 orientation, the segment's planned peak speed, the acceleration limit, and a blend radius no
-larger than 0.45 x the shorter neighbouring segment (so blends never overlap) and 0 at the end
-of each program. With the pen lifted at both ends of every program it never stands on the
+larger than :data:`~chitrakar.machine.plan.BLEND_FRACTION` (0.49) x the shorter neighbouring
+segment (so blends never overlap) and 0 at the end of each program, where the arm comes to rest
+(the plan has a stop there: :func:`chitrakar.machine.job.plan_drawing`). With the pen lifted at both ends of every program it never stands on the
 paper between two programs, and a drawing can be resumed at any vertex
 (:mod:`chitrakar.devices.session`). ``dry_run`` draws everything ``pen_up`` above the paper.
 
@@ -33,7 +34,7 @@ import numpy as np
 
 from .._version import __version__
 from .config import DrawingConfig, Motion
-from .plan import MotionPlan, blend_radii
+from .plan import MotionPlan, blend_radii, segment_times
 
 _TOUCH_ACCELERATION = 0.5  # m/s^2 for touch-down and lift (at most the configured one)
 
@@ -238,6 +239,17 @@ def touch_acceleration(motion: Motion) -> float:
     return min(_TOUCH_ACCELERATION, motion.acceleration)
 
 
+def touch_seconds(motion: Motion) -> float:
+    """Seconds of one touch-down or lift: ``pen_up`` from rest to rest at the approach speed
+    and :func:`touch_acceleration` (a trapezoid: 0.54 s for 10 mm at 20 mm/s and 0.5 m/s^2,
+    not the 0.5 s of the cruise alone)."""
+    one = np.array([motion.pen_up])
+    zero = np.zeros(1)
+    return float(
+        segment_times(one, zero, zero, motion.approach_speed, touch_acceleration(motion))[0]
+    )
+
+
 def program_spans(n_moves: int, max_moves: int) -> list[tuple[int, int]]:
     """``(first, last)`` vertex indices (1-based moves) of each program of a drawing."""
     return [(f, min(f + max_moves - 1, n_moves)) for f in range(1, n_moves + 1, max_moves)]
@@ -287,7 +299,7 @@ def emit_programs(
     radii = np.floor(blend_radii(draw, m.blend) * 1e6) / 1e6
     speeds = np.maximum(plan.peak, 1e-3)
     rot = tool.orientation
-    touch_s = m.pen_up / m.approach_speed
+    touch_s = touch_seconds(m)
     n_moves = len(draw) - 1
     spans = program_spans(n_moves, robot.max_moves)
     programs: list[Program] = []

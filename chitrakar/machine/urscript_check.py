@@ -139,8 +139,9 @@ def inspect_script(
     * **Poses** inside the sheet box (on the paper up to ``pen_up`` + 5 mm above it), heights
       equal to 0 or ``pen_up`` within :data:`POSITION_TOLERANCE`; at most ``robot.max_moves``
       drawing moves per program.
-    * **Blends**: each radius at most ``motion.blend`` and 0.45 x its shorter neighbouring
-      segment, neighbouring blends not overlapping, none on a program's first or last move.
+    * **Blends**: each radius at most ``motion.blend`` and ``BLEND_FRACTION`` (0.49) x its
+      shorter neighbouring segment, neighbouring blends not overlapping, none on a program's
+      first or last move.
     * **Reach** (with ``kinematics``, once all of the above pass): every pose, in order,
       reachable on the IK branch the joint move starts on, away from singularities, each
       joint within +-360 degrees and below a UR5 joint's pi rad/s with every move timed at
@@ -461,8 +462,8 @@ def _check_blends(poses: list[tuple[int, np.ndarray, float, str]]) -> list[Probl
             out.append(
                 Problem(
                     number,
-                    f"blend radius {r * 1000:.3f} mm exceeds 0.45 x the shorter neighbouring "
-                    f"segment ({min(before, after) * 1000:.3f} mm)",
+                    f"blend radius {r * 1000:.3f} mm exceeds {BLEND_FRACTION:g} x the shorter "
+                    f"neighbouring segment ({min(before, after) * 1000:.3f} mm)",
                 )
             )
         r_next = poses[i + 1][2]
