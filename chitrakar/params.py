@@ -79,7 +79,7 @@ DEFAULT_SIZE_MM = 150.0
 DEFAULT_PEN_MM = 0.5
 #: Tour heuristics by name, with a one-line description.
 SOLVERS: dict[str, str] = {
-    "ils": "greedy edge; 2-opt, Or-opt and 3-opt; then double-bridge kicks (effort x n)",
+    "ils": "greedy edge; 2-opt, Or-opt and 3-opt; double-bridge kicks (effort x n); chained 3-opt",
     "lk": (
         "alpha-nearness candidates (LKH's), a chained sequential 4-opt descent, then kicks "
         "repaired with Lin-Kernighan flip chains: slower, shorter (quality mode)"

@@ -206,7 +206,8 @@ def plan(
             f"{f' in {len(job.programs)} programs' if fmt == 'urscript' else ''}, "
             f"planned {_minutes(info['planned_s'])} (stop-and-go would take "
             f"{_minutes(info['stop_and_go_s'])}, {info['planned_s'] / info['stop_and_go_s']:.0%}; "
-            f"no motion that follows the line is faster than {_minutes(info['line_bound_s'])}); "
+            f"no motion that follows the line, with the same pen lifts, is faster than "
+            f"{_minutes(info['line_bound_s'])}); "
             f"IK: {info['ik_branch']} -> {where}",
             err=to_stdout,
         )
@@ -290,7 +291,7 @@ def check(script: Path, config_path: Path | None) -> None:
       a session's resume program may first lift the pen by pen_up where the arm stands
       (no movej), and its lift-only program is accepted only on its own;
     - tool speeds and accelerations within motion.speed / travel_speed / approach_speed /
-      acceleration (+0.1 %), blends within motion.blend and 0.45 x the shorter segment,
+      acceleration (+0.1 %), blends within motion.blend and 0.49 x the shorter segment,
       never overlapping; every pose inside the sheet box; at most robot.max_moves moves;
     - every pose reachable by the UR5 on the movej's IK branch, away from singularities,
       joints below 180 deg/s at the commanded speeds.

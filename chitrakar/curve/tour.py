@@ -1,8 +1,8 @@
 """Stage 5: a short closed travelling-salesman tour through the stipple points.
 
 Coordinate-based heuristics only (no n x n matrix): greedy-edge construction on k-nearest
-neighbour candidate edges, then 2-opt and Or-opt local search with neighbour lists and a
-queue of "don't-look" bits, on an array tour with a position index where every reversal takes
+neighbour candidate edges, then 2-opt, Or-opt and 3-opt local search with neighbour lists and a
+queue of "don't-look" bits (``ils``: then kicks, and a last pass of chained 3-opt moves), on an array tour with a position index where every reversal takes
 the shorter side of the cycle. Moves are judged on true Euclidean lengths; comparing squared
 lengths (as some TSP-art tools do) is wrong and leaves crossings.
 
@@ -40,6 +40,13 @@ LK_CHAIN = 50
 KICK_MAX_SEGMENT = 50
 #: Longest reversal the repair after a kick may make.
 KICK_MAX_REVERSAL = 1000
+#: The ``ils`` solver's last pass: chained sequential 3-opt moves (:mod:`._kopt`) from every
+#: city, with this breadth per level and chains of up to ``ILS_FINAL_CHAIN`` moves. The kicks
+#: leave improving moves that only a chain of non-improving ones reaches: on the 10,000-point
+#: demo photo it takes 0.3-0.4 % off for about a third more tour time, more than as many more
+#: kicks gain (docs/decisions.md).
+ILS_FINAL_BREADTH = (5, 3, 3)
+ILS_FINAL_CHAIN = 10
 _LOG_SIZE = 1 << 14
 
 
@@ -323,6 +330,13 @@ def _solve(
             lk_depth=lk_depth,
         )
         timings["perturbation"] = time.perf_counter() - start
+    if solver == "ils":
+        from ._kopt import kopt_descent
+
+        start = time.perf_counter()
+        breadth = np.array(ILS_FINAL_BREADTH, np.int64)
+        kopt_descent(xy, nb, local, len(ILS_FINAL_BREADTH), breadth, ILS_FINAL_CHAIN)
+        timings["final_3opt"] = time.perf_counter() - start
     info = TourInfo(solver, done, kept, {k: round(v, 4) for k, v in timings.items()})
     return first[local], info
 
