@@ -330,7 +330,7 @@ def _solve(
             lk_depth=lk_depth,
         )
         timings["perturbation"] = time.perf_counter() - start
-    if solver == "ils":
+    if solver == "ils" and ILS_FINAL_CHAIN > 0:
         from ._kopt import kopt_descent
 
         start = time.perf_counter()
