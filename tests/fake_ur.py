@@ -127,7 +127,8 @@ class ArmPath:
             0.0,
             *itertools.accumulate(d / v for d, v in zip(lengths, speeds, strict=True)),
         ]
-        # a blend never reaches past half of either segment (the checker allows BLEND_FRACTION, 0.49)
+        # a blend never reaches past half of either segment (the checker allows
+        # BLEND_FRACTION, 0.49)
         self.radii = [
             0.0 if i in (0, len(points) - 1) else min(r, lengths[i - 1] / 2, lengths[i] / 2)
             for i, r in enumerate(radii)

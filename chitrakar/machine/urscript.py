@@ -10,9 +10,10 @@ circular blend) to a pen-tip pose in the base frame, in SI units, with the fixed
 orientation, the segment's planned peak speed, the acceleration limit, and a blend radius no
 larger than :data:`~chitrakar.machine.plan.BLEND_FRACTION` (0.49) x the shorter neighbouring
 segment (so blends never overlap) and 0 at the end of each program, where the arm comes to rest
-(the plan has a stop there: :func:`chitrakar.machine.job.plan_drawing`). With the pen lifted at both ends of every program it never stands on the
-paper between two programs, and a drawing can be resumed at any vertex
-(:mod:`chitrakar.devices.session`). ``dry_run`` draws everything ``pen_up`` above the paper.
+(the plan has a stop there: :func:`chitrakar.machine.job.plan_drawing`). With the pen lifted
+at both ends of every program it never stands on the paper between two programs, and a drawing
+can be resumed at any vertex (:mod:`chitrakar.devices.session`). ``dry_run`` draws everything
+``pen_up`` above the paper.
 
 Three kinds of program, all written here: the *drawing* programs (:func:`emit_programs`), a
 session's *resume* program (:func:`resume_program`: the pen lifted straight up where the arm
