@@ -334,9 +334,12 @@ def test_face_grown_region_when_the_model_finds_no_person(monkeypatch: pytest.Mo
 #: (Changed on purpose by issue 12's head framing; with ``frame="shoulders"`` this machine gave
 #: 306970dc..., the curve before; by its fifth round's face power 3, where 1.5 gave
 #: 22cd6520...; and by the tone's illuminant mean summed without BLAS, so that the bits no
-#: longer follow BLAS's thread count, 9c5dcfaa... before.)
+#: longer follow BLAS's thread count, 9c5dcfaa... before; and by the ``ils`` solver's last pass
+#: of chained 3-opt moves, issue 29, which changes every curve: the AMD Zen 2's pin, 8e2d4e61:
+#: d0ca09c7..., went with it, not remade there, and this AMD EPYC's is pinned instead, where
+#: the code before gave 3cfe7b10...)
 DEMO_VERTICES_SHA256 = {
-    "8e2d4e61": "d0ca09c7a7a683b658f9dfd5d8bce8e829d338979a6ef8560677ac26ab3e8400",
+    "08488c4c": "f785d3034a565b5a3222246025acdd3a518a37a3d4d0a62ca90f850125892eef",
 }
 
 

@@ -434,11 +434,12 @@ def test_a_tour_that_passes_near_itself_is_never_acknowledged_ahead_of_the_arm(
     assert state.status == "done" and len(behind) > 300
     # behind, but not by much: the line's own near passes, not a lost arm
     assert np.median(behind) <= 1 and np.percentile(behind, 90) <= 5
-    # stopped: where the arm came to rest, never ahead
+    # stopped: where the arm came to rest, never ahead (40 stops a program: with 13 the share
+    # of exact ones moved by 10 points between two tours of the same portrait)
     stops = [
         (k, int(f * len(program)))
         for k, program in enumerate(samples)
-        for f in np.linspace(0.05, 0.95, 13)
+        for f in np.linspace(0.05, 0.95, 40)
     ]
     rest = []
     for stop in stops:

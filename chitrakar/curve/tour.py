@@ -2,9 +2,10 @@
 
 Coordinate-based heuristics only (no n x n matrix): greedy-edge construction on k-nearest
 neighbour candidate edges, then 2-opt, Or-opt and 3-opt local search with neighbour lists and a
-queue of "don't-look" bits (``ils``: then kicks, and a last pass of chained 3-opt moves), on an array tour with a position index where every reversal takes
-the shorter side of the cycle. Moves are judged on true Euclidean lengths; comparing squared
-lengths (as some TSP-art tools do) is wrong and leaves crossings.
+queue of "don't-look" bits (``ils``: then kicks, and a last pass of chained 3-opt moves), on an
+array tour with a position index where every reversal takes the shorter side of the cycle.
+Moves are judged on true Euclidean lengths; comparing squared lengths (as some TSP-art tools
+do) is wrong and leaves crossings.
 
 The quality solver ``lk`` follows Helsgaun's LKH where it counts: candidates by alpha-nearness
 after a short Held-Karp ascent (:func:`alpha_neighbour_lists`), a first descent by chained
@@ -43,8 +44,8 @@ KICK_MAX_REVERSAL = 1000
 #: The ``ils`` solver's last pass: chained sequential 3-opt moves (:mod:`._kopt`) from every
 #: city, with this breadth per level and chains of up to ``ILS_FINAL_CHAIN`` moves. The kicks
 #: leave improving moves that only a chain of non-improving ones reaches: on the 10,000-point
-#: demo photo it takes 0.3-0.4 % off for about a third more tour time, more than as many more
-#: kicks gain (docs/decisions.md).
+#: demo photo it takes 0.4 % off for a third more tour time, where as much more time in kicks
+#: takes 0.15 % off (docs/decisions.md). 0 turns the pass off.
 ILS_FINAL_BREADTH = (5, 3, 3)
 ILS_FINAL_CHAIN = 10
 _LOG_SIZE = 1 << 14
