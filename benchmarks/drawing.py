@@ -9,7 +9,10 @@ amount to. Rows:
   each neighbouring segment, taken at the speed where its centripetal acceleration is the
   acceleration limit. A pen that follows the line through the stipples cannot corner faster
   (wider arcs cut across the neighbouring corners), so this bounds any planner;
-* *straight-line bound*: no corner limit at all, only speed and acceleration along the path.
+* *straight-line bound*: no corner limit at all, only speed and acceleration along the path;
+* for the robot, what ``chitrakar plan`` prints: the whole plan (its programs, the arm at rest
+  at each seam between them, the touch-downs, lifts and travel) against the fillet bound with
+  the same rests and pen lifts, which it prints beside it.
 
 Usage: ``python benchmarks/drawing.py [CURVE.json] [--config robot.toml]``
 (default: the `make demo` portrait, 10,000 points of Grace Hopper, seed 2026).
@@ -77,6 +80,27 @@ def main() -> None:
     )
     free = plan_motion(xy, speed=m.speed, acceleration=m.acceleration, cornering=1e9)
     rows.append(("straight-line bound (no corners)", free.total_time, ""))
+    if not config.device.is_plotter:
+        from chitrakar.machine.job import plan_drawing
+
+        job = plan_drawing(vertices, width, height, config)
+        info = job.summary()
+        drawn, line = job.plan.total_time, job.plan.line_bound_time
+        rows.append(
+            (
+                f"robot: the plan `chitrakar plan` prints ({info['programs']} programs)",
+                info["planned_s"],
+                f"{info['planned_s'] / info['line_bound_s']:.3f} x the bound below; its "
+                f"drawing moves {drawn / line:.3f} x the fillet bound with the same rests",
+            )
+        )
+        rows.append(
+            (
+                "robot: fillet bound with the same rests and pen lifts (printed beside it)",
+                info["line_bound_s"],
+                f"{info['line_bound_s'] - line:.1f} s of touch-downs, lifts and travel",
+            )
+        )
 
     print(f"# {name}: {len(xy):,} moves, {bound.length:.2f} m, {config.drawing.size * 1000:g} mm")
     print(
