@@ -281,7 +281,8 @@ def test_issue_seed_has_no_scratch(monkeypatch: pytest.MonkeyPatch) -> None:
     raw = draw_curve(prepared.tone.tone, prepared.density, off, None, mask)
     fixed = draw_curve(prepared.tone.tone, prepared.density, CurveParams.of(params), None, mask)
     assert raw.scratch is not None and fixed.scratch is not None
-    assert raw.scratch.longest_background_share > 0.15
+    # (0.15 and more with the tours before ils's last chained 3-opt pass; 0.10 with it)
+    assert raw.scratch.scratches >= 1 and raw.scratch.longest_background_share > 0.05
     assert fixed.scratch.repaired >= 1
     assert fixed.scratch.longest_background_share <= 0.02
     assert geometry.is_simple_closed(fixed.vertices)
