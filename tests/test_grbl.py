@@ -541,6 +541,35 @@ def test_plot_resume_draws_every_line_once(
         _session_plot(fake, lines, text, state, resume=True)
 
 
+def test_the_state_file_bounds_every_line_sent_before_it_is_sent(
+    tmp_path: Path, make_fake_grbl: Callable[..., FakeGrbl]
+) -> None:
+    # a sender killed at any moment leaves a state whose `sent` covers what GRBL took: the
+    # resume places the machine on those lines (written ahead, not twice a second behind)
+    from chitrakar.devices import session
+
+    text = plotter.gcode_text(
+        plan_motion(_points(300), speed=0.05, acceleration=0.5, cornering=1e-5), header="ahead"
+    )
+    lines = grbl.lift_at_the_end(grbl.gcode_lines(text), ["M3 S0", "G4 P0.3"])
+    state = tmp_path / "drawing.gcode.session.json"
+    fake = make_fake_grbl(line_time=0.001)
+    behind: list[tuple[int, int]] = []
+    checks = [0]
+
+    def check(done: int, total: int, status: grbl.Status | None) -> None:
+        if not state.is_file():
+            return
+        on_disk = session.load_state(state, text, format=session.PLOT_FORMAT)
+        checks[0] += 1
+        if on_disk.sent < len(fake.received):
+            behind.append((on_disk.sent, len(fake.received)))
+
+    report, last = _session_plot(fake, lines, text, state, on_progress=check)
+    assert not report.stopped and last.status == "done"
+    assert checks[0] > 100 and not behind, behind[:5]
+
+
 def _points(n: int) -> np.ndarray:
     rng = np.random.default_rng(5)
     angle = np.sort(rng.uniform(0, 2 * np.pi, n))

@@ -21,8 +21,8 @@ report that says the machine is at rest, read before the soft reset, places it e
 ``position`` is where the pen stopped on the next line, and nothing beyond it will run (the
 reset flushed GRBL's buffers), so ``sent`` is set to ``acknowledged``. When the port was lost
 (or the process killed) no rest was read and GRBL may still have run what it had taken:
-``sent`` (the lines written to it, counted from its answers as the character-counting
-streaming sends them) bounds where it may be, and the resume asks the machine where it stands
+``sent`` (at least the lines written to it: written to the state file before they are sent,
+:data:`SENT_AHEAD` ahead) bounds where it may be, and the resume asks the machine where it stands
 and places that on the lines ``acknowledged .. sent`` (else it goes on from the last place
 seen: behind the pen, never ahead).
 
@@ -70,6 +70,11 @@ from .session import (
 #: mm: how far off its line a reported position may be and still be placed on it (GRBL's
 #: steps, 1/$100 mm each, and the report's rounding to 0.001 mm).
 SLACK_MM = 0.05
+#: Lines: the state file's ``sent`` is written *before* the lines it counts are, this far
+#: ahead, so that it bounds what GRBL may have taken whenever the sender is killed (a bound
+#: written at most twice a second lagged by hundreds of short lines: a resume against GRBL's
+#: simulator searched too few of them); a forced write every this many lines.
+SENT_AHEAD = 256
 
 
 class PlotStateNotSaved(DrawingInterrupted):
@@ -375,7 +380,11 @@ def _plot_session(
             saver.begin(state)
         if status is not None:
             seen(status, SLACK_MM)
-        record(sent=file_line(sent_after(to_send, acked)))
+        # written ahead: the lines streamed next must be within the bound on disk
+        about_to_send = file_line(sent_after(to_send, acked))
+        on_disk = saver.on_disk
+        if on_disk is None or on_disk.sent < about_to_send or state.sent < about_to_send:
+            record(force=True, sent=min(total, about_to_send + SENT_AHEAD))
         if on_progress is not None:
             on_progress(state.acknowledged, total, status)
 
