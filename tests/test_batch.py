@@ -329,10 +329,13 @@ def test_a_local_worker_killed_mid_batch_loses_nothing(
                            stages=False)  # fmt: skip
     killed: list[int] = []
     me = os.getpid()
+    # this process's children from before (multiprocessing's resource tracker, started by
+    # another test in this worker) are not the batch's: killing one broke a later test
+    before = children(me)
 
     def kill_a_worker(outcome: batch.PhotoOutcome) -> None:
         if not killed:
-            pid = sorted(children(me))[0]
+            pid = sorted(children(me) - before)[0]
             os.kill(pid, signal.SIGKILL)
             killed.append(pid)
 
