@@ -39,7 +39,7 @@ config = request_config(DrawingRequest(size=f"{size_mm:g}mm"))
 job = plan_drawing(curve.vertices, curve.width, curve.height, config, check_reach=False,
                    motion_only=True)
 line = animate.timeline_from_plan(job.plan, job.placement, curve.width, curve.height,
-                                  pen_mm=pen_mm)
+                                  pen_mm=pen_mm, pauses=job.pauses)
 if sys.argv[2] == "still":
     render_drawing(curve.vertices, curve.width, curve.height, pen_px=line.pen_px,
                    scale=1080 / max(curve.width, curve.height))

@@ -3,6 +3,7 @@ frames, pace, ink, the files decoded back, the command's errors; the hostile inp
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import subprocess
@@ -17,6 +18,7 @@ from PIL import Image, ImageSequence
 from chitrakar.errors import ChitrakarError, MissingDependencyError, OutputError
 from chitrakar.machine.config import load_config
 from chitrakar.machine.job import plan_drawing
+from chitrakar.machine.request import DrawingRequest, request_config
 from chitrakar.output import animate
 from chitrakar.output.animate import (
     AnimationSettings,
@@ -132,6 +134,28 @@ def test_a_plan_becomes_a_timeline_in_the_curves_frame() -> None:
     assert nearest == sorted(nearest) and np.array_equal(timeline.path[0], timeline.path[-1])
     assert timeline.total_s == pytest.approx(job.plan.total_time)
     assert timeline.pen_px == pytest.approx(0.5 / (config.drawing.size * 1000) * 300)
+
+
+@pytest.mark.parametrize("device", [None, "axidraw-v3"])
+def test_the_clock_ends_at_the_time_plan_prints(device: str | None) -> None:
+    # the touch-downs and lifts (the robot's, at every program's ends) and the plotter's travel
+    # are in the time-lapse as pauses: its clock and `plan` tell the same time
+    ring = wobbly_ring(2500)
+    config = request_config(DrawingRequest(device=device)) if device else load_config(None)
+    if not device:
+        config = dataclasses.replace(config, robot=dataclasses.replace(config.robot, max_moves=100))
+    full = plan_drawing(ring, 300, 300, config, check_reach=False)
+    motion = plan_drawing(ring, 300, 300, config, check_reach=False, motion_only=True)
+    assert motion.total_time == pytest.approx(full.total_time)
+    assert full.total_time > full.plan.total_time + 1.0  # pauses worth a second and more
+    for job in (full, motion):
+        timeline = timeline_from_plan(
+            job.plan, job.placement, 300, 300, pen_mm=0.5, pauses=job.pauses
+        )
+        assert timeline.total_s == pytest.approx(full.total_time)
+        assert len(timeline.path) == len(job.plan.path) + len(job.pauses)
+        if not device:  # the pen stands at each program's first and last vertex
+            assert len(full.programs) == len(job.pauses) // 2 >= 2
 
 
 # -- the files --

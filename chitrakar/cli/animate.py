@@ -118,7 +118,9 @@ def animate(
     job = plan_drawing(
         read.vertices, read.width, read.height, config, check_reach=False, motion_only=True
     )
-    timeline = timeline_from_plan(job.plan, job.placement, read.width, read.height, pen_mm=pen_mm)
+    timeline = timeline_from_plan(
+        job.plan, job.placement, read.width, read.height, pen_mm=pen_mm, pauses=job.pauses
+    )
     bar = _frames_bar(settings.frames)
     try:
         with _interrupt_on_termination():
@@ -131,7 +133,7 @@ def animate(
     w, h = report.size
     _say(
         f"time-lapse of the {config.device.label}'s {_minutes(report.planned_s)} of drawing "
-        f"({len(timeline.path) - 1:,} moves, {drawn_mm:g} mm, {pen_mm:g} mm pen): "
+        f"({len(job.plan.path) - 1:,} moves, {drawn_mm:g} mm, {pen_mm:g} mm pen): "
         f"{report.frames} frames, {report.duration_s:g} s at {fps:g} fps, {w} x {h} px -> "
         f"{out_path} ({report.bytes / 1e6:.1f} MB)"
     )

@@ -37,6 +37,10 @@ class DrawingJob:
     branch: str
     device: Device | None = None
     overhead_s: float = 0.0  # plotter: pen lifts and the travel to the start and back
+    #: ``(vertex, seconds)``: where the pen stands still beyond :attr:`plan`'s motion (the
+    #: robot's touch-down and lift at each program's ends; the plotter's travel and pen at the
+    #: start and the end), so that a time-lapse's clock ends at :attr:`total_time`
+    pauses: tuple[tuple[int, float], ...] = ()
 
     @property
     def script(self) -> str:
@@ -114,8 +118,18 @@ def plan_drawing(
         stops=seams[:-1],
     )
     base_path = sheet_to_base(plan.path, config.sheet)
+    touch = touch_seconds(m)
+    pauses = tuple(
+        pause
+        for first, last in program_spans(len(placement.sheet_xy), config.robot.max_moves)
+        for pause in ((first - 1, touch), (last, touch))
+    )
     if motion_only:
-        return DrawingJob(placement, plan, base_path, [], None, "not checked", config.device)
+        # the programs' time without emitting them: each touches down and lifts once
+        overhead = sum(seconds for _, seconds in pauses)
+        return DrawingJob(
+            placement, plan, base_path, [], None, "not checked", config.device, overhead, pauses
+        )
     lift = config.sheet.axes[2] * m.pen_up
     height = m.pen_up if dry_run else 0.0
     joints: np.ndarray | None = None
@@ -127,7 +141,6 @@ def plan_drawing(
         # every pose the programs command: each program goes down at its first point and up
         # at its last (urscript), the touch-downs and lifts timed at the approach speed
         drawn = base_path + config.sheet.axes[2] * height
-        touch = touch_seconds(m)
         pieces = [base_path[:1] + lift]
         spans: list[np.ndarray] = []
         for first, last in program_spans(len(base_path) - 1, config.robot.max_moves):
@@ -151,7 +164,9 @@ def plan_drawing(
         raise ReachabilityError(
             f"internal error: the emitted script fails its check: {problems[0]}"
         )
-    return DrawingJob(placement, plan, base_path, programs, joints, branch, config.device)
+    return DrawingJob(
+        placement, plan, base_path, programs, joints, branch, config.device, pauses=pauses
+    )
 
 
 def _simple_ring(vertices: object) -> np.ndarray:
@@ -253,6 +268,8 @@ def plan_plot(placement: Placement, config: DrawingConfig) -> DrawingJob:
         cornering=device.cornering,
     )
     start = float(np.hypot(*plan.path[0]))
-    overhead = 2 * travel_time(start, device) + device.pen_down_s + device.pen_up_s
+    travel = travel_time(start, device)
+    overhead = 2 * travel + device.pen_down_s + device.pen_up_s
     base_path = sheet_to_base(plan.path, config.sheet)
-    return DrawingJob(placement, plan, base_path, [], None, "no arm", device, overhead)
+    pauses = ((0, travel + device.pen_down_s), (len(plan.path) - 1, device.pen_up_s + travel))
+    return DrawingJob(placement, plan, base_path, [], None, "no arm", device, overhead, pauses)

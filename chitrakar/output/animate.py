@@ -17,7 +17,7 @@ from __future__ import annotations
 import errno
 import math
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -96,7 +96,13 @@ class Timeline:
 
 
 def timeline_from_plan(
-    plan: MotionPlan, placement: Placement, width: int, height: int, *, pen_mm: float
+    plan: MotionPlan,
+    placement: Placement,
+    width: int,
+    height: int,
+    *,
+    pen_mm: float,
+    pauses: Sequence[tuple[int, float]] = (),
 ) -> Timeline:
     """The planned motion as a :class:`Timeline` in the curve's pixel frame.
 
@@ -104,14 +110,27 @@ def timeline_from_plan(
     ``height`` px frame (:func:`chitrakar.machine.place.to_sheet`); this is that placing undone,
     with the time at which the plan reaches each vertex (the sum of ``plan.times`` before it),
     and a ``pen_mm`` pen at the scale the drawing was placed at. Only the plan's public
-    ``path`` and ``times`` are read.
+    ``path`` and ``times`` are read. ``pauses`` (``(vertex, seconds)``, a drawing job's
+    :attr:`~chitrakar.machine.job.DrawingJob.pauses`) hold the pen at a vertex that long (a
+    touch-down, a lift, the travel), so that the clock ends at the planned time ``plan``
+    prints.
     """
     (cx, cy), scale = placement.centre, placement.scale
     sheet = np.asarray(plan.path, float)[:, :2]
     path = np.column_stack(
         [(sheet[:, 0] - cx) / scale + width / 2, height / 2 - (sheet[:, 1] - cy) / scale]
     )
-    times = np.concatenate([[0.0], np.cumsum(np.asarray(plan.times, float))])
+    steps = np.concatenate([[0.0], np.asarray(plan.times, float)])
+    if pauses:
+        # a pause is the vertex again, reached that much later (a step of no length)
+        at = np.array([v for v, _ in pauses], np.int64)
+        if at.min() < 0 or at.max() >= len(path):
+            raise ChitrakarError(f"a pause at a vertex beyond the {len(path)} of the plan")
+        order = np.argsort(at, kind="stable")
+        at, held = at[order], np.array([s for _, s in pauses], float)[order]
+        path = np.insert(path, at + 1, path[at], axis=0)
+        steps = np.insert(steps, at + 1, held)
+    times = np.cumsum(steps)
     return Timeline(path, times, width, height, pen_mm / 1000.0 / scale)
 
 

@@ -70,7 +70,12 @@ def timelapse(
             _, pen_mm = drawn_with(curve.doc)
             job = drawing.job
             timeline = timeline_from_plan(
-                job.plan, job.placement, drawing.width_px, drawing.height_px, pen_mm=pen_mm
+                job.plan,
+                job.placement,
+                drawing.width_px,
+                drawing.height_px,
+                pen_mm=pen_mm,
+                pauses=job.pauses,
             )
             size = max(drawing.size_mm)
             caption = f"{drawing.config.device.label}, {size:g} mm, {pen_mm:g} mm pen"
