@@ -16,7 +16,7 @@ from ._common import (
     _say,
     _verbosity,
 )
-from .portrait import portrait_options, portrait_params
+from .portrait import allow_no_face_option, no_stages_option, portrait_options, portrait_params
 
 if TYPE_CHECKING:
     from ..batch import PhotoOutcome
@@ -53,12 +53,8 @@ if TYPE_CHECKING:
     metavar="tcp://HOST:PORT",
     help="Run the photos on the workers of this Dask scheduler (needs the cluster extra).",
 )
-@click.option("--no-stages", is_flag=True, help="Skip the stages.png overview (faster).")
-@click.option(
-    "--allow-no-face",
-    is_flag=True,
-    help="Draw a photo on which no face is found (refused by default: it is not a portrait).",
-)
+@no_stages_option
+@allow_no_face_option
 @_verbosity
 def batch(
     photos: tuple[str, ...],

@@ -34,6 +34,17 @@ if TYPE_CHECKING:
     from ..worker import CurveWorker
 
 
+#: ``--no-stages`` and ``--allow-no-face``, shared by ``portrait`` and ``batch``
+no_stages_option = click.option(
+    "--no-stages", is_flag=True, help="Skip the stages.png overview (faster)."
+)
+allow_no_face_option = click.option(
+    "--allow-no-face",
+    is_flag=True,
+    help="Draw a photo on which no face is found (refused by default: it is not a portrait).",
+)
+
+
 def portrait_options(command: Any) -> Any:
     """Add a click option for every parameter of :data:`chitrakar.params.OPTIONS` that has a
     flag, in the table's order, with its flag, type, default, choices and help; each one's
@@ -114,12 +125,8 @@ def portrait_params(values: dict[str, Any]) -> PortraitParams:
     default=None,
     help="Worker processes for --variants [default: one per core].",
 )
-@click.option("--no-stages", is_flag=True, help="Skip the stages.png overview (faster).")
-@click.option(
-    "--allow-no-face",
-    is_flag=True,
-    help="Draw a photo on which no face is found (refused by default: it is not a portrait).",
-)
+@no_stages_option
+@allow_no_face_option
 @click.option(
     "--draw-time",
     type=DURATION,
