@@ -541,6 +541,33 @@ def test_plot_resume_draws_every_line_once(
         _session_plot(fake, lines, text, state, resume=True)
 
 
+def test_the_state_file_bounds_the_lines_grbl_took_at_every_moment(
+    tmp_path: Path, make_fake_grbl: Callable[..., FakeGrbl]
+) -> None:
+    """A SIGKILL writes no last state: the ``sent`` on disk must cover every line written to
+    GRBL already (GRBL runs them all), not lag them by the saver's half second."""
+    from chitrakar.devices import session
+
+    text = plotter.gcode_text(
+        plan_motion(_points(60), speed=0.05, acceleration=0.5, cornering=1e-5), header="bound"
+    )
+    lines = grbl.lift_at_the_end(grbl.gcode_lines(text), ["M3 S0", "G4 P0.3"])
+    state = tmp_path / "drawing.gcode.session.json"
+    fake = make_fake_grbl(line_time=0.01)
+    short: list[tuple[int, int]] = []
+
+    def check(done: int, total: int, status: grbl.Status | None) -> None:
+        if not state.exists():
+            return  # nothing is written before GRBL has taken a line
+        on_disk = session.load_state(state, text, format=session.PLOT_FORMAT).sent
+        if on_disk < len(fake.received):
+            short.append((on_disk, len(fake.received)))
+
+    report, last = _session_plot(fake, lines, text, state, on_progress=check)
+    assert not report.stopped and last.status == "done"
+    assert not short, short[:5]
+
+
 def _points(n: int) -> np.ndarray:
     rng = np.random.default_rng(5)
     angle = np.sort(rng.uniform(0, 2 * np.pi, n))
@@ -663,8 +690,14 @@ def test_plot_a_portrait_and_resume_it_after_a_kill_on_grbl_itself(
     assert found, out
     line = int(found.group(1).replace(",", "")) - 1
     assert killed.acknowledged <= line <= killed.sent
-    # it went on from where GRBL stood: the end of the last line it had run
-    before = grbl.trace_gcode(lines)[line - 1].position[:2]
+    # it went on from where GRBL stood: the end of the last line it had run, or a point on the
+    # next within GRBL's steps of it (the report rounds to a step: 0.004 mm at 250 steps/mm)
+    at = re.search(r"resuming at line [\d,]+ of [\d,]+ at \(([-\d.]+), ([-\d.]+)\) mm", out)
+    before = (
+        (float(at.group(1)), float(at.group(2)))
+        if at
+        else grbl.trace_gcode(lines)[line - 1].position[:2]
+    )
     offset = rest.offset or (0.0, 0.0)
     stood = (rest.position[0] - offset[0], rest.position[1] - offset[1])
     assert np.allclose(before, stood, atol=0.01), (before, stood)

@@ -22,7 +22,9 @@ report that says the machine is at rest, read before the soft reset, places it e
 reset flushed GRBL's buffers), so ``sent`` is set to ``acknowledged``. When the port was lost
 (or the process killed) no rest was read and GRBL may still have run what it had taken:
 ``sent`` (the lines written to it, counted from its answers as the character-counting
-streaming sends them) bounds where it may be, and the resume asks the machine where it stands
+streaming sends them, and saved before they go, :data:`SENT_AHEAD` answers ahead: a state
+saved at most twice a second would lag the lines a SIGKILL leaves GRBL to run) bounds where it
+may be, and the resume asks the machine where it stands
 and places that on the lines ``acknowledged .. sent`` (else it goes on from the last place
 seen: behind the pen, never ahead).
 
@@ -213,6 +215,11 @@ def work_position(status: Status, offset: Sequence[float]) -> tuple[float, float
     return (x, y)
 
 
+#: answers: how far ahead of the lines written the state file's ``sent`` is set, so that it
+#: is written once every few answers and still bounds what GRBL may have taken
+SENT_AHEAD = 8
+
+
 def sent_after(lines: Sequence[str], acknowledged: int) -> int:
     """How many of ``lines`` the character-counting streaming has written once
     ``acknowledged`` are answered (:func:`~chitrakar.devices.grbl.stream_gcode`)."""
@@ -375,7 +382,11 @@ def _plot_session(
             saver.begin(state)
         if status is not None:
             seen(status, SLACK_MM)
-        record(sent=file_line(sent_after(to_send, acked)))
+        if file_line(sent_after(to_send, acked)) > state.sent:
+            # the lines the streaming writes next must be within the ``sent`` on disk before
+            # they go (a SIGKILL writes nothing more): written now, a few answers ahead, not
+            # at every answer
+            record(force=True, sent=file_line(sent_after(to_send, acked + SENT_AHEAD)))
         if on_progress is not None:
             on_progress(state.acknowledged, total, status)
 
