@@ -10,10 +10,51 @@ What running it here found (issue 30; the plot that stalled with "no answer from
 input (``platform_poll_stdin``) called ``getchar()`` when ``select()`` said stdin was readable,
 so a burst of bytes went into stdio's buffer, where ``select()`` no longer sees them: each byte
 came one input late, and GRBL answered a line only when the next status query arrived. An
-executable whose input is read with a plain non-blocking ``read()`` plots to the end. It also
+executable whose input is read with a plain non-blocking ``read()`` gets past that (but see
+below: not to the end reliably). It also
 polls its input at every simulated character time (about 240,000 times a simulated second), so
 one built for a slower simulated clock (GRBL computes its timers and baud rate from ``F_CPU``)
 keeps up with real time on a shared machine; the tests allow for one that runs slower.
+
+What an executable must be like, and why (a plot that stalled with "GRBL made no progress
+for 60 s ... it reports Run", GRBL reporting Run at a fixed position, its status reports then
+answered one in several, some garbled): grbl-sim runs GRBL's main loop in one thread and its
+"interrupts" (the timers driving the stepper, the serial port) in another, as threads do: at
+the same time. ``cli()`` and ``sei()`` only clear and set a flag in an emulated status
+register that the interrupt thread reads before each tick, and GRBL's own interrupt handlers
+run on that thread through the same save, ``cli()``, restore sequence (a ``?`` arriving, the
+stepper's end of cycle) as the main loop. Two of them interleaved restore the register with
+interrupts off for good: the stepper's timer never fires again, and the machine stands in Run.
+The same lack of exclusion loses real-time flags (a ``?`` set by the serial thread while the
+main loop clears its cycle start, over and over while the planner is full: an unanswered
+status query), and GRBL's transmit ring is written with its index before its byte (the
+compiler is free to: neither is volatile, one core never notices), so the serial thread sends
+a stale byte now and then. None of this happens on the processor, where an interrupt runs
+between instructions of one core. An executable that plots here reliably is built with these
+changes, made to a copy of the sources (GRBL's and grbl-sim's; none is vendored or built here):
+
+* GRBL's handlers of its real-time flags (``system_set_exec_state_flag`` and the seven like
+  it in ``system.c``) make each update one atomic read-modify-write (GCC's ``__atomic``
+  built-ins) instead of saving, clearing and restoring the status register, so neither thread
+  can leave interrupts off or undo the other's flag.
+* A compiler barrier before each ring index store that the other thread reads: the transmit
+  and receive heads in ``serial.c`` and the step segment buffer's head in ``stepper.c`` (x86
+  keeps stores in order; the compiler must too).
+* grbl-sim's transmit loop (``simulate_write_interrupt``) sends while the ring holds bytes,
+  not while the "data register empty" interrupt is enabled, whose bit both threads change
+  without exclusion (a byte was left in the ring until the next answer pushed it out, or the
+  ring's stale bytes went out after it).
+* As before: ``-fcommon`` (GCC 10 made ``-fno-common`` the default, and grbl-sim defines its
+  globals in headers), a 2 MHz simulated clock (``-DF_CPU=2000000``: GRBL computes its timers
+  and baud rate from ``F_CPU``, so the motions are the same, with 8 times less to simulate, and
+  the simulator keeps up with real time on a shared machine), and its serial input
+  (``platform_poll_stdin``) reading what is there with one non-blocking ``read()``, a byte at a
+  time, skipping the next 256 polls after an empty read (about 1 ms of simulated time, well
+  within GRBL's 128-byte receive buffer), not ``getchar()`` under ``select()`` (a byte late).
+
+Its status reports show every input pin triggered (``Pn:PXYZRHS``): the simulated pins read 0
+and no pin-change interrupt is ever simulated, so with hard limits off (``$21=0``, the default)
+and no safety door input compiled in, the pins are never acted on.
 
 :class:`GrblSim` runs the simulator with a pty for its stdin and stdout (line-buffered: a pipe
 would hold its answers in stdio's buffer) and relays that pty to a second one, whose slave is
