@@ -679,6 +679,8 @@ def test_plot_a_portrait_and_resume_it_after_a_kill_on_grbl_itself(
     finally:
         plot.send_signal(signal.SIGKILL)
         plot.wait(timeout=30)
+        if plot.stderr is not None:
+            plot.stderr.close()  # else an unclosed-file warning fails the session at its end
     killed = session.load_state(state_file, text, format=session.PLOT_FORMAT)
     wait_until(lambda: _sim_status(sim).state == "Idle", 120, "GRBL to finish what it took")
     rest = _sim_status(sim)
