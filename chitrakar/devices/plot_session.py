@@ -21,8 +21,10 @@ report that says the machine is at rest, read before the soft reset, places it e
 ``position`` is where the pen stopped on the next line, and nothing beyond it will run (the
 reset flushed GRBL's buffers), so ``sent`` is set to ``acknowledged``. When the port was lost
 (or the process killed) no rest was read and GRBL may still have run what it had taken:
-``sent`` (at least the lines written to it: written to the state file before they are sent,
-:data:`SENT_AHEAD` ahead) bounds where it may be, and the resume asks the machine where it stands
+``sent`` (the lines written to it, counted from its answers as the character-counting
+streaming sends them, and saved before they go, :data:`SENT_AHEAD` answers ahead: a state
+saved at most twice a second would lag the lines a SIGKILL leaves GRBL to run) bounds where it
+may be, and the resume asks the machine where it stands
 and places that on the lines ``acknowledged .. sent`` (else it goes on from the last place
 seen: behind the pen, never ahead).
 
@@ -70,11 +72,6 @@ from .session import (
 #: mm: how far off its line a reported position may be and still be placed on it (GRBL's
 #: steps, 1/$100 mm each, and the report's rounding to 0.001 mm).
 SLACK_MM = 0.05
-#: Lines: the state file's ``sent`` is written *before* the lines it counts are, this far
-#: ahead, so that it bounds what GRBL may have taken whenever the sender is killed (a bound
-#: written at most twice a second lagged by hundreds of short lines: a resume against GRBL's
-#: simulator searched too few of them); a forced write every this many lines.
-SENT_AHEAD = 256
 
 
 class PlotStateNotSaved(DrawingInterrupted):
@@ -216,6 +213,11 @@ def work_position(status: Status, offset: Sequence[float]) -> tuple[float, float
     if status.machine and len(offset) >= 2:
         x, y = x - offset[0], y - offset[1]
     return (x, y)
+
+
+#: answers: how far ahead of the lines written the state file's ``sent`` is set, so that it
+#: is written once every few answers and still bounds what GRBL may have taken
+SENT_AHEAD = 8
 
 
 def sent_after(lines: Sequence[str], acknowledged: int) -> int:
@@ -380,11 +382,11 @@ def _plot_session(
             saver.begin(state)
         if status is not None:
             seen(status, SLACK_MM)
-        # written ahead: the lines streamed next must be within the bound on disk
-        about_to_send = file_line(sent_after(to_send, acked))
-        on_disk = saver.on_disk
-        if on_disk is None or on_disk.sent < about_to_send or state.sent < about_to_send:
-            record(force=True, sent=min(total, about_to_send + SENT_AHEAD))
+        if file_line(sent_after(to_send, acked)) > state.sent:
+            # the lines the streaming writes next must be within the ``sent`` on disk before
+            # they go (a SIGKILL writes nothing more): written now, a few answers ahead, not
+            # at every answer
+            record(force=True, sent=file_line(sent_after(to_send, acked + SENT_AHEAD)))
         if on_progress is not None:
             on_progress(state.acknowledged, total, status)
 
