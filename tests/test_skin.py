@@ -1,5 +1,5 @@
 """The skin measures (output/skin.py): the skin's gap to the line and the longest straight
-piece over the face, in face widths, on the astronaut's FaceMesh landmarks."""
+piece on the skin, in face widths, on the astronaut's FaceMesh landmarks."""
 
 from __future__ import annotations
 
@@ -68,6 +68,33 @@ def test_a_long_straight_piece_cannot_be_hidden_by_splitting_it(marks: tuple) ->
     zig[1::2, 1] += 0.06 * width
     zigzag = np.array([*zig, *outside], float)
     assert skin_measures(zigzag, points, shape).straight_max < 0.15
+
+
+def test_strokes_along_a_feature_or_the_outline_are_not_cracks(marks: tuple) -> None:
+    # a brow, a lip or the jaw is drawn with straight strokes along it on purpose: the measure
+    # counts pieces on the skin, away from the features and the face's outline
+    points, shape = marks
+    width = face_geometry.face_width(points)
+    oval = np.zeros(shape[:2], bool)
+    ox, oy = points[list(face_geometry.FACE_OVAL), 0], points[list(face_geometry.FACE_OVAL), 1]
+    from skimage.draw import polygon
+
+    oval[polygon(oy, ox, shape[:2])] = True
+    features = oval & ~face_geometry.skin_mask(shape, points)
+    # the longest row of feature pixels (a brow's, an eye's or the lips'), stroked straight
+    runs = [(int(r.sum()), y) for y, r in enumerate(features)]
+    count, y = max(runs)
+    xs = np.flatnonzero(features[y])
+    a, b = (xs.min() + 0.5, y + 0.5), (xs.max() + 0.5, y + 0.5)
+    x0, y0, x1, y1 = face_box(points)
+    outside = [(x1 + 40, y), (x1 + 40, y1 + 40), (x0 - 40, y1 + 40), (x0 - 40, y)]
+    along_feature = np.array([a, *np.linspace(a, b, 12)[1:-1], b, *outside], float)
+    assert (b[0] - a[0]) / width > 0.15  # a long stroke, had it been on the skin
+    assert skin_measures(along_feature, points, shape).straight_max < 0.05
+    # along the jaw: the oval's own lower points, in a straight run between two of them
+    low = np.argsort(oy)[-2:]
+    jaw = np.array([(ox[k], oy[k] - 1) for k in low] + outside[1:3], float)
+    assert skin_measures(jaw, points, shape).straight_max < 0.05
 
 
 def test_bad_input(marks: tuple) -> None:

@@ -6,10 +6,16 @@ they compare across photos, sizes and point counts:
 - ``gap_p99``: the 99th percentile, over the skin's pixels (FaceMesh's face oval minus the
   features, :func:`chitrakar.person.face_geometry.skin_mask`), of the distance to the nearest
   point of the line. A bare patch of cheek is a large gap, however the rest is drawn.
-- ``straight_max``: the longest nearly straight piece of the line inside the face (consecutive
-  edges whose chord is at least :data:`STRAIGHTNESS` of their length along the line). Splitting
-  a long edge into short collinear ones does not shorten it: the crack across the skin is the
-  same.
+- ``straight_max``: the longest nearly straight piece of the line on the skin (consecutive
+  edges, every vertex on the skin, whose chord is at least :data:`STRAIGHTNESS` of their
+  length along the line), its vertices at least :data:`EDGE_MARGIN` inside the face's outline
+  and its chord mostly over the skin, that far from the features. Splitting a long edge
+  into short collinear ones does not shorten it: the crack across the skin is the same. The
+  features and the face's outline are left out, with a margin: a brow, a lip or the jaw is drawn
+  with nearly straight strokes along it on purpose (measured over the whole face oval, the
+  brows' strokes were the longest piece of every engraved 30,000-point drawing of the likeness
+  benchmark, 0.12-0.28 face widths; on the skin alone, the strokes along the brows and the jaw
+  just outside their outlines, 0.15).
 """
 
 from __future__ import annotations
@@ -23,6 +29,9 @@ from ..person.face_geometry import FACE_OVAL, NUM_LANDMARKS, face_width, skin_ma
 
 #: A piece of line is "nearly straight" when its chord is at least this share of its length.
 STRAIGHTNESS = 0.97
+#: Face widths: how far inside the skin (from the features and the face's outline) a straight
+#: piece's vertices must be to count (the strokes along a brow or the jaw lie within it).
+EDGE_MARGIN = 0.03
 
 
 @dataclass(frozen=True)
@@ -34,7 +43,7 @@ class SkinMeasures:
     gap_p99 : float
         99th percentile of the skin's distance to the line.
     straight_max : float
-        The longest nearly straight piece of line inside the face (its chord).
+        The longest nearly straight piece of line on the skin (its chord).
     face_width_px : float
         The face width the two are measured in, pixels.
     """
@@ -77,7 +86,7 @@ def skin_measures(
         raise ValueError("the landmarks span no width")
     return SkinMeasures(
         gap_p99=_gap_p99(xy, landmarks, shape) / width,
-        straight_max=_straight_max(xy, landmarks) / width,
+        straight_max=_straight_max(xy, landmarks, shape, EDGE_MARGIN * width) / width,
         face_width_px=width,
     )
 
@@ -117,17 +126,39 @@ def _gap_p99(xy: np.ndarray, landmarks: np.ndarray, shape: tuple[int, ...]) -> f
     return float(np.percentile(distance[sy, sx], 99))
 
 
-def _straight_max(xy: np.ndarray, landmarks: np.ndarray) -> float:
-    from matplotlib.path import Path
+def _straight_max(
+    xy: np.ndarray, landmarks: np.ndarray, shape: tuple[int, ...], margin_px: float
+) -> float:
+    from skimage.draw import polygon
 
-    oval = Path(np.asarray(landmarks, np.float64)[list(FACE_OVAL), :2])
-    inside = oval.contains_points(xy)
+    height, width = int(shape[0]), int(shape[1])
+    oval_xy = np.asarray(landmarks, np.float64)[list(FACE_OVAL), :2]
+    oval = np.zeros((height, width), bool)
+    oval[polygon(oval_xy[:, 1], oval_xy[:, 0], (height, width))] = True
+    features = oval & ~skin_mask(shape, landmarks)
+    # a piece's vertices keep the margin from the face's outline; its chord must run mostly
+    # over the skin, not along a feature (a brow's or a lip's strokes)
+    inner = ndimage.distance_transform_edt(oval) > margin_px
+    open_skin = ndimage.distance_transform_edt(~features) > margin_px
+    px = np.floor(xy).astype(np.int64)
+    held = (px[:, 0] >= 0) & (px[:, 1] >= 0) & (px[:, 0] < width) & (px[:, 1] < height)
+    inside = np.zeros(len(xy), bool)
+    inside[held] = inner[px[held, 1], px[held, 0]]
     n = len(xy)
     # along the closed line, the vertices twice over so that a piece may run through the start
     loop = np.vstack([xy, xy])
     inside2 = np.concatenate([inside, inside])
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(loop, axis=0), axis=1))])
     start = np.arange(n)
+    along = np.linspace(0.0, 1.0, 17)
+
+    def over_skin(begin: np.ndarray, ends: np.ndarray) -> np.ndarray:
+        a, b = loop[begin], loop[ends]
+        points = a[:, None, :] + (b - a)[:, None, :] * along[None, :, None]
+        q = np.floor(points).astype(np.int64)
+        qx, qy = q[..., 0].clip(0, width - 1), q[..., 1].clip(0, height - 1)
+        return open_skin[qy, qx].mean(axis=1) >= 0.5
+
     # every start at once: the piece from i grows one edge at a time while it stays inside
     # and nearly straight (pieces are a few edges long, so few rounds)
     alive = inside.copy()
@@ -139,6 +170,10 @@ def _straight_max(xy: np.ndarray, landmarks: np.ndarray) -> float:
         ok = inside2[ends] & (chord >= STRAIGHTNESS * (arc[ends] - arc[begin]))
         if not ok.any():
             break
-        best = max(best, float(chord[ok].max()))
+        longer = ok & (chord > best)
+        if longer.any():
+            counted = over_skin(begin[longer], ends[longer])
+            if counted.any():
+                best = float(chord[longer][counted].max())
         alive[begin[~ok]] = False
     return best
