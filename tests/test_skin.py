@@ -83,10 +83,10 @@ def test_strokes_along_a_feature_or_the_outline_are_not_cracks(marks: tuple) -> 
     features = oval & ~face_geometry.skin_mask(shape, points)
     # the longest row of feature pixels (a brow's, an eye's or the lips'), stroked straight
     runs = [(int(r.sum()), y) for y, r in enumerate(features)]
-    count, y = max(runs)
+    _, y = max(runs)
     xs = np.flatnonzero(features[y])
     a, b = (xs.min() + 0.5, y + 0.5), (xs.max() + 0.5, y + 0.5)
-    x0, y0, x1, y1 = face_box(points)
+    x0, _, x1, y1 = face_box(points)
     outside = [(x1 + 40, y), (x1 + 40, y1 + 40), (x0 - 40, y1 + 40), (x0 - 40, y)]
     along_feature = np.array([a, *np.linspace(a, b, 12)[1:-1], b, *outside], float)
     assert (b[0] - a[0]) / width > 0.15  # a long stroke, had it been on the skin
