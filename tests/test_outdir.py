@@ -5,7 +5,7 @@ import os
 import resource
 import signal
 import subprocess
-import time
+import sys
 from pathlib import Path
 
 import pytest
@@ -14,7 +14,6 @@ from _harness import (
     alive,
     children,
     chitrakar_process,
-    newer_file,
     process_ended,
     run_cli,
     snapshot,
@@ -171,25 +170,48 @@ def fresh_copy(first: tuple[Path, dict[str, bytes]], tmp_path: Path) -> Path:
     return out
 
 
+#: ``python -c`` this, then chitrakar's arguments: chitrakar, stopping itself (SIGSTOP) as soon as
+#: its pictures are written, before the folder is swapped in
+STOP_AFTER_PICTURES = """
+import os, runpy, signal, sys
+import chitrakar.output.pictures as pictures
+written = pictures.write_pictures
+def stop_after(*args, **kwargs):
+    files = written(*args, **kwargs)
+    os.kill(os.getpid(), signal.SIGSTOP)
+    return files
+pictures.write_pictures = stop_after
+sys.argv = ["chitrakar", *sys.argv[1:]]
+runpy.run_module("chitrakar", run_name="__main__")
+"""
+
+
+def stopped(pid: int) -> bool:
+    """The process is stopped (SIGSTOP: its state in /proc is T)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0] == "T"
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
 def rerun_after_pictures(
     first: tuple[Path, dict[str, bytes]], tmp_path: Path
 ) -> tuple[Path, dict[str, bytes], subprocess.Popen[bytes]]:
-    """A rerun (seed 2) into a copy of the first run's folder, stopped (SIGSTOP) as soon as its
-    curve.png is written, while tone.png and stages.png are still to come: the folder, its
-    files, the run. (Stopped, because on a loaded machine the few tens of milliseconds before
-    the folder swap could pass before the test's signal arrives.)"""
+    """A rerun (seed 2) into a copy of the first run's folder, stopped (SIGSTOP) by itself once
+    its pictures are written and before its folder replaces the old one: the folder, its files,
+    the run. (The run stops itself: a test that watched for curve.png and then sent SIGSTOP lost
+    the race on a loaded machine, the pictures being written side by side and the swap next.)"""
     out = fresh_copy(first, tmp_path)
     before = snapshot(out)
-    mark = time.time_ns()
-    proc = chitrakar_process("portrait", *SMALL_PORTRAIT, "-o", str(out), "-s", "2")
+    proc = subprocess.Popen(
+        [sys.executable, "-c", STOP_AFTER_PICTURES, "portrait", *SMALL_PORTRAIT, "-o", str(out),
+         "-s", "2"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )  # fmt: skip
     try:
-        wait_until(
-            newer_file(tmp_path, "curve.png", mark),
-            60,
-            "the new curve.png",
-            unless=process_ended(proc),
-        )
-        os.kill(proc.pid, signal.SIGSTOP)
+        wait_until(lambda: stopped(proc.pid), 60, "the run to stop after its pictures",
+                   unless=process_ended(proc))  # fmt: skip
     except BaseException:
         proc.kill()
         proc.communicate()
