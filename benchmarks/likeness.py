@@ -53,6 +53,8 @@ CONFIGS: dict[str, tuple[dict[str, object], tuple[float, float, float, float] | 
     # issue 29's looks (--style): the skin as light as its tone, or with a floor of line
     "open": ({"style": "open"}, None),
     "engraved": ({"style": "engraved"}, None),
+    # the engraved floor at half the default spacing (a darker skin): its straight pieces
+    "engraved-s2": ({"style": "engraved", "skin_spacing": 0.02}, None),
     # issue 12's defaults before the head framing: head and shoulders at every point count
     "shoulders": ({"frame": "shoulders"}, None),
     # the defaults before the tour's lift and refinement and the outline strokes (issue 12)
