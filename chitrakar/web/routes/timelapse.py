@@ -32,7 +32,7 @@ from .variants import SetupQuery
 router = APIRouter()
 
 #: Bumped when the pictures change: a time-lapse kept by an older version is made again.
-RENDERING = 1
+RENDERING = 2  # 2: the clock ends at the planned time (the pen lifts as pauses)
 #: The media type of each format.
 MEDIA_TYPES = {"gif": "image/gif", "mp4": "video/mp4"}
 _MAKING = threading.Lock()
