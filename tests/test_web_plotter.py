@@ -60,6 +60,18 @@ def wait_plotter(client: TestClient, states: set[str], timeout: float = 20.0) ->
     return dict(seen[-1])
 
 
+def wait_line(client: TestClient, line: int, timeout: float = 20.0) -> dict[str, Any]:
+    """The plotter's status once ``line`` lines are drawn (run to their end)."""
+    seen: list[dict[str, Any]] = []
+
+    def reached() -> bool:
+        seen.append(client.get("/api/robot").json())
+        return int(seen[-1].get("line") or 0) >= line
+
+    wait_until(reached, timeout, f"{line} lines drawn on the plotter")
+    return dict(seen[-1])
+
+
 @pytest.fixture
 def job(tmp_path: Path) -> str:
     """A finished job, variant 1 chosen (no pipeline: small rings)."""
@@ -160,8 +172,8 @@ def test_a_plotter_drawing_holds_starts_again_and_stops_with_the_pen_lifted(
     client, fake = plotting, slow_grbl
     assert client.post("/api/robot/pause").status_code == 409  # nothing drawn yet
     assert send(client, job, 1, PLOTTER).status_code == 200
-    wait_until(lambda: len(fake.received) >= 20, 10, "20 lines at the plotter")
-    progress = client.get("/api/robot").json()
+    # "line": the lines run to their end, read from where the machine reports it is
+    progress = wait_line(client, 1)
     assert progress["state"] == "sending" and 0 < progress["line"] < progress["lines"]
     assert 0 < progress["left_s"] < progress["planned_s"]
     # pause: a feed hold (!), nothing executed while held, the time left holds still
@@ -186,10 +198,7 @@ def test_a_plotter_drawing_holds_starts_again_and_stops_with_the_pen_lifted(
     stopped = wait_plotter(client, {"stopped", "done", "error"})
     assert stopped["state"] == "stopped" and stopped["pen_up"] is True, stopped
     assert "M3 S0" in fake.received[-2:] and not fake.pen_down and not fake.alarm
-    assert stopped["line"] < stopped["lines"] and stopped["resumable"] is False
-    # no resume for a plotter (stream_gcode keeps no record of the lines drawn: issue 30)
-    again = send(client, job, 1, PLOTTER, resume=True)
-    assert again.status_code == 409 and "cannot resume" in again.json()["detail"]
+    assert 0 < stopped["line"] < stopped["lines"] and stopped["resumable"] is True
 
 
 def test_a_plotter_is_reached_through_a_pyserial_url(

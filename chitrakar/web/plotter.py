@@ -1,4 +1,4 @@
-"""The Studio's GRBL pen plotter: a chosen variant's G-code streamed over serial, as ``plot`` does.
+"""The Studio's GRBL pen plotter: a chosen variant's G-code plotted as a session, as ``plot`` does.
 
 ``[plotter] port`` of the drawing configuration (:class:`chitrakar.machine.config.PlotterPort`:
 a device such as ``/dev/ttyUSB0`` or a pyserial URL such as ``socket://host:port``) names the
@@ -7,13 +7,20 @@ G-code dialect, limits and work area). :class:`PlotterSender` has the robot send
 interface (:class:`chitrakar.web.robot.RobotSender`: ``start``, ``stop``, ``pause``,
 ``play``, ``status``, ``drawing``, ``close``) and publishes to the same
 :class:`~chitrakar.web.feed.StatusFeed`, so every page shows the plotter's progress as it
-shows the robot's. The drawing runs :func:`chitrakar.devices.grbl.stream_gcode` in a thread
-with the same G-code as ``chitrakar plan -f gcode``
+shows the robot's. The drawing runs :func:`chitrakar.devices.plot_session.plot_session` in a
+thread with the same G-code as ``chitrakar plan -f gcode``
 (:meth:`~chitrakar.web.robot.PlannedDrawing.file_text`) and the same controls as
 ``chitrakar plot``: pause is a feed hold (``!``), play a cycle start (``~``), stop a feed hold,
-a soft reset once the machine is at rest and the profile's pen-up command. There is no resume:
-``stream_gcode`` keeps no record of the lines the machine has drawn (``plot --resume`` is
-issue 30's); a stopped drawing is sent again from the start, on a fresh sheet.
+a soft reset once the machine is at rest and the profile's pen-up command.
+
+The session is kept in the variant's ``plot.session.json``
+(:data:`~chitrakar.web.queue.PLOT_STATE_NAME`, beside the robot's own, never mixed with it),
+so a stop, an alarm, a lost port or a server killed leaves the line (and the point on it)
+where the pen stopped: ``resumable`` in the status, and a resume goes on from there as
+``plot --resume`` does. The booth's rules (a fresh drawing over an unfinished one, a job
+drawn, a used sheet) are the Studio's (:meth:`chitrakar.web.studio.Studio.send`); its
+:class:`~chitrakar.web.robot.DrawingWatcher` is told when the first line was drawn and how the
+drawing ended, and adds the plotter's book to the status.
 """
 
 from __future__ import annotations
@@ -23,16 +30,20 @@ import threading
 import time
 import traceback
 from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from ..devices.session import PLOT_FORMAT
 from ..errors import ChitrakarError
 from ..machine.config import DrawingConfig
 from .feed import StatusFeed
 from .jobs import Conflict
+from .queue import Unfinished, read_state, unfinished_of
 
 if TYPE_CHECKING:
     from ..devices.grbl import GrblPort, PlotControl, Status
-    from .robot import PlannedDrawing
+    from .robot import DrawingWatcher, PlannedDrawing
 
 #: Seconds between the status reports (``?``) asked while drawing (``plot``'s own).
 STATUS_INTERVAL_S = 0.5
@@ -41,10 +52,6 @@ PUBLISH_INTERVAL_S = 0.2
 NO_PLOTTER = (
     "no plotter is configured: set [plotter] port in the configuration file given to "
     "chitrakar serve --config"
-)
-NO_RESUME = (
-    "the plotter cannot resume a stopped drawing (GRBL's streaming keeps no record of the "
-    "lines drawn; issue 30 adds it): put a fresh sheet in and send it again from the start"
 )
 # a G-code line that moves the pen to a point: the move to the start, each drawn segment, the
 # move home
@@ -77,6 +84,32 @@ def line_plan(
     for k in others:
         seconds[k] = spare / len(others)
     return seconds, vertex
+
+
+@dataclass
+class _Plot:
+    """The plotter's drawing under way: what it is, its G-code and its plan by line."""
+
+    job: str
+    variant: int
+    planned: PlannedDrawing
+    state_file: Path
+    text: str
+    lines: list[str]
+    pen_up: list[str]
+    seconds: list[float]  # the planned seconds of each line
+    vertex: list[int]  # the drawing's vertex once each line is done
+    control: PlotControl
+    resume: bool
+    new_sheet: bool
+    sent: bool = False  # a line was drawn: ink may be on the sheet
+
+    def left_s(self, line: int) -> float:
+        """The planned seconds from file line ``line`` (the lines before it drawn) to the end."""
+        return max(0.0, sum(self.seconds[line:]))
+
+    def move(self, line: int) -> int:
+        return self.vertex[line - 1] if 0 < line <= len(self.vertex) else 0
 
 
 class PlotterSender:
@@ -118,9 +151,12 @@ class PlotterSender:
         self.feed = feed
         #: whether the pushed status is this plotter's (see the class's notes)
         self.holds_feed = False
+        #: told of each drawing's first line and end; adds the plotter's book to the status
+        self.watcher: DrawingWatcher | None = None
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
-        self._control: PlotControl | None = None
+        self._drawing: _Plot | None = None
+        self._running = False  # a drawing is under way (until its end is in the status)
         self._status: dict[str, Any] = {"state": "idle"}
         self._published = 0.0
 
@@ -130,22 +166,41 @@ class PlotterSender:
 
     def status(self) -> dict[str, Any]:
         """What the plotter is doing: ``state`` idle, sending, stopping, done, stopped or
-        error; ``line`` of ``lines`` acknowledged, ``elapsed_s``, ``left_s``."""
+        error; ``line`` of ``lines`` drawn (and ``move`` of ``moves``), ``elapsed_s``,
+        ``left_s``; ``resumable``: the drawing it shows stopped with something drawn, and a
+        resume goes on from there; with the watcher's book (the plotter's unfinished drawings,
+        its sheet, the jobs drawn)."""
         with self._lock:
             status = dict(self._status)
-        return {
+        out = {
             "configured": self.configured,
             "kind": "plotter",
             "device": self.device,
             "device_label": self.device_label,
             "port": self.port or None,
-            "resumable": False,  # NO_RESUME
+            "resumable": False,
             **status,
         }
+        if self.watcher is not None:
+            out.update(self.watcher.book_status(out, device="plotter"))
+            # the book's word (a new sheet since, a job deleted): the same truth on every page
+            found = [
+                u
+                for u in out.get("unfinished", [])
+                if (u["job"], u["variant"]) == (out.get("job"), out.get("variant"))
+            ]
+            out["resumable"] = (
+                out["state"] in ("stopped", "error") and bool(found) and found[0]["resumable"]
+            )
+        return out
 
     def take_feed(self) -> None:
         """Make the pushed status this plotter's (it is about to draw)."""
         self.holds_feed = True
+        self._publish()
+
+    def publish(self) -> None:
+        """Push the status as it is now (the book changed), if the pages follow the plotter."""
         self._publish()
 
     def _publish(self) -> None:
@@ -158,14 +213,14 @@ class PlotterSender:
         self._published = time.monotonic()
         self._publish()
 
-    def check(self, planned: PlannedDrawing, *, resume: bool = False) -> None:
+    def check(self, planned: PlannedDrawing) -> None:
         """Refuse what this plotter must not draw (before the Studio's other checks).
 
         Raises
         ------
         Conflict
-            No plotter is configured, ``planned`` is another device's plan, a resume, or the
-            plotter is drawing.
+            No plotter is configured, ``planned`` is another device's plan, or the plotter is
+            drawing.
         """
         if not self.configured:
             raise Conflict(NO_PLOTTER)
@@ -175,15 +230,47 @@ class PlotterSender:
                 f"this drawing is planned for the {device.label}; the Studio's plotter is the "
                 f"{self.device_label} at {self.port}"
             )
-        if resume:
-            raise Conflict(NO_RESUME)
         if self._active():
             raise Conflict("the plotter is already drawing: wait for it, or stop it first")
 
+    def restore(self, found: Unfinished) -> None:
+        """Show a drawing left unfinished before the server started (read from its state
+        file) as stopped where it stopped, to be resumed."""
+        with self._lock:
+            if self._running:
+                return
+            self._status = {
+                "state": "stopped" if found.status != "failed" else "error",
+                "paused": False,
+                "resumed": False,
+                "restored": True,
+                "job": found.job,
+                "variant": found.variant,
+                "line": found.vertex,
+                "lines": found.vertices,
+                "move": None,  # known once planned again (the resume plans it)
+                "moves": None,
+                "elapsed_s": 0.0,
+                "left_s": found.left_s,
+                "completed": 0,
+                "pen_up": None,
+                "error": (found.message or found.status) if found.status == "failed" else None,
+            }
+        self._publish()
+
     def start(
-        self, job_id: str, variant: int, planned: PlannedDrawing, *, resume: bool = False
+        self,
+        job_id: str,
+        variant: int,
+        planned: PlannedDrawing,
+        state_file: Path,
+        *,
+        text: str | None = None,
+        resume: bool = False,
+        new_sheet: bool = False,
     ) -> dict[str, Any]:
-        """Start drawing ``planned`` (its G-code, as ``chitrakar plan -f gcode`` writes it);
+        """Start drawing ``planned`` (its G-code ``text``, as ``chitrakar plan -f gcode`` writes
+        it) as a session kept in ``state_file`` (with ``resume``, from where it stopped);
         returns the status.
 
         Raises
@@ -194,32 +281,51 @@ class PlotterSender:
         from ..devices.grbl import PlotControl, gcode_lines
         from ..machine import plotter
 
-        self.check(planned, resume=resume)
-        lines = gcode_lines(planned.file_text("gcode"))
+        self.check(planned)
+        text = planned.file_text("gcode") if text is None else text
+        lines = gcode_lines(text)
         pen_up = plotter.pen_up_lines(planned.config.device.gcode_profile)
         planned_s = float(planned.job.total_time)
         times = [float(t) for t in planned.job.plan.times]
         seconds, vertex = line_plan(lines, times, planned_s)
         with self._lock:
-            if self._thread is not None and self._thread.is_alive():
+            if self._running:
                 raise Conflict("the plotter is already drawing: wait for it, or stop it first")
-            control = self._control = PlotControl()
+            drawing = _Plot(
+                job_id,
+                variant,
+                planned,
+                state_file,
+                text,
+                lines,
+                list(pen_up),
+                seconds,
+                vertex,
+                PlotControl(),
+                resume,
+                new_sheet,
+            )
+            line = 0
+            if resume:
+                previous = read_state(state_file, PLOT_FORMAT)
+                line = 0 if previous is None else min(previous.acknowledged, len(lines))
+            self._drawing, self._running = drawing, True
             self._status = {
                 "state": "sending",
                 "paused": False,
-                "resumed": False,
+                "resumed": resume,
                 "job": job_id,
                 "variant": variant,
-                "line": 0,
+                "line": line,
                 "lines": len(lines),
                 # as the robot's status counts them (the audience's display draws up to it)
-                "move": 0,
+                "move": drawing.move(line),
                 "moves": len(times),
                 "program": 0,
                 "programs": 1,
                 "grbl_state": None,
                 "elapsed_s": 0.0,
-                "left_s": planned_s,
+                "left_s": drawing.left_s(line),
                 "planned_s": planned_s,
                 "size_mm": list(planned.size_mm),
                 "completed": 0,
@@ -227,10 +333,7 @@ class PlotterSender:
                 "error": None,
             }
             self._thread = threading.Thread(
-                target=self._run,
-                args=(lines, pen_up, seconds, vertex, control),
-                name="chitrakar-plot",
-                daemon=True,
+                target=self._run, args=(drawing,), name="chitrakar-plot", daemon=True
             )
             self._thread.start()
         self.take_feed()
@@ -252,82 +355,102 @@ class PlotterSender:
             ) from None
         return GrblPort(link, timeout=self.timeout)
 
-    def _run(
-        self,
-        lines: list[str],
-        pen_up: list[str],
-        seconds: list[float],
-        vertex: list[int],
-        control: PlotControl,
-    ) -> None:
-        from ..devices.grbl import stream_gcode
+    def _run(self, drawing: _Plot) -> None:
+        from ..devices.plot_session import plot_session
+        from .robot import Ending
 
         started = time.monotonic()
-        done_before = [0.0]  # planned seconds of the lines acknowledged, cumulated
-        for s in seconds:
-            done_before.append(done_before[-1] + s)
-        total = done_before[-1]
+        control = drawing.control
 
-        def progress(acked: int, count: int, report: Status | None) -> None:
+        def progress(done: int, count: int, report: Status | None) -> None:
+            # ``done``: the file's lines run to their end (from where the machine is)
+            if done > 0 and not drawing.sent:
+                drawing.sent = True
+                if self.watcher is not None:
+                    self.watcher.drawing_sent(drawing.job, drawing.variant, device="plotter")
             paused = control.paused
             now = time.monotonic()
             with self._lock:
                 changed = paused != self._status.get("paused")
-            if not changed and acked < count and now - self._published < PUBLISH_INTERVAL_S:
+            if not changed and done < count and now - self._published < PUBLISH_INTERVAL_S:
                 return  # an answer a line: the pages get a few a second
             self._set(
-                line=acked,
+                line=done,
                 lines=count,
-                move=vertex[acked - 1] if 0 < acked <= len(vertex) else 0,
+                move=drawing.move(done),
                 program=1,
                 paused=paused,
                 grbl_state=None if report is None else report.state,
                 elapsed_s=now - started,
-                left_s=max(0.0, total - done_before[min(acked, len(seconds))]),
+                left_s=drawing.left_s(done),
             )
 
         port: GrblPort | None = None
+        end: dict[str, Any] = {"paused": False}
         try:
             port = self._open()
-            report = stream_gcode(
+            report, _ = plot_session(
                 port,
-                lines,
-                pen_up=pen_up,
+                drawing.lines,
+                drawing.text,
+                state_file=drawing.state_file,
+                pen_up=drawing.pen_up,
+                resume=drawing.resume,
+                new_sheet=drawing.new_sheet,
                 control=control,
                 on_progress=progress,
                 status_interval=self.status_interval,
             )
-        except ChitrakarError as exc:  # a refused line or an alarm: stopped, the pen lifted
-            self._set(state="error", error=str(exc), elapsed_s=time.monotonic() - started)
+        except ChitrakarError as exc:  # a refused line, an alarm, a lost port: the state kept
+            end.update(state="error", error=str(exc))
         except Exception as exc:
             traceback.print_exc()
-            self._set(
-                state="error",
-                error=f"internal error: {type(exc).__name__}: {exc}",
-                elapsed_s=time.monotonic() - started,
-            )
+            end.update(state="error", error=f"internal error: {type(exc).__name__}: {exc}")
         else:
-            ended: dict[str, Any] = {"state": "stopped", "pen_up": True}  # the time left kept
-            if not report.stopped:
-                ended = {"state": "done", "left_s": 0.0, "completed": 1}
-            if 0 < report.acknowledged <= len(vertex):
-                ended["move"] = vertex[report.acknowledged - 1]
-            self._set(
-                line=report.acknowledged,
-                lines=report.lines,
-                elapsed_s=report.seconds,
-                paused=False,
-                **ended,
-            )
+            if report.stopped:
+                end.update(state="stopped", pen_up=True, elapsed_s=report.seconds)
+            else:
+                end.update(state="done", completed=1, elapsed_s=report.seconds)
         finally:
             if port is not None:
                 try:
                     port.close()
                 except OSError:
                     pass
+        end.setdefault("elapsed_s", time.monotonic() - started)
+        session = read_state(drawing.state_file, PLOT_FORMAT)
+        count = len(drawing.lines)
+        if end["state"] == "done":
+            end.update(line=count, lines=count, move=drawing.move(count), left_s=0.0)
+        elif session is not None:
+            line = min(session.acknowledged, count)
+            end.update(line=line, lines=count, move=drawing.move(line), left_s=drawing.left_s(line))
+        found = unfinished_of(drawing.job, drawing.variant, session, "plotter")
+        if self.watcher is not None:
+            ending = Ending(
+                drawing.job,
+                drawing.variant,
+                drawing.planned,
+                drawing.state_file,
+                end["state"],
+                session,
+                drawing.sent or (found is not None and found.vertex > 0),
+                drawing.resume,
+                device="plotter",
+                left_s=None if found is None else drawing.left_s(found.vertex),
+            )
+            try:
+                self.watcher.drawing_ended(ending)
+            except Exception:  # the book not written (a full disk): the end is still said
+                traceback.print_exc()
+        with self._lock:
+            self._status.update(end)
+            self._running = False
+        self._published = time.monotonic()
+        self._publish()
 
     def _active(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
+        return self._running
 
     def drawing_now(self) -> bool:
         """Whether a drawing is under way (or stopping)."""
@@ -336,15 +459,15 @@ class PlotterSender:
     def drawing(self, job_id: str) -> int | None:
         """The variant of job ``job_id`` being drawn (or stopped) now, None if none is."""
         with self._lock:
-            if self._active() and self._status.get("job") == job_id:
+            if self._running and self._status.get("job") == job_id:
                 return int(self._status["variant"])
         return None
 
     def stop(self) -> dict[str, Any]:
         """Ask the drawing under way to stop: feed hold, soft reset at rest, the pen lifted."""
         with self._lock:
-            if self._active() and self._control is not None:
-                self._control.stop()
+            if self._running and self._drawing is not None:
+                self._drawing.control.stop()
                 self._status["state"] = "stopping"
         self._publish()
         return self.status()
@@ -359,9 +482,9 @@ class PlotterSender:
 
     def _request(self, ask: Callable[[PlotControl], None]) -> dict[str, Any]:
         with self._lock:
-            if not self._active() or self._control is None:
+            if not self._running or self._drawing is None:
                 raise Conflict("nothing is being drawn")
-            ask(self._control)
+            ask(self._drawing.control)
         return self.status()
 
     def close(self, timeout: float = 15.0) -> None:

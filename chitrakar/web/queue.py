@@ -21,11 +21,18 @@ from pathlib import Path
 from typing import Any
 
 from .._fileio import atomic_write
-from ..devices.session import STATE_FORMAT, STATUSES, SessionState
+from ..devices.session import PLOT_FORMAT, STATE_FORMAT, STATUSES, SessionState
 
 BOOK_FORMAT = "chitrakar-robot-queue"
 #: The session state file of a variant, in its folder.
 STATE_NAME = "draw.session.json"
+#: The Studio's plotter's session state file of a variant (a G-code session, in lines): never
+#: the robot's.
+PLOT_STATE_NAME = "plot.session.json"
+#: The devices a book keeps drawings and a sheet of, and their state files.
+DEVICES = ("robot", "plotter")
+STATE_NAMES = {"robot": STATE_NAME, "plotter": PLOT_STATE_NAME}
+STATE_FORMATS = {"robot": STATE_FORMAT, "plotter": PLOT_FORMAT}
 log = logging.getLogger("chitrakar.web")
 
 
@@ -44,9 +51,9 @@ class Queued:
 @dataclass(frozen=True)
 class Unfinished:
     """A drawing whose session did not finish: where it stopped (``vertex``, the last one
-    acknowledged, of ``vertices``), how (``status``, ``message``), the planned time left from
-    there (None until planned) and why it cannot be resumed (``problem``; None: it can, if
-    something was drawn)."""
+    acknowledged, of ``vertices``; on the plotter, G-code lines), how (``status``,
+    ``message``), the planned time left from there (None until planned), why it cannot be
+    resumed (``problem``; None: it can, if something was drawn) and on which ``device``."""
 
     job: str
     variant: int
@@ -57,6 +64,7 @@ class Unfinished:
     updated: float = 0.0
     left_s: float | None = None
     problem: str | None = None
+    device: str = "robot"
 
     @property
     def resumable(self) -> bool:
@@ -67,9 +75,9 @@ class Unfinished:
         return {**asdict(self), "resumable": self.resumable}
 
 
-def read_state(path: Path) -> SessionState | None:
-    """The session state in ``path`` (None: none, or not a readable one of ours: a damaged file
-    is left for the sender to refuse, naming it)."""
+def read_state(path: Path, format: str = STATE_FORMAT) -> SessionState | None:
+    """The session state in ``path`` (None: none, or not a readable one of ours, of ``format``:
+    a damaged file is left for the sender to refuse, naming it)."""
     try:
         if path.is_symlink() or not path.is_file():
             return None
@@ -78,7 +86,7 @@ def read_state(path: Path) -> SessionState | None:
         return None
     whole = (state.programs, state.vertices, state.completed, state.acknowledged)
     if (
-        state.format != STATE_FORMAT
+        state.format != format
         or state.status not in STATUSES
         or not all(type(v) is int and v >= 0 for v in whole)
         or state.acknowledged > state.vertices
@@ -87,14 +95,23 @@ def read_state(path: Path) -> SessionState | None:
     return state
 
 
-def unfinished_of(job: str, variant: int, state: SessionState | None) -> Unfinished | None:
+def unfinished_of(
+    job: str, variant: int, state: SessionState | None, device: str = "robot"
+) -> Unfinished | None:
     """The unfinished drawing a session state records (None: none, or it finished)."""
     if state is None or state.status == "done" or state.acknowledged >= state.vertices:
         return None
     updated = state.updated if isinstance(state.updated, int | float) else 0.0
     message = state.message if isinstance(state.message, str) else ""
     return Unfinished(
-        job, variant, state.status, state.acknowledged, state.vertices, message, float(updated)
+        job,
+        variant,
+        state.status,
+        state.acknowledged,
+        state.vertices,
+        message,
+        float(updated),
+        device=device,
     )
 
 
@@ -103,6 +120,7 @@ class _Book:
     queue: list[Queued] = field(default_factory=list)
     drawn: dict[str, dict[str, Any]] = field(default_factory=dict)  # job -> {variant, at}
     sheet: dict[str, Any] | None = None  # {job, variant, state: drawing|drawn|unfinished}
+    plotter_sheet: dict[str, Any] | None = None  # the same, on the Studio's plotter
 
 
 class RobotBook:
@@ -122,7 +140,7 @@ class RobotBook:
         self._lock = threading.Lock()
         self._write_lock = threading.Lock()
         self._book = self._load()
-        self._unfinished: dict[tuple[str, int], Unfinished] = {}
+        self._unfinished: dict[tuple[str, int, str], Unfinished] = {}
 
     def _load(self) -> _Book:
         try:
@@ -142,10 +160,13 @@ class RobotBook:
             sheet = doc.get("sheet")
             if sheet is not None and not isinstance(sheet, dict):
                 raise TypeError("'sheet' is not an object")
+            plotter_sheet = doc.get("plotter_sheet")
+            if plotter_sheet is not None and not isinstance(plotter_sheet, dict):
+                raise TypeError("'plotter_sheet' is not an object")
         except (TypeError, ValueError, AttributeError) as exc:
             log.warning("the drawing queue %s is damaged (%s): starting empty", self.path, exc)
             return _Book()
-        return _Book(queue, drawn, sheet)
+        return _Book(queue, drawn, sheet, plotter_sheet)
 
     def _save(self) -> None:
         with self._write_lock:  # the latest book, whoever changed it last
@@ -156,6 +177,7 @@ class RobotBook:
                     "queue": [asdict(q) for q in self._book.queue],
                     "drawn": self._book.drawn,
                     "sheet": self._book.sheet,
+                    "plotter_sheet": self._book.plotter_sheet,
                 }
                 text = json.dumps(doc, indent=1)
             atomic_write(self.path, lambda f: f.write(text.encode()))
@@ -221,45 +243,62 @@ class RobotBook:
             self._book.drawn[job] = {"variant": variant, "at": at}
         self._save()
 
-    def sheet(self) -> dict[str, Any] | None:
-        """What is on the robot's sheet: None (a fresh one), or the drawing that put ink on it
-        (``job``, ``variant``, ``state``: drawing, drawn or unfinished)."""
+    def sheet(self, device: str = "robot") -> dict[str, Any] | None:
+        """What is on the sheet of ``device`` (the robot, or the Studio's plotter): None (a
+        fresh one), or the drawing that put ink on it (``job``, ``variant``, ``state``:
+        drawing, drawn or unfinished)."""
         with self._lock:
-            return None if self._book.sheet is None else dict(self._book.sheet)
+            sheet = self._book.plotter_sheet if device == "plotter" else self._book.sheet
+            return None if sheet is None else dict(sheet)
 
-    def set_sheet(self, job: str | None, variant: int = 0, state: str = "drawing") -> None:
-        """The sheet now holds that drawing (``job`` None: a fresh sheet is in)."""
+    def set_sheet(
+        self, job: str | None, variant: int = 0, state: str = "drawing", device: str = "robot"
+    ) -> None:
+        """The sheet of ``device`` now holds that drawing (``job`` None: a fresh sheet is in)."""
         sheet = None if job is None else {"job": job, "variant": variant, "state": state}
         with self._lock:
-            if self._book.sheet == sheet:
+            if (self._book.plotter_sheet if device == "plotter" else self._book.sheet) == sheet:
                 return
-            self._book.sheet = sheet
+            if device == "plotter":
+                self._book.plotter_sheet = sheet
+            else:
+                self._book.sheet = sheet
         self._save()
 
-    def unfinished(self, job: str, variant: int) -> Unfinished | None:
+    def unfinished(self, job: str, variant: int, device: str = "robot") -> Unfinished | None:
         with self._lock:
-            return self._unfinished.get((job, variant))
+            return self._unfinished.get((job, variant, device))
 
-    def all_unfinished(self) -> list[Unfinished]:
+    def all_unfinished(self, device: str | None = "robot") -> list[Unfinished]:
+        """The unfinished drawings of ``device`` (None: of every device)."""
         with self._lock:
-            return list(self._unfinished.values())
+            return [u for u in self._unfinished.values() if device in (None, u.device)]
 
-    def set_unfinished(self, job: str, variant: int, found: Unfinished | None) -> None:
-        """Record the variant's unfinished drawing (None: it has none)."""
+    def set_unfinished(
+        self, job: str, variant: int, found: Unfinished | None, device: str = "robot"
+    ) -> None:
+        """Record the variant's unfinished drawing on ``device`` (None: it has none)."""
         with self._lock:
             if found is None:
-                self._unfinished.pop((job, variant), None)
+                self._unfinished.pop((job, variant, device), None)
             else:
-                self._unfinished[job, variant] = found
+                self._unfinished[job, variant, device] = replace(found, device=device)
 
     def planned_left(
-        self, job: str, variant: int, left_s: float | None, problem: str | None
+        self,
+        job: str,
+        variant: int,
+        left_s: float | None,
+        problem: str | None,
+        device: str = "robot",
     ) -> None:
         """The time left of an unfinished drawing, and why it cannot be resumed, once planned."""
         with self._lock:
-            found = self._unfinished.get((job, variant))
+            found = self._unfinished.get((job, variant, device))
             if found is not None:
-                self._unfinished[job, variant] = replace(found, left_s=left_s, problem=problem)
+                self._unfinished[job, variant, device] = replace(
+                    found, left_s=left_s, problem=problem
+                )
 
     def forget(self, job: str) -> None:
         """The job was deleted: nothing of it is kept (it was neither queued nor drawn)."""
@@ -271,19 +310,24 @@ class RobotBook:
                 # its sheet is still on the robot: still used, by a job that no longer exists
                 self._book.sheet = {**self._book.sheet, "job": None}
                 changed = True
+            plotted = self._book.plotter_sheet
+            if plotted is not None and plotted.get("job") == job:
+                self._book.plotter_sheet = {**plotted, "job": None}
+                changed = True
         if changed:
             self._save()
 
     # -- for the pages -------------------------------------------------------------------------
 
-    def public(self, drawing: tuple[str, int] | None) -> dict[str, Any]:
+    def public(self, drawing: tuple[str, int] | None, device: str = "robot") -> dict[str, Any]:
         """What every page is shown: the queue, the unfinished drawings, the sheet, the jobs
-        drawn, and per job its state at the robot (``drawing``: the job under way, if any)."""
+        drawn, and per job its state at ``device`` (``drawing``: the job under way, if any;
+        the queue is the robot's)."""
+        sheet = self.sheet(device)
         with self._lock:
-            queue = list(self._book.queue)
-            unfinished = list(self._unfinished.values())
+            queue = list(self._book.queue) if device == "robot" else []
+            unfinished = [u for u in self._unfinished.values() if u.device == device]
             drawn = {job: dict(v) for job, v in self._book.drawn.items()}
-            sheet = None if self._book.sheet is None else dict(self._book.sheet)
         jobs: dict[str, dict[str, Any]] = {}
         for job in drawn:
             jobs[job] = {"state": "drawn"}

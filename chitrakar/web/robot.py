@@ -223,8 +223,9 @@ def seconds_left(programs: Sequence[Program], vertex: int) -> float:
 class Ending:
     """How a drawing ended, for its :class:`DrawingWatcher`: ``state`` done, stopped or error;
     its session as the state file holds it now (None: none, or not readable); whether a
-    program reached the controller (``sent``: ink may be on the sheet); and whether it was a
-    resume."""
+    program reached the controller (``sent``: ink may be on the sheet); whether it was a
+    resume; the ``device`` (robot or plotter); and the planned seconds left where it stopped
+    (``left_s``: the plotter's, from its G-code lines; None: the robot's, from its programs)."""
 
     job: str
     variant: int
@@ -234,18 +235,22 @@ class Ending:
     session: SessionState | None
     sent: bool
     resumed: bool
+    device: str = "robot"
+    left_s: float | None = None
 
 
 class DrawingWatcher(Protocol):
     """What the sender tells the booth (:class:`~chitrakar.web.studio.Studio`), and what the
     booth adds to the status every page is shown."""
 
-    def book_status(self, status: dict[str, Any]) -> dict[str, Any]:
-        """The queue, the unfinished drawings, the sheet... to add to the robot's ``status``."""
+    def book_status(self, status: dict[str, Any], device: str = "robot") -> dict[str, Any]:
+        """The queue, the unfinished drawings, the sheet... to add to the ``status`` of
+        ``device`` (the robot's, or the plotter's)."""
         ...
 
-    def drawing_sent(self, job: str, variant: int) -> None:
-        """The first program of the drawing reached the controller (called once)."""
+    def drawing_sent(self, job: str, variant: int, device: str = "robot") -> None:
+        """The first program of the drawing reached the controller of ``device`` (the robot,
+        or the plotter: its first line drawn) (called once)."""
         ...
 
     def drawing_ended(self, ending: Ending) -> None:

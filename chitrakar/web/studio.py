@@ -4,15 +4,20 @@ its book (the queue, the jobs drawn, the sheet, the unfinished drawings).
 One :class:`Studio` per application, kept in ``app.state.studio``; a route asks for it with a
 parameter typed :data:`StudioDep`.
 
-The booth's rules for the robot (each refusal a :class:`~chitrakar.web.jobs.Conflict`, 409):
+The booth's rules for the robot and for the Studio's GRBL plotter (each refusal a
+:class:`~chitrakar.web.jobs.Conflict`, 409; each device has its own sheet and its own session
+state files, ``draw.session.json`` and ``plot.session.json`` in the variant's folder):
 
 * a fresh drawing (from its first vertex) is refused over an unfinished drawing of the same
-  variant (naming the vertex it stopped at), of a job drawn already, or over a used sheet (the
-  last drawing's, finished or not, is on the robot), unless the request says ``new_sheet``:
-  the operator has put in a new sheet;
-* a resume needs something drawn (a vertex acknowledged) and the session's own plan;
-* while jobs wait in the queue, only the next one is drawn; "Sheet ready" draws it, on the
-  new sheet the operator has put in;
+  variant on that device (naming the vertex, or the plotter's G-code line, it stopped at), of
+  a job drawn already (on either device), or over a used sheet (the last drawing's, finished
+  or not, is on that device), unless the request says ``new_sheet``: the operator has put in
+  a new sheet;
+* a resume needs something drawn (a vertex, or a line, acknowledged) and the session's own
+  plan;
+* one drawing at a time, on either device;
+* while jobs wait in the (robot's) queue, only the next one is drawn on the robot; "Sheet
+  ready" draws it, on the new sheet the operator has put in;
 * a job queued or being drawn is neither deleted nor chosen again.
 """
 
@@ -27,14 +32,30 @@ from typing import Annotated, Any
 
 from fastapi import Depends, Request
 
-from ..devices.session import Resumption, SessionError, plan_resume, script_digest
+from ..devices.session import (
+    PLOT_FORMAT,
+    Resumption,
+    SessionError,
+    SessionState,
+    load_state,
+    plan_resume,
+    script_digest,
+)
 from ..errors import ChitrakarError, ConfigError, ParameterError
 from ..machine.config import DrawingConfig, device_presets
 from ..machine.request import DrawingRequest, request_config
 from .forms import DrawingSetup
 from .jobs import Conflict, NotFound
 from .plotter import PlotterSender
-from .queue import STATE_NAME, Queued, RobotBook, Unfinished, read_state, unfinished_of
+from .queue import (
+    STATE_FORMATS,
+    STATE_NAMES,
+    Queued,
+    RobotBook,
+    Unfinished,
+    read_state,
+    unfinished_of,
+)
 from .robot import NO_ROBOT, Ending, PlanCache, PlannedDrawing, RobotSender, seconds_left
 from .runner import now
 from .store import JobStore
@@ -44,6 +65,8 @@ DEVICE_PLANS_KEPT = 8
 _CONFIGURED = DrawingSetup()
 log = logging.getLogger("chitrakar.web")
 NO_PLOTTER_TAIL = "a GRBL plotter is drawn on when [plotter] port is configured"
+#: What a device's session counts (the robot's vertices, the plotter's G-code lines).
+_UNITS = {"robot": "vertex", "plotter": "line"}
 
 
 @dataclass
@@ -63,8 +86,8 @@ class Studio:
     # one at a time: a drawing started, a choice made, a job deleted or queued (each checks
     # the others)
     _drawing_lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False)
-    #: the queue, the jobs drawn, the sheet on the robot (DATA/queue.json) and the drawings
-    #: left unfinished (their state files, read at start)
+    #: the queue, the jobs drawn, the sheets on the robot and the plotter (DATA/queue.json)
+    #: and the drawings left unfinished on each (their state files, read at start)
     book: RobotBook = field(init=False, repr=False)
     _planner: threading.Thread | None = field(default=None, init=False, repr=False)
 
@@ -75,8 +98,24 @@ class Studio:
             self.plotter.take_feed()
         self.book = RobotBook(self.store.root.parent / "queue.json")
         self.robot.watcher = self
+        self.plotter.watcher = self
         self._read_sessions()
+        self._restore_plotter()
         self.robot.publish()
+
+    def _restore_plotter(self) -> None:
+        """After a restart, the plotter's latest unfinished drawing is shown stopped where it
+        stopped (to be resumed); the pages follow the plotter if it drew last."""
+        if not self.plotter.configured:
+            return
+        plotted = self.book.all_unfinished("plotter")
+        if not plotted:
+            return
+        latest = max(plotted, key=lambda u: u.updated)
+        self.plotter.restore(latest)
+        robot = [u.updated for u in self.book.all_unfinished("robot")]
+        if not self.robot.configured or not robot or latest.updated > max(robot):
+            self.plotter.take_feed()
 
     # -- the robot's book, at start and as drawings go --------------------------------------
 
@@ -84,18 +123,19 @@ class Studio:
         """Read every variant's session state: the jobs drawn, the drawings left unfinished
         (their time left is planned in a thread); drop the queued jobs gone or chosen
         otherwise."""
-        jobs = sorted({p.parent.parent.name for p in self.store.root.glob(f"*/*/{STATE_NAME}")})
-        for job_id in jobs:
-            try:
-                variants = [v["index"] for v in self.store.get(job_id)["variants"]]
-            except NotFound:
-                continue  # not a job the store lists (skipped as damaged)
-            for variant in variants:
+        for device, name in STATE_NAMES.items():
+            jobs = sorted({p.parent.parent.name for p in self.store.root.glob(f"*/*/{name}")})
+            for job_id in jobs:
                 try:
-                    path = self.store.variant_dir(job_id, variant) / STATE_NAME
-                except ChitrakarError:
-                    continue
-                self._read_session(job_id, variant, path)
+                    variants = [v["index"] for v in self.store.get(job_id)["variants"]]
+                except NotFound:
+                    continue  # not a job the store lists (skipped as damaged)
+                for variant in variants:
+                    try:
+                        path = self.store.variant_dir(job_id, variant) / name
+                    except ChitrakarError:
+                        continue
+                    self._read_session(job_id, variant, path, device)
         wanted: dict[str, int | None] = {}
         for entry in self.book.queue():
             try:
@@ -108,26 +148,28 @@ class Studio:
                 entry.job,
                 entry.variant,
             )
-        sheet = self.book.sheet()
-        if sheet is not None and sheet["state"] == "drawing":  # the server stopped during it
-            self.book.set_sheet(sheet["job"], sheet["variant"], "unfinished")
+        for device in STATE_NAMES:
+            sheet = self.book.sheet(device)
+            if sheet is not None and sheet["state"] == "drawing":  # the server stopped in it
+                self.book.set_sheet(sheet["job"], sheet["variant"], "unfinished", device)
         if self.book.all_unfinished():
             self._planner = threading.Thread(
                 target=self._plan_unfinished, name="chitrakar-unfinished", daemon=True
             )
             self._planner.start()
 
-    def _read_session(self, job_id: str, variant: int, path: Path) -> None:
+    def _read_session(self, job_id: str, variant: int, path: Path, device: str) -> None:
         if not path.exists():
             return
-        state = read_state(path)
+        state = read_state(path, STATE_FORMATS[device])
         if state is None:  # damaged: the sheet may be drawn on; only a new sheet goes on
-            found = Unfinished(job_id, variant, "damaged", 0, 0, problem="its state is damaged")
-            self.book.set_unfinished(job_id, variant, found)
+            damaged = Unfinished(job_id, variant, "damaged", 0, 0, problem="its state is damaged")
+            self.book.set_unfinished(job_id, variant, damaged, device)
         elif state.status == "done" and self.book.drawn(job_id) is None:
             self.book.mark_drawn(job_id, variant, now())
         else:
-            self.book.set_unfinished(job_id, variant, unfinished_of(job_id, variant, state))
+            found = unfinished_of(job_id, variant, state, device)
+            self.book.set_unfinished(job_id, variant, found, device)
 
     def _plan_unfinished(self) -> None:
         """The time left of each unfinished drawing read at start, and whether it can still be
@@ -150,13 +192,14 @@ class Studio:
             self.book.planned_left(found.job, found.variant, left, problem)
             self.robot.publish()
 
-    def book_status(self, status: dict[str, Any]) -> dict[str, Any]:
-        """The book as every page is shown it, added to the robot's ``status``; ``names``: the
-        name of each job it mentions (the robot's latest drawing's too)."""
+    def book_status(self, status: dict[str, Any], device: str = "robot") -> dict[str, Any]:
+        """The book as every page is shown it, added to the ``status`` of ``device`` (the
+        robot's, or the plotter's: its unfinished drawings and its sheet); ``names``: the name
+        of each job it mentions (the device's latest drawing's too)."""
         under_way = None
         if status.get("state") in ("sending", "stopping"):
             under_way = (str(status["job"]), int(status["variant"]))
-        book = self.book.public(under_way)
+        book = self.book.public(under_way, device)
         mentioned = {q["job"] for q in book["queue"]} | {u["job"] for u in book["unfinished"]}
         mentioned |= {status.get("job"), (book["sheet"] or {}).get("job")}
         book["names"] = {job: self._name(job) for job in mentioned if isinstance(job, str)}
@@ -170,31 +213,35 @@ class Studio:
             return job_id[:8]
         return str(job.get("name") or job.get("photo_name") or job_id[:8])
 
-    def drawing_sent(self, job: str, variant: int) -> None:
-        """Its first program reached the robot: the sheet holds this drawing now."""
-        self.book.set_sheet(job, variant, "drawing")
+    def drawing_sent(self, job: str, variant: int, device: str = "robot") -> None:
+        """Its first program reached the robot (its first line was drawn on the plotter): the
+        device's sheet holds this drawing now."""
+        self.book.set_sheet(job, variant, "drawing", device)
 
     def drawing_ended(self, ending: Ending) -> None:
         """Mark the job drawn, or its drawing unfinished (where, and the time left)."""
         job, variant, session = ending.job, ending.variant, ending.session
+        device = ending.device
         if session is not None and session.status == "done":
-            self.book.set_unfinished(job, variant, None)
+            self.book.set_unfinished(job, variant, None, device)
             self.book.mark_drawn(job, variant, now())
-            self.book.set_sheet(job, variant, "drawn")
+            self.book.set_sheet(job, variant, "drawn", device)
             return
         if not ending.sent and not ending.resumed:
-            # nothing reached the robot: the state this attempt wrote records nothing drawn
+            # nothing reached the device: the state this attempt wrote records nothing drawn
             if session is not None and session.acknowledged == 0 and session.completed == 0:
                 ending.state_file.unlink(missing_ok=True)
-            self.book.set_unfinished(job, variant, None)
+            self.book.set_unfinished(job, variant, None, device)
             return
-        found = unfinished_of(job, variant, session)
+        found = unfinished_of(job, variant, session, device)
         if found is not None:
-            left = seconds_left(ending.planned.job.programs, found.vertex)
+            left = ending.left_s
+            if left is None:
+                left = seconds_left(ending.planned.job.programs, found.vertex)
             found = dataclasses.replace(found, left_s=left)
-        self.book.set_unfinished(job, variant, found)
+        self.book.set_unfinished(job, variant, found, device)
         if ending.sent:
-            self.book.set_sheet(job, variant, "unfinished")
+            self.book.set_sheet(job, variant, "unfinished", device)
 
     # -- drawing, queueing -------------------------------------------------------------------
 
@@ -269,12 +316,13 @@ class Studio:
         """
         sender = self.sender_for(setup)
         drawing = self.planned(job_id, variant, setup)  # outside the lock: it may take a second
+        if isinstance(sender, PlotterSender):
+            text = drawing.file_text("gcode")  # outside the lock too
+            with self._drawing_lock:
+                self._check_shown(job_id, variant, drawing, digest)
+                return self._plot(job_id, variant, drawing, text, resume, new_sheet)
         with self._drawing_lock:
             self._check_shown(job_id, variant, drawing, digest)
-            if isinstance(sender, PlotterSender):
-                if self.robot.drawing_now():
-                    raise Conflict("the robot is drawing: one drawing at a time")
-                return sender.start(job_id, variant, drawing, resume=resume)
             if self.plotter.drawing_now():
                 raise Conflict("the plotter is drawing: one drawing at a time")
             self.robot.check_drawable(drawing)
@@ -288,6 +336,37 @@ class Studio:
                 self._check_fresh(job_id, variant)
                 self._check_sheet()
             return self._start(job_id, variant, drawing, state_file, new_sheet=new_sheet)
+
+    def _plot(
+        self,
+        job_id: str,
+        variant: int,
+        drawing: PlannedDrawing,
+        text: str,
+        resume: bool,
+        new_sheet: bool,
+    ) -> dict[str, Any]:
+        """Start the plotter's drawing of ``drawing`` (G-code ``text``) under the booth's
+        rules, as the robot's (call with the drawing lock held)."""
+        if self.robot.drawing_now():
+            raise Conflict("the robot is drawing: one drawing at a time")
+        self.plotter.check(drawing)
+        state_file = self._state_file(job_id, variant, "plotter")
+        if resume:
+            state = read_state(state_file, PLOT_FORMAT)
+            self._check_resumable(job_id, variant, state, "line")
+            try:
+                load_state(state_file, text, format=PLOT_FORMAT)
+            except SessionError as exc:
+                raise Conflict(f"cannot resume: {exc}") from None
+        elif new_sheet:
+            self._new_sheet(job_id, variant, state_file, "plotter")
+        else:
+            self._check_fresh(job_id, variant, "plotter")
+            self._check_sheet("plotter")
+        return self.plotter.start(
+            job_id, variant, drawing, state_file, text=text, resume=resume, new_sheet=new_sheet
+        )
 
     def enqueue(
         self, job_id: str, variant: int, digest: str, *, new_sheet: bool = False
@@ -378,10 +457,7 @@ class Studio:
     ) -> dict[str, Any]:
         """Start the drawing (checked: call with the drawing lock held)."""
         if new_sheet:
-            # a new sheet is in: the earlier session's sheet is gone, this drawing starts anew
-            state_file.unlink(missing_ok=True)
-            self.book.set_unfinished(job_id, variant, None)
-            self.book.set_sheet(None)
+            self._new_sheet(job_id, variant, state_file, "robot")
         if self.plotter.drawing_now():
             raise Conflict("the plotter is drawing: one drawing at a time")
         self.robot.start(job_id, variant, drawing, state_file, resumption=resumption)
@@ -406,6 +482,13 @@ class Studio:
                 "at it again before sending"
             )
 
+    def _new_sheet(self, job_id: str, variant: int, state_file: Path, device: str) -> None:
+        """A new sheet is in ``device``: the earlier session's sheet is gone, this drawing
+        starts anew (its state removed)."""
+        state_file.unlink(missing_ok=True)
+        self.book.set_unfinished(job_id, variant, None, device)
+        self.book.set_sheet(None, device=device)
+
     def _check_turn(self, job_id: str) -> None:
         """While jobs wait in the queue, only the next one is drawn from its start."""
         queue = self.book.queue()
@@ -419,14 +502,15 @@ class Studio:
                 + ", or take them out of the queue first"
             )
 
-    def _check_fresh(self, job_id: str, variant: int) -> None:
-        """A drawing from the start of a variant left unfinished, or of a job drawn, needs the
-        operator's word that a new sheet is in."""
-        found = self.book.unfinished(job_id, variant)
+    def _check_fresh(self, job_id: str, variant: int, device: str = "robot") -> None:
+        """A drawing from the start of a variant left unfinished on ``device``, or of a job
+        drawn, needs the operator's word that a new sheet is in."""
+        found = self.book.unfinished(job_id, variant, device)
         if found is not None:
             where = (
-                f"variant {variant} of job {job_id[:8]} was stopped at vertex "
+                f"variant {variant} of job {job_id[:8]} was stopped at {_UNITS[device]} "
                 f"{found.vertex:,} of {found.vertices:,}"
+                + (" on the plotter" if device == "plotter" else "")
                 if found.vertices
                 else f"variant {variant} of job {job_id[:8]} has a damaged session state"
             )
@@ -441,30 +525,40 @@ class Studio:
                 f"{drawn['at']}): to draw it again on a new sheet, say so (new_sheet: true)"
             )
 
-    def _check_sheet(self) -> None:
-        """A drawing from the start over the sheet the last drawing used needs a new sheet."""
-        sheet = self.book.sheet()
+    def _check_sheet(self, device: str = "robot") -> None:
+        """A drawing from the start over the sheet the last drawing on ``device`` used needs a
+        new sheet."""
+        sheet = self.book.sheet(device)
         if sheet is None:
             return
         whose = f"job {str(sheet['job'])[:8]}'s" if sheet.get("job") else "a deleted job's"
-        found = self.book.unfinished(str(sheet.get("job")), int(sheet.get("variant", 0)))
+        found = self.book.unfinished(str(sheet.get("job")), int(sheet.get("variant", 0)), device)
         how = (
-            f"stopped at vertex {found.vertex:,} of {found.vertices:,}"
+            f"stopped at {_UNITS[device]} {found.vertex:,} of {found.vertices:,}"
             if found is not None and sheet["state"] != "drawn"
             else "finished"
             if sheet["state"] == "drawn"
             else "unfinished"
         )
         raise Conflict(
-            f"the sheet on the robot has {whose} drawing on it ({how}): put in a new sheet and "
-            "say so (new_sheet: true)"
+            f"the sheet on the {device} has {whose} drawing on it ({how}): put in a new sheet "
+            "and say so (new_sheet: true)"
         )
 
     def _resumption(
         self, job_id: str, variant: int, drawing: PlannedDrawing, state_file: Path
     ) -> Resumption:
         """What resuming the variant's unfinished drawing sends (checked), or why not."""
-        state = read_state(state_file)
+        self._check_resumable(job_id, variant, read_state(state_file), "vertex")
+        try:
+            return plan_resume(drawing.job.programs, drawing.job.script, self.config, state_file)
+        except SessionError as exc:
+            raise Conflict(f"cannot resume: {exc}") from None
+
+    @staticmethod
+    def _check_resumable(job_id: str, variant: int, state: SessionState | None, unit: str) -> None:
+        """A resume needs an unfinished session with something drawn (``unit``: what it
+        counts, vertex or line)."""
         if state is None or state.status == "done" or state.acknowledged >= state.vertices:
             what = "finished" if state is not None else "none"
             raise Conflict(
@@ -473,15 +567,12 @@ class Studio:
         if state.acknowledged == 0:
             raise Conflict(
                 f"nothing of variant {variant} of job {job_id[:8]} was acknowledged as drawn "
-                "(it stopped at vertex 0): draw it from the start on a new sheet (new_sheet: true)"
+                f"(it stopped at {unit} 0): draw it from the start on a new sheet "
+                "(new_sheet: true)"
             )
-        try:
-            return plan_resume(drawing.job.programs, drawing.job.script, self.config, state_file)
-        except SessionError as exc:
-            raise Conflict(f"cannot resume: {exc}") from None
 
-    def _state_file(self, job_id: str, variant: int) -> Path:
-        return self.store.variant_dir(job_id, variant) / STATE_NAME
+    def _state_file(self, job_id: str, variant: int, device: str = "robot") -> Path:
+        return self.store.variant_dir(job_id, variant) / STATE_NAMES[device]
 
     # -- choosing, deleting ------------------------------------------------------------------
 
@@ -513,6 +604,7 @@ class Studio:
             self.book.forget(job_id)
         self.forget(job_id)
         self.robot.publish()
+        self.plotter.publish()
 
     def _check_in_use(self, job_id: str, what: str) -> None:
         for device, sender in (("robot", self.robot), ("plotter", self.plotter)):
