@@ -472,3 +472,55 @@ def booth_config(path: Path, fake: Any, max_moves: int = 100) -> Path:
     """:func:`robot_config` with short programs (a ring of :func:`finished_job` is drawn in
     three): the booth tests' robot."""
     return robot_config(path, fake, max_moves=max_moves)
+
+
+# -- a plotter drawing, drawn once (a stop and its resume) --
+
+
+def pen_down_segments(lines: list[str]) -> list[tuple[tuple[float, ...], tuple[float, ...]]]:
+    """The (x, y) segments a servo-pen file draws, in order."""
+    from chitrakar.devices import grbl
+
+    out = []
+    before: tuple[float, ...] | None = None
+    down = False
+    for line, state in zip(lines, grbl.trace_gcode(lines), strict=True):
+        if line.startswith("M3 S"):
+            down = line != "M3 S0"
+        here = state.position[:2]
+        if down and state.moved and before is not None and here != before:
+            out.append((before, here))
+        if None not in here:
+            before = here  # type: ignore[assignment]
+    return out
+
+
+def assert_drawn_once(
+    drawn: list[tuple[tuple[float, ...], tuple[float, ...]]],
+    expected: list[tuple[tuple[float, ...], tuple[float, ...]]],
+    tol: float = 2e-3,
+) -> None:
+    """The motions drawn cover the file's drawn segments in order, each piece starting where
+    the one before ended (no gap) and going forward along its segment (nothing twice)."""
+    j, cursor = 0, np.asarray(expected[0][0])
+    for a, b in drawn:
+        a, b = np.asarray(a), np.asarray(b)
+        assert j < len(expected), f"drawn beyond the end: {a} -> {b}"
+        start, end = (np.asarray(p) for p in expected[j])
+        assert np.linalg.norm(a - cursor) <= tol, (
+            f"a gap or a repeat at segment {j}: {cursor} -> {a}"
+        )
+        along = end - start
+        t = float(np.dot(b - start, along) / np.dot(along, along))
+        off = np.linalg.norm(start + t * along - b)
+        t0 = float(np.dot(cursor - start, along) / np.dot(along, along))
+        assert off <= tol and t0 - 1e-6 <= t <= 1 + 1e-6, f"off segment {j}: {a} -> {b}"
+        if np.linalg.norm(b - end) <= tol:
+            j += 1
+            cursor = np.asarray(expected[j][0]) if j < len(expected) else end
+        else:
+            cursor = b
+    assert j == len(expected), f"drawn {j} of {len(expected)} segments"
+    length = sum(float(np.linalg.norm(np.subtract(b, a))) for a, b in drawn)
+    planned = sum(float(np.linalg.norm(np.subtract(b, a))) for a, b in expected)
+    assert abs(length - planned) <= 5 * tol, (length, planned)

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from _harness import usage_error_line, wait_until
+from _harness import assert_drawn_once, pen_down_segments, usage_error_line, wait_until
 from fake_grbl import FakeGrbl
 
 from chitrakar.devices import grbl
@@ -420,53 +420,6 @@ def test_a_device_that_stops_reading_fails_the_write_not_hangs() -> None:
 # plot --resume (issue 30): a session kept from the positions GRBL reports --------------------
 
 
-def _pen_down_segments(lines: list[str]) -> list[tuple[tuple[float, ...], tuple[float, ...]]]:
-    """The (x, y) segments a servo-pen file draws, in order."""
-    out = []
-    before: tuple[float, ...] | None = None
-    down = False
-    for line, state in zip(lines, grbl.trace_gcode(lines), strict=True):
-        if line.startswith("M3 S"):
-            down = line != "M3 S0"
-        here = state.position[:2]
-        if down and state.moved and before is not None and here != before:
-            out.append((before, here))
-        if None not in here:
-            before = here  # type: ignore[assignment]
-    return out
-
-
-def _assert_drawn_once(
-    drawn: list[tuple[tuple[float, ...], tuple[float, ...]]],
-    expected: list[tuple[tuple[float, ...], tuple[float, ...]]],
-    tol: float = 2e-3,
-) -> None:
-    """The motions drawn cover the file's drawn segments in order, each piece starting where
-    the one before ended (no gap) and going forward along its segment (nothing twice)."""
-    j, cursor = 0, np.asarray(expected[0][0])
-    for a, b in drawn:
-        a, b = np.asarray(a), np.asarray(b)
-        assert j < len(expected), f"drawn beyond the end: {a} -> {b}"
-        start, end = (np.asarray(p) for p in expected[j])
-        assert np.linalg.norm(a - cursor) <= tol, (
-            f"a gap or a repeat at segment {j}: {cursor} -> {a}"
-        )
-        along = end - start
-        t = float(np.dot(b - start, along) / np.dot(along, along))
-        off = np.linalg.norm(start + t * along - b)
-        t0 = float(np.dot(cursor - start, along) / np.dot(along, along))
-        assert off <= tol and t0 - 1e-6 <= t <= 1 + 1e-6, f"off segment {j}: {a} -> {b}"
-        if np.linalg.norm(b - end) <= tol:
-            j += 1
-            cursor = np.asarray(expected[j][0]) if j < len(expected) else end
-        else:
-            cursor = b
-    assert j == len(expected), f"drawn {j} of {len(expected)} segments"
-    length = sum(float(np.linalg.norm(np.subtract(b, a))) for a, b in drawn)
-    planned = sum(float(np.linalg.norm(np.subtract(b, a))) for a, b in expected)
-    assert abs(length - planned) <= 5 * tol, (length, planned)
-
-
 def _session_plot(fake: FakeGrbl, lines: list[str], text: str, state: Path, **kw: Any) -> Any:
     from chitrakar.devices import plot_session
 
@@ -535,7 +488,7 @@ def test_plot_resume_draws_every_line_once(
     report, last = _session_plot(fake, lines, text, state, resume=True, on_resume=resumed.append)
     assert not report.stopped and last.status == "done"
     assert resumed and resumed[0].line >= first.acknowledged
-    _assert_drawn_once(fake.drawn(), _pen_down_segments(lines))
+    assert_drawn_once(fake.drawn(), pen_down_segments(lines))
     assert not fake.pen_down
     with pytest.raises(session.SessionError, match="already finished"):
         _session_plot(fake, lines, text, state, resume=True)
@@ -743,7 +696,7 @@ def test_plot_resume_on_the_command_line(
     assert code == 0, err
     assert re.search(r"resuming at line \d+ of [\d,]+ at \([\d.]+, [\d.]+\) mm", out), out
     lines = grbl.lift_at_the_end(grbl.gcode_lines(text), plotter.pen_up_lines())
-    _assert_drawn_once(fake.drawn(), _pen_down_segments(lines))
+    assert_drawn_once(fake.drawn(), pen_down_segments(lines))
     code, _, err = cli(["plot", str(drawing), "--port", fake.port, "--resume"])
     assert code == 2 and "already finished" in err, err
     code, out, err = cli(["plot", str(drawing), "--port", fake.port])  # a finished one: again

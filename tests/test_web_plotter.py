@@ -16,13 +16,24 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from _harness import LOCAL, finished_job, robot_config, robot_toml, wait_until
+from _harness import (
+    LOCAL,
+    assert_drawn_once,
+    finished_job,
+    pen_down_segments,
+    robot_config,
+    robot_toml,
+    wait_until,
+)
 from fake_grbl import FakeGrbl
 from fake_ur import FakeUR
 from fastapi.testclient import TestClient
 
 from chitrakar.devices.grbl import gcode_lines
+from chitrakar.devices.plot_session import SLACK_MM
+from chitrakar.devices.session import PLOT_FORMAT
 from chitrakar.web import create_app
+from chitrakar.web.queue import read_state
 
 #: The set-up the page names for the plotter: its device, paper and orientation.
 PLOTTER = {"device": "grbl-servo", "paper": "a4", "orientation": "portrait"}
@@ -244,6 +255,128 @@ def test_the_server_shutting_down_stops_the_plotter_with_the_pen_lifted(
         assert busy.status_code == 409 and "plotter is drawing variant 1" in busy.json()["detail"]
     assert "M3 S0" in slow_grbl.received[-2:] and not slow_grbl.pen_down
     assert len(slow_grbl.received) < 100  # stopped, not drawn to the end
+
+
+# the booth's rules on the plotter: a session per variant, resumed where it stopped
+
+
+def stop_midway(client: TestClient, job: str, variant: int = 1, line: int = 30) -> dict[str, Any]:
+    """Send the variant to the plotter, stop it once ``line`` lines are drawn: its status."""
+    answer = send(client, job, variant, PLOTTER)
+    assert answer.status_code == 200, answer.text
+    wait_line(client, line)
+    client.post("/api/robot/stop")
+    stopped = wait_plotter(client, {"stopped", "done", "error"})
+    assert stopped["state"] == "stopped", stopped
+    return stopped
+
+
+# drawn once within plot_session's slack (SLACK_MM): a stop near a line's end was seen resumed
+# up to 0.03 mm further on, by plot_session alone outside the Studio too (2 of 8 tries with
+# the Studio's half-second status reports, at 2e-3 mm)
+
+
+def plot_state(data: Path, job: str, variant: int = 1) -> Path:
+    return data / "jobs" / job / f"variant-{variant:02d}" / "plot.session.json"
+
+
+def test_a_stopped_plotter_drawing_is_resumed_every_segment_drawn_once(
+    tmp_path: Path, plotting: TestClient, job: str, slow_grbl: FakeGrbl
+) -> None:
+    client, fake = plotting, slow_grbl
+    gcode = client.get(f"/api/jobs/{job}/variants/1/download/gcode", params=PLOTTER).text
+    stopped = stop_midway(client, job)
+    # where it stopped, on every page: the line and the move, resumable
+    assert 0 < stopped["line"] < stopped["lines"] == len(gcode_lines(gcode))
+    assert 0 < stopped["move"] < stopped["moves"] and stopped["resumable"] is True
+    assert 0 < stopped["left_s"] < stopped["planned_s"]
+    [found] = stopped["unfinished"]
+    assert (found["job"], found["variant"], found["device"]) == (job, 1, "plotter")
+    assert found["vertex"] == stopped["line"] and found["resumable"]
+    assert stopped["sheet"] == {"job": job, "variant": 1, "state": "unfinished"}
+    _, pushed = client.app.state.studio.robot.feed.latest()  # type: ignore[attr-defined]
+    assert pushed["resumable"] is True and pushed["line"] == stopped["line"]
+    # the plotter's own state file, in lines; never the robot's
+    state = read_state(plot_state(tmp_path / "data", job), PLOT_FORMAT)
+    assert state is not None and state.status == "stopped"
+    assert state.acknowledged == stopped["line"]
+    assert not (plot_state(tmp_path / "data", job).with_name("draw.session.json")).exists()
+    # resumed: from the state, every segment of the file drawn once, no gap
+    resumed = send(client, job, 1, PLOTTER, resume=True)
+    assert resumed.status_code == 200, resumed.text
+    assert resumed.json()["resumed"] is True and resumed.json()["line"] == stopped["line"]
+    done = wait_plotter(client, {"done", "error", "stopped"})
+    assert done["state"] == "done" and done["resumable"] is False, done
+    assert done["line"] == done["lines"] and done["unfinished"] == []
+    assert_drawn_once(fake.drawn(), pen_down_segments(gcode_lines(gcode)), SLACK_MM)
+    assert not fake.pen_down and not fake.alarm
+    assert done["drawn"][job]["variant"] == 1
+    assert done["sheet"] == {"job": job, "variant": 1, "state": "drawn"}
+    # finished: no resume; drawn already: a fresh drawing needs a new sheet
+    again = send(client, job, 1, PLOTTER, resume=True)
+    assert again.status_code == 409 and "no drawing to resume (finished)" in again.json()["detail"]
+    fresh = send(client, job, 1, PLOTTER)
+    assert fresh.status_code == 409 and "was drawn already" in fresh.json()["detail"]
+
+
+def test_a_fresh_plotter_drawing_over_an_unfinished_one_needs_a_new_sheet(
+    tmp_path: Path, plotting: TestClient, job: str, slow_grbl: FakeGrbl
+) -> None:
+    client, fake = plotting, slow_grbl
+    stopped = stop_midway(client, job)
+    received = len(fake.received)
+    fresh = send(client, job, 1, PLOTTER)
+    assert fresh.status_code == 409, fresh.text
+    detail = fresh.json()["detail"]
+    assert f"stopped at line {stopped['line']:,} of {stopped['lines']:,} on the plotter" in detail
+    assert "resume it, or draw it again from the start on a new sheet (new_sheet: true)" in detail
+    # another variant over the plotter's used sheet: refused too
+    assert client.post(f"/api/jobs/{job}/choose", json={"variant": 2}).status_code == 200
+    other = send(client, job, 2, PLOTTER)
+    assert other.status_code == 409, other.text
+    assert "the sheet on the plotter has job" in other.json()["detail"]
+    assert "new_sheet: true" in other.json()["detail"]
+    assert len(fake.received) == received  # nothing sent
+    # the operator's word: a new sheet is in; variant 1's old state stays (its own sheet)
+    assert client.post(f"/api/jobs/{job}/choose", json={"variant": 1}).status_code == 200
+    anew = send(client, job, 1, PLOTTER, new_sheet=True)
+    assert anew.status_code == 200, anew.text
+    assert anew.json()["resumed"] is False and anew.json()["line"] == 0
+    assert anew.json()["unfinished"] == [] and anew.json()["sheet"] is None
+    done = wait_plotter(client, {"done", "error", "stopped"})
+    assert done["state"] == "done", done
+    state = read_state(plot_state(tmp_path / "data", job), PLOT_FORMAT)
+    assert state is not None and state.status == "done"
+
+
+def test_an_unfinished_plotter_drawing_is_offered_again_after_a_restart(
+    tmp_path: Path, job: str, slow_grbl: FakeGrbl
+) -> None:
+    fake = slow_grbl
+    config = plotter_config(tmp_path / "plotter.toml", fake.port)
+    data = tmp_path / "data"
+    with TestClient(create_app(data, config_path=config), base_url=LOCAL) as client:
+        gcode = client.get(f"/api/jobs/{job}/variants/1/download/gcode", params=PLOTTER).text
+        assert send(client, job, 1, PLOTTER).status_code == 200
+        wait_line(client, 30)
+    # the server went away mid-drawing (it stops the plotter, the pen lifted): its state says
+    # where; a new Studio on the same folder finds it and offers it
+    state = read_state(plot_state(data, job), PLOT_FORMAT)
+    assert state is not None and state.status == "stopped" and 0 < state.acknowledged
+    with TestClient(create_app(data, config_path=config), base_url=LOCAL) as client:
+        shown = client.get("/api/robot").json()
+        assert shown["kind"] == "plotter" and shown["state"] == "stopped", shown
+        assert (shown["job"], shown["variant"]) == (job, 1) and shown["resumable"] is True
+        assert shown["line"] == state.acknowledged and shown["restored"] is True
+        assert [u["job"] for u in shown["unfinished"]] == [job]
+        assert shown["sheet"] == {"job": job, "variant": 1, "state": "unfinished"}
+        fresh = send(client, job, 1, PLOTTER)
+        assert fresh.status_code == 409 and "resume it" in fresh.json()["detail"]
+        assert send(client, job, 1, PLOTTER, resume=True).status_code == 200
+        done = wait_plotter(client, {"done", "error", "stopped"})
+        assert done["state"] == "done", done
+    assert_drawn_once(fake.drawn(), pen_down_segments(gcode_lines(gcode)), SLACK_MM)
+    assert not fake.pen_down
 
 
 # hostile inputs: one device's plan on another (issue 28)
