@@ -573,11 +573,22 @@ def test_the_plotter_chosen_on_the_page_draws_holds_and_stops_with_the_pen_lifte
         page.click("#stop")
         expect(page.locator("#send-text")).to_contain_text("Stopped after")
         expect(page.locator("#send-text")).to_contain_text("pen lifted")
-        expect(page.locator("#resume")).to_be_hidden()  # a plotter drawing is not resumed
         # stopped at rest, then the profile's pen-up command: the pen is off the paper
         assert "M3 S0" in fake.received[-2:] and not fake.pen_down and not fake.alarm
         drawn = len(fake.received)
         assert drawn < 200  # stopped, not drawn to the end
+        # where it stopped, resumable: Resume and New sheet, not Send
+        expect(page.locator("#send-text")).to_contain_text("resume it from there")
+        expect(page.locator("#resume")).to_be_visible()
+        expect(page.locator("#new-sheet")).to_be_visible()
+        expect(page.locator("#send")).to_be_hidden()
+        page.click("#resume")
+        expect(page.locator("#confirm-title")).to_have_text("Resume the drawing on the plotter?")
+        expect(page.locator("#confirm-text")).to_contain_text(re.compile(r"From line \d+ of"))
+        page.click("#confirm-draw")
+        expect(page.locator("#send-text")).to_contain_text("Finished variant 1", timeout=30_000)
+        expect(page.locator("#resume")).to_be_hidden()
+        assert len(fake.received) > drawn and not fake.pen_down
     assert problems == []
 
 

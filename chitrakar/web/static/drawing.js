@@ -65,9 +65,12 @@ export function plotterText(status, what) {
   if (status.state === "stopping") return "Stopping the plotter: feed hold, then the pen lifted…";
   if (status.state === "done") return `Finished ${what}: ${lines} in ${clock(elapsed)}.`;
   if (status.state === "stopped") {
-    return `Stopped after ${clock(elapsed)}, pen lifted (${lines}); a plotter drawing is not ` +
-      "resumed: send it again on a fresh sheet.";
+    const after = status.restored ? "Stopped (before the Studio restarted)" : `Stopped after ${clock(elapsed)}, pen lifted`;
+    return `${after} at ${lines}` + (status.resumable
+      ? ": resume it from there, or start again on a new sheet."
+      : ": nothing of it was drawn; send it again.");
   }
+  if (status.resumable) return `The plotter reported a problem at ${lines}: ${status.error}. Resume it once the plotter is ready, or start again on a new sheet.`;
   return `The plotter reported a problem: ${status.error}`;
 }
 

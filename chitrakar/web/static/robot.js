@@ -202,19 +202,33 @@ export function renderRobotPanel() {
   }
 }
 
-// The Studio's plotter: Send to it (no queue; a stopped plotter drawing is sent again, not
-// resumed), and its progress when it draws this variant.
+// The Studio's plotter: Send to it (no queue), its progress when it draws this variant, and
+// a drawing of it left unfinished on the plotter: Resume or New sheet, never just sent again
+// (its book is in the plotter's own status).
 function renderPlotterPanel(status) {
   const target = sendTarget();
   const busy = Boolean(status) && ACTIVE.has(status.state);
-  $("send").hidden = false;
-  $("send").textContent = "Send to plotter";
-  $("send").disabled = busy || !target || target.kind !== "plotter";
-  for (const id of ["queue-job", "queued", "resume", "new-sheet"]) $(id).hidden = true;
+  const found = plotterUnfinished(status);
+  const ok = Boolean(target) && target.kind === "plotter";
+  $("send").hidden = Boolean(found);
+  $("send").textContent = plotterDrawn(status) ? "Draw again on a new sheet…" : "Send to plotter";
+  $("send").disabled = busy || !ok;
+  for (const id of ["queue-job", "queued"]) $(id).hidden = true;
+  $("resume").hidden = !(found && found.resumable) || busy;
+  $("new-sheet").hidden = !found || busy;
+  $("resume").disabled = $("new-sheet").disabled = busy || !ok;
   const mine = Boolean(status) && status.kind === "plotter" && status.job === state.job.id &&
     status.variant === state.selected;
   const box = $("send-status");
-  box.hidden = !mine || status.state === "idle";
+  box.hidden = !(mine || found) || (mine && status.state === "idle");
+  if (!mine && found) {
+    box.classList.remove("failed");
+    $("send-text").textContent = `Stopped on the plotter at ${lineWords(found.vertex, found.vertices)}` +
+      (found.resumable ? ": resume it, or start again on a new sheet." : ": start again on a new sheet.");
+    $("send-fill").style.width = `${Math.round(found.vertices ? (100 * found.vertex) / found.vertices : 0)}%`;
+    $("pause").hidden = $("stop").hidden = true;
+    return;
+  }
   if (!mine) return;
   const what = `variant ${state.selected} of job ${state.job.id.slice(0, 8)}`;
   box.classList.toggle("failed", status.state === "error");
@@ -224,6 +238,21 @@ function renderPlotterPanel(status) {
   $("pause").hidden = status.state !== "sending";
   $("pause").textContent = status.paused ? "▶ Play" : "Pause";
   $("stop").hidden = !busy;
+}
+
+// The plotter's unfinished drawing of the variant shown (its status carries its book), if any.
+function plotterUnfinished(status) {
+  if (!status || status.kind !== "plotter" || !state.job) return null;
+  return unfinishedOf(status, state.job.id, state.selected) || null;
+}
+
+function plotterDrawn(status) {
+  return Boolean(status && status.kind === "plotter" && state.job && (status.drawn || {})[state.job.id]);
+}
+
+function lineWords(line, lines) {
+  const share = lines ? ` (${Math.round((100 * line) / lines)} %)` : "";
+  return `line ${line.toLocaleString()} of ${lines.toLocaleString()}${share}`;
 }
 
 // "At the robot": the next portrait waiting for a new sheet, the queue, the unfinished drawings
@@ -340,14 +369,19 @@ function planWords() {
 export function askSend() {
   const target = sendTarget();
   if (target && target.kind === "plotter") {
-    const [w, h] = target.plan.size_mm;
+    const status = state.status && state.status.kind === "plotter" ? state.status : {};
+    const request = plotterRequest(target);
+    const drawn = (status.drawn || {})[state.job.id];
+    const warnings = [];
+    if (drawn) warnings.push(`This portrait was drawn already (variant ${drawn.variant}): draw it again on a new sheet?`);
+    if (status.sheet) warnings.push("The plotter's sheet has a drawing on it: take it out and put in a new sheet.");
+    if (warnings.length) request.new_sheet = true; // what the operator confirms here
     showConfirm({
-      title: "Draw it on the plotter?",
-      text: `Variant ${state.selected}, ${w.toFixed(0)} × ${h.toFixed(0)} mm, planned ` +
-        `${minutes(target.plan.planned_s)}, on ${target.where}.`,
-      warning: "",
-      button: "Draw",
-      action: () => sendVariant({ ...shown(), plan: target.plan.digest, ...target.setup, confirm: true }),
+      title: warnings.length ? "Draw it on a new sheet?" : "Draw it on the plotter?",
+      text: plotterWords(target),
+      warning: warnings.join(" "),
+      button: warnings.length ? "The new sheet is in: draw" : "Draw",
+      action: () => sendVariant(request),
     });
     return;
   }
@@ -368,7 +402,42 @@ export function askSend() {
   });
 }
 
+function plotterRequest(target) {
+  return { ...shown(), plan: target.plan.digest, ...target.setup, confirm: true };
+}
+
+function plotterWords(target) {
+  const [w, h] = target.plan.size_mm;
+  return `Variant ${state.selected}, ${w.toFixed(0)} × ${h.toFixed(0)} mm, planned ` +
+    `${minutes(target.plan.planned_s)}, on ${target.where}.`;
+}
+
+// Resume or New sheet on the plotter (the device shown): its unfinished drawing of the variant
+function askPlotter(target, resume) {
+  const found = plotterUnfinished(state.status);
+  if (!found) return;
+  const at = found.vertices ? `It stopped at ${lineWords(found.vertex, found.vertices)}. ` : "";
+  showConfirm(resume ? {
+    title: "Resume the drawing on the plotter?",
+    text: `From ${lineWords(found.vertex, found.vertices)}` + (found.left_s != null ? `, about ${minutes(found.left_s)} left.` : "."),
+    warning: "Its half-drawn sheet must be in place, exactly where it was.",
+    button: "Resume",
+    action: () => sendVariant({ ...plotterRequest(target), resume: true }),
+  } : {
+    title: "Start again on a new sheet?",
+    text: plotterWords(target),
+    warning: `${at}Take that sheet out and put in a new one: the drawing starts again from its first line.`,
+    button: "The new sheet is in: draw from the start",
+    action: () => sendVariant({ ...plotterRequest(target), new_sheet: true }),
+  });
+}
+
 export function askNewSheet() {
+  const target = sendTarget();
+  if (target && target.kind === "plotter") {
+    askPlotter(target, false);
+    return;
+  }
   const found = state.robot && unfinishedOf(state.robot, state.job.id, state.selected);
   if (!state.plan || !found) return;
   showConfirm({
@@ -382,6 +451,11 @@ export function askNewSheet() {
 }
 
 export function askResume() {
+  const target = sendTarget();
+  if (target && target.kind === "plotter") {
+    askPlotter(target, true);
+    return;
+  }
   const status = state.robot;
   const found = status && unfinishedOf(status, state.job.id, state.selected);
   if (!state.plan || !found) return;
