@@ -349,8 +349,36 @@ def test_a_fresh_plotter_drawing_over_an_unfinished_one_needs_a_new_sheet(
     assert state is not None and state.status == "done"
 
 
+def test_a_plotter_alarm_leaves_a_drawing_to_resume_once_unlocked(
+    plotting: TestClient, job: str, slow_grbl: FakeGrbl
+) -> None:
+    from chitrakar.devices.grbl import GrblPort
+
+    client, fake = plotting, slow_grbl
+    gcode = client.get(f"/api/jobs/{job}/variants/1/download/gcode", params=PLOTTER).text
+    assert send(client, job, 1, PLOTTER).status_code == 200
+    wait_line(client, 30)
+    fake.raise_alarm(1)
+    failed = wait_plotter(client, {"error", "stopped", "done"})
+    assert failed["state"] == "error" and "ALARM:1" in failed["error"], failed
+    assert 0 < failed["line"] < failed["lines"] and failed["resumable"] is True
+    assert failed["unfinished"][0]["status"] == "failed"
+    # a fresh drawing over it is refused; the operator unlocks the machine, then resumes
+    assert send(client, job, 1, PLOTTER).status_code == 409
+    port = GrblPort(fake.port, timeout=2.0)
+    try:
+        port.command("$X")
+    finally:
+        port.close()
+    assert send(client, job, 1, PLOTTER, resume=True).status_code == 200
+    done = wait_plotter(client, {"done", "error", "stopped"})
+    assert done["state"] == "done", done
+    assert_drawn_once(fake.drawn(), pen_down_segments(gcode_lines(gcode)), SLACK_MM)
+    assert not fake.pen_down
+
+
 def test_an_unfinished_plotter_drawing_is_offered_again_after_a_restart(
-    tmp_path: Path, job: str, slow_grbl: FakeGrbl
+    tmp_path: Path, job: str, slow_grbl: FakeGrbl, make_fake_ur: Callable[..., FakeUR]
 ) -> None:
     fake = slow_grbl
     config = plotter_config(tmp_path / "plotter.toml", fake.port)
@@ -363,7 +391,12 @@ def test_an_unfinished_plotter_drawing_is_offered_again_after_a_restart(
     # where; a new Studio on the same folder finds it and offers it
     state = read_state(plot_state(data, job), PLOT_FORMAT)
     assert state is not None and state.status == "stopped" and 0 < state.acknowledged
-    with TestClient(create_app(data, config_path=config), base_url=LOCAL) as client:
+    # restarted with a robot too: the pages follow the plotter, whose drawing is the latest;
+    # the robot's book does not hold the plotter's drawing (each device its own sheet)
+    both = plotter_config(tmp_path / "both.toml", fake.port, make_fake_ur(run_polls=2))
+    with TestClient(create_app(data, config_path=both), base_url=LOCAL) as client:
+        robot = client.app.state.studio.robot.status()  # type: ignore[attr-defined]
+        assert robot["unfinished"] == [] and robot["sheet"] is None
         shown = client.get("/api/robot").json()
         assert shown["kind"] == "plotter" and shown["state"] == "stopped", shown
         assert (shown["job"], shown["variant"]) == (job, 1) and shown["resumable"] is True
