@@ -328,7 +328,9 @@ function markJobs() {
       waiting: `waiting, number ${found.position}`,
       drawing: "drawing now",
       drawn: "drawn",
-      stopped: `stopped at ${vertexWords(found.vertex || 0, found.vertices || 0)}`,
+      stopped: state.robot.kind === "plotter"
+        ? `stopped on the plotter at ${lineWords(found.vertex || 0, found.vertices || 0)}`
+        : `stopped at ${vertexWords(found.vertex || 0, found.vertices || 0)}`,
     };
     tag.textContent = words[found.state] || found.state;
     tag.dataset.state = found.state;
