@@ -524,3 +524,41 @@ def assert_drawn_once(
     length = sum(float(np.linalg.norm(np.subtract(b, a))) for a, b in drawn)
     planned = sum(float(np.linalg.norm(np.subtract(b, a))) for a, b in expected)
     assert abs(length - planned) <= 5 * tol, (length, planned)
+
+
+def assert_drawn_without_gap(
+    drawn: list[tuple[tuple[float, ...], tuple[float, ...]]],
+    expected: list[tuple[tuple[float, ...], tuple[float, ...]]],
+    *,
+    tol: float = 2e-3,
+    twice_mm: float = 0.5,
+) -> None:
+    """Every segment the file draws is covered by the motions drawn with the pen down (nothing
+    left out: no gap wider than ``tol``), every motion lies on one of them, and at most
+    ``twice_mm`` is drawn twice: a resume may start a little behind the pen (plot_session
+    places a stop on the earliest point of the path within its slack, behind the pen where
+    the path turns back near itself), never ahead of it."""
+    a = np.array([p for p, _ in drawn], float).reshape(-1, 2)
+    b = np.array([q for _, q in drawn], float).reshape(-1, 2)
+    placed = np.zeros(len(drawn), bool)
+    for k, (start, end) in enumerate(expected):
+        s, d = np.asarray(start, float), np.subtract(end, start)
+        length2 = float(d @ d)
+        if length2 == 0.0:
+            continue
+        ta, tb = (a - s) @ d / length2, (b - s) @ d / length2
+        off_a = np.linalg.norm(s + ta[:, None] * d - a, axis=1)
+        off_b = np.linalg.norm(s + tb[:, None] * d - b, axis=1)
+        slack = tol / np.sqrt(length2)
+        on = (off_a <= tol) & (off_b <= tol)
+        on &= (np.minimum(ta, tb) >= -slack) & (np.maximum(ta, tb) <= 1 + slack)
+        placed |= on
+        covered = 0.0
+        for lo, hi in sorted(zip(np.minimum(ta, tb)[on], np.maximum(ta, tb)[on], strict=True)):
+            assert lo <= covered + slack, f"segment {k} not drawn from {covered:.4f} to {lo:.4f}"
+            covered = max(covered, hi)
+        assert covered >= 1 - slack, f"segment {k} drawn to {covered:.4f} of its length only"
+    assert placed.all(), f"drawn off the path: {[drawn[i] for i in np.flatnonzero(~placed)][:3]}"
+    length = float(np.linalg.norm(b - a, axis=1).sum())
+    planned = sum(float(np.linalg.norm(np.subtract(q, p))) for p, q in expected)
+    assert planned - 5 * tol <= length <= planned + twice_mm, (length, planned)
