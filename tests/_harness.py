@@ -472,3 +472,93 @@ def booth_config(path: Path, fake: Any, max_moves: int = 100) -> Path:
     """:func:`robot_config` with short programs (a ring of :func:`finished_job` is drawn in
     three): the booth tests' robot."""
     return robot_config(path, fake, max_moves=max_moves)
+
+
+# -- a plotter drawing, drawn once (a stop and its resume) --
+
+
+def pen_down_segments(lines: list[str]) -> list[tuple[tuple[float, ...], tuple[float, ...]]]:
+    """The (x, y) segments a servo-pen file draws, in order."""
+    from chitrakar.devices import grbl
+
+    out = []
+    before: tuple[float, ...] | None = None
+    down = False
+    for line, state in zip(lines, grbl.trace_gcode(lines), strict=True):
+        if line.startswith("M3 S"):
+            down = line != "M3 S0"
+        here = state.position[:2]
+        if down and state.moved and before is not None and here != before:
+            out.append((before, here))
+        if None not in here:
+            before = here  # type: ignore[assignment]
+    return out
+
+
+def assert_drawn_once(
+    drawn: list[tuple[tuple[float, ...], tuple[float, ...]]],
+    expected: list[tuple[tuple[float, ...], tuple[float, ...]]],
+    tol: float = 2e-3,
+) -> None:
+    """The motions drawn cover the file's drawn segments in order, each piece starting where
+    the one before ended (no gap) and going forward along its segment (nothing twice)."""
+    j, cursor = 0, np.asarray(expected[0][0])
+    for a, b in drawn:
+        a, b = np.asarray(a), np.asarray(b)
+        assert j < len(expected), f"drawn beyond the end: {a} -> {b}"
+        start, end = (np.asarray(p) for p in expected[j])
+        assert np.linalg.norm(a - cursor) <= tol, (
+            f"a gap or a repeat at segment {j}: {cursor} -> {a}"
+        )
+        along = end - start
+        t = float(np.dot(b - start, along) / np.dot(along, along))
+        off = np.linalg.norm(start + t * along - b)
+        t0 = float(np.dot(cursor - start, along) / np.dot(along, along))
+        assert off <= tol and t0 - 1e-6 <= t <= 1 + 1e-6, f"off segment {j}: {a} -> {b}"
+        if np.linalg.norm(b - end) <= tol:
+            j += 1
+            cursor = np.asarray(expected[j][0]) if j < len(expected) else end
+        else:
+            cursor = b
+    assert j == len(expected), f"drawn {j} of {len(expected)} segments"
+    length = sum(float(np.linalg.norm(np.subtract(b, a))) for a, b in drawn)
+    planned = sum(float(np.linalg.norm(np.subtract(b, a))) for a, b in expected)
+    assert abs(length - planned) <= 5 * tol, (length, planned)
+
+
+def assert_drawn_without_gap(
+    drawn: list[tuple[tuple[float, ...], tuple[float, ...]]],
+    expected: list[tuple[tuple[float, ...], tuple[float, ...]]],
+    *,
+    tol: float = 2e-3,
+    twice_mm: float = 0.5,
+) -> None:
+    """Every segment the file draws is covered by the motions drawn with the pen down (nothing
+    left out: no gap wider than ``tol``), every motion lies on one of them, and at most
+    ``twice_mm`` is drawn twice: a resume may start a little behind the pen (plot_session
+    places a stop on the earliest point of the path within its slack, behind the pen where
+    the path turns back near itself), never ahead of it."""
+    a = np.array([p for p, _ in drawn], float).reshape(-1, 2)
+    b = np.array([q for _, q in drawn], float).reshape(-1, 2)
+    placed = np.zeros(len(drawn), bool)
+    for k, (start, end) in enumerate(expected):
+        s, d = np.asarray(start, float), np.subtract(end, start)
+        length2 = float(d @ d)
+        if length2 == 0.0:
+            continue
+        ta, tb = (a - s) @ d / length2, (b - s) @ d / length2
+        off_a = np.linalg.norm(s + ta[:, None] * d - a, axis=1)
+        off_b = np.linalg.norm(s + tb[:, None] * d - b, axis=1)
+        slack = tol / np.sqrt(length2)
+        on = (off_a <= tol) & (off_b <= tol)
+        on &= (np.minimum(ta, tb) >= -slack) & (np.maximum(ta, tb) <= 1 + slack)
+        placed |= on
+        covered = 0.0
+        for lo, hi in sorted(zip(np.minimum(ta, tb)[on], np.maximum(ta, tb)[on], strict=True)):
+            assert lo <= covered + slack, f"segment {k} not drawn from {covered:.4f} to {lo:.4f}"
+            covered = max(covered, hi)
+        assert covered >= 1 - slack, f"segment {k} drawn to {covered:.4f} of its length only"
+    assert placed.all(), f"drawn off the path: {[drawn[i] for i in np.flatnonzero(~placed)][:3]}"
+    length = float(np.linalg.norm(b - a, axis=1).sum())
+    planned = sum(float(np.linalg.norm(np.subtract(q, p))) for p, q in expected)
+    assert planned - 5 * tol <= length <= planned + twice_mm, (length, planned)
