@@ -438,9 +438,24 @@ def _session_plot(fake: FakeGrbl, lines: list[str], text: str, state: Path, **kw
         port.close()
 
 
+def test_a_machine_at_rest_is_placed_on_the_nearest_leg_where_the_path_turns_back() -> None:
+    # a spike: out along y = 0 and back along y = 0.02 mm, both within the slack of a point
+    # on the way back; a report while moving goes on the earliest (behind the pen), the rest
+    # report on the nearest (where the pen stands), so the resume draws nothing twice
+    from chitrakar.devices.plot_session import LineTracker
+
+    lines = ["G21", "G90", "G1 X0 Y0 F600", "G1 X10 Y0", "G1 X0 Y0.02", "G1 X0 Y5"]
+    states = grbl.trace_gcode(lines)
+    moving = LineTracker.placed(states, 3, None, (0.0, 0.0))
+    resting = LineTracker.placed(states, 3, None, (0.0, 0.0))
+    assert moving.see((5.0, 0.012)) == 3  # placed on the way out: behind
+    assert resting.see_at_rest((5.0, 0.012)) == 4  # on the way back, where it is
+    assert resting.position is not None and resting.position[0] == pytest.approx(5.0)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("how", ["stop", "alarm", "port lost"])
-@pytest.mark.parametrize("at", [25, 70])
+@pytest.mark.parametrize("at", [25, 38, 70])
 def test_plot_resume_draws_every_line_once(
     tmp_path: Path, make_fake_grbl: Callable[..., FakeGrbl], how: str, at: int
 ) -> None:

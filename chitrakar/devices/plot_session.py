@@ -17,7 +17,8 @@ coordinates) is placed on the file's path (each line's end point, in x and y) by
 within :data:`SLACK_MM`, never ahead of the machine (GRBL runs its lines in order). The
 ``acknowledged`` lines of the state are those before the line the machine is on: all run to
 their end. After any stop (Ctrl-C, a stop request, an error answer, an alarm, a stall) the
-report that says the machine is at rest, read before the soft reset, places it exactly:
+report that says the machine is at rest, read before the soft reset, places it exactly (on
+the nearest segment ahead, not the earliest within reach: :meth:`LineTracker.see_at_rest`):
 ``position`` is where the pen stopped on the next line, and nothing beyond it will run (the
 reset flushed GRBL's buffers), so ``sent`` is set to ``acknowledged``. When the port was lost
 (or the process killed) no rest was read and GRBL may still have run what it had taken:
@@ -204,6 +205,34 @@ class LineTracker:
         self._tracker.see((xy[0], xy[1], 0.0), slack)
         return self.line
 
+    def see_at_rest(self, xy: Sequence[float], slack: float = SLACK_MM) -> int:
+        """Place the position of a machine at rest: of the segments ahead within ``slack``,
+        the *nearest*, not the earliest. A report while moving may lag, so it is placed on the
+        earliest (behind the pen, never ahead); at rest the report is where the pen stands, and
+        where the path turns back close by itself the earliest segment within reach is the
+        outgoing leg, behind the pen: the resume drew up to 0.3 mm twice there."""
+        t = self._tracker
+        q = np.asarray(xy[:2], float)
+        start = t.points[t.segment : -1, :2].copy()
+        end = t.points[t.segment + 1 :, :2]
+        if not len(end):
+            return self.line
+        start[0] += t.fraction * (end[0] - start[0])  # the machine is at least this far
+        ab = end - start
+        length2 = np.einsum("ij,ij->i", ab, ab)
+        u = np.clip(np.einsum("ij,ij->i", q - start, ab) / np.maximum(length2, 1e-18), 0, 1)
+        off = np.linalg.norm(start + u[:, None] * ab - q, axis=1)
+        near = np.flatnonzero(off <= slack)
+        if not len(near):
+            return self.see(xy, slack)
+        k = int(near[np.argmin(off[near])])  # the earliest of equally near ones
+        along = float(u[k])
+        if k == 0:  # of what was left of the segment
+            along = t.fraction + along * (1 - t.fraction)
+        segment = t.segment + k
+        t.segment, t.fraction = (segment + 1, 0.0) if along >= 1.0 else (segment, along)
+        return self.line
+
 
 def work_position(status: Status, offset: Sequence[float]) -> tuple[float, float] | None:
     """A status report's position in the G-code's coordinates (x, y in mm), or None."""
@@ -366,13 +395,16 @@ def _plot_session(
         state = replace(state, **fields)  # type: ignore[arg-type]
         saver.save(state, force=force)
 
-    def seen(status: Status, slack: float) -> None:
+    def seen(status: Status, slack: float, *, at_rest: bool = False) -> None:
         if acked_now[0] < preamble:
             return  # our own move to the place: not on the path
         xy = where.of(status)
         if xy is None:
             return
-        tracker.see(xy, slack)
+        if at_rest:
+            tracker.see_at_rest(xy, slack)
+        else:
+            tracker.see(xy, slack)
         if tracker.line > state.acknowledged or tracker.position != _tuple(state.position):
             record(acknowledged=tracker.line, position=_listed(tracker.position))
 
@@ -392,7 +424,7 @@ def _plot_session(
 
     def at_rest(status: Status) -> None:
         if is_at_rest(status) and saver.begun:
-            seen(status, SLACK_MM)
+            seen(status, SLACK_MM, at_rest=True)
             record(sent=state.acknowledged)  # the reset that follows flushes GRBL's buffers
 
     try:
