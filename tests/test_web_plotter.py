@@ -18,7 +18,7 @@ from typing import Any
 import pytest
 from _harness import (
     LOCAL,
-    assert_drawn_without_gap,
+    assert_drawn_once,
     finished_job,
     pen_down_segments,
     robot_config,
@@ -270,12 +270,6 @@ def stop_midway(client: TestClient, job: str, variant: int = 1, line: int = 30) 
     return stopped
 
 
-# drawn without a gap (assert_drawn_without_gap): nothing left out, and at most half a
-# millimetre twice, where a stop just past a turn back is placed on the earliest point of the
-# path near the pen (plot_session's slack, 0.05 mm), behind it: assert_drawn_once's "nothing
-# twice" failed 3 stops of 8 so, by plot_session alone outside the Studio too
-
-
 def plot_state(data: Path, job: str, variant: int = 1) -> Path:
     return data / "jobs" / job / f"variant-{variant:02d}" / "plot.session.json"
 
@@ -308,7 +302,7 @@ def test_a_stopped_plotter_drawing_is_resumed_every_segment_drawn_once(
     done = wait_plotter(client, {"done", "error", "stopped"})
     assert done["state"] == "done" and done["resumable"] is False, done
     assert done["line"] == done["lines"] and done["unfinished"] == []
-    assert_drawn_without_gap(fake.drawn(), pen_down_segments(gcode_lines(gcode)))
+    assert_drawn_once(fake.drawn(), pen_down_segments(gcode_lines(gcode)))
     assert not fake.pen_down and not fake.alarm
     assert done["drawn"][job]["variant"] == 1
     assert done["sheet"] == {"job": job, "variant": 1, "state": "drawn"}
@@ -373,7 +367,7 @@ def test_a_plotter_alarm_leaves_a_drawing_to_resume_once_unlocked(
     assert send(client, job, 1, PLOTTER, resume=True).status_code == 200
     done = wait_plotter(client, {"done", "error", "stopped"})
     assert done["state"] == "done", done
-    assert_drawn_without_gap(fake.drawn(), pen_down_segments(gcode_lines(gcode)))
+    assert_drawn_once(fake.drawn(), pen_down_segments(gcode_lines(gcode)))
     assert not fake.pen_down
 
 
@@ -408,7 +402,7 @@ def test_an_unfinished_plotter_drawing_is_offered_again_after_a_restart(
         assert send(client, job, 1, PLOTTER, resume=True).status_code == 200
         done = wait_plotter(client, {"done", "error", "stopped"})
         assert done["state"] == "done", done
-    assert_drawn_without_gap(fake.drawn(), pen_down_segments(gcode_lines(gcode)))
+    assert_drawn_once(fake.drawn(), pen_down_segments(gcode_lines(gcode)))
     assert not fake.pen_down
 
 
