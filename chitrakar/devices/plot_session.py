@@ -211,26 +211,7 @@ class LineTracker:
         earliest (behind the pen, never ahead); at rest the report is where the pen stands, and
         where the path turns back close by itself the earliest segment within reach is the
         outgoing leg, behind the pen: the resume drew up to 0.3 mm twice there."""
-        t = self._tracker
-        q = np.asarray(xy[:2], float)
-        start = t.points[t.segment : -1, :2].copy()
-        end = t.points[t.segment + 1 :, :2]
-        if not len(end):
-            return self.line
-        start[0] += t.fraction * (end[0] - start[0])  # the machine is at least this far
-        ab = end - start
-        length2 = np.einsum("ij,ij->i", ab, ab)
-        u = np.clip(np.einsum("ij,ij->i", q - start, ab) / np.maximum(length2, 1e-18), 0, 1)
-        off = np.linalg.norm(start + u[:, None] * ab - q, axis=1)
-        near = np.flatnonzero(off <= slack)
-        if not len(near):
-            return self.see(xy, slack)
-        k = int(near[np.argmin(off[near])])  # the earliest of equally near ones
-        along = float(u[k])
-        if k == 0:  # of what was left of the segment
-            along = t.fraction + along * (1 - t.fraction)
-        segment = t.segment + k
-        t.segment, t.fraction = (segment + 1, 0.0) if along >= 1.0 else (segment, along)
+        self._tracker.see((xy[0], xy[1], 0.0), slack, nearest=True)
         return self.line
 
 

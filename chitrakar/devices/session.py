@@ -390,12 +390,21 @@ class VertexTracker:
         """The last vertex the arm has surely passed."""
         return self.first + self.segment
 
-    def see(self, tcp: Sequence[float], slack: float = MOVING_SLACK) -> int:
-        """Place the tool position ``tcp`` (m) on the line; returns :attr:`vertex`."""
+    def see(
+        self, tcp: Sequence[float], slack: float = MOVING_SLACK, *, nearest: bool = False
+    ) -> int:
+        """Place the tool position ``tcp`` (m) on the line; returns :attr:`vertex`.
+
+        On the earliest segment ahead within reach (a report may lag the tool: behind it,
+        never ahead); with ``nearest``, on the nearest of them (a report of a tool at rest is
+        where it stands: where the line turns back close by itself the earliest is the leg
+        behind it)."""
         q = np.asarray(tcp, float)[:3]
         j, size = self.segment, 32
+        if nearest:
+            size = len(self.points)  # every segment ahead at once
         while j < len(self.points) - 1:  # the earliest segment near it, a chunk at a time
-            k, t = self._nearby(q, j, size, slack)
+            k, t = self._nearby(q, j, size, slack, nearest=nearest)
             if k is not None:
                 if k == self.segment and t < 1.0:  # of what was left of the segment
                     t = self.fraction + t * (1 - self.fraction)
@@ -404,8 +413,11 @@ class VertexTracker:
             j, size = j + size, size * 2
         return self.vertex
 
-    def _nearby(self, q: np.ndarray, j: int, size: int, slack: float) -> tuple[int | None, float]:
-        """The first segment of ``j .. j + size`` within reach of ``q``, and where on it."""
+    def _nearby(
+        self, q: np.ndarray, j: int, size: int, slack: float, *, nearest: bool = False
+    ) -> tuple[int | None, float]:
+        """The first (or the nearest) segment of ``j .. j + size`` within reach of ``q``, and
+        where on it."""
         p = self.points
         start = p[j : j + size].copy()
         end = p[j + 1 : j + size + 1]
@@ -419,7 +431,8 @@ class VertexTracker:
         near = np.flatnonzero(off <= self.reach[j : j + len(end)] + slack)
         if not len(near):
             return None, 0.0
-        return j + int(near[0]), float(t[near[0]])
+        k = int(near[np.argmin(off[near])]) if nearest else int(near[0])
+        return j + k, float(t[k])
 
 
 @dataclass(frozen=True)
