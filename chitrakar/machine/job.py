@@ -107,8 +107,9 @@ def plan_drawing(
     if config.device.is_plotter:
         return plan_plot(placement, config)
     m = config.motion
+    spans = program_spans(len(placement.sheet_xy), config.robot.max_moves)
     # every program but the last ends with a blend radius of 0 and a lift: the arm stops there
-    seams = [last for _, last in program_spans(len(placement.sheet_xy), config.robot.max_moves)]
+    seams = [last for _, last in spans]
     plan = plan_motion(
         placement.sheet_xy,
         speed=m.speed,
@@ -119,11 +120,7 @@ def plan_drawing(
     )
     base_path = sheet_to_base(plan.path, config.sheet)
     touch = touch_seconds(m)
-    pauses = tuple(
-        pause
-        for first, last in program_spans(len(placement.sheet_xy), config.robot.max_moves)
-        for pause in ((first - 1, touch), (last, touch))
-    )
+    pauses = tuple(pause for first, last in spans for pause in ((first - 1, touch), (last, touch)))
     if motion_only:
         # the programs' time without emitting them: each touches down and lifts once
         overhead = sum(seconds for _, seconds in pauses)
@@ -142,13 +139,13 @@ def plan_drawing(
         # at its last (urscript), the touch-downs and lifts timed at the approach speed
         drawn = base_path + config.sheet.axes[2] * height
         pieces = [base_path[:1] + lift]
-        spans: list[np.ndarray] = []
-        for first, last in program_spans(len(base_path) - 1, config.robot.max_moves):
+        timed: list[np.ndarray] = []
+        for first, last in spans:
             # the next program's approach is where this one lifted the pen: not repeated
             pieces += [drawn[first - 1 : last + 1], base_path[last : last + 1] + lift]
-            spans.append(np.concatenate([[touch], plan.times[first - 1 : last], [touch]]))
+            timed.append(np.concatenate([[touch], plan.times[first - 1 : last], [touch]]))
         positions = np.vstack(pieces)
-        times = np.concatenate(spans)
+        times = np.concatenate(timed)
         report = check_reachability(
             positions,
             np.array(config.tool.orientation),
