@@ -357,7 +357,7 @@ class PlotterSender:
 
     def _run(self, drawing: _Plot) -> None:
         from ..devices.plot_session import plot_session
-        from .robot import Ending
+        from .robot import Ending, tell_ended
 
         started = time.monotonic()
         control = drawing.control
@@ -439,10 +439,7 @@ class PlotterSender:
                 device="plotter",
                 left_s=None if found is None else drawing.left_s(found.vertex),
             )
-            try:
-                self.watcher.drawing_ended(ending)
-            except Exception:  # the book not written (a full disk): the end is still said
-                traceback.print_exc()
+            tell_ended(self.watcher, ending)
         with self._lock:
             self._status.update(end)
             self._running = False

@@ -258,6 +258,15 @@ class DrawingWatcher(Protocol):
         ...
 
 
+def tell_ended(watcher: DrawingWatcher, ending: Ending) -> None:
+    """``watcher.drawing_ended(ending)``, for either sender: a watcher that fails (the book not
+    written: a full disk) is printed, and the end is still said."""
+    try:
+        watcher.drawing_ended(ending)
+    except Exception:
+        traceback.print_exc()
+
+
 @dataclass
 class _Drawing:
     """The drawing under way: what it is, and how its sent programs number in the whole."""
@@ -549,10 +558,7 @@ class RobotSender:
                 drawing.sent,
                 drawing.resumption is not None,
             )
-            try:
-                self.watcher.drawing_ended(ending)
-            except Exception:  # the book not written (a full disk): the end is still said
-                traceback.print_exc()
+            tell_ended(self.watcher, ending)
         with self._lock:
             self._status.update({k: _plain(v) for k, v in end.items()})
             self._running = False
