@@ -84,9 +84,10 @@ def skin_measures(
     width = face_width(marks)
     if not width > 0:
         raise ValueError("the landmarks span no width")
+    skin = skin_mask(shape, marks)  # once, for both measures
     return SkinMeasures(
-        gap_p99=_gap_p99(xy, landmarks, shape) / width,
-        straight_max=_straight_max(xy, landmarks, shape, EDGE_MARGIN * width) / width,
+        gap_p99=_gap_p99(xy, skin) / width,
+        straight_max=_straight_max(xy, marks, skin, EDGE_MARGIN * width) / width,
         face_width_px=width,
     )
 
@@ -95,8 +96,7 @@ def skin_measures(
 _OVERSAMPLE = 2
 
 
-def _gap_p99(xy: np.ndarray, landmarks: np.ndarray, shape: tuple[int, ...]) -> float:
-    skin = skin_mask(shape, landmarks)
+def _gap_p99(xy: np.ndarray, skin: np.ndarray) -> float:
     if not skin.any():
         return 0.0
     # only the face's box matters: the line is drawn there, on a finer grid, and every skin
@@ -127,15 +127,15 @@ def _gap_p99(xy: np.ndarray, landmarks: np.ndarray, shape: tuple[int, ...]) -> f
 
 
 def _straight_max(
-    xy: np.ndarray, landmarks: np.ndarray, shape: tuple[int, ...], margin_px: float
+    xy: np.ndarray, landmarks: np.ndarray, skin: np.ndarray, margin_px: float
 ) -> float:
     from skimage.draw import polygon
 
-    height, width = int(shape[0]), int(shape[1])
+    height, width = skin.shape
     oval_xy = np.asarray(landmarks, np.float64)[list(FACE_OVAL), :2]
     oval = np.zeros((height, width), bool)
     oval[polygon(oval_xy[:, 1], oval_xy[:, 0], (height, width))] = True
-    features = oval & ~skin_mask(shape, landmarks)
+    features = oval & ~skin
     # a piece's vertices keep the margin from the face's outline; its chord must run mostly
     # over the skin, not along a feature (a brow's or a lip's strokes)
     inner = ndimage.distance_transform_edt(oval) > margin_px
