@@ -22,6 +22,9 @@ Usage::
     python benchmarks/likeness.py --manifest faces/MANIFEST.tsv --ceiling   # where it is lost
     python benchmarks/likeness.py --manifest faces/MANIFEST.tsv --points 3000 10000 30000
     python benchmarks/likeness.py --manifest faces/MANIFEST.tsv --variants 8   # "most alike"
+    # a trial: a setting changed on the photos the report set leaves out, the page left alone
+    CHITRAKAR_BENCH_REPORT=0 python benchmarks/likeness.py --manifest faces/MANIFEST.tsv \
+        --subset 6 --rest --seeds 4 --configs default --set contrast=1.5
 
 A manifest is a TSV with ``file`` and ``person`` columns (rows whose person starts with
 ``GROUP`` are skipped; photos of one person share a gallery identity).
@@ -30,6 +33,7 @@ A manifest is a TSV with ``file`` and ``person`` columns (rows whose person star
 from __future__ import annotations
 
 import argparse
+import ast
 import contextlib
 import csv
 import dataclasses
@@ -76,6 +80,19 @@ CONFIGS: dict[str, tuple[dict[str, object], tuple[float, float, float, float] | 
         (3.2, 4.0, 0.9, 0.7),
     ),
 }
+
+
+def setting(text: str) -> tuple[str, object]:
+    """``FIELD=VALUE`` (a :class:`~chitrakar.params.PortraitParams` field, a Python literal or
+    a bare word) as ``(field, value)``."""
+    field, sep, value = text.partition("=")
+    names = {f.name for f in dataclasses.fields(pipeline.PortraitParams)}
+    if not sep or field not in names:
+        raise argparse.ArgumentTypeError(f"expected FIELD=VALUE, a PortraitParams field: {text}")
+    try:
+        return field, ast.literal_eval(value)
+    except (ValueError, SyntaxError):
+        return field, value  # a word: a style, a stippler, ...
 
 
 @contextlib.contextmanager
@@ -270,7 +287,23 @@ def main() -> None:
         metavar="K",
         help='K seeds a photo: the drawing "most alike" picks, by landmarks and by dlib',
     )
+    parser.add_argument(
+        "--rest",
+        action="store_true",
+        help="draw the photos --subset leaves out instead (tune on these, report on the subset)",
+    )
+    parser.add_argument(
+        "--set",
+        dest="settings",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        type=setting,
+        help="a PortraitParams field set in every configuration (e.g. contrast=1.5); repeatable",
+    )
     args = parser.parse_args()
+    for name, overrides_frame in CONFIGS.items():
+        CONFIGS[name] = ({**overrides_frame[0], **dict(args.settings)}, overrides_frame[1])
     judges = Judges()
     photos = load_photos(args.manifest)
 
@@ -293,10 +326,12 @@ def main() -> None:
         kept.append((photo, person))
     people = sorted({p for p, _ in gallery})
     if 0 < args.subset < len(kept):
-        kept = [kept[int(i)] for i in np.linspace(0, len(kept) - 1, args.subset).round()]
+        picked = {int(i) for i in np.linspace(0, len(kept) - 1, args.subset).round()}
+        kept = [p for i, p in enumerate(kept) if (i in picked) != args.rest]
+    changed = "".join(f"; {k}={v!r}" for k, v in args.settings)
     print(
         f"# {time.strftime('%Y-%m-%d')}, {len(kept)} photos of {len(people)} people; "
-        f"{args.seeds} seed(s); pen {DEFAULT_PEN_MM} mm on {DEFAULT_SIZE_MM:g} mm"
+        f"{args.seeds} seed(s); pen {DEFAULT_PEN_MM} mm on {DEFAULT_SIZE_MM:g} mm{changed}"
     )
     if args.ceiling:
         for n in args.points:

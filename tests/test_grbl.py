@@ -980,3 +980,48 @@ def test_plot_resume_on_the_command_line(
     assert code == 2 and "already finished" in err, err
     code, out, err = cli(["plot", str(drawing), "--port", fake.port])  # a finished one: again
     assert code == 0, err
+
+
+def test_a_plot_refused_because_the_plotter_is_in_use_is_not_told_to_resume(
+    tmp_path: Path, cli: Callable[[list[str]], tuple[int, str, str]], make_fake_grbl: Any
+) -> None:
+    """Another sender holding the port: a new sheet is refused in one line and not told to
+    continue with --resume (it was, when an unfinished plot of the file was on disk)."""
+    from chitrakar.devices.lock import acquire
+
+    text = plotter.gcode_text(
+        plan_motion(_points(40), speed=0.05, acceleration=0.5, cornering=1e-5), header="busy"
+    )
+    drawing = tmp_path / "drawing.gcode"
+    drawing.write_text(text)
+    fake = make_fake_grbl(line_time=0.02)
+
+    def alarm_at_20() -> None:
+        wait_until(lambda: len(fake.received) >= 20, 30, "20 lines taken")
+        fake.raise_alarm(1)
+
+    threading.Thread(target=alarm_at_20, daemon=True).start()
+    code, _, err = cli(["plot", str(drawing), "--port", fake.port])
+    assert code == 3 and "--resume" in err, err  # an unfinished plot of this file on disk
+    received = len(fake.received)
+    held, done = threading.Event(), threading.Event()
+
+    def another_sender() -> None:  # the lock is this thread's own: another thread holds it
+        with acquire(f"plotter-{fake.port}", f"the plotter on {fake.port}"):
+            held.set()
+            done.wait(30)
+
+    threading.Thread(target=another_sender, daemon=True).start()
+    assert held.wait(10)
+    try:
+        code, _, err = cli(["plot", str(drawing), "--port", fake.port, "--new-sheet"])
+        line = err.strip().splitlines()[-1]
+        assert code == 3 and "is in use by" in line and "nothing was sent" in line, err
+        assert "--resume" not in err, err
+        code, _, err = cli(["plot", str(drawing), "--port", fake.port, "--resume"])
+        line = err.strip().splitlines()[-1]
+        assert code == 3 and "is in use by" in line, err
+        assert f"then continue with: chitrakar plot {drawing} --port {fake.port} --resume" in line
+    finally:
+        done.set()
+    assert len(fake.received) == received  # nothing went to the plotter meanwhile

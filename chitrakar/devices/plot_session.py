@@ -57,6 +57,7 @@ from .grbl import (
     LineState,
     PlotControl,
     PlotterError,
+    PlotterNotReady,
     Status,
     StreamReport,
     check_not_running,
@@ -85,6 +86,11 @@ SLACK_MM = 0.05
 #: it, 1/$100 mm: 0.0125 at 80 steps/mm, and the report's rounding), where a pass of the path
 #: is told from another that comes back near it (:meth:`LineTracker.see_at_rest`)
 AT_REST_MM = 0.015
+
+
+class PlotterInUse(PlotterNotReady):
+    """The port or the state file is held by another sender: nothing was sent, and what to
+    do is to wait for it (a new sheet is not told to resume)."""
 
 
 class PlotStateNotSaved(DrawingInterrupted):
@@ -302,13 +308,13 @@ def plot_session(
         The state could not be written: the plot was stopped, the last state kept.
     PlotterError
         As :func:`~chitrakar.devices.grbl.stream_gcode` (the state says where it stopped), or
-        the port or the state file is in use by another sender.
+        the port or the state file is in use by another sender (:class:`PlotterInUse`).
     """
     try:
         session_lock = acquire(f"session-{state_file.resolve()}", f"the session in {state_file}")
         port_lock = acquire(f"plotter-{port.where}", f"the plotter on {port.where}")
     except LockError as exc:
-        raise PlotterError(f"{exc}; nothing was sent") from None
+        raise PlotterInUse(f"{exc}; nothing was sent") from None
     with session_lock, port_lock:
         return _plot_session(
             port,
