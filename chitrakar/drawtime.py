@@ -72,8 +72,15 @@ def parse_duration(text: str | float) -> float:
 
 
 def minutes(seconds: float) -> str:
-    """``4.0 min`` (``45 s`` under a minute)."""
-    return f"{seconds:.0f} s" if seconds < 60 else f"{seconds / 60:.1f} min"
+    """``4.0 min`` (``45 s`` under a minute), the seconds to the nearest one, half up, as the
+    Studio says a planned time (``words.js``; :func:`chitrakar.output.animate.whole_seconds`):
+    an f-string's rounding is half to even, and said 4.5 s as 4 where the Studio says 5.
+
+    >>> minutes(4.5), minutes(59.4), minutes(59.6), minutes(281.1)
+    ('5 s', '59 s', '1.0 min', '4.7 min')
+    """
+    whole = max(0, math.floor(seconds + 0.5))
+    return f"{whole} s" if whole < 60 else f"{seconds / 60:.1f} min"
 
 
 @dataclass(frozen=True)
