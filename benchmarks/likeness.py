@@ -57,6 +57,8 @@ CONFIGS: dict[str, tuple[dict[str, object], tuple[float, float, float, float] | 
     # issue 29's looks (--style): the skin as light as its tone, or with a floor of line
     "open": ({"style": "open"}, None),
     "engraved": ({"style": "engraved"}, None),
+    # open, with the person's outline against the blank background drawn
+    "outlined": ({"style": "outlined"}, None),
     # the engraved floor at half the default spacing (a darker skin): its straight pieces
     "engraved-s2": ({"style": "engraved", "skin_spacing": 0.02}, None),
     # issue 12's defaults before the head framing: head and shoulders at every point count

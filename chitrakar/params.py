@@ -63,12 +63,13 @@ DEFAULT_BODY = 0.35
 DEFAULT_FEATURES = 0.75
 #: The portrait's looks (``--style``): ``open`` draws the skin as light as its tone (long
 #: strokes cross it), ``engraved`` keeps a floor of line on the face oval's skin (its stipples
-#: at most :data:`DEFAULT_SKIN_SPACING` face widths apart), ``auto`` is open below
-#: :data:`ENGRAVED_FROM_POINTS` points and engraved from there
+#: at most :data:`DEFAULT_SKIN_SPACING` face widths apart), ``outlined`` is open with the
+#: person's outline against the blank background drawn as a stroke (a light cheek keeps its
+#: edge), ``auto`` is open below :data:`ENGRAVED_FROM_POINTS` points and engraved from there
 #: (:meth:`PortraitParams.resolved_style`; the benchmark behind it: docs/benchmarks.md).
-STYLES = ("auto", "open", "engraved")
+STYLES = ("auto", "open", "engraved", "outlined")
 #: The styles a resolved portrait has (``auto`` is resolved before anything is drawn).
-DRAWN_STYLES = ("open", "engraved")
+DRAWN_STYLES = ("open", "engraved", "outlined")
 #: ``auto`` is engraved from this many points on.
 ENGRAVED_FROM_POINTS = 30_000
 #: The engraved style's floor: the skin's stipple spacing at most this many face widths.
@@ -406,10 +407,11 @@ class PortraitParams:
         choices=STYLES,
         flag="--style",
         help="open: the skin as light as its tone; engraved: a floor of line on the face's "
-        f"skin (no long bare strokes); auto: open below {ENGRAVED_FROM_POINTS:,} points, "
+        "skin (no long bare strokes); outlined: open, with the person's outline against the "
+        f"blank background drawn; auto: open below {ENGRAVED_FROM_POINTS:,} points, "
         "engraved from there.",
         label="Style",
-        choice_labels=("By the points", "Open skin", "Engraved skin"),
+        choice_labels=("By the points", "Open skin", "Engraved skin", "Outlined"),
     )
     skin_spacing: float = option(
         DEFAULT_SKIN_SPACING,

@@ -27,7 +27,7 @@ from .output.portrait import Portrait
 from .params import PortraitParams
 from .person import face_geometry, framing, segment
 from .person.framing import Framing
-from .person.importance import face_oval_mask, portrait_darkness
+from .person.importance import face_oval_mask, portrait_darkness, silhouette_darkness
 from .photo import capture
 
 #: Stage names in pipeline order (progress displays count these).
@@ -134,7 +134,7 @@ def prepare_portrait(
     if marks is not None:  # the face oval, where the engraved style keeps a floor of line
         floor_mask = face_oval_mask(dark.shape, marks) & (seg.alpha > 0)
     style = params.resolved_style()
-    density, ink = _tone_map(dark, params, style, photo, marks, floor_mask)
+    density, ink = _tone_map(dark, params, style, photo, marks, floor_mask, seg.alpha)
     face_box = None if sitter.face is None else sitter.face.box
     return Prepared(
         photo,
@@ -160,13 +160,19 @@ def _tone_map(
     photo: capture.Photo,
     landmarks: np.ndarray | None,
     floor_mask: np.ndarray | None,
+    person: np.ndarray | None,
 ) -> tuple[np.ndarray, float | None]:
     """The stipple density and ink scale that draw ``dark`` in ``style``: engraved adds
     ``1 / (skin_spacing face widths)`` to the density's square root in the face oval, then
-    solves the ink scale again (:func:`chitrakar.curve.stipple.line_density`)."""
+    solves the ink scale again (:func:`chitrakar.curve.stipple.line_density`); outlined draws
+    the ``person``'s outline against the blank background into ``dark`` first
+    (:func:`chitrakar.person.importance.silhouette_darkness`)."""
+    pen = params.pen_px(photo.width, photo.height)
+    if style == "outlined" and person is not None and params.segmenter != "none":
+        outline = silhouette_darkness(person, landmarks, pen, body=params.body)
+        dark = np.maximum(dark, outline)
     if params.tone_map != "line":
         return dark, None
-    pen = params.pen_px(photo.width, photo.height)
     floor = 0.0
     if style == "engraved" and landmarks is not None:
         floor = 1.0 / (params.skin_spacing * max(face_geometry.face_width(landmarks), 1.0))
@@ -182,7 +188,13 @@ def restyle_portrait(prepared: Prepared, params: PortraitParams) -> Prepared:
     if style == prepared.style or prepared.target is None:
         return prepared
     density, ink = _tone_map(
-        prepared.target, params, style, prepared.photo, prepared.landmarks, prepared.floor_mask
+        prepared.target,
+        params,
+        style,
+        prepared.photo,
+        prepared.landmarks,
+        prepared.floor_mask,
+        prepared.segmentation.alpha,
     )
     return dataclasses.replace(prepared, density=density, ink=ink, style=style)
 

@@ -43,8 +43,8 @@ def variant_styles(params: PortraitParams, count: int) -> list[str]:
 
     Examples
     --------
-    >>> variant_styles(PortraitParams(), 3)
-    ['open', 'engraved', 'open']
+    >>> variant_styles(PortraitParams(), 4)
+    ['open', 'engraved', 'outlined', 'open']
     >>> variant_styles(PortraitParams(style="engraved"), 2)
     ['engraved', 'engraved']
     """

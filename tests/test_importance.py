@@ -181,3 +181,26 @@ def test_the_stipples_line_up_along_the_outlines(
         cols, rows = np.floor(points).astype(int).T
         counts.append(int(near[rows, cols].sum()))
     assert counts[1] > 1.5 * counts[0]  # measured 447 against 217
+
+
+def test_the_silhouette_is_a_stroke_inside_the_person_where_the_background_was(
+    astronaut_marks: tuple[np.ndarray, np.ndarray],
+) -> None:
+    rgb, marks = astronaut_marks
+    h, w = rgb.shape[:2]
+    person = np.zeros((h, w))
+    person[100:, 120:400] = 1.0  # a person cut off by the frame's bottom edge
+    stroke = importance.silhouette_darkness(person, None, 3.0)
+    assert stroke[300, 120:123].min() == 1.0 and stroke[300, 126] == 0.0  # 3 px inside the edge
+    assert stroke[:, :119].max() == 0.0 and stroke[300, 200] == 0.0  # not outside, not inside
+    assert stroke[h - 3 :, 200].max() == 0.0  # the frame's own border is not an outline
+    # with a face, weighted as the darkness is: full on the head, the body's weight far off
+    weighted = importance.silhouette_darkness(person, marks, 3.0, body=0.25)
+    head = importance.head_weight((h, w), marks)
+    on = stroke > 0
+    assert np.allclose(weighted[on], stroke[on] * (0.25 + 0.75 * head[on]))
+    # nothing to outline: no person, or a person that is the whole frame
+    assert not importance.silhouette_darkness(np.zeros((h, w)), marks, 3.0).any()
+    assert not importance.silhouette_darkness(np.ones((h, w)), marks, 3.0).any()
+    with pytest.raises(ParameterError):
+        importance.silhouette_darkness(person, marks, 3.0, body=1.5)

@@ -56,7 +56,7 @@ BAD = {
     "lift": (-0.1, "lift must be in [0, 10], got -0.1"),
     "refine": (101, "refine must be between 0 and 100 rounds, got 101"),
     "outlines": (1.5, "outlines must be in [0, 1], got 1.5"),
-    "style": ("etched", "style must be one of auto, open, engraved, got 'etched'"),
+    "style": ("etched", "style must be one of auto, open, engraved, outlined, got 'etched'"),
     "skin_spacing": (0.0, "skin spacing must be in (0, 1] face widths, got 0.0"),
 }
 

@@ -449,3 +449,29 @@ def test_the_style_is_drawn_recorded_and_replays_exactly(
     assert restyled.style == direct.style == "engraved"
     assert np.array_equal(restyled.density, direct.density) and restyled.ink == direct.ink
     assert pipeline.restyle_portrait(prepared, base) is prepared
+
+
+def test_the_outlined_style_inks_the_persons_outline_and_restyles_as_it_prepares() -> None:
+    """outlined: open, with a stroke along the person's outline against the blank
+    background; the target (shared by the variants) is the same, the density gains the
+    outline, and a restyled preparation is the one made directly."""
+    from scipy import ndimage
+
+    from chitrakar import pipeline
+
+    base = PortraitParams(points=1500, max_size=300, seed=3, style="open")
+    opened = pipeline.prepare_portrait("sample:astronaut", base)
+    outlined = dataclasses.replace(base, style="outlined")
+    direct = pipeline.prepare_portrait("sample:astronaut", outlined)
+    restyled = pipeline.restyle_portrait(opened, outlined)
+    assert direct.style == restyled.style == "outlined"
+    assert np.array_equal(direct.target, opened.target)
+    assert np.array_equal(restyled.density, direct.density) and restyled.ink == direct.ink
+    person = ndimage.gaussian_filter(opened.segmentation.alpha, 1.0) > 0.5
+    edge = person & ~ndimage.binary_erosion(person, border_value=1)
+    deep = ndimage.binary_erosion(person, iterations=6, border_value=1)
+    # the density's share on the outline grows; deep inside the person, the points it takes
+    # come from everywhere else (the same budget), nowhere more
+    on_edge = direct.density[edge].sum() / direct.density.sum()
+    assert on_edge > 1.5 * opened.density[edge].sum() / opened.density.sum()
+    assert (direct.density[deep] <= opened.density[deep] + 1e-12).all()

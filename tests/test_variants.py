@@ -193,10 +193,10 @@ def test_contact_sheet_says_what_its_likeness_is_and_wraps_a_long_label() -> Non
 @pytest.mark.slow
 def test_variants_spread_over_the_styles_each_labelled_and_replayed(variants_dir: Path) -> None:
     # the default style (auto) spreads the variants: the style auto draws at 1,500 points
-    # first, then the other in turn; each variant records and replays its own style
+    # first, then the others in turn; each variant records and replays its own style
     doc = json.loads((variants_dir / "variants.json").read_text())
     assert doc["params"]["style"] == "auto"
-    assert [v["style"] for v in doc["variants"]] == ["open", "engraved", "open", "engraved"]
+    assert [v["style"] for v in doc["variants"]] == ["open", "engraved", "outlined", "open"]
     for v in doc["variants"]:
         curve = json.loads((variants_dir / v["dir"] / "curve.json").read_text())
         command = curve["command"]
@@ -209,7 +209,7 @@ def test_an_explicit_style_keeps_every_variant_in_it() -> None:
 
     assert variant_styles(PortraitParams(style="open"), 4) == ["open"] * 4
     dense = PortraitParams(points=ENGRAVED_FROM_POINTS)  # auto engraved first where it is default
-    assert variant_styles(dense, 3) == ["engraved", "open", "engraved"]
+    assert variant_styles(dense, 4) == ["engraved", "open", "outlined", "engraved"]
     # the paper's linear tone map has no floor: auto keeps every variant open
     assert variant_styles(PortraitParams(tone_map="linear"), 2) == ["open", "open"]
 

@@ -71,6 +71,11 @@ CONTOUR_DARKNESS = DEFAULT_OUTLINES
 CONTOUR_WIDTH = 1.0
 #: The strokes are drawn this many times finer, then averaged (anti-aliasing).
 _CONTOUR_SUPERSAMPLE = 4
+#: The ``outlined`` style's stroke along the person's outline (:func:`silhouette_darkness`):
+#: its width in pen widths ...
+SILHOUETTE_WIDTH = 1.0
+#: ... traced on the person's mask blurred by this many pixels.
+SILHOUETTE_SMOOTH = 1.0
 
 
 def contour_strokes(
@@ -125,6 +130,62 @@ def contour_strokes(
         draw.line(pts.ravel().tolist(), fill=float(darkness), width=line, joint="curve")
     fine = np.asarray(canvas, np.float64)
     out[y0:y1, x0:x1] = fine.reshape(y1 - y0, k, x1 - x0, k).mean(axis=(1, 3))
+    return out
+
+
+def silhouette_darkness(
+    person: np.ndarray,
+    landmarks: np.ndarray | None,
+    width_px: float,
+    *,
+    body: float = DEFAULT_BODY,
+) -> np.ndarray:
+    """(H, W) float64 in [0, 1]: the person's outline where it meets the blank background, as
+    a stroke ``width_px`` wide just inside the person, for the ``outlined`` style.
+
+    Light skin against the paper has no edge to draw: with the background gone, a cheek or a
+    jaw in light fades into the white and the face loses its shape, which a draughtsman would
+    close with a line. The stroke is anti-aliased by its distance from the outline (traced on
+    the mask blurred by :data:`SILHOUETTE_SMOOTH` px, the segmenter's edge being ragged at the
+    pixel scale) and weighted as the portrait's darkness is: full on the head, ``body`` far
+    from it (:func:`head_weight`; no face: full everywhere). The image's own border is not an
+    outline: a person cut off by the frame is not outlined there.
+
+    Parameters
+    ----------
+    person : (H, W) float or bool ndarray
+        The person's mask or feathered alpha (:class:`~chitrakar.person.segment.Segmentation`).
+    landmarks : (468, 2) float ndarray or None
+        The sitter's FaceMesh landmarks, for the head's weight.
+    width_px : float
+        The stroke's width, pixels (one pen width: :data:`SILHOUETTE_WIDTH`).
+    body : float
+        Weight of the outline far from the head, in [0, 1].
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> person = np.zeros((40, 40)); person[10:30, 10:30] = 1.0
+    >>> stroke = silhouette_darkness(person, None, 2.0)
+    >>> float(stroke[20, 10]), float(stroke[20, 20]), float(stroke[5, 5])
+    (1.0, 0.0, 0.0)
+    """
+    import numpy as np
+    from scipy import ndimage
+
+    if not (np.isfinite(body) and 0.0 <= body <= 1.0):
+        raise ParameterError(f"body weight must be in [0, 1], got {body}")
+    alpha = np.asarray(person, np.float64)
+    mask = ndimage.gaussian_filter(alpha, SILHOUETTE_SMOOTH) > 0.5
+    out = np.zeros(alpha.shape)
+    if width_px <= 0 or not mask.any() or mask.all():
+        return out
+    # the distance to the background only: the image's border counts as inside; a pixel whose
+    # centre is d from the nearest background centre lies d - 1/2 inside the outline
+    inside = ndimage.distance_transform_edt(np.pad(mask, 1, mode="edge"))[1:-1, 1:-1]
+    out = np.clip(SILHOUETTE_WIDTH * width_px + 1.0 - inside, 0.0, 1.0) * mask
+    if landmarks is not None:
+        out *= body + (1.0 - body) * head_weight(out.shape, landmarks)
     return out
 
 
