@@ -163,8 +163,11 @@ class CurveWorker:
     def _send(self, message: object) -> None:
         try:
             self._conn.send(message)
-        except (OSError, ValueError):  # the child died (the receiving side reports it), or
-            pass  # close() closed the pipe under an interrupted call
+        except (OSError, ValueError, TypeError):
+            # the child died (the receiving side reports it), or close() closed the pipe under
+            # an interrupted call: before the send (ValueError) or in the middle of its writes
+            # (TypeError: the connection's handle is None by then; a clean-clone run saw it)
+            pass
 
     def close(self) -> None:
         """Stop the child (idle or interrupted: nothing of it needs saving)."""

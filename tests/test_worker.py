@@ -160,3 +160,23 @@ def test_a_helper_stopped_at_once_ends_on_sigterm(
         )
         usage_error_line(code, err)
     assert codes == [-signal.SIGTERM] * 4
+
+
+def test_close_under_a_request_still_being_written_raises_nothing_in_its_thread(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """close() while the sending thread is still writing a large request (the child reads it
+    only after its warm-up): the thread ends quietly (a clean-clone run saw a TypeError from
+    the write loop, the connection's handle gone under it)."""
+    raised: list[BaseException] = []
+    monkeypatch.setattr(threading, "excepthook", lambda args: raised.append(args.exc_value))
+    for _ in range(3):
+        helper = worker.start()
+        assert helper is not None
+        big = np.zeros((2000, 2000))  # 32 MB: far more than a pipe holds
+        sender = threading.Thread(target=helper._send, args=(("draw", big, big, None, None),))
+        sender.start()
+        helper.close()
+        sender.join(30)
+        assert not sender.is_alive()
+    assert raised == []
