@@ -533,7 +533,7 @@ def test_a_drawing_is_resumed_after_a_server_restart_each_vertex_once(
     data = tmp_path / "data"
     job = finished_job(data, 1, chosen=1)
     with booth(data, config) as client:
-        stop_in_second_program(client, fake, job)
+        first = stop_in_second_program(client, fake, job)
     # a new server: the state file says where the drawing stopped
     fake.program_polls = {4: 10**9}  # the resumed drawing's second program runs until told
     with booth(data, config) as client:
@@ -558,6 +558,10 @@ def test_a_drawing_is_resumed_after_a_server_restart_each_vertex_once(
         wait_until(lambda: client.get("/api/robot").json()["program"] == 3, 10, "program 3 of 3")
         status = client.get("/api/robot").json()
         assert status["programs"] == 3 and status["completed"] == 2, status
+        # the planned time is the whole drawing's, as it was when first sent (it said the
+        # remainder, where the plotter's status says the whole); what is left is left_s
+        assert status["planned_s"] == first["planned_s"], (status, first)
+        assert 0 < status["left_s"] < status["planned_s"], status
         fake.program_polls = {}
         done = wait_robot(client, {"done", "error", "stopped"})
         assert done["state"] == "done" and done["completed"] == done["programs"] == 3, done

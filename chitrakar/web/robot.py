@@ -493,7 +493,9 @@ class RobotSender:
                 "completed": drawing.offset,
                 "elapsed_s": 0.0,
                 "left_s": _plain(math.fsum(expected)),
-                "planned_s": _plain(math.fsum(expected)),
+                # the whole drawing's, resumed or not (as the plotter's status and the plan
+                # say it); what is still to draw is left_s
+                "planned_s": _plain(math.fsum(p.seconds for p in programs)),
                 "size_mm": list(planned.size_mm),
                 # the plan drawn: GET .../plan with this query (the display draws its path)
                 "setup": dict(setup or {}),
@@ -524,7 +526,6 @@ class RobotSender:
                 move=plan.vertex,
                 completed=plan.first,
                 left_s=math.fsum(plan.seconds),
-                planned_s=math.fsum(plan.seconds),
                 resume_note=plan.note,
             )
 
