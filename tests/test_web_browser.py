@@ -862,6 +862,38 @@ def test_the_artists_options_reach_the_job_and_its_curve(
         expect(page.locator("#points-exact")).to_have_value("2500")
 
 
+def test_the_variants_are_spread_over_the_looks_and_each_card_names_its_own(
+    tmp_path: Path, astronaut_png: Path
+) -> None:
+    """The style "By the points" spreads four variants over the three looks in turn, each card
+    tagged with its look and its curve made in it; "Outlined" is one of the choices."""
+    problems: list[str] = []
+    with serving(tmp_path / "data") as bound, chromium() as browser:
+        page = browser.new_page(viewport={"width": 1280, "height": 960})
+        page.on("pageerror", lambda exc: problems.append(f"page error: {exc}"))
+        page.goto(bound.url)
+        page.set_input_files("#photo-input", str(astronaut_png))
+        page.wait_for_selector("#photo-preview", state="visible")
+        page.select_option("#variants", "4")
+        page.click("#more summary")
+        expect(page.locator("#style option")).to_have_text(
+            ["By the points", "Open skin", "Engraved skin", "Outlined"]
+        )
+        page.fill("#points-exact", "1200")
+        page.fill("#max-size", "300")
+        page.click("#generate")
+        expect(page.locator(".variant")).to_have_count(4, timeout=120_000)
+        job = page.url.split("job=")[1]
+        for k, look in enumerate(("open", "engraved", "outlined", "open"), start=1):
+            card = page.locator(f".variant[data-variant='{k}'] .style-tag")
+            expect(card).to_have_text(look)
+            status, curve = http_call(
+                bound.port, "GET", f"/api/jobs/{job}/variants/{k}/download/json"
+            )
+            assert status == 200 and curve["params"]["style"] == look
+    assert problems == []
+
+
 # issue 28: a day at the booth
 
 
