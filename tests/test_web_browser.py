@@ -210,10 +210,11 @@ def test_upload_generate_choose_preview_download_send_stop(
         # stopped, then the pen lifted where it stood
         assert "stop" in robot.commands and len(robot.programs) == 2
         assert robot.programs[1].startswith(b"def chitrakar_lift():")
-        # nothing acknowledged (no program finished, no position streamed): no resume, but
-        # the pen may have touched the sheet: a new sheet, confirmed, and from the start
+        # nothing acknowledged (no program finished, no position streamed), but the pen may
+        # have touched the sheet: Resume (from where the arm stands) or a new sheet, confirmed,
+        # and from the start; never a plain Send over it
         expect(page.locator("#send-text")).to_contain_text("at vertex 0 of")
-        expect(page.locator("#resume")).to_be_hidden()
+        expect(page.locator("#resume")).to_be_visible()
         expect(page.locator("#send")).to_be_hidden()
         page.click("#new-sheet")
         expect(page.locator("#confirm-warning")).to_contain_text("put in a new one")

@@ -431,6 +431,40 @@ def test_a_plotter_cut_off_before_its_first_answer_leaves_its_sheet_used(
     assert len(fake.received) == first
 
 
+def test_a_plotter_cut_off_before_its_first_answer_is_resumed_each_segment_once(
+    tmp_path: Path, job: str, slow_grbl: FakeGrbl
+) -> None:
+    """Nothing acknowledged, but GRBL ran the lines it took: the resume goes on from where
+    GRBL stands, and nothing it ran is drawn again (a resume at line 0 was refused, and the
+    sheet put aside for a new one)."""
+    from chitrakar.devices.grbl import fitting
+
+    fake, data = slow_grbl, tmp_path / "data"
+    config = plotter_config(tmp_path / "plotter.toml", fake.port)
+    with TestClient(create_app(data, config_path=config), base_url=LOCAL) as client:
+        gcode = client.get(f"/api/jobs/{job}/variants/1/download/gcode", params=PLOTTER).text
+        first = fitting(gcode_lines(gcode), 0)
+        fake.hold_parsing()
+        assert send(client, job, 1, PLOTTER).status_code == 200
+        wait_until(lambda: fake.waiting == first, 30, "the first lines written")
+        fake.lose_port()
+        failed = wait_plotter(client, {"error", "stopped", "done"})
+        assert failed["state"] == "error", failed
+        fake.release_parsing()  # GRBL runs what it took: the pen comes down
+        wait_until(lambda: fake.settled, 30, "GRBL to run the lines it took")
+        assert fake.drawn()
+        (found,) = failed["unfinished"]
+        assert found["vertex"] == 0 and found["resumable"] is True, found
+    # plugged in again it is another port: the Studio started again, configured for it
+    again = plotter_config(tmp_path / "again.toml", fake.port)
+    with TestClient(create_app(data, config_path=again), base_url=LOCAL) as client:
+        assert send(client, job, 1, PLOTTER, resume=True).status_code == 200
+        done = wait_plotter(client, {"done", "error", "stopped"})
+        assert done["state"] == "done", done.get("error")
+    assert_drawn_once(fake.drawn(), pen_down_segments(gcode_lines(gcode)))
+    assert not fake.pen_down
+
+
 def test_a_plotter_alarm_leaves_a_drawing_to_resume_once_unlocked(
     plotting: TestClient, job: str, slow_grbl: FakeGrbl
 ) -> None:

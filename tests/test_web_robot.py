@@ -575,22 +575,37 @@ def test_a_drawing_is_resumed_after_a_server_restart_each_vertex_once(
         assert status["drawn"][job]["variant"] == 1
 
 
-def test_a_resume_needs_something_drawn(tmp_path: Path, make_fake_ur: Any) -> None:
-    fake = make_fake_ur(run_polls=2, program_polls={0: 10**9})  # stopped in its first program
+def test_a_drawing_stopped_at_vertex_0_is_resumed_each_vertex_once(
+    tmp_path: Path, make_fake_ur: Any
+) -> None:
+    """Stopped in its first program before any report of it, the arm may have begun on the
+    sheet: the resume goes on from where the arm stands, as ``send --resume`` does (it was
+    refused, and the sheet put aside for a new one)."""
+    fake = make_fake_ur(run_polls=2, program_polls={0: 10**9}, stream_state=True, stream_poses=True)
     config = booth_config(tmp_path / "robot.toml", fake)
     job = finished_job(tmp_path / "data", 1, chosen=1)
     with booth(tmp_path / "data", config) as client:
+        planned = planned_spans(client, job)
         assert send(client, job, 1).status_code == 200
         wait_first_program(fake)
         client.post("/api/robot/stop")
         stopped = wait_robot(client, {"stopped", "error", "done"})
-        assert stopped["move"] == 0 and stopped["unfinished"][0]["resumable"] is False
-        refused = send(client, job, 1, resume=True)
-        assert refused.status_code == 409 and "acknowledged" in refused.json()["detail"]
-        refused = send(client, job, 1)  # ink may be on the sheet all the same
+        assert stopped["move"] == 0 and stopped["unfinished"][0]["resumable"] is True
+        refused = send(client, job, 1)  # ink may be on the sheet: not drawn afresh over it
         assert refused.status_code == 409 and "stopped at vertex 0 of" in refused.json()["detail"]
-        assert "resume it" not in refused.json()["detail"]
-        assert len(fake.programs) == 2  # the first, and the lift
+        assert "resume it" in refused.json()["detail"]
+        sent = len(fake.programs)
+        assert sent == 2 and fake.moves_done(0) == 0  # the first (its pen not down), the lift
+        fake.program_polls = {}
+        assert send(client, job, 1, resume=True).status_code == 200
+        done = wait_robot(client, {"done", "error", "stopped"})
+        assert done["state"] == "done" and done["unfinished"] == [], done
+        resumed = fake.programs[sent:]
+        assert b"resume at vertex 0, program 1 of" in resumed[0]
+        # every vertex once, each by one program after the stop
+        assert spans(resumed) == planned
+        moves = [fake.moves_done(k) for k in range(sent, sent + len(planned))]
+        assert moves == [b - a + 1 for a, b in planned]
 
 
 def test_a_robot_cut_off_before_its_first_report_leaves_its_sheet_used(
@@ -619,8 +634,9 @@ def test_a_robot_cut_off_before_its_first_report_leaves_its_sheet_used(
         assert failed["state"] == "error" and failed["error_kind"] == "robot", failed
         assert "the robot was stopped" in failed["error"]
         assert failed["sheet"] == {"job": job, "variant": 1, "state": "unfinished"}
+        # resumable from where the arm stands (test_a_drawing_stopped_at_vertex_0_...)
         assert [(u["job"], u["vertex"], u["resumable"]) for u in failed["unfinished"]] == [
-            (job, 0, False)
+            (job, 0, True)
         ]
         state = read_state(state_file)
         assert state is not None and state.status == "failed" and state.acknowledged == 0
@@ -628,12 +644,11 @@ def test_a_robot_cut_off_before_its_first_report_leaves_its_sheet_used(
         status = client.get("/api/robot").json()
         assert status["sheet"] == {"job": job, "variant": 1, "state": "unfinished"}
         assert [(u["job"], u["vertex"]) for u in status["unfinished"]] == [(job, 0)]
-        # a fresh drawing of it, a resume (nothing acknowledged), another variant: refused
+        # a fresh drawing of it, another variant: refused
         fresh = send(client, job, 1)
         assert fresh.status_code == 409 and "stopped at vertex 0 of" in fresh.json()["detail"]
         assert "new sheet (new_sheet: true)" in fresh.json()["detail"]
-        resumed = send(client, job, 1, resume=True)
-        assert resumed.status_code == 409 and "acknowledged" in resumed.json()["detail"]
+        assert "resume it" in fresh.json()["detail"]
         assert client.post(f"/api/jobs/{job}/choose", json={"variant": 2}).status_code == 200
         other = send(client, job, 2)
         assert other.status_code == 409, other.text

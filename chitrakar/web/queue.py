@@ -75,8 +75,11 @@ class Unfinished:
 
     @property
     def resumable(self) -> bool:
-        """Something was drawn (acknowledged), and it can be gone on with."""
-        return self.vertex > 0 and self.problem is None
+        """It can be gone on with, from where the machine stands: a drawing stopped at 0 too,
+        whose first program (or lines) the machine took before any report of it, and may
+        have begun on its sheet (:func:`~chitrakar.devices.session.plan_resume` finds where
+        the arm is; ``chitrakar send --resume`` goes on from 0 so)."""
+        return self.problem is None
 
     def public(self) -> dict[str, Any]:
         return {**asdict(self), "resumable": self.resumable}

@@ -419,7 +419,7 @@ class Studio:
         state_file = self._state_file(job_id, variant, "plotter")
         if resume:
             state = read_state(state_file, PLOT_FORMAT)
-            self._check_resumable(job_id, variant, state, "line")
+            self._check_resumable(job_id, variant, state)
             record = PlotSetup.read(setup_path(state_file), state)
             if record is not None:
                 self._check_plotted_setup(job_id, variant, record, drawing)
@@ -677,26 +677,22 @@ class Studio:
         self, job_id: str, variant: int, drawing: PlannedDrawing, state_file: Path
     ) -> Resumption:
         """What resuming the variant's unfinished drawing sends (checked), or why not."""
-        self._check_resumable(job_id, variant, read_state(state_file), "vertex")
+        self._check_resumable(job_id, variant, read_state(state_file))
         try:
             return plan_resume(drawing.job.programs, drawing.job.script, self.config, state_file)
         except SessionError as exc:
             raise Conflict(f"cannot resume: {exc}") from None
 
     @staticmethod
-    def _check_resumable(job_id: str, variant: int, state: SessionState | None, unit: str) -> None:
-        """A resume needs an unfinished session with something drawn (``unit``: what it
-        counts, vertex or line)."""
+    def _check_resumable(job_id: str, variant: int, state: SessionState | None) -> None:
+        """A resume needs an unfinished session (stopped at 0 too: the machine may
+        have begun its first program or lines before any report, and the resume goes on from
+        where it stands, as ``chitrakar send --resume`` and ``plot --resume`` do; it used to be
+        refused, and the sheet drawn on put aside)."""
         if state is None or state.status == "done" or state.acknowledged >= state.vertices:
             what = "finished" if state is not None else "none"
             raise Conflict(
                 f"variant {variant} of job {job_id[:8]} has no drawing to resume ({what})"
-            )
-        if state.acknowledged == 0:
-            raise Conflict(
-                f"nothing of variant {variant} of job {job_id[:8]} was acknowledged as drawn "
-                f"(it stopped at {unit} 0): draw it from the start on a new sheet "
-                "(new_sheet: true)"
             )
 
     def _state_file(self, job_id: str, variant: int, device: str = "robot") -> Path:
