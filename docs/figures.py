@@ -97,6 +97,17 @@ def main() -> None:
     curve.thumbnail((800, 800))
     curve.save(DOCS / "curve.png", optimize=True)
     jpeg(pictures.stages_figure(demo), "stages.jpg")
+    # the three looks of one photo and seed, as the variants offer them
+    made = [
+        make_portrait("sample:astronaut", PortraitParams(seed=2026, style=style))
+        for style in ("open", "engraved", "outlined")
+    ]
+    looks = [drawn(p, 700 / p.photo.height) for p in made]
+    height = max(t.height for t in looks)
+    row = Image.new("L", (sum(t.width for t in looks) + 40, height), 255)
+    for k, tile in enumerate(looks):
+        row.paste(tile, (sum(t.width for t in looks[:k]) + 20 * k, 0))
+    jpeg(row, "looks.jpg", width=1500)
 
     with tempfile.TemporaryDirectory() as tmp:
         make_variants(
