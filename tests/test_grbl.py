@@ -966,8 +966,9 @@ def test_plot_resume_on_the_command_line(
     code, _, err = cli(["plot", str(drawing), "--port", fake.port, "--resume"])
     line = err.strip().splitlines()[-1]
     assert code == 3 and "in alarm" in line, err  # the operator unlocks it, never plot
-    then = f", and plot again; then continue with: chitrakar plot {drawing} --port {fake.port}"
-    assert f"{then} --resume " in line, err
+    # told how to go on, not also to "plot again" (a fresh plot)
+    then = f"serial terminal on {fake.port}; then continue with: chitrakar plot {drawing} --port"
+    assert f"{then} {fake.port} --resume " in line and "plot again" not in line, err
     port = _port(fake)
     port.command("$X")
     port.close()

@@ -578,7 +578,8 @@ def plot(
         # plot on a new sheet is not told to resume, a resume is told how, once the machine is
         if not resume or not _resumable(state_file, text):
             raise
-        raise type(exc)(f"{exc}; then continue with: {shlex.join(again)}") from None
+        # "..., and plot again" would tell a resume to start over: it is told how to go on
+        raise type(exc)(f"{exc.without_again()}; then continue with: {shlex.join(again)}") from None
     except plot_session.PlotterError as exc:
         if not _resumable(state_file, text):
             raise

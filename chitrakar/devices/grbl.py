@@ -108,6 +108,15 @@ class PlotterNotReady(PlotterError):
     """A plot refused before anything was sent for the machine's state (it still runs lines
     it took, in alarm, a door open...): what to do is the machine's, not the session's."""
 
+    #: The closing words of the message that tell a fresh plot to plot again (``", and plot
+    #: again"``; empty: none): a resume says how to go on in their place.
+    again: str = ""
+
+    def without_again(self) -> str:
+        """The message without :attr:`again` (for a resume's own "then continue with")."""
+        text = str(self)
+        return text[: -len(self.again)] if self.again and text.endswith(self.again) else text
+
 
 @dataclass(frozen=True)
 class Status:
@@ -447,7 +456,9 @@ def stream_gcode(
         port.wake()
     ready = port.status()
     if ready.state != "Idle":
-        raise PlotterNotReady(_not_ready(port, ready))
+        refusal = PlotterNotReady(_not_ready(port, ready))
+        refusal.again = _AGAIN[0] if ready.state == "Alarm" else _AGAIN[1]
+        raise refusal
     pending: deque[int] = deque()  # the lines sent and not yet answered
     sent = acked = peak = buffered = 0
     held = False
@@ -586,18 +597,23 @@ def _alarm_text(port: GrblPort, *, meaning: bool = True) -> str:
     return f"it says {locks[-1]}" if locks else "no alarm code reported"
 
 
+#: How :func:`_not_ready`'s messages end, in alarm and otherwise
+#: (:attr:`PlotterNotReady.again`).
+_AGAIN = (", and plot again", " and plot again")
+
+
 def _not_ready(port: GrblPort, status: Status) -> str:
     """Why GRBL, just reset, cannot take a drawing: nothing is sent."""
     if status.state == "Alarm":
         return (
             f"GRBL is in alarm after its reset ({_alarm_text(port)}); nothing was sent: "
             "plot does not unlock it. Check the machine, then home it ($H) or unlock it ($X) "
-            f"from a serial terminal on {port.where}, and plot again"
+            f"from a serial terminal on {port.where}{_AGAIN[0]}"
         )
     advice = "close the safety door, " if status.state == "Door" else ""
     return (
         f"GRBL reports {_state_of(status)} after its reset, not Idle; nothing was sent: "
-        f"{advice}wait until it is idle and plot again"
+        f"{advice}wait until it is idle{_AGAIN[1]}"
     )
 
 
