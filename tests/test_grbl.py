@@ -928,23 +928,38 @@ def test_plot_a_portrait_and_resume_it_after_a_kill_on_grbl_itself(
     assert sim.holds_sent == 0
 
 
-@pytest.mark.slow
-def test_plot_resume_on_the_command_line(
-    tmp_path: Path, cli: Callable[[list[str]], tuple[int, str, str]], make_fake_grbl: Any
-) -> None:
+def _plot_until_an_alarm(
+    tmp_path: Path,
+    cli: Callable[[list[str]], tuple[int, str, str]],
+    make_fake_grbl: Any,
+    *,
+    points: int,
+    at: int,
+) -> tuple[str, Path, Any, tuple[int, str, str]]:
+    """``chitrakar plot`` of a drawing of ``points`` points, cut off by GRBL's hard-limit
+    alarm once it has taken ``at`` lines: (its G-code, its file, the fake, what plot said)."""
     text = plotter.gcode_text(
-        plan_motion(_points(60), speed=0.05, acceleration=0.5, cornering=1e-5), header="cli"
+        plan_motion(_points(points), speed=0.05, acceleration=0.5, cornering=1e-5), header="cli"
     )
     drawing = tmp_path / "drawing.gcode"
     drawing.write_text(text)
     fake = make_fake_grbl(line_time=0.02)
 
-    def alarm_at_30() -> None:
-        wait_until(lambda: len(fake.received) >= 30, 30, "30 lines taken")
+    def alarm() -> None:
+        wait_until(lambda: len(fake.received) >= at, 30, f"{at} lines taken")
         fake.raise_alarm(1)
 
-    threading.Thread(target=alarm_at_30, daemon=True).start()
-    code, out, err = cli(["plot", str(drawing), "--port", fake.port])
+    threading.Thread(target=alarm, daemon=True).start()
+    return text, drawing, fake, cli(["plot", str(drawing), "--port", fake.port])
+
+
+@pytest.mark.slow
+def test_plot_resume_on_the_command_line(
+    tmp_path: Path, cli: Callable[[list[str]], tuple[int, str, str]], make_fake_grbl: Any
+) -> None:
+    text, drawing, fake, (code, out, err) = _plot_until_an_alarm(
+        tmp_path, cli, make_fake_grbl, points=60, at=30
+    )
     assert code == 3 and "ALARM:1" in err, err
     assert f"continue with: chitrakar plot {drawing} --port {fake.port} --resume" in err, err
     assert (tmp_path / "drawing.gcode.session.json").is_file()
@@ -990,19 +1005,9 @@ def test_a_plot_refused_because_the_plotter_is_in_use_is_not_told_to_resume(
     continue with --resume (it was, when an unfinished plot of the file was on disk)."""
     from chitrakar.devices.lock import acquire
 
-    text = plotter.gcode_text(
-        plan_motion(_points(40), speed=0.05, acceleration=0.5, cornering=1e-5), header="busy"
+    _, drawing, fake, (code, _, err) = _plot_until_an_alarm(
+        tmp_path, cli, make_fake_grbl, points=40, at=20
     )
-    drawing = tmp_path / "drawing.gcode"
-    drawing.write_text(text)
-    fake = make_fake_grbl(line_time=0.02)
-
-    def alarm_at_20() -> None:
-        wait_until(lambda: len(fake.received) >= 20, 30, "20 lines taken")
-        fake.raise_alarm(1)
-
-    threading.Thread(target=alarm_at_20, daemon=True).start()
-    code, _, err = cli(["plot", str(drawing), "--port", fake.port])
     assert code == 3 and "--resume" in err, err  # an unfinished plot of this file on disk
     received = len(fake.received)
     held, done = threading.Event(), threading.Event()

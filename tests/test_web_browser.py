@@ -817,18 +817,26 @@ def test_a_plotter_drawing_restored_after_a_restart_is_shown_and_resumed_on_its_
     assert problems == []
 
 
+def _more_options_for(
+    browser: Any, url: str, photo: Path, variants: int, problems: list[str]
+) -> Any:
+    """A page with ``photo`` uploaded, ``variants`` chosen and "More options" open."""
+    page = browser.new_page(viewport={"width": 1280, "height": 960})
+    page.on("pageerror", lambda exc: problems.append(f"page error: {exc}"))
+    page.goto(url)
+    page.set_input_files("#photo-input", str(photo))
+    page.wait_for_selector("#photo-preview", state="visible")
+    page.select_option("#variants", str(variants))
+    page.click("#more summary")
+    return page
+
+
 def test_the_artists_options_reach_the_job_and_its_curve(
     tmp_path: Path, astronaut_png: Path
 ) -> None:
     problems: list[str] = []
     with serving(tmp_path / "data") as bound, chromium() as browser:
-        page = browser.new_page(viewport={"width": 1280, "height": 960})
-        page.on("pageerror", lambda exc: problems.append(f"page error: {exc}"))
-        page.goto(bound.url)
-        page.set_input_files("#photo-input", str(astronaut_png))
-        page.wait_for_selector("#photo-preview", state="visible")
-        page.select_option("#variants", "1")
-        page.click("#more summary")
+        page = _more_options_for(browser, bound.url, astronaut_png, 1, problems)
         # the table's labels and the server's own size as the size's default
         expect(page.locator("#artist-options")).to_contain_text("White cut-off")
         expect(page.locator("#size")).to_have_value("150")
@@ -870,13 +878,7 @@ def test_the_variants_are_spread_over_the_looks_and_each_card_names_its_own(
     tagged with its look and its curve made in it; "Outlined" is one of the choices."""
     problems: list[str] = []
     with serving(tmp_path / "data") as bound, chromium() as browser:
-        page = browser.new_page(viewport={"width": 1280, "height": 960})
-        page.on("pageerror", lambda exc: problems.append(f"page error: {exc}"))
-        page.goto(bound.url)
-        page.set_input_files("#photo-input", str(astronaut_png))
-        page.wait_for_selector("#photo-preview", state="visible")
-        page.select_option("#variants", "4")
-        page.click("#more summary")
+        page = _more_options_for(browser, bound.url, astronaut_png, 4, problems)
         expect(page.locator("#style option")).to_have_text(
             ["By the points", "Open skin", "Engraved skin", "Outlined"]
         )

@@ -394,29 +394,45 @@ def test_a_fresh_plotter_drawing_over_an_unfinished_one_needs_a_new_sheet(
     assert state is not None and state.status == "done"
 
 
-def test_a_plotter_cut_off_before_its_first_answer_leaves_its_sheet_used(
-    tmp_path: Path, plotting: TestClient, job: str, slow_grbl: FakeGrbl
-) -> None:
-    # GRBL runs the lines written to it before it answers one: the variant's state and the
-    # plotter's sheet are marked before the first line goes, and kept when the port is lost
+def _cut_off_before_the_first_answer(
+    client: TestClient, fake: FakeGrbl, job: str, written: Callable[[], None] = lambda: None
+) -> tuple[str, int, dict[str, Any]]:
+    """Variant 1 sent to the plotter, its port lost once the first lines are written and
+    before GRBL answers any (``written`` is called then), GRBL then running what it took:
+    (the G-code, how many lines were written, the failed status)."""
     from chitrakar.devices.grbl import fitting
 
-    client, fake = plotting, slow_grbl
     gcode = client.get(f"/api/jobs/{job}/variants/1/download/gcode", params=PLOTTER).text
     first = fitting(gcode_lines(gcode), 0)  # the lines written before any answer
     fake.hold_parsing()
     assert send(client, job, 1, PLOTTER).status_code == 200
     wait_until(lambda: fake.waiting == first, 30, "the first lines written")
-    state = read_state(plot_state(tmp_path / "data", job), PLOT_FORMAT)
-    assert state is not None and state.status == "running" and state.acknowledged == 0
-    sheet = client.get("/api/robot").json()["sheet"]
-    assert sheet == {"job": job, "variant": 1, "state": "drawing"}
+    written()
     fake.lose_port()
     failed = wait_plotter(client, {"error", "stopped", "done"})
     assert failed["state"] == "error", failed
     fake.release_parsing()  # GRBL runs what it took: the pen comes down
     wait_until(lambda: fake.settled, 30, "GRBL to run the lines it took")
     assert fake.drawn()
+    return gcode, first, failed
+
+
+def test_a_plotter_cut_off_before_its_first_answer_leaves_its_sheet_used(
+    tmp_path: Path, plotting: TestClient, job: str, slow_grbl: FakeGrbl
+) -> None:
+    # GRBL runs the lines written to it before it answers one: the variant's state and the
+    # plotter's sheet are marked before the first line goes, and kept when the port is lost
+    client, fake = plotting, slow_grbl
+
+    def marked_before_the_first_line() -> None:
+        state = read_state(plot_state(tmp_path / "data", job), PLOT_FORMAT)
+        assert state is not None and state.status == "running" and state.acknowledged == 0
+        sheet = client.get("/api/robot").json()["sheet"]
+        assert sheet == {"job": job, "variant": 1, "state": "drawing"}
+
+    _, first, failed = _cut_off_before_the_first_answer(
+        client, fake, job, marked_before_the_first_line
+    )
     assert failed["sheet"] == {"job": job, "variant": 1, "state": "unfinished"}
     assert [(u["job"], u["vertex"]) for u in failed["unfinished"]] == [(job, 0)]
     state = read_state(plot_state(tmp_path / "data", job), PLOT_FORMAT)
@@ -437,22 +453,10 @@ def test_a_plotter_cut_off_before_its_first_answer_is_resumed_each_segment_once(
     """Nothing acknowledged, but GRBL ran the lines it took: the resume goes on from where
     GRBL stands, and nothing it ran is drawn again (a resume at line 0 was refused, and the
     sheet put aside for a new one)."""
-    from chitrakar.devices.grbl import fitting
-
     fake, data = slow_grbl, tmp_path / "data"
     config = plotter_config(tmp_path / "plotter.toml", fake.port)
     with TestClient(create_app(data, config_path=config), base_url=LOCAL) as client:
-        gcode = client.get(f"/api/jobs/{job}/variants/1/download/gcode", params=PLOTTER).text
-        first = fitting(gcode_lines(gcode), 0)
-        fake.hold_parsing()
-        assert send(client, job, 1, PLOTTER).status_code == 200
-        wait_until(lambda: fake.waiting == first, 30, "the first lines written")
-        fake.lose_port()
-        failed = wait_plotter(client, {"error", "stopped", "done"})
-        assert failed["state"] == "error", failed
-        fake.release_parsing()  # GRBL runs what it took: the pen comes down
-        wait_until(lambda: fake.settled, 30, "GRBL to run the lines it took")
-        assert fake.drawn()
+        gcode, _, failed = _cut_off_before_the_first_answer(client, fake, job)
         (found,) = failed["unfinished"]
         assert found["vertex"] == 0 and found["resumable"] is True, found
     # plugged in again it is another port: the Studio started again, configured for it
