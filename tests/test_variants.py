@@ -344,3 +344,22 @@ def test_a_pick_cut_short_leaves_one_choice(
     recorded = json.loads((folder / "variants.json").read_text())["chosen"]
     # it showed variant 1 chosen while chosen/ held variant 2
     assert shown == recorded == held(), (shown, recorded, held())
+
+
+@pytest.mark.slow
+def test_the_summary_names_each_variants_look(
+    variants_dir: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the terminal's line per variant says its look, as the contact sheet does
+    from chitrakar.cli import _common
+    from chitrakar.cli.portrait import _report_variants
+    from chitrakar.params import PortraitParams
+
+    monkeypatch.setitem(_common._VERBOSITY, "level", 1)  # as a run without -q
+    doc = json.loads((variants_dir / "variants.json").read_text())
+    _report_variants(doc, PortraitParams(points=1500), 4, variants_dir, 1.0)
+    printed = capsys.readouterr()
+    lines = [ln for ln in (printed.out + printed.err).splitlines() if " seed " in ln]
+    assert len(lines) == 4
+    for line, v in zip(lines, doc["variants"], strict=True):
+        assert f"seed {v['seed']}  {v['style']:<8}  likeness " in line, line

@@ -559,9 +559,12 @@ def _report_variants(
     from ..output.score import RANKED_BY
     from ..output.variants_file import variant_likeness, variant_ranked_by
 
+    width = max((len(str(v.get("style") or "")) for v in doc["variants"]), default=0)
     for v in doc["variants"]:
+        look = f"{v['style']:<{width}}  " if v.get("style") else ""  # files before the styles
+        likeness = variant_likeness(v) or 0.0
         _say(
-            f"  {v['index']:2d}  seed {v['seed']}  likeness {variant_likeness(v) or 0.0:.3f}  "
+            f"  {v['index']:2d}  seed {v['seed']}  {look}likeness {likeness:.3f}  "
             f"length {v['length_px']:,.0f} px  {_scratch_text(v.get('scratch'), '  ')}"
             f"-> {outdir}/{v['dir']}/"
         )
