@@ -134,7 +134,8 @@ def prepare_portrait(
     if marks is not None:  # the face oval, where the engraved style keeps a floor of line
         floor_mask = face_oval_mask(dark.shape, marks) & (seg.alpha > 0)
     style = params.resolved_style()
-    density, ink = _tone_map(dark, params, style, photo, marks, floor_mask, seg.alpha)
+    outline = _outlined_region(seg, sitter.framing)
+    density, ink = _tone_map(dark, params, style, photo, marks, floor_mask, outline)
     face_box = None if sitter.face is None else sitter.face.box
     return Prepared(
         photo,
@@ -168,7 +169,7 @@ def _tone_map(
     the ``person``'s outline against the blank background into ``dark`` first
     (:func:`chitrakar.person.importance.silhouette_darkness`)."""
     pen = params.pen_px(photo.width, photo.height)
-    if style == "outlined" and person is not None and params.segmenter != "none":
+    if style == "outlined" and person is not None:
         outline = silhouette_darkness(person, landmarks, pen, body=params.body)
         dark = np.maximum(dark, outline)
     if params.tone_map != "line":
@@ -179,6 +180,15 @@ def _tone_map(
     return stipple.line_density(
         dark, params.points, pen, stippler=params.stippler, floor=floor, floor_mask=floor_mask
     )
+
+
+def _outlined_region(seg: segment.Segmentation, framed: Framing | None) -> np.ndarray | None:
+    """The person's alpha whose outline the ``outlined`` style draws: the segmenter's region
+    only (None for the whole photo, or a head and shoulders grown from the face when the
+    segmenter saw no one: its outline is a guess, not the person's)."""
+    if framed is not None and framed.region != "model":
+        return None
+    return seg.alpha
 
 
 def restyle_portrait(prepared: Prepared, params: PortraitParams) -> Prepared:
@@ -194,7 +204,7 @@ def restyle_portrait(prepared: Prepared, params: PortraitParams) -> Prepared:
         prepared.photo,
         prepared.landmarks,
         prepared.floor_mask,
-        prepared.segmentation.alpha,
+        _outlined_region(prepared.segmentation, prepared.framing),
     )
     return dataclasses.replace(prepared, density=density, ink=ink, style=style)
 

@@ -475,3 +475,24 @@ def test_the_outlined_style_inks_the_persons_outline_and_restyles_as_it_prepares
     on_edge = direct.density[edge].sum() / direct.density.sum()
     assert on_edge > 1.5 * opened.density[edge].sum() / opened.density.sum()
     assert (direct.density[deep] <= opened.density[deep] + 1e-12).all()
+
+
+def test_the_outlined_style_draws_no_outline_the_segmenter_did_not_see(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A head and shoulders grown from the face (the segmenter saw no one), or the whole photo
+    (``--segmenter none``): their outline is a guess or the frame, not the person's, and the
+    outlined style draws none (its density is the open style's)."""
+    from chitrakar import pipeline
+    from chitrakar.person import segment
+
+    monkeypatch.setitem(segment.SEGMENTERS, "blind", lambda: _blind)
+    names = dataclasses.replace(OPTIONS["segmenter"], choices=(*SEGMENTERS, "blind"))
+    monkeypatch.setitem(OPTIONS, "segmenter", names)
+    for segmenter in ("blind", "none"):
+        base = PortraitParams(points=1500, max_size=300, seed=3, style="open", segmenter=segmenter)
+        opened = pipeline.prepare_portrait("sample:astronaut", base)
+        assert opened.framing is not None and opened.framing.region != "model"
+        outlined = pipeline.restyle_portrait(opened, dataclasses.replace(base, style="outlined"))
+        assert outlined.style == "outlined"
+        assert np.array_equal(outlined.density, opened.density)
