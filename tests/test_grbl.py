@@ -1002,8 +1002,10 @@ def test_a_plot_refused_because_the_plotter_is_in_use_is_not_told_to_resume(
     tmp_path: Path, cli: Callable[[list[str]], tuple[int, str, str]], make_fake_grbl: Any
 ) -> None:
     """Another sender holding the port: a new sheet is refused in one line and not told to
-    continue with --resume (it was, when an unfinished plot of the file was on disk)."""
+    continue with --resume (it was, when an unfinished plot of the file was on disk). The
+    port is one lock under any name: a link to the device (as /dev/serial/by-id/... is) too."""
     from chitrakar.devices.lock import acquire
+    from chitrakar.devices.plot_session import port_identity
 
     _, drawing, fake, (code, _, err) = _plot_until_an_alarm(
         tmp_path, cli, make_fake_grbl, points=40, at=20
@@ -1013,14 +1015,16 @@ def test_a_plot_refused_because_the_plotter_is_in_use_is_not_told_to_resume(
     held, done = threading.Event(), threading.Event()
 
     def another_sender() -> None:  # the lock is this thread's own: another thread holds it
-        with acquire(f"plotter-{fake.port}", f"the plotter on {fake.port}"):
+        with acquire(f"plotter-{port_identity(fake.port)}", f"the plotter on {fake.port}"):
             held.set()
             done.wait(30)
 
+    link = tmp_path / "usb-plotter"  # the same device by another name
+    link.symlink_to(fake.port)
     threading.Thread(target=another_sender, daemon=True).start()
     assert held.wait(10)
     try:
-        code, _, err = cli(["plot", str(drawing), "--port", fake.port, "--new-sheet"])
+        code, _, err = cli(["plot", str(drawing), "--port", str(link), "--new-sheet"])
         line = err.strip().splitlines()[-1]
         assert code == 3 and "is in use by" in line and "nothing was sent" in line, err
         assert "--resume" not in err, err

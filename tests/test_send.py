@@ -857,6 +857,33 @@ def test_cli_send_to_a_robot_in_use_exits_3_naming_its_holder(
     assert fake.commands == [] and fake.programs == []
 
 
+def test_one_robot_is_one_lock_whatever_name_it_is_given() -> None:
+    """``localhost`` and ``127.0.0.1`` are one controller: a sender holding it by one name
+    refuses another by the other (they were two locks, and both would have sent)."""
+    from chitrakar.devices.lock import LockHeld
+    from chitrakar.devices.send import controller_lock
+
+    taken, done = threading.Event(), threading.Event()
+
+    def another_sender() -> None:
+        with controller_lock("LocalHost ", 29_999):
+            taken.set()
+            done.wait(30)
+
+    holder = threading.Thread(target=another_sender)
+    holder.start()
+    try:
+        assert taken.wait(10)
+        for name in ("127.0.0.1", "localhost"):
+            with pytest.raises(LockHeld, match=f"the robot at {name}:29999 is in use by"):
+                controller_lock(name, 29_999)
+        with controller_lock("127.0.0.1", 30_002):  # another dashboard port: another lock
+            pass
+    finally:
+        done.set()
+        holder.join(10)
+
+
 def test_pen_tip_turns_another_tcps_pose_into_the_pen_tips() -> None:
     """The pose of the active TCP composed with its inverse (the flange), then with the pen's
     TCP, worked by hand: the tool pointing down (rotation y by pi: x -> -x, z -> -z), the

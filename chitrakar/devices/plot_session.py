@@ -6,7 +6,8 @@ file (:class:`~chitrakar.devices.session.SessionState`, format
 written by the same :class:`~chitrakar.devices.session.StateSaver` (atomically, at most twice a
 second, a failed write stopping the drawing), the same refusal of a fresh plot over an
 unfinished session (:func:`~chitrakar.devices.session.check_new_drawing`, unless
-``new_sheet``) and the same locks (one per state file, one per serial port).
+``new_sheet``) and the same locks (one per state file, one per serial port under any of its
+names: :func:`port_identity`).
 
 **What counts as drawn.** GRBL's ``ok`` says a line was *parsed* into its planner (up to 16
 motions ahead of the pen), not drawn, and its line numbers (``Ln:`` in the status report) exist
@@ -86,6 +87,19 @@ SLACK_MM = 0.05
 #: it, 1/$100 mm: 0.0125 at 80 steps/mm, and the report's rounding), where a pass of the path
 #: is told from another that comes back near it (:meth:`LineTracker.see_at_rest`)
 AT_REST_MM = 0.015
+
+
+def port_identity(where: str) -> str:
+    """The serial device ``where`` names, for the lock one plotter is one of: a device path
+    with its links followed (``/dev/serial/by-id/...`` and the ``/dev/ttyUSB0`` it points to
+    are one port; they were two locks), a URL (``socket://``, ``rfc2217://``) as written.
+
+    >>> port_identity("socket://127.0.0.1:7000")
+    'socket://127.0.0.1:7000'
+    """
+    import os
+
+    return os.path.realpath(where) if "://" not in where else where
 
 
 class PlotterInUse(PlotterNotReady):
@@ -312,7 +326,7 @@ def plot_session(
     """
     try:
         session_lock = acquire(f"session-{state_file.resolve()}", f"the session in {state_file}")
-        port_lock = acquire(f"plotter-{port.where}", f"the plotter on {port.where}")
+        port_lock = acquire(f"plotter-{port_identity(port.where)}", f"the plotter on {port.where}")
     except LockError as exc:
         raise PlotterInUse(f"{exc}; nothing was sent") from None
     with session_lock, port_lock:

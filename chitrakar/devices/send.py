@@ -97,7 +97,8 @@ def controller_lock(host: str, dashboard_port: int = DASHBOARD_PORT) -> Held:
     """Take the lock :func:`send_programs` holds on the controller at ``host`` for a whole send.
 
     One lock per dashboard server (a controller has one; programs can reach it over several
-    ports), named by ``host`` as given (``localhost`` and ``127.0.0.1`` are two names). The
+    ports), named by :func:`host_address` (``localhost`` and ``127.0.0.1`` are one robot,
+    ``::0001`` and ``::1`` another; they were two locks each). The
     thread holding it may send under it (a session holding it across its sends); any other
     sender on this machine is refused until it is released
     (:class:`~chitrakar.devices.lock.Held`), or its process ends.
@@ -110,8 +111,31 @@ def controller_lock(host: str, dashboard_port: int = DASHBOARD_PORT) -> Held:
         The lock folder is not a private one of this user's.
     """
     return acquire(
-        f"ur-{host.strip().lower()}-{dashboard_port}", f"the robot at {host}:{dashboard_port}"
+        f"ur-{host_address(host)}-{dashboard_port}", f"the robot at {host}:{dashboard_port}"
     )
+
+
+def host_address(host: str) -> str:
+    """The robot ``host`` names, for a lock that holds under the names it is commonly given
+    without asking a resolver (a lookup can take seconds, and the lock is taken before the
+    send's own bounded one): an IP address in its one normal form, ``localhost`` as the
+    loopback address, any other name lower-cased as written (a name and its address are
+    still two locks).
+
+    >>> host_address("127.0.0.1"), host_address(" LocalHost"), host_address("::0001")
+    ('127.0.0.1', '127.0.0.1', '::1')
+    >>> host_address("UR5.lab")
+    'ur5.lab'
+    """
+    import ipaddress
+
+    name = host.strip().lower()
+    if name in ("localhost", "localhost."):
+        return "127.0.0.1"
+    try:
+        return str(ipaddress.ip_address(name))
+    except ValueError:
+        return name
 
 
 @dataclass(frozen=True)
