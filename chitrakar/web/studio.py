@@ -689,7 +689,7 @@ class Studio:
         have begun its first program or lines before any report, and the resume goes on from
         where it stands, as ``chitrakar send --resume`` and ``plot --resume`` do; it used to be
         refused, and the sheet drawn on put aside)."""
-        if state is None or state.status == "done" or state.acknowledged >= state.vertices:
+        if unfinished_of(job_id, variant, state) is None:
             what = "finished" if state is not None else "none"
             raise Conflict(
                 f"variant {variant} of job {job_id[:8]} has no drawing to resume ({what})"
