@@ -112,6 +112,10 @@ class PlotterNotReady(PlotterError):
     #: again"``; empty: none): a resume says how to go on in their place.
     again: str = ""
 
+    def __init__(self, *args: object, again: str = "", **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.again = again
+
     def without_again(self) -> str:
         """The message without :attr:`again` (for a resume's own "then continue with")."""
         text = str(self)
@@ -456,9 +460,7 @@ def stream_gcode(
         port.wake()
     ready = port.status()
     if ready.state != "Idle":
-        refusal = PlotterNotReady(_not_ready(port, ready))
-        refusal.again = _AGAIN[0] if ready.state == "Alarm" else _AGAIN[1]
-        raise refusal
+        raise _not_ready(port, ready)
     pending: deque[int] = deque()  # the lines sent and not yet answered
     sent = acked = peak = buffered = 0
     held = False
@@ -597,24 +599,24 @@ def _alarm_text(port: GrblPort, *, meaning: bool = True) -> str:
     return f"it says {locks[-1]}" if locks else "no alarm code reported"
 
 
-#: How :func:`_not_ready`'s messages end, in alarm and otherwise
-#: (:attr:`PlotterNotReady.again`).
-_AGAIN = (", and plot again", " and plot again")
-
-
-def _not_ready(port: GrblPort, status: Status) -> str:
-    """Why GRBL, just reset, cannot take a drawing: nothing is sent."""
+def _not_ready(port: GrblPort, status: Status) -> PlotterNotReady:
+    """The refusal of a drawing that GRBL, just reset, cannot take (nothing is sent), its
+    closing advice to plot again kept apart (:attr:`PlotterNotReady.again`)."""
     if status.state == "Alarm":
-        return (
+        again = ", and plot again"
+        text = (
             f"GRBL is in alarm after its reset ({_alarm_text(port)}); nothing was sent: "
             "plot does not unlock it. Check the machine, then home it ($H) or unlock it ($X) "
-            f"from a serial terminal on {port.where}{_AGAIN[0]}"
+            f"from a serial terminal on {port.where}"
         )
-    advice = "close the safety door, " if status.state == "Door" else ""
-    return (
-        f"GRBL reports {_state_of(status)} after its reset, not Idle; nothing was sent: "
-        f"{advice}wait until it is idle{_AGAIN[1]}"
-    )
+    else:
+        again = " and plot again"
+        advice = "close the safety door, " if status.state == "Door" else ""
+        text = (
+            f"GRBL reports {_state_of(status)} after its reset, not Idle; nothing was sent: "
+            f"{advice}wait until it is idle"
+        )
+    return PlotterNotReady(text + again, again=again)
 
 
 def _wait_at_rest(port: GrblPort) -> Status:
