@@ -79,7 +79,9 @@ def minutes(seconds: float) -> str:
     >>> minutes(4.5), minutes(59.4), minutes(59.6), minutes(281.1)
     ('5 s', '59 s', '1.0 min', '4.7 min')
     """
-    whole = max(0, math.floor(seconds + 0.5))
+    from .output.animate import whole_seconds  # numpy and Pillow: loaded by then
+
+    whole = whole_seconds(seconds)
     return f"{whole} s" if whole < 60 else f"{seconds / 60:.1f} min"
 
 
