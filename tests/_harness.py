@@ -8,6 +8,7 @@ and their helpers, Studio job folders).
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
@@ -15,8 +16,9 @@ import re
 import shutil
 import subprocess
 import sys
+import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -95,6 +97,29 @@ def wait_until(
         if time.monotonic() > deadline:
             pytest.fail(f"timed out after {timeout:g} s waiting for {what}")
         time.sleep(POLL_SECONDS)  # the poll of the one waiting helper, not a wait of its own
+
+
+@contextlib.contextmanager
+def held_by_another_thread(
+    take: Callable[[], contextlib.AbstractContextManager[Any]],
+) -> Iterator[None]:
+    """``take()`` (a lock) held by another thread for the block: another sender, such as
+    the Studio of this process drawing (a lock is its own thread's to take again)."""
+    taken, done = threading.Event(), threading.Event()
+
+    def another_sender() -> None:
+        with take():
+            taken.set()
+            done.wait(30)
+
+    holder = threading.Thread(target=another_sender, daemon=True)
+    holder.start()
+    try:
+        assert taken.wait(10), "the other thread did not take the lock"
+        yield
+    finally:
+        done.set()
+        holder.join(10)
 
 
 def process_ended(proc: subprocess.Popen[Any]) -> Callable[[], str | None]:

@@ -10,7 +10,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-from _harness import assert_drawn_once, pen_down_segments, usage_error_line, wait_until
+from _harness import (
+    assert_drawn_once,
+    held_by_another_thread,
+    pen_down_segments,
+    usage_error_line,
+    wait_until,
+)
 from fake_grbl import FakeGrbl
 
 from chitrakar.devices import grbl
@@ -1012,18 +1018,10 @@ def test_a_plot_refused_because_the_plotter_is_in_use_is_not_told_to_resume(
     )
     assert code == 3 and "--resume" in err, err  # an unfinished plot of this file on disk
     received = len(fake.received)
-    held, done = threading.Event(), threading.Event()
-
-    def another_sender() -> None:  # the lock is this thread's own: another thread holds it
-        with acquire(f"plotter-{port_identity(fake.port)}", f"the plotter on {fake.port}"):
-            held.set()
-            done.wait(30)
-
     link = tmp_path / "usb-plotter"  # the same device by another name
     link.symlink_to(fake.port)
-    threading.Thread(target=another_sender, daemon=True).start()
-    assert held.wait(10)
-    try:
+    lock = f"plotter-{port_identity(fake.port)}"
+    with held_by_another_thread(lambda: acquire(lock, f"the plotter on {fake.port}")):
         code, _, err = cli(["plot", str(drawing), "--port", str(link), "--new-sheet"])
         line = err.strip().splitlines()[-1]
         assert code == 3 and "is in use by" in line and "nothing was sent" in line, err
@@ -1032,6 +1030,4 @@ def test_a_plot_refused_because_the_plotter_is_in_use_is_not_told_to_resume(
         line = err.strip().splitlines()[-1]
         assert code == 3 and "is in use by" in line, err
         assert f"then continue with: chitrakar plot {drawing} --port {fake.port} --resume" in line
-    finally:
-        done.set()
     assert len(fake.received) == received  # nothing went to the plotter meanwhile

@@ -14,7 +14,15 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from _harness import edited, error_line, process_ended, run_cli, send_args, wait_until
+from _harness import (
+    edited,
+    error_line,
+    held_by_another_thread,
+    process_ended,
+    run_cli,
+    send_args,
+    wait_until,
+)
 from fake_ur import FakeUR
 
 from chitrakar.devices.send import SendOptions, SendReport, send_programs
@@ -837,21 +845,9 @@ def test_cli_send_to_a_robot_in_use_exits_3_naming_its_holder(
     from chitrakar.devices.send import controller_lock
 
     fake = make_fake_ur()
-    taken, done = threading.Event(), threading.Event()
-
-    def another_sender() -> None:  # e.g. the Studio of this process, drawing
-        with controller_lock("127.0.0.1", fake.dashboard_port):
-            taken.set()
-            done.wait(30)
-
-    holder = threading.Thread(target=another_sender)
-    holder.start()
-    try:
-        assert taken.wait(10)
+    # e.g. the Studio of this process, drawing
+    with held_by_another_thread(lambda: controller_lock("127.0.0.1", fake.dashboard_port)):
         code, _, err = run_cli(send_args(scripts["real"], fake, scripts["config"]), capsys)
-    finally:
-        done.set()
-        holder.join(10)
     line = error_line(err)
     assert code == 3 and f"is in use by pid {os.getpid()}" in line and "nothing was sent" in line
     assert fake.commands == [] and fake.programs == []
@@ -863,25 +859,12 @@ def test_one_robot_is_one_lock_whatever_name_it_is_given() -> None:
     from chitrakar.devices.lock import LockHeld
     from chitrakar.devices.send import controller_lock
 
-    taken, done = threading.Event(), threading.Event()
-
-    def another_sender() -> None:
-        with controller_lock("LocalHost ", 29_999):
-            taken.set()
-            done.wait(30)
-
-    holder = threading.Thread(target=another_sender)
-    holder.start()
-    try:
-        assert taken.wait(10)
+    with held_by_another_thread(lambda: controller_lock("LocalHost ", 29_999)):
         for name in ("127.0.0.1", "localhost"):
             with pytest.raises(LockHeld, match=f"the robot at {name}:29999 is in use by"):
                 controller_lock(name, 29_999)
         with controller_lock("127.0.0.1", 30_002):  # another dashboard port: another lock
             pass
-    finally:
-        done.set()
-        holder.join(10)
 
 
 def test_pen_tip_turns_another_tcps_pose_into_the_pen_tips() -> None:
