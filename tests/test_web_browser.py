@@ -214,6 +214,10 @@ def test_upload_generate_choose_preview_download_send_stop(
         # have touched the sheet: Resume (from where the arm stands) or a new sheet, confirmed,
         # and from the start; never a plain Send over it
         expect(page.locator("#send-text")).to_contain_text("at vertex 0 of")
+        # the words offer what the buttons do (they said to start again, beside Resume)
+        expect(page.locator("#send-text")).to_contain_text(
+            "resume it from where the arm stands, or start again on a new sheet"
+        )
         expect(page.locator("#resume")).to_be_visible()
         expect(page.locator("#send")).to_be_hidden()
         page.click("#new-sheet")

@@ -104,7 +104,7 @@ function stoppedWords(found, status, mine) {
   if (found.status === "failed" && found.message && !(mine && status.state === "error")) text += ` It ended with: ${found.message}`;
   if (found.status === "running" || found.status === "paused") text += " The server stopped while it drew.";
   if (found.problem) text += ` It cannot be resumed: ${found.problem}. Start it again on a new sheet.`;
-  else if (!found.vertex) text += " Nothing of it was acknowledged as drawn, but the pen may have touched the sheet: start again on a new sheet.";
+  else if (!found.vertex) text += " Nothing of it was acknowledged as drawn, but the pen may have touched the sheet: resume it from where the arm stands, or start again on a new sheet.";
   return text;
 }
 
