@@ -37,6 +37,7 @@ import select
 import socket
 import struct
 import threading
+import time
 from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
@@ -274,6 +275,10 @@ class FakeUR:
         At that programState poll the dashboard server closes the connection unanswered;
         with ``dashboard_returns=False`` it then closes every new connection at once (the
         controller unreachable), else it serves new connections as before.
+    dashboard_stall : float
+        With the dashboard down (above), a new connection is not closed: its greeting comes
+        this many seconds late, and then nothing it is asked is answered (a controller that
+        hangs); ``stalled_at`` holds when each such connection was accepted.
     program_polls : {program index: polls}, optional
         A run length other than ``run_polls`` for those programs (0-based arrival order).
     stream_poses : with ``stream_state``, also stream the tool position as an arm moves
@@ -314,6 +319,7 @@ class FakeUR:
         state_reply: str | None = None,
         dashboard_lost: tuple[int, int] | None = None,
         dashboard_returns: bool = True,
+        dashboard_stall: float = 0.0,
         program_polls: dict[int, int] | None = None,
         stream_poses: bool = False,
         greeting_gate: threading.Event | None = None,
@@ -336,6 +342,8 @@ class FakeUR:
         self.state_reply = state_reply
         self.dashboard_lost = dashboard_lost
         self.dashboard_returns = dashboard_returns
+        self.dashboard_stall = dashboard_stall
+        self.stalled_at: list[float] = []  # time.monotonic() of each stalled connection
         self.dashboard_down = False  # closes new dashboard connections unanswered
         self._drop = False  # the connection that asked is closed instead of answered
         self.stream_poses = stream_poses
@@ -538,6 +546,17 @@ class FakeUR:
 
     def _serve_dashboard(self, conn: socket.socket) -> None:
         buf = b""
+        if self.dashboard_down and self.dashboard_stall:
+            self.stalled_at.append(time.monotonic())
+            try:
+                if not self._closing.wait(self.dashboard_stall):
+                    conn.sendall(GREETING.encode() + b"\n")
+                    self._closing.wait()  # what it is asked goes unanswered
+            except OSError:
+                pass
+            finally:
+                conn.close()
+            return
         if self.dashboard_down:
             conn.close()
             return

@@ -416,6 +416,32 @@ def test_dashboard_gone_says_the_arm_may_still_be_moving(make_fake_ur: Any) -> N
     assert fake.state == "PLAYING" and "stop" not in fake.commands
 
 
+def test_a_stop_that_hangs_gives_up_by_its_deadline(make_fake_ur: Any) -> None:
+    # the controller greets the stop's connection late and never answers "stop": the connect,
+    # the greeting and the answer each used to get the time left when the attempt began, so
+    # this stop took 1.9 s of a stop_timeout of 1 s; the attempt as a whole now ends by then
+    fake = make_fake_ur(
+        run_polls=50, dashboard_lost=(0, 3), dashboard_returns=False, dashboard_stall=0.9
+    )
+    with pytest.raises(RobotError) as info:
+        send_programs(
+            ['def a():\n  textmsg("a")\nend\n'],
+            "127.0.0.1",
+            SendOptions(
+                port=fake.secondary_port,
+                dashboard_port=fake.dashboard_port,
+                stop_timeout=1.0,
+                **FAST,
+            ),
+        )
+    took = time.monotonic() - fake.stalled_at[0]
+    message = str(info.value)
+    assert "could not stop the robot" in message and "THE ARM MAY STILL BE MOVING" in message
+    assert "no answer to 'stop'" in message and "1 attempt(s) in 1 s" in message, message
+    assert took < 1.5, took  # the stop_timeout, and scheduling's slack (it was 1.9 s)
+    assert fake.state == "PLAYING"
+
+
 @pytest.mark.slow
 def test_cli_reports_a_lost_dashboard_with_exit_status_3(
     scripts: dict[str, Path], make_fake_ur: Any, capsys: pytest.CaptureFixture[str]

@@ -662,9 +662,8 @@ class _Run:
         attempts = 0
         while True:
             attempts += 1
-            timeout = max(0.05, min(self.options.timeout, deadline - time.monotonic()))
             try:
-                return self._stop_once(timeout)
+                return self._stop_once(deadline)
             except RobotError as exc:
                 failure = exc
             if time.monotonic() + _STOP_RETRY >= deadline:
@@ -675,8 +674,12 @@ class _Run:
             f"{self.options.stop_timeout:g} s): {MAY_BE_MOVING}"
         ) from failure
 
-    def _stop_once(self, timeout: float) -> str:
-        with Dashboard(self.host, self.options.dashboard_port, timeout) as dashboard:
+    def _stop_once(self, deadline: float) -> str:
+        # the deadline bounds the attempt as a whole: its connect, greeting and two answers
+        # would otherwise each get the time that was left when it began
+        with Dashboard(
+            self.host, self.options.dashboard_port, self.options.timeout, deadline=deadline
+        ) as dashboard:
             answer = dashboard.query("stop")
             if answer.lower().startswith("stopped"):
                 return "the robot was stopped"

@@ -76,6 +76,7 @@ _AddressInfo = tuple[socket.AddressFamily, socket.SocketKind, int, str, Any]
 _SLICE = 0.05  # s; a wait that can be cancelled looks at ``cancelled`` this often
 _MAX_PACKAGE = 1 << 20  # real packages are a few kB; more means this is not a UR controller
 _MAX_LINE = 1 << 16
+_MIN_STEP_S = 0.001  # s; what a step past its connection's deadline still gets
 # Robot mode data, from the start of its sub-package: size (4), type (1), timestamp (8), then
 # one byte each: real robot connected, enabled, power on, emergency stopped, protective
 # stopped, program running, program paused (the same offsets on CB2 1.8, CB3 and e-Series).
@@ -297,16 +298,35 @@ def _recv_until(
 
 
 class _Connection:
-    """A connection to one of the controller's servers, and the bytes it sent not yet used."""
+    """A connection to one of the controller's servers, and the bytes it sent not yet used.
+
+    Each step (the connect, a send, a line awaited) may take ``timeout`` seconds; with a
+    ``deadline`` (a :func:`time.monotonic` time) no step goes on past it, so all of them
+    together end by then.
+    """
 
     def __init__(
-        self, host: str, port: int, timeout: float, what: str, cancelled: Callable[[], bool] | None
+        self,
+        host: str,
+        port: int,
+        timeout: float,
+        what: str,
+        cancelled: Callable[[], bool] | None,
+        deadline: float | None = None,
     ) -> None:
         self.where = f"{host}:{port}"
         self._timeout = timeout
+        self._deadline = deadline
         self._cancelled = cancelled
         self._buf = bytearray()
-        self._sock = _connect(host, port, timeout, what, cancelled)
+        self._sock = _connect(host, port, self._step_timeout(), what, cancelled)
+
+    def _step_timeout(self) -> float:
+        """Seconds the next step may take: ``timeout``, or less to end by the deadline."""
+        if self._deadline is None:
+            return self._timeout
+        # a floor, not 0: a socket timeout of 0 is non-blocking, not "no time"
+        return max(_MIN_STEP_S, min(self._timeout, self._deadline - time.monotonic()))
 
     def close(self) -> None:
         self._sock.close()
@@ -316,13 +336,20 @@ class Dashboard(_Connection):
     """A connection to the dashboard server: greeting read, then one answer line per command.
 
     With ``cancelled``, connecting and waiting for a line raise :class:`Cancelled` once it is
-    true (the connection is then of no further use: an answer may be on its way).
+    true (the connection is then of no further use: an answer may be on its way). With
+    ``deadline``, the connect, the greeting and every answer together end by then.
     """
 
     def __init__(
-        self, host: str, port: int, timeout: float, *, cancelled: Callable[[], bool] | None = None
+        self,
+        host: str,
+        port: int,
+        timeout: float,
+        *,
+        cancelled: Callable[[], bool] | None = None,
+        deadline: float | None = None,
     ) -> None:
-        super().__init__(host, port, timeout, "dashboard server", cancelled)
+        super().__init__(host, port, timeout, "dashboard server", cancelled, deadline)
         try:
             self.greeting = self._readline()
         except BaseException:
@@ -343,13 +370,14 @@ class Dashboard(_Connection):
     def query(self, command: str) -> str:
         if "\n" in command:
             raise ParameterError(f"a dashboard command is one line, got {command!r}")
-        self._sock.settimeout(self._timeout)
+        timeout = self._step_timeout()
+        self._sock.settimeout(timeout)
         try:
             self._sock.sendall(command.encode("ascii") + b"\n")
         except TimeoutError as exc:
             raise RobotError(
                 f"could not send {command!r} to the dashboard server at {self.where} within "
-                f"{self._timeout:g} s"
+                f"{timeout:.3g} s"
             ) from exc
         except OSError as exc:
             raise RobotError(
@@ -360,6 +388,7 @@ class Dashboard(_Connection):
 
     def _readline(self, command: str | None = None) -> str:
         asked = "greeting" if command is None else f"answer to {command!r}"
+        timeout = self._step_timeout()
 
         def complete() -> bool:
             if b"\n" in self._buf:
@@ -375,10 +404,10 @@ class Dashboard(_Connection):
             self._sock,
             self._buf,
             complete,
-            self._timeout,
+            timeout,
             4096,
             timed_out=lambda: RobotError(
-                f"no {asked} from the dashboard server at {self.where} within {self._timeout:g} s"
+                f"no {asked} from the dashboard server at {self.where} within {timeout:.3g} s"
             ),
             closed=lambda: RobotError(
                 f"the dashboard server at {self.where} closed the connection instead of "
