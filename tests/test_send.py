@@ -893,6 +893,29 @@ def test_one_robot_is_one_lock_whatever_name_it_is_given() -> None:
             pass
 
 
+def test_a_robot_named_by_its_address_and_a_name_for_it_is_one_lock(
+    make_fake_ur: Any, monkeypatch: Any
+) -> None:
+    """A name is one robot with the address it resolves to: a send by the name is refused,
+    nothing sent, while the robot is drawn by its address (they were two locks)."""
+    from chitrakar.devices.send import controller_lock
+
+    lookup = socket.getaddrinfo
+
+    def lab_resolver(host: str, *args: Any, **kwargs: Any) -> Any:
+        return lookup("127.0.0.1" if host == "ur5.lab" else host, *args, **kwargs)
+
+    monkeypatch.setattr(socket, "getaddrinfo", lab_resolver)
+    fake = make_fake_ur()
+    options = SendOptions(port=fake.secondary_port, dashboard_port=fake.dashboard_port, **FAST)
+    with held_by_another_thread(lambda: controller_lock("127.0.0.1", fake.dashboard_port)):
+        with pytest.raises(RobotError, match=r"the robot at ur5\.lab:\d+ is in use by.*nothing"):
+            send_programs(PROGRAMS, "ur5.lab", options)
+        assert fake.commands == [] and fake.programs == []
+    report = send_programs(PROGRAMS, "ur5.lab", options)  # the name reaches the robot
+    assert report.completed == len(PROGRAMS) and len(fake.programs) == len(PROGRAMS)
+
+
 def test_pen_tip_turns_another_tcps_pose_into_the_pen_tips() -> None:
     """The pose of the active TCP composed with its inverse (the flange), then with the pen's
     TCP, worked by hand: the tool pointing down (rotation y by pi: x -> -x, z -> -z), the

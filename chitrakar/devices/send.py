@@ -25,6 +25,7 @@ asked for (``stop_event``) ends any of them within 50 ms, connecting included.
 
 from __future__ import annotations
 
+import ipaddress
 import math
 import threading
 import time
@@ -45,6 +46,7 @@ from .ur import (
     check_seconds,
     describe_safety,
     parse_program_state,
+    resolve,
 )
 
 _SLICE = 0.05  # s; waits are cut into slices so stop_event and Ctrl-C are noticed promptly
@@ -93,12 +95,20 @@ class SendOptions:
         check_port(self.dashboard_port, "dashboard_port")
 
 
-def controller_lock(host: str, dashboard_port: int = DASHBOARD_PORT) -> Held:
+def controller_lock(
+    host: str,
+    dashboard_port: int = DASHBOARD_PORT,
+    *,
+    timeout: float = 5.0,
+    cancelled: Callable[[], bool] | None = None,
+) -> Held:
     """Take the lock :func:`send_programs` holds on the controller at ``host`` for a whole send.
 
     One lock per dashboard server (a controller has one; programs can reach it over several
-    ports), named by :func:`host_address` (``localhost`` and ``127.0.0.1`` are one robot,
-    ``::0001`` and ``::1`` another; they were two locks each). The
+    ports), named by its address (:func:`host_address`): ``localhost`` and ``127.0.0.1`` are
+    one robot, ``::0001`` and ``::1`` another, and a name is one robot with the address it
+    resolves to (looked up as a connect looks it up, within ``timeout`` seconds, Cancelled
+    once ``cancelled()``). Each pair was two locks, and two senders could drive one robot. The
     thread holding it may send under it (a session holding it across its sends); any other
     sender on this machine is refused until it is released
     (:class:`~chitrakar.devices.lock.Held`), or its process ends.
@@ -109,33 +119,37 @@ def controller_lock(host: str, dashboard_port: int = DASHBOARD_PORT) -> Held:
         Another process or thread drives that robot (the message says who, since when).
     LockError
         The lock folder is not a private one of this user's.
+    RobotError
+        ``host`` is a name that cannot be resolved (in time).
     """
-    return acquire(
-        f"ur-{host_address(host)}-{dashboard_port}", f"the robot at {host}:{dashboard_port}"
-    )
+    address = host_address(host)
+    if not _is_address(address):
+        address = host_address(resolve(host.strip(), timeout, cancelled))
+    return acquire(f"ur-{address}-{dashboard_port}", f"the robot at {host}:{dashboard_port}")
 
 
 def host_address(host: str) -> str:
-    """The robot ``host`` names, for a lock that holds under the names it is commonly given
-    without asking a resolver (a lookup can take seconds, and the lock is taken before the
-    send's own bounded one): an IP address in its one normal form, ``localhost`` as the
-    loopback address, any other name lower-cased as written (a name and its address are
-    still two locks).
+    """The address ``host`` is written as, in its one normal form: an IP address as
+    :mod:`ipaddress` writes it, ``localhost`` as the loopback address; any other name
+    lower-cased as written (:func:`controller_lock` resolves it).
 
     >>> host_address("127.0.0.1"), host_address(" LocalHost"), host_address("::0001")
     ('127.0.0.1', '127.0.0.1', '::1')
     >>> host_address("UR5.lab")
     'ur5.lab'
     """
-    import ipaddress
-
     name = host.strip().lower()
     if name in ("localhost", "localhost."):
         return "127.0.0.1"
+    return str(ipaddress.ip_address(name)) if _is_address(name) else name
+
+
+def _is_address(name: str) -> bool:
     try:
-        return str(ipaddress.ip_address(name))
+        ipaddress.ip_address(name)
     except ValueError:
-        return name
+        return False
+    return True
 
 
 @dataclass(frozen=True)
@@ -261,7 +275,13 @@ def send_programs(
         on_send,
         pen_tcp,
     )
-    with hold_controller(host, options.dashboard_port):
+    try:
+        held = hold_controller(
+            host, options.dashboard_port, timeout=options.timeout, cancelled=run.stop_requested
+        )
+    except Cancelled:
+        return run.report(stopped=True)  # stopped while its name was looked up: nothing sent
+    with held:
         return _drive(run)
 
 
@@ -302,11 +322,17 @@ def check_ready(
         run.close()
 
 
-def hold_controller(host: str, dashboard_port: int = DASHBOARD_PORT) -> Held:
+def hold_controller(
+    host: str,
+    dashboard_port: int = DASHBOARD_PORT,
+    *,
+    timeout: float = 5.0,
+    cancelled: Callable[[], bool] | None = None,
+) -> Held:
     """:func:`controller_lock`, or a :class:`~chitrakar.errors.RobotError` saying who holds it
     and that nothing was sent (what every sender says when the robot is in use)."""
     try:
-        return controller_lock(host, dashboard_port)
+        return controller_lock(host, dashboard_port, timeout=timeout, cancelled=cancelled)
     except LockHeld as exc:
         raise RobotError(
             f"{exc}; nothing was sent: wait until that drawing has ended, or stop it there"

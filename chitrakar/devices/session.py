@@ -822,7 +822,8 @@ def draw_session(
         session_lock = acquire(f"session-{state_file.resolve()}", f"the session in {state_file}")
     except LockError as exc:
         raise RobotError(f"{exc}; nothing was sent") from None
-    with session_lock, hold_controller(host, options.dashboard_port):
+    # a name is looked up for the robot's lock within the timeout (a stop waits for it)
+    with session_lock, hold_controller(host, options.dashboard_port, timeout=options.timeout):
         return _draw_session(
             programs,
             script_text,

@@ -161,6 +161,20 @@ def check_seconds(**durations: float) -> None:
             raise ParameterError(f"{name} must be a positive number of seconds, got {value}")
 
 
+def resolve(host: str, timeout: float, cancelled: Callable[[], bool] | None = None) -> str:
+    """The IP address ``host`` names (the first the resolver gives), looked up as a connect
+    looks it up: at once for an address, else waited for at most ``timeout`` seconds
+    (Cancelled once ``cancelled()``); a RobotError if it cannot be resolved."""
+    deadline = time.monotonic() + timeout
+    try:
+        found = _addresses(host, 0, timeout, deadline, cancelled)
+    except socket.gaierror as exc:
+        raise RobotError(f"cannot resolve the robot's address {host!r}: {exc.strerror}") from exc
+    if not found:
+        raise RobotError(f"cannot resolve the robot's address {host!r}: no address")
+    return str(found[0][4][0])
+
+
 def _addresses(
     host: str, port: int, timeout: float, deadline: float, cancelled: Callable[[], bool] | None
 ) -> Sequence[_AddressInfo]:
