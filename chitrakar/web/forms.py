@@ -53,7 +53,7 @@ class DrawingSetup(BaseModel):
 class SendRequest(BaseModel):
     """``POST /api/robot/send``: the job and the variant the confirmation named, the device,
     paper and orientation it was planned for (none: the configured set-up) and the digest of
-    the plan it showed (:attr:`~chitrakar.web.robot.PlannedDrawing.digest`), and ``confirm``:
+    the plan it showed (:attr:`~chitrakar.web.planned.PlannedDrawing.digest`), and ``confirm``:
     only JSON ``true`` confirms (strict: not ``"yes"``, not ``1``). The device named is the
     device that draws: the robot, or the Studio's plotter."""
 

@@ -9,7 +9,7 @@ interface (:class:`chitrakar.web.robot.RobotSender`: ``start``, ``stop``, ``paus
 :class:`~chitrakar.web.feed.StatusFeed`, so every page shows the plotter's progress as it
 shows the robot's. The drawing runs :func:`chitrakar.devices.plot_session.plot_session` in a
 thread with the same G-code as ``chitrakar plan -f gcode``
-(:meth:`~chitrakar.web.robot.PlannedDrawing.file_text`) and the same controls as
+(:meth:`~chitrakar.web.planned.PlannedDrawing.file_text`) and the same controls as
 ``chitrakar plot``: pause is a feed hold (``!``), play a cycle start (``~``), stop a feed hold,
 a soft reset once the machine is at rest and the profile's pen-up command.
 
@@ -46,7 +46,8 @@ from .queue import PLOT_SETUP_NAME, Unfinished, read_state, unfinished_of
 
 if TYPE_CHECKING:
     from ..devices.grbl import GrblPort, PlotControl, Status
-    from .robot import DrawingWatcher, PlannedDrawing
+    from .planned import PlannedDrawing
+    from .robot import DrawingWatcher
 
 #: Seconds between the status reports (``?``) asked while drawing (``plot``'s own).
 STATUS_INTERVAL_S = 0.5

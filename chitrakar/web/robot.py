@@ -1,22 +1,21 @@
-"""The Studio's drawing side: planned drawings of variants (cached), their files, and the robot.
+"""The Studio's drawing side: planned drawings of variants (cached), and the robot.
 
 A variant is planned with :func:`chitrakar.machine.request.plan_for` once and kept (a 10,000-point
-curve takes about half a second); the plan gives the time estimate, the preview's timing, the
-URScript, and the sheet coordinates for the plotter files. Only one drawing is sent at a time:
-:class:`RobotSender` runs :func:`chitrakar.devices.session.draw_session` in a thread (a state file
-per variant, so a stopped drawing can be resumed), keeps its progress for the page, pauses and
-plays it, and stops it when asked (or when the server shuts down: a drawing must not go on
-unattended by the server that started it), lifting the pen where it stands. Its
-:class:`DrawingWatcher` (the Studio) is told when a drawing's first program goes to the robot
-(its session's state on disk first, the sheet marked used before the arm can move) and how it
-ended, and adds the booth's book (:mod:`chitrakar.web.queue`) to the status.
+curve takes about half a second); the plan (:class:`~chitrakar.web.planned.PlannedDrawing`) gives
+the time estimate, the preview's timing, the URScript, and the sheet coordinates for the plotter
+files. Only one drawing is sent at a time: :class:`RobotSender` runs
+:func:`chitrakar.devices.session.draw_session` in a thread (a state file per variant, so a stopped
+drawing can be resumed), keeps its progress for the page, pauses and plays it, and stops it when
+asked (or when the server shuts down: a drawing must not go on unattended by the server that
+started it), lifting the pen where it stands. Its :class:`DrawingWatcher` (the Studio) is told when
+a drawing's first program goes to the robot (its session's state on disk first, the sheet marked
+used before the arm can move) and how it ended, and adds the booth's book
+(:mod:`chitrakar.web.queue`) to the status.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
-import hashlib
 import math
 import threading
 import time
@@ -27,8 +26,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-import numpy as np
-
 from ..devices.session import (
     MoveProgress,
     Resumption,
@@ -36,15 +33,14 @@ from ..devices.session import (
     SessionState,
     program_ranges,
 )
-from ..errors import ChitrakarError, ConfigError, ReachabilityError, RobotError
+from ..errors import ChitrakarError, ReachabilityError, RobotError
 from ..machine.config import DrawingConfig
-from ..machine.job import DrawingJob
-from ..machine.plan import paused_clock
-from ..machine.request import check_format, plan_for
+from ..machine.request import plan_for
 from ..machine.urscript import Program
 from ..output.export import read_curve
 from .feed import StatusFeed
 from .jobs import Conflict, at_job_size
+from .planned import PlannedDrawing, json_safe
 from .queue import read_state
 
 #: Download formats: name -> (file suffix, media type).
@@ -61,100 +57,6 @@ NO_ROBOT = (
 )
 #: Seconds between probes of an idle robot's dashboard (is it there, is it safe to draw).
 PROBE_INTERVAL_S = 3.0
-# vpype keeps its configuration in a process-wide manager and plotter.py silences its prints
-# by swapping sys.stdout: two plotter files must not be made at the same time
-_PLOTTER_LOCK = threading.Lock()
-
-
-def _plain(value: Any) -> Any:
-    """JSON-safe: numpy scalars to Python numbers, NaN and infinities to None."""
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, float | np.floating):
-        return float(value) if math.isfinite(value) else None
-    return value
-
-
-@dataclass(frozen=True)
-class PlannedDrawing:
-    """One variant planned for the configured sheet and robot."""
-
-    job: DrawingJob
-    width_px: int
-    height_px: int
-    config: DrawingConfig
-    reach_error: str | None  # why the robot cannot draw it (plotter files still work)
-
-    @property
-    def size_mm(self) -> tuple[float, float]:
-        scale = self.job.placement.scale * 1000.0
-        return round(self.width_px * scale, 1), round(self.height_px * scale, 1)
-
-    @functools.cached_property
-    def digest(self) -> str:
-        """What was planned, in 16 hex digits: of the robot's programs (what it is sent), or
-        of the planned path and times when there are none. ``Send to robot`` must name it."""
-        if self.job.programs:
-            return hashlib.sha256(self.job.script.encode()).hexdigest()[:16]
-        plan = self.job.plan
-        path = np.ascontiguousarray(plan.path, dtype=np.float64).tobytes()
-        times = np.ascontiguousarray(plan.times, dtype=np.float64).tobytes()
-        return hashlib.sha256(path + times).hexdigest()[:16]
-
-    def summary(self) -> dict[str, Any]:
-        """The time estimate and sizes (:meth:`DrawingJob.summary` plus the page's needs)."""
-        out = {k: _plain(v) for k, v in self.job.summary().items()}
-        sheet = self.config.sheet
-        out.update(
-            device=self.config.device.name,
-            device_label=self.config.device.label,
-            paper=self.config.paper.label,
-            formats=[*self.config.device.formats, "json"],
-            size_mm=list(self.size_mm),
-            pen_mm=round(self.config.drawing.pen * 1000, 4),
-            sheet_mm=[round(sheet.width * 1000, 1), round(sheet.height * 1000, 1)],
-            reach_error=self.reach_error,
-            robot_ok=self.reach_error is None,
-            digest=self.digest,
-        )
-        return out
-
-    def preview(self) -> dict[str, Any]:
-        """The planned path on the sheet (``path_mm``: mm, y up, a point per vertex) and the
-        planned clock of its drawing, the time-lapse's
-        (:func:`~chitrakar.machine.plan.paused_clock`): ``t``, the time (s) of each step, the
-        vertices in order with a vertex the pen is held at (a touch-down, a lift, the travel)
-        once more per pause; ``held``, those vertices, in order. ``t`` ends at the planned
-        time (``planned_s``)."""
-        plan = self.job.plan
-        at, clock = paused_clock(plan.times, self.job.pauses)
-        return {
-            "path_mm": np.round(plan.path * 1000.0, 2).tolist(),
-            "t": np.round(clock, 3).tolist(),
-            "held": at[1:][np.diff(at) == 0].tolist(),
-        }
-
-    def file_text(self, fmt: str) -> str:
-        """The drawing as a ``svg`` (mm), ``urscript``, ``gcode`` or ``hpgl`` file, made and
-        checked as ``chitrakar plan`` makes it (:func:`chitrakar.machine.plotter.drawing_file`)."""
-        from ..machine import plotter
-
-        if fmt == "urscript":
-            if self.config.device.is_plotter:
-                raise Conflict(f"the {self.config.device.label} takes no URScript")
-            if self.reach_error is not None:
-                raise Conflict(f"the robot cannot draw this: {self.reach_error}")
-        try:
-            check_format(fmt, self.config)
-        except ChitrakarError as exc:
-            raise Conflict(str(exc)) from None
-        try:
-            with _PLOTTER_LOCK:
-                return plotter.drawing_file(self.job, self.config, fmt)
-        except ConfigError as exc:
-            # this device cannot make this file on this paper (vpype's HPGL papers): the
-            # request's choice, not the server's configuration
-            raise Conflict(str(exc)) from None
 
 
 class PlanCache:
@@ -415,7 +317,7 @@ class RobotSender:
 
     def _set(self, **fields: Any) -> None:
         with self._lock:
-            self._status.update({k: _plain(v) for k, v in fields.items()})
+            self._status.update({k: json_safe(v) for k, v in fields.items()})
         self.publish()
 
     def publish(self) -> None:
@@ -492,10 +394,10 @@ class RobotSender:
                 "programs": len(programs),
                 "completed": drawing.offset,
                 "elapsed_s": 0.0,
-                "left_s": _plain(math.fsum(expected)),
+                "left_s": json_safe(math.fsum(expected)),
                 # the whole drawing's, resumed or not (as the plotter's status and the plan
                 # say it); what is still to draw is left_s
-                "planned_s": _plain(math.fsum(p.seconds for p in programs)),
+                "planned_s": json_safe(math.fsum(p.seconds for p in programs)),
                 "size_mm": list(planned.size_mm),
                 # the plan drawn: GET .../plan with this query (the display draws its path)
                 "setup": dict(setup or {}),
@@ -599,7 +501,7 @@ class RobotSender:
             )
             tell_ended(self.watcher, ending)
         with self._lock:
-            self._status.update({k: _plain(v) for k, v in end.items()})
+            self._status.update({k: json_safe(v) for k, v in end.items()})
             self._running = False
         self.publish()
 

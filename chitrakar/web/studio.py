@@ -47,6 +47,7 @@ from ..machine.config import DrawingConfig, device_presets
 from ..machine.request import DrawingRequest, request_config
 from .forms import DrawingSetup
 from .jobs import Conflict, NotFound
+from .planned import PlannedDrawing
 from .plotter import PlotSetup, PlotterSender, line_plan_of, setup_path
 from .queue import (
     STATE_FORMATS,
@@ -57,7 +58,7 @@ from .queue import (
     read_state,
     unfinished_of,
 )
-from .robot import NO_ROBOT, Ending, PlanCache, PlannedDrawing, RobotSender, seconds_left
+from .robot import NO_ROBOT, Ending, PlanCache, RobotSender, seconds_left
 from .runner import now
 from .store import JobStore
 
