@@ -19,7 +19,7 @@ so a stop, an alarm, a lost port or a server killed leaves the line (and the poi
 where the pen stopped: ``resumable`` in the status, and a resume goes on from there as
 ``plot --resume`` does. The booth's rules (a fresh drawing over an unfinished one, a job
 drawn, a used sheet) are the Studio's (:meth:`chitrakar.web.studio.Studio.send`); its
-:class:`~chitrakar.web.robot.DrawingWatcher` is told when the first line goes to the plotter
+:class:`~chitrakar.web.sender.DrawingWatcher` is told when the first line goes to the plotter
 (its session's state on disk first, the sheet marked used before GRBL can move) and how the
 drawing ended, and adds the plotter's book to the status.
 """
@@ -43,11 +43,12 @@ from ..machine.config import DrawingConfig
 from .feed import StatusFeed
 from .jobs import Conflict
 from .queue import PLOT_SETUP_NAME, Unfinished, read_state, unfinished_of
+from .sender import Ending, tell_ended
 
 if TYPE_CHECKING:
     from ..devices.grbl import GrblPort, PlotControl, Status
     from .planned import PlannedDrawing
-    from .robot import DrawingWatcher
+    from .sender import DrawingWatcher
 
 #: Seconds between the status reports (``?``) asked while drawing (``plot``'s own).
 STATUS_INTERVAL_S = 0.5
@@ -498,7 +499,6 @@ class PlotterSender:
 
     def _run(self, drawing: _Plot) -> None:
         from ..devices.plot_session import plot_session
-        from .robot import Ending, tell_ended
 
         started = time.monotonic()
         control = drawing.control

@@ -7,9 +7,9 @@ files. Only one drawing is sent at a time: :class:`RobotSender` runs
 :func:`chitrakar.devices.session.draw_session` in a thread (a state file per variant, so a stopped
 drawing can be resumed), keeps its progress for the page, pauses and plays it, and stops it when
 asked (or when the server shuts down: a drawing must not go on unattended by the server that
-started it), lifting the pen where it stands. Its :class:`DrawingWatcher` (the Studio) is told when
-a drawing's first program goes to the robot (its session's state on disk first, the sheet marked
-used before the arm can move) and how it ended, and adds the booth's book
+started it), lifting the pen where it stands. Its :class:`~chitrakar.web.sender.DrawingWatcher`
+(the Studio) is told when a drawing's first program goes to the robot (its session's state on disk
+first, the sheet marked used before the arm can move) and how it ended, and adds the booth's book
 (:mod:`chitrakar.web.queue`) to the status.
 """
 
@@ -24,13 +24,12 @@ from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 from ..devices.session import (
     MoveProgress,
     Resumption,
     SessionControl,
-    SessionState,
     program_ranges,
 )
 from ..errors import ChitrakarError, ReachabilityError, RobotError
@@ -42,6 +41,7 @@ from .feed import StatusFeed
 from .jobs import Conflict, at_job_size
 from .planned import PlannedDrawing, json_safe
 from .queue import read_state
+from .sender import DrawingWatcher, Ending, tell_ended
 
 #: Download formats: name -> (file suffix, media type).
 FORMATS = {
@@ -127,55 +127,6 @@ def seconds_left(programs: Sequence[Program], vertex: int) -> float:
             to_draw = span.last - max(vertex, span.first - 1)
             left += program.seconds * to_draw / (span.last - span.first + 1)
     return left
-
-
-@dataclass(frozen=True)
-class Ending:
-    """How a drawing ended, for its :class:`DrawingWatcher`: ``state`` done, stopped or error;
-    its session as the state file holds it now (None: none, or not readable); whether a
-    program went to the controller (``sent``: its session's state was written before it went;
-    ink may be on the sheet); whether it was a
-    resume; the ``device`` (robot or plotter); and the planned seconds left where it stopped
-    (``left_s``: the plotter's, from its G-code lines; None: the robot's, from its programs)."""
-
-    job: str
-    variant: int
-    planned: PlannedDrawing
-    state_file: Path
-    state: str
-    session: SessionState | None
-    sent: bool
-    resumed: bool
-    device: str = "robot"
-    left_s: float | None = None
-
-
-class DrawingWatcher(Protocol):
-    """What the sender tells the booth (:class:`~chitrakar.web.studio.Studio`), and what the
-    booth adds to the status every page is shown."""
-
-    def book_status(self, status: dict[str, Any], device: str = "robot") -> dict[str, Any]:
-        """The queue, the unfinished drawings, the sheet... to add to the ``status`` of
-        ``device`` (the robot's, or the plotter's)."""
-        ...
-
-    def drawing_sent(self, job: str, variant: int, device: str = "robot") -> None:
-        """The drawing's first program (the robot's; the plotter's first line) is about to be
-        written to the controller of ``device``, its session's state on disk (called once)."""
-        ...
-
-    def drawing_ended(self, ending: Ending) -> None:
-        """The drawing ended; called before the status says so."""
-        ...
-
-
-def tell_ended(watcher: DrawingWatcher, ending: Ending) -> None:
-    """``watcher.drawing_ended(ending)``, for either sender: a watcher that fails (the book not
-    written: a full disk) is printed, and the end is still said."""
-    try:
-        watcher.drawing_ended(ending)
-    except Exception:
-        traceback.print_exc()
 
 
 @dataclass

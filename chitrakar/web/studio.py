@@ -58,8 +58,9 @@ from .queue import (
     read_state,
     unfinished_of,
 )
-from .robot import NO_ROBOT, Ending, PlanCache, RobotSender, seconds_left
+from .robot import NO_ROBOT, PlanCache, RobotSender, seconds_left
 from .runner import now
+from .sender import Ending
 from .store import JobStore
 
 #: Plans for other devices or papers than the configured ones: this many set-ups are kept.
