@@ -28,10 +28,8 @@ from __future__ import annotations
 
 import json
 import re
-import threading
 import time
 import traceback
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -43,12 +41,11 @@ from ..machine.config import DrawingConfig
 from .feed import StatusFeed
 from .jobs import Conflict
 from .queue import PLOT_SETUP_NAME, Unfinished, read_state, unfinished_of
-from .sender import Ending, tell_ended
+from .sender import DeviceSender, SentDrawing
 
 if TYPE_CHECKING:
     from ..devices.grbl import GrblPort, PlotControl, Status
     from .planned import PlannedDrawing
-    from .sender import DrawingWatcher
 
 #: Seconds between the status reports (``?``) asked while drawing (``plot``'s own).
 STATUS_INTERVAL_S = 0.5
@@ -198,22 +195,17 @@ def line_plan_of(planned: PlannedDrawing, text: str) -> tuple[list[str], list[fl
 
 
 @dataclass
-class _Plot:
+class _Plot(SentDrawing):
     """The plotter's drawing under way: what it is, its G-code and its plan by line."""
 
-    job: str
-    variant: int
-    planned: PlannedDrawing
-    state_file: Path
+    control: PlotControl  # the base's field: this device's control
     text: str
     lines: list[str]
     pen_up: list[str]
     seconds: list[float]  # the planned seconds of each line
     vertex: list[int]  # the drawing's vertex once each line is done
-    control: PlotControl
     resume: bool
     new_sheet: bool
-    sent: bool = False  # a line went to the plotter: ink may be on the sheet
 
     def left_s(self, line: int) -> float:
         """The planned seconds from file line ``line`` (the lines before it drawn) to the end."""
@@ -223,7 +215,7 @@ class _Plot:
         return self.vertex[line - 1] if 0 < line <= len(self.vertex) else 0
 
 
-class PlotterSender:
+class PlotterSender(DeviceSender[_Plot]):
     """Draws one drawing at a time on the configured GRBL plotter, in a background thread.
 
     Parameters
@@ -241,7 +233,14 @@ class PlotterSender:
     The feed carries one device's status: the plotter's while :attr:`holds_feed` (from its
     first drawing until the robot draws; from the start when no robot is configured), the
     robot's otherwise (:meth:`chitrakar.web.studio.Studio.status`).
+
+    :meth:`stop` is a feed hold, a soft reset once the machine is at rest, and the pen lifted;
+    :meth:`pause` holds the feed (``!``: the machine decelerates to a stop and waits), and
+    :meth:`play` starts the cycle again (``~``).
     """
+
+    kind = "plotter"
+    thread_name = "chitrakar-plot"
 
     def __init__(
         self,
@@ -252,24 +251,16 @@ class PlotterSender:
     ) -> None:
         from ..machine.config import device_presets
 
-        self.config = config
+        super().__init__(config, feed)
         self.port = config.plotter.port
         self.baud = config.plotter.baud
         self.timeout = config.plotter.timeout
         self.device = config.plotter.device
         self.device_label = str(device_presets()[self.device].get("label", self.device))
         self.status_interval = status_interval
-        self.feed = feed
         #: whether the pushed status is this plotter's (see the class's notes)
         self.holds_feed = False
-        #: told of each drawing's first line and end; adds the plotter's book to the status
-        self.watcher: DrawingWatcher | None = None
-        self._lock = threading.Lock()
-        self._thread: threading.Thread | None = None
-        self._drawing: _Plot | None = None
-        self._running = False  # a drawing is under way (until its end is in the status)
-        self._status: dict[str, Any] = {"state": "idle"}
-        self._published = 0.0
+        self._published = 0.0  # when a progress was last pushed (they are spaced)
 
     @property
     def configured(self) -> bool:
@@ -286,7 +277,7 @@ class PlotterSender:
             status = dict(self._status)
         out = {
             "configured": self.configured,
-            "kind": "plotter",
+            "kind": self.kind,
             "device": self.device,
             "device_label": self.device_label,
             "port": self.port or None,
@@ -294,7 +285,7 @@ class PlotterSender:
             **status,
         }
         if self.watcher is not None:
-            out.update(self.watcher.book_status(out, device="plotter"))
+            out.update(self.watcher.book_status(out, device=self.kind))
             # the book's word (a new sheet since, a job deleted): the same truth on every page
             found = [
                 u
@@ -309,21 +300,14 @@ class PlotterSender:
     def take_feed(self) -> None:
         """Make the pushed status this plotter's (it is about to draw)."""
         self.holds_feed = True
-        self._publish()
+        self.publish()
 
-    def publish(self) -> None:
-        """Push the status as it is now (the book changed), if the pages follow the plotter."""
-        self._publish()
-
-    def _publish(self) -> None:
-        if self.holds_feed:
-            self.feed.publish(self.status())
+    def _pages_follow(self) -> bool:
+        return self.holds_feed
 
     def _set(self, **fields: Any) -> None:
-        with self._lock:
-            self._status.update(fields)
         self._published = time.monotonic()
-        self._publish()
+        super()._set(**fields)
 
     def check(self, planned: PlannedDrawing) -> None:
         """Refuse what this plotter must not draw (before the Studio's other checks).
@@ -342,8 +326,7 @@ class PlotterSender:
                 f"this drawing is planned for the {device.label}; the Studio's plotter is the "
                 f"{self.device_label} at {self.port}"
             )
-        if self._active():
-            raise Conflict("the plotter is already drawing: wait for it, or stop it first")
+        self.check_free()
 
     def restore(self, found: Unfinished, record: PlotSetup | None = None) -> None:
         """Show a drawing left unfinished before the server started (read from its state
@@ -378,7 +361,7 @@ class PlotterSender:
                     planned_s=record.planned_s,
                     moves=record.moves,
                 )
-        self._publish()
+        self.publish()
 
     def restored_plan(self, job: str, variant: int, move: int, left_s: float) -> None:
         """The restored drawing of ``job``'s ``variant``, planned again: the vertex it stopped
@@ -390,7 +373,7 @@ class PlotterSender:
             if self._running or not status.get("restored") or not shown:
                 return
             status.update(move=move, left_s=left_s)
-        self._publish()
+        self.publish()
 
     def start(
         self,
@@ -425,8 +408,7 @@ class PlotterSender:
         planned_s = float(planned.job.total_time)
         times = planned.job.plan.times
         with self._lock:
-            if self._running:
-                raise Conflict("the plotter is already drawing: wait for it, or stop it first")
+            self.check_free()
             # the set-up, kept with the session before it begins: after a restart the drawing
             # is shown, and resumed, on the paper and at the size it was drawn with
             PlotSetup.of(planned, text, setup or {}).write(setup_path(state_file))
@@ -435,21 +417,20 @@ class PlotterSender:
                 variant,
                 planned,
                 state_file,
-                text,
-                lines,
-                list(pen_up),
-                seconds,
-                vertex,
                 PlotControl(),
-                resume,
-                new_sheet,
+                text=text,
+                lines=lines,
+                pen_up=list(pen_up),
+                seconds=seconds,
+                vertex=vertex,
+                resume=resume,
+                new_sheet=new_sheet,
             )
             line = 0
             if resume:
                 previous = read_state(state_file, PLOT_FORMAT)
                 line = 0 if previous is None else min(previous.acknowledged, len(lines))
-            self._drawing, self._running = drawing, True
-            self._status = {
+            status = {
                 "state": "sending",
                 "paused": False,
                 "resumed": resume,
@@ -474,10 +455,7 @@ class PlotterSender:
                 "pen_up": None,
                 "error": None,
             }
-            self._thread = threading.Thread(
-                target=self._run, args=(drawing,), name="chitrakar-plot", daemon=True
-            )
-            self._thread.start()
+            self._launch(drawing, status)
         self.take_feed()
         return self.status()
 
@@ -502,13 +480,6 @@ class PlotterSender:
 
         started = time.monotonic()
         control = drawing.control
-
-        def begun() -> None:
-            # the session's state is on disk and the first line goes next: from now on the
-            # sheet may be drawn on (GRBL runs what it is written, whatever becomes of us)
-            if self.watcher is not None:
-                self.watcher.drawing_sent(drawing.job, drawing.variant, device="plotter")
-            drawing.sent = True
 
         def progress(done: int, count: int, report: Status | None) -> None:
             # ``done``: the file's lines run to their end (from where the machine is)
@@ -543,7 +514,7 @@ class PlotterSender:
                 new_sheet=drawing.new_sheet,
                 control=control,
                 on_progress=progress,
-                on_begin=begun,
+                on_begin=lambda: self._begun(drawing),
                 status_interval=self.status_interval,
             )
         except ChitrakarError as exc:  # a refused line, an alarm, a lost port: the state kept
@@ -571,67 +542,16 @@ class PlotterSender:
             line = min(session.acknowledged, count)
             end.update(line=line, lines=count, move=drawing.move(line), left_s=drawing.left_s(line))
         found = unfinished_of(drawing.job, drawing.variant, session, "plotter")
-        if self.watcher is not None:
-            ending = Ending(
-                drawing.job,
-                drawing.variant,
-                drawing.planned,
-                drawing.state_file,
-                end["state"],
-                session,
-                drawing.sent or (found is not None and found.vertex > 0),
-                drawing.resume,
-                device="plotter",
-                left_s=None if found is None else drawing.left_s(found.vertex),
-            )
-            tell_ended(self.watcher, ending)
-        with self._lock:
-            self._status.update(end)
-            self._running = False
         self._published = time.monotonic()
-        self._publish()
-
-    def _active(self) -> bool:
-        return self._running
-
-    def drawing_now(self) -> bool:
-        """Whether a drawing is under way (or stopping)."""
-        return self._active()
-
-    def drawing(self, job_id: str) -> int | None:
-        """The variant of job ``job_id`` being drawn (or stopped) now, None if none is."""
-        with self._lock:
-            if self._running and self._status.get("job") == job_id:
-                return int(self._status["variant"])
-        return None
-
-    def stop(self) -> dict[str, Any]:
-        """Ask the drawing under way to stop: feed hold, soft reset at rest, the pen lifted."""
-        with self._lock:
-            if self._running and self._drawing is not None:
-                self._drawing.control.stop()
-                self._status["state"] = "stopping"
-        self._publish()
-        return self.status()
-
-    def pause(self) -> dict[str, Any]:
-        """Hold the feed (``!``): the machine decelerates to a stop and waits."""
-        return self._request(lambda control: control.pause())
+        self._ended(
+            drawing,
+            end,
+            session,
+            sent=drawing.sent or (found is not None and found.vertex > 0),
+            resumed=drawing.resume,
+            left_s=None if found is None else drawing.left_s(found.vertex),
+        )
 
     def play(self) -> dict[str, Any]:
         """Start the cycle again (``~``) after a hold."""
-        return self._request(lambda control: control.resume())
-
-    def _request(self, ask: Callable[[PlotControl], None]) -> dict[str, Any]:
-        with self._lock:
-            if not self._running or self._drawing is None:
-                raise Conflict("nothing is being drawn")
-            ask(self._drawing.control)
-        return self.status()
-
-    def close(self, timeout: float = 15.0) -> None:
-        """Stop any drawing and wait for the sender to finish (the pen lifted)."""
-        self.stop()
-        thread = self._thread
-        if thread is not None:
-            thread.join(timeout)
+        return self._request(lambda drawing: drawing.control.resume())

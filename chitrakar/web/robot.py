@@ -41,7 +41,7 @@ from .feed import StatusFeed
 from .jobs import Conflict, at_job_size
 from .planned import PlannedDrawing, json_safe
 from .queue import read_state
-from .sender import DrawingWatcher, Ending, tell_ended
+from .sender import DeviceSender, SentDrawing
 
 #: Download formats: name -> (file suffix, media type).
 FORMATS = {
@@ -130,18 +130,13 @@ def seconds_left(programs: Sequence[Program], vertex: int) -> float:
 
 
 @dataclass
-class _Drawing:
+class _Drawing(SentDrawing):
     """The drawing under way: what it is, and how its sent programs number in the whole."""
 
-    job: str
-    variant: int
-    planned: PlannedDrawing
-    state_file: Path
+    control: SessionControl  # the base's field: this device's control
     resumption: Resumption | None
-    control: SessionControl
     offset: int  # original programs before the first one sent (a resume starts further on)
     expected: list[float]  # the planned seconds of each program sent
-    sent: bool = False  # a program went to the robot: ink may be on the sheet
     last: tuple[int, float, float] | None = None  # (program, left, elapsed) at the last poll
 
 
@@ -154,7 +149,7 @@ ERROR_KINDS = {
 }
 
 
-class RobotSender:
+class RobotSender(DeviceSender[_Drawing]):
     """Sends one drawing at a time to the configured robot, in a background thread.
 
     Parameters
@@ -177,26 +172,23 @@ class RobotSender:
     paused the drawing, and while the robot holds it paused by other means (its pendant, another
     dashboard client: the time left the sender reports then stands still), ``paused_by``
     ``"studio"`` or ``"robot"``.
+
+    :meth:`stop` is the dashboard's ``stop``, then the pen lifted where it stands;
+    :meth:`pause` and :meth:`play` are the dashboard's ``pause`` and ``play``, at the next poll.
     """
 
+    kind = "robot"
+    thread_name = "chitrakar-send"
+
     def __init__(self, config: DrawingConfig, *, poll_interval: float = 0.2) -> None:
-        self.config = config
+        super().__init__(config, StatusFeed())
         self.host = config.robot.host
         self.port = config.robot.port
         self.dashboard_port = config.robot.dashboard_port
         self.poll_interval = poll_interval
-        self._lock = threading.Lock()
-        self._thread: threading.Thread | None = None
-        self._drawing: _Drawing | None = None
-        self._running = False  # a drawing is under way (until its end is in the status)
-        self._status: dict[str, Any] = {"state": "idle"}
         self._probe: dict[str, Any] = {"reachable": None}
         self._closing = threading.Event()
         self._prober: threading.Thread | None = None
-        #: told of each drawing's start and end; adds the booth's book to the status
-        self.watcher: DrawingWatcher | None = None
-        #: every change of :meth:`status`, pushed to every open page
-        self.feed = StatusFeed()
         #: whether the pushed status is the robot's (the Studio's plotter takes the feed while
         #: it draws: :class:`chitrakar.web.plotter.PlotterSender`)
         self.on_feed: Callable[[], bool] = lambda: True
@@ -213,13 +205,13 @@ class RobotSender:
             status = {**self._probe, **self._status}
         out = {
             "configured": self.configured,
-            "kind": "robot",
+            "kind": self.kind,
             "device": self.config.robot.model,
             "host": self.host or None,
             **status,
         }
         if self.watcher is not None:
-            out.update(self.watcher.book_status(out))
+            out.update(self.watcher.book_status(out, device=self.kind))
         return out
 
     def start_probing(self, interval: float = PROBE_INTERVAL_S) -> None:
@@ -230,7 +222,7 @@ class RobotSender:
 
         def loop() -> None:
             while not self._closing.is_set():
-                if not self._active():
+                if not self.drawing_now():
                     self.probe()
                 self._closing.wait(interval)
 
@@ -266,16 +258,13 @@ class RobotSender:
         self.publish()
         return found
 
-    def _set(self, **fields: Any) -> None:
-        with self._lock:
-            self._status.update({k: json_safe(v) for k, v in fields.items()})
-        self.publish()
+    def _pages_follow(self) -> bool:
+        # not while the pages follow the plotter
+        return self.on_feed()
 
-    def publish(self) -> None:
-        """Push the status as it is now to every page (the watcher's book changed, too), unless
-        the pages follow the plotter now."""
-        if self.on_feed():
-            self.feed.publish(self.status())
+    def _as_status(self, fields: dict[str, Any]) -> dict[str, Any]:
+        # the plan's numbers are numpy's, and may not be finite: the status goes out as JSON
+        return {k: json_safe(v) for k, v in fields.items()}
 
     def check_drawable(self, planned: PlannedDrawing) -> None:
         """Refuse a drawing this robot cannot draw (:class:`Conflict`): no robot is
@@ -286,11 +275,6 @@ class RobotSender:
             raise Conflict(f"this drawing is planned for the {planned.config.device.label}")
         if planned.reach_error is not None:
             raise Conflict(f"the robot cannot draw this: {planned.reach_error}")
-
-    def check_free(self) -> None:
-        """Refuse while a drawing is under way (:class:`Conflict`)."""
-        if self._active():
-            raise Conflict("the robot is already drawing: wait for it, or stop it first")
 
     def start(
         self,
@@ -318,20 +302,18 @@ class RobotSender:
         expected = [p.seconds for p in programs] if resumption is None else resumption.seconds
         vertices = program_ranges(programs)[-1].last
         with self._lock:
-            if self._running:
-                raise Conflict("the robot is already drawing: wait for it, or stop it first")
+            self.check_free()
             drawing = _Drawing(
                 job_id,
                 variant,
                 planned,
                 state_file,
-                resumption,
                 SessionControl(),
-                0 if resumption is None else resumption.first,
-                list(expected),
+                resumption=resumption,
+                offset=0 if resumption is None else resumption.first,
+                expected=list(expected),
             )
-            self._drawing, self._running = drawing, True
-            self._status = {
+            status = {
                 "state": "sending",
                 "paused": False,
                 "paused_by": None,
@@ -356,10 +338,7 @@ class RobotSender:
                 "error": None,
                 "error_kind": None,
             }
-            self._thread = threading.Thread(
-                target=self._run, args=(drawing,), name="chitrakar-send", daemon=True
-            )
-            self._thread.start()
+            self._launch(drawing, status)
         self.publish()
         return self.status()
 
@@ -382,13 +361,6 @@ class RobotSender:
                 resume_note=plan.note,
             )
 
-        def begun() -> None:
-            # the session's state is on disk and the first program goes next: from now on the
-            # sheet may be drawn on (the robot runs what it takes, whatever becomes of us)
-            if self.watcher is not None:
-                self.watcher.drawing_sent(drawing.job, drawing.variant)
-            drawing.sent = True
-
         try:
             report, state = draw_session(
                 programs,
@@ -404,7 +376,7 @@ class RobotSender:
                 resume=drawing.resumption or False,
                 control=drawing.control,
                 on_progress=lambda p: self._progress(drawing, p),
-                on_begin=begun,
+                on_begin=lambda: self._begun(drawing),
                 on_resume=resuming,
             )
         except RobotError as exc:
@@ -439,22 +411,9 @@ class RobotSender:
             )
         elif end["state"] == "done":
             end.update(left_s=0.0, completed=len(programs))
-        if self.watcher is not None:
-            ending = Ending(
-                drawing.job,
-                drawing.variant,
-                drawing.planned,
-                drawing.state_file,
-                end["state"],
-                session,
-                drawing.sent,
-                drawing.resumption is not None,
-            )
-            tell_ended(self.watcher, ending)
-        with self._lock:
-            self._status.update({k: json_safe(v) for k, v in end.items()})
-            self._running = False
-        self.publish()
+        self._ended(
+            drawing, end, session, sent=drawing.sent, resumed=drawing.resumption is not None
+        )
 
     def _progress(self, drawing: _Drawing, p: MoveProgress) -> None:
         # held: the time left stands still between two polls of the same program (send_programs
@@ -483,55 +442,13 @@ class RobotSender:
             paused_by=("studio" if drawing.control.paused else "robot") if paused else None,
         )
 
-    def _active(self) -> bool:
-        return self._running
-
-    def under_way(self) -> tuple[str, int] | None:
-        """The job and variant being drawn (or stopping) now, None if none is."""
-        with self._lock:
-            drawing = self._drawing
-            return (drawing.job, drawing.variant) if self._running and drawing else None
-
-    def drawing_now(self) -> bool:
-        """Whether a drawing is under way (or stopping)."""
-        return self._active()
-
-    def drawing(self, job_id: str) -> int | None:
-        """The variant of job ``job_id`` being drawn (or stopped) now, None if none is."""
-        found = self.under_way()
-        return found[1] if found is not None and found[0] == job_id else None
-
-    def stop(self) -> dict[str, Any]:
-        """Ask the drawing under way to stop (the dashboard ``stop``, then the pen lifted
-        where it stands); returns the status."""
-        with self._lock:
-            if self._running and self._drawing is not None:
-                self._drawing.control.stop()
-                self._status["state"] = "stopping"
-        self.publish()
-        return self.status()
-
-    def pause(self) -> dict[str, Any]:
-        """Pause the drawing under way (the dashboard ``pause``) at the next poll."""
-        return self._request(lambda control: control.pause())
-
     def play(self) -> dict[str, Any]:
         """Continue a paused drawing (the dashboard ``play``) at the next poll."""
-        return self._request(lambda control: control.play())
-
-    def _request(self, ask: Callable[[SessionControl], None]) -> dict[str, Any]:
-        """Pass a request to the drawing under way (refused when nothing is drawn)."""
-        with self._lock:
-            if not self._running or self._drawing is None:
-                raise Conflict("nothing is being drawn")
-            ask(self._drawing.control)
-        return self.status()
+        return self._request(lambda drawing: drawing.control.play())
 
     def close(self, timeout: float = 15.0) -> None:
-        """Stop any drawing and wait for the sender to finish; end the pages' streams."""
+        """Stop probing and any drawing, and wait for the sender to finish; end the pages'
+        streams."""
         self._closing.set()
-        self.stop()
-        thread = self._thread
-        if thread is not None:
-            thread.join(timeout)
+        super().close(timeout)
         self.feed.close()
