@@ -3,10 +3,12 @@
 :func:`configure` is applied by :mod:`chitrakar._jit` before numba is imported; see
 :mod:`chitrakar.warm` for whether the cache is warm and for warming it.
 
-The folder is one per :func:`kernel_key` (the kernels' sources, numba, llvmlite and Python): numba
-keeps each function's machine code keyed by its own file only, so a kernel that calls one of
-another file (``_search`` calls ``_arraytour``'s) would otherwise keep running the old callee
-after an upgrade that changed only that other file.
+The folder is one per :func:`kernel_key` (the kernels' sources and where they are, numba,
+llvmlite and Python): numba keeps each function's machine code keyed by its own file only, so a
+kernel that calls one of another file (``_search`` calls ``_arraytour``'s) would otherwise keep
+running the old callee after an upgrade that changed only that other file; and it files the
+code under the source's folder path, so the same sources elsewhere (a second clone, another
+virtual environment) compile again, which a key of the contents alone would call warm.
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ def dist_version(name: str) -> str:
 @functools.cache
 def kernel_key() -> str:
     """Digest of everything compiled kernels depend on: every source of the kernel package and
-    ``_jit``, and the numba, llvmlite and Python versions."""
+    ``_jit`` and the folder they are in, and the numba, llvmlite and Python versions."""
     return package_key(Path(__file__).parent)
 
 
@@ -59,6 +61,9 @@ def package_key(here: Path) -> str:
     for name in ("numba", "llvmlite"):
         digest.update(dist_version(name).encode() + b"\0")
     digest.update(sys.version.encode() + b"\0")
+    # numba files machine code by the source's path as imported: the same files elsewhere
+    # (or under another name) are cold
+    digest.update(os.path.abspath(here).encode() + b"\0")
     try:
         sources = [here / "_jit.py", *sorted((here / KERNEL_PACKAGE).glob("*.py"))]
         for path in sources:

@@ -66,6 +66,19 @@ def test_the_kernel_folder_changes_with_any_kernel_source(tmp_path: Path) -> Non
     )
 
 
+def test_the_same_kernels_elsewhere_are_another_folder(tmp_path: Path) -> None:
+    # numba files a kernel's machine code under its source's folder path: a second clone (or
+    # virtual environment) with the same sources compiles again, and its stamps must say so
+    # (one folder for both said "already compiled", and the first portrait compiled silently)
+    for clone in ("one", "two"):
+        package = tmp_path / clone / "chitrakar"
+        (package / _cache.KERNEL_PACKAGE).mkdir(parents=True)
+        (package / "_jit.py").write_text("njit = None\n")
+        (package / _cache.KERNEL_PACKAGE / "kernel.py").write_text("def f(): return 1\n")
+    one, two = (_cache.package_key(tmp_path / c / "chitrakar") for c in ("one", "two"))
+    assert one != two
+
+
 def test_old_kernel_folders_are_removed_after_a_month(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
