@@ -50,6 +50,53 @@ def test_the_new_files_replace_the_old_ones_whole(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["me"]
 
 
+def test_a_mount_point_is_written_in_place(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # a mount point (a USB stick, a container's volume) cannot be swapped ("Device or resource
+    # busy"), and its parent may not be ours: the run is staged and locked inside it
+    target = fill(tmp_path / "usb", curve_json="old", curve_png="old", notes_txt="mine")
+    fill(target / "variant-01", curve_json="old")
+    fill(target / "lost+found")
+    monkeypatch.setattr(outdir, "in_place", lambda folder: Path(folder) == target)
+    with outdir.staged_folder(target) as staging:
+        assert staging.parent == target and outdir.lock_path(target).parent == target
+        fill(staging, curve_json="new", tone_png="new")
+        fill(staging / "variant-01", curve_json="new")
+        photo = staging / "photo.jpg"
+        assert outdir.settled_path(str(photo)) == str(target / "photo.jpg")
+        assert contents(target)["curve.json"] == "old"  # nothing changes before the end
+    assert contents(target) == {"curve.json": "new", "tone.png": "new", "notes.txt": "mine"}
+    assert contents(target / "variant-01") == {"curve.json": "new"}
+    assert sorted(p.name for p in target.iterdir() if p.is_dir()) == ["lost+found", "variant-01"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["usb"]  # nothing beside it
+    with pytest.raises(KeyboardInterrupt), outdir.staged_folder(target) as staging:
+        fill(staging, curve_json="newer")
+        raise KeyboardInterrupt
+    assert contents(target)["curve.json"] == "new" and not list(target.glob(".*"))
+
+
+@pytest.mark.subprocess
+def test_a_portrait_into_a_real_mount_point(tmp_path: Path) -> None:
+    usb = tmp_path / "usb"
+    usb.mkdir()
+    mounted = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=64m", "tmpfs", str(usb)], capture_output=True
+    )
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.decode().strip()}")
+    try:
+        (usb / "notes.txt").write_text("mine")
+        for _ in range(2):  # the second run replaces the first's files
+            proc = chitrakar_process("portrait", *SMALL_PORTRAIT, "-o", str(usb))
+            _, err = proc.communicate(timeout=300)
+            assert proc.returncode == 0, err
+        names = sorted(p.name for p in usb.iterdir())
+        assert "curve.json" in names and "notes.txt" in names, names
+        assert not [n for n in names if n.startswith(".")], names
+        assert "seed" in json.loads((usb / "curve.json").read_text())
+    finally:
+        subprocess.run(["umount", str(usb)], check=False)
+
+
 def test_a_failed_run_changes_nothing(tmp_path: Path) -> None:
     target = fill(tmp_path / "me", curve_json="old")
     with pytest.raises(KeyboardInterrupt), outdir.staged_folder(target) as staging:

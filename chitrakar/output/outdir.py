@@ -9,6 +9,12 @@ only when everything is written, exchanges it with ``NAME`` in one ``renameat2``
 (``RENAME_EXCHANGE``; where that is missing, two renames and a record of the old folder that
 the next run puts back). Until then ``NAME`` holds the previous run's files, untouched.
 
+A folder that is a mount point (a USB stick, a container's volume) cannot be swapped: its
+run is staged inside it (``NAME/.chitrakar.XXXX.staging``, its lock ``NAME/.chitrakar.lock``)
+and moved in entry by entry, each file replaced and each folder exchanged in one rename, the
+index files (``curve.json``, ``variants.json``) last; so each entry changes at once, the folder
+not quite as a whole.
+
 Files in ``NAME`` that chitrakar did not write (a photo kept there, notes) are carried over
 into the new folder; a folder holding sub-folders chitrakar did not make is refused before
 the work starts, as is the current folder. A lock file beside it (``.NAME.lock``, ``flock``)
@@ -38,7 +44,7 @@ from ..errors import OutputError
 #: user's own photo, so it is replaced only by a run that writes one.
 OUTPUT_NAME = re.compile(
     r"curve\.(json|svg|png)|tone\.png|stages\.png|variants\.json|contact-sheet\.png"
-    r"|variant-\d+|chosen|\..*\.(tmp|lock|staging|old)"
+    r"|variant-\d+|chosen|\..*\.(tmp|lock|staging|staged|old)"
 )
 _STAGING = ".staging"
 _OLD = ".old"
@@ -47,26 +53,48 @@ _AT_FDCWD = -100
 
 
 _STAGING_NAME = re.compile(r"\.(.+)\.[^.]+\.staging")
+#: The name of what a run in a mount point keeps inside it: its lock, and its staging folder
+#: (``.chitrakar.XXXX.staged``: not a swap's ``.NAME.XXXX.staging``, whose NAME it would be).
+_IN_PLACE = ".chitrakar"
+_STAGED = ".staged"
+_STAGED_NAME = re.compile(r"\.chitrakar\.[^.]+\.staged")
+#: What says which files go together: moved in last, so the files it names are there first.
+_INDEX_FILES = ("curve.json", "variants.json")
 
 
 def settled_path(path: str) -> str:
     """Where ``path``, inside a run's staging folder, will be once the folder is swapped in
-    (``.NAME.XXXX.staging`` becomes ``NAME``); any other path unchanged.
+    (``.NAME.XXXX.staging`` becomes ``NAME``; a mount point's ``.chitrakar.XXXX.staged``
+    the mount point itself); any other path unchanged.
 
     >>> settled_path("/home/me/out/.cam.k3j_x.staging/photo.jpg")
     '/home/me/out/cam/photo.jpg'
+    >>> settled_path("/media/usb/.chitrakar.k3j_x.staged/photo.jpg")
+    '/media/usb/photo.jpg'
     >>> settled_path("sample:astronaut")
     'sample:astronaut'
     """
     parts = Path(path).parts
-    named = [_STAGING_NAME.fullmatch(p) for p in parts]
-    if not any(named):
-        return path
-    return str(Path(*(m.group(1) if m else p for p, m in zip(parts, named, strict=True))))
+    settled = []
+    for part in parts:
+        match = _STAGING_NAME.fullmatch(part)
+        if match is not None:
+            settled.append(match.group(1))
+        elif not _STAGED_NAME.fullmatch(part):
+            settled.append(part)
+    return path if settled == list(parts) else str(Path(*settled))
+
+
+def in_place(outdir: Path) -> bool:
+    """Whether ``outdir`` is written in place: a mount point, which cannot be swapped."""
+    return os.path.ismount(outdir)
 
 
 def lock_path(outdir: Path) -> Path:
-    """The lock file of ``outdir``: ``.NAME.lock`` beside it (it survives the swap)."""
+    """The lock file of ``outdir``: ``.NAME.lock`` beside it (it survives the swap), or in
+    a mount point ``.chitrakar.lock`` inside it (its parent may not be ours to write)."""
+    if in_place(outdir):
+        return outdir / f"{_IN_PLACE}.lock"
     return outdir.parent / f".{outdir.name}.lock"
 
 
@@ -196,6 +224,11 @@ def _recover(outdir: Path) -> None:
 
     Called with the lock held, so no other run is using any of them.
     """
+    if in_place(outdir):
+        for path in outdir.glob(f"{_IN_PLACE}.*"):
+            if path.is_dir() and path.name.endswith(_STAGED):
+                shutil.rmtree(path, ignore_errors=True)
+        return
     old = _siblings(outdir, _OLD)
     if old and not outdir.exists():
         # crashed between the two renames of the fallback swap: the old folder goes back
@@ -212,7 +245,7 @@ def check_output_folder(outdir: Path) -> None:
     ------
     OutputError
         It is a file, the current folder (or holds it), or holds sub-folders chitrakar did
-        not make.
+        not make (a mount point may: it is written in place).
     """
     outdir = Path(outdir)
     if outdir.exists() and not outdir.is_dir():
@@ -224,6 +257,8 @@ def check_output_folder(outdir: Path) -> None:
         raise OutputError(
             f"{outdir}: is the current folder (or holds it); give a folder of its own with -o"
         )
+    if in_place(outdir):
+        return  # written entry by entry: the folders in it (lost+found) are left where they are
     foreign = sorted(p.name for p in outdir.iterdir() if p.is_dir() and not _is_ours(p.name))
     if foreign:
         raise OutputError(
@@ -253,14 +288,22 @@ def staged_folder(outdir: Path) -> Iterator[Path]:
     with folder_lock(outdir):
         _recover(outdir)
         check_output_folder(outdir)  # again, now that nobody else can change it
+        here, prefix, suffix = (
+            (outdir, f"{_IN_PLACE}.", _STAGED)
+            if in_place(outdir)
+            else (outdir.parent, f".{outdir.name}.", _STAGING)
+        )
         try:
-            staging = fresh_folder(outdir.parent, prefix=f".{outdir.name}.", suffix=_STAGING)
+            staging = fresh_folder(here, prefix=prefix, suffix=suffix)
         except OSError as exc:
-            raise OutputError(f"cannot write into {outdir.parent}: {exc.strerror or exc}") from None
+            raise OutputError(f"cannot write into {here}: {exc.strerror or exc}") from None
         try:
             check_writable_dir(staging)
             yield staging
-            _commit(staging, outdir)
+            if here == outdir:
+                _commit_in_place(staging, outdir)
+            else:
+                _commit(staging, outdir)
         except BaseException:
             shutil.rmtree(staging, ignore_errors=True)
             raise
@@ -288,6 +331,31 @@ def _commit(staging: Path, outdir: Path) -> None:
         _fsync_dir(outdir.parent)
     except OSError as exc:
         raise OutputError(f"cannot replace {outdir}: {exc.strerror or exc}") from None
+
+
+def _commit_in_place(staging: Path, outdir: Path) -> None:
+    """Move ``staging``'s entries into ``outdir`` (a mount point), the index files last, then
+    remove what earlier runs wrote that this one did not; the files that are not ours stay."""
+    try:
+        written = sorted(staging.iterdir(), key=lambda p: (p.name in _INDEX_FILES, p.name))
+        for entry in written:
+            target = outdir / entry.name
+            if entry.is_dir() and target.is_dir() and not target.is_symlink():
+                _swap(entry, target)  # the old folder is now in staging, removed with it
+            else:
+                os.replace(entry, target)
+        names = {entry.name for entry in written}
+        for entry in outdir.iterdir():
+            if entry.name in names or not _is_ours(entry.name) or entry.name.startswith("."):
+                continue  # this run's, the user's, or a run's own (its lock, its staging)
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry)
+            else:
+                entry.unlink()
+        shutil.rmtree(staging, ignore_errors=True)
+        _fsync_dir(outdir)
+    except OSError as exc:
+        raise OutputError(f"cannot write into {outdir}: {exc.strerror or exc}") from None
 
 
 def _carry(src: Path, dst: Path) -> None:
