@@ -13,8 +13,17 @@ FULL_STAMP := $(FULL_VENV)/.installed
 
 install: $(STAMP)
 
+# Python 3.11 or newer, said before anything is made; a venv left by an older one (a first try
+# with another PYTHON) is made again, since `venv` keeps an existing one's interpreter
+NEW_ENOUGH := -c 'import sys; sys.exit(sys.version_info < (3, 11))'
+define check_python
+	@$(1) $(NEW_ENOUGH) 2>/dev/null || { echo "make: $(1) is not Python 3.11 or newer ($$($(1) -V 2>&1 | head -n 1)): run make again with PYTHON=python3.11" >&2; exit 1; }
+	@if [ -e $(2)/bin/python ] && ! $(2)/bin/python $(NEW_ENOUGH) 2>/dev/null; then echo "$(2) has an older Python: making it again"; rm -rf $(2); fi
+endef
+
 # the numba kernels are compiled here, once (~30 s with --all), not in the first portrait
 $(STAMP): pyproject.toml
+	$(call check_python,$(PYTHON),$(VENV))
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
@@ -52,6 +61,7 @@ test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not browser and not subprocess and not slow"
 
 $(FULL_STAMP): pyproject.toml
+	$(call check_python,$(PYTHON),$(FULL_VENV))
 	$(PYTHON) -m venv $(FULL_VENV)
 	$(FULL_BIN)/python -m pip install --quiet --upgrade pip
 	$(FULL_BIN)/python -m pip install --quiet -e '.[dev,maskrcnn]'
