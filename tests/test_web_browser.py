@@ -1283,8 +1283,9 @@ def test_a_day_at_the_booth_five_sitters_drawn_in_order_one_resumed_after_a_kill
     import skimage.data
 
     # the robot: short programs, each run for a few polls, one held at each drawing until the
-    # test lets it go (a checkpoint: every screen shows the same drawing under way)
-    fake = make_fake_ur(run_polls=3)
+    # test lets it go (a checkpoint: every screen shows the same drawing under way); it
+    # streams where its arm is, as a UR does, so the resume looks for the arm
+    fake = make_fake_ur(run_polls=3, stream_state=True, stream_poses=True)
     config = booth_config(tmp_path / "robot.toml", fake, max_moves=500)
     camera = SnapshotCamera()
     logs = tmp_path / "logs"
@@ -1391,6 +1392,11 @@ def test_a_day_at_the_booth_five_sitters_drawn_in_order_one_resumed_after_a_kill
                     stopped_at, resumed_from = paused_stopped_killed_and_resumed(
                         studio, fake, screens, display, names[k]
                     )
+                    # the arm was found where the stop left it (its pose, not only the books)
+                    for screen in screens:
+                        expect(screen.locator("#send-text")).to_contain_text(
+                            "(resumed: the arm stands"
+                        )
                 else:
                     fake.program_polls = {}
                 for screen in screens:
