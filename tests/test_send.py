@@ -394,9 +394,9 @@ def test_dashboard_lost_mid_drawing_reconnects_and_stops(make_fake_ur: Any) -> N
     assert "stop" in fake.commands and fake.state == "STOPPED" and len(fake.programs) == 1
 
 
-def test_dashboard_gone_says_the_arm_may_still_be_moving(make_fake_ur: Any) -> None:
-    fake = make_fake_ur(run_polls=50, dashboard_lost=(0, 3), dashboard_returns=False)
-    t0 = time.monotonic()
+def _could_not_stop(fake: FakeUR, stop_timeout: float) -> str:
+    """The error of a one-program send whose drawing's dashboard is lost (``fake``'s
+    ``dashboard_lost``), so that its stop has to reconnect; checked to say the arm may move."""
     with pytest.raises(RobotError) as info:
         send_programs(
             ['def a():\n  textmsg("a")\nend\n'],
@@ -404,16 +404,24 @@ def test_dashboard_gone_says_the_arm_may_still_be_moving(make_fake_ur: Any) -> N
             SendOptions(
                 port=fake.secondary_port,
                 dashboard_port=fake.dashboard_port,
-                stop_timeout=0.6,
+                stop_timeout=stop_timeout,
                 **FAST,
             ),
         )
-    took = time.monotonic() - t0
     message = str(info.value)
     assert "could not stop the robot" in message and "THE ARM MAY STILL BE MOVING" in message
-    assert "attempt(s) in 0.6 s" in message and "\n" not in message
+    assert "\n" not in message and fake.state == "PLAYING"
+    return message
+
+
+def test_dashboard_gone_says_the_arm_may_still_be_moving(make_fake_ur: Any) -> None:
+    fake = make_fake_ur(run_polls=50, dashboard_lost=(0, 3), dashboard_returns=False)
+    t0 = time.monotonic()
+    message = _could_not_stop(fake, 0.6)
+    took = time.monotonic() - t0
+    assert "attempt(s) in 0.6 s" in message
     assert took < 2.0  # bounded: the stop is retried for stop_timeout, then given up
-    assert fake.state == "PLAYING" and "stop" not in fake.commands
+    assert "stop" not in fake.commands
 
 
 def test_a_stop_that_hangs_gives_up_by_its_deadline(make_fake_ur: Any) -> None:
@@ -423,23 +431,10 @@ def test_a_stop_that_hangs_gives_up_by_its_deadline(make_fake_ur: Any) -> None:
     fake = make_fake_ur(
         run_polls=50, dashboard_lost=(0, 3), dashboard_returns=False, dashboard_stall=0.9
     )
-    with pytest.raises(RobotError) as info:
-        send_programs(
-            ['def a():\n  textmsg("a")\nend\n'],
-            "127.0.0.1",
-            SendOptions(
-                port=fake.secondary_port,
-                dashboard_port=fake.dashboard_port,
-                stop_timeout=1.0,
-                **FAST,
-            ),
-        )
+    message = _could_not_stop(fake, 1.0)
     took = time.monotonic() - fake.stalled_at[0]
-    message = str(info.value)
-    assert "could not stop the robot" in message and "THE ARM MAY STILL BE MOVING" in message
     assert "no answer to 'stop'" in message and "1 attempt(s) in 1 s" in message, message
     assert took < 1.5, took  # the stop_timeout, and scheduling's slack (it was 1.9 s)
-    assert fake.state == "PLAYING"
 
 
 @pytest.mark.slow
