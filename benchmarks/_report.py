@@ -65,13 +65,14 @@ def as_markdown(printed: str) -> str:
 
 
 def replace_section(page: str, name: str, body: str) -> str:
-    """``page`` with the section ``name`` replaced by ``body`` (appended when it has none)."""
+    """``page`` with the section ``name`` replaced by ``body`` (appended when it has none,
+    after an anchor ``#NAME`` that other pages link to: the heading's own is long)."""
     begin, end = f"<!-- benchmark: {name} -->", f"<!-- /benchmark: {name} -->"
     block = f"{begin}\n{body.rstrip()}\n{end}"
     if begin in page and end in page:
         head, rest = page.split(begin, 1)
         return head + block + rest.split(end, 1)[1]
-    return page.rstrip() + "\n\n" + block + "\n"
+    return page.rstrip() + f'\n\n<a id="{name}"></a>\n\n' + block + "\n"
 
 
 @contextlib.contextmanager

@@ -69,6 +69,37 @@ def test_relative_links_point_at_files(page: Path) -> None:
     assert not missing, f"{page.relative_to(ROOT)} links to files that do not exist: {missing}"
 
 
+# a heading (ATX), and an explicit anchor; a heading's anchor is GitHub's: lower case, its
+# punctuation dropped but for hyphens, spaces as hyphens, a repeated one numbered
+HEADING = re.compile(r"^#{1,6}\s+(.*?)\s*#*\s*$", re.MULTILINE)
+ANCHOR = re.compile(r"<a\s+(?:id|name)=\"([^\"]+)\"")
+
+
+def _anchors(page: Path) -> set[str]:
+    text = FENCE.sub("", page.read_text(encoding="utf-8"))
+    found, seen = set(ANCHOR.findall(text)), dict[str, int]()
+    for heading in HEADING.findall(text):
+        words = re.sub(r"<[^>]+>", "", re.sub(r"!?\[([^\]]*)\]\([^)]*\)", r"\1", heading))
+        slug = re.sub(r"[^\w\- ]", "", words.lower()).replace(" ", "-")
+        found.add(f"{slug}-{seen[slug]}" if slug in seen else slug)
+        seen[slug] = seen.get(slug, 0) + 1
+    return found
+
+
+@pytest.mark.parametrize("page", _pages(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_links_to_a_place_in_a_page_find_it(page: Path) -> None:
+    # a renamed heading leaves its links landing at the top of the page, silently
+    lost = []
+    for target in _links(page):
+        if re.match(r"[a-z][a-z0-9+.-]*:", target) or "#" not in target:
+            continue
+        path, anchor = target.split("#", 1)
+        linked = page if not path else page.parent / path
+        if linked.suffix == ".md" and linked.exists() and anchor not in _anchors(linked):
+            lost.append(target)
+    assert not lost, f"{page.relative_to(ROOT)} links to places its pages do not have: {lost}"
+
+
 def test_readme_is_short_and_links_every_docs_page() -> None:
     readme = ROOT / "README.md"
     lines = readme.read_text(encoding="utf-8").splitlines()
