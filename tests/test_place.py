@@ -136,6 +136,20 @@ def test_a_drawing_that_does_not_fit_is_refused_with_the_largest_size_that_does(
         plan_drawing(vertices, w, h, _sized(c, f"{most + 0.3}mm"))
 
 
+def test_a_page_centred_beyond_the_work_area_says_no_size_fits() -> None:
+    from chitrakar.machine.job import plan_drawing
+
+    vertices, w, h = _portrait_ring()
+    # an A2 page on a 420 x 297 mm plotter: its centre (210, 297) mm is on the area's edge
+    # and the drawing is centred on it, so no size keeps it inside ("0.0 mm at most there")
+    c = config.load_config(device={"name": "grbl-servo"}, paper={"size": "a2"})
+    with pytest.raises(ReachabilityError, match="work area") as refused:
+        plan_drawing(vertices, w, h, c)
+    message = str(refused.value)
+    assert "the drawing's centre (210, 297) mm is not inside it, so no size fits" in message
+    assert "0.0 mm" not in message
+
+
 def _sized(c: config.DrawingConfig, size: str) -> config.DrawingConfig:
     import dataclasses
 

@@ -210,7 +210,14 @@ def check_fits_device(
         w, h = (hi - lo) * 1000
         most = ""
         if placement is not None and not placement.fitted:
-            most = f": {_largest_size(placement, config) * 1000:.1f} mm at most there"
+            largest = _largest_size(placement, config)
+            cx, cy = (round(v * 1000) for v in placement.centre)
+            # "0.0 mm at most" would be true and no help: the page's centre is beyond reach
+            most = (
+                f": {largest * 1000:.1f} mm at most there"
+                if largest > 0
+                else f": the drawing's centre ({cx}, {cy}) mm is not inside it, so no size fits"
+            )
         raise ReachabilityError(
             f"a {w:.0f} x {h:.0f} mm drawing on the {paper.label} page reaches "
             f"x {lo[0] * 1000:.0f}..{hi[0] * 1000:.0f} mm, y {lo[1] * 1000:.0f}..{hi[1] * 1000:.0f}"
