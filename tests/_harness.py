@@ -549,3 +549,10 @@ def assert_drawn_once(
     length = sum(float(np.linalg.norm(np.subtract(b, a))) for a, b in drawn)
     planned = sum(float(np.linalg.norm(np.subtract(b, a))) for a, b in expected)
     assert abs(length - planned) <= 5 * tol, (length, planned)
+
+
+def sheet_of(status: dict[str, Any]) -> dict[str, Any] | None:
+    """What a status says is on its device's sheet, without the sheet's number (``n``: it
+    counts the drawings begun)."""
+    sheet = status["sheet"]
+    return None if sheet is None else {k: v for k, v in sheet.items() if k != "n"}

@@ -1056,6 +1056,48 @@ def test_a_queued_second_sitter_waits_for_sheet_ready(tmp_path: Path, make_fake_
     assert problems == []
 
 
+def test_a_new_sheet_confirmed_over_a_sheet_drawn_on_since_is_refused(
+    tmp_path: Path, make_fake_ur: Any
+) -> None:
+    # one tab's "Draw it on a new sheet?" was about anna's finished sheet; meanwhile another
+    # tab drew ravi on a new one; the first tab's confirmation drew mei over ravi's drawing
+    fake = make_fake_ur(run_polls=2)
+    config = booth_config(tmp_path / "robot.toml", fake, max_moves=1000)  # one program each
+    data = tmp_path / "data"
+    anna, ravi, mei = (
+        sitter(data, n, f"{who}.png") for n, who in enumerate(("anna", "ravi", "mei"), 1)
+    )
+    problems: list[str] = []
+    with serving(data, config_path=config) as bound, chromium() as browser:
+        page, tab = watched(browser, problems), watched(browser, problems)
+        page.goto(f"{bound.url}?job={anna}")
+        page.click("#send")
+        page.click("#confirm-draw")
+        expect(page.locator(f".job[data-job='{anna}'] .robot-tag")).to_have_text("drawn")
+        page.goto(f"{bound.url}?job={mei}")
+        page.click("#send")
+        expect(page.locator("#confirm-warning")).to_contain_text("anna.png's drawing on it")
+        tab.goto(f"{bound.url}?job={ravi}")
+        tab.click("#send")
+        tab.click("#confirm-draw")  # the new sheet is in: ravi drawn on it
+        expect(tab.locator(f".job[data-job='{ravi}'] .robot-tag")).to_have_text("drawn")
+        sent = len(fake.programs)
+        page.click("#confirm-draw")  # the dialog opened before, about anna's sheet
+        expect(page.locator("#error-text")).to_contain_text(
+            "the sheet on the robot changed since this was confirmed (ravi.png's drawing is on it"
+        )
+        problems.remove(  # that refusal, as the browser logs it
+            "console: Failed to load resource: the server responded with a status of 409 (Conflict)"
+        )
+        assert len(fake.programs) == sent
+        page.click("#send")  # asked again, about the sheet there now: drawn
+        expect(page.locator("#confirm-warning")).to_contain_text("ravi.png's drawing on it")
+        page.click("#confirm-draw")
+        expect(page.locator(f".job[data-job='{mei}'] .robot-tag")).to_have_text("drawn")
+        assert len(fake.programs) == sent + 1
+    assert problems == []
+
+
 def test_an_unreachable_robot_is_said_so(tmp_path: Path, make_fake_ur: Any) -> None:
     gone = make_fake_ur()
     config = booth_config(tmp_path / "robot.toml", gone)

@@ -23,6 +23,7 @@ from _harness import (
     pen_down_segments,
     robot_config,
     robot_toml,
+    sheet_of,
     wait_until,
 )
 from fake_grbl import FakeGrbl
@@ -338,7 +339,7 @@ def test_a_stopped_plotter_drawing_is_resumed_every_segment_drawn_once(
     [found] = stopped["unfinished"]
     assert (found["job"], found["variant"], found["device"]) == (job, 1, "plotter")
     assert found["vertex"] == stopped["line"] and found["resumable"]
-    assert stopped["sheet"] == {"job": job, "variant": 1, "state": "unfinished"}
+    assert sheet_of(stopped) == {"job": job, "variant": 1, "state": "unfinished"}
     _, pushed = client.app.state.studio.robot.feed.latest()  # type: ignore[attr-defined]
     assert pushed["resumable"] is True and pushed["line"] == stopped["line"]
     # the plotter's own state file, in lines; never the robot's
@@ -356,7 +357,7 @@ def test_a_stopped_plotter_drawing_is_resumed_every_segment_drawn_once(
     assert_drawn_once(fake.drawn(), pen_down_segments(gcode_lines(gcode)))
     assert not fake.pen_down and not fake.alarm
     assert done["drawn"][job]["variant"] == 1
-    assert done["sheet"] == {"job": job, "variant": 1, "state": "drawn"}
+    assert sheet_of(done) == {"job": job, "variant": 1, "state": "drawn"}
     # finished: no resume; drawn already: a fresh drawing needs a new sheet
     again = send(client, job, 1, PLOTTER, resume=True)
     assert again.status_code == 409 and "no drawing to resume (finished)" in again.json()["detail"]
@@ -427,13 +428,16 @@ def test_a_plotter_cut_off_before_its_first_answer_leaves_its_sheet_used(
     def marked_before_the_first_line() -> None:
         state = read_state(plot_state(tmp_path / "data", job), PLOT_FORMAT)
         assert state is not None and state.status == "running" and state.acknowledged == 0
-        sheet = client.get("/api/robot").json()["sheet"]
-        assert sheet == {"job": job, "variant": 1, "state": "drawing"}
+        assert sheet_of(client.get("/api/robot").json()) == {
+            "job": job,
+            "variant": 1,
+            "state": "drawing",
+        }
 
     _, first, failed = _cut_off_before_the_first_answer(
         client, fake, job, marked_before_the_first_line
     )
-    assert failed["sheet"] == {"job": job, "variant": 1, "state": "unfinished"}
+    assert sheet_of(failed) == {"job": job, "variant": 1, "state": "unfinished"}
     assert [(u["job"], u["vertex"]) for u in failed["unfinished"]] == [(job, 0)]
     state = read_state(plot_state(tmp_path / "data", job), PLOT_FORMAT)
     assert state is not None and state.status == "failed" and state.sent >= first
@@ -522,7 +526,7 @@ def test_an_unfinished_plotter_drawing_is_offered_again_after_a_restart(
         assert (shown["job"], shown["variant"]) == (job, 1) and shown["resumable"] is True
         assert shown["line"] == state.acknowledged and shown["restored"] is True
         assert [u["job"] for u in shown["unfinished"]] == [job]
-        assert shown["sheet"] == {"job": job, "variant": 1, "state": "unfinished"}
+        assert sheet_of(shown) == {"job": job, "variant": 1, "state": "unfinished"}
         fresh = send(client, job, 1, PLOTTER)
         assert fresh.status_code == 409 and "resume it" in fresh.json()["detail"]
         assert send(client, job, 1, PLOTTER, resume=True).status_code == 200

@@ -19,6 +19,7 @@ from _harness import (
     finished_job,
     robot_config,
     send_to_robot,
+    sheet_of,
     spans,
     wait_until,
 )
@@ -509,7 +510,7 @@ def test_a_fresh_send_over_an_unfinished_drawing_is_refused_naming_where_it_stop
         assert unfinished["vertex"] == 100 and unfinished["vertices"] == total
         assert unfinished["resumable"] is True and unfinished["left_s"] == stopped["left_s"]
         assert stopped["jobs"][job] == {"state": "stopped", "vertex": 100, "vertices": total}
-        assert stopped["sheet"] == {"job": job, "variant": 1, "state": "unfinished"}
+        assert sheet_of(stopped) == {"job": job, "variant": 1, "state": "unfinished"}
         saved, sent = state_file.read_bytes(), len(fake.programs)
         refused = send(client, job, 1)
         assert refused.status_code == 409, refused.text
@@ -544,7 +545,7 @@ def test_a_drawing_is_resumed_after_a_server_restart_each_vertex_once(
         assert (unfinished["job"], unfinished["vertex"]) == (job, 100)
         assert unfinished["vertices"] == planned[-1][1]
         assert status["jobs"][job]["state"] == "stopped"
-        assert status["sheet"] == {"job": job, "variant": 1, "state": "unfinished"}
+        assert sheet_of(status) == {"job": job, "variant": 1, "state": "unfinished"}
         wait_until(
             lambda: client.get("/api/robot").json()["unfinished"][0]["left_s"],
             20,
@@ -628,12 +629,12 @@ def test_a_robot_cut_off_before_its_first_report_leaves_its_sheet_used(
         assert state is not None and state.status == "running" and state.acknowledged == 0
         status = client.get("/api/robot").json()
         assert status["state"] == "sending" and len(fake.programs) == 1
-        assert status["sheet"] == {"job": job, "variant": 1, "state": "drawing"}
+        assert sheet_of(status) == {"job": job, "variant": 1, "state": "drawing"}
         fake.release_progress(answer=False)  # the dashboard's answer never comes
         failed = wait_robot(client, {"error", "stopped", "done"})
         assert failed["state"] == "error" and failed["error_kind"] == "robot", failed
         assert "the robot was stopped" in failed["error"]
-        assert failed["sheet"] == {"job": job, "variant": 1, "state": "unfinished"}
+        assert sheet_of(failed) == {"job": job, "variant": 1, "state": "unfinished"}
         # resumable from where the arm stands (test_a_drawing_stopped_at_vertex_0_...)
         assert [(u["job"], u["vertex"], u["resumable"]) for u in failed["unfinished"]] == [
             (job, 0, True)
@@ -642,7 +643,7 @@ def test_a_robot_cut_off_before_its_first_report_leaves_its_sheet_used(
         assert state is not None and state.status == "failed" and state.acknowledged == 0
     with booth(data, config) as client:  # and so it stays after a restart
         status = client.get("/api/robot").json()
-        assert status["sheet"] == {"job": job, "variant": 1, "state": "unfinished"}
+        assert sheet_of(status) == {"job": job, "variant": 1, "state": "unfinished"}
         assert [(u["job"], u["vertex"]) for u in status["unfinished"]] == [(job, 0)]
         # a fresh drawing of it, another variant: refused
         fresh = send(client, job, 1)
@@ -792,6 +793,84 @@ def test_the_next_in_the_queue_waits_for_sheet_ready(tmp_path: Path, make_fake_u
         assert refused.status_code == 409
         assert send(client, third, 1, new_sheet=True).status_code == 200
         assert wait_robot(client, {"done", "error", "stopped"})["state"] == "done"
+
+
+def test_a_robot_that_takes_nothing_leaves_the_queue_and_an_unfinished_drawing_as_they_were(
+    tmp_path: Path, make_fake_ur: Any
+) -> None:
+    # "Sheet ready" took the job out of the queue, and "New sheet" forgot its unfinished
+    # drawing (its state file removed), as the start was asked for, before the robot took
+    # anything: a robot in a protective stop took nothing, and the sitter was lost
+    fake = make_fake_ur(run_polls=2, program_polls={1: 10**9})
+    config = booth_config(tmp_path / "robot.toml", fake)
+    data = tmp_path / "data"
+    stopped_job, first, second = (finished_job(data, n, chosen=1) for n in (1, 2, 3))
+    state_file = data / "jobs" / stopped_job / "variant-01" / "draw.session.json"
+    with booth(data, config) as client:
+        stop_in_second_program(client, fake, stopped_job)
+        saved, sent = state_file.read_bytes(), len(fake.programs)
+        fake.safety = "PROTECTIVE_STOP"
+        assert send(client, stopped_job, 1, new_sheet=True).status_code == 200
+        failed = wait_robot(client, {"error", "done", "stopped"})
+        assert failed["error_kind"] == "refused", failed
+        assert len(fake.programs) == sent and state_file.read_bytes() == saved
+        (unfinished,) = failed["unfinished"]
+        assert (unfinished["job"], unfinished["vertex"]) == (stopped_job, 100), failed
+        assert unfinished["resumable"] is True
+        for job in (first, second):
+            digest = client.get(f"/api/jobs/{job}/variants/1/plan").json()["digest"]
+            body = {"job": job, "variant": 1, "plan": digest}
+            assert client.post("/api/robot/queue", json=body).status_code == 200
+        ready = {"job": first, "variant": 1, "confirm": True}
+        assert client.post("/api/robot/ready", json=ready).status_code == 200
+        failed = wait_robot(client, {"error", "done", "stopped"})
+        assert failed["error_kind"] == "refused", failed
+        assert [q["job"] for q in failed["queue"]] == [first, second], failed
+        assert failed["next"]["job"] == first and len(fake.programs) == sent
+        # the stop cleared on the pendant: the drawing resumes, the queue goes on in order
+        fake.safety = "NORMAL"
+        assert send(client, stopped_job, 1, resume=True).status_code == 200
+        assert wait_robot(client, {"error", "done", "stopped"})["state"] == "done"
+        assert client.post("/api/robot/ready", json=ready).status_code == 200
+        done = wait_robot(client, {"error", "done", "stopped"})
+        assert done["state"] == "done" and done["job"] == first, done
+        assert [q["job"] for q in done["queue"]] == [second]
+
+
+def test_a_new_sheet_confirmed_for_a_sheet_drawn_on_since_is_refused(
+    tmp_path: Path, make_fake_ur: Any
+) -> None:
+    # a tab's "Draw it on a new sheet?" opened over one sheet, confirmed after another tab
+    # had drawn on the new one: the drawing went over that fresh drawing
+    fake = make_fake_ur(run_polls=2)
+    config = booth_config(tmp_path / "robot.toml", fake, max_moves=1000)
+    data = tmp_path / "data"
+    first, second, third = (finished_job(data, n, chosen=1) for n in (1, 2, 3))
+    with booth(data, config) as client:
+        assert send(client, first, 1).status_code == 200
+        done = wait_robot(client, {"done", "error", "stopped"})
+        seen = done["sheet"]["n"]  # what both tabs' dialogs were about: the first's sheet
+        assert send(client, second, 1, new_sheet=True, sheet=seen).status_code == 200
+        done = wait_robot(client, {"done", "error", "stopped"})
+        assert done["state"] == "done" and done["sheet"]["n"] != seen, done
+        sent = len(fake.programs)
+        for refused in (
+            send(client, third, 1, new_sheet=True, sheet=seen),
+            send(client, third, 1, new_sheet=True, sheet=0),  # a fresh one, it said
+        ):
+            assert refused.status_code == 409, refused.text
+            detail = refused.json()["detail"]
+            assert "the sheet on the robot changed since this was confirmed" in detail
+        assert len(fake.programs) == sent
+        digest = client.get(f"/api/jobs/{third}/variants/1/plan").json()["digest"]
+        body = {"job": third, "variant": 1, "plan": digest, "new_sheet": True}
+        assert client.post("/api/robot/queue", json=body).status_code == 200
+        ready = {"job": third, "variant": 1, "confirm": True, "sheet": seen}
+        refused = client.post("/api/robot/ready", json=ready)
+        assert refused.status_code == 409 and "changed since" in refused.text
+        ready["sheet"] = done["sheet"]["n"]  # the sheet it shows now
+        assert client.post("/api/robot/ready", json=ready).status_code == 200
+        assert wait_robot(client, {"done", "error", "stopped"})["job"] == third
 
 
 def test_which_side_failed_is_said(tmp_path: Path, make_fake_ur: Any) -> None:

@@ -129,8 +129,11 @@ def unfinished_of(
 class _Book:
     queue: list[Queued] = field(default_factory=list)
     drawn: dict[str, dict[str, Any]] = field(default_factory=dict)  # job -> {variant, at}
-    sheet: dict[str, Any] | None = None  # {job, variant, state: drawing|drawn|unfinished}
+    sheet: dict[str, Any] | None = None  # {job, variant, state: drawing|drawn|unfinished, n}
     plotter_sheet: dict[str, Any] | None = None  # the same, on the Studio's plotter
+    # drawings begun on a sheet so far: the sheet's ``n`` (its number, so that a confirmation
+    # names the sheet it saw: another one since, even of the same job, is another number)
+    sheets: int = 0
 
 
 class RobotBook:
@@ -173,10 +176,13 @@ class RobotBook:
             plotter_sheet = doc.get("plotter_sheet")
             if plotter_sheet is not None and not isinstance(plotter_sheet, dict):
                 raise TypeError("'plotter_sheet' is not an object")
+            sheets = doc.get("sheets", 0)  # a book of before sheet numbers: none yet
+            if type(sheets) is not int or sheets < 0:
+                raise TypeError("'sheets' is not a count")
         except (TypeError, ValueError, AttributeError) as exc:
             log.warning("the drawing queue %s is damaged (%s): starting empty", self.path, exc)
             return _Book()
-        return _Book(queue, drawn, sheet, plotter_sheet)
+        return _Book(queue, drawn, sheet, plotter_sheet, sheets)
 
     def _save(self) -> None:
         with self._write_lock:  # the latest book, whoever changed it last
@@ -188,6 +194,7 @@ class RobotBook:
                     "drawn": self._book.drawn,
                     "sheet": self._book.sheet,
                     "plotter_sheet": self._book.plotter_sheet,
+                    "sheets": self._book.sheets,
                 }
                 text = json.dumps(doc, indent=1)
             atomic_write(self.path, lambda f: f.write(text.encode()))
@@ -264,16 +271,30 @@ class RobotBook:
     def set_sheet(
         self, job: str | None, variant: int = 0, state: str = "drawing", device: str = "robot"
     ) -> None:
-        """The sheet of ``device`` now holds that drawing (``job`` None: a fresh sheet is in)."""
-        sheet = None if job is None else {"job": job, "variant": variant, "state": state}
+        """The sheet of ``device`` now holds that drawing (``job`` None: a fresh sheet is in);
+        a drawing begun on it (``state`` drawing) gives it the next number, ``n``."""
         with self._lock:
-            if (self._book.plotter_sheet if device == "plotter" else self._book.sheet) == sheet:
+            now = self._book.plotter_sheet if device == "plotter" else self._book.sheet
+            if job is None:
+                sheet = None
+            elif state == "drawing":
+                self._book.sheets += 1
+                sheet = {"job": job, "variant": variant, "state": state, "n": self._book.sheets}
+            else:  # the drawing on it ended: the same sheet
+                n = now.get("n", 0) if now is not None else 0
+                sheet = {"job": job, "variant": variant, "state": state, "n": n}
+            if now == sheet:
                 return
             if device == "plotter":
                 self._book.plotter_sheet = sheet
             else:
                 self._book.sheet = sheet
         self._save()
+
+    def sheet_number(self, device: str = "robot") -> int:
+        """The number of the sheet on ``device`` (its ``n``; 0: a fresh one)."""
+        sheet = self.sheet(device)
+        return 0 if sheet is None else int(sheet.get("n", 0))
 
     def unfinished(self, job: str, variant: int, device: str = "robot") -> Unfinished | None:
         with self._lock:

@@ -138,6 +138,9 @@ class _Drawing(SentDrawing):
     offset: int  # original programs before the first one sent (a resume starts further on)
     expected: list[float]  # the planned seconds of each program sent
     last: tuple[int, float, float] | None = None  # (program, left, elapsed) at the last poll
+    # from its start on a new sheet: an unfinished session in its state file is drawn over
+    # once its first program goes (not before: a robot that takes nothing changes nothing)
+    new_sheet: bool = False
 
 
 #: What ``error_kind`` says of a drawing that ended in an error: which side failed.
@@ -284,11 +287,14 @@ class RobotSender(DeviceSender[_Drawing]):
         state_file: Path,
         *,
         resumption: Resumption | None = None,
+        new_sheet: bool = False,
         setup: dict[str, Any] | None = None,
     ) -> dict[str, Any]:
         """Start drawing ``planned`` as a session kept in ``state_file`` (with ``resumption``,
-        :func:`~chitrakar.devices.session.plan_resume`'s: go on from its vertex); returns the
-        status. ``setup``: the query ``planned`` was planned for
+        :func:`~chitrakar.devices.session.plan_resume`'s: go on from its vertex; with
+        ``new_sheet``, from its start over an unfinished session there, which is replaced once
+        the first program goes); returns the status. ``setup``: the query ``planned`` was
+        planned for
         (:meth:`~chitrakar.web.forms.DrawingSetup.query`; none: the configured set-up), named
         in the status with its digest (``plan``), so that a page shows the plan drawn.
 
@@ -312,6 +318,7 @@ class RobotSender(DeviceSender[_Drawing]):
                 resumption=resumption,
                 offset=0 if resumption is None else resumption.first,
                 expected=list(expected),
+                new_sheet=new_sheet,
             )
             status = {
                 "state": "sending",
@@ -374,6 +381,7 @@ class RobotSender(DeviceSender[_Drawing]):
                     poll_interval=self.poll_interval,
                 ),
                 resume=drawing.resumption or False,
+                new_sheet=drawing.new_sheet,
                 control=drawing.control,
                 on_progress=lambda p: self._progress(drawing, p),
                 on_begin=lambda: self._begun(drawing),

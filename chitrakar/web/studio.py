@@ -93,6 +93,9 @@ class Studio:
     #: and the drawings left unfinished on each (their state files, read at start)
     book: RobotBook = field(init=False, repr=False)
     _planner: threading.Thread | None = field(default=None, init=False, repr=False)
+    # the robot's drawing under way from its start on a new sheet (its unfinished drawing is
+    # forgotten once its first program goes: drawing_sent)
+    _new_sheet_start: tuple[str, int] | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         # one status on the pages: the robot's, unless the plotter draws (or is all there is)
@@ -270,7 +273,13 @@ class Studio:
 
     def drawing_sent(self, job: str, variant: int, device: str = "robot") -> None:
         """Its first program goes to the robot next (its first line to the plotter), its
-        session's state on disk: the device's sheet holds this drawing now."""
+        session's state on disk: the device's sheet holds this drawing now, and on the robot
+        its turn has come (it leaves the queue) and its session is this one (a drawing of it
+        left unfinished, now drawn over on a new sheet, is no longer)."""
+        if device == "robot":
+            self.book.remove(job)
+            if self._new_sheet_start == (job, variant):
+                self.book.set_unfinished(job, variant, None, device)
         self.book.set_sheet(job, variant, "drawing", device)
 
     def drawing_ended(self, ending: Ending) -> None:
@@ -289,7 +298,9 @@ class Studio:
                 ending.state_file.unlink(missing_ok=True)
                 if device == "plotter":
                     setup_path(ending.state_file).unlink(missing_ok=True)
-            self.book.set_unfinished(job, variant, None, device)
+                self.book.set_unfinished(job, variant, None, device)
+            # else the state file is as it was, and so is the book: a drawing of it left
+            # unfinished stays so when its start on a new sheet never began
             return
         found = unfinished_of(job, variant, session, device)
         if found is not None:
@@ -358,13 +369,16 @@ class Studio:
         setup: DrawingSetup = _CONFIGURED,
         resume: bool = False,
         new_sheet: bool = False,
+        sheet_seen: int | None = None,
     ) -> dict[str, Any]:
         """Draw variant ``variant`` of the job on the device of ``setup`` (the robot, or the
         plotter), if it is still the chosen one and its plan for that device is still the one
         whose ``digest`` the page showed; returns the device's status.
         With ``resume``, go on from where its unfinished drawing stopped; else draw it from the
         start, which over a used sheet, a drawing of it left unfinished or a job drawn already
-        needs ``new_sheet`` (the operator's word that a new sheet is in).
+        needs ``new_sheet`` (the operator's word that a new sheet is in), given for the sheet
+        numbered ``sheet_seen`` (the book's ``n``, 0: a fresh one; None: not checked): the
+        sheet that confirmation was about, not one drawn on since.
 
         Raises
         ------
@@ -382,9 +396,13 @@ class Studio:
             text = drawing.file_text("gcode")  # outside the lock too
             with self._drawing_lock:
                 self._check_shown(job_id, variant, drawing, digest)
+                if new_sheet and not resume:
+                    self._check_sheet_seen(sheet_seen, "plotter")
                 return self._plot(job_id, variant, drawing, text, resume, new_sheet, setup)
         with self._drawing_lock:
             self._check_shown(job_id, variant, drawing, digest)
+            if new_sheet and not resume:
+                self._check_sheet_seen(sheet_seen)
             if self.plotter.drawing_now():
                 raise Conflict("the plotter is drawing: one drawing at a time")
             self.robot.check_drawable(drawing)
@@ -534,9 +552,12 @@ class Studio:
         self.robot.publish()
         return self.robot.status()
 
-    def sheet_ready(self, job_id: str, variant: int) -> dict[str, Any]:
+    def sheet_ready(
+        self, job_id: str, variant: int, sheet_seen: int | None = None
+    ) -> dict[str, Any]:
         """The operator has put in a new sheet: draw the next job in the queue, which must be
-        ``job_id``'s ``variant`` (what the page showed as next); returns the robot's status.
+        ``job_id``'s ``variant`` (what the page showed as next), in place of the sheet numbered
+        ``sheet_seen`` (as :meth:`send`'s); returns the robot's status.
 
         Raises
         ------
@@ -548,6 +569,7 @@ class Studio:
         drawing = self.planned(job_id, variant)
         with self._drawing_lock:
             head = self._head(job_id, variant)
+            self._check_sheet_seen(sheet_seen)
             self.robot.check_drawable(drawing)
             self.robot.check_free()
             if self.store.chosen(job_id) != variant or drawing.digest != head.plan:
@@ -581,17 +603,23 @@ class Studio:
         setup: DrawingSetup = _CONFIGURED,
     ) -> dict[str, Any]:
         """Start the drawing, planned for ``setup`` (checked: call with the drawing lock
-        held)."""
-        if new_sheet:
-            self._new_sheet(job_id, variant, state_file, "robot")
+        held). The book is changed only once its first program goes to the robot
+        (:meth:`drawing_sent`): a robot that takes nothing (unreachable, in a protective stop,
+        running a program) leaves the queue, the sheet and an unfinished drawing as they were."""
         if self.plotter.drawing_now():
             raise Conflict("the plotter is drawing: one drawing at a time")
+        self._new_sheet_start = (job_id, variant) if new_sheet else None
         self.robot.start(
-            job_id, variant, drawing, state_file, resumption=resumption, setup=setup.query()
+            job_id,
+            variant,
+            drawing,
+            state_file,
+            resumption=resumption,
+            new_sheet=new_sheet,
+            setup=setup.query(),
         )
         if self.plotter.holds_feed:  # the pages follow the robot from here
             self.plotter.holds_feed = False
-        self.book.remove(job_id)  # its turn came: it left the queue (if it was in it)
         self.robot.publish()
         return self.robot.status()
 
@@ -609,6 +637,23 @@ class Studio:
                 f"the plan of variant {variant} is not the one shown (it changed): look "
                 "at it again before sending"
             )
+
+    def _check_sheet_seen(self, sheet_seen: int | None, device: str = "robot") -> None:
+        """A new sheet's word is for the sheet it was given about: another drawing begun on
+        the device since (another tab's, even of the same job) is on the sheet now, and would
+        be drawn over."""
+        if sheet_seen is None or sheet_seen == self.book.sheet_number(device):
+            return
+        sheet = self.book.sheet(device)
+        whose = (
+            f"{self._name(str(sheet['job']))}'s drawing is on it now"
+            if sheet is not None and sheet.get("job")
+            else "another one is in"
+        )
+        raise Conflict(
+            f"the sheet on the {device} changed since this was confirmed ({whose}): look at "
+            "it again before drawing"
+        )
 
     def _new_sheet(self, job_id: str, variant: int, state_file: Path, device: str) -> None:
         """A new sheet is in ``device``: the earlier session's sheet is gone, this drawing

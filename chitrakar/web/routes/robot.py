@@ -21,9 +21,12 @@ router = APIRouter()
 class DrawRequest(SendRequest):
     """``POST /api/robot/send``: :class:`~chitrakar.web.forms.SendRequest`, and ``new_sheet``:
     the operator has put in a new sheet (confirmed), so a drawing from the start is taken
-    over an unfinished one of the variant, a job drawn already, or a used sheet."""
+    over an unfinished one of the variant, a job drawn already, or a used sheet; ``sheet``:
+    the number of the sheet the confirmation was about (the status's ``sheet.n``, 0 for a
+    fresh one), refused (409) if another drawing has begun on the device since."""
 
     new_sheet: bool = False
+    sheet: int | None = None
 
 
 class QueueRequest(BaseModel):
@@ -41,13 +44,15 @@ class QueueRequest(BaseModel):
 
 class ReadyRequest(BaseModel):
     """``POST /api/robot/ready``: the next job in the queue as the page shows it, and
-    ``confirm`` (only JSON ``true``): a new sheet is in, draw it."""
+    ``confirm`` (only JSON ``true``): a new sheet is in, draw it; ``sheet``, the sheet it
+    replaces (as :class:`DrawRequest`'s)."""
 
     model_config = ConfigDict(strict=True)
 
     job: str
     variant: int
     confirm: bool = False
+    sheet: int | None = None
 
 
 @router.get("/api/robot")
@@ -86,6 +91,7 @@ def robot_send(studio: StudioDep, body: DrawRequest) -> dict[str, Any]:
         setup=body.setup(),
         resume=body.resume,
         new_sheet=body.new_sheet,
+        sheet_seen=body.sheet,
     )
 
 
@@ -108,7 +114,7 @@ def robot_ready(studio: StudioDep, body: ReadyRequest) -> dict[str, Any]:
     """A new sheet is in: draw the next job in the queue (which must be the one named)."""
     if not body.confirm:
         raise ParameterError("a new sheet needs confirm: true (the page asks first)")
-    return studio.sheet_ready(body.job, body.variant)
+    return studio.sheet_ready(body.job, body.variant, body.sheet)
 
 
 @router.post("/api/robot/stop")

@@ -368,6 +368,18 @@ function sheetWords(sheet) {
   return `The sheet on the robot has ${whose} on it (${how}).`;
 }
 
+// the sheet a confirmation is about, by its number (0: a fresh one): the server refuses a new
+// sheet's word for it once another drawing has begun on the device (another tab's)
+function sheetNumber(status) {
+  return status && status.sheet ? status.sheet.n || 0 : 0;
+}
+
+// the plotter's, where the page has its status (the pages follow one device at a time);
+// else none, and the server does not check it
+function plotterSheet() {
+  return state.status && state.status.kind === "plotter" ? sheetNumber(state.status) : undefined;
+}
+
 function showConfirm({ title, text, warning, button, action }) {
   state.confirming = action;
   $("confirm-title").textContent = title;
@@ -411,7 +423,7 @@ export async function askSend() {
     const warnings = [];
     if (drawn) warnings.push(`This portrait was drawn already (variant ${drawn.variant}): draw it again on a new sheet?`);
     if (status.sheet) warnings.push("The plotter's sheet has a drawing on it: take it out and put in a new sheet.");
-    if (warnings.length) request.new_sheet = true; // what the operator confirms here
+    if (warnings.length) Object.assign(request, { new_sheet: true, sheet: plotterSheet() }); // what the operator confirms here
     showConfirm({
       title: warnings.length ? "Draw it on a new sheet?" : "Draw it on the plotter?",
       text: plotterWords(target),
@@ -428,7 +440,7 @@ export async function askSend() {
   const warnings = [];
   if (drawn) warnings.push(`This portrait was drawn already (variant ${drawn.variant}): draw it again on a new sheet?`);
   if (status.sheet) warnings.push(`${sheetWords(status.sheet)} Take it out and put in a new sheet.`);
-  if (warnings.length) request.new_sheet = true; // what the operator confirms here
+  if (warnings.length) Object.assign(request, { new_sheet: true, sheet: sheetNumber(status) }); // what the operator confirms here
   showConfirm({
     title: warnings.length ? "Draw it on a new sheet?" : "Draw it on the robot?",
     text: planWords(),
@@ -488,12 +500,13 @@ async function askPlotterNewSheet() {
     return;
   }
   const at = found.vertices ? `It stopped at ${lineWords(found.vertex, found.vertices)}. ` : "";
+  const sheet = plotterSheet();
   showConfirm({
     title: "Start again on a new sheet?",
     text: plotterWords(target),
     warning: `${at}Take that sheet out and put in a new one: the drawing starts again from its first line.`,
     button: "The new sheet is in: draw from the start",
-    action: () => sendVariant({ ...plotterRequest(target), new_sheet: true }),
+    action: () => sendVariant({ ...plotterRequest(target), new_sheet: true, sheet }),
   });
 }
 
@@ -504,13 +517,14 @@ export function askNewSheet() {
   }
   const found = state.robot && unfinishedOf(state.robot, state.job.id, state.selected);
   if (!state.plan || !found) return;
+  const sheet = sheetNumber(state.robot);
   showConfirm({
     title: "Start again on a new sheet?",
     text: planWords(),
     warning: (found.vertices ? `It stopped at ${vertexWords(found.vertex, found.vertices)}. ` : "") +
       "Take that sheet out and put in a new one: the drawing starts again from its first vertex.",
     button: "The new sheet is in: draw from the start",
-    action: () => sendVariant({ ...shown(), confirm: true, new_sheet: true }),
+    action: () => sendVariant({ ...shown(), confirm: true, new_sheet: true, sheet }),
   });
 }
 
@@ -593,7 +607,8 @@ export function leaveQueue() {
 
 export function sheetReady() {
   const next = state.robot && state.robot.next;
-  if (next) robotCall(() => postJson("/api/robot/ready", { job: next.job, variant: next.variant, confirm: true }));
+  const sheet = sheetNumber(state.robot);
+  if (next) robotCall(() => postJson("/api/robot/ready", { job: next.job, variant: next.variant, confirm: true, sheet }));
 }
 
 export function pauseRobot() {
