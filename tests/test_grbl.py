@@ -465,7 +465,7 @@ def test_a_machine_at_rest_is_placed_on_the_nearest_leg_where_the_path_turns_bac
 def test_plot_resume_draws_every_line_once(
     tmp_path: Path, make_fake_grbl: Callable[..., FakeGrbl], how: str, at: int
 ) -> None:
-    from chitrakar.devices import session
+    from chitrakar.devices import session_state
 
     text = plotter.gcode_text(
         plan_motion(_points(90), speed=0.05, acceleration=0.5, cornering=1e-5), header="resume"
@@ -492,13 +492,13 @@ def test_plot_resume_draws_every_line_once(
     except grbl.PlotterError as exc:
         outcome = exc
     assert interrupted, outcome
-    first = session.load_state(state, text, format=session.PLOT_FORMAT)
+    first = session_state.load_state(state, text, format=session_state.PLOT_FORMAT)
     assert first.status == ("stopped" if how == "stop" else "failed"), first
     assert 0 < first.acknowledged < len(lines)
     # a plain plot over it is refused, before anything is sent
     wait_until(lambda: fake.state in ("Idle", "Alarm"), 10, "the machine to come to rest")
     received = len(fake.received)
-    with pytest.raises(session.UnfinishedSession, match=r"unfinished, .* at line"):
+    with pytest.raises(session_state.UnfinishedSession, match=r"unfinished, .* at line"):
         _session_plot(fake, lines, text, state)
     assert len(fake.received) == received
     if how == "alarm":
@@ -511,7 +511,7 @@ def test_plot_resume_draws_every_line_once(
     assert resumed and resumed[0].line >= first.acknowledged
     assert_drawn_once(fake.drawn(), pen_down_segments(lines))
     assert not fake.pen_down
-    with pytest.raises(session.SessionError, match="already finished"):
+    with pytest.raises(session_state.SessionError, match="already finished"):
         _session_plot(fake, lines, text, state, resume=True)
 
 
@@ -520,7 +520,7 @@ def test_the_state_file_bounds_the_lines_grbl_took_at_every_moment(
 ) -> None:
     """A SIGKILL writes no last state: the ``sent`` on disk must cover every line written to
     GRBL already (GRBL runs them all), not lag them by the saver's half second."""
-    from chitrakar.devices import session
+    from chitrakar.devices import session_state
 
     text = plotter.gcode_text(
         plan_motion(_points(60), speed=0.05, acceleration=0.5, cornering=1e-5), header="bound"
@@ -534,7 +534,7 @@ def test_the_state_file_bounds_the_lines_grbl_took_at_every_moment(
         if not state.exists():  # written before the first line went
             short.append((-1, len(fake.received)))
             return
-        on_disk = session.load_state(state, text, format=session.PLOT_FORMAT).sent
+        on_disk = session_state.load_state(state, text, format=session_state.PLOT_FORMAT).sent
         if on_disk < len(fake.received):
             short.append((on_disk, len(fake.received)))
 
@@ -559,7 +559,7 @@ def test_a_plot_cut_off_before_grbls_first_ok_is_refused_then_resumed(
 
     from _harness import chitrakar_process, process_ended
 
-    from chitrakar.devices import session
+    from chitrakar.devices import session_state
 
     text = plotter.gcode_text(
         plan_motion(_points(60), speed=0.05, acceleration=0.5, cornering=1e-5), header="first"
@@ -568,15 +568,15 @@ def test_a_plot_cut_off_before_grbls_first_ok_is_refused_then_resumed(
     drawing.write_text(text)
     lines = grbl.gcode_lines(text)  # as plot sends them: the file ends with the pen up
     assert grbl.pen_left_down(lines, plotter.pen_up_lines()) is None
-    state_file = session.state_path(drawing)
+    state_file = session_state.state_path(drawing)
     first = grbl.fitting(lines, 0)  # the lines written before any answer
     fake = make_fake_grbl(line_time=0.02)
     fake.hold_parsing()  # GRBL takes the lines in, and answers none yet
-    on_disk: list[session.SessionState] = []
+    on_disk: list[session_state.SessionState] = []
 
     def written() -> None:
         # the first line has reached GRBL: its state was written before it went
-        on_disk.append(session.load_state(state_file, text, format=session.PLOT_FORMAT))
+        on_disk.append(session_state.load_state(state_file, text, format=session_state.PLOT_FORMAT))
 
     if how == "killed":
         plot = chitrakar_process("plot", str(drawing), "--port", fake.port, "--timeout", "60")
@@ -657,7 +657,7 @@ def test_a_plot_cut_off_is_resumed_from_where_grbl_came_to_rest_on_the_path_turn
     """The port lost on the way out, GRBL runs on and comes to rest on the way back, 0.02 mm
     from the way out: the resume places it there (the nearest leg, at rest), not on the way
     out (the earliest within reach), which drew the rest of the way out and back again."""
-    from chitrakar.devices import session
+    from chitrakar.devices import session_state
 
     lines, text = SPIKE, "\n".join(SPIKE) + "\n"
     state = tmp_path / "spike.gcode.session.json"
@@ -666,7 +666,7 @@ def test_a_plot_cut_off_is_resumed_from_where_grbl_came_to_rest_on_the_path_turn
     fake = make_fake_grbl(line_time=0.05, planner_blocks=4, stall_after=20)
     with pytest.raises(grbl.PlotterError, match="lost the connection"):
         _session_plot(fake, lines, text, state, on_progress=_cut_off(fake, 12))
-    first = session.load_state(state, text, format=session.PLOT_FORMAT)
+    first = session_state.load_state(state, text, format=session_state.PLOT_FORMAT)
     assert first.status == "failed" and first.sent >= 20 and first.acknowledged <= 10, first
     wait_until(lambda: fake.state == "Idle", 10, "GRBL to run the lines it took")
     assert len(fake.received) == 20 and fake.position[:2] == [6.0, 0.02]
@@ -708,7 +708,7 @@ def test_a_machine_at_rest_where_a_later_pass_crosses_is_placed_on_the_first_pas
     down X5 goes through its rounded report, nearer it than line 6: the rest is placed on
     the first pass within reach (after our stop, on the whole file ahead; after a lost port,
     on the lines it took), not the nearest of all, which skipped lines 7 to 9."""
-    from chitrakar.devices import session
+    from chitrakar.devices import session_state
 
     lines, text = CROSSING, "\n".join(CROSSING) + "\n"
     state = tmp_path / "crossing.gcode.session.json"
@@ -720,7 +720,7 @@ def test_a_machine_at_rest_where_a_later_pass_crosses_is_placed_on_the_first_pas
         with pytest.raises(grbl.PlotterError, match="lost the connection"):
             _session_plot(fake, lines, text, state, on_progress=_cut_off(fake, 7))
         wait_until(lambda: fake.state == "Idle", 10, "GRBL to run the lines it took")
-        assert session.load_state(state, text, format=session.PLOT_FORMAT).sent > 10
+        assert session_state.load_state(state, text, format=session_state.PLOT_FORMAT).sent > 10
     assert fake.received[:7] == lines[:7] and lines[7] not in fake.received  # to line 6
     assert fake.position[:2] == [5.0004, 0.0004]
     fake.stall_after = None  # it parses again once reset
@@ -741,7 +741,7 @@ def test_a_plot_while_grbl_still_runs_what_it_took_is_refused_not_reset(
     under them (it stops mid-move, ALARM:3, the position lost), nor while a hold keeps moves
     in its planner, be it a resume, a fresh plot on a new sheet or one with no session; it
     is refused, nothing sent, and resumes once GRBL is idle."""
-    from chitrakar.devices import session
+    from chitrakar.devices import session_state
 
     text = plotter.gcode_text(
         plan_motion(_points(60), speed=0.05, acceleration=0.5, cornering=1e-5), header="busy"
@@ -755,7 +755,7 @@ def test_a_plot_while_grbl_still_runs_what_it_took_is_refused_not_reset(
 
     with pytest.raises(grbl.PlotterError, match="lost the connection"):
         _session_plot(fake, lines, text, state, on_progress=_cut_off(fake, 30, slow_down))
-    cut = session.load_state(state, text, format=session.PLOT_FORMAT)
+    cut = session_state.load_state(state, text, format=session_state.PLOT_FORMAT)
     operator = _port(fake)  # the machine's own panel, or a serial terminal
     try:
         if how == "held":
@@ -783,7 +783,7 @@ def test_a_plot_while_grbl_still_runs_what_it_took_is_refused_not_reset(
             assert "it reports Run" in message, message
         # nothing sent, no reset: GRBL goes on as it was, and the state is as the cut left it
         assert fake.resets == resets and len(fake.received) == received and not fake.alarm
-        assert session.load_state(state, text, format=session.PLOT_FORMAT) == cut
+        assert session_state.load_state(state, text, format=session_state.PLOT_FORMAT) == cut
         fake.line_time = 0.01
         if how == "held":
             operator.write(grbl.RESUME)  # the operator lets it finish
@@ -843,7 +843,7 @@ def test_plot_a_portrait_and_resume_it_after_a_kill_on_grbl_itself(
     import subprocess
     import sys
 
-    from chitrakar.devices import session
+    from chitrakar.devices import session_state
 
     sim = grbl_simulator
     code, _, err = cli(
@@ -876,7 +876,7 @@ def test_plot_a_portrait_and_resume_it_after_a_kill_on_grbl_itself(
     assert "done:" in out and _sim_status(sim).state == "Idle"
     assert sim.holds_sent == 0  # no hold: none was sent, and GRBL made none of its own
     # again on a new sheet, the sender killed (SIGKILL) mid-plot: GRBL runs on with what it took
-    state_file = session.state_path(drawing)
+    state_file = session_state.state_path(drawing)
     plot = subprocess.Popen(
         [
             sys.executable,
@@ -898,8 +898,8 @@ def test_plot_a_portrait_and_resume_it_after_a_kill_on_grbl_itself(
 
         def drawn_a_third() -> bool:
             try:
-                state = session.load_state(state_file, text, format=session.PLOT_FORMAT)
-            except session.SessionError:
+                state = session_state.load_state(state_file, text, format=session_state.PLOT_FORMAT)
+            except session_state.SessionError:
                 return False
             return state.status == "running" and state.acknowledged >= len(lines) // 3
 
@@ -909,7 +909,7 @@ def test_plot_a_portrait_and_resume_it_after_a_kill_on_grbl_itself(
         plot.wait(timeout=30)
         if plot.stderr is not None:
             plot.stderr.close()  # else an unclosed-file warning fails the session at its end
-    killed = session.load_state(state_file, text, format=session.PLOT_FORMAT)
+    killed = session_state.load_state(state_file, text, format=session_state.PLOT_FORMAT)
     wait_until(lambda: _sim_status(sim).state == "Idle", 120, "GRBL to finish what it took")
     rest = _sim_status(sim)
     code, out, err = cli(["plot", str(drawing), "--port", sim.port, "--timeout", "60"])

@@ -20,7 +20,7 @@ from _harness import (
 )
 from fake_ur import FakeUR
 
-from chitrakar.devices import session
+from chitrakar.devices import session, session_state
 from chitrakar.devices.send import SendOptions
 from chitrakar.errors import RobotError
 from chitrakar.machine import config, place, plan, urscript
@@ -182,18 +182,22 @@ def test_pause_and_play_through_the_dashboard(drawing, tmp_path: Path, make_fake
 def test_resume_refusals(drawing, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     cfg, programs, _ = drawing
     state_file = tmp_path / "s.json"
-    with pytest.raises(session.SessionError, match="no session to resume"):
+    with pytest.raises(session_state.SessionError, match="no session to resume"):
         session.draw_session(
             programs, _text(programs), "127.0.0.1", cfg, state_file=state_file, resume=True
         )
-    session.save_state(state_file, session.SessionState("0" * 64, 3, 1000, 1, 400, "stopped"))
-    with pytest.raises(session.SessionError, match="another version of the script"):
+    session_state.save_state(
+        state_file, session_state.SessionState("0" * 64, 3, 1000, 1, 400, "stopped")
+    )
+    with pytest.raises(session_state.SessionError, match="another version of the script"):
         session.draw_session(
             programs, _text(programs), "127.0.0.1", cfg, state_file=state_file, resume=True
         )
-    digest = session.script_digest(_text(programs))
-    session.save_state(state_file, session.SessionState(digest, 3, 1000, 3, 1000, "done"))
-    with pytest.raises(session.SessionError, match="already finished"):
+    digest = session_state.script_digest(_text(programs))
+    session_state.save_state(
+        state_file, session_state.SessionState(digest, 3, 1000, 3, 1000, "done")
+    )
+    with pytest.raises(session_state.SessionError, match="already finished"):
         session.draw_session(
             programs, _text(programs), "127.0.0.1", cfg, state_file=state_file, resume=True
         )
@@ -208,10 +212,10 @@ def test_resume_refusals(drawing, tmp_path: Path) -> None:  # type: ignore[no-un
         ({"message": None}, "message must be text"),
         ({"vertices": 2000, "acknowledged": 10}, "records 3 programs and 2000 vertices"),
     ]
-    good = asdict(session.SessionState(digest, 3, 1000, 1, 400, "stopped"))
+    good = asdict(session_state.SessionState(digest, 3, 1000, 1, 400, "stopped"))
     for changes, says in damaged:
         state_file.write_text(json.dumps({**good, **changes}))
-        with pytest.raises(session.SessionError, match=says):
+        with pytest.raises(session_state.SessionError, match=says):
             session.draw_session(
                 programs, _text(programs), "127.0.0.1", cfg, state_file=state_file, resume=True
             )
@@ -309,8 +313,10 @@ def test_a_drawing_the_controller_ran_to_its_end_is_done(
     arm stands above the last vertex, and the resume sends nothing, the state says done."""
     cfg, programs, base = drawing
     state_file = tmp_path / "s.json"
-    digest = session.script_digest(_text(programs))
-    session.save_state(state_file, session.SessionState(digest, 3, 1000, 2, 900, "running", sent=3))
+    digest = session_state.script_digest(_text(programs))
+    session_state.save_state(
+        state_file, session_state.SessionState(digest, 3, 1000, 2, 900, "running", sent=3)
+    )
     fake = make_fake_ur(run_polls=1, stream_state=True, stream_poses=True)
     x, y, z = base[1000]
     fake.jog((x, y, z + cfg.motion.pen_up))  # where the last program's lift leaves the arm
@@ -320,7 +326,7 @@ def test_a_drawing_the_controller_ran_to_its_end_is_done(
     assert seen[0].programs == [] and seen[0].note.startswith("the arm stands at or above")
     assert "program 3/3 ran to its end: nothing is left to draw" in seen[0].note
     assert state.status == "done" and json.loads(state_file.read_text())["status"] == "done"
-    with pytest.raises(session.SessionError, match="already finished"):
+    with pytest.raises(session_state.SessionError, match="already finished"):
         _run(fake, programs, cfg, state_file, resume=True)
 
 
@@ -376,19 +382,21 @@ def test_a_resume_that_fails_its_check_sends_nothing(
 ) -> None:  # type: ignore[no-untyped-def]
     cfg, programs, _ = drawing
     state_file = tmp_path / "s.json"
-    digest = session.script_digest(_text(programs))
-    session.save_state(state_file, session.SessionState(digest, 3, 1000, 1, 537, "stopped"))
+    digest = session_state.script_digest(_text(programs))
+    session_state.save_state(
+        state_file, session_state.SessionState(digest, 3, 1000, 1, 537, "stopped")
+    )
     slow = config.load_config(robot={"max_moves": 400}, motion={"approach_speed": 0.01})
     fake = make_fake_ur(run_polls=1)
     try:
-        with pytest.raises(session.SessionError, match="fail their check"):
+        with pytest.raises(session_state.SessionError, match="fail their check"):
             _run(fake, programs, slow, state_file, resume=True)
         assert fake.programs == [] and fake.commands == []
     finally:
         fake.close()
     # a dry run is not resumed (known by its poses: no touch-down, no lift)
     dry = read_programs(_text(_emit(cfg, dry_run=True)[0]))
-    with pytest.raises(session.SessionError, match="dry run"):
+    with pytest.raises(session_state.SessionError, match="dry run"):
         session.resume_programs(dry, 537, cfg)
 
 
@@ -651,12 +659,13 @@ def test_a_fresh_send_keeps_a_stopped_session_and_is_refused_over_it(
     cfg, programs, _ = drawing
     text = _text(programs)
     state_file = tmp_path / "s.json"
-    session.save_state(
-        state_file, session.SessionState(session.script_digest(text), 3, 1000, 1, 537, "stopped")
+    session_state.save_state(
+        state_file,
+        session_state.SessionState(session_state.script_digest(text), 3, 1000, 1, 537, "stopped"),
     )
     before = state_file.read_bytes()
     fake = make_fake_ur(run_polls=1)
-    with pytest.raises(session.UnfinishedSession) as refused:
+    with pytest.raises(session_state.UnfinishedSession) as refused:
         _run(fake, programs, cfg, state_file)
     assert "stopped at vertex 537 of 1,000" in str(refused.value)
     assert fake.programs == [] and fake.commands == [] and state_file.read_bytes() == before
@@ -671,19 +680,22 @@ def test_a_fresh_send_keeps_a_stopped_session_and_is_refused_over_it(
             )  # fmt: skip
         assert state_file.read_bytes() == before
     # another version of the script, or a damaged state: refused as well (the sheet is drawn)
-    session.save_state(state_file, session.SessionState("0" * 64, 3, 1000, 1, 537, "failed"))
-    with pytest.raises(session.UnfinishedSession, match="another version of this script"):
+    session_state.save_state(
+        state_file, session_state.SessionState("0" * 64, 3, 1000, 1, 537, "failed")
+    )
+    with pytest.raises(session_state.UnfinishedSession, match="another version of this script"):
         _run(fake, programs, cfg, state_file)
     state_file.write_text("{")
-    with pytest.raises(session.UnfinishedSession, match="damaged or not one of ours"):
+    with pytest.raises(session_state.UnfinishedSession, match="damaged or not one of ours"):
         _run(fake, programs, cfg, state_file)
     # a finished one is not in the way; and new_sheet draws it all again
-    session.save_state(
-        state_file, session.SessionState(session.script_digest(text), 3, 1000, 3, 1000, "done")
+    session_state.save_state(
+        state_file,
+        session_state.SessionState(session_state.script_digest(text), 3, 1000, 3, 1000, "done"),
     )
     _, state = _run(fake, programs, cfg, state_file)
     assert state.status == "done" and len(fake.programs) == 3
-    session.save_state(state_file, replace(state, status="stopped", acknowledged=537))
+    session_state.save_state(state_file, replace(state, status="stopped", acknowledged=537))
     _, state = _run(fake, programs, cfg, state_file, new_sheet=True)
     assert state.status == "done" and len(fake.programs) == 6
 
@@ -709,10 +721,10 @@ def test_send_names_new_sheet_and_where_it_stopped(
     scripts: dict[str, Path], tmp_path: Path, make_fake_ur: Any, cli: Any
 ) -> None:
     script, config_file = _own_script(scripts, tmp_path)
-    digest = session.script_digest(script.read_text())
-    state_file = session.state_path(script)
-    stopped = session.SessionState(digest, 4, 218, 1, 97, "stopped", "interrupted (Ctrl-C)")
-    session.save_state(state_file, stopped)
+    digest = session_state.script_digest(script.read_text())
+    state_file = session_state.state_path(script)
+    stopped = session_state.SessionState(digest, 4, 218, 1, 97, "stopped", "interrupted (Ctrl-C)")
+    session_state.save_state(state_file, stopped)
     fake = make_fake_ur(run_polls=1)
     code, out, err = cli(_send(script, config_file, fake))
     line = usage_error_line(code, err)
@@ -737,7 +749,7 @@ def test_a_send_killed_before_its_first_report_is_refused_then_resumed_each_vert
     controller is free, and every vertex is drawn once. The state used to be first written at
     the first report: such a kill left none, and a send again drew over the arm's drawing."""
     script, config_file = _own_script(scripts, tmp_path)
-    state_file = session.state_path(script)
+    state_file = session_state.state_path(script)
     planned = spans([p.text.encode() for p in read_programs(script.read_text())])
     assert len(planned) == 4 and planned[-1][1] == 218
     # the killed send's program runs until stopped on the pendant; the later ones briefly
@@ -816,7 +828,7 @@ def test_a_send_killed_mid_program_resumes_where_the_arm_stands(
     into the pen tip's); one that does not report the offset leaves the position it gives
     unplaceable, and the resume goes on from the last vertex acknowledged, saying so."""
     script, config_file = _own_script(scripts, tmp_path)
-    state_file = session.state_path(script)
+    state_file = session_state.state_path(script)
     planned = spans([p.text.encode() for p in read_programs(script.read_text())])
     assert planned[:2] == [(1, 60), (61, 120)] and planned[-1][1] == 218
     # the second program takes 400 polls; the sender's reports of it held after 150
@@ -930,7 +942,7 @@ def test_a_full_disk_mid_drawing_stops_lifts_and_keeps_the_last_state(
     nothing sent, send it again; for a resume's, the earlier state kept: resume it (it said
     "send it again", which a fresh send over the unfinished session refuses)."""
     script, config_file = _own_script(scripts, tmp_path)
-    state_file = session.state_path(script)
+    state_file = session_state.state_path(script)
     # no room for a fresh send's first state: nothing sent, nothing to resume
     _failing_state_writes(monkeypatch, state_file, lambda doc: True)
     fake = make_fake_ur(run_polls=1)
@@ -1009,7 +1021,9 @@ def test_a_full_disk_at_the_start_or_at_the_end_of_a_drawing(
     state_file = tmp_path / "s.json"
     _failing_state_writes(monkeypatch, state_file, lambda doc: True)
     fake = make_fake_ur(run_polls=5)
-    with pytest.raises(session.StateNotSaved, match="nothing was sent to the robot") as stopped:
+    with pytest.raises(
+        session_state.StateNotSaved, match="nothing was sent to the robot"
+    ) as stopped:
         _run(fake, programs, cfg, state_file)
     assert str(stopped.value).startswith("the drawing was not started: its session state")
     assert not stopped.value.resumable and not state_file.exists()

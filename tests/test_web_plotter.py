@@ -31,7 +31,7 @@ from fake_ur import FakeUR
 from fastapi.testclient import TestClient
 
 from chitrakar.devices.grbl import gcode_lines
-from chitrakar.devices.session import PLOT_FORMAT
+from chitrakar.devices.session_state import PLOT_FORMAT
 from chitrakar.web import create_app
 from chitrakar.web.queue import read_state
 

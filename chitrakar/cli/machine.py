@@ -138,18 +138,19 @@ def send(
     expected = [p.seconds for p in programs]
     resumed: Any = False
     if resume:
-        from ..devices import session
+        from ..devices import session_state
+        from ..devices.session import plan_resume
 
         # checked now; the session looks for the arm on the line before it sends (once the
         # controller runs nothing) and says where it goes on from (resuming, below)
-        resumed = session.plan_resume(
-            programs, text, config, state_file or session.state_path(script)
+        resumed = plan_resume(
+            programs, text, config, state_file or session_state.state_path(script)
         )
     else:
         if not new_sheet:
-            from ..devices import session
+            from ..devices import session_state
 
-            session.check_new_drawing(state_file or session.state_path(script), text)
+            session_state.check_new_drawing(state_file or session_state.state_path(script), text)
         _say(f"sending {len(programs)} programs to {host} (planned {_minutes(sum(expected))})")
     # the command that continues this drawing: the options given here, so that it reaches
     # the same robot (a host given on the command line is not in any file)
@@ -296,7 +297,7 @@ def _send_session(
     """
     import signal
 
-    from ..devices import session
+    from ..devices import session, session_state
     from ..errors import DrawingInterrupted
 
     control = session.SessionControl()
@@ -328,7 +329,7 @@ def _send_session(
             text,
             host,
             config,
-            state_file=state_file or session.state_path(script),
+            state_file=state_file or session_state.state_path(script),
             options=options,
             resume=resume,
             new_sheet=new_sheet,
@@ -336,7 +337,7 @@ def _send_session(
             on_progress=progress,
             on_resume=on_resume,
         )
-    except session.StateNotSaved as exc:
+    except session_state.StateNotSaved as exc:
         then = f"continue with: {resume_command}" if exc.resumable else "send it again"
         raise DrawingInterrupted(f"{exc}; once there is room, {then}") from None
     finally:
@@ -358,12 +359,12 @@ def _send_session(
 
 def _resumable(state_file: Path | None, text: str) -> bool:
     """``state_file`` keeps an unfinished plot of ``text``: ``plot --resume`` goes on from it."""
-    from ..devices import session
+    from ..devices import session_state
 
     if state_file is None:
         return False
     try:
-        state = session.load_state(state_file, text, format=session.PLOT_FORMAT)
+        state = session_state.load_state(state_file, text, format=session_state.PLOT_FORMAT)
     except ChitrakarError:
         return False
     return state.status != "done" and state.acknowledged < state.vertices
@@ -464,14 +465,14 @@ def plot(
     plotted again from its start without --new-sheet.
     """
 
-    from ..devices import grbl, plot_session, session
+    from ..devices import grbl, plot_session, session_state
     from ..devices.grbl import GrblPort, PlotControl, gcode_lines
     from ..machine import plotter
 
     if resume and new_sheet:
         raise ParameterError("--resume and --new-sheet exclude each other: choose one")
     if state_file is None and str(gcode) != "-":
-        state_file = session.state_path(gcode)
+        state_file = session_state.state_path(gcode)
     if resume and state_file is None:
         raise ParameterError("--resume of standard input needs the --state file of its plot")
 
@@ -551,7 +552,7 @@ def plot(
         )
 
     if not resume and not new_sheet and state_file is not None:
-        session.check_new_drawing(state_file, text)  # before the port is opened
+        session_state.check_new_drawing(state_file, text)  # before the port is opened
     restore_signals = _catch_stop_signals(on_signal, control.toggle)
     try:
         if state_file is None:

@@ -1,11 +1,11 @@
 """A plotter drawing as a session: a state file, and ``plot --resume`` at the point it stopped.
 
 The robot's session (:mod:`chitrakar.devices.session`) for a GRBL plotter, with the same state
-file (:class:`~chitrakar.devices.session.SessionState`, format
-:data:`~chitrakar.devices.session.PLOT_FORMAT`, ``FILE.session.json`` beside the G-code),
-written by the same :class:`~chitrakar.devices.session.StateSaver` (atomically, at most twice a
-second, a failed write stopping the drawing), the same refusal of a fresh plot over an
-unfinished session (:func:`~chitrakar.devices.session.check_new_drawing`, unless
+file (:class:`~chitrakar.devices.session_state.SessionState`, format
+:data:`~chitrakar.devices.session_state.PLOT_FORMAT`, ``FILE.session.json`` beside the G-code),
+written by the same :class:`~chitrakar.devices.session_state.StateSaver` (atomically, at most
+twice a second, a failed write stopping the drawing), the same refusal of a fresh plot over an
+unfinished session (:func:`~chitrakar.devices.session_state.check_new_drawing`, unless
 ``new_sheet``) and the same locks (one per state file, one per serial port under any of its
 names: :func:`port_identity`).
 
@@ -69,7 +69,7 @@ from .grbl import (
     trace_gcode,
 )
 from .lock import LockError, acquire
-from .session import (
+from .session_state import (
     PLOT_FORMAT,
     SessionError,
     SessionState,
@@ -316,7 +316,7 @@ def plot_session(
     ------
     SessionError
         ``resume`` without a state of this file, or it is finished;
-        :class:`~chitrakar.devices.session.UnfinishedSession`: a fresh plot over an
+        :class:`~chitrakar.devices.session_state.UnfinishedSession`: a fresh plot over an
         unfinished one.
     PlotStateNotSaved
         The state could not be written: the plot was stopped, the last state kept.

@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .._fileio import atomic_write
-from ..devices.session import PLOT_FORMAT, SessionState, script_digest
+from ..devices.session_state import PLOT_FORMAT, SessionState, script_digest
 from ..errors import ChitrakarError
 from ..machine.config import DrawingConfig
 from .feed import StatusFeed

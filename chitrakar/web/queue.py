@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from .._fileio import atomic_write
-from ..devices.session import PLOT_FORMAT, STATE_FORMAT, STATUSES, SessionState
+from ..devices.session_state import PLOT_FORMAT, STATE_FORMAT, STATUSES, SessionState
 
 BOOK_FORMAT = "chitrakar-robot-queue"
 #: The session state file of a variant, in its folder.

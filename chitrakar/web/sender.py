@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Generic, Protocol, TypeVar
 from .jobs import Conflict
 
 if TYPE_CHECKING:
-    from ..devices.session import SessionState
+    from ..devices.session_state import SessionState
     from ..machine.config import DrawingConfig
     from .feed import StatusFeed
     from .planned import PlannedDrawing

@@ -33,13 +33,12 @@ from typing import Annotated, Any
 
 from fastapi import Depends, Request
 
-from ..devices.session import (
+from ..devices.session import Resumption, plan_resume
+from ..devices.session_state import (
     PLOT_FORMAT,
-    Resumption,
     SessionError,
     SessionState,
     load_state,
-    plan_resume,
     script_digest,
 )
 from ..errors import ChitrakarError, ConfigError, ParameterError
