@@ -20,7 +20,7 @@ from _harness import (
 )
 from fake_ur import FakeUR
 
-from chitrakar.devices import session, session_state
+from chitrakar.devices import resume, session, session_state
 from chitrakar.devices.send import SendOptions
 from chitrakar.errors import RobotError
 from chitrakar.machine import config, place, plan, urscript
@@ -143,9 +143,9 @@ def test_resume_after_a_stop_continues_the_same_line(
 @pytest.mark.parametrize("k", [0, 1, 399, 400, 537, 999])
 def test_resume_at_any_vertex(drawing, k: int) -> None:  # type: ignore[no-untyped-def]
     cfg, programs, base = drawing
-    resumed, first = session.resume_programs(programs, k, cfg)
+    resumed, first = resume.resume_programs(programs, k, cfg)
     texts = [p.text for p in resumed]
-    ranges = session.program_ranges(programs)
+    ranges = resume.program_ranges(programs)
     assert ranges[first].first <= k + 1 <= ranges[first].last
     before = [v for v in _drawn_vertices([p.text for p in programs], base) if v <= k]
     after = _drawn_vertices(texts, base)
@@ -292,7 +292,7 @@ def test_a_resume_after_a_stop_goes_down_where_the_arm_stopped(
     lifted = fake.position
     assert lifted is not None and state.acknowledged <= reached
     before = len(fake.programs)
-    seen: list[session.Resumption] = []
+    seen: list[resume.Resumption] = []
     report, state = _run(fake, programs, cfg, state_file, resume=True, on_resume=seen.append)
     assert state.status == "done" and not report.stopped
     (plan,) = seen
@@ -320,7 +320,7 @@ def test_a_drawing_the_controller_ran_to_its_end_is_done(
     fake = make_fake_ur(run_polls=1, stream_state=True, stream_poses=True)
     x, y, z = base[1000]
     fake.jog((x, y, z + cfg.motion.pen_up))  # where the last program's lift leaves the arm
-    seen: list[session.Resumption] = []
+    seen: list[resume.Resumption] = []
     report, state = _run(fake, programs, cfg, state_file, resume=True, on_resume=seen.append)
     assert report.programs == 0 and fake.programs == [] and "stop" not in fake.commands
     assert seen[0].programs == [] and seen[0].note.startswith("the arm stands at or above")
@@ -338,7 +338,7 @@ def test_the_checker_holds_resume_and_lift_programs_to_the_configuration(drawing
     lift = urscript.lift_program(cfg).text
     assert lift.splitlines()[1].strip().startswith("set_tcp(")
     assert check_script(lift, cfg) == []
-    texts = [p.text for p in session.resume_programs(programs, 537, cfg)[0]]
+    texts = [p.text for p in resume.resume_programs(programs, 537, cfg)[0]]
     resumed = "".join(texts)
     assert check_script(resumed, cfg) == []
 
@@ -397,7 +397,7 @@ def test_a_resume_that_fails_its_check_sends_nothing(
     # a dry run is not resumed (known by its poses: no touch-down, no lift)
     dry = read_programs(_text(_emit(cfg, dry_run=True)[0]))
     with pytest.raises(session_state.SessionError, match="dry run"):
-        session.resume_programs(dry, 537, cfg)
+        resume.resume_programs(dry, 537, cfg)
 
 
 def test_the_moves_are_known_by_their_place_not_by_their_comments(drawing) -> None:  # type: ignore[no-untyped-def]
@@ -410,8 +410,8 @@ def test_the_moves_are_known_by_their_place_not_by_their_comments(drawing) -> No
         text.replace("# touch down", "# pen to paper").replace("# lift", "# pen up")
     )
     for vertex in (0, 1, 399, 400, 537):
-        again, j = session.resume_programs(edited, vertex, cfg)
-        first, k = session.resume_programs(programs, vertex, cfg)
+        again, j = resume.resume_programs(edited, vertex, cfg)
+        first, k = resume.resume_programs(programs, vertex, cfg)
         assert j == k
         assert [_strip(p) for p in again] == [_strip(p) for p in first]
 
@@ -431,7 +431,7 @@ def test_resume_and_lift_programs_are_pinned_to_the_byte() -> None:
     script = (PINNED / "drawing.script").read_text()
     programs = read_programs(script)
     assert "".join(urscript.render_program(p) for p in programs) == script
-    resumed, first = session.resume_programs(programs, 10, cfg)
+    resumed, first = resume.resume_programs(programs, 10, cfg)
     assert first == 1 and [p.text for p in resumed] == [
         (PINNED / "resumed-at-10.script").read_text()
     ]
@@ -480,7 +480,7 @@ def test_a_tour_that_passes_near_itself_is_never_acknowledged_ahead_of_the_arm(
     _, programs = tour
     cfg = config.load_config()
     samples = _arm_samples(
-        [p.text for p in programs], [r.first - 1 for r in session.program_ranges(programs)]
+        [p.text for p in programs], [r.first - 1 for r in resume.program_ranges(programs)]
     )
     behind: list[int] = []
     replay: dict[str, Any] = {}
@@ -544,25 +544,25 @@ def test_an_arm_at_rest_on_a_tour_is_found_where_it_stands(tour) -> None:  # typ
     constantly: it is placed on the first pass of the line within reach, never ahead (the
     nearest segment of all, exact on this tour, is a later pass where the line crosses or
     nearly touches itself: the random walk's), but for a point within
-    :data:`~chitrakar.devices.session.SNAP` (5 um) of the next vertex along its move, taken
+    :data:`~chitrakar.devices.resume.SNAP` (5 um) of the next vertex along its move, taken
     as on it. Lifted by ``pen_up`` (our lift after a stop), found the same."""
     _, programs = tour
     cfg = config.load_config()
-    ranges = session.program_ranges(programs)
+    ranges = resume.program_ranges(programs)
     lift = cfg.sheet.axes[2] * cfg.motion.pen_up
     samples = _arm_samples([p.text for p in programs], [r.first - 1 for r in ranges])
-    points = {v: np.array(m.target[:3]) for v, m in session.vertex_moves(programs).items()}
+    points = {v: np.array(m.target[:3]) for v, m in resume.vertex_moves(programs).items()}
     found: list[int] = []
     for k, program in enumerate(samples):
         for truth, position in program:
             for seen in (np.array(position), position + lift):
-                place = session.locate_arm(programs, ranges[k].first - 1, k + 1, seen, lift)
+                place = resume.locate_arm(programs, ranges[k].first - 1, k + 1, seen, lift)
                 assert place is not None, (k, truth)
                 found.append(place.vertex - truth)
                 if place.vertex > truth:  # snapped onto the next vertex
                     a, b = points[truth], points[truth + 1]
                     along = np.dot(np.array(position) - a, b - a) / np.linalg.norm(b - a)
-                    assert place.vertex == truth + 1 and math.dist(a, b) - along <= session.SNAP
+                    assert place.vertex == truth + 1 and math.dist(a, b) - along <= resume.SNAP
                 if place.point is not None and place.vertex == truth:
                     assert math.dist(place.point, position) < 1e-9  # down where it stands
     # 802 rests (401, and each lifted) on this tour: 792 exact, 8 behind (an earlier pass
@@ -595,7 +595,7 @@ def test_stopped_mid_tour_and_resumed_every_vertex_is_drawn(
     of the line near it), which the resume then skipped, and lagged behind at a stop."""
     _, programs = tour
     cfg = config.load_config()
-    ranges = session.program_ranges(programs)
+    ranges = resume.program_ranges(programs)
     moves = [m for p in programs for m in p.motions if m.kind == "movep"]
     vertices = np.array([programs[0].touch_down().target[:3], *(m.target[:3] for m in moves)])
     total = ranges[-1].last
@@ -671,12 +671,12 @@ def test_a_fresh_send_keeps_a_stopped_session_and_is_refused_over_it(
     assert fake.programs == [] and fake.commands == [] and state_file.read_bytes() == before
     # asked for, but the controller cannot be reached: the state is the stopped one still
     port = _unused_port()
-    for resume, new_sheet in ((False, True), (True, False)):
+    for resuming, new_sheet in ((False, True), (True, False)):
         with pytest.raises(RobotError, match="refused"):
             session.draw_session(
                 programs, text, "127.0.0.1", cfg, state_file=state_file,
                 options=SendOptions(port=port, dashboard_port=port, timeout=1.0),
-                resume=resume, new_sheet=new_sheet,
+                resume=resuming, new_sheet=new_sheet,
             )  # fmt: skip
         assert state_file.read_bytes() == before
     # another version of the script, or a damaged state: refused as well (the sheet is drawn)

@@ -151,7 +151,7 @@ def _walk(seed: int, n: int) -> np.ndarray:
 
 
 def test_the_reader_gives_back_every_program_the_emitter_writes(setup) -> None:  # type: ignore[no-untyped-def]
-    from chitrakar.devices import session
+    from chitrakar.devices import resume
 
     cfg, p, base, programs = setup
     _round_trips(programs)
@@ -168,7 +168,7 @@ def test_the_reader_gives_back_every_program_the_emitter_writes(setup) -> None: 
     _round_trips([lift])
     assert read_programs(lift.text)[0].kind == "lift"
     for k in (0, 399, 400, 537, 999):
-        resumed, _ = session.resume_programs(programs, k, cfg)
+        resumed, _ = resume.resume_programs(programs, k, cfg)
         _round_trips(resumed)
         assert read_programs(resumed[0].text)[0].kind == "resume"
 
@@ -184,7 +184,7 @@ def test_the_reader_gives_back_every_program_the_emitter_writes(setup) -> None: 
 def test_round_trip_of_any_drawing_and_its_resume(
     seed: int, n: int, max_moves: int, dry_run: bool, vertex: float
 ) -> None:
-    from chitrakar.devices import session
+    from chitrakar.devices import resume
 
     cfg = config.load_config(robot={"max_moves": max_moves})
     m = cfg.motion
@@ -197,7 +197,7 @@ def test_round_trip_of_any_drawing_and_its_resume(
     _round_trips(programs)
     assert sum(q.moves for q in programs) == len(base) - 1
     if not dry_run:
-        resumed, _ = session.resume_programs(programs, int(vertex * (len(base) - 1)), cfg)
+        resumed, _ = resume.resume_programs(programs, int(vertex * (len(base) - 1)), cfg)
         _round_trips(resumed)
 
 

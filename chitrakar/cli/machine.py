@@ -139,7 +139,7 @@ def send(
     resumed: Any = False
     if resume:
         from ..devices import session_state
-        from ..devices.session import plan_resume
+        from ..devices.resume import plan_resume
 
         # checked now; the session looks for the arm on the line before it sends (once the
         # controller runs nothing) and says where it goes on from (resuming, below)
@@ -287,7 +287,7 @@ def _send_session(
     """Run :func:`chitrakar.devices.session.draw_session` with a progress bar over the moves,
     Ctrl-Z as pause / play, and any of STOP_SIGNALS as stop (the robot first, then the pen
     lifted where it stands). ``resume`` is False, or the
-    :class:`~chitrakar.devices.session.Resumption` to send.
+    :class:`~chitrakar.devices.resume.Resumption` to send.
 
     Raises
     ------

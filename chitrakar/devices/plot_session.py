@@ -14,7 +14,7 @@ motions ahead of the pen), not drawn, and its line numbers (``Ln:`` in the statu
 only in a build with ``USE_LINE_NUMBERS``. So the lines drawn are read from where the machine
 is: each status report's position (``WPos``, or ``MPos`` less the ``WCO`` offset: the G-code's
 coordinates) is placed on the file's path (each line's end point, in x and y) by the robot's
-:class:`~chitrakar.devices.session.VertexTracker`: the *earliest* point from the last place,
+:class:`~chitrakar.devices.resume.VertexTracker`: the *earliest* point from the last place,
 within :data:`SLACK_MM`, never ahead of the machine (GRBL runs its lines in order). The
 ``acknowledged`` lines of the state are those before the line the machine is on: all run to
 their end. After any stop (Ctrl-C, a stop request, an error answer, an alarm, a stall) the
@@ -191,7 +191,7 @@ class LineTracker:
         start: tuple[float, float],
         last: int | None = None,
     ) -> None:
-        from .session import VertexTracker
+        from .resume import VertexTracker
 
         last = len(states) if last is None else last
         points = [start]
@@ -240,7 +240,7 @@ class LineTracker:
     def see_at_rest(self, xy: Sequence[float], slack: float = SLACK_MM) -> int:
         """Place the position of a machine at rest: on the *nearest* segment of the first pass
         of the path within :data:`AT_REST_MM` of it (the robot's rule,
-        :meth:`~chitrakar.devices.session.VertexTracker.place` with ``first_pass``), else
+        :meth:`~chitrakar.devices.resume.VertexTracker.place` with ``first_pass``), else
         within ``slack``. A report while moving may lag, so it is placed on the earliest
         segment within reach (behind the pen, never ahead); at rest the report is where the
         pen stands: where the path turns back close by itself the earliest segment within

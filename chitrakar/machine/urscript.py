@@ -12,7 +12,7 @@ larger than :data:`~chitrakar.machine.plan.BLEND_FRACTION` (0.49) x the shorter 
 segment (so blends never overlap) and 0 at the end of each program, where the arm comes to rest
 (the plan has a stop there: :func:`chitrakar.machine.job.plan_drawing`). With the pen lifted
 at both ends of every program it never stands on the paper between two programs, and a drawing
-can be resumed at any vertex (:mod:`chitrakar.devices.session`). ``dry_run`` draws everything
+can be resumed at any vertex (:mod:`chitrakar.devices.resume`). ``dry_run`` draws everything
 ``pen_up`` above the paper.
 
 Three kinds of program, all written here: the *drawing* programs (:func:`emit_programs`), a

@@ -77,7 +77,7 @@ class Unfinished:
     def resumable(self) -> bool:
         """It can be gone on with, from where the machine stands: a drawing stopped at 0 too,
         whose first program (or lines) the machine took before any report of it, and may
-        have begun on its sheet (:func:`~chitrakar.devices.session.plan_resume` finds where
+        have begun on its sheet (:func:`~chitrakar.devices.resume.plan_resume` finds where
         the arm is; ``chitrakar send --resume`` goes on from 0 so)."""
         return self.problem is None
 

@@ -26,12 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..devices.session import (
-    MoveProgress,
-    Resumption,
-    SessionControl,
-    program_ranges,
-)
+from ..devices.resume import Resumption, program_ranges
+from ..devices.session import MoveProgress, SessionControl
 from ..errors import ChitrakarError, ReachabilityError, RobotError
 from ..machine.config import DrawingConfig
 from ..machine.request import plan_for
@@ -291,7 +287,7 @@ class RobotSender(DeviceSender[_Drawing]):
         setup: dict[str, Any] | None = None,
     ) -> dict[str, Any]:
         """Start drawing ``planned`` as a session kept in ``state_file`` (with ``resumption``,
-        :func:`~chitrakar.devices.session.plan_resume`'s: go on from its vertex; with
+        :func:`~chitrakar.devices.resume.plan_resume`'s: go on from its vertex; with
         ``new_sheet``, from its start over an unfinished session there, which is replaced once
         the first program goes); returns the status. ``setup``: the query ``planned`` was
         planned for

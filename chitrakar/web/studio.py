@@ -33,7 +33,7 @@ from typing import Annotated, Any
 
 from fastapi import Depends, Request
 
-from ..devices.session import Resumption, plan_resume
+from ..devices.resume import Resumption, plan_resume
 from ..devices.session_state import (
     PLOT_FORMAT,
     SessionError,
