@@ -23,6 +23,13 @@ def test_version_and_help(capsys: pytest.CaptureFixture[str]) -> None:
     assert code == 0 and "--points" in out and "sample:grace_hopper" in out
 
 
+def test_bare_chitrakar_prints_the_command_list(capsys: pytest.CaptureFixture[str]) -> None:
+    # as `git` or `pip` do: the help on standard output, exit status 0, no "error:"
+    code, out, err = run([], capsys)
+    assert code == 0 and err == "", err
+    assert out.startswith("Usage: chitrakar") and "Commands:" in out and "portrait" in out
+
+
 @pytest.mark.slow
 def test_portrait_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out_dir = tmp_path / "demo"

@@ -21,9 +21,10 @@ from . import animate, batch, machine, photo, plan, portrait, serve
 from ._common import _VERBOSITY
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.group(context_settings={"help_option_names": ["-h", "--help"]}, invoke_without_command=True)
 @click.version_option(__version__, "-V", "--version", prog_name="chitrakar")
-def cli() -> None:
+@click.pass_context
+def cli(ctx: click.Context) -> None:
     """Chitrakar: a face photo becomes a portrait drawn as one closed, non-crossing line.
 
     \b
@@ -40,6 +41,11 @@ def cli() -> None:
       1  internal error (a bug: please report it)
     """
     _VERBOSITY["level"] = 1  # each command starts at the default (tests run many in a process)
+    if ctx.invoked_subcommand is None:
+        # bare `chitrakar`: the command list, as asked for (click's no_args_is_help would be
+        # a usage error, exit status 2)
+        click.echo(ctx.get_help())
+        ctx.exit(0)
 
 
 def main(argv: list[str] | None = None) -> None:
