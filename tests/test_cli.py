@@ -30,6 +30,22 @@ def test_bare_chitrakar_prints_the_command_list(capsys: pytest.CaptureFixture[st
     assert out.startswith("Usage: chitrakar") and "Commands:" in out and "portrait" in out
 
 
+def test_the_command_list_reads_whole_on_an_80_column_terminal() -> None:
+    import click
+
+    from chitrakar.cli import cli
+
+    help_text = cli.get_help(click.Context(cli, info_name="chitrakar", terminal_width=80))
+    listed = help_text.split("Commands:\n", 1)[1].splitlines()
+    assert len(listed) == len(cli.commands)  # one line each, none wrapped
+    for line in listed:
+        name, summary = line.split(maxsplit=1)
+        # click cuts a first sentence too long for its column with "..."
+        assert not summary.endswith("..."), line
+        assert summary.endswith("."), line
+        assert summary == cli.commands[name].get_short_help_str(limit=1000), line
+
+
 @pytest.mark.slow
 def test_portrait_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out_dir = tmp_path / "demo"

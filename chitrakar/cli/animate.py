@@ -83,10 +83,12 @@ def animate(
     paper: str | None,
     size: str | None,
 ) -> None:
-    """Make a time-lapse of CURVE (a curve.json, a portrait folder, '-' for standard input)
-    being drawn: the line at the pen's width, in the order and at the relative pace the
-    device draws it (its motion plan, as `plan` makes it), compressed into --duration, with
-    the planned time in a corner and the finished drawing held at the end.
+    """Make a time-lapse (GIF or MP4) of CURVE being drawn.
+
+    CURVE is a curve.json, a portrait folder or '-' for standard input. The video shows the line
+    at the pen's width, in the order and at the relative pace the device draws it (its motion
+    plan, as `plan` makes it), compressed into --duration, with the planned time in a corner and
+    the finished drawing held at the end.
 
     A portrait folder stands for its chosen variant (FOLDER/chosen/curve.json), else its own
     FOLDER/curve.json. The pen and size are the curve's own (curve.json's drawing record).

@@ -66,13 +66,13 @@ def batch(
     allow_no_face: bool,
     **options: Any,
 ) -> None:
-    """Turn each PHOTO (and each photo in each DIR) into a portrait folder in OUT.
+    """Turn many photos into portraits, one folder each in OUT.
 
-    OUT/<photo stem>/ holds what `chitrakar portrait PHOTO -o OUT/<photo stem>` writes
-    (with --variants K, what `portrait --variants K` writes), each curve the one `portrait`
-    makes with the same seed; OUT/summary.csv and OUT/summary.json list every photo: status
-    (done, skipped, failed), seconds, points, likeness and error. Without --seed each photo
-    gets a seed of its own (recorded in its curve.json).
+    Each PHOTO, and each photo in each DIR, gets OUT/<photo stem>/: it holds what `chitrakar
+    portrait PHOTO -o OUT/<photo stem>` writes (with --variants K, what `portrait --variants K`
+    writes), each curve the one `portrait` makes with the same seed; OUT/summary.csv and
+    OUT/summary.json list every photo: status (done, skipped, failed), seconds, points, likeness
+    and error. Without --seed each photo gets a seed of its own (recorded in its curve.json).
 
     A photo that fails (no face, unreadable) is listed and the batch goes on. Run again, a
     batch skips each photo whose folder is finished with the same options (and --seed, if

@@ -88,7 +88,9 @@ def send(
     new_sheet: bool,
     state_file: Path | None,
 ) -> None:
-    """Send a planned URScript file to the robot and wait until it has drawn it.
+    """Send a planned URScript file to the robot to draw.
+
+    It waits until the robot has drawn it.
 
     Before anything moves, the script must pass every check of `chitrakar check` against
     the configuration given (the one it was planned with), and the robot must be in a
@@ -446,7 +448,9 @@ def plot(
     new_sheet: bool,
     state_file: Path | None,
 ) -> None:
-    """Draw a G-code file (from `plan -f gcode`; '-' for standard input) on a GRBL plotter.
+    """Draw a G-code file on a GRBL plotter.
+
+    GCODE is a file from `plan -f gcode` ('-' for standard input).
 
     Before the port is opened the whole file is checked: at most 32 MiB of text, every line
     one GRBL 1.1 takes as it is (no $ command, M0 or M1 pause, real-time byte, line over 79

@@ -30,8 +30,10 @@ from ._common import (
 )
 @_verbosity
 def capture(camera_spec: str, out_path: Path, timeout: float, warmup: int) -> None:
-    """Save one frame from CAMERA: an HTTP(S) snapshot URL (e.g. a Foscam CGI snapPicture2),
-    an MJPEG or RTSP stream URL, or a local device index (0, 1, ...).
+    """Save one frame from a camera.
+
+    CAMERA is an HTTP(S) snapshot URL (e.g. a Foscam CGI snapPicture2), an MJPEG or RTSP
+    stream URL, or a local device index (0, 1, ...).
 
     Credentials: in the URL, or CHITRAKAR_CAMERA_USER / CHITRAKAR_CAMERA_PASSWORD; they are
     never printed.
@@ -49,12 +51,12 @@ def capture(camera_spec: str, out_path: Path, timeout: float, warmup: int) -> No
 @click.option("--max-size", type=int, default=1000, show_default=True)
 @_verbosity
 def people(photo: str, out_path: Path | None, max_size: int) -> None:
-    """List the people in PHOTO, numbered from the left, and mark them on a picture.
+    """List the people in PHOTO and mark them on a picture.
 
-    A person is a region the segmentation model finds, or a face the face detectors find
-    outside every region (the model often misses a person in a scene; the portrait then
-    grows a head-and-shoulders region from the face). The number is what
-    `portrait --person K` takes; the default choice is marked.
+    They are numbered from the left. A person is a region the segmentation model finds, or a
+    face the face detectors find outside every region (the model often misses a person in a
+    scene; the portrait then grows a head-and-shoulders region from the face). The number is
+    what `portrait --person K` takes; the default choice is marked.
     """
     from .._fileio import atomic_write
     from ..person.face import find_all_faces

@@ -129,9 +129,10 @@ def plan(
     accel: str | None,
     dry_run: bool,
 ) -> None:
-    """Plan how to draw CURVE (a curve.json, '-' for standard input, or a portrait's folder:
-    its chosen/curve.json or curve.json): robot program or plotter file, and the time the
-    device takes.
+    """Plan CURVE for a device: a robot program or plotter file.
+
+    CURVE is a curve.json, '-' for standard input, or a portrait's folder (its
+    chosen/curve.json or curve.json); the time the device takes is said too.
 
     Places the curve on the sheet or paper at the size and pen it was made for (or --size /
     --fit, --pen; never cropping: a drawing that does not fit is an error that gives the
@@ -277,7 +278,10 @@ def drawing_choices(drawn: PlannedFile, request: DrawingRequest) -> str:
 @_config_option("The configuration the script was planned with.")
 @_verbosity
 def check(script: Path, config_path: Path | None) -> None:
-    """Statically check a URScript file against the configuration it will be sent with.
+    """Check a URScript file before it is sent to the robot.
+
+    It is checked statically (no robot needed) against the configuration it will be sent
+    with (--config).
 
     \b
     The checks `send` also applies before anything moves:
@@ -325,8 +329,10 @@ def check(script: Path, config_path: Path | None) -> None:
 )
 @_verbosity
 def timing_study(outdir: Path, config_path: Path | None, device: str | None) -> None:
-    """Reproduce the paper's drawing-time analysis with our planner (plot + JSON), for the
-    UR5 or a plotter's own limits."""
+    """Reproduce the paper's drawing-time analysis (plot + JSON).
+
+    With our planner, for the UR5 or a plotter's own limits.
+    """
     import json
 
     from .._fileio import atomic_write

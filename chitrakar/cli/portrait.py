@@ -590,9 +590,10 @@ def _report_variants(
 @click.argument("number", type=int)
 @_verbosity
 def pick(outdir: Path, number: int) -> None:
-    """Choose variant NUMBER of OUTDIR (made with --variants) as the one to draw.
+    """Choose variant NUMBER of OUTDIR as the one to draw.
 
-    Copies its files to OUTDIR/chosen/ and records the choice in OUTDIR/variants.json.
+    OUTDIR is made with --variants; the variant's files are copied to OUTDIR/chosen/ and
+    the choice is recorded in OUTDIR/variants.json.
     """
     from .._fileio import open_input
     from ..errors import ParameterError
@@ -615,7 +616,7 @@ def pick(outdir: Path, number: int) -> None:
 )
 @_verbosity
 def score(curve_dir: Path, sigma: float | None) -> None:
-    """Likeness of the curve in CURVE_DIR: its face as the pen draws it, and its tone.
+    """Score a curve's likeness: its face as drawn, and its tone.
 
     Reads CURVE_DIR/curve.json and CURVE_DIR/tone.png (both written by `portrait`). The face
     score renders the line at the pen's width and finds the photo's FaceMesh landmarks again

@@ -80,12 +80,12 @@ from ._common import _config_option, _not_empty, _Path, _verbosity, _warm_kernel
 )
 @_verbosity
 def serve(**options: Any) -> None:
-    """Run Chitrakar Studio, the web app: photo in, choose a curve, preview, download or draw.
+    """Run Chitrakar Studio, the web app.
 
-    Prints the address to open (with the access token in it for a non-local --host) and
-    serves until Ctrl-C, which also stops any drawing under way. What the options need is
-    checked first: the certificate and key load, and OpenCV is installed for a --camera that
-    is a device index or RTSP (exit 2 otherwise).
+    Photo in, choose a curve, preview, download or draw. Prints the address to open (with the
+    access token in it for a non-local --host) and serves until Ctrl-C, which also stops any
+    drawing under way. What the options need is checked first: the certificate and key load, and
+    OpenCV is installed for a --camera that is a device index or RTSP (exit 2 otherwise).
     """
     from ..web import StudioOptions
     from ..web import serve as serve_studio
@@ -105,12 +105,13 @@ def serve(**options: Any) -> None:
 )
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing unless something fails.")
 def warm_command(every: bool, quiet: bool) -> None:
-    """Compile the curve stages' kernels now, so that the first portrait starts at once.
+    """Compile the curve stages' kernels now.
 
-    Once per install (make install runs it; an upgrade of chitrakar, numba or Python
-    compiles again); later runs load the kernels from the cache,
-    $XDG_CACHE_HOME/chitrakar/numba/KEY (~/.cache/chitrakar/numba/KEY, one folder per version of
-    the kernels) unless NUMBA_CACHE_DIR is set.
+    Then the first portrait starts at once. It is needed once per install (make install
+    runs it; an upgrade of chitrakar, numba or Python compiles again); later runs load the
+    kernels from the cache, $XDG_CACHE_HOME/chitrakar/numba/KEY
+    (~/.cache/chitrakar/numba/KEY, one folder per version of the kernels) unless
+    NUMBA_CACHE_DIR is set.
     """
     from .. import warm
 
