@@ -46,6 +46,21 @@ def test_the_command_list_reads_whole_on_an_80_column_terminal() -> None:
         assert summary == cli.commands[name].get_short_help_str(limit=1000), line
 
 
+def test_every_option_says_what_it_does() -> None:
+    import click
+
+    from chitrakar.cli import cli
+
+    for name, command in cli.commands.items():
+        for option in command.params:
+            if isinstance(option, click.Option):
+                assert option.help, f"{name} {option.opts[-1]} has no help text"
+                # a bare "[device] name" reads as a riddle: say it is the --config file's key
+                assert "[default: [device]" not in option.help, f"{name} {option.opts[-1]}"
+                if "[device] name" in option.help:
+                    assert "--config" in option.help, f"{name} {option.opts[-1]}"
+
+
 @pytest.mark.slow
 def test_portrait_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out_dir = tmp_path / "demo"

@@ -128,6 +128,15 @@ def _device_option(help: str) -> Callable[[Any], Any]:
     return click.option("-d", "--device", default=None, metavar="NAME", help=help)
 
 
+def _device_default(more: str = "") -> str:
+    """``--device``'s default in a help text's words: the device a ``--config`` file names,
+    else the packaged configuration's; ``more`` follows inside the brackets."""
+    from ..machine.config import default_document
+
+    packaged = default_document()["device"]["name"]
+    return f"[default: the device the --config file names ([device] name), else {packaged}{more}]"
+
+
 def _gcode_options(profile_help: str, config_help: str) -> Callable[[Any], Any]:
     """``--gcode-profile NAME`` and ``--gcode-config FILE`` (more profiles), in that order."""
 

@@ -19,6 +19,7 @@ from ._common import (
     _check_writable,
     _config_option,
     _curve_label,
+    _device_default,
     _device_option,
     _interrupt_on_termination,
     _load_curve,
@@ -59,7 +60,7 @@ FOLDER_CURVES = ("chosen/curve.json", "curve.json")
     help="The drawing's long side in the video, pixels (a strip for the clock is added).",
 )
 @_device_option(
-    f"The machine whose pace is shown: {', '.join(device_presets())} [default: [device] name]."
+    f"The machine whose pace is shown: {', '.join(device_presets())} {_device_default()}."
 )
 @_config_option("TOML file overriding the packaged device / paper / sheet / motion defaults.")
 @click.option(

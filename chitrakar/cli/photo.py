@@ -8,6 +8,7 @@ from typing import Any
 import click
 
 from ..errors import ChitrakarError
+from ..params import DEFAULT_MAX_SIZE, OPTIONS
 from ._common import (
     _check_writable,
     _out_option,
@@ -48,7 +49,15 @@ def capture(camera_spec: str, out_path: Path, timeout: float, warmup: int) -> No
 @click.command()
 @click.argument("photo", metavar="PHOTO")
 @_out_option("Annotated picture [default: <photo stem>-people.png].")
-@click.option("--max-size", type=int, default=1000, show_default=True)
+@click.option(
+    "--max-size",
+    type=int,
+    default=DEFAULT_MAX_SIZE,
+    show_default=True,
+    metavar="PX",
+    # the portrait's --max-size, in its words: the default finds them on the portrait's image
+    help=f"{OPTIONS['max_size'].help} The boxes are printed in the photo's own pixels.",
+)
 @_verbosity
 def people(photo: str, out_path: Path | None, max_size: int) -> None:
     """List the people in PHOTO and mark them on a picture.

@@ -17,6 +17,7 @@ from ..machine.config import device_presets
 from ._common import (
     _check_writable,
     _config_option,
+    _device_default,
     _device_option,
     _gcode_options,
     _load_curve,
@@ -53,8 +54,9 @@ SUFFIXES = {"urscript": ".script", "svg": ".svg", "gcode": ".gcode", "hpgl": ".h
     help="Robot program or plotter format [default: the device's first].",
 )
 @_device_option(
-    f"The machine that draws: {', '.join(device_presets())} [default: [device] name; "
-    "for svg / gcode / hpgl: axidraw-v3 / grbl-servo / hp7475a]."
+    f"The machine that draws: {', '.join(device_presets())} "
+    + _device_default("; for svg / gcode / hpgl: axidraw-v3 / grbl-servo / hp7475a instead of ur5")
+    + "."
 )
 @click.option(
     "-p",
@@ -325,7 +327,8 @@ def check(script: Path, config_path: Path | None) -> None:
 @_config_option("Motion limits to study [default: the packaged ones].")
 @_device_option(
     "Study this device's limits (ur5, axidraw-v3, grbl-servo, hp7475a, ...) "
-    "[default: [device] name]."
+    + _device_default()
+    + "."
 )
 @_verbosity
 def timing_study(outdir: Path, config_path: Path | None, device: str | None) -> None:

@@ -15,6 +15,7 @@ from ._common import (
     _VERBOSITY,
     DURATION,
     SECONDS,
+    _device_default,
     _interrupt_on_termination,
     _length_mm,
     _load_curve,
@@ -139,7 +140,7 @@ def portrait_params(values: dict[str, Any]) -> PortraitParams:
     "--device",
     default=None,
     metavar="NAME",
-    help="The device --draw-time plans for, as plan's -d [default: [device] name].",
+    help=f"The device --draw-time plans for, as plan's -d {_device_default()}.",
 )
 @click.option(
     "-c",
