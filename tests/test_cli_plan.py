@@ -45,6 +45,38 @@ def test_plan_plotter_formats(
     assert out.startswith(device) and "a4 portrait (210 x 297 mm)" in out and "planned" in out
 
 
+def test_check_says_in_one_line_that_a_plotter_file_or_a_photo_is_no_urscript(
+    curve_json: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # it listed 20 "statement outside a def ... end program" lines and a count
+    from PIL import Image
+
+    files = {}
+    for fmt in ("gcode", "svg", "hpgl"):
+        files[fmt] = tmp_path / f"draw.{fmt}"
+        code, _, err = run(["plan", str(curve_json), "-f", fmt, "-o", str(files[fmt])], capsys)
+        assert code == 0, err
+    files["jpeg"] = tmp_path / "photo.jpg"
+    Image.new("RGB", (64, 48), (120, 90, 60)).save(files["jpeg"])
+    files["curve"] = curve_json
+    files["text"] = tmp_path / "notes.txt"
+    files["text"].write_text("a shopping list\nmilk\neggs\n")
+    looks = {
+        "gcode": "G-code (chitrakar plot draws G-code",
+        "svg": "an SVG drawing",
+        "hpgl": "HPGL",
+        "jpeg": "a JPEG image",
+        "curve": f"a chitrakar curve.json (plan it first: chitrakar plan {curve_json} ",
+        "text": "text with no def ... end program in it",
+    }
+    for kind, path in files.items():
+        code, out, err = run(["check", str(path)], capsys)
+        assert code == 2 and out == "", (kind, err)
+        assert err.count("\n") == 1, (kind, err)
+        assert err.startswith(f"chitrakar: error: {path}: not a URScript program: it looks like ")
+        assert looks[kind] in err, (kind, err)
+
+
 def test_plan_gcode_time_is_the_plotters(
     curve_json: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

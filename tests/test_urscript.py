@@ -405,3 +405,30 @@ def test_an_empty_script_is_an_error(
         code, _, err = run_cli([command, str(script), *host], capsys)
         # check lists its problems above the error line; send says it in one line
         assert code == 2 and "no program (def ... end)" in err and "Traceback" not in err
+
+
+def test_a_file_that_is_no_urscript_is_named_for_what_it_looks_like(
+    setup: Any, tmp_path: Path, make_fake_ur: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _, _, _, programs = setup
+    script = "".join(p.text for p in programs)
+    not_a_script = urscript_reader.not_a_script
+    # a script, however broken, is the checker's to take apart line by line
+    assert not_a_script(script) is None
+    assert not_a_script(script.replace("end\n", "", 1)) is None
+    assert not_a_script(script.split("\n", 1)[1]) is None  # its def lost: our moves, outside
+    assert not_a_script("") is None and not_a_script("# only a comment\n") is None
+    assert not_a_script("; from a slicer\nG28\nM3 S90\nG1 X1 Y2 F3000\n") == "G-code"
+    assert not_a_script("IN;SP1;PU100,200;PD10,10,20,-5;") == "HPGL"
+    assert not_a_script("\ufffdPNG\r\n\x1a\n\x00\x00") == "a PNG image"
+    assert not_a_script('{"format": "chitrakar-curve", "version": 1}') == "a chitrakar curve.json"
+    # send refuses it in the same one line, before it reaches the robot
+    gcode = tmp_path / "draw.gcode"
+    gcode.write_text("G21\nG90\nG0 X10 Y10\nG1 X20 Y10 F1200\n")
+    fake = make_fake_ur()
+    code, _, err = run_cli(
+        ["send", str(gcode), "--host", "127.0.0.1", "--port", str(fake.secondary_port)], capsys
+    )
+    assert code == 2 and err.count("\n") == 1, err
+    assert "not a URScript program: it looks like G-code (chitrakar plot draws" in err
+    assert fake.programs == [] and fake.commands == []

@@ -385,6 +385,28 @@ def _read_input_text(path: Path, kind: str) -> str:
     return _read_script(path, kind)
 
 
+#: What a file ``check`` or ``send`` is given instead of a URScript program is for
+#: (:func:`chitrakar.machine.urscript_reader.not_a_script`'s kinds).
+_INSTEAD = {
+    "G-code": "chitrakar plot draws G-code on a GRBL plotter",
+    "a chitrakar curve.json": "plan it first: chitrakar plan {path} -o draw.script",
+}
+
+
+def _refuse_other_files(path: Path, text: str) -> None:
+    """One line, before any check, for a file that is no URScript program at all (G-code, an
+    SVG, a photo...): its line-by-line problems would only list every line of it."""
+    from ..machine.urscript_reader import not_a_script
+
+    kind = not_a_script(text)
+    if kind is not None:
+        instead = _INSTEAD.get(kind)
+        raise ChitrakarError(
+            f"{path}: not a URScript program: it looks like {kind}"
+            + ("" if instead is None else f" ({instead.format(path=path)})")
+        )
+
+
 def _ascii(data: bytes) -> str:
     """The text of ``data``, every byte that is not ASCII as U+FFFD: for the checks to report,
     and never a raw byte of the input in a message."""

@@ -21,6 +21,7 @@ from ._common import (
     _OutputPath,
     _Path,
     _read_script,
+    _refuse_other_files,
     _say,
     _timeout_option,
     _verbosity,
@@ -116,6 +117,7 @@ def send(
 
     config = load_config(config_path)
     text = _read_script(script)
+    _refuse_other_files(script, text)
     checked = inspect_script(text, config)
     if checked.problems:
         raise ChitrakarError(

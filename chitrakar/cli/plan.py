@@ -25,6 +25,7 @@ from ._common import (
     _out_option,
     _Path,
     _read_script,
+    _refuse_other_files,
     _say,
     _verbosity,
     _write_stdout,
@@ -306,6 +307,7 @@ def check(script: Path, config_path: Path | None) -> None:
     from ..machine.urscript_check import inspect_script
 
     text = _read_script(script)
+    _refuse_other_files(script, text)
     report = inspect_script(text, load_config(config_path))
     problems = report.problems
     if problems:

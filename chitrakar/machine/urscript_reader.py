@@ -196,6 +196,66 @@ def split_programs(text: str) -> list[str]:
     return [program.text for program in read_programs(text)]
 
 
+#: Any program definition, ours or not: a file with one is a URScript program to check.
+_ANY_DEF = re.compile(r"^\s*def\s+\w+\s*\(", re.MULTILINE)
+#: The first bytes of the binary files a script is mistaken for, each non-ASCII byte read as
+#: U+FFFD (as ``chitrakar check`` reads a file).
+_MAGIC = (
+    ("\ufffdPNG", "a PNG image"),
+    ("\ufffd\ufffd\ufffd", "a JPEG image"),  # FF D8 FF
+    ("GIF8", "a GIF image"),
+    ("II*\x00", "a TIFF image"),
+    ("MM\x00*", "a TIFF image"),
+    ("%PDF", "a PDF document"),
+    ("PK\x03\x04", "a ZIP archive"),
+)
+#: A G-code line's start (a word: a letter and a number) and an HPGL command (two capitals,
+#: numbers), as the plotter files ``plan`` writes begin.
+_GCODE = re.compile(r"(?:[Nn]\d+\s*)?[GgMmXxYyZzFfSsTt]\s*[-+]?[.\d]")
+_HPGL = re.compile(r"[A-Z]{2}[-+.\d,\s]*")
+
+
+def not_a_script(text: str) -> str | None:
+    """What ``text`` looks like if it is no URScript program at all: no ``def`` in it and
+    statements of some other kind (``"G-code"``, ``"an SVG drawing"``, ``"a JPEG image"``,
+    ...); None for a script, however broken (the checker names its problems line by line),
+    and for a file of comments or nothing (which :func:`read_script` says has no program).
+
+    >>> not_a_script("G21\\nG90\\nG1 X10 Y20 F3000\\n")
+    'G-code'
+    >>> not_a_script("def chitrakar_001():\\n  movej([0, 0, 0, 0, 0, 0], a=1, v=1)\\n") is None
+    True
+    """
+    if _ANY_DEF.search(text):
+        return None
+    lines = [s for s in (line.strip() for line in text.splitlines()) if s]
+    statements = [s for s in lines if not s.startswith("#")]
+    if not statements or any(not isinstance(_statement(s), str) for s in statements[:200]):
+        return None  # nothing, or our statements outside a program: the checker says where
+    head = text.lstrip()[:64]
+    for magic, kind in _MAGIC:
+        if head.startswith(magic):
+            return kind
+    if text[:4096].count("\ufffd") > 64 or "\x00" in text[:4096]:
+        return "binary data, not text"
+    start = text[:2048]
+    if "<svg" in start:
+        return "an SVG drawing"
+    if head.startswith("{") and '"chitrakar-curve"' in text[:256]:
+        return "a chitrakar curve.json"
+    if head.startswith(("{", "[")):
+        return "JSON"
+    # plotter files: most statements (comments dropped) are G-code words or HPGL commands
+    code = [re.sub(r"\([^)]*\)", "", s.split(";", 1)[0]).strip() for s in statements[:200]]
+    code = [c for c in code if c]
+    if code and sum(bool(_GCODE.match(c)) for c in code) >= 0.8 * len(code):
+        return "G-code"
+    hpgl = [c for s in statements[:50] for c in s.split(";") if c.strip()]
+    if hpgl and sum(bool(_HPGL.fullmatch(c.strip())) for c in hpgl) >= 0.8 * len(hpgl):
+        return "HPGL"
+    return "text with no def ... end program in it"
+
+
 def _floats(group: str) -> tuple[float, ...]:
     return tuple(float(v) for v in group.split(","))
 
