@@ -129,6 +129,39 @@ def test_the_clock_says_the_planned_time() -> None:
     assert (strips[0] < 128).any() and not np.array_equal(strips[0], strips[5])
 
 
+@pytest.mark.parametrize("long_side", [64, 100, 160, 250, 400, 1080])
+def test_the_caption_never_runs_into_the_clock(long_side: int) -> None:
+    # at --resolution 400 the caption ran under the clock: "0.5 mm p0:52 / 1:41"
+    timeline = ring_timeline()
+    timeline = dataclasses.replace(timeline, times=timeline.times * 6000 / timeline.total_s)
+    caption = "Universal Robots UR5, 150 mm, 0.5 mm pen"
+
+    def last_strip(text: str) -> np.ndarray:
+        settings = AnimationSettings(duration_s=1, fps=4, long_side_px=long_side, caption=text)
+        top = frame_layout(timeline, settings).drawing_size[1]
+        *_, last = animation_frames(timeline, settings)
+        return np.asarray(last)[top + 1 :].copy()  # below the strip's rule
+
+    clock = np.nonzero((last_strip("") < 250).any(axis=0))[0]
+    both = last_strip(caption)
+    width = both.shape[1]
+    assert clock.size and clock.min() > 0 and clock.max() < width - 1  # the clock is whole
+    words = np.nonzero((both != last_strip("")).any(axis=0))[0]
+    if words.size:  # shortened or left out where there is no room, never under the clock
+        assert words.max() < clock.min() - 2, (words.max(), clock.min())
+    if long_side >= 400:
+        assert words.size  # room for the caption, or some of it
+
+
+def test_a_caption_is_shortened_by_clauses_then_cut() -> None:
+    fits = animate.fit_caption
+    caption = "Universal Robots UR5, 150 mm, 0.5 mm pen"
+    assert fits(caption, 100, len) == caption
+    assert fits(caption, 30, len) == "Universal Robots UR5, 150 mm"
+    assert fits(caption, 12, len) == "Universal R…"
+    assert fits(caption, 4, len) == ""  # "U…" says nothing
+
+
 def test_a_plan_becomes_a_timeline_in_the_curves_frame() -> None:
     ring = wobbly_ring(400)
     config = load_config(None)

@@ -46,6 +46,8 @@ MIN_LONG_SIDE, MAX_LONG_SIDE = 64, 4096
 #: What the MP4 needs: the extra that brings imageio-ffmpeg (and its bundled ffmpeg).
 VIDEO_EXTRA = "pip install 'chitrakar[video]'"
 _SS = 2  # supersampling, as output.render draws the still picture
+#: The fewest characters of a caption cut short with an ellipsis ("U…" says nothing).
+CAPTION_KEPT = 6
 
 
 @dataclass(frozen=True)
@@ -257,6 +259,30 @@ def clock_text(seconds: float, total: float) -> str:
     return f"{text(seconds)} / {text(total)}"
 
 
+def fit_caption(caption: str, room: float, width_of: Callable[[str], float]) -> str:
+    """``caption`` shortened to at most ``room`` wide (``width_of`` measures a text): whole
+    clauses dropped from its end (``"UR5, 150 mm, 0.5 mm pen"`` becomes ``"UR5, 150 mm"``),
+    then its first clause cut with an ellipsis, keeping :data:`CAPTION_KEPT` characters at
+    least; ``""`` where not even that fits.
+
+    >>> fit_caption("UR5, 150 mm, 0.5 mm pen", 11, len)
+    'UR5, 150 mm'
+    >>> fit_caption("Universal Robots UR5, 150 mm", 9, len), fit_caption("Universal", 5, len)
+    ('Universa…', '')
+    """
+    if width_of(caption) <= room:
+        return caption
+    clauses = caption.split(", ")
+    for k in range(len(clauses) - 1, 0, -1):
+        if width_of(", ".join(clauses[:k])) <= room:
+            return ", ".join(clauses[:k])
+    first = clauses[0]
+    for k in range(len(first) - 1, CAPTION_KEPT - 1, -1):
+        if width_of(first[:k].rstrip() + "…") <= room:
+            return first[:k].rstrip() + "…"
+    return ""
+
+
 def animation_frames(timeline: Timeline, settings: AnimationSettings) -> Iterator[Image.Image]:
     """The time-lapse's frames, greyscale (``"L"``), each made when it is asked for (one image,
     changed in place: copy a frame to keep it).
@@ -294,8 +320,8 @@ def animation_frames(timeline: Timeline, settings: AnimationSettings) -> Iterato
     canvas = Image.new("L", (w * _SS, h * _SS), 255)
     pen = _Pen(timeline, canvas, (w * _SS / timeline.width, h * _SS / timeline.height), layout)
     frame = Image.new("L", layout.size, 255)
-    clock = _Clock(frame, layout, settings.caption) if settings.clock else None
     total, drawing = timeline.total_s, settings.frames - settings.hold_frames
+    clock = _Clock(frame, layout, settings.caption, total) if settings.clock else None
     for k in range(settings.frames):
         t = total if k >= drawing - 1 else total * k / (drawing - 1)
         if t >= total:
@@ -370,20 +396,36 @@ class _Pen:
 
 
 class _Clock:
-    """The strip below the drawing: the caption on the left, the planned time on the right."""
+    """The strip below the drawing: the caption on the left, the planned time on the right.
 
-    def __init__(self, frame: Image.Image, layout: FrameLayout, caption: str) -> None:
+    The clock always fits (its font shrinks in a narrow frame); the caption takes what room
+    the widest clock leaves, shortened to fit (:func:`fit_caption`), or is left out.
+    """
+
+    def __init__(self, frame: Image.Image, layout: FrameLayout, caption: str, total: float) -> None:
         from PIL import ImageFont
 
         self._draw = ImageDraw.Draw(frame)
-        top = layout.drawing_size[1]
+        top, width = layout.drawing_size[1], layout.size[0]
         size = max(10, round(layout.strip * 0.55))
-        self._font = ImageFont.load_default(size=size)
-        self._pad = max(4, size // 2)
+        # the widest the clock gets: every digit its widest (the font's digits differ)
+        widest = clock_text(total, total)
+        while True:
+            self._font = ImageFont.load_default(size=size)
+            self._pad = max(2, min(size // 2, width // 32))
+            digit = max("0123456789", key=lambda d: self._draw.textlength(d, font=self._font))
+            clock_w = self._draw.textlength(
+                "".join(digit if c.isdigit() else c for c in widest), font=self._font
+            )
+            if clock_w <= width - 2 * self._pad or size <= 6:
+                break
+            size -= 1
         self._y = top + (layout.strip - size) // 2
-        self._right = layout.size[0] - self._pad
+        self._right = width - self._pad
         self._shown: tuple[float, float, float, float] | None = None
-        self._draw.line((0, top, layout.size[0], top), fill=224, width=1)
+        self._draw.line((0, top, width, top), fill=224, width=1)
+        room = self._right - clock_w - self._pad - 2 * self._pad  # a gap before the clock
+        caption = fit_caption(caption, room, lambda t: self._draw.textlength(t, font=self._font))
         if caption:  # drawn once: only the time changes
             self._draw.text((self._pad, self._y), caption, fill=96, font=self._font)
 
