@@ -290,6 +290,9 @@ def test_animate_writes_a_gif_of_a_curve_or_a_portrait_folder(
     )
     assert code == 0, err
     assert "Universal Robots UR5" in stdout and "20 frames" in stdout and str(out) in stdout
+    # a GIF of a few dozen kB is said in kB ("0.0 MB" said nothing)
+    kb = round(out.stat().st_size / 1000)
+    assert stdout.rstrip().endswith(f"{out} ({kb} kB)"), stdout
     doc = json.loads(curve_json.read_text())
     assert f"{doc['drawing']['pen_mm']:g} mm pen" in stdout
     with Image.open(out) as gif:

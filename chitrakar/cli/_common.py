@@ -413,6 +413,20 @@ def _ascii(data: bytes) -> str:
     return data.decode("ascii", errors="replace")
 
 
+def _file_size(size: int) -> str:
+    """A file's size as a summary line says it: ``39 kB`` under a megabyte (``0.0 MB`` said
+    nothing), ``1.2 MB`` from one; decimal units.
+
+    >>> _file_size(39_412), _file_size(1_234_567), _file_size(512)
+    ('39 kB', '1.2 MB', '512 bytes')
+    """
+    if size < 1000:
+        return f"{size} bytes"
+    if size < 999_500:  # would round to 1000 kB
+        return f"{size / 1e3:.0f} kB"
+    return f"{size / 1e6:.1f} MB"
+
+
 def _check_writable(target: Path) -> None:
     """Before the work: ``target`` (a file) can be written, or a one-line error: it is a
     regular file or new (:func:`chitrakar._fileio.check_output_file`), in a folder that takes

@@ -21,6 +21,7 @@ from ._common import (
     _curve_label,
     _device_default,
     _device_option,
+    _file_size,
     _interrupt_on_termination,
     _load_curve,
     _minutes,
@@ -138,7 +139,7 @@ def animate(
         f"time-lapse of the {config.device.label}'s {_minutes(report.planned_s)} of drawing "
         f"({len(job.plan.path) - 1:,} moves, {drawn_mm:g} mm, {pen_mm:g} mm pen): "
         f"{report.frames} frames, {report.duration_s:g} s at {fps:g} fps, {w} x {h} px -> "
-        f"{out_path} ({report.bytes / 1e6:.1f} MB)"
+        f"{out_path} ({_file_size(report.bytes)})"
     )
 
 
