@@ -219,3 +219,25 @@ def test_a_dlib_that_does_not_load_falls_back_to_the_landmarks(
         drawn.curve.vertices, drawn.photo.rgb, drawn.landmarks, pen_px=2.0, identity=True
     )
     assert face.identity is None and face.ranked_by == "landmarks"
+
+
+def test_score_takes_a_variants_folder_for_its_chosen_variant(
+    curve_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # as plan and animate take it; score said "FOLDER/curve.json: no such file"
+    import json
+    import shutil
+
+    folder = tmp_path / "variants"
+    shutil.copytree(curve_dir, folder / "variant-01")
+    (folder / "variants.json").write_text(json.dumps({"format": "chitrakar-variants"}))
+    code, _, err = run_cli(["score", str(folder)], capsys)
+    line = usage_error_line(code, err)
+    assert "holds variants and none is chosen" in line
+    assert f"chitrakar pick {folder} N" in line and f"score {folder / 'variant-01'}" in line
+    shutil.copytree(folder / "variant-01", folder / "chosen")
+    code, out, err = run_cli(["score", str(folder)], capsys)
+    assert code == 0, err
+    code, alone, err = run_cli(["score", str(folder / "chosen")], capsys)
+    assert code == 0, err
+    assert out == alone and out.startswith(f"{folder / 'chosen'}: tone SSIM")

@@ -123,6 +123,21 @@ def _out_option(
     return click.option("-o", "--out", dest, type=kind, help=help, **settings)
 
 
+#: Where a portrait folder keeps the curve it stands for: the chosen variant's (``pick``),
+#: else its own; ``plan``, ``animate`` and ``score`` take a folder for that curve.
+FOLDER_CURVES = ("chosen/curve.json", "curve.json")
+
+
+def _folder_curve(folder: Path) -> Path | None:
+    """The curve.json a portrait folder stands for (:data:`FOLDER_CURVES`); None if it holds
+    none (a variants folder with no variant chosen, or another folder). Whatever is there by
+    that name is the one: the reader refuses a link, a pipe or a folder, saying so."""
+    for name in FOLDER_CURVES:
+        if os.path.lexists(folder / name):
+            return folder / name
+    return None
+
+
 def _device_option(help: str) -> Callable[[Any], Any]:
     """``-d/--device NAME``: a device preset (``chitrakar/data/devices.toml``)."""
     return click.option("-d", "--device", default=None, metavar="NAME", help=help)

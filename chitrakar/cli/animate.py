@@ -22,6 +22,7 @@ from ._common import (
     _device_default,
     _device_option,
     _file_size,
+    _folder_curve,
     _interrupt_on_termination,
     _load_curve,
     _minutes,
@@ -30,9 +31,6 @@ from ._common import (
     _say,
     _verbosity,
 )
-
-#: Where a portrait folder keeps the curve it stands for: the chosen variant's, else its own.
-FOLDER_CURVES = ("chosen/curve.json", "curve.json")
 
 
 @click.command()
@@ -144,12 +142,13 @@ def animate(
 
 
 def _curve_file(given: Path) -> Path:
-    """The curve.json ``given`` names: itself, or a portrait folder's (:data:`FOLDER_CURVES`)."""
+    """The curve.json ``given`` names: itself, or a portrait folder's
+    (:data:`chitrakar.cli._common.FOLDER_CURVES`)."""
     if str(given) == "-" or not given.is_dir():
         return given
-    for name in FOLDER_CURVES:
-        if (given / name).is_file():
-            return given / name
+    found = _folder_curve(given)
+    if found is not None:
+        return found
     raise InputImageError(
         f"{_curve_label(given)}: a folder without a curve.json or chosen/curve.json; give a "
         "curve.json, or choose a variant first (chitrakar pick FOLDER N)"

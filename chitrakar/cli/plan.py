@@ -19,6 +19,7 @@ from ._common import (
     _config_option,
     _device_default,
     _device_option,
+    _folder_curve,
     _gcode_options,
     _load_curve,
     _minutes,
@@ -232,9 +233,9 @@ def curve_in(path: Path) -> Path:
 
     if str(path) == "-" or not path.is_dir():
         return path
-    for candidate in (path / "chosen" / "curve.json", path / "curve.json"):
-        if candidate.exists():
-            return candidate
+    found = _folder_curve(path)
+    if found is not None:
+        return found
     raise InputImageError(
         f"{path} is a folder without a curve: neither {path / 'chosen' / 'curve.json'} nor "
         f"{path / 'curve.json'} is there (pick a variant, or give the curve.json)"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -16,6 +17,7 @@ from ._common import (
     DURATION,
     SECONDS,
     _device_default,
+    _folder_curve,
     _interrupt_on_termination,
     _length_mm,
     _load_curve,
@@ -619,10 +621,11 @@ def pick(outdir: Path, number: int) -> None:
 def score(curve_dir: Path, sigma: float | None) -> None:
     """Score a curve's likeness: its face as drawn, and its tone.
 
-    Reads CURVE_DIR/curve.json and CURVE_DIR/tone.png (both written by `portrait`). The face
-    score renders the line at the pen's width and finds the photo's FaceMesh landmarks again
-    on it (needs the photo the curve was made from); the tone score is the SSIM of the
-    blurred line against the blurred tone.
+    Reads CURVE_DIR/curve.json and CURVE_DIR/tone.png (both written by `portrait`); a
+    folder made with --variants stands for its chosen variant, CURVE_DIR/chosen/ (as for
+    plan and animate). The face score renders the line at the pen's width and finds the
+    photo's FaceMesh landmarks again on it (needs the photo the curve was made from); the
+    tone score is the SSIM of the blurred line against the blurred tone.
     """
 
     from PIL import Image
@@ -632,6 +635,7 @@ def score(curve_dir: Path, sigma: float | None) -> None:
     from ..output.render import read_tone_png
     from ..output.score import tone_ssim
 
+    curve_dir = _scored_folder(curve_dir)
     read = _load_curve(curve_dir / "curve.json")
     doc, vertices, width, height = read.doc, read.vertices, read.width, read.height
     tone_path = curve_dir / "tone.png"
@@ -657,6 +661,22 @@ def score(curve_dir: Path, sigma: float | None) -> None:
         f"at blur sigma {result.sigma_px:.1f} px"
     )
     _say(f"{curve_dir}: {_face_score_text(doc, vertices, curve_dir)}")
+
+
+def _scored_folder(folder: Path) -> Path:
+    """The folder ``score`` reads for ``folder``: the one holding the curve.json it stands for
+    (a variants folder's chosen/), or ``folder`` itself (whose reader says what is missing)."""
+    from ..errors import InputImageError
+
+    found = _folder_curve(folder)
+    if found is not None:
+        return found.parent
+    if os.path.lexists(folder / "variants.json"):
+        raise InputImageError(
+            f"{folder} holds variants and none is chosen: choose one (chitrakar pick {folder} "
+            f"N), or score one: chitrakar score {folder / 'variant-01'}"
+        )
+    return folder
 
 
 def _source_of(doc: dict[str, Any], curve_dir: Path) -> str:
