@@ -49,6 +49,9 @@ COLUMNS = ("photo", "status", "seconds", "points", "likeness", "error")
 SUMMARY_FORMAT = "chitrakar-batch"
 #: Seconds to wait for a Dask scheduler to answer.
 CONNECT_TIMEOUT_S = 30.0
+#: Seconds a TCP connection to the scheduler's port may take to open before Dask's own wait
+#: (:data:`CONNECT_TIMEOUT_S`) decides; a refused one fails at once (:func:`connect_scheduler`).
+PROBE_TIMEOUT_S = 3.0
 
 
 @dataclass(frozen=True)
@@ -698,10 +701,7 @@ def _on_cluster(jobs: Sequence[PhotoJob], address: str) -> Generator[PhotoOutcom
         raise MissingDependencyError(
             "running on a Dask cluster needs the cluster extra: pip install 'chitrakar[cluster]'"
         ) from None
-    try:
-        client = Client(address, timeout=CONNECT_TIMEOUT_S)
-    except (OSError, TimeoutError, ValueError) as error:
-        raise DeviceError(f"cannot reach the Dask scheduler at {address}: {error}") from None
+    client = connect_scheduler(address, Client)
     try:
         choices = Choices(jobs[0].params.stippler, jobs[0].params.solver, jobs[0].params.uncross)
         client.register_plugin(_warm_plugin(choices), name="chitrakar-warm")
@@ -732,6 +732,51 @@ def _on_cluster(jobs: Sequence[PhotoJob], address: str) -> Generator[PhotoOutcom
             yield outcome
     finally:
         client.close()
+
+
+def connect_scheduler(address: str, client_class: Any) -> Any:
+    """A ``distributed.Client`` (``client_class``) of the Dask scheduler at ``address``.
+
+    Dask retries a refused connection until its timeout (30 s here, for a scheduler that is
+    slow to answer), so first a plain TCP connection to a ``tcp://`` or ``tls://`` address's
+    port is opened: refused, a name that does not resolve or a network that cannot be reached
+    fails at once; one that opens, or only takes long (over :data:`PROBE_TIMEOUT_S`), is left
+    to the client's own wait (:data:`CONNECT_TIMEOUT_S`).
+
+    Raises
+    ------
+    DeviceError
+        The scheduler cannot be reached, in one line.
+    """
+    import socket
+
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    def unreachable(why: object) -> DeviceError:
+        return DeviceError(f"cannot reach the Dask scheduler at {address}: {why}")
+
+    try:
+        scheme, location = parse_address(address)
+        host, port = parse_host_port(location) if scheme in ("tcp", "tls") else (None, 0)
+    except ValueError as error:
+        raise unreachable(error) from None
+    if host is not None:
+        try:
+            with socket.create_connection((host, port), timeout=PROBE_TIMEOUT_S):
+                pass  # it listens: the scheduler's handshake is the client's
+        except TimeoutError:
+            pass  # a slow network: Dask's own wait decides
+        except ConnectionRefusedError:
+            why = f"connection refused (no scheduler listens on {host}:{port})"
+            raise unreachable(why) from None
+        except socket.gaierror as error:
+            raise unreachable(f"cannot resolve {host} ({error.strerror})") from None
+        except OSError as error:
+            raise unreachable(error.strerror or error) from None
+    try:
+        return client_class(address, timeout=CONNECT_TIMEOUT_S)
+    except (OSError, TimeoutError, ValueError) as error:
+        raise unreachable(error) from None
 
 
 def _with_bytes(job: PhotoJob) -> PhotoJob:

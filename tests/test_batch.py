@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -10,6 +11,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -301,21 +303,82 @@ def test_on_a_dask_cluster_a_killed_worker_loses_nothing(
     assert [r["status"] for r in _rows(tmp_path / "out")] == ["done"] * 6
 
 
-def test_an_unreachable_scheduler_is_one_line_and_exit_3(
-    cli: Any, photos: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+def test_an_unreachable_scheduler_is_one_line_and_exit_3_at_once(
+    cli: Any, photos: Path, tmp_path: Path
 ) -> None:
+    # a refused connection took Dask's whole 30 s wait (it retries until its timeout)
     pytest.importorskip("distributed", reason="the cluster extra (distributed) is not installed")
-    monkeypatch.setattr(batch, "CONNECT_TIMEOUT_S", 1.0)
     address = f"tcp://127.0.0.1:{_free_port()}"
+    start = time.monotonic()
     code, _, err = cli(
         ["batch", str(photos / "astronaut.png"), "-o", str(tmp_path / "o"), "--scheduler",
          address, *SMALL]
     )  # fmt: skip
+    assert time.monotonic() - start < batch.PROBE_TIMEOUT_S
     assert code == 3, err
     lines = err.strip().splitlines()
-    assert lines == [lines[0]] and lines[0].startswith(
-        f"chitrakar: error: cannot reach the Dask scheduler at {address}"
-    ), err
+    assert lines == [
+        f"chitrakar: error: cannot reach the Dask scheduler at {address}: connection refused "
+        f"(no scheduler listens on {address.removeprefix('tcp://')})"
+    ], err
+
+
+@contextlib.contextmanager
+def slow_door(target: str, delay: float) -> Iterator[str]:
+    """A TCP proxy to the scheduler at ``target`` that holds each connection ``delay`` s
+    before it passes anything on (a slow but live scheduler); its own address."""
+    host, port = target.removeprefix("tcp://").rsplit(":", 1)
+    listener = socket.create_server(("127.0.0.1", 0))
+    sockets: list[socket.socket] = [listener]
+
+    def pump(a: socket.socket, b: socket.socket) -> None:
+        with contextlib.suppress(OSError):
+            while data := a.recv(65536):
+                b.sendall(data)
+        with contextlib.suppress(OSError):
+            b.shutdown(socket.SHUT_WR)
+
+    def hold(conn: socket.socket) -> None:
+        time.sleep(delay)
+        with contextlib.suppress(OSError):
+            upstream = socket.create_connection((host, int(port)))
+            sockets.append(upstream)
+            threading.Thread(target=pump, args=(upstream, conn), daemon=True).start()
+            pump(conn, upstream)
+
+    def serve() -> None:
+        with contextlib.suppress(OSError):
+            while True:
+                conn, _ = listener.accept()
+                sockets.append(conn)
+                threading.Thread(target=hold, args=(conn,), daemon=True).start()
+
+    threading.Thread(target=serve, daemon=True).start()
+    try:
+        yield f"tcp://127.0.0.1:{listener.getsockname()[1]}"
+    finally:
+        for sock in sockets:
+            sock.close()
+
+
+def test_a_slow_but_live_scheduler_is_waited_for(monkeypatch: pytest.MonkeyPatch) -> None:
+    pytest.importorskip("distributed", reason="the cluster extra (distributed) is not installed")
+    from distributed import Client, LocalCluster
+
+    monkeypatch.setattr(batch, "PROBE_TIMEOUT_S", 0.5)  # a shorter test, the same rule
+
+    with LocalCluster(
+        n_workers=0, processes=False, protocol="tcp", host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        # each connection held longer than the first check of the port would wait
+        with slow_door(cluster.scheduler_address, batch.PROBE_TIMEOUT_S + 0.5) as door:
+            start = time.monotonic()
+            client = batch.connect_scheduler(door, Client)
+            try:
+                assert time.monotonic() - start > batch.PROBE_TIMEOUT_S
+                assert client.scheduler_info()["address"] == cluster.scheduler_address
+            finally:
+                client.close()
 
 
 # --- hostile -----------------------------------------------------------------------------
