@@ -187,7 +187,8 @@ def test_contact_sheet_says_what_its_likeness_is_and_wraps_a_long_label() -> Non
     long = contact_sheet(
         [square], 100, 100, [None], thumb_height=120, label="a clause much wider; than one thumb"
     )
-    assert long.width == short.width and long.height == short.height + 34  # two lines, not cut
+    # a line a clause at least (wrapped to the sheet: tests/test_pictures.py), never cut
+    assert long.width == short.width and long.height >= short.height + 34
 
 
 @pytest.mark.slow

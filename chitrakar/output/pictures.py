@@ -8,6 +8,7 @@ None of them shows the likeness score, so they can be written while it is comput
 from __future__ import annotations
 
 import io
+import math
 import re
 from collections.abc import Callable
 from pathlib import Path
@@ -218,6 +219,11 @@ def write_pictures(portrait: Portrait, outdir: Path, *, stages: bool = True) -> 
     return [outdir / name for name, _ in files]
 
 
+#: The contact sheet's text: its font size, the height of a line (a card's title, a line of
+#: the footer), and the margin around and between the cards (px).
+SHEET_FONT_PX, SHEET_LINE_PX, SHEET_GAP_PX = 20, 34, 12
+
+
 def contact_sheet(
     curves: list[np.ndarray],
     width: int,
@@ -232,34 +238,70 @@ def contact_sheet(
     """Numbered thumbnails of the curves with their likeness scores, in a grid.
 
     ``pen_px`` is the pen's width in working-image pixels: the thumbnails draw the line to
-    scale, so the choice is made on what the pen will draw; ``label`` is said under the grid;
-    ``styles`` names each curve's look beside its number (``--style``).
+    scale, so the choice is made on what the pen will draw; ``label`` is said under the grid,
+    wrapped to the sheet's width; ``styles`` names each curve's look beside its number
+    (``--style``). Each card is as wide as its thumbnail or its title, whichever is wider,
+    so that no title runs into the next card or off the sheet.
     """
     n = len(curves)
     columns = min(n, 4 if n > 6 else max(1, n))
     rows = -(-n // columns)
     scale = thumb_height / height
     tw, th = max(1, round(width * scale)), thumb_height
-    label_h, gap = 34, 12
-    font = ImageFont.load_default(size=20)
-    width = columns * (tw + gap) + gap
-    lines = [] if not label else [label]
-    if label and font.getlength(label) > width:
-        lines = [part.strip() for part in label.split(";")]  # too wide: a line a clause
+    label_h, gap = SHEET_LINE_PX, SHEET_GAP_PX
+    font = ImageFont.load_default(size=SHEET_FONT_PX)
+    titles = []
+    for k, score in enumerate(scores):
+        value = None if score is None else score.get("value", score.get("ssim"))
+        text = f"{k + 1}" + (f"  {styles[k]}" if styles else "")
+        titles.append(text + (f"   likeness {value:.3f}" if value is not None else ""))
+    card_w = max(tw, *(math.ceil(font.getlength(t)) for t in titles))
+    sheet_w = columns * (card_w + gap) + gap
+    lines = wrap_text(label or "", sheet_w - 2 * gap, font.getlength)
     footer = label_h * len(lines)
-    sheet = Image.new("RGB", (width, rows * (th + label_h + gap) + gap + footer), "white")
+    sheet = Image.new("RGB", (sheet_w, rows * (th + label_h + gap) + gap + footer), "white")
     draw = ImageDraw.Draw(sheet)
     for k, line in enumerate(lines):
         draw.text((gap, sheet.height - footer + k * label_h), line, fill=(90, 90, 90), font=font)
-    for k, (vertices, score) in enumerate(zip(curves, scores, strict=True)):
-        x = gap + (k % columns) * (tw + gap)
+    for k, (vertices, title) in enumerate(zip(curves, titles, strict=True)):
+        x = gap + (k % columns) * (card_w + gap)
         y = gap + (k // columns) * (th + label_h + gap)
         thumb = render_curve(vertices, width, height, scale=scale, line_px=pen_px * scale)
-        thumb = thumb.convert("RGB")
-        sheet.paste(thumb, (x, y + label_h))
-        value = None if score is None else score.get("value", score.get("ssim"))
-        text = f"{k + 1}" + (f"  {styles[k]}" if styles else "")
-        text += f"   likeness {value:.3f}" if value is not None else ""
-        draw.text((x, y + 6), text, fill="black", font=font)
+        sheet.paste(thumb.convert("RGB"), (x, y + label_h))
+        draw.text((x, y + 6), title, fill="black", font=font)
         draw.rectangle([x - 1, y + label_h - 1, x + tw, y + label_h + th], outline=(200, 200, 200))
     return sheet
+
+
+def wrap_text(text: str, room: float, width_of: Callable[[str], float]) -> list[str]:
+    """``text`` in lines at most ``room`` wide (``width_of`` measures one): on one line if it
+    fits, else a line a clause (``;``), each clause broken between words where it is too wide
+    (a word wider than ``room`` alone, between characters).
+
+    >>> wrap_text("drawn as a pen draws it; likeness: how alike", 16, len)
+    ['drawn as a pen', 'draws it', 'likeness: how', 'alike']
+    >>> wrap_text("", 10, len)
+    []
+    """
+    if not text or width_of(text) <= room:
+        return [text] if text else []
+    lines: list[str] = []
+    for clause in (part.strip() for part in text.split(";")):
+        line = ""
+        for word in clause.split():
+            while width_of(word) > room and len(word) > 1:  # no space to break at: cut it
+                cut = max(k for k in range(1, len(word)) if width_of(word[:k]) <= room or k == 1)
+                if line:
+                    lines.append(line)
+                    line = ""
+                lines.append(word[:cut])
+                word = word[cut:]
+            candidate = f"{line} {word}" if line else word
+            if line and width_of(candidate) > room:
+                lines.append(line)
+                line = word
+            else:
+                line = candidate
+        if line:
+            lines.append(line)
+    return lines
