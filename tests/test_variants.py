@@ -109,8 +109,10 @@ def test_score_command(variants_dir: Path, capsys: pytest.CaptureFixture[str]) -
     assert f"sigma {sigma:.1f} px" in out
     # the face as drawn, scored again from the sample photo (the same number as curve.json's)
     assert f"face likeness {doc['likeness']['value']:.4f}" in out and "0.5 mm pen" in out
-    code, _, err = run(["score", str(variants_dir)], capsys)  # no curve.json at the top
-    assert code == 2
+    # the folder stands for its chosen variant, as for plan and animate
+    assert run(["pick", str(variants_dir), "2"], capsys)[0] == 0
+    code, out, err = run(["score", str(variants_dir)], capsys)
+    assert code == 0 and out.startswith(f"{variants_dir / 'chosen'}: tone SSIM"), err
 
 
 def test_variant_count_limits(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
