@@ -4,7 +4,7 @@ Each photo becomes ``OUT/<photo stem>/`` holding what ``chitrakar portrait PHOTO
 OUT/<stem>`` writes (or, with ``variants > 1``, what ``--variants K`` writes), made by the
 same functions with the same seed, so each curve is the one ``portrait`` makes, vertex for
 vertex. ``OUT/summary.csv`` and ``OUT/summary.json`` list every photo (status, seconds, points,
-likeness, error), rewritten atomically as each one ends.
+likeness and the measure it follows, error), rewritten atomically as each one ends.
 
 * **Where the work runs.** :func:`run_batch` sends each photo's job (:class:`PhotoJob`) to
   :func:`make_photo` in a process pool on this machine (forked workers that import and load
@@ -29,24 +29,30 @@ import csv
 import dataclasses
 import io
 import json
+import math
 import os
 import tempfile
 import time
 from collections.abc import Callable, Generator, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ._fileio import atomic_write, load_json, read_input
 from .errors import ChitrakarError, DeviceError, ParameterError
 from .params import MAX_VARIANTS, PortraitParams, flag, replay_command
 from .warm import Choices
 
+if TYPE_CHECKING:
+    from .output.portrait import Portrait
+
 #: The file name suffixes a folder's photos are found by (lower case).
 PHOTO_SUFFIXES = frozenset(".jpg .jpeg .png .tif .tiff .webp .ppm .pgm .bmp .gif".split())
 #: The summary's columns, in order (``summary.csv``; the keys of ``summary.json``'s rows).
-COLUMNS = ("photo", "status", "seconds", "points", "likeness", "error")
+COLUMNS = ("photo", "status", "seconds", "points", "likeness", "likeness_by", "error")
 SUMMARY_FORMAT = "chitrakar-batch"
+#: A photo's likeness and what it follows (:attr:`PhotoOutcome.likeness_by`).
+Likeness = tuple[float, str]
 #: Seconds to wait for a Dask scheduler to answer.
 CONNECT_TIMEOUT_S = 30.0
 #: Seconds a TCP connection to the scheduler's port may take to open before Dask's own wait
@@ -103,6 +109,9 @@ class PhotoOutcome:
     seconds: float | None = None
     points: int | None = None
     likeness: float | None = None
+    #: What ``likeness`` follows: a key of :data:`chitrakar.output.score.RANKED_BY`
+    #: (``identity``, dlib's; ``landmarks``, its fallback; ``tone``, no face found).
+    likeness_by: str | None = None
     error: str | None = None
     files: dict[str, bytes] = field(default_factory=dict, repr=False)
     #: The worker wrote the folder itself (:attr:`PhotoJob.write`).
@@ -118,6 +127,7 @@ class PhotoOutcome:
             "seconds": seconds,
             "points": self.points,
             "likeness": likeness,
+            "likeness_by": self.likeness_by,
             "error": self.error,
         }
 
@@ -261,13 +271,14 @@ def make_photo(job: PhotoJob) -> PhotoOutcome:
         "done",
         seconds=time.perf_counter() - start,
         points=points,
-        likeness=likeness,
+        likeness=None if likeness is None else likeness[0],
+        likeness_by=None if likeness is None else likeness[1],
         files=files,
         written=job.write,
     )
 
 
-def _make_files(job: PhotoJob) -> tuple[int, float | None, dict[str, bytes]]:
+def _make_files(job: PhotoJob) -> tuple[int, Likeness | None, dict[str, bytes]]:
     """``job`` made in a temporary folder (in memory where there is one: ``/dev/shm``):
     its points, likeness and files."""
     scratch = "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
@@ -300,8 +311,9 @@ def _failed(job: PhotoJob, start: float, message: str) -> PhotoOutcome:
     )
 
 
-def _make_into(job: PhotoJob, source: str, work: Path) -> tuple[int, float | None]:
-    """The portrait (or variants) of ``job`` into ``work``; its points and likeness."""
+def _make_into(job: PhotoJob, source: str, work: Path) -> tuple[int, Likeness | None]:
+    """The portrait (or variants) of ``job`` into ``work``; its points and likeness (scored as
+    ``portrait`` and ``score`` score it: :func:`chitrakar.output.score.resolve_identity`)."""
     folder = Path(job.folder)
     if job.variants == 1:
         from .pipeline import portrait_into_folder, prepare_portrait
@@ -314,9 +326,7 @@ def _make_into(job: PhotoJob, source: str, work: Path) -> tuple[int, float | Non
             command=lambda p: replay(job, p.params, folder, p.curve.tour_info.kicks),
             stages=job.stages,
         )
-        face = portrait.face_likeness
-        return len(portrait.curve.vertices), None if face is None else face.value
-    from .output.variants_file import variant_likeness
+        return len(portrait.curve.vertices), _portrait_likeness(portrait)
     from .variants import make_variants
 
     doc = make_variants(
@@ -329,8 +339,26 @@ def _make_into(job: PhotoJob, source: str, work: Path) -> tuple[int, float | Non
         command_for=lambda p, vfolder: replay(job, p, folder / vfolder.name, 0),
         require_face=job.require_face,
     )
-    scores = [s for s in map(variant_likeness, doc["variants"]) if s is not None]
-    return job.params.points, max(scores, default=None)
+    return job.params.points, _best_variant_likeness(doc)
+
+
+def _portrait_likeness(portrait: Portrait) -> Likeness | None:
+    """As ``portrait`` says it: the face as drawn, else (no face found) the tone's SSIM."""
+    face = portrait.face_likeness
+    if face is not None:
+        return face.value, face.ranked_by
+    tone = portrait.tone_ssim
+    return None if tone is None or not math.isfinite(tone.ssim) else (tone.ssim, "tone")
+
+
+def _best_variant_likeness(doc: dict[str, Any]) -> Likeness | None:
+    """The likeness of a variants.json's most alike variant, and what it follows
+    (:func:`chitrakar.output.variants_file.variant_likeness`)."""
+    from .output.variants_file import variant_likeness, variant_ranked_by
+
+    scored = [(variant_likeness(v), variant_ranked_by(v)) for v in doc["variants"]]
+    known = [(value, by) for value, by in scored if value is not None and by is not None]
+    return max(known, default=None, key=lambda pair: pair[0])
 
 
 def replay(job: PhotoJob, params: PortraitParams, folder: Path, kicks: int) -> list[str]:
@@ -408,20 +436,17 @@ def finished_outcome(job: PhotoJob, *, seed_given: bool) -> PhotoOutcome | None:
     if not all((folder / name).is_file() for name in names):
         return None
     if single:
-        points, likeness = doc.get("points"), _likeness(doc.get("likeness"))
+        points, likeness = doc.get("points"), _recorded_likeness(doc)
     else:
-        from .output.variants_file import variant_likeness
-
-        points = job.params.points
-        scores = [s for s in map(variant_likeness, doc["variants"]) if s is not None]
-        likeness = max(scores, default=None)
+        points, likeness = job.params.points, _best_variant_likeness(doc)
     return PhotoOutcome(
         job.photo,
         job.folder,
         "skipped",
         seconds=0.0,
         points=points if isinstance(points, int) else None,
-        likeness=likeness,
+        likeness=None if likeness is None else likeness[0],
+        likeness_by=None if likeness is None else likeness[1],
     )
 
 
@@ -430,9 +455,12 @@ def _single_files(stages: bool) -> list[str]:
     return [*names, "stages.png"] if stages else names
 
 
-def _likeness(face: object) -> float | None:
-    value = face.get("value") if isinstance(face, dict) else None
-    return float(value) if isinstance(value, int | float) else None
+def _recorded_likeness(doc: dict[str, Any]) -> Likeness | None:
+    """A finished curve.json's likeness, read as a variant's is (the face, else the tone)."""
+    from .output.variants_file import variant_likeness, variant_ranked_by
+
+    value, by = variant_likeness(doc), variant_ranked_by(doc)
+    return None if value is None or by is None else (value, by)
 
 
 # --- writing ----------------------------------------------------------------------------

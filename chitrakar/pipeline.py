@@ -257,7 +257,8 @@ def score_portrait(
     ``identity`` also measures dlib's identity distance when dlib imports
     (about 0.1 s a drawing once the photo's face is known, 0.8 s the first time),
     and then it ranks the drawing (:attr:`chitrakar.output.score.FaceLikeness.value`):
-    ``--variants`` asks for it, a single portrait does not.
+    every command's drawing asks for it (:func:`portrait_into_folder`), so that a curve
+    has the likeness ``chitrakar score`` finds again; :func:`make_portrait` does not.
     """
     from .output.score import face_likeness, tone_ssim
     from .output.skin import skin_measures
@@ -315,7 +316,9 @@ def make_portrait(
     drawer : callable, optional
         Where the curve stages run (see :func:`finish_portrait`).
     score : bool
-        Score the likeness (else see :func:`score_portrait`).
+        Score the likeness (else see :func:`score_portrait`): by FaceMesh's landmarks, the
+        quick score; the commands' drawings are scored by dlib's identity distance as well
+        (:func:`portrait_into_folder`, or :func:`score_portrait` with ``identity``).
 
     Returns
     -------
@@ -335,17 +338,19 @@ def portrait_into_folder(
     stages: bool = True,
     drawer: CurveDrawer = draw_curve,
     on_stage: Callable[[str], None] | None = None,
-    identity: bool = False,
+    identity: bool | None = None,
     draw_time: dict[str, object] | None = None,
 ) -> tuple[Portrait, list[Path]]:
     """Finish ``prepared`` with ``params`` and write the portrait into ``folder``.
 
-    The one "portrait into a folder" of ``chitrakar portrait`` and of each variant: the curve
-    stages (:func:`finish_portrait`), then the pictures
+    The one "portrait into a folder" of ``chitrakar portrait``, of each variant and of each
+    photo of a batch: the curve stages (:func:`finish_portrait`), then the pictures
     (:func:`chitrakar.output.pictures.write_pictures`) written while the likeness is scored
-    (:func:`score_portrait`, ``identity`` as there), then ``curve.json`` with the scores and
-    ``command(portrait)`` as its replay command; ``on_stage`` hears ``"write"`` before it.
-    ``draw_time`` is recorded with it (:attr:`chitrakar.output.portrait.Portrait.draw_time`).
+    (:func:`score_portrait`, ``identity`` as there; None: dlib's identity distance wherever
+    it can be used, :func:`chitrakar.output.score.resolve_identity`, as ``score`` and the
+    variants measure it), then ``curve.json`` with the scores and ``command(portrait)`` as
+    its replay command; ``on_stage`` hears ``"write"`` before it. ``draw_time`` is recorded
+    with it (:attr:`chitrakar.output.portrait.Portrait.draw_time`).
 
     Returns
     -------
@@ -356,8 +361,16 @@ def portrait_into_folder(
 
     from .output.export import write_curve_json
     from .output.pictures import write_pictures
+    from .output.score import prepare_identity, resolve_identity
 
-    portrait = finish_portrait(prepared, params, on_stage=on_stage, drawer=drawer, score=False)
+    identity = resolve_identity(identity)
+    with ThreadPoolExecutor(max_workers=1) as ahead:
+        # dlib's models and the photo's face, most of the identity score's time (0.7 of 0.9 s
+        # on the demo photo), are found while the curve is drawn (dlib lets go of the GIL);
+        # a failure there is left to the score to meet and report, as without the head start
+        if identity and prepared.landmarks is not None:
+            ahead.submit(prepare_identity, prepared.photo.rgb, prepared.landmarks)
+        portrait = finish_portrait(prepared, params, on_stage=on_stage, drawer=drawer, score=False)
     portrait = dataclasses.replace(portrait, draw_time=draw_time)
     replay = command(portrait)
     # the pictures do not show the score: write them while it is computed

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 from ._fileio import atomic_write
 from .errors import ParameterError
 from .output.pictures import contact_sheet
-from .output.score import identity_available, prepare_identity
+from .output.score import prepare_identity, resolve_identity
 from .output.variants_file import variant_ranked_by, variants_document, write_variants_json
 from .params import DRAWN_STYLES, MAX_VARIANTS, PortraitParams
 from .pipeline import Prepared, portrait_into_folder, prepare_portrait, restyle_portrait
@@ -147,8 +147,7 @@ def make_variants(
     else:
         prepared = prepare_portrait(source, params, require_face=require_face)
     assert params.seed is not None
-    if identity is None:
-        identity = identity_available()
+    identity = resolve_identity(identity)
     if identity and prepared.landmarks is not None:
         # dlib's models and the photo's face, once here: forked workers inherit them
         prepare_identity(prepared.photo.rgb, prepared.landmarks)

@@ -83,6 +83,11 @@ def test_each_batch_curve_is_the_portrait_curve_of_the_same_seed(
     assert [r["photo"] for r in rows] == [str(p) for p in sorted(photos.iterdir())]
     assert {r["status"] for r in rows} == {"done"}
     assert all(int(r["points"]) > 1000 and 0 < float(r["likeness"]) <= 1 for r in rows)
+    # the likeness each curve.json records (the one `score` finds again), and what it follows
+    for row in rows:
+        drawn = json.loads((out / Path(row["photo"]).stem / "curve.json").read_text())["likeness"]
+        assert float(row["likeness"]) == drawn["value"], row
+        assert row["likeness_by"] == drawn["ranked_by"] == "identity", row
     summary = json.loads((out / "summary.json").read_text())
     assert summary["format"] == "chitrakar-batch" and summary["seed"] == int(SEED)
     assert summary["counts"] == {"done": 3, "skipped": 0, "failed": 0}
@@ -129,6 +134,7 @@ def test_a_rerun_skips_finished_folders_and_redoes_changed_ones(
     assert [r["status"] for r in _rows(out)] == ["skipped", "done"]
     skipped = _rows(out)[0]
     assert int(skipped["points"]) > 1000 and float(skipped["likeness"]) > 0
+    assert skipped["likeness_by"] == "identity"  # read back from its curve.json
     # another seed, or other options: nothing is finished
     code, stdout, _ = cli(["batch", one, "-o", str(out), "--seed", "8", *SMALL[:-1]])
     assert "1 done, 0 skipped" in stdout

@@ -241,3 +241,29 @@ def test_score_takes_a_variants_folder_for_its_chosen_variant(
     code, alone, err = run_cli(["score", str(folder / "chosen")], capsys)
     assert code == 0, err
     assert out == alone and out.startswith(f"{folder / 'chosen'}: tone SSIM")
+
+
+@pytest.mark.parametrize("photo", ["sample:grace_hopper", "sample:camera"])
+def test_a_portrait_states_the_likeness_score_finds_again(
+    photo: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # one curve had two numbers: portrait said 0.666 by the landmarks, score 0.5905 by dlib.
+    # Now both follow dlib's identity distance where it is measured (Grace Hopper's face);
+    # where dlib finds no face (the small cameraman) both fall back to the landmarks, and say so
+    import json
+    import re
+
+    folder = tmp_path / "me"
+    args = ["portrait", photo, "-n", "1500", "--max-size", "300", "-s", "1", "-o", str(folder)]
+    code, made, err = run_cli(args, capsys)
+    assert code == 0, err
+    likeness = json.loads((folder / "curve.json").read_text())["likeness"]
+    expected = {"sample:grace_hopper": "identity", "sample:camera": "landmarks"}[photo]
+    assert likeness["ranked_by"] == expected
+    assert (likeness["identity"] is None) == (expected == "landmarks")
+    by = score.RANKED_BY[expected][0]
+    said = re.search(rf"face likeness ([0-9.]+) by {re.escape(by)}[ ,(]", made)
+    assert said and float(said.group(1)) == pytest.approx(likeness["value"], abs=5e-4), made
+    code, again, err = run_cli(["score", str(folder)], capsys)
+    assert code == 0, err
+    assert f"face likeness {likeness['value']:.4f} by {by}" in again, again

@@ -33,6 +33,7 @@ if TYPE_CHECKING:
     from ..curve.records import ScratchReport
     from ..machine.config import DrawingConfig
     from ..output.portrait import Portrait
+    from ..output.score import FaceLikeness
     from ..photo.capture import Photo
     from ..worker import CurveWorker
 
@@ -493,16 +494,26 @@ def _replay(
     return argv if require_face else [*argv, "--allow-no-face"]
 
 
+def _face_text(face: FaceLikeness, digits: int, more: str) -> str:
+    """``face likeness 0.591 by dlib's identity distance 0.456 (landmarks 0.047 eye
+    distances, ...)``: the number and the measure it follows, as ``portrait`` and ``score``
+    say it (``more`` ends the brackets)."""
+    from ..output.score import RANKED_BY
+
+    text = f"face likeness {face.value:.{digits}f} by {RANKED_BY[face.ranked_by][0]}"
+    if face.identity is not None:
+        text += f" {face.identity:.{digits}f}"
+    return f"{text} (landmark error {face.landmark_error:.{digits}f} eye distances{more})"
+
+
 def _likeness_text(result: Portrait) -> str:
-    """The summary's likeness: the face as drawn (and dlib's identity distance if installed)."""
+    """The summary's likeness: the face as drawn, by dlib's identity distance (FaceMesh's
+    landmarks where it cannot be measured), as ``score`` and the variants measure it."""
     face = result.face_likeness
     if face is None:
         score = result.tone_ssim.ssim if result.tone_ssim else float("nan")
         return f"no face found (tone likeness {score:.3f})"
-    text = f"face likeness {face.value:.3f} (landmarks {face.landmark_error:.3f} eye distances"
-    if face.identity is not None:
-        text += f", identity distance {face.identity:.3f}"
-    text += f", {result.params.pen_mm:g} mm pen)"
+    text = _face_text(face, 3, f", {result.params.pen_mm:g} mm pen")
     if result.skin is not None:
         text += (
             f", skin: 99 % within {result.skin.gap_p99:.3f}, longest straight "
@@ -723,8 +734,4 @@ def _face_score_text(doc: dict[str, Any], vertices: Any, curve_dir: Path) -> str
     face = photo_face_likeness(vertices, photo.rgb, pen_px=drawn.pen_px(width, height))
     if face is None:
         return "face likeness: no face found on the photo"
-    identity = "" if face.identity is None else f", identity distance {face.identity:.4f}"
-    return (
-        f"face likeness {face.value:.4f} (landmark error {face.landmark_error:.4f} eye "
-        f"distances{identity}) with a {pen_mm:g} mm pen on {size_mm:g} mm"
-    )
+    return f"{_face_text(face, 4, '')} with a {pen_mm:g} mm pen on {size_mm:g} mm"

@@ -330,6 +330,14 @@ def identity_available() -> bool:
     return _AVAILABLE
 
 
+def resolve_identity(identity: bool | None) -> bool:
+    """Whether a drawing is scored with dlib's identity distance: as asked, or for None the
+    rule every command's drawings follow (a portrait, each variant, each photo of a batch):
+    wherever dlib can be used (:func:`identity_available`), so that one curve has one likeness
+    number whatever made or rescored it; without dlib the landmarks, as ``ranked_by`` says."""
+    return identity_available() if identity is None else identity
+
+
 def _identity(drawing_rgb: np.ndarray, photo_rgb: np.ndarray) -> float | None:
     """dlib's descriptor distance, landmarks (5 points) found on the photo; None without dlib."""
     if not identity_available():
