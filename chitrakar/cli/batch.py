@@ -72,6 +72,7 @@ def batch(
     portrait PHOTO -o OUT/<photo stem>` writes (with --variants K, what `portrait --variants K`
     writes), each curve the one `portrait` makes with the same seed; OUT/summary.csv and
     OUT/summary.json list every photo: status (done, skipped, failed), seconds, points, likeness
+    (as `score` finds it) and the measure it follows (likeness_by: identity, landmarks or tone),
     and error. Without --seed each photo gets a seed of its own (recorded in its curve.json).
 
     A photo that fails (no face, unreadable) is listed and the batch goes on. Run again, a
