@@ -1098,6 +1098,42 @@ def test_a_new_sheet_confirmed_over_a_sheet_drawn_on_since_is_refused(
     assert problems == []
 
 
+def test_a_robot_in_a_protective_stop_is_said_so_and_offered_nothing(
+    tmp_path: Path, make_fake_ur: Any
+) -> None:
+    # the badge said "ready", Send and Sheet ready were offered, and the robot refused them
+    fake = make_fake_ur(run_polls=2, safety="PROTECTIVE_STOP")
+    config = booth_config(tmp_path / "robot.toml", fake, max_moves=1000)
+    data = tmp_path / "data"
+    anna, ravi = sitter(data, 1, "anna.png"), sitter(data, 2, "ravi.png")
+    problems: list[str] = []
+    with serving(data, config_path=config) as bound, chromium() as browser:
+        page, display = watched(browser, problems), watched(browser, problems)
+        display.goto(f"{bound.url}display")
+        page.goto(f"{bound.url}?job={anna}")
+        expect(page.locator("#robot-badge")).to_have_text(
+            "Robot 127.0.0.1: in a protective stop", timeout=15_000
+        )
+        expect(page.locator("#send")).to_be_disabled()
+        expect(page.locator("#send-text")).to_contain_text("clear it on the teach pendant")
+        expect(display.locator("#caption")).to_have_text(
+            "The robot is in a protective stop: the operator will see to it"
+        )
+        page.goto(f"{bound.url}?job={ravi}")
+        page.click("#queue-job")  # queued for when it is ready
+        expect(page.locator("#booth-next-text")).to_contain_text("once the robot is ready")
+        expect(page.locator("#sheet-ready")).to_be_disabled()
+        fake.safety = "NORMAL"  # cleared on the pendant
+        expect(page.locator("#robot-badge")).to_have_text(
+            "Robot 127.0.0.1: waiting for a new sheet", timeout=15_000
+        )
+        expect(page.locator("#sheet-ready")).to_be_enabled()
+        page.click("#sheet-ready")
+        expect(page.locator(f".job[data-job='{ravi}'] .robot-tag")).to_have_text("drawn")
+        assert len(fake.programs) == 1
+    assert problems == []
+
+
 def test_an_unreachable_robot_is_said_so(tmp_path: Path, make_fake_ur: Any) -> None:
     gone = make_fake_ur()
     config = booth_config(tmp_path / "robot.toml", gone)

@@ -280,6 +280,33 @@ def test_the_robot_is_probed_and_unreachable_is_said(tmp_path: Path, make_fake_u
         assert f"127.0.0.1:{fake.dashboard_port}" in status["probe_error"]
 
 
+def test_a_robot_that_takes_nothing_now_is_said_so_not_ready(
+    tmp_path: Path, make_fake_ur: Any
+) -> None:
+    # after a restart with a program left running (the Studio killed mid-drawing), and in a
+    # protective stop, every page said "ready" and offered what the robot then refused
+    fake = make_fake_ur(initial_state="PLAYING", run_polls=10**9)
+    config = robot_config(tmp_path / "robot.toml", fake)
+    app = create_app(tmp_path / "data", config_path=config, robot_probe_interval=0.05)
+    with TestClient(app, base_url=LOCAL) as studio:
+
+        def hold() -> Any:
+            return studio.get("/api/robot").json()["hold"]
+
+        wait_until(lambda: hold() is not None, 10, "a probe")
+        status = studio.get("/api/robot").json()
+        assert status["program_state"] == "PLAYING" and status["hold"]["what"] == (
+            "running a program"
+        )
+        assert "stop it on the teach pendant, or wait for it to end" in status["hold"]["why"]
+        fake.state = "STOPPED"  # stopped on the pendant: ready
+        wait_until(lambda: hold() is None, 10, "the hold to end")
+        fake.safety = "PROTECTIVE_STOP"
+        wait_until(lambda: hold() is not None, 10, "a probe of the stop")
+        assert hold()["what"] == "in a protective stop", hold()
+        assert studio.get("/api/robot").json()["safety"] == "PROTECTIVE_STOP"
+
+
 def test_the_preview_clock_ends_at_the_planned_time(tmp_path: Path, make_fake_ur: Any) -> None:
     # the Drawing panel's preview holds the pen still where each program touches down and
     # lifts, as the time-lapse does: its clock ends at the planned time, not at the motion's

@@ -148,6 +148,38 @@ ERROR_KINDS = {
 }
 
 
+def robot_hold(safety: str, program: str) -> dict[str, str] | None:
+    """Why a robot in ``safety`` status, its dashboard's ``programState`` word ``program``,
+    takes no drawing while this Studio draws none (``what``: the badge's words, ``why``: the
+    operator's), or None: it is ready. The pages offer nothing the robot would refuse.
+
+    >>> robot_hold("PROTECTIVE_STOP", "PAUSED")["what"]
+    'in a protective stop'
+    >>> robot_hold("NORMAL", "PLAYING")["what"], robot_hold("NORMAL", "STOPPED")
+    ('running a program', None)
+    """
+    from ..devices.ur import ACTIVE_STATES, SAFE_STATES, describe_safety
+
+    if safety not in SAFE_STATES:
+        words = describe_safety(safety)
+        return {
+            "what": f"in a {words}" if "stop" in words else words,
+            "why": f"The robot is in a {words}: clear it on the teach pendant. Nothing is "
+            "sent to it until then."
+            if "stop" in words
+            else f"The robot reports {words}: nothing is sent to it until it is normal.",
+        }
+    if program in ACTIVE_STATES:
+        how = "running" if program == "PLAYING" else "holding a paused"
+        return {
+            "what": "running a program" if program == "PLAYING" else "holding a paused program",
+            "why": f"The robot is {how} program that this Studio is not drawing (another "
+            "sender's, or one left by a Studio stopped mid-drawing): stop it on the teach "
+            "pendant, or wait for it to end. Nothing is sent to it until then.",
+        }
+    return None
+
+
 class RobotSender(DeviceSender[_Drawing]):
     """Sends one drawing at a time to the configured robot, in a background thread.
 
@@ -161,9 +193,11 @@ class RobotSender(DeviceSender[_Drawing]):
     Notes
     -----
     While nothing is drawn, :meth:`start_probing` asks the controller's dashboard every few
-    seconds what it is doing (``robotmode``, ``safetystatus``), so the page says "unreachable"
-    when nothing answers rather than "ready": ``reachable`` (None until the first probe),
-    ``robot_mode``, ``safety`` and ``probe_error`` in :meth:`status`.
+    seconds what it is doing (``robotmode``, ``safetystatus``, ``programState``), so the page
+    says "unreachable" when nothing answers, and why the robot takes nothing (``hold``: a
+    protective stop, a program running) rather than "ready": ``reachable`` (None until the
+    first probe), ``robot_mode``, ``safety``, ``program_state``, ``hold`` and ``probe_error``
+    in :meth:`status`.
 
     The status numbers the programs of the whole drawing (``program`` of ``programs``, and
     ``completed``), a resume's too: :class:`~chitrakar.devices.session.MoveProgress` numbers the
@@ -229,8 +263,10 @@ class RobotSender(DeviceSender[_Drawing]):
         self._prober.start()
 
     def probe(self) -> dict[str, Any]:
-        """Ask the dashboard for the robot's mode and safety status once; the result is in
-        :meth:`status` (and pushed to the pages)."""
+        """Ask the dashboard for the robot's mode, safety status and program state once; the
+        result is in :meth:`status` (and pushed to the pages), with ``hold``: why the robot
+        takes no drawing now (a protective stop, a program running that this Studio does not
+        draw: another sender's, or one left running by a Studio killed mid-drawing), or None."""
         from ..devices.ur import Dashboard
 
         found: dict[str, Any]
@@ -238,18 +274,25 @@ class RobotSender(DeviceSender[_Drawing]):
             with Dashboard(self.host, self.dashboard_port, timeout=2.0) as dashboard:
                 mode = dashboard.query("robotmode")
                 safety = dashboard.query("safetystatus")
+                program = dashboard.query("programState")
         except (OSError, ChitrakarError) as exc:  # the error names the address and the cause
             found = {
                 "reachable": False,
                 "robot_mode": None,
                 "safety": None,
+                "program_state": None,
+                "hold": None,
                 "probe_error": str(exc),
             }
         else:
+            safety = safety.partition(":")[2].strip() or safety
+            program = program.split(" ", 1)[0].upper()
             found = {
                 "reachable": True,
                 "robot_mode": mode.partition(":")[2].strip() or mode,
-                "safety": safety.partition(":")[2].strip() or safety,
+                "safety": safety,
+                "program_state": program,
+                "hold": robot_hold(safety, program),
                 "probe_error": None,
             }
         with self._lock:

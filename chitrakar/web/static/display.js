@@ -37,6 +37,7 @@ function words(status) {
 // Nothing drawn now: who is next, or a drawing left unfinished the operator will resume.
 function waiting(status) {
   const names = status.names || {};
+  if (status.hold) return `The robot is ${status.hold.what}: the operator will see to it`;
   if ((status.unfinished || []).length) return "A drawing was stopped: it goes on once the operator resumes it";
   if (status.next) return `Next: ${names[status.next.job] || "the next portrait"}, once a new sheet is in`;
   return "Waiting for the next portrait";

@@ -63,6 +63,10 @@ function renderBadge(status) {
     } else if (status.reachable == null && status.kind !== "plotter") {
       words = "checking…";
       shown = "checking";
+    } else if (status.hold) {
+      // it takes nothing now (a protective stop, a program running): never "ready"
+      words = status.hold.what;
+      shown = "hold";
     } else {
       words = status.next ? "waiting for a new sheet" : "ready";
       shown = "idle";
@@ -180,6 +184,9 @@ export function renderRobotPanel() {
   if (text != null && mine && status.resumed && status.resume_note) {
     text += ` (resumed: ${status.resume_note})`;
   }
+  // the robot takes nothing now: said, and nothing it would refuse is offered
+  const held = Boolean(status.hold) && !active;
+  if (held) text = text == null ? status.hold.why : `${text} ${status.hold.why}`;
   const box = $("send-status");
   box.hidden = text == null;
   box.classList.toggle("failed", mine && status.state === "error");
@@ -190,13 +197,13 @@ export function renderRobotPanel() {
   $("stop").hidden = !(mine && active);
   $("resume").hidden = !(found && found.resumable) || (mine && active);
   $("new-sheet").hidden = !found || (mine && active);
-  $("resume").disabled = $("new-sheet").disabled = active || !robotOk;
+  $("resume").disabled = $("new-sheet").disabled = active || held || !robotOk;
 
   // a half-drawn variant is resumed or started again on a new sheet, never just sent again;
   // while others wait in the queue, this one is queued after them
   const others = queue.length > 0 && !queued;
   $("send").hidden = Boolean(found) || Boolean(queued) || others;
-  $("send").disabled = active || !robotOk;
+  $("send").disabled = active || held || !robotOk;
   $("send").textContent = drawn ? "Draw again on a new sheet…" : "Send to robot";
   $("queue-job").hidden = Boolean(queued) || (mine && active);
   $("queue-job").disabled = !robotOk;
@@ -286,10 +293,12 @@ function renderBooth(status) {
   $("booth").hidden = !queue.length && !unfinished.length;
   $("booth-next").hidden = !status.next;
   if (status.next) {
-    $("booth-next-text").textContent =
-      `Next: ${name(status.next.job)} (variant ${status.next.variant}). Take the last sheet out, ` +
-      "put in a new one, then:";
+    $("booth-next-text").textContent = status.hold
+      ? `Next: ${name(status.next.job)} (variant ${status.next.variant}), once the robot is ready. ${status.hold.why}`
+      : `Next: ${name(status.next.job)} (variant ${status.next.variant}). Take the last sheet out, ` +
+        "put in a new one, then:";
   }
+  $("sheet-ready").disabled = Boolean(status.hold);
   $("booth-queue").replaceChildren(...queue.map((q) => boothItem(
     q.job, `${q.position}. ${name(q.job)}, variant ${q.variant}`, "waiting")));
   $("booth-unfinished").replaceChildren(...unfinished.map((u) => boothItem(
