@@ -1134,6 +1134,41 @@ def test_a_robot_in_a_protective_stop_is_said_so_and_offered_nothing(
     assert problems == []
 
 
+def test_the_robots_queue_stays_shown_and_served_while_the_pages_follow_the_plotter(
+    tmp_path: Path, make_fake_ur: Any, make_fake_grbl: Any
+) -> None:
+    # the pages follow one device: after a drawing on the plotter, the robot's queue, its
+    # next and Sheet ready were gone from every page (and a stale Sheet ready did nothing)
+    robot = make_fake_ur(run_polls=2)
+    grbl = make_fake_grbl(line_time=0.001)
+    config = booth_config(tmp_path / "both.toml", robot, max_moves=1000)
+    config.write_text(config.read_text() + f'\n[plotter]\nport = "{grbl.port}"\ntimeout = 2.0\n')
+    data = tmp_path / "data"
+    anna, ravi = sitter(data, 1, "anna.png"), sitter(data, 2, "ravi.png")
+    problems: list[str] = []
+    with serving(data, config_path=config) as bound, chromium() as browser:
+        page, tab = watched(browser, problems), watched(browser, problems)
+        tab.goto(f"{bound.url}?job={ravi}")
+        tab.click("#queue-job")
+        expect(tab.locator("#booth-next-text")).to_contain_text("Next: ravi.png")
+        page.goto(f"{bound.url}?job={anna}")
+        page.select_option("#device", "grbl-servo")
+        expect(page.locator("#send")).to_have_text("Send to plotter")
+        page.click("#send")
+        page.click("#confirm-draw")
+        for screen in (page, tab):
+            expect(screen.locator("#robot-badge")).to_have_text(f"Plotter {grbl.port}: ready")
+            expect(screen.locator("#booth-next-text")).to_contain_text("Next: ravi.png")
+        expect(tab.locator("#queued-text")).to_contain_text("number 1 of 1. It is next")
+        tab.click("#sheet-ready")
+        expect(tab.locator(f".job[data-job='{ravi}'] .robot-tag")).to_have_text("drawn")
+        assert len(robot.programs) == 1
+        for screen in (page, tab):
+            screen.reload()
+            expect(screen.locator("#booth")).to_be_hidden()  # nothing waits now
+    assert problems == []
+
+
 def test_an_unreachable_robot_is_said_so(tmp_path: Path, make_fake_ur: Any) -> None:
     gone = make_fake_ur()
     config = booth_config(tmp_path / "robot.toml", gone)

@@ -144,6 +144,9 @@ class DeviceSender(ABC, Generic[DrawingT]):
         self._drawing: DrawingT | None = None
         self._running = False  # a drawing is under way (until its end is in the status)
         self._status: dict[str, Any] = {"state": "idle"}
+        #: pushes the status of the device the pages follow instead, when they follow another
+        #: (whose status carries this one's: :meth:`chitrakar.web.studio.Studio.book_status`)
+        self.publish_followed: Callable[[], None] | None = None
 
     @abstractmethod
     def status(self) -> dict[str, Any]:
@@ -163,10 +166,12 @@ class DeviceSender(ABC, Generic[DrawingT]):
         return fields
 
     def publish(self) -> None:
-        """Push the status as it is now to every page (the watcher's book changed, too), if
-        the pages follow this device now."""
+        """Push the status as it is now to every page (the watcher's book changed, too): this
+        device's if the pages follow it now, else the one they follow (which carries it)."""
         if self._pages_follow():
             self.feed.publish(self.status())
+        elif self.publish_followed is not None:
+            self.publish_followed()
 
     def _set(self, **fields: Any) -> None:
         with self._lock:

@@ -104,6 +104,9 @@ class Studio:
         self.book = RobotBook(self.store.root.parent / "queue.json")
         self.robot.watcher = self
         self.plotter.watcher = self
+        # while the pages follow the plotter, the robot's changes (its queue, its probe) are
+        # pushed in the plotter's status, which carries the robot's
+        self.robot.publish_followed = self.plotter.publish
         self._read_sessions()
         self._restore_plotter()
         if self.book.all_unfinished(None):  # their time left, planned in a thread
@@ -260,6 +263,10 @@ class Studio:
         mentioned = {q["job"] for q in book["queue"]} | {u["job"] for u in book["unfinished"]}
         mentioned |= {status.get("job"), (book["sheet"] or {}).get("job")}
         book["names"] = {job: self._name(job) for job in mentioned if isinstance(job, str)}
+        if device == "plotter" and self.robot.configured:
+            # the pages follow one device at a time: the robot's own status (its queue, its
+            # sheet, whether it takes a drawing) goes with the plotter's, so that it stays shown
+            book["robot"] = self.robot.status()
         return book
 
     def _name(self, job_id: str) -> str:

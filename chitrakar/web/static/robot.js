@@ -47,8 +47,15 @@ function renderRobot() {
   markJobs();
 }
 
+// The robot's own status: the one the pages follow, or, while they follow the plotter, the
+// robot's that goes with it (its queue, its sheet, whether it takes a drawing); null: none.
+function robotOf(status) {
+  if (!status) return null;
+  return status.kind === "plotter" ? status.robot || null : status;
+}
+
 function name(job) {
-  const names = (state.robot && state.robot.names) || {};
+  const names = { ...((robotOf(state.robot) || {}).names || {}), ...((state.robot && state.robot.names) || {}) };
   return names[job] || String(job).slice(0, 8);
 }
 
@@ -80,7 +87,7 @@ function renderBadge(status) {
 }
 
 function unfinishedOf(status, job, variant) {
-  return (status.unfinished || []).find((u) => u.job === job && u.variant === variant);
+  return ((status && status.unfinished) || []).find((u) => u.job === job && u.variant === variant);
 }
 
 function vertexWords(vertex, vertices) {
@@ -140,7 +147,7 @@ export function renderRobotPanel() {
   }
   // the robot's book (its queue, its sheet) is in its own status: none while the pages follow
   // the plotter
-  const status = state.robot && state.robot.kind !== "plotter" ? state.robot : { configured: state.info.robot.configured };
+  const status = robotOf(state.robot) || { configured: state.info.robot.configured };
   if (!status.configured) {
     // no robot here: nothing to send to it (the note under Send says what this Studio draws on)
     $("send").hidden = false;
@@ -286,8 +293,9 @@ function lineWords(line, lines) {
 }
 
 // "At the robot": the next portrait waiting for a new sheet, the queue, the unfinished drawings
-function renderBooth(status) {
-  if (status.kind === "plotter") return; // the robot's booth: its book is in its own status
+function renderBooth(followed) {
+  const status = robotOf(followed); // the robot's booth: its book is in its own status
+  if (!status) return;
   const queue = status.queue || [];
   const unfinished = status.unfinished || [];
   $("booth").hidden = !queue.length && !unfinished.length;
@@ -371,7 +379,7 @@ function markJobs() {
 
 function sheetWords(sheet) {
   const whose = sheet.job ? `${name(sheet.job)}'s drawing` : "a deleted job's drawing";
-  const found = sheet.job && unfinishedOf(state.robot, sheet.job, sheet.variant);
+  const found = sheet.job && unfinishedOf(robotOf(state.robot), sheet.job, sheet.variant);
   const how = sheet.state === "drawn" ? "finished"
     : found && found.vertices ? `stopped at ${vertexWords(found.vertex, found.vertices)}` : "unfinished";
   return `The sheet on the robot has ${whose} on it (${how}).`;
@@ -443,7 +451,7 @@ export async function askSend() {
     return;
   }
   if (!state.plan) return;
-  const status = state.robot || {};
+  const status = robotOf(state.robot) || {};
   const request = { ...shown(), confirm: true };
   const drawn = (status.drawn || {})[state.job.id];
   const warnings = [];
@@ -524,9 +532,10 @@ export function askNewSheet() {
     askPlotterNewSheet();
     return;
   }
-  const found = state.robot && unfinishedOf(state.robot, state.job.id, state.selected);
+  const robot = robotOf(state.robot);
+  const found = robot && unfinishedOf(robot, state.job.id, state.selected);
   if (!state.plan || !found) return;
-  const sheet = sheetNumber(state.robot);
+  const sheet = sheetNumber(robot);
   showConfirm({
     title: "Start again on a new sheet?",
     text: planWords(),
@@ -542,7 +551,7 @@ export function askResume() {
     askPlotterResume();
     return;
   }
-  const status = state.robot;
+  const status = robotOf(state.robot);
   const found = status && unfinishedOf(status, state.job.id, state.selected);
   if (!state.plan || !found) return;
   const sheet = status.sheet;
@@ -589,7 +598,7 @@ async function refreshJob() {
 
 export async function queueJob() {
   if (!state.plan) return;
-  const status = state.robot || {};
+  const status = robotOf(state.robot) || {};
   const request = shown();
   const drawn = (status.drawn || {})[state.job.id];
   const found = unfinishedOf(status, state.job.id, state.selected);
@@ -615,8 +624,9 @@ export function leaveQueue() {
 }
 
 export function sheetReady() {
-  const next = state.robot && state.robot.next;
-  const sheet = sheetNumber(state.robot);
+  const robot = robotOf(state.robot);
+  const next = robot && robot.next;
+  const sheet = sheetNumber(robot);
   if (next) robotCall(() => postJson("/api/robot/ready", { job: next.job, variant: next.variant, confirm: true, sheet }));
 }
 
