@@ -360,7 +360,8 @@ def test_a_photo_without_a_face_is_refused_at_the_booth(client: TestClient, tmp_
     assert response.status_code == 201
     job = follow(client, response.json()["id"])[-1]
     assert job["state"] == "error" and job["error_type"] == "NoFaceError", job
-    assert job["message"].startswith("No face found on"), job["message"]
+    # named as the person named it (it said the job's copy, photo.png)
+    assert job["message"].startswith("No face found on coffee.png"), job["message"]
     assert "--" not in job["message"]  # no command-line advice on the page
     assert job["hint"] == HINTS["NoFaceError"] and "again" in job["hint"]
     assert job["variants"] == []

@@ -1169,6 +1169,38 @@ def test_the_robots_queue_stays_shown_and_served_while_the_pages_follow_the_plot
     assert problems == []
 
 
+def test_a_drawing_is_stopped_from_any_page_and_a_double_click_asks_once(
+    tmp_path: Path, make_fake_ur: Any
+) -> None:
+    # Stop was offered only on the page of the portrait being drawn; a double-clicked Sheet
+    # ready drew once but left a red "the robot is drawing" refusal on the page
+    fake = make_fake_ur(run_polls=2, program_polls={0: 10**9})  # the first runs until stopped
+    config = booth_config(tmp_path / "robot.toml", fake, max_moves=1000)
+    data = tmp_path / "data"
+    anna, ravi = sitter(data, 1, "anna.png"), sitter(data, 2, "ravi.png")
+    problems: list[str] = []
+    with serving(data, config_path=config) as bound, chromium() as browser:
+        page = watched(browser, problems)
+        page.goto(f"{bound.url}?job={anna}")
+        page.click("#queue-job")
+        expect(page.locator("#booth-next-text")).to_contain_text("Next: anna.png")
+        page.dblclick("#sheet-ready")
+        expect(page.locator("#robot-badge")).to_have_text("Robot 127.0.0.1: drawing")
+        expect(page.locator("#error-text")).to_be_hidden()  # asked once: no 409 (problems)
+        expect(page.locator("#stop")).to_be_visible()
+        expect(page.locator("#stop-drawing")).to_be_hidden()  # its own page has its Stop
+        page.goto(f"{bound.url}?job={ravi}")  # the next sitter's page
+        expect(page.locator("#stop")).to_be_hidden()
+        page.click("#stop-drawing")
+        expect(page.locator("#robot-badge")).not_to_have_text("Robot 127.0.0.1: drawing")
+        expect(page.locator(f".job[data-job='{anna}'] .robot-tag")).to_contain_text("stopped")
+        expect(page.locator("#stop-drawing")).to_be_hidden()
+        expect(page.locator("#error-text")).to_be_hidden()
+        assert fake.state == "STOPPED" and "stop" in fake.commands
+        assert sum(1 for p in fake.programs if not p.startswith(b"def chitrakar_lift")) == 1
+    assert problems == []
+
+
 def test_an_unreachable_robot_is_said_so(tmp_path: Path, make_fake_ur: Any) -> None:
     gone = make_fake_ur()
     config = booth_config(tmp_path / "robot.toml", gone)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import re
 import signal
 import threading
 import time
@@ -212,10 +213,7 @@ class JobRunner:
         if outcome is not None and outcome[0] == "done":
             self._book.finish(job_id, done=count, finished=now(), seconds=seconds)
         elif outcome is not None:
-            message = str(outcome[2])
-            if message.startswith(f"{photo}:"):
-                # the job's own copy is photo.<type>: say the name the person uploaded
-                message = self._book.photo_name(job_id) + message[len(photo) :]
+            message = _named(str(outcome[2]), photo, self._book.photo_name(job_id))
             self._book.fail(job_id, message, str(outcome[1]), finished=now(), seconds=seconds)
         elif cancelled:
             self._book.clear_outputs(job_id, photo)  # half-written variants and .tmp files
@@ -230,6 +228,18 @@ class JobRunner:
         elif message[0] == "variant":
             done, total = int(message[1]), int(message[2])
             self._book.update(job_id, stage="finishing" if done >= total else "variants", done=done)
+
+
+def _named(message: str, photo: str, name: str) -> str:
+    """``message`` saying ``name``, the photo's name as the person gave it (a camera's frame,
+    an upload), where it names ``photo``, the job's own copy of it (``photo.jpg``), or its path.
+
+    >>> _named("no face found on /data/jobs/ab/photo.jpg", "photo.jpg", "camera-1.jpg")
+    'no face found on camera-1.jpg'
+    >>> _named("photo.jpg: not an image", "photo.jpg", "me.png")
+    'me.png: not an image'
+    """
+    return re.sub(rf"(?<![\w.-])(?:[^\s:]*/)?{re.escape(photo)}(?![\w-])", lambda _: name, message)
 
 
 def _terminate(process: BaseProcess) -> None:

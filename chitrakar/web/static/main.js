@@ -81,6 +81,7 @@ async function start() {
     if ($("confirm-send").returnValue === "draw") confirmed();
   });
   $("stop").addEventListener("click", stopRobot);
+  $("stop-drawing").addEventListener("click", stopRobot);
   $("pause").addEventListener("click", pauseRobot);
   $("resume").addEventListener("click", askResume);
   $("new-sheet").addEventListener("click", askNewSheet);

@@ -45,6 +45,9 @@ function renderRobot() {
   renderRobotPanel();
   renderBooth(status);
   markJobs();
+  // a drawing under way can be stopped from every page: here beside the badge, where the
+  // page shows another portrait (or none) than the one drawn, whose panel has its own Stop
+  $("stop-drawing").hidden = status.state !== "sending" || !$("stop").hidden;
 }
 
 // The robot's own status: the one the pages follow, or, while they follow the plotter, the
@@ -602,7 +605,7 @@ export async function queueJob() {
   const request = shown();
   const drawn = (status.drawn || {})[state.job.id];
   const found = unfinishedOf(status, state.job.id, state.selected);
-  const post = () => robotCall(() => postJson("/api/robot/queue", request));
+  const post = () => robotCall(() => postJson("/api/robot/queue", request), "", $("queue-job"));
   if (!drawn && !found) {
     await post();
     return;
@@ -627,7 +630,7 @@ export function sheetReady() {
   const robot = robotOf(state.robot);
   const next = robot && robot.next;
   const sheet = sheetNumber(robot);
-  if (next) robotCall(() => postJson("/api/robot/ready", { job: next.job, variant: next.variant, confirm: true, sheet }));
+  if (next) robotCall(() => postJson("/api/robot/ready", { job: next.job, variant: next.variant, confirm: true, sheet }), "", $("sheet-ready"));
 }
 
 export function pauseRobot() {
@@ -641,12 +644,19 @@ export function stopRobot() {
 
 // a request to the robot or its queue; what it changed comes on the stream (a status answered
 // here may be older than one pushed meanwhile)
-async function robotCall(call, advice = "") {
+async function robotCall(call, advice = "", button = null) {
   clearError();
+  // a double click asks once: the button waits for the answer (then the status decides)
+  if (button) button.disabled = true;
   try {
     await call();
   } catch (err) {
     showError(`${err.message}${advice}`);
+  } finally {
+    if (button) {
+      button.disabled = false;
+      renderRobot();
+    }
   }
 }
 
