@@ -388,11 +388,34 @@ def test_a_fresh_plotter_drawing_over_an_unfinished_one_needs_a_new_sheet(
     anew = send(client, job, 1, PLOTTER, new_sheet=True)
     assert anew.status_code == 200, anew.text
     assert anew.json()["resumed"] is False and anew.json()["line"] == 0
-    assert anew.json()["unfinished"] == [] and anew.json()["sheet"] is None
     done = wait_plotter(client, {"done", "error", "stopped"})
     assert done["state"] == "done", done
+    # the old drawing is forgotten once the new one's first line went, not before
+    assert done["unfinished"] == []
+    assert sheet_of(done) == {"job": job, "variant": 1, "state": "drawn"}
     state = read_state(plot_state(tmp_path / "data", job), PLOT_FORMAT)
     assert state is not None and state.status == "done"
+
+
+def test_a_new_sheet_the_plotter_never_begins_keeps_the_unfinished_drawing_and_its_set_up(
+    tmp_path: Path, plotting: TestClient, job: str, slow_grbl: FakeGrbl
+) -> None:
+    # "New sheet" removed the unfinished drawing's state and plot.setup.json before the
+    # plotter took anything: with the port gone, the drawing was lost, not resumable
+    client, fake = plotting, slow_grbl
+    stop_midway(client, job)
+    folder = tmp_path / "data" / "jobs" / job / "variant-01"
+    kept = {p.name: p.read_bytes() for p in folder.glob("plot.*.json")}
+    assert len(kept) == 2, kept  # the session's state and its set-up
+    fake.close()  # the plotter's port is gone
+    anew = send(client, job, 1, PLOTTER, new_sheet=True)
+    assert anew.status_code == 200, anew.text
+    failed = wait_plotter(client, {"done", "error", "stopped"})
+    assert failed["state"] == "error", failed
+    assert {p.name: p.read_bytes() for p in folder.glob("plot.*.json")} == kept
+    (unfinished,) = failed["unfinished"]
+    assert unfinished["job"] == job and unfinished["resumable"] is True, unfinished
+    assert unfinished["setup"] is not None
 
 
 def _cut_off_before_the_first_answer(

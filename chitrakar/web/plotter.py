@@ -206,6 +206,9 @@ class _Plot(SentDrawing):
     vertex: list[int]  # the drawing's vertex once each line is done
     resume: bool
     new_sheet: bool
+    # a new sheet's start keeps its set-up once its first line goes (not before: one that
+    # never begins leaves the unfinished drawing's own set-up beside its state)
+    setup_record: PlotSetup | None = None
 
     def left_s(self, line: int) -> float:
         """The planned seconds from file line ``line`` (the lines before it drawn) to the end."""
@@ -410,8 +413,11 @@ class PlotterSender(DeviceSender[_Plot]):
         with self._lock:
             self.check_free()
             # the set-up, kept with the session before it begins: after a restart the drawing
-            # is shown, and resumed, on the paper and at the size it was drawn with
-            PlotSetup.of(planned, text, setup or {}).write(setup_path(state_file))
+            # is shown, and resumed, on the paper and at the size it was drawn with (a new
+            # sheet's once it begins, over the unfinished drawing's: _begun)
+            record = PlotSetup.of(planned, text, setup or {})
+            if not new_sheet:
+                record.write(setup_path(state_file))
             drawing = _Plot(
                 job_id,
                 variant,
@@ -425,6 +431,7 @@ class PlotterSender(DeviceSender[_Plot]):
                 vertex=vertex,
                 resume=resume,
                 new_sheet=new_sheet,
+                setup_record=record if new_sheet else None,
             )
             line = 0
             if resume:
@@ -551,6 +558,11 @@ class PlotterSender(DeviceSender[_Plot]):
             resumed=drawing.resume,
             left_s=None if found is None else drawing.left_s(found.vertex),
         )
+
+    def _begun(self, drawing: _Plot) -> None:
+        if drawing.setup_record is not None:
+            drawing.setup_record.write(setup_path(drawing.state_file))
+        super()._begun(drawing)
 
     def play(self) -> dict[str, Any]:
         """Start the cycle again (``~``) after a hold."""

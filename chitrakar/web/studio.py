@@ -92,9 +92,9 @@ class Studio:
     #: and the drawings left unfinished on each (their state files, read at start)
     book: RobotBook = field(init=False, repr=False)
     _planner: threading.Thread | None = field(default=None, init=False, repr=False)
-    # the robot's drawing under way from its start on a new sheet (its unfinished drawing is
-    # forgotten once its first program goes: drawing_sent)
-    _new_sheet_start: tuple[str, int] | None = field(default=None, init=False, repr=False)
+    # the drawing under way from its start on a new sheet, and its device (its unfinished
+    # drawing is forgotten once its first program or line goes: drawing_sent)
+    _new_sheet_start: tuple[str, int, str] | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         # one status on the pages: the robot's, unless the plotter draws (or is all there is)
@@ -284,8 +284,8 @@ class Studio:
         left unfinished, now drawn over on a new sheet, is no longer)."""
         if device == "robot":
             self.book.remove(job)
-            if self._new_sheet_start == (job, variant):
-                self.book.set_unfinished(job, variant, None, device)
+        if self._new_sheet_start == (job, variant, device):
+            self.book.set_unfinished(job, variant, None, device)
         self.book.set_sheet(job, variant, "drawing", device)
 
     def drawing_ended(self, ending: Ending) -> None:
@@ -453,11 +453,11 @@ class Studio:
                 load_state(state_file, text, format=PLOT_FORMAT)
             except SessionError as exc:
                 raise Conflict(f"cannot resume: {exc}") from None
-        elif new_sheet:
-            self._new_sheet(job_id, variant, state_file, "plotter")
-        else:
+        elif not new_sheet:
             self._check_fresh(job_id, variant, "plotter")
             self._check_sheet("plotter")
+        # as the robot's: the book changes once the plotter takes the first line
+        self._new_sheet_start = (job_id, variant, "plotter") if new_sheet else None
         return self.plotter.start(
             job_id,
             variant,
@@ -614,7 +614,7 @@ class Studio:
         running a program) leaves the queue, the sheet and an unfinished drawing as they were."""
         if self.plotter.drawing_now():
             raise Conflict("the plotter is drawing: one drawing at a time")
-        self._new_sheet_start = (job_id, variant) if new_sheet else None
+        self._new_sheet_start = (job_id, variant, "robot") if new_sheet else None
         self.robot.start(
             job_id,
             variant,
@@ -660,15 +660,6 @@ class Studio:
             f"the sheet on the {device} changed since this was confirmed ({whose}): look at "
             "it again before drawing"
         )
-
-    def _new_sheet(self, job_id: str, variant: int, state_file: Path, device: str) -> None:
-        """A new sheet is in ``device``: the earlier session's sheet is gone, this drawing
-        starts anew (its state removed, and on the plotter its set-up)."""
-        state_file.unlink(missing_ok=True)
-        if device == "plotter":
-            setup_path(state_file).unlink(missing_ok=True)
-        self.book.set_unfinished(job_id, variant, None, device)
-        self.book.set_sheet(None, device=device)
 
     def _check_turn(self, job_id: str) -> None:
         """While jobs wait in the queue, only the next one is drawn from its start."""
