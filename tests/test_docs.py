@@ -151,3 +151,40 @@ def test_code_the_docs_name_exists(page: Path) -> None:
         {name for name in _code_names(page) if not names_something(f"chitrakar.{name}")}
     )
     assert not missing, f"{page.name} names code that is not there (moved?): {missing}"
+
+
+def _documented_routes(page: Path) -> set[tuple[str, str]]:
+    """``(METHOD, path)`` of each row of the page's route table (``| GET, POST | `/api/x` |``),
+    its placeholders (``ID``, ``N``, ``FORMAT``) as ``{}``; ``/pause`` after ``/api/robot/send``
+    is ``/api/robot/pause``, ``.mp4`` after ``.../timelapse.gif`` is ``.../timelapse.mp4``."""
+    found = set()
+    for methods, paths in re.findall(
+        r"^\| ([A-Z, ]+) \| ((?:`[^`]+`(?:, )?)+) \|", page.read_text(), re.M
+    ):
+        first = None
+        for path in re.findall(r"`([^`]+)`", paths):
+            if first is not None and path.startswith("/") and path.count("/") == 1:
+                path = first.rsplit("/", 1)[0] + path  # a sibling of the first
+            elif first is not None and path.startswith("."):
+                path = first.rsplit(".", 1)[0] + path  # another suffix of the first
+            first = first or path
+            path = re.sub(r"\b(ID|N|FORMAT)\b", "{}", path)
+            found |= {(m.strip(), path) for m in methods.split(",")}
+    return found
+
+
+def test_the_studio_page_lists_every_route_of_the_api_and_no_other(tmp_path: Path) -> None:
+    # the route table was written by hand: a route added (or gone) left it behind silently
+    from chitrakar.web import create_app
+
+    app = create_app(tmp_path / "data", robot_probe_interval=None)
+    served = set()
+    for path, operations in app.openapi()["paths"].items():
+        path = re.sub(r"\{[^}]+\}", "{}", path)
+        path = path.replace("timelapse.{}", "timelapse.gif")  # documented as .gif, .mp4
+        served |= {(method.upper(), path) for method in operations}
+    served.add(("GET", "/api/jobs/{}/variants/{}/timelapse.mp4"))
+    served |= {("GET", "/"), ("GET", "/display")}  # the pages, outside the API's schema
+    documented = _documented_routes(DOCS / "studio.md")
+    assert documented - served == set(), "docs/studio.md lists routes the Studio has not"
+    assert served - documented == set(), "docs/studio.md does not list these routes"
