@@ -1189,6 +1189,10 @@ def test_a_drawing_is_stopped_from_any_page_and_a_double_click_asks_once(
         expect(page.locator("#error-text")).to_be_hidden()  # asked once: no 409 (problems)
         expect(page.locator("#stop")).to_be_visible()
         expect(page.locator("#stop-drawing")).to_be_hidden()  # its own page has its Stop
+        fresh = watched(browser, problems)  # a tab with no portrait open: its Stop is here
+        fresh.goto(bound.url)
+        expect(fresh.locator("#stop-drawing")).to_be_visible()
+        fresh.close()
         page.goto(f"{bound.url}?job={ravi}")  # the next sitter's page
         expect(page.locator("#stop")).to_be_hidden()
         page.click("#stop-drawing")
@@ -1198,6 +1202,43 @@ def test_a_drawing_is_stopped_from_any_page_and_a_double_click_asks_once(
         expect(page.locator("#error-text")).to_be_hidden()
         assert fake.state == "STOPPED" and "stop" in fake.commands
         assert sum(1 for p in fake.programs if not p.startswith(b"def chitrakar_lift")) == 1
+    assert problems == []
+
+
+def test_each_device_is_offered_only_what_it_takes_while_the_other_is_followed(
+    tmp_path: Path, make_fake_ur: Any, make_fake_grbl: Any
+) -> None:
+    # while the pages followed the robot, the plotter's unfinished drawing had no Resume on
+    # any page (its book was in the plotter's status only); while the plotter drew, the
+    # robot's Send was offered and refused, 409
+    robot = make_fake_ur(run_polls=2)
+    grbl = make_fake_grbl(line_time=0.02)
+    config = booth_config(tmp_path / "both.toml", robot, max_moves=1000)
+    config.write_text(config.read_text() + f'\n[plotter]\nport = "{grbl.port}"\ntimeout = 2.0\n')
+    data = tmp_path / "data"
+    anna, ravi = sitter(data, 1, "anna.png"), sitter(data, 2, "ravi.png")
+    problems: list[str] = []
+    with serving(data, config_path=config) as bound, chromium() as browser:
+        page, tab = watched(browser, problems), watched(browser, problems)
+        page.goto(f"{bound.url}?job={anna}")
+        page.select_option("#device", "grbl-servo")
+        expect(page.locator("#send")).to_have_text("Send to plotter")
+        page.click("#send")
+        page.click("#confirm-draw")
+        tab.goto(f"{bound.url}?job={ravi}")  # the robot's portrait, while the plotter draws
+        expect(tab.locator("#send")).to_be_disabled()
+        expect(tab.locator("#send-text")).to_contain_text("The plotter is drawing")
+        page.click("#stop")
+        expect(page.locator("#resume")).to_be_visible()
+        assert send_to_robot(bound.port, ravi, 1) == 200  # the pages follow the robot now
+        expect(tab.locator(f".job[data-job='{ravi}'] .robot-tag")).to_have_text("drawn")
+        page.reload()
+        page.select_option("#device", "grbl-servo")
+        expect(page.locator("#resume")).to_be_enabled()  # the plotter's book, still shown
+        expect(page.locator("#send-text")).to_contain_text("Stopped on the plotter at line")
+        page.click("#resume")
+        page.click("#confirm-draw")
+        expect(page.locator("#send-text")).to_contain_text("Finished", timeout=60_000)
     assert problems == []
 
 

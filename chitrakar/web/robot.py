@@ -170,7 +170,7 @@ def robot_hold(safety: str, program: str) -> dict[str, str] | None:
             else f"The robot reports {words}: nothing is sent to it until it is normal.",
         }
     if program in ACTIVE_STATES:
-        how = "running" if program == "PLAYING" else "holding a paused"
+        how = "running a" if program == "PLAYING" else "holding a paused"
         return {
             "what": "running a program" if program == "PLAYING" else "holding a paused program",
             "why": f"The robot is {how} program that this Studio is not drawing (another "
@@ -219,7 +219,15 @@ class RobotSender(DeviceSender[_Drawing]):
         self.port = config.robot.port
         self.dashboard_port = config.robot.dashboard_port
         self.poll_interval = poll_interval
-        self._probe: dict[str, Any] = {"reachable": None}
+        # what the probe found: nothing yet (every key there, as each probe gives them)
+        self._probe: dict[str, Any] = {
+            "reachable": None,
+            "robot_mode": None,
+            "safety": None,
+            "program_state": None,
+            "hold": None,
+            "probe_error": None,
+        }
         self._closing = threading.Event()
         self._prober: threading.Thread | None = None
         #: whether the pushed status is the robot's (the Studio's plotter takes the feed while

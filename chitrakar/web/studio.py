@@ -23,6 +23,7 @@ state files, ``draw.session.json`` and ``plot.session.json`` in the variant's fo
 
 from __future__ import annotations
 
+import contextvars
 import dataclasses
 import json
 import logging
@@ -67,6 +68,8 @@ DEVICE_PLANS_KEPT = 8
 _CONFIGURED = DrawingSetup()
 log = logging.getLogger("chitrakar.web")
 NO_PLOTTER_TAIL = "a GRBL plotter is drawn on when [plotter] port is configured"
+#: True while a device's status is made to go inside the other's (it carries not the first).
+_OTHER_DEVICE: contextvars.ContextVar[bool] = contextvars.ContextVar("other_device", default=False)
 #: What a device's session counts (the robot's vertices, the plotter's G-code lines).
 _UNITS = {"robot": "vertex", "plotter": "line"}
 
@@ -104,9 +107,11 @@ class Studio:
         self.book = RobotBook(self.store.root.parent / "queue.json")
         self.robot.watcher = self
         self.plotter.watcher = self
-        # while the pages follow the plotter, the robot's changes (its queue, its probe) are
-        # pushed in the plotter's status, which carries the robot's
+        # the pages follow one of them (robot.on_feed and plotter.holds_feed: always one): the
+        # other's changes (the robot's queue and probe, the plotter's book) are pushed in the
+        # status of the one they follow, which carries the other's
         self.robot.publish_followed = self.plotter.publish
+        self.plotter.publish_followed = self.robot.publish
         self._read_sessions()
         self._restore_plotter()
         if self.book.all_unfinished(None):  # their time left, planned in a thread
@@ -263,10 +268,16 @@ class Studio:
         mentioned = {q["job"] for q in book["queue"]} | {u["job"] for u in book["unfinished"]}
         mentioned |= {status.get("job"), (book["sheet"] or {}).get("job")}
         book["names"] = {job: self._name(job) for job in mentioned if isinstance(job, str)}
-        if device == "plotter" and self.robot.configured:
-            # the pages follow one device at a time: the robot's own status (its queue, its
-            # sheet, whether it takes a drawing) goes with the plotter's, so that it stays shown
-            book["robot"] = self.robot.status()
+        # the pages follow one device at a time: the other's own status (the robot's queue,
+        # sheet and hold; the plotter's unfinished drawings, sheet and jobs drawn) goes with
+        # it, so that both stay shown and served (once: not the other's other)
+        other = self.plotter if device == "robot" else self.robot
+        if other.configured and not _OTHER_DEVICE.get():
+            token = _OTHER_DEVICE.set(True)
+            try:
+                book[other.kind] = other.status()
+            finally:
+                _OTHER_DEVICE.reset(token)
         return book
 
     def _name(self, job_id: str) -> str:

@@ -46,8 +46,14 @@ function renderRobot() {
   renderBooth(status);
   markJobs();
   // a drawing under way can be stopped from every page: here beside the badge, where the
-  // page shows another portrait (or none) than the one drawn, whose panel has its own Stop
-  $("stop-drawing").hidden = status.state !== "sending" || !$("stop").hidden;
+  // page shows no Stop of its own (another portrait, none, or the panel of another device)
+  const ownStop = $("stop").offsetParent !== null;
+  $("stop-drawing").hidden = status.state !== "sending" || ownStop;
+}
+
+// Whether the Studio's plotter draws now (the pages then follow it).
+function plotterDrawing() {
+  return Boolean(state.status) && state.status.kind === "plotter" && ACTIVE.has(state.status.state);
 }
 
 // The robot's own status: the one the pages follow, or, while they follow the plotter, the
@@ -194,9 +200,11 @@ export function renderRobotPanel() {
   if (text != null && mine && status.resumed && status.resume_note) {
     text += ` (resumed: ${status.resume_note})`;
   }
-  // the robot takes nothing now: said, and nothing it would refuse is offered
-  const held = Boolean(status.hold) && !active;
-  if (held) text = text == null ? status.hold.why : `${text} ${status.hold.why}`;
+  // the robot takes nothing now, or the plotter draws (one drawing at a time): said, and
+  // nothing the server would refuse is offered
+  const why = status.hold && !active ? status.hold.why : plotterDrawing() ? "The plotter is drawing: one drawing at a time." : null;
+  const held = why != null;
+  if (held) text = text == null ? why : `${text} ${why}`;
   const box = $("send-status");
   box.hidden = text == null;
   box.classList.toggle("failed", mine && status.state === "error");
@@ -273,14 +281,23 @@ function renderPlotterPanel(status) {
   $("stop").hidden = !busy;
 }
 
+// The plotter's own status: the one the pages follow, or, while they follow the robot, the
+// plotter's that goes with it (its unfinished drawings, its sheet); null: none.
+function plotterOf(status) {
+  if (!status) return null;
+  return status.kind === "plotter" ? status : status.plotter || null;
+}
+
 // The plotter's unfinished drawing of the variant shown (its status carries its book), if any.
-function plotterUnfinished(status) {
-  if (!status || status.kind !== "plotter" || !state.job) return null;
+function plotterUnfinished(followed) {
+  const status = plotterOf(followed);
+  if (!status || !state.job) return null;
   return unfinishedOf(status, state.job.id, state.selected) || null;
 }
 
-function plotterDrawn(status) {
-  return Boolean(status && status.kind === "plotter" && state.job && (status.drawn || {})[state.job.id]);
+function plotterDrawn(followed) {
+  const status = plotterOf(followed);
+  return Boolean(status && state.job && (status.drawn || {})[state.job.id]);
 }
 
 // A plotter's set-up (the query of its plan) in words: "a3 landscape, 40 mm".
@@ -309,7 +326,7 @@ function renderBooth(followed) {
       : `Next: ${name(status.next.job)} (variant ${status.next.variant}). Take the last sheet out, ` +
         "put in a new one, then:";
   }
-  $("sheet-ready").disabled = Boolean(status.hold);
+  $("sheet-ready").disabled = Boolean(status.hold) || plotterDrawing();
   $("booth-queue").replaceChildren(...queue.map((q) => boothItem(
     q.job, `${q.position}. ${name(q.job)}, variant ${q.variant}`, "waiting")));
   $("booth-unfinished").replaceChildren(...unfinished.map((u) => boothItem(
@@ -394,10 +411,9 @@ function sheetNumber(status) {
   return status && status.sheet ? status.sheet.n || 0 : 0;
 }
 
-// the plotter's, where the page has its status (the pages follow one device at a time);
-// else none, and the server does not check it
+// the plotter's (its own status, or the one that goes with the robot's the pages follow)
 function plotterSheet() {
-  return state.status && state.status.kind === "plotter" ? sheetNumber(state.status) : undefined;
+  return sheetNumber(plotterOf(state.status));
 }
 
 function showConfirm({ title, text, warning, button, action }) {
@@ -437,7 +453,7 @@ export async function askSend() {
       showError(notSentWords());
       return;
     }
-    const status = state.status && state.status.kind === "plotter" ? state.status : {};
+    const status = plotterOf(state.status) || {};
     const request = plotterRequest(target);
     const drawn = (status.drawn || {})[state.job.id];
     const warnings = [];
