@@ -1134,6 +1134,14 @@ def test_a_robot_in_a_protective_stop_is_said_so_and_offered_nothing(
     assert problems == []
 
 
+def robot_and_plotter(path: Path, robot: FakeUR, grbl: Any) -> Path:
+    """A booth's configuration at ``path`` with both the fake robot (one program a ring) and
+    the fake GRBL plotter."""
+    config = booth_config(path, robot, max_moves=1000)
+    config.write_text(config.read_text() + f'\n[plotter]\nport = "{grbl.port}"\ntimeout = 2.0\n')
+    return config
+
+
 def test_the_robots_queue_stays_shown_and_served_while_the_pages_follow_the_plotter(
     tmp_path: Path, make_fake_ur: Any, make_fake_grbl: Any
 ) -> None:
@@ -1141,8 +1149,7 @@ def test_the_robots_queue_stays_shown_and_served_while_the_pages_follow_the_plot
     # next and Sheet ready were gone from every page (and a stale Sheet ready did nothing)
     robot = make_fake_ur(run_polls=2)
     grbl = make_fake_grbl(line_time=0.001)
-    config = booth_config(tmp_path / "both.toml", robot, max_moves=1000)
-    config.write_text(config.read_text() + f'\n[plotter]\nport = "{grbl.port}"\ntimeout = 2.0\n')
+    config = robot_and_plotter(tmp_path / "both.toml", robot, grbl)
     data = tmp_path / "data"
     anna, ravi = sitter(data, 1, "anna.png"), sitter(data, 2, "ravi.png")
     problems: list[str] = []
@@ -1213,8 +1220,7 @@ def test_each_device_is_offered_only_what_it_takes_while_the_other_is_followed(
     # robot's Send was offered and refused, 409
     robot = make_fake_ur(run_polls=2)
     grbl = make_fake_grbl(line_time=0.02)
-    config = booth_config(tmp_path / "both.toml", robot, max_moves=1000)
-    config.write_text(config.read_text() + f'\n[plotter]\nport = "{grbl.port}"\ntimeout = 2.0\n')
+    config = robot_and_plotter(tmp_path / "both.toml", robot, grbl)
     data = tmp_path / "data"
     anna, ravi = sitter(data, 1, "anna.png"), sitter(data, 2, "ravi.png")
     problems: list[str] = []
