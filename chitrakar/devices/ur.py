@@ -165,11 +165,7 @@ def resolve(host: str, timeout: float, cancelled: Callable[[], bool] | None = No
     """The IP address ``host`` names (the first the resolver gives), looked up as a connect
     looks it up: at once for an address, else waited for at most ``timeout`` seconds
     (Cancelled once ``cancelled()``); a RobotError if it cannot be resolved."""
-    deadline = time.monotonic() + timeout
-    try:
-        found = _addresses(host, 0, timeout, deadline, cancelled)
-    except socket.gaierror as exc:
-        raise RobotError(f"cannot resolve the robot's address {host!r}: {exc.strerror}") from exc
+    found = _addresses(host, 0, timeout, time.monotonic() + timeout, cancelled)
     if not found:
         raise RobotError(f"cannot resolve the robot's address {host!r}: no address")
     return str(found[0][4][0])
@@ -179,13 +175,19 @@ def _addresses(
     host: str, port: int, timeout: float, deadline: float, cancelled: Callable[[], bool] | None
 ) -> Sequence[_AddressInfo]:
     """``getaddrinfo`` of ``host``: at once for an IP address; a name is looked up in a thread,
-    waited for until ``deadline`` (the system resolver's own retries can take many seconds)."""
+    waited for until ``deadline`` (the system resolver's own retries can take many seconds);
+    a RobotError saying why it cannot be resolved."""
     try:
         ipaddress.ip_address(host)
     except ValueError:
         pass  # a name
     else:
-        return socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+        try:
+            return socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+        except socket.gaierror as exc:
+            raise RobotError(
+                f"cannot resolve the robot's address {host!r}: {exc.strerror}"
+            ) from exc
     found: list[_AddressInfo] = []
     failed: list[BaseException] = []
     done = threading.Event()
@@ -246,10 +248,7 @@ def _connect(
 ) -> socket.socket:
     where = f"{host}:{port}"
     deadline = time.monotonic() + timeout
-    try:
-        addresses = _addresses(host, port, timeout, deadline, cancelled)
-    except socket.gaierror as exc:
-        raise RobotError(f"cannot resolve the robot's address {host!r}: {exc.strerror}") from exc
+    addresses = _addresses(host, port, timeout, deadline, cancelled)
     failure: OSError = TimeoutError(errno.ETIMEDOUT, "timed out")
     for family, kind, proto, _, address in addresses:
         sock = socket.socket(family, kind, proto)
