@@ -205,7 +205,6 @@ class _Plot(SentDrawing):
     seconds: list[float]  # the planned seconds of each line
     vertex: list[int]  # the drawing's vertex once each line is done
     resume: bool
-    new_sheet: bool
     # a new sheet's start keeps its set-up once its first line goes (not before: one that
     # never begins leaves the unfinished drawing's own set-up beside its state)
     setup_record: PlotSetup | None = None

@@ -134,9 +134,6 @@ class _Drawing(SentDrawing):
     offset: int  # original programs before the first one sent (a resume starts further on)
     expected: list[float]  # the planned seconds of each program sent
     last: tuple[int, float, float] | None = None  # (program, left, elapsed) at the last poll
-    # from its start on a new sheet: an unfinished session in its state file is drawn over
-    # once its first program goes (not before: a robot that takes nothing changes nothing)
-    new_sheet: bool = False
 
 
 #: What ``error_kind`` says of a drawing that ended in an error: which side failed.

@@ -59,9 +59,12 @@ class DrawingWatcher(Protocol):
         ``device`` (the robot's, or the plotter's)."""
         ...
 
-    def drawing_sent(self, job: str, variant: int, device: str = "robot") -> None:
+    def drawing_sent(
+        self, job: str, variant: int, device: str = "robot", *, new_sheet: bool = False
+    ) -> None:
         """The drawing's first program (the robot's; the plotter's first line) is about to be
-        written to the controller of ``device``, its session's state on disk (called once)."""
+        written to the controller of ``device``, its session's state on disk (called once);
+        ``new_sheet``: it is drawn from its start on a new sheet."""
         ...
 
     def drawing_ended(self, ending: Ending) -> None:
@@ -101,6 +104,9 @@ class SentDrawing:
     # a program or line went to the device: ink may be on the sheet (keyword-only, so that a
     # sender's own fields, after these, need no defaults)
     sent: bool = field(default=False, kw_only=True)
+    # from its start on a new sheet: what the state file held of it is drawn over once its
+    # first program or line goes (not before: a device that takes nothing changes nothing)
+    new_sheet: bool = field(default=False, kw_only=True)
 
 
 DrawingT = TypeVar("DrawingT", bound=SentDrawing)
@@ -198,7 +204,9 @@ class DeviceSender(ABC, Generic[DrawingT]):
         from now on the sheet may be drawn on (the device runs what it is sent, whatever
         becomes of us)."""
         if self.watcher is not None:
-            self.watcher.drawing_sent(drawing.job, drawing.variant, device=self.kind)
+            self.watcher.drawing_sent(
+                drawing.job, drawing.variant, device=self.kind, new_sheet=drawing.new_sheet
+            )
         drawing.sent = True
 
     def _ended(

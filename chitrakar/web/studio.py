@@ -95,9 +95,6 @@ class Studio:
     #: and the drawings left unfinished on each (their state files, read at start)
     book: RobotBook = field(init=False, repr=False)
     _planner: threading.Thread | None = field(default=None, init=False, repr=False)
-    # the drawing under way from its start on a new sheet, and its device (its unfinished
-    # drawing is forgotten once its first program or line goes: drawing_sent)
-    _new_sheet_start: tuple[str, int, str] | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         # one status on the pages: the robot's, unless the plotter draws (or is all there is)
@@ -288,14 +285,16 @@ class Studio:
             return job_id[:8]
         return str(job.get("name") or job.get("photo_name") or job_id[:8])
 
-    def drawing_sent(self, job: str, variant: int, device: str = "robot") -> None:
+    def drawing_sent(
+        self, job: str, variant: int, device: str = "robot", *, new_sheet: bool = False
+    ) -> None:
         """Its first program goes to the robot next (its first line to the plotter), its
-        session's state on disk: the device's sheet holds this drawing now, and on the robot
-        its turn has come (it leaves the queue) and its session is this one (a drawing of it
-        left unfinished, now drawn over on a new sheet, is no longer)."""
+        session's state on disk: the device's sheet holds this drawing now, on the robot its
+        turn has come (it leaves the queue), and with ``new_sheet`` its session is this one (a
+        drawing of it left unfinished, now drawn over on a new sheet, is no longer)."""
         if device == "robot":
             self.book.remove(job)
-        if self._new_sheet_start == (job, variant, device):
+        if new_sheet:
             self.book.set_unfinished(job, variant, None, device)
         self.book.set_sheet(job, variant, "drawing", device)
 
@@ -468,7 +467,6 @@ class Studio:
             self._check_fresh(job_id, variant, "plotter")
             self._check_sheet("plotter")
         # as the robot's: the book changes once the plotter takes the first line
-        self._new_sheet_start = (job_id, variant, "plotter") if new_sheet else None
         return self.plotter.start(
             job_id,
             variant,
@@ -625,7 +623,6 @@ class Studio:
         running a program) leaves the queue, the sheet and an unfinished drawing as they were."""
         if self.plotter.drawing_now():
             raise Conflict("the plotter is drawing: one drawing at a time")
-        self._new_sheet_start = (job_id, variant, "robot") if new_sheet else None
         self.robot.start(
             job_id,
             variant,
